@@ -1,0 +1,77 @@
+"""The ``cpa-stream`` entry point: one parser, one module per subcommand.
+
+Each subcommand lives in ``cpa_stream/cli/<name>.py`` and exposes
+``add_parser(subparsers) -> argparse.ArgumentParser`` and ``run(args) -> int``.
+Modules are imported only when their command runs, so ``cpa-stream --help``
+stays fast and a broken adapter cannot take down unrelated commands.
+Exit status (DESIGN §5): 0 success, 2 bad input (reason on stderr), 1 internal error.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from ..errors import CpaError
+
+__all__ = ["main", "COMMANDS"]
+
+#: subcommand name -> module under cpa_stream.cli (DESIGN §5 table order)
+COMMANDS: dict[str, str] = {
+    "demo": "demo",
+    "watch": "watch",
+    "replay": "replay",
+    "record": "record",
+    "simulate": "simulate",
+    "assess": "assess",
+    "mismatch": "mismatch",
+    "validate": "validate",
+    "inspect": "inspect",
+}
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _available() -> dict[str, object]:
+    mods = {}
+    for name, mod in COMMANDS.items():
+        try:
+            mods[name] = importlib.import_module(f"{__package__}.{mod}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.{mod}":
+                raise
+    return mods
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cpa-stream", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, mod in _available().items():
+        p = mod.add_parser(sub)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args._run(args) or 0)
+    except CpaError as exc:
+        print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except FileNotFoundError as exc:
+        print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
