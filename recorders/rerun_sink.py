@@ -1,0 +1,254 @@
+"""Rerun sink: window results, signals, correlations and events into a recording (DESIGN §4).
+
+Entity paths and timelines are the DESIGN §4 contract:
+
+* timelines ``window`` (sequence) and ``plant_time`` (timestamp, window end);
+* ``loops/<loop>/harris/xi`` (+ ``/ci_low``, ``/ci_high``), ``…/harris/eta``,
+  ``loops/<loop>/settling_time`` (+ band), ``loops/<loop>/order``,
+  ``loops/<loop>/stationary``, ``loops/<loop>/signals/<signal>``,
+  ``loops/<loop>/xcorr/<eps>__<dither>`` (+ ``/band``), ``mismatch/...``, ``events``;
+* ``loops/<loop>/assessment``: the whole DESIGN §5 window record as JSON text, so
+  that ``cpa-stream inspect`` reads back *every* interval method exactly, not only
+  the band drawn in the plot.
+
+History goes through :meth:`RerunSink.log_windows` (``send_columns``), live ticks
+through :meth:`RerunSink.log_window` (``log``). Wall-clock ``log_time`` is switched
+off so the same data give the same recording.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+__all__ = ["RerunSink", "add_rerun_args", "open_recording", "make_blueprint", "BAND_METHOD"]
+
+log = logging.getLogger(__name__)
+
+#: the interval drawn as the band around each index (best coverage in the thesis)
+BAND_METHOD = "bc_percentile"
+INDEX_COLOR, BAND_COLOR, ALARM_COLOR = (31, 119, 180), (150, 180, 210), (214, 39, 40)
+LEVELS = {"info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR", "debug": "DEBUG"}
+
+
+def add_rerun_args(parser: argparse.ArgumentParser, *, zenoh_connect: bool = False) -> None:
+    """Rerun output options after ``rr.script_add_args``: ``--save``, ``--connect``, ``--serve``, ``--headless``.
+
+    Commands that also talk to Zenoh keep ``--connect`` for the Zenoh endpoint (like
+    Zenoh's own tools); their viewer connection is ``--rerun-connect``.
+    """
+    group = parser.add_argument_group("Rerun output")
+    group.add_argument("--save", metavar="PATH.rrd", default=None, help="write the recording to this .rrd file")
+    flag = "--rerun-connect" if zenoh_connect else "--connect"
+    group.add_argument(flag, dest="rerun_connect", action="store_true", help="stream to a running Rerun viewer")
+    group.add_argument("--url", dest="rerun_url", default=None, help="viewer gRPC URL (default: Rerun's local one)")
+    group.add_argument(
+        "--serve", dest="rerun_serve", action="store_true",
+        help="host a gRPC server for viewers, bound to 127.0.0.1",
+    )
+    group.add_argument("--headless", action="store_true", help="never spawn a viewer window")
+
+
+def open_recording(
+    args: argparse.Namespace,
+    application_id: str,
+    *,
+    recording_id: str | None = None,
+    blueprint: rrb.Blueprint | None = None,
+    default_save: str | None = None,
+) -> rr.RecordingStream:
+    """A ``RecordingStream`` wired to the sink the user chose (file, viewer or served)."""
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    rec.set_log_time_enabled(False)  # wall-clock time would make equal data give unequal files
+    save = getattr(args, "save", None) or (None if _wants_viewer(args) else default_save)
+    if save:
+        rec.save(save, default_blueprint=blueprint)
+    elif getattr(args, "rerun_serve", False):
+        url = rec.serve_grpc(default_blueprint=blueprint)
+        log.warning("serving the recording at %s", url)
+    elif getattr(args, "rerun_connect", False):
+        rec.connect_grpc(getattr(args, "rerun_url", None), default_blueprint=blueprint)
+    return rec
+
+
+def _wants_viewer(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "rerun_connect", False) or getattr(args, "rerun_serve", False))
+
+
+def make_blueprint(
+    loops: Sequence[str],
+    *,
+    mismatch_pairs: Sequence[tuple[str, str]] = (),
+    alarm_xi: float | None = None,
+    max_loop_tabs: int = 50,
+) -> rrb.Blueprint:
+    """One tab per loop (index with band, settling time, order/stationarity, signals, ε correlations),
+    one view per mismatch pair, and the event log."""
+    tabs = []
+    for loop in list(loops)[:max_loop_tabs]:
+        base = f"loops/{loop}"
+        tabs.append(
+            rrb.Vertical(
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin=f"{base}/harris/xi", name=f"{loop} Harris ξ (1 = minimum variance)"),
+                    rrb.TimeSeriesView(origin=f"{base}/settling_time", name=f"{loop} settling time [samples]"),
+                ),
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin=f"{base}/signals", name=f"{loop} signals"),
+                    rrb.TimeSeriesView(
+                        name=f"{loop} model order / stationary",
+                        contents=[f"{base}/order", f"{base}/stationary"],
+                    ),
+                    rrb.BarChartView(origin=f"{base}/xcorr", name=f"{loop} ε–dither correlation"),
+                ),
+                name=loop,
+            )
+        )
+    for out, inp in mismatch_pairs:
+        tabs.append(rrb.TimeSeriesView(origin=f"mismatch/{out}__{inp}", name=f"θ̂ {out}←{inp}"))
+    if mismatch_pairs:
+        tabs.append(rrb.TimeSeriesView(origin="mismatch/gap", name="prediction-error gap"))
+    main = rrb.Tabs(*tabs) if tabs else rrb.TextLogView(origin="events", name="events")
+    return rrb.Blueprint(rrb.Vertical(main, rrb.TextLogView(origin="events", name="events"), row_shares=[4, 1]))
+
+
+def _num(x: Any) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def _band(est: Mapping[str, Any], method: str) -> tuple[float, float]:
+    ci = (est or {}).get("ci") or {}
+    lo_hi = ci.get(method) or next(iter(ci.values()), None)
+    return (math.nan, math.nan) if not lo_hi else (_num(lo_hi[0]), _num(lo_hi[1]))
+
+
+class RerunSink:
+    """Writes cpa-stream results into one Rerun recording.
+
+    Parameters
+    ----------
+    rec : rerun.RecordingStream
+        An opened stream (see :func:`open_recording`).
+    band_method : str
+        Which interval draws the band around ξ and τ_s.
+    alarm_xi : float, optional
+        Draws a constant reference line at this Harris index.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None):
+        self.rec = rec
+        self.band_method = band_method
+        self.alarm_xi = alarm_xi
+        self._styled: set[str] = set()
+
+    # -- styling, once per entity --------------------------------------------------
+    def _style(self, path: str, name: str, color, width: float = 2.0) -> None:
+        if path not in self._styled:
+            self.rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+            self._styled.add(path)
+
+    def _style_loop(self, loop: str) -> None:
+        base = f"loops/{loop}"
+        for idx, label in (("harris/xi", "ξ"), ("harris/eta", "η"), ("settling_time", "τ_s")):
+            self._style(f"{base}/{idx}", label, INDEX_COLOR)
+            self._style(f"{base}/{idx}/ci_low", f"{label} {self.band_method} low", BAND_COLOR, 1.0)
+            self._style(f"{base}/{idx}/ci_high", f"{label} {self.band_method} high", BAND_COLOR, 1.0)
+        self._style(f"{base}/order", "AR order", (44, 160, 44))
+        self._style(f"{base}/stationary", "stationary (1/0)", (148, 103, 189))
+        if self.alarm_xi is not None:
+            self._style(f"{base}/harris/xi/alarm", f"alarm ξ = {self.alarm_xi:g}", ALARM_COLOR, 1.0)
+
+    # -- windows -------------------------------------------------------------------
+    def _window_columns(self, windows: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+        cols: dict[str, list[float]] = {}
+
+        def put(key: str, val: float) -> None:
+            cols.setdefault(key, []).append(val)
+
+        for w in windows:
+            harris = w.get("harris") or {}
+            put("harris/xi", _num(harris.get("xi")))
+            put("harris/eta", _num(harris.get("eta")))
+            lo, hi = _band(harris, self.band_method)
+            put("harris/xi/ci_low", lo)
+            put("harris/xi/ci_high", hi)
+            eta_ci = (harris.get("eta_ci") or {}).get(self.band_method)
+            put("harris/eta/ci_low", _num(eta_ci[0]) if eta_ci else (1 / hi if hi and hi == hi else math.nan))
+            put("harris/eta/ci_high", _num(eta_ci[1]) if eta_ci else (min(1.0, 1 / lo) if lo and lo == lo else math.nan))
+            st = w.get("settling_time") or {}
+            put("settling_time", _num(st.get("value")))
+            lo, hi = _band(st, self.band_method)
+            put("settling_time/ci_low", lo)
+            put("settling_time/ci_high", hi)
+            put("order", _num(w.get("order")))
+            stat = w.get("stationary")
+            put("stationary", math.nan if stat is None else float(bool(stat)))
+            if self.alarm_xi is not None:
+                put("harris/xi/alarm", float(self.alarm_xi))
+        return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+
+    def log_windows(self, loop: str, windows: Sequence[Mapping[str, Any]], *, first_index: int = 0) -> None:
+        """Send a loop's window history in bulk (``send_columns``)."""
+        if not windows:
+            return
+        self._style_loop(loop)
+        seq = np.arange(first_index, first_index + len(windows))
+        stamps = np.array([_num(w.get("end_s")) for w in windows])
+        indexes = [rr.TimeColumn("window", sequence=seq), rr.TimeColumn("plant_time", timestamp=stamps)]
+        for key, vals in self._window_columns(windows).items():
+            self.rec.send_columns(f"loops/{loop}/{key}", indexes=indexes, columns=rr.Scalars.columns(scalars=vals))
+        docs = [json.dumps(w, allow_nan=False) for w in windows]
+        self.rec.send_columns(
+            f"loops/{loop}/assessment",
+            indexes=indexes,
+            columns=rr.TextDocument.columns(text=docs, media_type=["application/json"] * len(docs)),
+        )
+
+    def log_window(self, loop: str, window: Mapping[str, Any], index: int) -> None:
+        """Log one live window result (``log``)."""
+        self._style_loop(loop)
+        self.rec.set_time("window", sequence=int(index))
+        self.rec.set_time("plant_time", timestamp=_num(window.get("end_s")))
+        for key, vals in self._window_columns([window]).items():
+            self.rec.log(f"loops/{loop}/{key}", rr.Scalars(vals))
+        self.rec.log(
+            f"loops/{loop}/assessment",
+            rr.TextDocument(json.dumps(window, allow_nan=False), media_type="application/json"),
+        )
+
+    # -- signals, correlations, events ---------------------------------------------
+    def log_signal(self, loop: str, signal: str, t_s: np.ndarray, values: np.ndarray, *, max_points: int = 20_000) -> None:
+        """Raw signal history, decimated by striding to at most ``max_points`` points."""
+        t_s, values = np.asarray(t_s, float), np.asarray(values, float)
+        step = max(1, int(math.ceil(len(values) / max_points)))
+        path = f"loops/{loop}/signals/{signal}"
+        self._style(path, signal, (100, 100, 100), 1.0)
+        self.rec.send_columns(
+            path,
+            indexes=[rr.TimeColumn("plant_time", timestamp=t_s[::step])],
+            columns=rr.Scalars.columns(scalars=values[::step]),
+        )
+
+    def log_xcorr(self, loop: str, eps: str, dither: str, r: np.ndarray, band: float, index: int | None = None) -> None:
+        """ε–dither cross-correlation by lag as a bar chart, with its ±band as a two-value entity."""
+        if index is not None:
+            self.rec.set_time("window", sequence=int(index))
+        path = f"loops/{loop}/xcorr/{eps}__{dither}"
+        self.rec.log(path, rr.BarChart(np.asarray(r, float)))
+        self.rec.log(f"{path}/band", rr.Scalars([float(band), -float(band)]))
+
+    def log_event(self, text: str, *, level: str = "info", window: int | None = None) -> None:
+        if window is not None:
+            self.rec.set_time("window", sequence=int(window))
+        self.rec.log("events", rr.TextLog(text, level=LEVELS.get(level.lower(), "INFO")))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

@@ -1,0 +1,74 @@
+"""The Rerun sink writes a real .rrd; Rerun's own reader gets every record back."""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from cpa_stream.adapters.rrd_reader import merge_recordings, read_recording, read_scalars
+from cpa_stream.errors import DataFileError
+from recorders.rerun_sink import RerunSink, add_rerun_args, make_blueprint, open_recording
+
+
+def _window(k: int) -> dict:
+    xi = 1.2 + 0.1 * k
+    return {
+        "start_s": 100.0 * k, "end_s": 100.0 * k + 99, "n": 100, "stationary": k != 1, "order": 3 + k,
+        "harris": {"xi": xi, "eta": 1 / xi, "bias": 0.01, "se": 0.05,
+                   "ci": {"normal": [xi - 0.1, xi + 0.1], "bc_percentile": [xi - 0.08, xi + 0.12]}},
+        "settling_time": {"value": 6 + k, "bias": 0.0, "se": 1.0, "ci": {"bc_percentile": [5, 9 + k]}},
+    }
+
+
+def _args(tmp_path, name="r.rrd"):
+    parser = argparse.ArgumentParser()
+    add_rerun_args(parser)
+    return parser.parse_args(["--save", str(tmp_path / name), "--headless"])
+
+
+def _write(tmp_path, loop: str, name: str, live: bool = False):
+    args = _args(tmp_path, name)
+    rec = open_recording(args, "cpa-test", recording_id=name, blueprint=make_blueprint([loop], alarm_xi=2.0))
+    sink = RerunSink(rec, alarm_xi=2.0)
+    wins = [_window(k) for k in range(4)]
+    if live:
+        for k, w in enumerate(wins):
+            sink.log_window(loop, w, k)
+    else:
+        sink.log_windows(loop, wins)
+    sink.log_signal(loop, "y", np.arange(50.0), np.sin(np.arange(50.0)))
+    sink.log_xcorr(loop, "eps", "rd", np.linspace(-0.1, 0.1, 11), band=0.06, index=3)
+    sink.log_event("window 1 not stationary", level="warning", window=1)
+    sink.close()
+    return args.save, wins
+
+
+@pytest.mark.parametrize("live", [False, True], ids=["history-send_columns", "live-log"])
+def test_windows_round_trip_exactly(tmp_path, live):
+    path, wins = _write(tmp_path, "FIC101", "a.rrd", live=live)
+    back = read_recording(path)
+    assert list(back) == ["FIC101"]
+    assert back["FIC101"] == json.loads(json.dumps(wins))
+    idx, xi = read_scalars(path, "loops/FIC101/harris/xi")
+    np.testing.assert_array_equal(idx, np.arange(4))
+    np.testing.assert_allclose(xi, [w["harris"]["xi"] for w in wins])
+    _, lo = read_scalars(path, "loops/FIC101/harris/xi/ci_low")
+    np.testing.assert_allclose(lo, [w["harris"]["ci"]["bc_percentile"][0] for w in wins])
+
+
+def test_merge_by_loop_and_conflict(tmp_path):
+    a, _ = _write(tmp_path, "L1", "a.rrd")
+    b, _ = _write(tmp_path, "L2", "b.rrd")
+    assert list(merge_recordings([a, b])) == ["L1", "L2"]
+    c, _ = _write(tmp_path, "L1", "c.rrd")
+    with pytest.raises(DataFileError, match="loop 'L1' appears in both"):
+        merge_recordings([a, c])
+
+
+def test_unreadable_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.rrd"
+    bad.write_bytes(b"not a recording at all")
+    with pytest.raises(DataFileError, match="not a readable .rrd recording"):
+        read_recording(bad)
