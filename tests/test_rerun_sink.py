@@ -72,3 +72,23 @@ def test_unreadable_file_is_a_clear_error(tmp_path):
     bad.write_bytes(b"not a recording at all")
     with pytest.raises(DataFileError, match="not a readable .rrd recording"):
         read_recording(bad)
+
+
+def test_inspect_command_prints_and_writes_json(tmp_path, capsys):
+    from cpa_stream.cli.main import main
+
+    path, wins = _write(tmp_path, "FIC101", "i.rrd")
+    out_json = tmp_path / "out.json"
+    assert main(["inspect", path, "--json", str(out_json)]) == 0
+    printed = capsys.readouterr().out
+    assert "loop FIC101" in printed and "bc_percentile" in printed
+    data = json.loads(out_json.read_text())
+    assert data["loop"] == "FIC101" and data["windows"] == json.loads(json.dumps(wins))
+
+
+def test_inspect_unknown_loop_exits_2(tmp_path, capsys):
+    from cpa_stream.cli.main import main
+
+    path, _ = _write(tmp_path, "FIC101", "j.rrd")
+    assert main(["inspect", path, "--loop", "NOPE"]) == 2
+    assert "NOPE not in the recording" in capsys.readouterr().err

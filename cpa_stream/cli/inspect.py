@@ -1,0 +1,34 @@
+"""``cpa-stream inspect FILE.rrd [FILE.rrd …]``: read recordings back and print indices with intervals."""
+from __future__ import annotations
+
+import argparse
+
+from .common import add_json_arg, format_windows, write_json
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("inspect", help="read .rrd recordings back and print windows × indices with intervals")
+    p.add_argument("files", nargs="+", metavar="FILE.rrd", help="one or more recordings (merged by loop)")
+    p.add_argument("--loop", action="append", default=None, help="only these loops (repeatable)")
+    add_json_arg(p)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..adapters.rrd_reader import merge_recordings
+
+    loops = merge_recordings(args.files)
+    if args.loop:
+        missing = sorted(set(args.loop) - set(loops))
+        if missing:
+            from ..errors import DataFileError
+
+            raise DataFileError(f"loop(s) {', '.join(missing)} not in the recording(s); present: {', '.join(loops)}")
+        loops = {k: v for k, v in loops.items() if k in args.loop}
+    if args.json != "-":
+        for loop, windows in loops.items():
+            print(format_windows(loop, windows))
+            print()
+    payload = [{"loop": loop, "windows": windows} for loop, windows in loops.items()]
+    write_json(payload[0] if len(payload) == 1 else payload, args.json)
+    return 0
