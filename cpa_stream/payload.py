@@ -1,0 +1,313 @@
+"""The DESIGN §1 sample payload: encode, decode and validate; bus / log topic names.
+
+Pure Python and numpy (no I/O library), so the recorder, the replayer, the
+pipeline and the tests share one definition of a valid message.
+
+Wire format (UTF-8 JSON object)::
+
+    {"t": [t_0, ..., t_k], "v": [v_0, ..., v_k]}      batch, k >= 0
+    {"t": t, "v": v}                                   single sample
+    optional "q": quality per sample (same shape as "v"), 0 = good, else bad
+
+Decisions this module fixes (DESIGN §1 leaves them open):
+
+* **Unknown keys are errors** (a typo such as ``"val"`` must not silently drop data).
+* **An empty batch is an error**: DESIGN's ``k >= 0`` means at least one sample;
+  an empty message carries nothing and points at a bug upstream.
+* ``t`` and ``v`` are JSON numbers (``true``/``false`` and strings are rejected);
+  ``q`` entries are JSON integers.
+* ``t`` must be finite. ``v`` must be finite where ``q`` is 0 (or absent); a bad
+  sample may carry ``null`` (decoded as NaN) or a non-finite value. The encoder
+  writes non-finite values as ``null`` so its output is standard JSON; the decoder
+  also accepts Python's ``NaN`` / ``Infinity`` tokens, under the same rule.
+* ``t`` need not be increasing inside a batch: gaps and order are the
+  pipeline's business (DESIGN §1), not the codec's.
+
+Examples
+--------
+>>> raw = encode_samples([0.0, 0.5], [1.25, -3.0])
+>>> raw
+b'{"t":[0.0,0.5],"v":[1.25,-3.0]}'
+>>> s = decode_samples(raw)
+>>> s.t.tolist(), s.v.tolist(), s.q
+([0.0, 0.5], [1.25, -3.0], None)
+>>> parse_topic("plant/area1/FIC101/y")
+Topic(prefix='plant', area='area1', loop='FIC101', signal='y')
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .errors import PayloadError
+
+__all__ = [
+    "Samples",
+    "decode_samples",
+    "encode_samples",
+    "SCHEMA",
+    "SCHEMA_NAME",
+    "SIGNALS",
+    "DEFAULT_PREFIX",
+    "Topic",
+    "parse_topic",
+    "make_topic",
+    "MAX_SAMPLES",
+]
+
+SCHEMA_NAME = "cpa.Samples"
+SIGNALS: tuple[str, ...] = ("r", "y", "u", "ud", "rd", "yhat", "eps", "mode")
+DEFAULT_PREFIX = "plant"
+MAX_SAMPLES = 1_000_000
+_KEYS = frozenset({"t", "v", "q"})
+_NUMBER = {"type": "number"}
+_NUMBER_OR_NULL = {"type": ["number", "null"]}
+
+#: The ``cpa.Samples`` JSON Schema (draft 2020-12) stored in every MCAP log.
+SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": SCHEMA_NAME,
+    "description": "Samples of one tag: plant time t (s), value v, optional quality q (0 = good).",
+    "oneOf": [
+        {
+            "type": "object",
+            "properties": {
+                "t": {"type": "array", "items": _NUMBER, "minItems": 1},
+                "v": {"type": "array", "items": _NUMBER_OR_NULL, "minItems": 1},
+                "q": {"type": "array", "items": {"type": "integer"}, "minItems": 1},
+            },
+            "required": ["t", "v"],
+            "additionalProperties": False,
+        },
+        {
+            "type": "object",
+            "properties": {"t": _NUMBER, "v": _NUMBER_OR_NULL, "q": {"type": "integer"}},
+            "required": ["t", "v"],
+            "additionalProperties": False,
+        },
+    ],
+}
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """Samples of one tag: ``t`` plant time (s), ``v`` value, ``q`` quality or None.
+
+    Arrays are 1-D, equally long and read-only; ``q`` (int64, 0 = good) is None
+    when the message carried no quality.
+    """
+
+    t: np.ndarray
+    v: np.ndarray
+    q: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def good(self) -> np.ndarray:
+        """Boolean mask of good samples (all True without ``q``)."""
+        return np.ones(len(self), dtype=bool) if self.q is None else self.q == 0
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[Samples]) -> Samples:
+        """Join messages in order; ``q`` is kept (0 where a part had none) if any part had it."""
+        if not parts:
+            return cls(_readonly(np.empty(0)), _readonly(np.empty(0)), None)
+        t = np.concatenate([p.t for p in parts])
+        v = np.concatenate([p.v for p in parts])
+        q = None
+        if any(p.q is not None for p in parts):
+            q = _readonly(np.concatenate([p.q if p.q is not None else np.zeros(len(p), np.int64) for p in parts]))
+        return cls(_readonly(t), _readonly(v), q)
+
+
+def _numbers(name: str, items: list, allow_null: bool) -> np.ndarray:
+    kinds = set(map(type, items))
+    allowed = {float, int, type(None)} if allow_null else {float, int}
+    if not kinds <= allowed:
+        bad = next(x for x in items if type(x) not in allowed)
+        want = "numbers or null" if allow_null else "numbers"
+        raise PayloadError(f"{name!r}: expected {want}, got {type(bad).__name__} {bad!r}")
+    if type(None) in kinds:
+        items = [math.nan if x is None else x for x in items]
+    try:
+        return np.array(items, dtype=np.float64)
+    except OverflowError as exc:
+        raise PayloadError(f"{name!r}: number out of float64 range: {exc}") from exc
+
+
+def _quality(items: list) -> np.ndarray:
+    if not set(map(type, items)) <= {int}:
+        bad = next(x for x in items if type(x) is not int)
+        raise PayloadError(f"'q': expected integers (0 = good), got {type(bad).__name__} {bad!r}")
+    try:
+        return np.array(items, dtype=np.int64)
+    except OverflowError as exc:
+        raise PayloadError(f"'q': integer out of int64 range: {exc}") from exc
+
+
+def _parse(payload: bytes | bytearray | memoryview | str) -> dict:
+    if isinstance(payload, (bytes, bytearray, memoryview)):
+        try:
+            payload = bytes(payload).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise PayloadError(f"payload: expected UTF-8 JSON, invalid byte at offset {exc.start}") from exc
+    elif not isinstance(payload, str):
+        raise PayloadError(f"payload: expected bytes or str, got {type(payload).__name__}")
+    try:
+        obj = json.loads(payload)
+    except json.JSONDecodeError as exc:
+        raise PayloadError(f"payload: invalid JSON ({exc.msg} at char {exc.pos})") from exc
+    if not isinstance(obj, dict):
+        raise PayloadError(f"payload: expected a JSON object with keys 't', 'v'[, 'q'], got {type(obj).__name__}")
+    keys = obj.keys()
+    if not keys <= _KEYS or "t" not in obj or "v" not in obj:
+        missing, extra = sorted({"t", "v"} - keys), sorted(keys - _KEYS)
+        raise PayloadError(f"payload: expected keys 't', 'v'[, 'q'], missing {missing}, unknown {extra}")
+    return obj
+
+
+def _as_lists(obj: dict, max_samples: int) -> tuple[list, list, list | None]:
+    t, v, q = obj["t"], obj["v"], obj.get("q")
+    if isinstance(t, list):
+        if not isinstance(v, list) or (q is not None and not isinstance(q, list)):
+            raise PayloadError("payload: batch 't' is a list, so 'v' (and 'q') must be lists too")
+    elif isinstance(v, list) or isinstance(q, list):
+        raise PayloadError("payload: single-sample 't' is a number, so 'v' (and 'q') must be numbers too")
+    else:
+        t, v, q = [t], [v], None if q is None else [q]
+    n = len(t)
+    if n == 0:
+        raise PayloadError("payload: expected at least one sample, got an empty batch")
+    if n > max_samples:
+        raise PayloadError(f"payload: batch of {n} samples exceeds max_samples={max_samples}")
+    if len(v) != n or (q is not None and len(q) != n):
+        lens = f"t={n}, v={len(v)}" + ("" if q is None else f", q={len(q)}")
+        raise PayloadError(f"payload: 't', 'v' and 'q' must be equally long, got {lens}")
+    return t, v, q
+
+
+def _validate(t: np.ndarray, v: np.ndarray, q: np.ndarray | None) -> None:
+    if not np.isfinite(t).all():
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise PayloadError(f"'t': expected finite times, got {t[i]} at index {i}")
+    bad_v = ~np.isfinite(v)
+    if q is not None:
+        bad_v &= q == 0
+    if bad_v.any():
+        i = int(np.flatnonzero(bad_v)[0])
+        raise PayloadError(f"'v': non-finite value {v[i]} at index {i} is not marked bad by 'q' (q must be non-zero)")
+
+
+def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES) -> Samples:
+    """Decode and validate one DESIGN §1 payload.
+
+    Parameters
+    ----------
+    payload : bytes or str
+        UTF-8 JSON, batch or single-sample form.
+    max_samples : int
+        Largest accepted batch (guards memory against a hostile or broken sender).
+
+    Returns
+    -------
+    Samples
+
+    Raises
+    ------
+    PayloadError
+        For anything that is not a valid payload; the message says what and where.
+
+    Examples
+    --------
+    >>> decode_samples('{"t": 3.0, "v": 1, "q": 0}').v.tolist()
+    [1.0]
+    >>> decode_samples('{"t": [0, 1], "v": [null, 2.0], "q": [1, 0]}').v.tolist()
+    [nan, 2.0]
+    """
+    t, v, q = _as_lists(_parse(payload), max_samples)
+    ta, va = _numbers("t", t, allow_null=False), _numbers("v", v, allow_null=True)
+    qa = None if q is None else _quality(q)
+    _validate(ta, va, qa)
+    return Samples(_readonly(ta), _readonly(va), None if qa is None else _readonly(qa))
+
+
+def encode_samples(t, v, q=None) -> bytes:
+    """Encode samples as compact batch JSON (float64 round-trips exactly via ``repr``).
+
+    Non-finite values are written as ``null`` and must be marked bad by ``q``.
+
+    Examples
+    --------
+    >>> encode_samples([1.0], [float("nan")], q=[3])
+    b'{"t":[1.0],"v":[null],"q":[3]}'
+    """
+    ta = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    va = np.atleast_1d(np.asarray(v, dtype=np.float64))
+    qa = None if q is None else np.atleast_1d(np.asarray(q))
+    if qa is not None and qa.dtype.kind not in "iu":
+        raise PayloadError(f"'q': expected integers (0 = good), got dtype {qa.dtype}")
+    if ta.ndim != 1 or ta.shape != va.shape or (qa is not None and qa.shape != ta.shape):
+        shapes = f"t{ta.shape}, v{va.shape}" + ("" if qa is None else f", q{qa.shape}")
+        raise PayloadError(f"encode_samples: expected equally long 1-D t, v[, q], got {shapes}")
+    if ta.size == 0:
+        raise PayloadError("encode_samples: expected at least one sample, got an empty batch")
+    _validate(ta, va, qa)
+    vl = va.tolist()
+    if not np.isfinite(va).all():
+        vl = [x if math.isfinite(x) else None for x in vl]
+    obj: dict[str, list] = {"t": ta.tolist(), "v": vl}
+    if qa is not None:
+        obj["q"] = qa.astype(np.int64).tolist()
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+class Topic(NamedTuple):
+    """A parsed ``<prefix>/<area...>/<loop>/<signal>`` key; ``area`` may hold several levels or be ''."""
+
+    prefix: str
+    area: str
+    loop: str
+    signal: str
+
+    def __str__(self) -> str:
+        return "/".join(p for p in (self.prefix, self.area, self.loop, self.signal) if p)
+
+
+def parse_topic(topic: str) -> Topic:
+    """Split a DESIGN §1 key into prefix, area path, loop and signal.
+
+    Raises
+    ------
+    PayloadError
+        Fewer than three levels, an empty level, a wildcard, or an unknown signal.
+
+    Examples
+    --------
+    >>> parse_topic("plant/north/area1/TIC7/eps").area
+    'north/area1'
+    """
+    parts = topic.split("/")
+    if len(parts) < 3 or any(not p for p in parts):
+        raise PayloadError(f"topic: expected '<prefix>/<area...>/<loop>/<signal>', got {topic!r}")
+    if any(c in topic for c in "*$?#"):
+        raise PayloadError(f"topic: expected a concrete key without wildcards, got {topic!r}")
+    if parts[-1] not in SIGNALS:
+        raise PayloadError(f"topic: expected signal in {'|'.join(SIGNALS)}, got {parts[-1]!r} in {topic!r}")
+    return Topic(parts[0], "/".join(parts[1:-2]), parts[-2], parts[-1])
+
+
+def make_topic(loop: str, signal: str, *, area: str = "", prefix: str = DEFAULT_PREFIX) -> str:
+    """Build (and validate) a key: ``make_topic("FIC101", "y", area="area1")`` → ``'plant/area1/FIC101/y'``."""
+    return str(parse_topic("/".join(p for p in (prefix, area, loop, signal) if p)))

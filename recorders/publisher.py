@@ -1,0 +1,140 @@
+"""Publish whole signals on Zenoh as a live historian would: each tag on its key, paced by plant time.
+
+A batch is put when its *last* sample has happened in plant time: at wall time
+``start + (t_last − t_min) / speed``. ``speed`` is ``inf`` (or 0) for "as fast as
+possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP lost
+1.8–12 % of a burst, STACK-NOTES) and ``application/json``; batches of all
+topics are interleaved by plant time.
+
+Examples
+--------
+>>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as session:
+...     r = publish_signals(session, {"plant/a/L1/y": ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])},
+...                         speed=float("inf"), batch_size=2)
+>>> r.messages, r.samples
+(2, 3)
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.payload import encode_samples
+
+__all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
+
+
+@dataclass(frozen=True)
+class PublishResult:
+    """What :func:`publish_signals` sent: messages, samples, wall seconds, and whether it was stopped."""
+
+    messages: int
+    samples: int
+    elapsed_s: float
+    stopped: bool
+
+
+def declare_publishers(session: zenoh.Session, topics) -> dict[str, zenoh.Publisher]:
+    """One reliable, blocking, ``application/json`` publisher per topic."""
+    return {
+        t: session.declare_publisher(t, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                     congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE)
+        for t in topics
+    }
+
+
+def wait_matching(publishers, timeout_s: float) -> bool:
+    """Wait until every publisher has a matching subscriber; False if ``timeout_s`` ran out."""
+    deadline = time.monotonic() + timeout_s
+    while not all(p.matching_status.matching for p in publishers):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def _schedule(signals: Mapping[str, tuple], batch_size: int) -> list[tuple[float, str, bytes, int]]:
+    out = []
+    for topic, sig in signals.items():
+        t = np.asarray(sig[0], dtype=np.float64)
+        v = np.asarray(sig[1], dtype=np.float64)
+        q = None if len(sig) < 3 or sig[2] is None else np.asarray(sig[2])
+        if t.ndim != 1 or t.shape != v.shape:
+            raise InvalidParameterError(f"signals[{topic!r}]: expected equally long 1-D t and v, got {t.shape} and {v.shape}")
+        for i in range(0, t.size, batch_size):
+            sl = slice(i, i + batch_size)
+            out.append((float(t[sl][-1]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl]), t[sl].size))
+    out.sort(key=lambda b: b[0])
+    return out
+
+
+def publish_signals(
+    session: zenoh.Session,
+    signals: Mapping[str, tuple],
+    *,
+    speed: float = 1.0,
+    batch_size: int = 10,
+    stop_event: threading.Event | None = None,
+    wait_subscribers_s: float = 0.0,
+) -> PublishResult:
+    """Publish ``{topic: (t, v)}`` (or ``(t, v, q)``) at plant pace × ``speed``.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    signals : mapping
+        Topic → ``(t, v)`` or ``(t, v, q)`` arrays; topics are Zenoh keys (DESIGN §1).
+    speed : float
+        Plant seconds per wall second; ``inf`` or 0 publishes as fast as possible.
+    batch_size : int
+        Samples per message.
+    stop_event : threading.Event, optional
+        Set it to stop early (checked between batches and while waiting).
+    wait_subscribers_s : float
+        Before the first put, wait up to this long for every key to have a subscriber.
+
+    Returns
+    -------
+    PublishResult
+    """
+    if batch_size < 1:
+        raise InvalidParameterError(f"batch_size: expected a positive number of samples, got {batch_size}")
+    if not (speed >= 0):
+        raise InvalidParameterError(f"speed: expected a non-negative number (0 or inf: as fast as possible), got {speed}")
+    fast = speed == 0 or math.isinf(speed)
+    batches = _schedule(signals, batch_size)
+    pubs = declare_publishers(session, signals.keys())
+    stop = stop_event or threading.Event()
+    try:
+        if wait_subscribers_s > 0:
+            wait_matching(pubs.values(), wait_subscribers_s)
+        start = time.monotonic()
+        t_min = min((b[0] for b in batches), default=0.0) if fast else _first_t(signals)
+        n = samples = 0
+        for t_last, topic, payload, k in batches:
+            if stop.is_set():
+                break
+            if not fast:
+                delay = start + (t_last - t_min) / speed - time.monotonic()
+                if delay > 0 and stop.wait(delay):
+                    break
+            pubs[topic].put(payload, timestamp=session.new_timestamp())
+            n, samples = n + 1, samples + k
+        return PublishResult(n, samples, time.monotonic() - start, stop.is_set())
+    finally:
+        for p in pubs.values():
+            p.undeclare()
+
+
+def _first_t(signals: Mapping[str, tuple]) -> float:
+    firsts = [float(np.asarray(sig[0], dtype=np.float64)[0]) for sig in signals.values() if len(sig[0])]
+    return min(firsts, default=0.0)
