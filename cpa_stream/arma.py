@@ -1,0 +1,424 @@
+"""Batched ARMA(p, q) fitting by conditional least squares (SPEC §1, ARMA route).
+
+Why ARMA: a loop with integral action puts a zero of ``ψ = C/A`` on the unit
+circle, so no finite AR approximates ``y`` well and the AR-route Harris index
+converges to the wrong value (worked example: AR(10) → 1.30 instead of 1.516).
+
+Series come as ``(B, N)`` arrays, one series per row (1-D input is one series);
+all rows are fitted at once. Models are monic lag polynomials in the SPEC's sign
+convention ``A(z⁻¹) y_t = C(z⁻¹) a_t``:
+
+* ``ar = [1, α₁, …, α_p]`` — the *negative* of statsmodels' AR parameters;
+* ``ma = [1, c₁, …, c_q]`` — the *same* sign as statsmodels' MA parameters.
+
+Estimator
+---------
+Conditional sum of squares (CSS): with ``h = hold_back`` (default ``p``),
+``a_t = 0`` for ``t < h`` and ``a_t = (A y)_t − Σ c_j a_{t−j}`` for ``t ≥ h``;
+minimise ``S = Σ_{t≥h} a_t²``. Start: Hannan–Rissanen (long AR by least squares,
+then a regression on lagged ``y`` and lagged long-AR residuals). Refinement:
+Levenberg–Marquardt on ``S`` for all rows at once, with the exact derivatives
+
+    ∂a_t/∂α_i = (1/C) [y_{t−i} 1(t ≥ h)],     ∂a_t/∂c_j = −(1/C) a_{t−j},
+
+batched ``(B, k, k)`` normal equations, per-row damping, acceptance and
+convergence. Steps that would make ``A`` non-stationary or ``C`` non-invertible
+(a root with modulus ≥ :data:`ROOT_LIMIT`) are rejected like steps that raise
+``S``; roots of the start outside that radius are reflected inside.
+
+CSS is not exact Gaussian maximum likelihood (statsmodels ``ARIMA.fit()``); the
+two agree to ``O(1/N)``. The difference is largest for short series and MA roots
+near the unit circle — exactly the worked example; ``tests/test_arma.py`` states
+the measured agreement of the Harris index.
+
+Examples
+--------
+>>> import numpy as np
+>>> from scipy.signal import lfilter
+>>> rng = np.random.default_rng(1)
+>>> y = lfilter([1, 0.4], [1, -0.6], rng.standard_normal((4, 2000)), axis=1)
+>>> fit = fit_arma(y, 1, 1)
+>>> fit.ar.shape, fit.ma.shape, bool(fit.converged.all())
+((4, 2), (4, 2), True)
+>>> bool(np.allclose(fit.ar[:, 1], -0.6, atol=0.08) and np.allclose(fit.ma[:, 1], 0.4, atol=0.08))
+True
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.signal import lfilter
+
+from .ar import check_series, fit_ar
+from .errors import InvalidParameterError
+
+__all__ = ["ARMAFit", "fit_arma", "arma_min_length", "ROOT_LIMIT"]
+
+#: Largest root modulus accepted for ``A`` (stationarity) and ``C`` (invertibility).
+ROOT_LIMIT = 0.9999
+_CLIP = ROOT_LIMIT * (1 - 1e-7)  # projection radius, safely inside ROOT_LIMIT after rounding
+_LAMBDA0 = 1e-3
+_LAMBDA_MAX = 1e10
+
+
+@dataclass(frozen=True)
+class ARMAFit:
+    """ARMA models fitted to a batch of series (mirrors :class:`cpa_stream.ar.ARFit`).
+
+    Attributes
+    ----------
+    ar : ndarray, shape (B, p+1)
+        Monic AR lag polynomials ``[1, α₁, …, α_p]`` (SPEC sign: ``A y = C a``).
+    ma : ndarray, shape (B, q+1)
+        Monic MA lag polynomials ``[1, c₁, …, c_q]``.
+    sigma2 : ndarray, shape (B,)
+        Innovation variance estimate ``S / nobs``.
+    resid : ndarray, shape (B, nobs)
+        One-step CSS residuals ``a_t``, ``t = hold_back … N−1``.
+    order : tuple of int
+        ``(p, q)``.
+    nobs : int
+        Residuals per series, ``N − hold_back``.
+    mean : ndarray, shape (B,)
+        The mean removed from each series (zeros when ``demean=False``).
+    aic : ndarray, shape (B,)
+        ``nobs (ln(2π σ̂²) + 1) + 2 (p + q + 1)`` — ``−2 llf + 2k`` with the
+        Gaussian conditional likelihood, ``k`` counting the innovation variance
+        (the convention of :mod:`cpa_stream.ar_select` and statsmodels) — on this
+        fit's own sample; compare models of different classes and orders with
+        :func:`cpa_stream.model_select.select_model`, which uses a common sample.
+    converged : ndarray of bool, shape (B,)
+        True where the refinement stopped before ``max_iter``: the relative
+        decrease of ``S`` fell below ``tol``, or no admissible step lowers ``S``.
+    n_iter : int
+        Refinement iterations run (the largest over rows).
+    method : str
+        ``"css"``.
+    """
+
+    ar: np.ndarray
+    ma: np.ndarray
+    sigma2: np.ndarray
+    resid: np.ndarray
+    order: tuple[int, int]
+    nobs: int
+    mean: np.ndarray
+    aic: np.ndarray
+    converged: np.ndarray
+    n_iter: int
+    method: str
+
+
+def _check_order(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise InvalidParameterError(f"{name} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _long_ar_min(p: int, q: int) -> int:
+    return max(2 * max(p, q), 1)
+
+
+def arma_min_length(p: int, q: int, hold_back: int | None = None) -> int:
+    """Shortest series :func:`fit_arma` accepts for ARMA(p, q).
+
+    The Hannan–Rissanen start needs a long AR of order ``m ≥ 2 max(p, q)``
+    (``2m + 2`` samples) and then ``2 (p + q) + 1`` regression rows after
+    ``m + q`` samples; the refinement needs ``p + q + 1`` residuals after the hold-back.
+    """
+    m = _long_ar_min(p, q)
+    hb = p if hold_back is None else hold_back
+    return max(2 * m + 2, m + q + 2 * (p + q) + 1, hb + p + q + 1)
+
+
+def _long_ar_order(n: int, p: int, q: int) -> int:
+    """Long-AR order of the Hannan–Rissanen start: ``max(2 max(p,q), ⌊ln² N / 2⌋)``, kept feasible."""
+    m = max(_long_ar_min(p, q), int(np.floor(np.log(n) ** 2 / 2)))
+    feasible = min(n - q - 2 * (p + q) - 1, (n - 2) // 2)
+    return max(_long_ar_min(p, q), min(m, feasible))
+
+
+def _lagged(x: np.ndarray, start: int, lags: int) -> np.ndarray:
+    """``(B, lags, N − start)`` block whose channel ``i`` is ``x_{t−i−1}``, ``t ≥ start``."""
+    n = x.shape[1]
+    out = np.empty((x.shape[0], lags, n - start))
+    for i in range(1, lags + 1):
+        out[:, i - 1] = x[:, start - i : n - i]
+    return out
+
+
+def _long_ar_resid(x: np.ndarray, m: int) -> np.ndarray:
+    """Residuals ``(B, N)`` of a least-squares AR(m) (zeros for ``t < m``).
+
+    The normal equations come from one batched product of the sliding-window
+    view with itself (no copy of the ``(B, N, m+1)`` lag matrix), several times
+    faster than :func:`cpa_stream.ar.fit_ar` at ``m ≈ 20``, ``B = 1000``.
+    """
+    win = sliding_window_view(x, m + 1, axis=1)  # win[:, t, k] = x[t + k]; target at k = m
+    gram = win.transpose(0, 2, 1) @ win
+    coef = np.linalg.solve(gram[:, :m, :m], -gram[:, :m, m:])  # x_t + Σ β x_{t-m+k} = e_t
+    poly = np.concatenate([coef[..., 0], np.ones((x.shape[0], 1))], axis=1)
+    out = np.zeros_like(x)
+    out[:, m:] = (win @ poly[..., None])[..., 0]
+    return out
+
+
+def _solve_ls(design: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Batched least squares, ``design`` (B, k, n), ``target`` (B, n) → (B, k)."""
+    gram = design @ design.transpose(0, 2, 1)
+    rhs = design @ target[..., None]
+    # a tiny ridge keeps exactly collinear regressors (common AR/MA factors) solvable
+    ridge = 1e-10 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(gram.shape[1])
+    return np.linalg.solve(gram + ridge, rhs)[..., 0]
+
+
+def _hannan_rissanen(x: np.ndarray, p: int, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """Hannan–Rissanen start: ``(ar (B, p+1), ma (B, q+1))`` in SPEC sign."""
+    bsz, n = x.shape
+    if q == 0:
+        return fit_ar(x, p, demean=False).ar, np.ones((bsz, 1))
+    m = _long_ar_order(n, p, q)
+    ehat = _long_ar_resid(x, m)
+    start = m + q
+    blocks = [_lagged(x, start, p)] if p else []
+    blocks.append(_lagged(ehat, start, q))
+    beta = _solve_ls(np.concatenate(blocks, axis=1), x[:, start:])
+    ar = np.concatenate([np.ones((bsz, 1)), -beta[:, :p]], axis=1)
+    ma = np.concatenate([np.ones((bsz, 1)), beta[:, p:]], axis=1)
+    return ar, ma
+
+
+def _roots(poly: np.ndarray) -> np.ndarray:
+    """Roots ``(B, k)`` of ``z^k P(z⁻¹)`` for monic lag polynomials ``(B, k+1)``."""
+    k = poly.shape[1] - 1
+    comp = np.zeros((poly.shape[0], k, k))
+    comp[:, 0, :] = -poly[:, 1:]
+    comp[:, np.arange(1, k), np.arange(k - 1)] = 1.0
+    return np.linalg.eigvals(comp)
+
+
+def _max_root(poly: np.ndarray) -> np.ndarray:
+    if poly.shape[1] == 1:
+        return np.zeros(poly.shape[0])
+    return np.abs(_roots(poly)).max(axis=1)
+
+
+def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]) -> np.ndarray:
+    """Move roots of modulus ``≥ limit`` inside: ``"reflect"`` to ``1/r̄`` (capped at
+    ``limit``), ``"clip"`` radially onto ``limit``.
+
+    Reflection keeps the spectral shape of the factor: the natural repair of a
+    non-invertible MA or explosive AR *start*. Clipping is the projection of a
+    refinement step onto the admissible set, so a fit whose optimum lies on the
+    boundary (an MA unit root from integral action) reaches it in a few steps.
+    """
+    if poly.shape[1] == 1:
+        return poly
+    roots = _roots(poly)
+    mod = np.abs(roots)
+    outside = mod >= limit
+    if not outside.any():
+        return poly
+    safe = np.where(mod > 0, mod, 1.0)
+    target = np.minimum(1.0 / safe, limit) if how == "reflect" else limit
+    roots = np.where(outside, roots / safe * target, roots)
+    out = np.ones((poly.shape[0], 1), dtype=complex)
+    for k in range(roots.shape[1]):  # multiply by (1 − r_k z⁻¹), batched over rows
+        out = np.concatenate([out, np.zeros((out.shape[0], 1))], axis=1)
+        out[:, 1:] -= roots[:, k, None] * out[:, :-1]
+    return np.where(outside.any(axis=1)[:, None], out.real, poly)
+
+
+def _css_pass(x: np.ndarray, work: np.ndarray, rows: np.ndarray, ar: np.ndarray, ma: np.ndarray):
+    """CSS residuals ``(b, n)`` and normal equations ``J Jᵀ`` ``(b, k, k)``, ``J r`` ``(b, k)``.
+
+    ``J`` is the Jacobian ``(b, p+q, n)`` of the residuals w.r.t. ``[α, c]`` for the
+    series ``x[rows]`` with polynomials ``ar, ma`` (one per selected row).
+    ``work`` is ``(B, p+1, n)``: channels ``1..p`` hold ``y_{t−i}`` (fixed),
+    channel 0 is scratch for ``(A y)_t``. Rows have different ``C``, so the
+    recursive filters run per row through ``scipy.signal.lfilter`` over the
+    ``(p+1, n)`` block (faster than a Python loop over time vectorised across
+    rows: see ``benchmarks/arma_speed.py``).
+    """
+    p, q, n = work.shape[1] - 1, ma.shape[1] - 1, work.shape[2]
+    h = x.shape[1] - n
+    jac = np.empty((rows.size, p + q, n))
+    resid = np.empty((rows.size, n))
+    v = np.empty((rows.size, n))
+    for i, b in enumerate(rows):
+        blk = work[b]
+        np.add(x[b, h:], ar[i, 1:] @ blk[1:], out=blk[0])
+        if q == 0:
+            resid[i], jac[i] = blk[0], blk[1:]
+            continue
+        out = lfilter([1.0], ma[i], blk, axis=-1)
+        resid[i], jac[i, :p] = out[0], out[1:]
+        v[i] = lfilter([1.0], ma[i], out[0])
+    for j in range(1, q + 1):
+        jac[:, p + j - 1, :j] = 0.0
+        np.negative(v[:, : n - j], out=jac[:, p + j - 1, j:])
+    return resid, jac @ jac.transpose(0, 2, 1), (jac @ resid[..., None])[..., 0]
+
+
+def _split(theta: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    one = np.ones((theta.shape[0], 1))
+    return np.concatenate([one, theta[:, :p]], axis=1), np.concatenate([one, theta[:, p:]], axis=1)
+
+
+def _lm_step(gram: np.ndarray, grad: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Levenberg–Marquardt steps ``(B, k)``: ``(G + λ diag G) δ = −g``, batched."""
+    diag = np.diagonal(gram, axis1=1, axis2=2)
+    floor = 1e-12 * diag.max(axis=1, keepdims=True) + 1e-300
+    damped = gram.copy()
+    idx = np.arange(gram.shape[1])
+    damped[:, idx, idx] += lam[:, None] * np.maximum(diag, floor)
+    return -np.linalg.solve(damped, grad[..., None])[..., 0]
+
+
+def _damping(lam, nu, rho, accepted):
+    """Nielsen's update of the LM damping (smoother than ×10 / ÷10, fewer iterations)."""
+    shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * np.clip(rho, 0.0, 1.0) - 1.0) ** 3)
+    lam = np.where(accepted, np.maximum(lam * shrink, 1e-12), lam * nu)
+    nu = np.where(accepted, 2.0, nu * 2.0)
+    return lam, nu
+
+
+def _refine(x, theta, p, h, max_iter, tol):
+    """Levenberg–Marquardt on the CSS, all rows at once; returns theta, resid, converged, n_iter."""
+    work = np.empty((x.shape[0], p + 1, x.shape[1] - h))
+    work[:, 1:] = _lagged(x, h, p)
+    resid, gram, grad = _css_pass(x, work, np.arange(x.shape[0]), *_split(theta, p))
+    ssr = np.sum(resid**2, axis=1)
+    lam, nu = np.full(x.shape[0], _LAMBDA0), np.full(x.shape[0], 2.0)
+    active = np.ones(x.shape[0], dtype=bool)
+    n_iter = 0
+    while active.any() and n_iter < max_iter:
+        n_iter += 1
+        rows = np.flatnonzero(active)
+        step = _lm_step(gram[rows], grad[rows], lam[rows])
+        # predicted decrease of S = Σr² from its quadratic model: −(2 δ·g + δᵀGδ)
+        pred = -(2 * np.einsum("bk,bk->b", step, grad[rows]) + np.einsum("bk,bkl,bl->b", step, gram[rows], step))
+        ar_c, ma_c = _split(theta[rows] + step, p)
+        ar_c, ma_c = _pull_inside(ar_c, _CLIP, "clip"), _pull_inside(ma_c, _CLIP, "clip")
+        cand = np.concatenate([ar_c[:, 1:], ma_c[:, 1:]], axis=1)
+        ok = np.flatnonzero((_max_root(ar_c) < ROOT_LIMIT) & (_max_root(ma_c) < ROOT_LIMIT))
+        gain = np.full(rows.size, -np.inf)
+        if ok.size:
+            sel = rows[ok]
+            r_new, g_new, d_new = _css_pass(x, work, sel, ar_c[ok], ma_c[ok])
+            s_new = np.sum(r_new**2, axis=1)
+            gain[ok] = ssr[sel] - s_new
+            imp = gain[ok] > 0
+            acc, pos = sel[imp], ok[imp]
+            theta[acc], resid[acc], ssr[acc] = cand[pos], r_new[imp], s_new[imp]
+            gram[acc], grad[acc] = g_new[imp], d_new[imp]
+        better = gain > 0
+        rel = np.where(better, gain, 0.0) / (ssr[rows] + np.where(better, gain, 0.0))
+        lam[rows], nu[rows] = _damping(lam[rows], nu[rows], gain / np.maximum(pred, 1e-300), better)
+        done = (better & (rel < tol)) | (lam[rows] > _LAMBDA_MAX)
+        active[rows[done]] = False
+    return theta, resid, ~active, n_iter
+
+
+def _start_params(x, p, q, start) -> np.ndarray:
+    bsz = x.shape[0]
+    if start is None:
+        ar, ma = _hannan_rissanen(x, p, q)
+    else:
+        ar, ma = (start.ar, start.ma) if isinstance(start, ARMAFit) else start
+        ar, ma = np.atleast_2d(np.asarray(ar, float)), np.atleast_2d(np.asarray(ma, float))
+        if ar.shape[1] != p + 1 or ma.shape[1] != q + 1 or ar.shape[0] not in (1, bsz) or ma.shape[0] not in (1, bsz):
+            raise InvalidParameterError(
+                f"start: expected (ar, ma) of shapes ({bsz} or 1, {p + 1}) and ({bsz} or 1, {q + 1}), "
+                f"got {ar.shape} and {ma.shape}"
+            )
+        ar, ma = np.broadcast_to(ar, (bsz, p + 1)), np.broadcast_to(ma, (bsz, q + 1))
+    ar = _pull_inside(ar, 0.99, "reflect")
+    ma = _pull_inside(ma, 0.99, "reflect")
+    return np.concatenate([ar[:, 1:], ma[:, 1:]], axis=1)
+
+
+def fit_arma(
+    y,
+    p: int,
+    q: int,
+    *,
+    demean: bool = True,
+    method: Literal["css"] = "css",
+    max_iter: int = 50,
+    tol: float = 1e-8,
+    start: ARMAFit | tuple[np.ndarray, np.ndarray] | None = None,
+    hold_back: int | None = None,
+) -> ARMAFit:
+    """Fit ARMA(p, q) to every row of ``y`` by conditional least squares.
+
+    Parameters
+    ----------
+    y : array_like, shape (N,) or (B, N)
+        Series, one per row.
+    p, q : int
+        AR and MA orders (``p + q ≥ 1``).
+    demean : bool
+        Remove each row's mean first (the model has no constant).
+    method : {"css"}
+        Conditional sum of squares; exact Gaussian ML is not implemented (see
+        the module docstring for how far the two differ).
+    max_iter : int
+        Levenberg–Marquardt iterations at most.
+    tol : float
+        Stop a row when an accepted step lowers ``S`` by less than ``tol·S``.
+    start : ARMAFit or (ar, ma), optional
+        Starting polynomials (e.g. the fit to the original window when refitting
+        bootstrap replicates); default Hannan–Rissanen.
+    hold_back : int, optional
+        First residual index ``h ≥ p`` (default ``p``); a common ``h`` makes
+        fits of different orders comparable on the same sample.
+
+    Returns
+    -------
+    ARMAFit
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> fit = fit_arma(rng.standard_normal((3, 300)), 2, 1)
+    >>> fit.ar.shape, fit.ma.shape, fit.resid.shape
+    ((3, 3), (3, 2), (3, 298))
+    """
+    p, q = _check_order(p, "p"), _check_order(q, "q")
+    if p + q == 0:
+        raise InvalidParameterError("p + q must be >= 1 (ARMA(0, 0) has no parameters to fit), got p = q = 0")
+    if method != "css":
+        raise InvalidParameterError(f"method must be 'css', got {method!r}")
+    if int(max_iter) != max_iter or max_iter < 1:
+        raise InvalidParameterError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if not tol > 0:
+        raise InvalidParameterError(f"tol must be > 0, got {tol!r}")
+    h = p if hold_back is None else _check_order(hold_back, "hold_back")
+    if h < p:
+        raise InvalidParameterError(f"hold_back ({h}) must be >= p ({p})")
+    arr, _ = check_series(y, min_length=arma_min_length(p, q, h))
+    mean = arr.mean(axis=1) if demean else np.zeros(arr.shape[0])
+    x = arr - mean[:, None]
+    theta = _start_params(x, p, q, start)
+    theta, resid, converged, n_iter = _refine(x, theta, p, h, int(max_iter), float(tol))
+    ar, ma = _split(theta, p)
+    nobs = x.shape[1] - h
+    sigma2 = np.sum(resid**2, axis=1) / nobs
+    return ARMAFit(
+        ar=ar,
+        ma=ma,
+        sigma2=sigma2,
+        resid=resid,
+        order=(p, q),
+        nobs=nobs,
+        mean=mean,
+        aic=nobs * (np.log(2 * np.pi * sigma2) + 1) + 2 * (p + q + 1),
+        converged=converged,
+        n_iter=n_iter,
+        method="css",
+    )
