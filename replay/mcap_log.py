@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, NamedTuple
 
-from mcap.exceptions import McapError
+import zstandard
+from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Chunk, Footer, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -40,8 +41,9 @@ from cpa_stream.payload import Samples, decode_samples
 __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_raw", "load_signals", "topic_matcher"]
 
 MAX_REASONS = 5
+_UNKNOWN_SIZE = 4 << 30  # record size limit for a source we cannot measure (a pipe)
 # What a cut or damaged file raises inside mcap / zstandard / struct.
-_READ_ERRORS = (McapError, EOFError, struct.error, ValueError, OSError, MemoryError)
+_READ_ERRORS = (McapError, zstandard.ZstdError, EOFError, struct.error, ValueError, OSError, MemoryError)
 
 
 class RawMessage(NamedTuple):
@@ -155,6 +157,7 @@ class McapLogReader:
         f = open(self._source, "rb") if isinstance(self._source, (str, Path)) else self._source  # noqa: SIM115
         try:
             size = _stream_size(f)
+            end = f.tell() + size if size != _UNKNOWN_SIZE else -1
             channels: dict[int, Channel] = {}
             footer = False
             try:
@@ -172,11 +175,15 @@ class McapLogReader:
                         channels[rec.id] = rec
                     elif isinstance(rec, Footer):
                         footer = True
+            except EndOfFile:
+                where = "between records" if self._offset == end else "inside a record"
+                self._stopped = (True, f"file ends {where} without a footer (writer killed, or still writing?)")
+                return
             except _READ_ERRORS as exc:
                 self._stopped = (True, f"{type(exc).__name__}: {exc}")
                 return
             if not footer:
-                self._stopped = (True, "file ends without a footer (recorder not closed cleanly?)")
+                self._stopped = (True, "file ends without a footer (writer killed, or still writing?)")
         finally:
             if f is not self._source:
                 f.close()
@@ -207,7 +214,7 @@ def _stream_size(f) -> int:
         end = f.seek(0, os.SEEK_END)
         f.seek(pos)
     except (OSError, AttributeError):
-        return 4 << 30
+        return _UNKNOWN_SIZE
     return end - pos
 
 
