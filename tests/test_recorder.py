@@ -1,0 +1,245 @@
+"""The historian recorder in its own process, real publishers in others, over loopback.
+
+Also the loopback-safe Zenoh configuration every bus command shares.
+"""
+from __future__ import annotations
+
+import json
+import re
+import signal
+import time
+
+import pytest
+import zenoh
+from helpers_zenoh import free_port, peer_code, spawn
+from mcap.reader import make_reader
+
+from cpa_stream.adapters.zenoh_session import add_zenoh_args, config_from_args, make_config
+from cpa_stream.cli.main import main
+from cpa_stream.errors import ConfigError, InvalidParameterError
+from cpa_stream.payload import encode_samples
+
+READY = "cpa-stream record: recording"
+TOPICS = ("plant/area1/FIC101/y", "plant/area1/FIC101/u")
+
+
+def payload(i: int) -> bytes:
+    """The i-th test message: unique bytes, plant time i/10 s."""
+    return encode_samples([i / 10, i / 10 + 0.05], [i * 1.5, -i * 0.25])
+
+
+def expected(n: int, start: int = 0) -> list[tuple[str, bytes]]:
+    return [(TOPICS[i % 2], payload(i)) for i in range(start, start + n)]
+
+
+def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, wait_unmatched: bool = True) -> str:
+    """Script: wait for the recorder, put messages start.. (n=None: until killed), then linger."""
+    return peer_code(connect_ports=[port]) + f"""
+from test_recorder import TOPICS, payload
+from recorders.publisher import declare_publishers, wait_matching
+pubs = declare_publishers(session, TOPICS)
+assert wait_matching(pubs.values(), 15), "recorder never matched"
+print("publishing", file=sys.stderr, flush=True)
+i = {start}
+while {n} is None or i < {start} + {n!r}:
+    data = b"garbage, not JSON" if i == {malformed_at} else payload(i)
+    pubs[TOPICS[i % 2]].put(data)
+    i += 1
+    if {n} is None:
+        time.sleep(0.002)
+print("sent", i - {start}, file=sys.stderr, flush=True)
+# Linger until the recorder leaves (max-messages reached) so nothing is cut in flight.
+deadline = time.monotonic() + (10 if {wait_unmatched} else 1.0)
+while time.monotonic() < deadline and any(p.matching_status.matching for p in pubs.values()):
+    time.sleep(0.02)
+session.close()
+"""
+
+
+def recorder(tmp_path, port: int, *extra: str, out: str = "log.mcap"):
+    proc = spawn(["cpa_stream.cli.main", "record", "--key", "plant/**", "--out", str(tmp_path / out),
+                  "-l", f"tcp/127.0.0.1:{port}", "--json", "-", "--duration", "30", *extra])
+    proc.wait_for(READY, timeout=15)
+    return proc
+
+
+def read_log(path) -> list[tuple[str, bytes, int, int]]:
+    with open(path, "rb") as f:  # mcap's own indexed reader: raises on a damaged file
+        return [(c.topic, m.data, m.log_time, m.publish_time) for _, c, m in make_reader(f).iter_messages()]
+
+
+def finish(proc) -> dict:
+    rc, out, err = proc.finish(timeout=20)
+    assert rc == 0, err
+    return json.loads(out)
+
+
+def test_n_messages_sent_n_recorded_with_equal_bytes(tmp_path):
+    port, n = free_port(), 60
+    rec = recorder(tmp_path, port, "--max-messages", str(n))
+    t_before = time.time_ns()
+    pub = spawn(publisher(port, 0, n))
+    stats = finish(rec)
+    assert pub.finish()[0] == 0
+    got = read_log(tmp_path / "log.mcap")
+    assert [(t, d) for t, d, _, _ in got] == expected(n)
+    assert stats["messages"] == n and stats["malformed"] == 0
+    assert stats["payload_bytes"] == sum(len(d) for _, d in expected(n))
+    assert stats["files"] == [str(tmp_path / "log.mcap")]
+    log_times = [lt for *_, lt, _ in got]
+    assert log_times == sorted(log_times) and t_before - 20e9 < log_times[0] <= time.time_ns()
+    assert [pt for *_, pt in got][:3] == [0, 100_000_000, 200_000_000]  # first sample's t, in ns
+
+
+def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
+    port = free_port()
+    rec = recorder(tmp_path, port)
+    pub = spawn(publisher(port, 0, None))
+    pub.wait_for("publishing", timeout=15)
+    time.sleep(1.0)
+    rec.popen.send_signal(signal.SIGINT)
+    stats = finish(rec)
+    pub.kill()
+    got = read_log(tmp_path / "log.mcap")  # footer and index present, or this raises
+    assert stats["messages"] == len(got) > 10
+    assert [(t, d) for t, d, *_ in got] == expected(len(got))  # no gap: nothing dropped
+
+
+def test_sigterm_also_finishes_the_file(tmp_path):
+    port = free_port()
+    rec = recorder(tmp_path, port)
+    rec.popen.send_signal(signal.SIGTERM)
+    stats = finish(rec)
+    assert stats["messages"] == 0 and read_log(tmp_path / "log.mcap") == []
+
+
+def test_recording_continues_across_a_publisher_restart(tmp_path):
+    port, n = free_port(), 20
+    rec = recorder(tmp_path, port, "--max-messages", str(2 * n))
+    first = spawn(publisher(port, 0, n, wait_unmatched=False))
+    assert first.finish()[0] == 0  # gone: its session is closed
+    second = spawn(publisher(port, n, n))
+    stats = finish(rec)
+    assert second.finish()[0] == 0
+    assert [(t, d) for t, d, *_ in read_log(tmp_path / "log.mcap")] == expected(2 * n)
+    assert stats["messages"] == 2 * n
+
+
+def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
+    port, n = free_port(), 300
+    rec = recorder(tmp_path, port, "--max-messages", str(n), "--rotate-mb", "0.004", "--chunk-kb", "1")
+    pub = spawn(publisher(port, 0, n))
+    stats = finish(rec)
+    assert pub.finish()[0] == 0
+    files = stats["files"]
+    assert len(files) >= 3
+    assert [f.rsplit("/", 1)[1] for f in files[:2]] == ["log-0001.mcap", "log-0002.mcap"]
+    union = [(t, d) for f in files for t, d, *_ in read_log(f)]
+    assert union == expected(n)
+    assert not (tmp_path / "log.mcap").exists()
+
+
+def test_malformed_payload_is_recorded_raw_and_counted(tmp_path):
+    port, n = free_port(), 6
+    rec = recorder(tmp_path, port, "--max-messages", str(n))
+    pub = spawn(publisher(port, 0, n, malformed_at=3))
+    stats = finish(rec)
+    pub.finish()
+    got = read_log(tmp_path / "log.mcap")
+    assert got[3][1] == b"garbage, not JSON" and len(got) == n
+    assert got[3][3] == got[3][2]  # publish_time falls back to receive time
+    assert stats["malformed"] == 1 and "invalid JSON" in stats["reasons"][0]
+    assert "1 malformed" in rec.stderr()
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--max-messages", "0"], r"--max-messages: expected a positive count, got 0"),
+        (["--chunk-kb", "0"], r"--chunk-kb: expected a positive size, got 0"),
+        (["--rotate-mb", "-1"], r"rotate_bytes: expected a positive number or None, got -1000000.0"),
+    ],
+)
+def test_record_cli_rejects_bad_options_with_exit_2(tmp_path, capsys, argv, match):
+    rc = main(["record", "--out", str(tmp_path / "x.mcap"), "-l", "tcp/127.0.0.1:0", *argv])
+    assert rc == 2
+    assert re.search(match, capsys.readouterr().err)
+
+
+# -- the session configuration ------------------------------------------------------------
+
+def _get(conf, key):
+    return json.loads(conf.get_json(key))
+
+
+@pytest.mark.parametrize(
+    "mode, listen, connect",
+    [
+        ("peer", ["tcp/127.0.0.1:0"], ["tcp/127.0.0.1:7447"]),
+        ("client", [], ["tcp/127.0.0.1:7447"]),
+        ("router", ["tcp/127.0.0.1:7447"], []),
+    ],
+)
+def test_defaults_are_loopback_only_without_multicast(mode, listen, connect):
+    conf = make_config(mode)
+    assert _get(conf, "mode") == mode and _get(conf, "scouting/multicast/enabled") is False
+    assert _get(conf, "listen/endpoints") == listen and _get(conf, "connect/endpoints") == connect
+
+
+def test_explicit_listen_dials_nobody_and_explicit_connect_is_kept():
+    conf = make_config("peer", listen=["tcp/127.0.0.1:17000"])
+    assert _get(conf, "connect/endpoints") == [] and _get(conf, "listen/endpoints") == ["tcp/127.0.0.1:17000"]
+    conf = make_config("client", connect="tcp/127.0.0.1:17001")
+    assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:17001"]
+
+
+def test_config_file_is_the_users_word_for_keys_it_sets(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "client", scouting: { multicast: { enabled: true } },\n'
+                 '  connect: { endpoints: ["tcp/127.0.0.1:17002"] } }')
+    conf = make_config(None, config_file=f)
+    assert _get(conf, "mode") == "client" and _get(conf, "scouting/multicast/enabled") is True
+    assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:17002"] and _get(conf, "listen/endpoints") == []
+    conf = make_config("peer", connect=["tcp/127.0.0.1:17003"], config_file=f)  # the command line wins
+    assert _get(conf, "mode") == "peer" and _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:17003"]
+
+
+def test_config_file_silent_on_scouting_stays_safe(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "peer" }')
+    conf = make_config(None, config_file=f)
+    assert _get(conf, "scouting/multicast/enabled") is False
+    assert _get(conf, "listen/endpoints") == ["tcp/127.0.0.1:0"]
+
+
+def test_bad_session_parameters_are_named():
+    with pytest.raises(InvalidParameterError, match=r"mode: expected one of \('peer', 'client', 'router'\), got 'server'"):
+        make_config("server")
+    with pytest.raises(InvalidParameterError, match=r"listen: expected Zenoh endpoints like 'tcp/127.0.0.1:7447', got '127.0.0.1:80'"):
+        make_config(listen=["127.0.0.1:80"])
+    with pytest.raises(ConfigError, match=r"config_file: expected a readable Zenoh JSON5 config, .*nope.json5 gave"):
+        make_config(config_file="/nonexistent/nope.json5")
+
+
+def test_add_zenoh_args_parses_like_zenohs_tools():
+    import argparse
+
+    p = add_zenoh_args(argparse.ArgumentParser())
+    args = p.parse_args(["-m", "client", "-e", "tcp/127.0.0.1:17004", "--connect", "tcp/127.0.0.1:17005"])
+    conf = config_from_args(args)
+    assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:17004", "tcp/127.0.0.1:17005"]
+    assert _get(conf, "mode") == "client" and args.zenoh_config is None
+
+
+def test_a_router_session_routes_between_two_clients():
+    port = free_port()
+    with zenoh.open(make_config("router", listen=[f"tcp/127.0.0.1:{port}"])) as _router, \
+         zenoh.open(make_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as a, \
+         zenoh.open(make_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as b:
+        sub = b.declare_subscriber("plant/**", zenoh.handlers.FifoChannel(16))
+        pub = a.declare_publisher("plant/a/L1/y")
+        deadline = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+        pub.put(payload(1))
+        assert sub.recv().payload.to_bytes() == payload(1)
