@@ -229,18 +229,26 @@ class _Profile:
         xi = float(harris_index(_poly(phi)[0], delay_samples=self.b))
         return xi if math.isfinite(xi) else 1e6  # keep SLSQP's line search finite
 
+    def _kkt(self, grad_s: np.ndarray, phi: np.ndarray) -> bool:
+        """First-order optimality on ξ = d: ∇S parallel to ∇ξ (SLSQP may stop at its precision limit there)."""
+        grad_xi = _xi_gradient(phi, self.b)
+        ns, nx = np.linalg.norm(grad_s), np.linalg.norm(grad_xi)
+        return bool(ns < 1e-12 or (nx > 0 and abs(grad_s @ grad_xi) >= (1 - 1e-8) * ns * nx))
+
     def ssr(self, d: float) -> float:
         f = self.fit
         if d <= 1.0:
             return f.ssr + float(f.phi @ f.gram @ f.phi)  # ξ = 1 only at φ = 0 for a pure AR
-        s = lambda phi: float((phi - f.phi) @ f.gram @ (phi - f.phi))  # noqa: E731
-        ds = lambda phi: 2.0 * f.gram @ (phi - f.phi)  # noqa: E731
-        cons = {"type": "eq", "fun": lambda phi: self._xi(phi) - d}
-        res = minimize(s, self.start, jac=ds, constraints=[cons], method="SLSQP", options={"ftol": 1e-14, "maxiter": 200})
-        if not (res.success and abs(self._xi(res.x) - d) < 1e-6 * max(1.0, d)):
-            raise UnstableModelError(f"profile likelihood: the constrained fit at xi = {d:.6g} did not converge ({res.message})")
-        self.start = res.x
-        return f.ssr + float(res.fun)
+        gram = f.gram / f.ssr  # objective S/Ŝ − 1: dimensionless, so SLSQP's absolute ftol means the same everywhere
+        s = lambda phi: float((phi - f.phi) @ gram @ (phi - f.phi))  # noqa: E731
+        ds = lambda phi: 2.0 * gram @ (phi - f.phi)  # noqa: E731
+        cons = {"type": "eq", "fun": lambda phi: self._xi(phi) - d, "jac": lambda phi: _xi_gradient(phi, self.b)[None, :]}
+        for start in (self.start, f.phi):  # warm start first, the unconstrained optimum if that fails
+            res = minimize(s, start, jac=ds, constraints=[cons], method="SLSQP", options={"ftol": 1e-13, "maxiter": 200})
+            if abs(self._xi(res.x) - d) < 1e-6 * max(1.0, d) and (res.success or self._kkt(ds(res.x), res.x)):
+                self.start = res.x
+                return f.ssr * (1.0 + s(res.x))
+        raise UnstableModelError(f"profile likelihood: the constrained fit at xi = {d:.6g} did not converge ({res.message})")
 
 
 def profile_likelihood_interval(
