@@ -1,0 +1,120 @@
+"""Batched ARMA(5,5) CSS fit vs a statsmodels ``ARIMA(order=(5,0,5)).fit()`` loop.
+
+Data: B replicates of the worked-example closed loop (SPEC §1, an MA zero on
+the unit circle), N samples each. statsmodels is timed on a subset of fits and
+extrapolated to B (said so in the output); both run in this process, one BLAS
+thread, so the ratio is measured on the same machine in the same run.
+
+Also measures the design choice in :func:`cpa_stream.arma._css_pass`: recursive
+filtering with a *different* ``C`` per row, as ``scipy.signal.lfilter`` per row
+vs a Python loop over time vectorised across rows.
+
+Usage::
+
+    python benchmarks/arma_speed.py [--reps 1000] [--n 1000] [--sm-fits 8]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.signal import lfilter  # noqa: E402
+from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
+
+from cpa_stream.arma import fit_arma  # noqa: E402
+from cpa_stream.indices import harris_index  # noqa: E402
+
+
+def worked_example_loop() -> tuple[np.ndarray, np.ndarray]:
+    """``(A, C)`` of the closed loop ``y = C/A a`` (reference/examples.md A)."""
+    ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
+    num = np.convolve([1, -0.4], ctrl_den)
+    den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
+    return den / den[0], num / num[0]
+
+
+def simulate(reps: int, n: int, seed: int) -> np.ndarray:
+    ar, ma = worked_example_loop()
+    a = np.random.default_rng(seed).normal(0.0, 0.6, (reps, n + 500))
+    return lfilter(ma, ar, a, axis=1)[:, 500:]
+
+
+def time_statsmodels(y: np.ndarray, fits: int) -> tuple[float, np.ndarray]:
+    """Seconds per ``ARIMA(5,0,5).fit()`` (default options) and the ξ of each fit."""
+    xi = []
+    start = time.perf_counter()
+    for row in y[:fits]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = ARIMA(row - row.mean(), order=(5, 0, 5), trend="n").fit()
+        xi.append(harris_index(np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams], 4))
+    return (time.perf_counter() - start) / fits, np.array(xi)
+
+
+def filter_per_row(x: np.ndarray, ma: np.ndarray) -> np.ndarray:
+    """x: (B, ch, N); one ``lfilter`` call per row over its (ch, N) block."""
+    return np.stack([lfilter([1.0], ma[b], x[b], axis=-1) for b in range(x.shape[0])])
+
+
+def filter_time_loop(x: np.ndarray, ma: np.ndarray) -> np.ndarray:
+    """x: (B, ch, N); loop over time, each step vectorised across rows and channels."""
+    bsz, ch, n = x.shape
+    q = ma.shape[1] - 1
+    xt = np.ascontiguousarray(x.transpose(0, 2, 1))  # (B, N, ch)
+    out = np.zeros((bsz, n + q, ch))
+    crev = np.ascontiguousarray(ma[:, :0:-1])[:, None, :]  # (B, 1, q): c_q … c_1
+    for t in range(n):
+        out[:, t + q] = xt[:, t] - (crev @ out[:, t : t + q])[:, 0]
+    return out[:, q:].transpose(0, 2, 1)
+
+
+def compare_filters(reps: int, n: int, seed: int) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((reps, 6, n))  # residual + 5 AR-derivative channels, as for ARMA(5,5)
+    ma = np.c_[np.ones(reps), rng.uniform(-0.15, 0.15, (reps, 5))]
+    t0 = time.perf_counter()
+    a = filter_per_row(x, ma)
+    t1 = time.perf_counter()
+    b = filter_time_loop(x, ma)
+    t2 = time.perf_counter()
+    assert np.allclose(a, b), "the two filter implementations disagree"
+    return t1 - t0, t2 - t1
+
+
+def main(reps: int = 1000, n: int = 1000, sm_fits: int = 8, seed: int = 0) -> None:
+    y = simulate(reps, n, seed)
+    t0 = time.perf_counter()
+    fit = fit_arma(y, 5, 5)
+    ours = time.perf_counter() - t0
+    xi = harris_index(fit.ar, fit.ma, 4)
+    per_fit, xi_sm = time_statsmodels(y, sm_fits)
+    sm_total = per_fit * reps
+    print(f"ARMA(5,5), B = {reps} replicates of N = {n} (worked-example closed loop, one BLAS thread)")
+    print(f"  cpa_stream fit_arma (CSS, batched):  {ours:8.2f} s  "
+          f"({fit.converged.mean():.1%} converged, n_iter = {fit.n_iter})")
+    print(f"  statsmodels ARIMA(5,0,5).fit() loop: {sm_total:8.1f} s  "
+          f"(EXTRAPOLATED from {sm_fits} fits at {per_fit:.3f} s each)")
+    print(f"  speed-up: {sm_total / ours:6.0f}x   (target >= 100x)")
+    rel = np.abs(xi[:sm_fits] / xi_sm - 1)
+    print(f"  xi, CSS vs statsmodels ML on those {sm_fits} fits: median |rel diff| {np.median(rel):.2%}, "
+          f"max {rel.max():.2%};  mean xi over all B: {xi.mean():.3f} (truth 1.516)")
+    per_row, time_loop = compare_filters(reps, n, seed)
+    print(f"Recursive 1/C filter, different C per row, (B, 6, N) = ({reps}, 6, {n}):")
+    print(f"  lfilter per row: {per_row * 1e3:7.1f} ms   time loop vectorised over rows: {time_loop * 1e3:7.1f} ms")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=1000, help="replicates B (default 1000)")
+    parser.add_argument("--n", type=int, default=1000, help="samples per replicate N (default 1000)")
+    parser.add_argument("--sm-fits", type=int, default=8, help="statsmodels fits timed (default 8)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    main(args.reps, args.n, args.sm_fits, args.seed)
