@@ -294,7 +294,7 @@ def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     if "eps" in signals and not ({"ud", "rd"} & set(signals)):
         raise ConfigError(f"{where}: 'eps' needs a dither to correlate with: add 'ud' or 'rd'")
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
-    return replace(LoopConfig(), **_base_dict(base), **over, name=name, ts_s=ts, delay_samples=delay,
+    return replace(LoopConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, delay_samples=delay,
                    signals=signals, t0_s=t0)
 
 
@@ -323,7 +323,7 @@ def _parse_group(table: Any, index: int, base: Defaults) -> GroupConfig:
     if eps and len(eps) != len(outputs):
         raise ConfigError(f"{where}: 'eps' must list one topic per output ({len(outputs)}), got {len(eps)}")
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
-    return replace(GroupConfig(), **_base_dict(base), **over, name=name, ts_s=ts, outputs=outputs,
+    return replace(GroupConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, outputs=outputs,
                    inputs=inputs, dither=dither, eps=eps, t0_s=t0)
 
 
