@@ -1,0 +1,168 @@
+"""Speed of the residual bootstrap vs the obvious per-replicate statsmodels loop.
+
+One window of the worked-example closed loop (SPEC §1, reference/examples.md A),
+N samples; every case runs ours and the baseline in this process, on the same
+data, one BLAS thread, and prints the ratio (targets from the Foundation issue):
+
+(a) B = 2000, AR order re-selected by AIC over 1..20 on every replicate, all
+    interval methods but bootstrap_t — baseline: per replicate
+    ``ar_select_order(maxlag=20, ic="aic")`` + ``AutoReg`` fit. Target ≥ 300×, ours ≤ 100 ms median.
+(b) B = 2000, fixed AR(10) — baseline: ``AutoReg(lags=10).fit()`` per replicate. Target ≥ 100×.
+(c) B = 1000, ARMA(5,5) — baseline: ``ARIMA(order=(5,0,5)).fit()`` per replicate. Target ≥ 100×.
+
+The baselines are timed on a subset of replicates and extrapolated linearly to B
+(the output says how many). Both sides generate the replicate series the same
+way (draw + lfilter through the window model) and compute ξ and τ_s with
+:mod:`cpa_stream.indices`, so the ratio measures the fitting strategy. A stage
+profile of our side (draws, filter, refit, indices, intervals) is printed for (b).
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bootstrap_speed.py [--repeat 5] [--subset 40] [--skip-arma]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.signal import lfilter  # noqa: E402
+from statsmodels.tsa.ar_model import AutoReg, ar_select_order  # noqa: E402
+from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
+
+from cpa_stream import ar as ar_module  # noqa: E402
+from cpa_stream import bootstrap as bs  # noqa: E402
+from cpa_stream.assessment import AssessmentConfig, assess_window, summarise_bootstrap  # noqa: E402
+from cpa_stream.indices import harris_index, settling_time  # noqa: E402
+
+DELAY = 4
+METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
+
+
+def window(n: int, seed: int) -> np.ndarray:
+    ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
+    num = np.convolve([1, -0.4], ctrl_den)
+    den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
+    a = np.random.default_rng(seed).normal(0.0, 0.6, n + 500)
+    return lfilter(num / num[0], den / den[0], a)[500:]
+
+
+def median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def _replicate_series(y: np.ndarray, config: AssessmentConfig, count: int, seed: int) -> np.ndarray:
+    """The first ``count`` replicate series exactly as ours generates them."""
+    point, _ = bs._point_fit(y, config)
+    burn = bs._burn_in(point.ar[0], point.ma[0], config)
+    e = bs._draw(np.random.default_rng(seed), point.resid, point.sigma2, (count, y.size + burn), config.draw)
+    return lfilter(point.ma[0], point.ar[0], e, axis=1)[:, burn:]
+
+
+def loop_seconds(y: np.ndarray, config: AssessmentConfig, subset: int, fit_one) -> float:
+    """Seconds per replicate of the obvious loop: generate, fit with statsmodels, compute ξ and τ_s."""
+    start = time.perf_counter()
+    series = _replicate_series(y, config, subset, seed=1)
+    for row in series:
+        ar, ma = fit_one(row - row.mean())
+        harris_index(ar, ma, DELAY)
+        settling_time(ar, ma, config.threshold)
+    return (time.perf_counter() - start) / subset
+
+
+def _autoreg_aic(x):
+    sel = ar_select_order(x, maxlag=20, ic="aic", trend="n")
+    lags = sel.ar_lags or []
+    if not lags:
+        return np.ones(1), None
+    res = AutoReg(x, lags=lags, trend="n").fit()
+    phi = np.zeros(max(lags))
+    phi[np.asarray(lags) - 1] = res.params
+    return np.r_[1.0, -phi], None
+
+
+def _autoreg_10(x):
+    return np.r_[1.0, -AutoReg(x, lags=10, trend="n").fit().params], None
+
+
+def _arima_55(x):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = ARIMA(x, order=(5, 0, 5), trend="n").fit()
+    return np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams]
+
+
+def report(name: str, ours_s: float, loop_per_rep_s: float, reps: int, subset: int, target: float, cap_ms=None) -> None:
+    loop_s = loop_per_rep_s * reps
+    ratio = loop_s / ours_s
+    verdict = "meets" if ratio >= target and (cap_ms is None or ours_s * 1e3 <= cap_ms) else "MISSES"
+    cap = f", ours ≤ {cap_ms} ms" if cap_ms else ""
+    print(
+        f"{name}: ours {ours_s * 1e3:8.1f} ms median | loop {loop_s:8.2f} s "
+        f"(timed {subset} replicates, extrapolated to {reps}) | ratio {ratio:7.1f}x "
+        f"[target ≥ {target:.0f}x{cap}: {verdict}]"
+    )
+
+
+def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None:
+    """Median ms of each stage of our side (the parts this module owns vs the fitter)."""
+    point, fixed = bs._point_fit(y, config)
+    burn = bs._burn_in(point.ar[0], point.ma[0], config)
+    rng = np.random.default_rng(0)
+    shape = (config.reps, y.size + burn)
+    e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
+    ystar = lfilter(point.ma[0], point.ar[0], e, axis=1)[:, burn:]
+    fit = bs._fit(ystar, config, fixed)
+    res = bs.residual_bootstrap(y, delay_samples=DELAY, config=config, seed=0)
+    stages = {
+        "draw (B, N+Nb)": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
+        "lfilter axis=1": lambda: lfilter(point.ma[0], point.ar[0], e, axis=1),
+        "refit (ar.py)": lambda: bs._fit(ystar, config, fixed),
+        "harris_index (indices.py)": lambda: harris_index(fit.ar, fit.ma, DELAY),
+        "settling_time (indices.py)": lambda: settling_time(fit.ar, fit.ma, config.threshold),
+        "intervals (3 indices)": lambda: summarise_bootstrap(res, config),
+    }
+    print("  stage profile of (b), median ms:")
+    for label, fn in stages.items():
+        print(f"    {label:28s} {median_time(fn, repeat) * 1e3:8.2f}")
+
+
+def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
+    y = window(n, seed=0)
+    print(f"N = {n}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, repeat {repeat} (timings on a shared machine are noisy)")
+    if hasattr(ar_module, "select_ar_order"):
+        cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
+        ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
+        report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
+    else:
+        print("(a) skipped: cpa_stream.ar.select_ar_order does not exist yet")
+    cfg = AssessmentConfig(reps=2000, order=10, methods=METHODS)
+    ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
+    report("(b) fixed AR(10), B=2000              ", ours, loop_seconds(y, cfg, subset, _autoreg_10), 2000, subset, 100)
+    profile_stages(y, cfg, repeat)
+    if skip_arma:
+        return
+    cfg = AssessmentConfig(reps=1000, model="arma", arma_order=(5, 5), methods=METHODS)
+    ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), max(1, repeat // 2))
+    report("(c) ARMA(5,5), B=1000                 ", ours, loop_seconds(y, cfg, 3, _arima_55), 1000, 3, 100)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5, help="timed runs of our side (median)")
+    parser.add_argument("--subset", type=int, default=40, help="baseline replicates timed for (b); (a) uses a quarter")
+    parser.add_argument("--n", type=int, default=1000, help="window length")
+    parser.add_argument("--skip-arma", action="store_true", help="skip case (c) (slow statsmodels ARIMA baseline)")
+    args = parser.parse_args()
+    main(args.repeat, args.subset, args.skip_arma, args.n)
