@@ -206,9 +206,10 @@ def _max_root(poly: np.ndarray) -> np.ndarray:
     return np.abs(_roots(poly)).max(axis=1)
 
 
-def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]) -> np.ndarray:
+def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]) -> tuple[np.ndarray, np.ndarray]:
     """Move roots of modulus ``≥ limit`` inside: ``"reflect"`` to ``1/r̄`` (capped at
-    ``limit``), ``"clip"`` radially onto ``limit``.
+    ``limit``), ``"clip"`` radially onto ``limit``. Returns the polynomials and
+    their largest root modulus before the move.
 
     Reflection keeps the spectral shape of the factor: the natural repair of a
     non-invertible MA or explosive AR *start*. Clipping is the projection of a
@@ -216,12 +217,12 @@ def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]
     boundary (an MA unit root from integral action) reaches it in a few steps.
     """
     if poly.shape[1] == 1:
-        return poly
+        return poly, np.zeros(poly.shape[0])
     roots = _roots(poly)
     mod = np.abs(roots)
     outside = mod >= limit
     if not outside.any():
-        return poly
+        return poly, mod.max(axis=1)
     safe = np.where(mod > 0, mod, 1.0)
     target = np.minimum(1.0 / safe, limit) if how == "reflect" else limit
     roots = np.where(outside, roots / safe * target, roots)
@@ -229,7 +230,7 @@ def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]
     for k in range(roots.shape[1]):  # multiply by (1 − r_k z⁻¹), batched over rows
         out = np.concatenate([out, np.zeros((out.shape[0], 1))], axis=1)
         out[:, 1:] -= roots[:, k, None] * out[:, :-1]
-    return np.where(outside.any(axis=1)[:, None], out.real, poly)
+    return np.where(outside.any(axis=1)[:, None], out.real, poly), mod.max(axis=1)
 
 
 def _css_pass(x: np.ndarray, work: np.ndarray, rows: np.ndarray, ar: np.ndarray, ma: np.ndarray):
@@ -302,9 +303,15 @@ def _refine(x, theta, p, h, max_iter, tol):
         # predicted decrease of S = Σr² from its quadratic model: −(2 δ·g + δᵀGδ)
         pred = -(2 * np.einsum("bk,bk->b", step, grad[rows]) + np.einsum("bk,bkl,bl->b", step, gram[rows], step))
         ar_c, ma_c = _split(theta[rows] + step, p)
-        ar_c, ma_c = _pull_inside(ar_c, _CLIP, "clip"), _pull_inside(ma_c, _CLIP, "clip")
+        (ar_c, r_ar), (ma_c, r_ma) = _pull_inside(ar_c, _CLIP, "clip"), _pull_inside(ma_c, _CLIP, "clip")
         cand = np.concatenate([ar_c[:, 1:], ma_c[:, 1:]], axis=1)
-        ok = np.flatnonzero((_max_root(ar_c) < ROOT_LIMIT) & (_max_root(ma_c) < ROOT_LIMIT))
+        # a pulled-in candidate is admissible unless it was far outside (its rounding is then
+        # unreliable): re-check only those rows
+        ok = np.ones(rows.size, dtype=bool)
+        far = (r_ar > 1.5) | (r_ma > 1.5)
+        if far.any():
+            ok[far] = (_max_root(ar_c[far]) < ROOT_LIMIT) & (_max_root(ma_c[far]) < ROOT_LIMIT)
+        ok = np.flatnonzero(ok)
         gain = np.full(rows.size, -np.inf)
         if ok.size:
             sel = rows[ok]
@@ -336,8 +343,8 @@ def _start_params(x, p, q, start) -> np.ndarray:
                 f"got {ar.shape} and {ma.shape}"
             )
         ar, ma = np.broadcast_to(ar, (bsz, p + 1)), np.broadcast_to(ma, (bsz, q + 1))
-    ar = _pull_inside(ar, 0.99, "reflect")
-    ma = _pull_inside(ma, 0.99, "reflect")
+    ar = _pull_inside(ar, 0.99, "reflect")[0]
+    ma = _pull_inside(ma, 0.99, "reflect")[0]
     return np.concatenate([ar[:, 1:], ma[:, 1:]], axis=1)
 
 
