@@ -18,7 +18,11 @@ then either
   matrix products per sample; any controller, MIMO, held inputs), or
 * for a SISO transfer-function controller, filters whole ``(reps, N)`` blocks with
   :func:`scipy.signal.lfilter` through the closed-loop transfer functions
-  (``method="filter"``; the fast path the Monte Carlo validation uses).
+  (``method="filter"``; the fast path the Monte Carlo validation uses). "auto"
+  takes it for classical ``y``-feedback loops (Harris example, PI), where it
+  agrees with stepping to ~1e-15. For IMC the closed-loop polynomial contains
+  ``θ = G − Ĝ`` with clustered poles and is ill-conditioned (reference C: 6e-7
+  absolute difference), so "auto" steps; ``method="filter"`` forces it.
 
 Both start from rest (deviation variables: the operating point is 0) and the
 first ``burn_in`` samples are discarded.
@@ -177,6 +181,8 @@ def _filter_siso(loop: ClosedLoop, r, v, ud):
     n = max(len(k_den) + len(p_den), len(k_num) + len(p_num)) - 1
     den = np.pad(np.convolve(k_den, p_den), (0, n - len(k_den) - len(p_den) + 1))
     den = den + np.pad(np.convolve(k_num, p_num), (0, n - len(k_num) - len(p_num) + 1))
+    if den.size > 1 and np.max(np.abs(np.roots(den))) >= 1.0:
+        return None  # polynomial form too ill-conditioned for this loop: step instead
     # u_c (1 + K P) = K (r − v) − K P ud
     uc = signal.lfilter(np.convolve(k_num, p_den), den, r - v, axis=-1)
     uc -= signal.lfilter(np.convolve(k_num, p_num), den, ud, axis=-1)
@@ -205,8 +211,13 @@ def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, 
         raise InvalidParameterError(f"method: expected 'auto', 'step' or 'filter', got {method!r}")
     if method == "filter" and not siso_tf:
         raise InvalidParameterError("method: 'filter' needs a SISO loop with a transfer-function controller and no held inputs")
-    if siso_tf and method != "step":
-        y, yhat, u = _filter_siso(loop, r, v, ud)
+    filtered = None
+    if method == "filter" or (method == "auto" and siso_tf and loop.controller.feedback == "y"):
+        filtered = _filter_siso(loop, r, v, ud)
+        if filtered is None and method == "filter":
+            raise InvalidParameterError("method: 'filter' is numerically unstable for this loop (closed-loop polynomial roots on or outside |z| = 1); use 'step'")
+    if filtered is not None:
+        y, yhat, u = filtered
     else:
         exo = np.concatenate([r, v, ud], axis=1).transpose(2, 0, 1).copy()
         out = _step(real, exo).transpose(1, 2, 0)

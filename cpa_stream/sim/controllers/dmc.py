@@ -105,6 +105,7 @@ class DMCController:
         # state [x̂; u_prev]; u_c = u_prev + K1(r − O x̂ − S u_prev − eps)
         c = np.hstack([-k1 @ obs, np.eye(nu) - k1 @ s_stack])
         d = np.hstack([g_r, np.zeros((nu, ny)), -g_r])
+        c[list(held)], d[list(held)] = 0.0, 0.0   # held inputs stay at the operating point
         nx = ss.n_states
         a0 = np.zeros((nx + nu, nx + nu))
         a0[:nx, :nx] = ss.a
