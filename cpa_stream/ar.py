@@ -1,22 +1,43 @@
 """Batched autoregressive fitting (SPEC §1, AR route).
 
-Series come as ``(B, N)`` arrays (one series per row; 1-D input is one series).
-Models are returned as monic lag polynomials ``A = [1, α₁, …, α_p]`` in the
-SPEC's sign convention ``A(z⁻¹) y_t = a_t`` — the *negative* of statsmodels'
-``AutoReg`` coefficients.
+Series come as ``(B, N)`` arrays (one series per row; 1-D input is one series,
+returned as a batch of one). Models are returned as monic lag polynomials
+``A = [1, α₁, …, α_p]`` in the SPEC's sign convention ``A(z⁻¹) y_t = a_t`` — the
+*negative* of statsmodels' ``AutoReg`` coefficients.
 
-This module is the seed contract; see :class:`ARFit` for the fields every
-fitter returns.
+Speed comes from the structure of the lagged Gram matrix: with hold-back ``h``,
+``G_ij = Σ_{t=h}^{N-1} x_{t-i} x_{t-j}`` is the full-sample lag product
+``c_{|i-j|}`` (one FFT per series for all lags) minus head/tail corrections
+that touch only the first ``h`` and last ``p`` samples (:func:`lagged_gram`).
+Residuals reuse the same FFT. Order selection over all nested orders at once
+lives in :mod:`cpa_stream.ar_select`.
+
+Examples
+--------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> fit = fit_ar(rng.standard_normal((3, 500)), order=2)
+>>> fit.ar.shape, fit.resid.shape, bool(fit.stable.all())
+((3, 3), (3, 498), True)
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
+from typing import Literal
 
 import numpy as np
+import scipy.fft as sfft
 
 from .errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
+from .indices import is_stable
 
-__all__ = ["ARFit", "fit_ar", "check_series"]
+__all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "select_ar_order", "check_series", "prepare_series",
+           "lag_products", "lagged_gram", "nested_ls", "nested_coefficients", "ar_residuals", "burg_recursion"]
+
+ARMethod = Literal["ls", "yule_walker", "burg"]
+#: Valid values of ``method``.
+METHODS: tuple[str, ...] = ("ls", "yule_walker", "burg")
 
 
 @dataclass(frozen=True)
@@ -28,17 +49,29 @@ class ARFit:
     ar : ndarray, shape (B, p+1)
         Monic lag polynomials ``[1, α₁, …, α_p]``.
     sigma2 : ndarray, shape (B,)
-        Innovation variance estimate, ``RSS / nobs`` (as ``AutoReg``).
+        Innovation variance estimate. ``"ls"``: ``RSS / nobs`` (as ``AutoReg``);
+        ``"yule_walker"``: ``r₀ − Σ rₖ ρₖ`` with ``rₖ = Σ x_t x_{t-k} / N``
+        (statsmodels ``yule_walker(method="mle")``, squared); ``"burg"``: the mean
+        of the squared forward and backward order-p prediction errors,
+        ``(1 − k_p²) d_p / (2 (N − p))`` (statsmodels ``burg``).
     resid : ndarray, shape (B, nobs)
-        One-step residuals over the fitted sample.
+        One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``.
     order : ndarray of int, shape (B,)
         Order of each row (rows of a lower order are zero-padded in ``ar``).
     nobs : int
-        Number of residuals per series (``N - hold_back``).
+        Number of residuals per series (``N - d - hold_back``).
     mean : ndarray, shape (B,)
-        The mean removed from each series before fitting.
+        The mean removed from each (differenced) series before fitting.
     method : str
         ``"ls"``, ``"yule_walker"`` or ``"burg"``.
+    difference : int
+        ``d``: the series was filtered by ``(1 − z⁻¹)^d`` before demeaning.
+    hold_back : int or None
+        First sample (0-based, of the differenced series) with a residual.
+    ic : str or None
+        Criterion used for order selection (``None`` for a fixed order).
+    ic_table : ndarray, shape (B, max_order), or None
+        Criterion of orders ``1..max_order`` per row (order selection only).
     """
 
     ar: np.ndarray
@@ -48,6 +81,15 @@ class ARFit:
     nobs: int
     mean: np.ndarray
     method: str
+    difference: int = 0
+    hold_back: int | None = None
+    ic: str | None = None
+    ic_table: np.ndarray | None = None
+
+    @cached_property
+    def stable(self) -> np.ndarray:
+        """``(B,)`` bool: every root of ``A(z)`` strictly inside the unit circle."""
+        return np.atleast_1d(is_stable(self.ar))
 
 
 def check_series(y, min_length: int, name: str = "y") -> tuple[np.ndarray, bool]:
@@ -61,52 +103,337 @@ def check_series(y, min_length: int, name: str = "y") -> tuple[np.ndarray, bool]
         raise InsufficientDataError(
             f"{name}: {arr.shape[1]} samples, but at least {min_length} are needed"
         )
-    if not np.isfinite(arr).all():
+    # row sums are cheap and propagate NaN/inf; count exactly only when one is seen
+    if not np.isfinite(arr.sum(axis=1)).all():
         bad = int((~np.isfinite(arr)).sum())
         raise NonFiniteDataError(f"{name}: {bad} non-finite value(s) (NaN/inf); mark or remove them first")
-    if (np.ptp(arr, axis=1) == 0).any():
+    if (arr.max(axis=1) == arr.min(axis=1)).any():
         raise ConstantDataError(f"{name}: a series is constant (zero variance); no model can be fitted")
     return arr, single
 
 
-def fit_ar(y, order: int, *, demean: bool = True, hold_back: int | None = None) -> ARFit:
-    """Least-squares AR(order) fit of every row of ``y``.
+def check_int(value, name: str, minimum: int) -> int:
+    """``value`` as an int ``>= minimum``, else :class:`InvalidParameterError`."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) or int(value) != value \
+            or value < minimum:
+        raise InvalidParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
-    Equals ``statsmodels`` ``AutoReg(y - y.mean(), lags=order, trend="n")`` with
-    ``hold_back=order`` (the default) per row.
+
+def check_choice(value, name: str, options: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``options``, else :class:`InvalidParameterError` listing them."""
+    if value not in options:
+        raise InvalidParameterError(f"{name} must be one of {', '.join(map(repr, options))}, got {value!r}")
+    return value
+
+
+def prepare_series(
+    y, order: int, hold_back: int, *, demean: bool, difference: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate, difference ``d`` times and demean; return ``(x, mean, padded)``.
+
+    ``x`` (B, N - d) is a view of ``padded`` (B, n_fft), the same rows followed by
+    zeros up to the fast FFT length ``>= N - d + order``, so the spectrum needs no copy.
+    Raises :class:`InvalidParameterError` when ``order`` is not below the window
+    length and :class:`InsufficientDataError` when fewer than ``order + 2``
+    observations remain after the hold-back (the seed contract's minimum,
+    shared with :class:`cpa_stream.pipeline.IncrementalAR`).
+    """
+    arr = np.atleast_2d(np.asarray(y, dtype=float))
+    if arr.ndim != 2:
+        raise InvalidParameterError(f"y: expected shape (N,) or (B, N), got {np.shape(y)}")
+    n = arr.shape[1] - difference
+    after = f" after differencing {difference} time(s)" if difference else ""
+    if order >= n:
+        raise InvalidParameterError(
+            f"order ({order}) must be smaller than the window length, got a window of {n} samples{after}"
+        )
+    if n - hold_back < order + 2:
+        raise InsufficientDataError(
+            f"y: {n} samples{after} leave {n - hold_back} observation(s) after hold_back={hold_back}, "
+            f"but an AR({order}) model needs at least {order + 2} (order + 2)"
+        )
+    arr, _ = check_series(arr, min_length=1)
+    raw = np.diff(arr, n=difference, axis=1) if difference else arr
+    if difference and (raw.max(axis=1) == raw.min(axis=1)).any():
+        raise ConstantDataError(f"y: a series is constant{after} (zero variance); no model can be fitted")
+    mean = raw.mean(axis=1) if demean else np.zeros(raw.shape[0])
+    padded = np.zeros((raw.shape[0], sfft.next_fast_len(n + order, real=True)))
+    np.subtract(raw, mean[:, None], out=padded[:, :n])
+    return padded[:, :n], mean, padded
+
+
+@lru_cache(maxsize=32)
+def _fft_bases(n_fft: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Real matrices for lags 0..p of a zero-padded length-``n_fft`` real FFT.
+
+    ``inv`` (F, p+1) turns the power spectrum into lag products; ``fwd`` (p+1, 2F) is the interleaved rfft of a length-(p+1) sequence.
+    """
+    f = np.arange(n_fft // 2 + 1)
+    w = np.full(f.size, 2.0)
+    w[0] = 1.0
+    if n_fft % 2 == 0:
+        w[-1] = 1.0
+    ang = 2 * np.pi * np.outer(f, np.arange(p + 1)) / n_fft  # (F, p+1)
+    inv = w[:, None] * np.cos(ang) / n_fft
+    fwd = np.stack([np.cos(ang.T), -np.sin(ang.T)], axis=2).reshape(p + 1, 2 * f.size)
+    for arr in (inv, fwd):
+        arr.flags.writeable = False
+    return inv, fwd
+
+
+def _spectrum(x: np.ndarray, p: int, padded: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """rfft of every row zero-padded to a fast length >= N + p (no circular wrap for lags <= p).
+
+    ``padded``, when given, already holds the rows and their zero padding.
+    """
+    if padded is None:
+        padded = np.zeros((x.shape[0], sfft.next_fast_len(x.shape[1] + p, real=True)))
+        padded[:, : x.shape[1]] = x
+    return np.fft.rfft(padded, axis=1), padded.shape[1]  # numpy's pocketfft beat scipy.fft 2x here
+
+
+def lag_products(x: np.ndarray, p: int, spectrum=None) -> np.ndarray:
+    """Full-sample lag products ``c_k = Σ_{t=k}^{N-1} x_t x_{t-k}``, ``k = 0..p``, shape ``(B, p+1)``.
+
+    One zero-padded FFT per row; lags come from a small real matrix product
+    with the power spectrum instead of a full inverse FFT.
+    """
+    spec, n_fft = spectrum if spectrum is not None else _spectrum(x, p)
+    power = spec.real**2 + spec.imag**2
+    return power @ _fft_bases(n_fft, p)[0]
+
+
+def lagged_gram(x: np.ndarray, p: int, hold_back: int, spectrum=None) -> np.ndarray:
+    """Lagged Gram matrices ``G_ij = Σ_{t=h}^{N-1} x_{t-i} x_{t-j}``, ``i, j = 0..p``, shape ``(B, p+1, p+1)``.
+
+    Index 0 is the regressand (lag 0). The first row is the full-sample lag
+    product minus a head sum over the first ``h`` samples,
+    ``G_0k = c_k − Σ_{s=k}^{h-1} x_s x_{s-k}``; every diagonal then follows from
+    the rank-one edge updates ``G_{i+1,j+1} = G_ij + x_{h-1-i} x_{h-1-j} − x_{N-1-i} x_{N-1-j}``,
+    which touch only the first ``h`` and last ``p`` samples.
+    Equals the direct ``X.T @ X`` of the lag matrix to rounding (tested).
+    """
+    return np.moveaxis(_gram_batch_last(x, p, hold_back, spectrum), 2, 0)
+
+
+def _gram_batch_last(x: np.ndarray, p: int, h: int, spectrum) -> np.ndarray:
+    """:func:`lagged_gram` as a contiguous ``(p+1, p+1, B)`` array: every slice below is a run of rows."""
+    bsz, n = x.shape
+    row0 = lag_products(x, p, spectrum)
+    head = x[:, :h]
+    for k in range(min(p, h - 1) + 1):
+        row0[:, k] -= np.einsum("bt,bt->b", head[:, k:], head[:, : h - k])
+    u = np.ascontiguousarray(x[:, h - 1 :: -1][:, :p].T)  # x_{h-1-l}, l = 0..p-1
+    v = np.ascontiguousarray(x[:, n - 1 : n - 1 - p : -1].T)  # x_{N-1-l}
+    gram = np.empty((p + 1, p + 1, bsz))
+    gram[0] = row0.T
+    for i in range(1, p + 1):
+        row = gram[i, i:]
+        np.multiply(u[i - 1], u[i - 1 : p], out=row)
+        row -= v[i - 1] * v[i - 1 : p]
+        row += gram[i - 1, i - 1 : p]
+    lower = np.tril_indices(p + 1, -1)
+    gram[lower] = gram[lower[::-1]]
+    return gram
+
+
+def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky of the augmented Gram matrix: RSS of every nested order in one factorisation.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (B, p+1, p+1)
+        Lag-indexed (index 0 = regressand) Gram or Toeplitz matrices.
+
+    Returns
+    -------
+    chol : ndarray, shape (B, p+1, p+1)
+        Lower Cholesky factor of the matrix reordered to ``(lag 1, …, lag p, lag 0)``.
+    rss : ndarray, shape (B, p+1)
+        ``rss[:, m]`` = residual sum of squares of regressing lag 0 on lags ``1..m``:
+        ``L_pp² + Σ_{i>=m} L_pi²`` (sums of squares, no cancellation).
+    """
+    p = gram.shape[1] - 1
+    perm = np.r_[1 : p + 1, 0]
+    batch_last = np.moveaxis(gram, 0, 2)  # our own Gram matrices are stored this way: row copies
+    try:
+        chol = np.linalg.cholesky(np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1)))
+    except np.linalg.LinAlgError:
+        bad = np.flatnonzero(np.linalg.eigvalsh(gram)[:, 0] <= 0)
+        raise ConstantDataError(
+            f"y: the lagged Gram matrix of {bad.size} series (rows {bad[:5].tolist()}) is singular: "
+            f"the series follow an exact recursion of order < {p} (e.g. a pure sinusoid); fit a lower order"
+        ) from None
+    z2 = chol[:, p, :p] ** 2
+    tail = np.cumsum(z2[:, ::-1], axis=1)[:, ::-1]  # tail[:, m] = Σ_{i>=m} z_i²
+    rss = chol[:, p, p, None] ** 2 + np.concatenate([tail, np.zeros((gram.shape[0], 1))], axis=1)
+    return chol, rss
+
+
+def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """AR polynomials ``(B, p+1)`` of per-row order ``order`` from :func:`nested_ls`'s factor.
+
+    Solves ``L_mmᵀ φ = z_m`` by back-substitution on the full factor with
+    ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
+    and leaves the leading block's solution, so one pass serves every order.
+    Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
+    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
+    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
+    """
+    bsz, p = chol.shape[0], chol.shape[1] - 1
+    z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)
+    phi = np.zeros((bsz, p))
+    for i in range(p - 1, -1, -1):
+        acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
+        phi[:, i] = acc / chol[:, i, i]
+    return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
+
+
+def ar_residuals(x: np.ndarray, ar: np.ndarray, hold_back: int, spectrum=None) -> np.ndarray:
+    """One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``, shape ``(B, N - hold_back)``.
+
+    A linear convolution through the series' (possibly shared) zero-padded FFT.
+    """
+    n = x.shape[1]
+    p = ar.shape[1] - 1
+    spec, n_fft = spectrum if spectrum is not None else _spectrum(x, p)
+    if n_fft < n + p:  # a spectrum made for a lower order would wrap around
+        spec, n_fft = _spectrum(x, p)
+    a_spec = (ar @ _fft_bases(n_fft, p)[1]).view(np.complex128)
+    a_spec *= spec
+    return np.fft.irfft(a_spec, n=n_fft, axis=1)[:, hold_back:n]
+
+
+def _yule_walker_gram(x: np.ndarray, p: int, spectrum=None) -> np.ndarray:
+    """Toeplitz matrices ``r_{|i-j|}`` with ``r_k = c_k / N`` (statsmodels ``method="mle"``)."""
+    r = lag_products(x, p, spectrum).T / x.shape[1]
+    lag = np.abs(np.arange(p + 1)[:, None] - np.arange(p + 1)[None, :])
+    return np.moveaxis(r[lag], 2, 0)
+
+
+def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Burg's reflection coefficients and the AR polynomials of every order 1..p.
+
+    Batched over rows, the recursion of statsmodels ``pacf_burg``.
+
+    Returns
+    -------
+    polys : ndarray, shape (B, p, p+1)
+        ``polys[:, m-1]`` is the monic AR(m) polynomial, zero-padded.
+    sigma2 : ndarray, shape (B, p)
+        ``(1 − k_m²) d_m / (2 (N − m))`` for ``m = 1..p`` (statsmodels' convention).
+    """
+    bsz, n = x.shape
+    u = x[:, ::-1].copy()
+    v = u.copy()
+    kappa = np.zeros((bsz, p + 1))
+    d = np.zeros((bsz, p + 1))
+    d[:, 1] = np.einsum("bt,bt->b", u[:, :-1], u[:, :-1]) + np.einsum("bt,bt->b", v[:, 1:], v[:, 1:])
+    kappa[:, 1] = 2 / d[:, 1] * np.einsum("bt,bt->b", v[:, 1:], u[:, :-1])
+    for i in range(1, p):
+        ki = kappa[:, i, None]
+        u_new = u[:, :-1] - ki * v[:, 1:]
+        v[:, 1:] = v[:, 1:] - ki * u[:, :-1]
+        u[:, 1:] = u_new
+        d[:, i + 1] = (1 - kappa[:, i] ** 2) * d[:, i] - v[:, i] ** 2 - u[:, -1] ** 2
+        kappa[:, i + 1] = 2 / d[:, i + 1] * np.einsum("bt,bt->b", v[:, i + 1 :], u[:, i:-1])
+    sigma2 = (1 - kappa[:, 1:] ** 2) * d[:, 1:] / (2.0 * (n - np.arange(1, p + 1)))
+    # Levinson step-up from reflection coefficients: φ^(m)_j = φ^(m-1)_j − k_m φ^(m-1)_{m-j}
+    polys = np.zeros((bsz, p, p + 1))
+    phi = np.zeros((bsz, p + 1))
+    for m in range(1, p + 1):
+        prev = phi[:, 1:m].copy()
+        phi[:, 1:m] = prev - kappa[:, m, None] * prev[:, ::-1]
+        phi[:, m] = kappa[:, m]
+        polys[:, m - 1, 1:] = -phi[:, 1:]
+    polys[:, :, 0] = 1.0
+    return polys, sigma2
+
+
+def fit_ar(
+    y,
+    order: int,
+    *,
+    method: ARMethod = "ls",
+    demean: bool = True,
+    hold_back: int | None = None,
+    difference: int = 0,
+) -> ARFit:
+    """AR(order) fit of every row of ``y``.
+
+    ``"ls"`` equals statsmodels ``AutoReg(x - x.mean(), lags=order, trend="n",
+    hold_back=hold_back)`` per row (params, sigma2, resid); ``"yule_walker"``
+    equals ``yule_walker(x, order, method="mle")``; ``"burg"`` equals ``burg(x, order)``.
+    Yule-Walker and Burg estimate from the whole (differenced, demeaned) series;
+    for them ``hold_back`` only sets where the residuals start.
+
+    Parameters
+    ----------
+    y : array_like, shape (N,) or (B, N)
+    order : int
+        ``p >= 1``.
+    method : {"ls", "yule_walker", "burg"}
+    demean : bool
+        Remove each row's mean (after differencing) first.
+    hold_back : int, optional
+        First sample used as a regressand (``>= order``; default ``order``).
+    difference : int
+        Apply ``(1 − z⁻¹)^d`` before demeaning (SPEC §1, non-stationary windows).
 
     Examples
     --------
     >>> import numpy as np
-    >>> rng = np.random.default_rng(0)
-    >>> fit = fit_ar(rng.standard_normal((3, 500)), order=2)
-    >>> fit.ar.shape
-    (3, 3)
+    >>> rng = np.random.default_rng(1)
+    >>> walk = np.cumsum(rng.standard_normal(400))
+    >>> fit = fit_ar(walk, order=1, method="burg", difference=1)
+    >>> fit.difference, fit.nobs
+    (1, 398)
     """
-    if int(order) != order or order < 1:
-        raise InvalidParameterError(f"order must be an integer >= 1, got {order!r}")
-    p = int(order)
-    hb = p if hold_back is None else int(hold_back)
+    p = check_int(order, "order", 1)
+    check_choice(method, "method", METHODS)
+    d = check_int(difference, "difference", 0)
+    hb = p if hold_back is None else check_int(hold_back, "hold_back", 0)
     if hb < p:
-        raise InvalidParameterError(f"hold_back ({hb}) must be >= order ({p})")
-    arr, _ = check_series(y, min_length=hb + p + 2)
-    mean = arr.mean(axis=1) if demean else np.zeros(arr.shape[0])
-    x = arr - mean[:, None]
-    n = x.shape[1]
-    target = x[:, hb:]
-    lags = np.stack([x[:, hb - i : n - i] for i in range(1, p + 1)], axis=2)  # (B, nobs, p)
-    gram = np.einsum("bti,btj->bij", lags, lags)
-    rhs = np.einsum("bti,bt->bi", lags, target)
-    phi = np.linalg.solve(gram, rhs[..., None])[..., 0]
-    resid = target - np.einsum("bti,bi->bt", lags, phi)
-    nobs = n - hb
-    ar = np.concatenate([np.ones((arr.shape[0], 1)), -phi], axis=1)
+        raise InvalidParameterError(f"hold_back must be >= order ({p}), got {hb}")
+    x, mean, padded = prepare_series(y, p, hb, demean=demean, difference=d)
+    bsz = x.shape[0]
+    spectrum = _spectrum(x, p, padded)
+    if method == "burg":
+        polys, s2 = burg_recursion(x, p)
+        ar, sigma2 = polys[:, -1], s2[:, -1]
+    else:
+        gram = lagged_gram(x, p, hb, spectrum) if method == "ls" else _yule_walker_gram(x, p, spectrum)
+        chol, rss = nested_ls(gram)
+        ar = nested_coefficients(chol, np.full(bsz, p))
+        sigma2 = rss[:, p] / (x.shape[1] - hb) if method == "ls" else rss[:, p]
     return ARFit(
         ar=ar,
-        sigma2=np.sum(resid**2, axis=1) / nobs,
-        resid=resid,
-        order=np.full(arr.shape[0], p),
-        nobs=nobs,
+        sigma2=sigma2,
+        resid=ar_residuals(x, ar, hb, spectrum),
+        order=np.full(bsz, p),
+        nobs=x.shape[1] - hb,
         mean=mean,
-        method="ls",
+        method=method,
+        difference=d,
+        hold_back=hb,
     )
+
+
+def select_ar_order(
+    y,
+    max_order: int = 20,
+    *,
+    ic: Literal["aic", "bic"] = "aic",
+    method: ARMethod = "ls",
+    demean: bool = True,
+    difference: int = 0,
+) -> ARFit:
+    """Per-row order selection by AIC/BIC; see :func:`cpa_stream.ar_select.select_ar_order`.
+
+    Re-exported here so that ``cpa_stream.ar`` is the one entry point for AR
+    fits; imported lazily because :mod:`cpa_stream.ar_select` builds on this module.
+    """
+    from .ar_select import select_ar_order as select
+
+    return select(y, max_order, ic=ic, method=method, demean=demean, difference=difference)
