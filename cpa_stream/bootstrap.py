@@ -45,7 +45,7 @@ __all__ = [
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
 _DEFAULT_METHODS = tuple(m for m in ALL_METHODS if m != "bootstrap_t")
-_ROWS_PER_CHUNK_BYTES = 64 * 2**20  # bound on one nested (rows, T) float64 block
+_ROWS_PER_CHUNK_BYTES = 16 * 2**20  # bound on one nested (rows, T) block; 16 MB measured faster than 64 MB
 _BURN_IN_MIN, _BURN_IN_MAX = 200, 10_000
 
 
