@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from typing import Iterator, Literal
 
 import numpy as np
-from scipy import stats
+from scipy import fft as sp_fft
+from scipy import signal, stats
 
 from ..errors import InvalidParameterError
 from ._var import VARFit, fit_var, simulate_var
@@ -96,6 +97,28 @@ def sieve_innovations(var: VARFit, n: int, n_boot: int, rng: np.random.Generator
         yield v.transpose(2, 0, 1)
 
 
+def solve_resampled_input(y: np.ndarray, u: np.ndarray, n_coef: int, method: str) -> np.ndarray:
+    """Batched estimate when every replicate has its own input: y (b, n_out, N), u (b, n_in, N) → (b, n_out, n_in, n_coef)."""
+    n = y.shape[-1]
+    y = y - y.mean(axis=-1, keepdims=True)
+    u = u - u.mean(axis=-1, keepdims=True)
+    nfft = sp_fft.next_fast_len(n + n_coef, real=True)
+    fy, fu = sp_fft.rfft(y, nfft), sp_fft.rfft(u, nfft)
+    c_yu = sp_fft.irfft(fy[:, :, None] * np.conj(fu)[:, None], nfft)[..., :n_coef] / n  # (b, o, l, τ)
+    lags = np.arange(-n_coef + 1, n_coef) % nfft
+    c_uu = sp_fft.irfft(fu[:, :, None] * np.conj(fu)[:, None], nfft)[..., lags] / n  # (b, a, c, m)
+    b, n_out, n_in = y.shape[0], y.shape[1], u.shape[1]
+    rhs = c_yu.reshape(b, n_out, n_in * n_coef)
+    if method == "white":
+        var = c_uu[:, np.arange(n_in), np.arange(n_in), n_coef - 1]
+        return (c_yu / var[:, None, :, None]).reshape(b, n_out, n_in, n_coef)
+    diff = np.arange(n_coef)[:, None] - np.arange(n_coef)[None, :] + n_coef - 1
+    blocks = c_uu.transpose(0, 2, 1, 3)[..., diff]  # (b, l, j, τ, k) = c_{u_j u_l}(τ−k)
+    r = blocks.transpose(0, 1, 3, 2, 4).reshape(b, n_in * n_coef, n_in * n_coef)
+    sol = np.linalg.solve(r[:, None], rhs[..., None])[..., 0]
+    return sol.reshape(b, n_out, n_in, n_coef)
+
+
 def first_significant(g: np.ndarray, se: np.ndarray, alpha: float) -> np.ndarray:
     """First lag (last axis) with ``|g| > z_{1−α/2} se``; −1 where none."""
     sig = np.abs(g) > stats.norm.ppf(1 - alpha / 2) * se
@@ -134,6 +157,7 @@ def sieve_bootstrap_fir(
     level: float = 0.95,
     delay_alpha: float | None = None,
     burn_in: int = 200,
+    input_resampling: Literal["fixed", "sieve"] = "fixed",
     seed: int | np.random.Generator | None = None,
 ) -> SieveFIRResult:
     """Sieve-bootstrap bands of open-loop FIR estimates ``y ← u``.
@@ -157,6 +181,14 @@ def sieve_bootstrap_fir(
         of many leading zero coefficients does not set the delay).
     burn_in : int
         Samples discarded at the start of each regenerated ``v*``.
+    input_resampling : {"fixed", "sieve"}
+        ``"fixed"`` keeps the observed ``u`` (inference conditional on the
+        input; the normal matrix is factored once). ``"sieve"`` regenerates
+        ``u*`` too, from one VAR of the stacked rows ``[v̂; u]`` (SPEC §8 writes
+        ``y* = ĝ * u* + v*``): the bands then also carry the spread of the
+        input's sample covariances, which matters when ``n_coef/N`` is not small
+        (reference B at N = 500: conditional s.e. ≈ 0.17 against the
+        unconditional Monte Carlo 0.237). Not with ``method="prewhiten"``.
     seed : int or Generator, optional
 
     Returns
@@ -183,9 +215,26 @@ def sieve_bootstrap_fir(
     y_hat = fir_response(g, est.u)
     resid = yd - y_hat
     fit = FIRFit(g=g, gain=g.sum(axis=-1), resid=resid, method=method, nobs=est.nobs)
-    var = fit_var(resid[:, n_coef:], max_order=max_order, order=order)  # skip the start-up transient of ĝ*u
-    blocks = [est.solve(y_hat[:, None, :] + v) for v in sieve_innovations(var, est.n, n_boot, rng, burn_in)]
-    g_star = np.concatenate(blocks, axis=1).transpose(1, 0, 2, 3)  # (B, n_out, n_in, n_coef)
+    if input_resampling == "fixed":
+        var = fit_var(resid[:, n_coef:], max_order=max_order, order=order)  # skip the start-up transient of ĝ*u
+        blocks = [est.solve(y_hat[:, None, :] + v) for v in sieve_innovations(var, est.n, n_boot, rng, burn_in)]
+        g_star = np.concatenate(blocks, axis=1).transpose(1, 0, 2, 3)  # (B, n_out, n_in, n_coef)
+    elif input_resampling == "sieve" and method != "prewhiten":
+        n_out = resid.shape[0]
+        var = fit_var(np.concatenate([resid, est.u])[:, n_coef:], max_order=max_order, order=order)
+        blocks = []
+        for w in sieve_innovations(var, est.n, n_boot, rng, burn_in):
+            u_star = w[n_out:].transpose(1, 0, 2)  # (b, n_in, N)
+            y_star = w[:n_out].transpose(1, 0, 2) + np.stack(
+                [sum(signal.lfilter(g[i, j], [1.0], u_star[:, j], axis=-1) for j in range(est.n_in)) for i in range(n_out)],
+                axis=1,
+            )
+            blocks.append(solve_resampled_input(y_star, u_star, n_coef, method))
+        g_star = np.concatenate(blocks)
+    else:
+        raise InvalidParameterError(
+            f"input_resampling must be 'fixed' or 'sieve' (not with method='prewhiten'), got {input_resampling!r} with {method!r}"
+        )
     return _result(fit, g_star, var.order, level, (1 - level) / n_coef if delay_alpha is None else delay_alpha)
 
 

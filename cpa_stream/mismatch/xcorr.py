@@ -24,6 +24,7 @@ from typing import Literal
 
 import numpy as np
 from scipy import signal, stats
+from statsmodels.stats.multitest import multipletests
 
 from ..errors import InsufficientDataError, InvalidParameterError
 from ._var import fit_var
@@ -85,15 +86,7 @@ class DitherXcorrResult:
 
 
 def _adjust(p: np.ndarray, correction: Correction) -> np.ndarray:
-    flat = p.ravel()
-    m = flat.size
-    if correction == "bonferroni":
-        return np.minimum(flat * m, 1.0).reshape(p.shape)
-    order = np.argsort(flat)
-    adj = np.maximum.accumulate(np.minimum((m - np.arange(m)) * flat[order], 1.0))
-    out = np.empty(m)
-    out[order] = adj
-    return out.reshape(p.shape)
+    return multipletests(p.ravel(), method=correction)[1].reshape(p.shape)
 
 
 def _whiten(x: np.ndarray, max_order: int) -> np.ndarray:
