@@ -12,9 +12,11 @@ rejects                       rejects                   ``conflict``      False 
 does not reject               does not reject           ``inconclusive``  False / no
 ============================  ========================  ================  ===========================
 
-* ``conflict`` (both reject) is the signature of a trend, a level shift or
+* ``conflict`` (both reject) is the signature of a level shift, a mild trend or
   changing variance inside the window, not of a unit root: differencing would
-  not cure it, so the window is flagged and assessed as it is.
+  not cure it, so the window is flagged and assessed as it is. (A *steep*
+  trend makes ADF-with-constant fail to reject and reads as ``unit_root``;
+  differencing removes it as well.)
 * ``inconclusive`` (neither rejects) means the tests lack power (short window,
   root near one); over-differencing a stationary series puts a unit root in its
   MA part, so the window is flagged but not differenced.
@@ -23,7 +25,7 @@ does not reject               does not reject           ``inconclusive``  False 
 
 Cost (N = 1000, one BLAS thread, machine shared with other jobs, so noisy):
 ``adfuller`` with ``autolag="AIC"`` took ≈ 11 ms, with the lag fixed at
-Schwert's ``12·(N/100)^{1/4}`` (21 at N = 1000) ≈ 1.1 ms, KPSS ≈ 0.05 ms. The
+statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert; 22 at N = 1000) ≈ 1.1 ms, KPSS ≈ 0.05 ms. The
 fixed lag is used: the decision needs a consistent test, not the lag that
 minimises AIC, and 10 ms per window per loop adds up on a busy historian.
 
@@ -98,7 +100,7 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
         Level of both tests; KPSS p-values are only known in [0.01, 0.1], so
         ``alpha`` must lie there.
     maxlag : int or None
-        ADF lag (fixed, no autolag); default Schwert's ``int(12·(N/100)^{1/4})``.
+        ADF lag (fixed, no autolag); default ``ceil(12·(N/100)^{1/4})`` (statsmodels' maxlag).
     """
     if not 0.01 <= alpha <= 0.1:
         raise InvalidParameterError(f"alpha: expected a level in [0.01, 0.1] (the KPSS table), got {alpha!r}")

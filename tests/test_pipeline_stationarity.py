@@ -1,0 +1,62 @@
+"""ADF + KPSS decision rule per window."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.pipeline.stationarity import check_stationarity
+
+
+def test_white_noise_is_stationary_and_random_walk_is_unit_root():
+    rng = np.random.default_rng(0)
+    s = check_stationarity(rng.standard_normal(1000))
+    assert (s.verdict, s.stationary, s.difference) == ("stationary", True, False)
+    assert s.adf_pvalue < 0.05 and s.kpss_pvalue > 0.05 and s.adf_lags == math.ceil(12 * (1000 / 100) ** 0.25)
+    r = check_stationarity(np.cumsum(rng.standard_normal(1000)))
+    assert (r.verdict, r.stationary, r.difference) == ("unit_root", False, True)
+
+
+@pytest.mark.parametrize("kind", ["level_shift", "mild_trend"])
+def test_level_shift_or_mild_trend_is_conflict_not_differenced(kind):
+    rng = np.random.default_rng(1)
+    y = lfilter([1], [1, -0.3], rng.standard_normal(1000))
+    y += np.r_[np.zeros(500), np.ones(500)] if kind == "level_shift" else 0.001 * np.arange(1000)
+    s = check_stationarity(y)
+    assert s.verdict == "conflict" and not s.stationary and not s.difference
+
+
+def test_strong_trend_reads_as_unit_root():
+    # ADF with a constant only cannot tell a steep trend from a unit root (documented)
+    rng = np.random.default_rng(1)
+    y = 0.005 * np.arange(1000) + lfilter([1], [1, -0.3], rng.standard_normal(1000))
+    assert check_stationarity(y).verdict == "unit_root"
+
+
+def test_short_near_unit_root_is_inconclusive():
+    rng = np.random.default_rng(4)
+    hits = {check_stationarity(lfilter([1], [1, -0.95], rng.standard_normal(60))).verdict for _ in range(30)}
+    assert "inconclusive" in hits                         # low power at N = 60: neither test rejects
+
+
+def test_fraction_flagged_on_stationary_ar_is_near_nominal():
+    rng = np.random.default_rng(2)
+    verdicts = [check_stationarity(lfilter([1], [1, -0.5], rng.standard_normal(500))).stationary for _ in range(60)]
+    assert np.mean(verdicts) > 0.8
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(y=np.zeros(100), alpha=0.2), r"alpha: expected a level in \[0.01, 0.1\] \(the KPSS table\), got 0.2"),
+        (dict(y=np.zeros(10)), r"y: expected >= 20 finite samples in 1-D, got shape \(10,\)"),
+        (dict(y=np.r_[np.zeros(30), np.nan]), r"got shape \(31,\) with non-finite values"),
+    ],
+)
+def test_errors(kw, match):
+    y = kw.pop("y")
+    with pytest.raises(InvalidParameterError, match=match):
+        check_stationarity(y, **kw)
