@@ -14,7 +14,7 @@ The baselines are timed on a subset of replicates and extrapolated linearly to B
 (the output says how many). Both sides generate the replicate series the same
 way (draw + lfilter through the window model) and compute ξ and τ_s with
 :mod:`cpa_stream.indices`, so the ratio measures the fitting strategy. A stage
-profile of our side (draws, filter, refit, indices, intervals) is printed for (b).
+profile of our side (draws, filter, refit, indices, intervals) is printed for (a) and (b).
 
 Usage::
 
@@ -133,7 +133,7 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
         "settling_time (indices.py)": lambda: settling_time(fit.ar, fit.ma, config.threshold),
         "intervals (3 indices)": lambda: summarise_bootstrap(res, config),
     }
-    print("  stage profile of (b), median ms:")
+    print(f"  stage profile ({bs._model_name(config, int(point.order[0]))}, order={config.order}), median ms:")
     for label, fn in stages.items():
         print(f"    {label:28s} {median_time(fn, repeat) * 1e3:8.2f}")
 
@@ -145,6 +145,7 @@ def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
         cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
         ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
         report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
+        profile_stages(y, cfg, repeat)
     else:
         print("(a) skipped: cpa_stream.ar.select_ar_order does not exist yet")
     cfg = AssessmentConfig(reps=2000, order=10, methods=METHODS)
