@@ -22,7 +22,9 @@ then either
   takes it for classical ``y``-feedback loops (Harris example, PI), where it
   agrees with stepping to ~1e-15. For IMC the closed-loop polynomial contains
   ``θ = G − Ĝ`` with clustered poles and is ill-conditioned (reference C: 6e-7
-  absolute difference), so "auto" steps; ``method="filter"`` forces it.
+  absolute difference), so "auto" steps; ``method="filter"`` forces it (and
+  still steps if the closed-loop polynomial's computed roots leave the unit
+  circle, which the state-space check says is a conditioning artefact).
 
 Both start from rest (deviation variables: the operating point is 0) and the
 first ``burn_in`` samples are discarded.
@@ -199,6 +201,11 @@ def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, 
     ``ud`` of held inputs must already be zero.
     """
     ny, nu = loop.plant.shape
+    v, r, ud = (np.asarray(x, dtype=float) for x in (v, r, ud))
+    if v.ndim != 3 or v.shape[1] != ny or r.shape != v.shape or ud.shape != (v.shape[0], nu, v.shape[2]):
+        raise InvalidParameterError(
+            f"v, r, ud: expected shapes (reps, {ny}, N), (reps, {ny}, N), (reps, {nu}, N), got {v.shape}, {r.shape}, {ud.shape}"
+        )
     hold = loop.hold_indices(hold)
     real = _realise(loop, hold)
     if not real.radius < 1.0:
@@ -213,9 +220,7 @@ def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, 
         raise InvalidParameterError("method: 'filter' needs a SISO loop with a transfer-function controller and no held inputs")
     filtered = None
     if method == "filter" or (method == "auto" and siso_tf and loop.controller.feedback == "y"):
-        filtered = _filter_siso(loop, r, v, ud)
-        if filtered is None and method == "filter":
-            raise InvalidParameterError("method: 'filter' is numerically unstable for this loop (closed-loop polynomial roots on or outside |z| = 1); use 'step'")
+        filtered = _filter_siso(loop, r, v, ud)   # None: polynomial form ill-conditioned, step instead
     if filtered is not None:
         y, yhat, u = filtered
     else:

@@ -202,8 +202,7 @@ def _params(name: str, given: dict) -> dict:
     return {**allowed, **given}
 
 
-def _dither(var: float, p: dict, *, default: float) -> DitherSpec | None:
-    var = default if var is None else float(var)
+def _dither(var: float, p: dict) -> DitherSpec | None:
     return DitherSpec(p["dither_kind"], var, int(p["dither_clock_samples"])) if var > 0 else None
 
 
@@ -240,12 +239,14 @@ def get_scenario(name: str, *, mismatch=None, disturbance: DisturbanceModel | No
     plant_grid, model_grid, extra = apply_mismatch(spec.plant, spec.model, mism, outputs, inputs)
     plant = _to_tf(plant_grid, spec.ts_s, extra, outputs, inputs)
     model = _to_tf(model_grid, spec.ts_s, {}, outputs, inputs)
+    for key, default in (("noise_variance", spec.noise_variance), ("setpoint_dither_variance", spec.setpoint_dither),
+                         ("input_dither_variance", spec.input_dither)):
+        p[key] = default if p[key] is None else float(p[key])
     if disturbance is None:
-        var = spec.noise_variance if p["noise_variance"] is None else float(p["noise_variance"])
-        disturbance = DisturbanceModel.diagonal(spec.disturbance, var, spec.ts_s, outputs)
+        disturbance = DisturbanceModel.diagonal(spec.disturbance, p["noise_variance"], spec.ts_s, outputs)
     loop = ClosedLoop(
         plant, model, spec.controller(model_grid, model), disturbance,
-        setpoint_dither=_dither(p["setpoint_dither_variance"], p, default=spec.setpoint_dither),
-        input_dither=_dither(p["input_dither_variance"], p, default=spec.input_dither),
+        setpoint_dither=_dither(p["setpoint_dither_variance"], p),
+        input_dither=_dither(p["input_dither_variance"], p),
     )
     return Scenario(name, description, loop, mism, tuple(sorted(p.items())))

@@ -1,0 +1,130 @@
+"""cpa-stream simulate: run a closed-loop scenario to MCAP and/or Zenoh (DESIGN §5).
+
+Example::
+
+    cpa-stream simulate shell-dmc --duration 20000 --seed 1 --mismatch shell-example-1 --mcap shell.mcap
+    cpa-stream simulate harris-example --duration 600 --publish -e tcp/127.0.0.1:7447 --speed 10
+
+Topics follow DESIGN §1, ``<prefix>/<area>/<loop>/<signal>`` with ``area`` the
+scenario name (``--area`` to change it). A SISO scenario is one loop named
+``loop`` carrying every signal (``r rd y yhat eps u ud``). In a MIMO scenario
+each output and each input is its own tag: ``<prefix>/<area>/<output>/{r,rd,y,yhat,eps}``
+and ``<prefix>/<area>/<input>/{u,ud}``. Times are plant seconds from the end
+of burn-in (``--t0`` shifts them, e.g. to a Unix epoch).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..errors import InvalidParameterError
+from ..sim.scenarios import get_scenario, list_scenarios
+from .common import add_json_arg, write_json
+
+__all__ = ["add_parser", "run", "topics_for", "parse_params"]
+
+OUTPUT_SIGNALS = ("r", "rd", "y", "yhat", "eps")
+INPUT_SIGNALS = ("u", "ud")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("simulate", help="run a closed-loop scenario to MCAP and/or Zenoh",
+                              description=__doc__.splitlines()[0], epilog="scenarios: " + ", ".join(list_scenarios()))
+    p.add_argument("scenario", metavar="SCENARIO", help="one of: " + ", ".join(list_scenarios()))
+    p.add_argument("--duration", type=float, required=True, metavar="SECONDS", help="plant seconds to simulate (after burn-in)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: fresh entropy)")
+    p.add_argument("--mismatch", default=None, metavar="SPEC",
+                   help="preset (shell-example-1, shell-example-2, ...) or 'G21:gain=1.2,dead_time_s=3;y1/u2:tau=1.5'")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="scenario parameter, repeatable")
+    p.add_argument("--hold", action="append", default=[], metavar="INPUT", help="hold this input at its operating point (SPEC §7)")
+    p.add_argument("--mcap", default=None, metavar="OUT", help="write the signals to this MCAP log")
+    p.add_argument("--publish", action="store_true", help="publish the signals on Zenoh at plant pace x --speed")
+    p.add_argument("--speed", type=float, default=1.0, help="plant seconds per wall second when publishing (0/inf: as fast as possible)")
+    p.add_argument("--batch", type=int, default=10, metavar="N", help="samples per message (default 10)")
+    p.add_argument("--prefix", default="plant", help="topic prefix (default: plant)")
+    p.add_argument("--area", default=None, help="topic area (default: the scenario name)")
+    p.add_argument("--t0", type=float, default=0.0, metavar="SECONDS", help="time of the first sample (default 0)")
+    add_json_arg(p)
+    add_zenoh_args(p)
+    return p
+
+
+def parse_params(items: list[str]) -> dict:
+    """``["lambda_s=3", "dither_kind=prbs"]`` → typed values (numbers where they parse)."""
+    out = {}
+    for item in items:
+        key, eq, val = item.partition("=")
+        if not eq or not key:
+            raise InvalidParameterError(f"--param: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = int(val) if val.lstrip("-").isdigit() else float(val)
+        except ValueError:
+            out[key] = val
+    return out
+
+
+def topics_for(res, prefix: str, area: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{topic: (t, v)}`` for every signal of a single-run :class:`SimulationResult`."""
+    t = res.t_s
+    siso = len(res.output_names) == 1 and len(res.input_names) == 1
+    out = {}
+    for sig in OUTPUT_SIGNALS:
+        for i, name in enumerate(res.output_names):
+            out[f"{prefix}/{area}/{'loop' if siso else name}/{sig}"] = (t, getattr(res, sig)[i])
+    for sig in INPUT_SIGNALS:
+        for j, name in enumerate(res.input_names):
+            out[f"{prefix}/{area}/{'loop' if siso else name}/{sig}"] = (t, getattr(res, sig)[j])
+    return out
+
+
+def _check(args) -> None:
+    if not (args.mcap or args.publish or args.json):
+        raise InvalidParameterError("--mcap / --publish / --json: give at least one destination for the signals")
+    if not args.duration > 0:
+        raise InvalidParameterError(f"--duration: expected plant seconds > 0, got {args.duration}")
+    if args.batch < 1:
+        raise InvalidParameterError(f"--batch: expected a positive number of samples, got {args.batch}")
+    if not args.speed >= 0:
+        raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
+    for part in [args.prefix] + ([args.area] if args.area else []):
+        if not part or any(c in part for c in "*?$#") or part.startswith("/") or part.endswith("/"):
+            raise InvalidParameterError(f"--prefix/--area: expected a plain key expression chunk, got {part!r}")
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    params = parse_params(args.param)
+    sc = get_scenario(args.scenario, mismatch=args.mismatch, **params)
+    res = sc.simulate(duration_s=args.duration, seed=args.seed, hold=args.hold)
+    res_t = res.t_s + args.t0
+    signals = {k: (res_t, v) for k, (_, v) in topics_for(res, args.prefix, args.area or args.scenario).items()}
+    summary = {
+        "scenario": sc.name, "description": sc.description, "ts_s": res.ts_s, "n_samples": res.n_samples,
+        "burn_in_samples": res.burn_in_samples, "seed": args.seed, "mismatch": args.mismatch, "held_inputs": list(res.held_inputs),
+        "params": {k: v for k, v in sc.params}, "topics": sorted(signals),
+        "variance": {k: float(np.var(v)) for k, (_, v) in signals.items()},
+    }
+    if args.mcap:
+        from recorders.mcap_log import write_signals  # adapter import only when the command runs
+
+        summary["mcap"] = {"path": args.mcap, "messages": write_signals(args.mcap, signals, batch_size=args.batch)}
+    if args.publish:
+        from recorders.publisher import publish_signals
+
+        with open_session(config_from_args(args)) as session:
+            pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch)
+        summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s}
+    print(f"cpa-stream simulate: {sc.name}, {res.n_samples} samples x {len(signals)} topics"
+          + (f", {summary['mcap']['messages']} messages -> {args.mcap}" if args.mcap else "")
+          + (f", {summary['published']['messages']} messages published" if args.publish else ""), file=sys.stderr)
+    write_json(summary, args.json)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .main import main
+
+    sys.exit(main(["simulate", *sys.argv[1:]]))
