@@ -11,7 +11,7 @@ the family (Holm by default, or Bonferroni) at family-wise level ``1 − level``
 (any real disturbance) makes the lags of ``r`` correlated (Bartlett:
 ``Cov(r_h, r_k) ≈ ρ_εε(h−k)/N``) and the raw statistic over-rejects. Hence
 ``prewhiten="both"`` (default) filters each ``eps_i`` and each dither by its
-own AR model (order by AIC) before ``Q`` is formed; ``"eps"`` whitens only
+own AR model (Yule–Walker, order by AIC) before ``Q`` is formed; ``"eps"`` whitens only
 ``eps`` (dither known white, e.g. Gaussian or a long PRBS, which is white-ish
 only: the reference is then approximate); ``"none"`` is the SPEC's raw form,
 valid only for white ``eps``. The reported ``r`` and band are always the raw
@@ -24,10 +24,9 @@ from typing import Literal
 
 import numpy as np
 from scipy import signal, stats
-from statsmodels.stats.multitest import multipletests
+from statsmodels.tsa.stattools import acovf, levinson_durbin
 
 from ..errors import InsufficientDataError, InvalidParameterError
-from ._var import fit_var
 from .correlation import _channels, cross_covariance
 
 __all__ = ["DitherXcorrResult", "dither_xcorr", "pair_label"]
@@ -86,15 +85,34 @@ class DitherXcorrResult:
 
 
 def _adjust(p: np.ndarray, correction: Correction) -> np.ndarray:
-    return multipletests(p.ravel(), method=correction)[1].reshape(p.shape)
+    """Holm / Bonferroni adjusted p-values, equal to statsmodels ``multipletests`` (pinned by a test).
+
+    Written out because ``multipletests`` runs ``gc.collect()`` on every call
+    (≈ 60 ms, 90 % of a localisation), which a streaming window cannot afford.
+    """
+    flat = p.ravel()
+    m = flat.size
+    if correction == "bonferroni":
+        return np.minimum(flat * m, 1.0).reshape(p.shape)
+    order = np.argsort(flat)
+    adj = np.empty(m)
+    adj[order] = np.minimum(np.maximum.accumulate((m - np.arange(m)) * flat[order]), 1.0)
+    return adj.reshape(p.shape)
 
 
 def _whiten(x: np.ndarray, max_order: int) -> np.ndarray:
-    """Each row through its own AR(AIC) whitening filter; the first p_max samples are dropped for all rows."""
+    """Each row through its own AR whitening filter (Yule–Walker by Levinson–Durbin, order by AIC).
+
+    The first ``max_order`` samples are dropped for all rows so that they stay aligned.
+    """
     out = []
     for row in x:
-        a = np.r_[1.0, -fit_var(row[None], max_order=max_order).coefs[:, 0, 0]]
-        out.append(signal.lfilter(a, [1.0], row - row.mean()))
+        row = row - row.mean()
+        _, _, _, sig, phi = levinson_durbin(acovf(row, nlag=max_order, fft=True), nlags=max_order, isacov=True)
+        aic = row.size * np.log(np.r_[np.var(row), sig[1:]]) + 2 * np.arange(max_order + 1)
+        p = int(np.argmin(aic))
+        a = np.r_[1.0, -phi[1 : p + 1, p]] if p else np.ones(1)
+        out.append(signal.lfilter(a, [1.0], row))
     return np.stack(out)[:, max_order:]
 
 
