@@ -161,3 +161,49 @@ def test_cli_simulate_siso_topics_and_bad_input(tmp_path, capsys):
     assert "unknown parameter(s) ['lambda_s']" in capsys.readouterr().err
     assert main(["simulate", "no-such", "--duration", "20", "--json", "-"]) == 2
     assert "unknown scenario 'no-such'" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_cli_simulate_publishes_on_zenoh_to_a_separate_process():
+    """Real sessions over loopback: this process subscribes, a child process runs the CLI."""
+    import os
+    import subprocess
+    import sys
+    import threading
+
+    from cpa_stream.adapters.zenoh_session import make_config, open_session
+
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    got: dict[str, list] = {}
+    lock = threading.Lock()
+
+    def take(sample):
+        with lock:
+            got.setdefault(str(sample.key_expr), []).append(json.loads(sample.payload.to_bytes()))
+
+    with open_session(make_config("peer", listen=[endpoint], connect=[])) as session:
+        sub = session.declare_subscriber("plant/**", take)
+        cmd = [sys.executable, "-m", "cpa_stream.cli.main", "simulate", "harris-example", "--duration", "40",
+               "--seed", "5", "--publish", "-e", endpoint, "-l", "tcp/127.0.0.1:0", "--speed", "0",
+               "--batch", "10", "--wait-subscribers", "20"]
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env,
+                              cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        assert proc.returncode == 0, proc.stderr
+        import time
+
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and sum(len(m) for m in got.values()) < 28:
+            time.sleep(0.05)
+        sub.undeclare()
+    assert len(got) == 7 and all(len(m) == 4 for m in got.values())
+    y = np.concatenate([m["v"] for m in sorted(got["plant/harris-example/loop/y"], key=lambda m: m["t"][0])])
+    ref = get_scenario("harris-example").simulate(duration_s=40, seed=5)
+    np.testing.assert_allclose(y, ref.y[0])

@@ -43,6 +43,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mcap", default=None, metavar="OUT", help="write the signals to this MCAP log")
     p.add_argument("--publish", action="store_true", help="publish the signals on Zenoh at plant pace x --speed")
     p.add_argument("--speed", type=float, default=1.0, help="plant seconds per wall second when publishing (0/inf: as fast as possible)")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="SECONDS",
+                   help="before publishing, wait up to this long for a subscriber on every key (default 0)")
     p.add_argument("--batch", type=int, default=10, metavar="N", help="samples per message (default 10)")
     p.add_argument("--prefix", default="plant", help="topic prefix (default: plant)")
     p.add_argument("--area", default=None, help="topic area (default: the scenario name)")
@@ -115,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
         from recorders.publisher import publish_signals
 
         with open_session(config_from_args(args)) as session:
-            pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch)
+            pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch,
+                                  wait_subscribers_s=args.wait_subscribers)
         summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s}
     print(f"cpa-stream simulate: {sc.name}, {res.n_samples} samples x {len(signals)} topics"
           + (f", {summary['mcap']['messages']} messages -> {args.mcap}" if args.mcap else "")
