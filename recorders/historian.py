@@ -17,9 +17,10 @@ Decisions:
   message, so idle periods make no empty files (a run that received nothing
   still leaves one valid, empty file). ``rotate_bytes`` compares against the
   bytes written plus the open, uncompressed chunk, so files stay at or under it.
+* Zenoh ``DELETE`` samples carry no data: they are counted (``deletes``), not written.
 * **Shutdown**: set ``stop_event`` (the CLI sets it from SIGINT/SIGTERM); the
-  samples already queued are drained and written, then the file is finished
-  with its summary and footer. The open chunk is also flushed every ``flush_s``
+  subscriber is undeclared, the samples already queued are drained and
+  written, then the file is finished with its summary and footer. The open chunk is also flushed every ``flush_s``
   so a hard kill loses at most that much.
 """
 from __future__ import annotations
@@ -42,6 +43,7 @@ __all__ = ["RecordResult", "Historian", "record", "FIFO_CAPACITY", "MAX_REASONS"
 FIFO_CAPACITY = 100_000
 MAX_REASONS = 5
 _IDLE_SLEEP_S = (0.001, 0.02)
+_DUTY_S = 0.05  # how often rotation-by-age and the periodic flush are checked
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,8 @@ class RecordResult:
     per_topic : dict
         Messages per topic.
     duration_s : float
+    deletes : int
+        Zenoh DELETE samples received: they carry no samples, so they are counted, not written.
     """
 
     files: tuple[str, ...]
@@ -68,11 +72,12 @@ class RecordResult:
     reasons: tuple[str, ...]
     per_topic: dict[str, int] = field(default_factory=dict)
     duration_s: float = 0.0
+    deletes: int = 0
 
     def to_json(self) -> dict:
         return {"files": list(self.files), "messages": self.messages, "payload_bytes": self.payload_bytes,
                 "malformed": self.malformed, "reasons": list(self.reasons), "per_topic": dict(self.per_topic),
-                "duration_s": self.duration_s}
+                "duration_s": self.duration_s, "deletes": self.deletes}
 
 
 class Historian:
@@ -99,7 +104,7 @@ class Historian:
         self._writer: McapLogWriter | None = None
         self._opened_at = 0.0
         self.files: list[str] = []
-        self.messages = self.payload_bytes = self.malformed = 0
+        self.messages = self.payload_bytes = self.malformed = self.deletes = 0
         self.reasons: list[str] = []
         self.per_topic: dict[str, int] = {}
 
@@ -157,7 +162,7 @@ class Historian:
             self._open()
         self._finish_file()
         return RecordResult(tuple(self.files), self.messages, self.payload_bytes, self.malformed,
-                            tuple(self.reasons), dict(self.per_topic), duration_s)
+                            tuple(self.reasons), dict(self.per_topic), duration_s, self.deletes)
 
 
 def record(
@@ -189,38 +194,56 @@ def record(
     sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
     start = time.monotonic()
     deadline = None if duration_s is None else start + duration_s
-    last_flush, idle = start, _IDLE_SLEEP_S[0]
+    last_flush = last_duty = start
+    idle = _IDLE_SLEEP_S[0]
     if on_ready is not None:
         on_ready()
     try:
         while True:
             sample = sub.try_recv()
             if sample is not None:
-                hist.write(str(sample.key_expr), sample.payload.to_bytes())
-                idle = _IDLE_SLEEP_S[0]
+                _take(hist, sample)
                 if max_messages is not None and hist.messages >= max_messages:
                     break
-                continue
+            # Checked on every message too: under a steady stream the queue may never run empty.
             now = time.monotonic()
             if stop.is_set() or (deadline is not None and now >= deadline):
                 break
-            hist.tick()
-            if now - last_flush >= flush_s:
-                hist.flush()
-                last_flush = now
-            stop.wait(idle)
-            idle = min(2 * idle, _IDLE_SLEEP_S[1])
-        _drain(sub, hist, max_messages)
+            if now - last_duty >= _DUTY_S:
+                hist.tick()
+                last_duty = now
+                if now - last_flush >= flush_s:
+                    hist.flush()
+                    last_flush = now
+            if sample is None:
+                stop.wait(idle)
+                idle = min(2 * idle, _IDLE_SLEEP_S[1])
+            else:
+                idle = _IDLE_SLEEP_S[0]
     finally:
-        sub.undeclare()
-        result = hist.close(time.monotonic() - start)
+        handler = sub.handler
+        sub.undeclare()  # no new arrivals; what is queued stays readable until the channel closes
+        try:
+            _drain(handler, hist, max_messages)
+        finally:
+            result = hist.close(time.monotonic() - start)
     return result
 
 
-def _drain(sub, hist: Historian, max_messages: int | None) -> None:
-    """Write what is already queued when a stop arrives (never drop what was received)."""
+def _drain(handler, hist: Historian, max_messages: int | None) -> None:
+    """Write what was queued before the subscriber was undeclared (never drop what was received)."""
     while max_messages is None or hist.messages < max_messages:
-        sample = sub.try_recv()
+        try:
+            sample = handler.try_recv()
+        except zenoh.ZError:  # "channel is empty and closed"
+            return
         if sample is None:
             return
+        _take(hist, sample)
+
+
+def _take(hist: Historian, sample: zenoh.Sample) -> None:
+    if sample.kind == zenoh.SampleKind.DELETE:
+        hist.deletes += 1  # no payload, no samples: counted and reported, not written
+    else:
         hist.write(str(sample.key_expr), sample.payload.to_bytes())

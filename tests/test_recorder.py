@@ -7,17 +7,20 @@ from __future__ import annotations
 import json
 import re
 import signal
+import threading
 import time
 
 import pytest
 import zenoh
-from helpers_zenoh import free_port, peer_code, spawn
+from helpers_zenoh import free_port, loopback_config, peer_code, spawn
 from mcap.reader import make_reader
 
 from cpa_stream.adapters.zenoh_session import add_zenoh_args, config_from_args, make_config
 from cpa_stream.cli.main import main
 from cpa_stream.errors import ConfigError, InvalidParameterError
 from cpa_stream.payload import encode_samples
+from recorders.historian import record
+from recorders.publisher import declare_publishers, wait_matching
 
 READY = "cpa-stream record: recording"
 TOPICS = ("plant/area1/FIC101/y", "plant/area1/FIC101/u")
@@ -32,7 +35,8 @@ def expected(n: int, start: int = 0) -> list[tuple[str, bytes]]:
     return [(TOPICS[i % 2], payload(i)) for i in range(start, start + n)]
 
 
-def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, wait_unmatched: bool = True) -> str:
+def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, wait_unmatched: bool = True,
+              delete_first: bool = False) -> str:
     """Script: wait for the recorder, put messages start.. (n=None: until killed), then linger."""
     return peer_code(connect_ports=[port]) + f"""
 from test_recorder import TOPICS, payload
@@ -40,6 +44,8 @@ from recorders.publisher import declare_publishers, wait_matching
 pubs = declare_publishers(session, TOPICS)
 assert wait_matching(pubs.values(), 15), "recorder never matched"
 print("publishing", file=sys.stderr, flush=True)
+if {delete_first}:
+    session.delete(TOPICS[0])
 i = {start}
 while {n} is None or i < {start} + {n!r}:
     data = b"garbage, not JSON" if i == {malformed_at} else payload(i)
@@ -142,14 +148,44 @@ def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
 def test_malformed_payload_is_recorded_raw_and_counted(tmp_path):
     port, n = free_port(), 6
     rec = recorder(tmp_path, port, "--max-messages", str(n))
-    pub = spawn(publisher(port, 0, n, malformed_at=3))
+    pub = spawn(publisher(port, 0, n, malformed_at=3, delete_first=True))
     stats = finish(rec)
     pub.finish()
     got = read_log(tmp_path / "log.mcap")
     assert got[3][1] == b"garbage, not JSON" and len(got) == n
     assert got[3][3] == got[3][2]  # publish_time falls back to receive time
     assert stats["malformed"] == 1 and "invalid JSON" in stats["reasons"][0]
-    assert "1 malformed" in rec.stderr()
+    assert stats["deletes"] == 1
+    assert "1 malformed, 1 deletes ignored" in rec.stderr()
+
+
+def test_stop_and_rotation_by_age_work_under_a_stream_that_never_pauses(tmp_path):
+    """A flood keeps the subscriber queue non-empty: stop and time duties must not wait for a lull."""
+    port = free_port()
+    done, stop = threading.Event(), threading.Event()
+    with zenoh.open(loopback_config(port)) as rx, zenoh.open(loopback_config(connect_ports=[port])) as tx:
+        pubs = declare_publishers(tx, TOPICS[:1])
+        sent = [0]
+
+        def flood():
+            assert wait_matching(pubs.values(), 10)
+            while not done.is_set() and sent[0] < 400_000:  # until the recorder has returned
+                pubs[TOPICS[0]].put(payload(sent[0]))
+                sent[0] += 1
+
+        threading.Timer(1.0, stop.set).start()
+        thread = threading.Thread(target=flood)
+        thread.start()
+        t0 = time.monotonic()
+        try:
+            result = record(rx, "plant/**", tmp_path / "f.mcap", rotate_s=0.3, stop_event=stop)
+        finally:
+            done.set()
+            thread.join()
+    assert time.monotonic() - t0 < 8.0 and sent[0] < 400_000
+    assert len(result.files) >= 2 and result.messages > 0
+    union = [d for f in result.files for _, d, *_ in read_log(f)]
+    assert union == [payload(i) for i in range(len(union))]  # a gap-free prefix
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""``cpa-stream record``: historian recorder, Zenoh key expression → MCAP (DESIGN §5).
+"""cpa-stream record: historian recorder, Zenoh key expression -> MCAP (DESIGN §5).
 
 Example::
 
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         for s, h in previous.items():
             signal.signal(s, h)
     print(f"cpa-stream record: {result.messages} messages, {result.payload_bytes} payload bytes, "
-          f"{result.malformed} malformed, {len(result.files)} file(s): {', '.join(result.files)}",
+          f"{result.malformed} malformed, {result.deletes} deletes ignored, {len(result.files)} file(s): {', '.join(result.files)}",
           file=sys.stderr)
     for reason in result.reasons:
         print(f"cpa-stream record: malformed: {reason}", file=sys.stderr)
