@@ -21,6 +21,7 @@ from cpa_stream.errors import ConfigError, InvalidParameterError
 from cpa_stream.payload import encode_samples
 from recorders.historian import record
 from recorders.publisher import declare_publishers, wait_matching
+from replay.mcap_log import iter_raw
 
 READY = "cpa-stream record: recording"
 TOPICS = ("plant/area1/FIC101/y", "plant/area1/FIC101/u")
@@ -41,6 +42,7 @@ def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, w
     return peer_code(connect_ports=[port]) + f"""
 from test_recorder import TOPICS, payload
 from recorders.publisher import declare_publishers, wait_matching
+from replay.mcap_log import iter_raw
 pubs = declare_publishers(session, TOPICS)
 assert wait_matching(pubs.values(), 15), "recorder never matched"
 print("publishing", file=sys.stderr, flush=True)
@@ -109,6 +111,20 @@ def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
     got = read_log(tmp_path / "log.mcap")  # footer and index present, or this raises
     assert stats["messages"] == len(got) > 10
     assert [(t, d) for t, d, *_ in got] == expected(len(got))  # no gap: nothing dropped
+
+
+def test_hard_kill_loses_at_most_the_last_flush_interval(tmp_path):
+    port, n = free_port(), 40
+    rec = recorder(tmp_path, port)  # flushes the open chunk every second
+    pub = spawn(publisher(port, 0, n, wait_unmatched=False))
+    pub.wait_for(f"sent {n}", timeout=15)
+    time.sleep(2.0)
+    rec.popen.kill()
+    rec.popen.wait()
+    pub.finish()
+    it = iter_raw(tmp_path / "log.mcap")
+    assert [(m.topic, m.data) for m in it] == expected(n)
+    assert it.report.stopped_early and "without a footer" in it.report.error
 
 
 def test_sigterm_also_finishes_the_file(tmp_path):
