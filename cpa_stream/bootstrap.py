@@ -29,7 +29,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .errors import InvalidParameterError, UnstableModelError
-from .indices import harris_index, is_stable, settling_time
+from .indices import closed_loop_indices, is_stable
 from .intervals import ALL_METHODS, check_level, check_methods
 
 __all__ = [
@@ -234,9 +234,9 @@ def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None) -> _F
 
 def _statistics(fit: _Fit, delay_samples: int, threshold: float) -> dict[str, np.ndarray]:
     """ξ, η, τ_s of every row; NaN where the model is unstable or τ_s rejected."""
-    xi = np.asarray(harris_index(fit.ar, fit.ma, delay_samples=delay_samples), dtype=float)
-    xi = np.where(np.isfinite(xi), xi, np.nan)
-    tau = np.asarray(settling_time(fit.ar, fit.ma, threshold=threshold)).astype(float)
+    ind = closed_loop_indices(fit.ar, fit.ma, delay_samples=delay_samples, threshold=threshold)
+    xi = np.where(np.isfinite(ind.xi), ind.xi, np.nan)
+    tau = np.asarray(ind.settling_time).astype(float)
     tau[tau < 0] = np.nan
     return {"xi": xi, "eta": 1.0 / xi, "settling_time": tau}
 

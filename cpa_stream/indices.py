@@ -19,6 +19,8 @@ Examples
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .errors import InvalidParameterError
@@ -30,6 +32,9 @@ __all__ = [
     "minimum_variance",
     "settling_time",
     "is_stable",
+    "reflection_coefficients",
+    "closed_loop_indices",
+    "ClosedLoopIndices",
     "SETTLING_REJECT_SAMPLES",
 ]
 
@@ -81,30 +86,57 @@ def impulse_response(ar, ma=None, n_lags: int = 50) -> np.ndarray:
     if n_lags < 1:
         raise InvalidParameterError(f"n_lags must be >= 1, got {n_lags}")
     a, c, single = _pair(ar, ma)
-    p, q = a.shape[1] - 1, c.shape[1] - 1
-    psi = np.zeros((a.shape[0], n_lags))
-    for k in range(n_lags):
-        acc = c[:, k].copy() if k <= q else np.zeros(a.shape[0])
-        for i in range(1, min(k, p) + 1):
-            acc -= a[:, i] * psi[:, k - i]
-        psi[:, k] = acc
+    psi = _psi(a, c, n_lags)
     return psi[0] if single else psi
+
+
+def _psi(a: np.ndarray, c: np.ndarray, n_lags: int, start: np.ndarray | None = None) -> np.ndarray:
+    """ψ of (B, p+1) / (B, q+1) polynomials: one multiply-add over the batch per lag.
+
+    ``start`` continues a previous call (its columns are the first lags).
+    """
+    bsz, p, q = a.shape[0], a.shape[1] - 1, c.shape[1] - 1
+    done = 0 if start is None else start.shape[1]
+    buf = np.zeros((bsz, p + n_lags))  # p leading zeros hold ψ_{<0}
+    if done:
+        buf[:, p : p + done] = start
+    neg_rev = -a[:, :0:-1]  # [-α_p, …, -α_1] lines up with ψ_{k-p} … ψ_{k-1}
+    for k in range(done, n_lags):
+        acc = c[:, k].copy() if k <= q else np.zeros(bsz)
+        if p:
+            acc += np.einsum("bi,bi->b", neg_rev, buf[:, k : k + p])
+        buf[:, p + k] = acc
+    return buf[:, p:]
+
+
+def reflection_coefficients(ar) -> np.ndarray:
+    """Reflection (partial autocorrelation) coefficients of ``A`` by the step-down recursion.
+
+    ``A`` is stable iff every ``|k_i| < 1`` (Schur–Cohn), and then the pure AR model
+    has ``Σψ² = 1 / Π(1 − k_i²)``. Rows that turn out unstable carry NaN after the
+    first offending coefficient.
+    """
+    a, single = _as_batch(ar, "ar")
+    bsz, p = a.shape[0], a.shape[1] - 1
+    ks = np.zeros((bsz, p))
+    cur = a[:, 1:].copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for m in range(p, 0, -1):
+            k = cur[:, m - 1].copy()
+            ks[:, m - 1] = k
+            if m > 1:
+                cur = (cur[:, : m - 1] - k[:, None] * cur[:, m - 2 :: -1]) / (1.0 - k**2)[:, None]
+    return ks[0] if single else ks
 
 
 def is_stable(ar, margin: float = 0.0) -> np.ndarray:
     """True where every root of ``A(z)`` lies strictly inside ``|z| < 1 - margin``."""
     a, single = _as_batch(ar, "ar")
-    if a.shape[1] == 1:
-        out = np.ones(a.shape[0], dtype=bool)
-    else:
-        # companion matrices of z^p A(z⁻¹), eigenvalues batched
-        p = a.shape[1] - 1
-        comp = np.zeros((a.shape[0], p, p))
-        comp[:, 0, :] = -a[:, 1:]
-        if p > 1:
-            comp[:, np.arange(1, p), np.arange(p - 1)] = 1.0
-        radius = np.abs(np.linalg.eigvals(comp)).max(axis=1)
-        out = radius < 1.0 - margin
+    if margin:
+        # roots of A(z) inside 1 - margin  <=>  roots of A(z (1 - margin)) inside the unit circle
+        a = a * (1.0 - margin) ** -np.arange(a.shape[1])
+    ks = reflection_coefficients(a)
+    out = np.all(np.abs(np.atleast_2d(ks)) < 1.0, axis=1) if a.shape[1] > 1 else np.ones(a.shape[0], bool)
     return out[0] if single else out
 
 
@@ -116,24 +148,33 @@ def sum_psi_squared(ar, ma=None) -> np.ndarray:
     the infinite sum is involved. Unstable models give ``inf``.
     """
     a, c, single = _pair(ar, ma)
-    bsz, p, q = a.shape[0], a.shape[1] - 1, c.shape[1] - 1
-    psi = impulse_response(a, c, q + 1)
-    if p == 0:
-        out = np.sum(c**2, axis=1)
-    else:
-        mat = np.zeros((bsz, p + 1, p + 1))
-        for k in range(p + 1):
-            for i in range(p + 1):
-                mat[:, k, abs(k - i)] += a[:, i]
-        rhs = np.zeros((bsz, p + 1))
-        for k in range(min(p, q) + 1):
-            rhs[:, k] = np.sum(c[:, k:] * psi[:, : q + 1 - k], axis=1)
-        stable = is_stable(a)
-        out = np.full(bsz, np.inf)
-        if stable.any():
-            gam = np.linalg.solve(mat[stable], rhs[stable][..., None])[..., 0]
-            out[stable] = gam[:, 0]
+    out = _sum_psi_squared(a, c)
     return out[0] if single else out
+
+
+def _sum_psi_squared(a: np.ndarray, c: np.ndarray) -> np.ndarray:
+    bsz, p, q = a.shape[0], a.shape[1] - 1, c.shape[1] - 1
+    if p == 0:
+        return np.sum(c**2, axis=1)
+    ks = reflection_coefficients(a)
+    stable = np.all(np.abs(ks) < 1.0, axis=1)
+    out = np.full(bsz, np.inf)
+    if q == 0:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[stable] = 1.0 / np.prod(1.0 - ks[stable] ** 2, axis=1)
+        return out
+    a_s, c_s = a[stable], c[stable]
+    psi = _psi(a_s, c_s, q + 1)
+    rows = np.arange(p + 1)
+    mat = np.zeros((a_s.shape[0], p + 1, p + 1))
+    for i in range(p + 1):
+        mat[:, rows, np.abs(rows - i)] += a_s[:, [i]]  # (k, |k-i|) distinct for fixed i
+    rhs = np.zeros((a_s.shape[0], p + 1))
+    for k in range(min(p, q) + 1):
+        rhs[:, k] = np.sum(c_s[:, k:] * psi[:, : q + 1 - k], axis=1)
+    if a_s.shape[0]:
+        out[stable] = np.linalg.solve(mat, rhs[..., None])[:, 0, 0]
+    return out
 
 
 def _check_delay(delay_samples: int) -> int:
@@ -161,6 +202,23 @@ def minimum_variance(ar, ma=None, sigma2=1.0, delay_samples: int = 1) -> np.ndar
     return np.asarray(sigma2) * np.sum(impulse_response(ar, ma, b) ** 2, axis=-1)
 
 
+def _settling(psi_head: np.ndarray, a, c, total, threshold: float, max_lag: int) -> np.ndarray:
+    """τ_s from ψ, extending ψ in blocks only for rows whose tail is not yet bounded."""
+    n_max = int(max_lag) + 1
+    eps2 = threshold**2 * (1 + 1e-9) + 1e-15
+    psi = psi_head
+    while True:
+        remainder = total - np.sum(psi**2, axis=1)
+        proven = np.isfinite(total) & (remainder <= eps2)
+        if proven.all() or psi.shape[1] >= n_max:
+            break
+        psi = _psi(a, c, min(n_max, 2 * psi.shape[1]), start=psi)
+    n = psi.shape[1]
+    above = psi**2 > threshold**2
+    last = np.where(above.any(axis=1), n - np.argmax(above[:, ::-1], axis=1), 0)
+    return np.where(proven & (last <= max_lag), last, -1).astype(int)
+
+
 def settling_time(
     ar,
     ma=None,
@@ -169,11 +227,11 @@ def settling_time(
 ) -> np.ndarray:
     """Closed-loop settling time ``τ_s = min{k : ψ_i² ≤ ε_s² ∀ i ≥ k}`` (T2.6), 0-based lags.
 
-    The tail beyond the computed horizon is bounded exactly: with ``n = max_lag + 1``
-    coefficients computed, ``Σ_{i≥n} ψ_i² = Σψ² − Σ_{i<n} ψ_i²``; when that remainder is
+    The tail beyond the computed coefficients is bounded exactly: with ``n``
+    coefficients computed, ``Σ_{i≥n} ψ_i² = Σψ² − Σ_{i<n} ψ_i²``; once that remainder is
     ≤ ε_s² no later coefficient can exceed the threshold, so the result is proven.
-    Where it cannot be proven, or ``τ_s > max_lag``, the result is ``-1`` (flagged:
-    SPEC §1 rejects settling times beyond 300 samples).
+    Where it cannot be proven within ``max_lag + 1`` coefficients, or ``τ_s > max_lag``,
+    the result is ``-1`` (flagged: SPEC §1 rejects settling times beyond 300 samples).
 
     Returns
     -------
@@ -182,13 +240,48 @@ def settling_time(
     if not threshold > 0:
         raise InvalidParameterError(f"threshold (ε_s) must be > 0, got {threshold!r}")
     a, c, single = _pair(ar, ma)
-    n = int(max_lag) + 1
-    psi = impulse_response(a, c, n)
-    total = sum_psi_squared(a, c)
-    remainder = total - np.sum(psi**2, axis=1)
-    above = psi**2 > threshold**2
-    # index of the last exceedance + 1; 0 when none
-    last = np.where(above.any(axis=1), n - np.argmax(above[:, ::-1], axis=1), 0)
-    proven = np.isfinite(total) & (remainder <= threshold**2 * (1 + 1e-9) + 1e-15)
-    tau = np.where(proven & (last <= max_lag), last, -1).astype(int)
+    total = _sum_psi_squared(a, c)
+    tau = _settling(_psi(a, c, min(32, int(max_lag) + 1)), a, c, total, threshold, max_lag)
     return tau[0] if single else tau
+
+
+@dataclass(frozen=True)
+class ClosedLoopIndices:
+    """Every index of a batch of closed-loop models, from one pass over ψ."""
+
+    xi: np.ndarray  #: Harris index ξ (inf where unstable)
+    eta: np.ndarray  #: 1/ξ (0 where unstable)
+    settling_time: np.ndarray  #: τ_s in samples, -1 where flagged
+    sum_psi_squared: np.ndarray  #: Σψ² (output variance per unit innovation variance)
+    stable: np.ndarray  #: bool
+
+
+def closed_loop_indices(
+    ar,
+    ma=None,
+    *,
+    delay_samples: int,
+    threshold: float = 0.3,
+    max_lag: int = SETTLING_REJECT_SAMPLES,
+) -> ClosedLoopIndices:
+    """ξ, η, τ_s and Σψ² together, sharing the stability test, Σψ² and ψ (the bootstrap hot path).
+
+    Examples
+    --------
+    >>> r = closed_loop_indices([1.0, -0.5], delay_samples=1)
+    >>> float(r.xi), int(r.settling_time)
+    (1.3333333333333333, 2)
+    """
+    b = _check_delay(delay_samples)
+    if not threshold > 0:
+        raise InvalidParameterError(f"threshold (ε_s) must be > 0, got {threshold!r}")
+    a, c, single = _pair(ar, ma)
+    total = _sum_psi_squared(a, c)
+    psi = _psi(a, c, max(b, min(32, int(max_lag) + 1)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = total / np.sum(psi[:, :b] ** 2, axis=1)
+    tau = _settling(psi, a, c, total, threshold, max_lag)
+    out = ClosedLoopIndices(xi=xi, eta=1.0 / xi, settling_time=tau, sum_psi_squared=total, stable=np.isfinite(total))
+    if single:
+        out = ClosedLoopIndices(*(np.asarray(getattr(out, f))[0] for f in ("xi", "eta", "settling_time", "sum_psi_squared", "stable")))
+    return out

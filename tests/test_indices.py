@@ -71,3 +71,37 @@ def test_delay_must_be_positive_integer(bad):
 def test_non_monic_polynomial_rejected():
     with pytest.raises(InvalidParameterError, match="lag-0 coefficient must be 1"):
         sum_psi_squared([2.0, -0.5])
+
+
+def _random_stable(rng, bsz, p):
+    roots = rng.uniform(0.1, 0.97, (bsz, p)) * np.exp(1j * rng.uniform(0, np.pi, (bsz, p)))
+    roots[:, 1::2] = np.conj(roots[:, ::2][:, : roots[:, 1::2].shape[1]])  # conjugate pairs
+    return np.real(np.array([np.poly(r) for r in roots]))
+
+
+def test_reflection_stability_agrees_with_roots():
+    rng = np.random.default_rng(1)
+    polys = np.concatenate([_random_stable(rng, 50, 6), _random_stable(rng, 50, 6) * np.r_[1, 1.3 ** np.arange(1, 7)]])
+    by_roots = np.array([np.abs(np.roots(a)).max() < 1 for a in polys])
+    np.testing.assert_array_equal(is_stable(polys), by_roots)
+    assert by_roots.any() and not by_roots.all()
+    assert not is_stable([1, -0.95], margin=0.1) and is_stable([1, -0.85], margin=0.1)
+
+
+def test_fused_indices_equal_separate_functions(worked_example):
+    from cpa_stream.indices import closed_loop_indices
+
+    rng = np.random.default_rng(2)
+    ar = _random_stable(rng, 40, 5)
+    ma = np.concatenate([np.ones((40, 1)), rng.uniform(-0.5, 0.5, (40, 3))], axis=1)
+    for m in (None, ma):
+        res = closed_loop_indices(ar, m, delay_samples=3, threshold=0.2)
+        np.testing.assert_allclose(res.xi, harris_index(ar, m, delay_samples=3), rtol=1e-12)
+        np.testing.assert_array_equal(res.settling_time, settling_time(ar, m, threshold=0.2))
+        # against a brute-force long truncation
+        psi = impulse_response(ar, m, 3000)
+        np.testing.assert_allclose(res.sum_psi_squared, np.sum(psi**2, axis=1), rtol=1e-10)
+        last = np.array([np.nonzero(row**2 > 0.04)[0].max() + 1 if (row**2 > 0.04).any() else 0 for row in psi])
+        np.testing.assert_array_equal(res.settling_time, np.where(last <= 300, last, -1))
+    single = closed_loop_indices(*worked_example, delay_samples=4)
+    assert float(single.xi) == pytest.approx(1.516078, abs=1e-6) and int(single.settling_time) == 6
