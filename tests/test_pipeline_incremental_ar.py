@@ -30,8 +30,8 @@ def test_every_prefix_equals_batch():
         est.update(x)
         if n >= 4 + 4 + 2:
             for p in (1, 2, 4):
-                _assert_same(est.get(p), fit_ar(y[:n], p, hold_back=4))
-            _assert_same(est.get(4, hold_back=4), fit_ar(y[:n], 4))
+                _assert_same(est.get(p, hold_back=4), fit_ar(y[:n], p, hold_back=4))
+                _assert_same(est.get(p), fit_ar(y[:n], p))
 
 
 @pytest.mark.parametrize("block, length", [(1, 900), (7, 3000), (250, 3000)], ids=["scalar", "block7", "block250"])
@@ -46,7 +46,8 @@ def test_every_window_equals_batch(block, length):
         w = y[max(0, hi - n_win) : hi]
         assert est.n == w.size and np.array_equal(est.values(), w)
         if w.size == n_win:
-            _assert_same(est.get(3), fit_ar(w, 3, hold_back=6))
+            _assert_same(est.get(3, hold_back=6), fit_ar(w, 3, hold_back=6))
+            _assert_same(est.get(3), fit_ar(w, 3))
             _assert_same(est.get(), fit_ar(w, 6))
             checked += 1
     assert checked >= (y.size - n_win) // block
@@ -59,7 +60,8 @@ def test_explicit_revert_slides_like_window():
     for i in range(300, 600, 50):
         est.update(y[i : i + 50])
         est.revert(y[i - 300 : i - 250])
-        _assert_same(est.get(2), fit_ar(y[i - 250 : i + 50], 2, hold_back=3))
+        _assert_same(est.get(2, hold_back=3), fit_ar(y[i - 250 : i + 50], 2, hold_back=3))
+        _assert_same(est.get(2), fit_ar(y[i - 250 : i + 50], 2))
 
 
 def test_aic_selects_same_order_as_statsmodels():
@@ -67,7 +69,10 @@ def test_aic_selects_same_order_as_statsmodels():
     est = IncrementalAR(max_order=10, window=1000)
     est.update(y)
     ref = ar_select_order(y - y.mean(), maxlag=10, ic="aic", trend="n")
-    assert est.get("aic").order == max(ref.ar_lags)
+    sel = est.get("aic")
+    assert sel.order == max(ref.ar_lags) and sel.hold_back == sel.order
+    _assert_same(sel, fit_ar(y, sel.order))
+    assert est.get("aic", hold_back=10).hold_back == 10
 
 
 def test_long_stream_does_not_drift():
@@ -126,6 +131,7 @@ def test_reset_forgets():
          r"revert: x must equal the oldest values of the window \(in order\)"),
         (lambda: _filled(), lambda e: e.get(3), InvalidParameterError, r"order must be 'aic' or an integer in 1..2, got 3"),
         (lambda: _filled(), lambda e: e.get(2, hold_back=1), InvalidParameterError, r"hold_back must be in 2..2, got 1"),
+        (lambda: _filled(), lambda e: e.get("bic"), InvalidParameterError, r"order must be 'aic' or an integer in 1..2, got 'bic'"),
         (lambda: _filled(5), lambda e: e.get(2), InsufficientDataError,
          r"window: 5 samples, but at least 6 are needed \(hold_back 2 \+ order 2 \+ 2\)"),
         (lambda: _const(), lambda e: e.get(1), ConstantDataError, r"window: constant \(zero variance\)"),

@@ -109,7 +109,8 @@ class Pipeline:
         d = config.defaults
         self._scheduler = AssessmentScheduler(
             lambda job: run_window(job, self._assess), self._on_result, on_event=self._scheduler_event,
-            max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=lambda job: job.window)
+            max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=lambda job: job.window,
+            limits={u.name: (u.max_backlog, u.backlog) for u in config.units})
 
     # ------------------------------------------------------------ events
     def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:

@@ -31,7 +31,7 @@ Examples
 >>> est = IncrementalAR(max_order=4, window=400)
 >>> est.update(y)                         # keeps the newest 400 samples
 >>> fit = est.get(order=2)
->>> bool(np.allclose(fit.ar, fit_ar(y[-400:], 2, hold_back=4).ar[0], atol=1e-12))
+>>> bool(np.allclose(fit.ar, fit_ar(y[-400:], 2).ar[0], atol=1e-12))
 True
 """
 from __future__ import annotations
@@ -250,15 +250,17 @@ class IncrementalAR:
         order : int, "aic" or None
             ``None``: ``max_order``; ``"aic"``: the order in ``1..max_order`` with
             the smallest AIC on the common hold-back ``max_order`` (as
-            ``statsmodels.ar_select_order``).
+            ``statsmodels.ar_select_order``), refitted with hold-back equal to
+            that order unless ``hold_back`` is given.
         hold_back : int or None
-            Default ``max_order`` (all orders compared on the same observations).
+            Observations held back; default the order (as :func:`fit_ar`).
         """
-        h = self.max_order if hold_back is None else int(hold_back)
         if order == "aic":
-            fits = [self.get(p, h) for p in range(1, self.max_order + 1)]
-            return min(fits, key=lambda f: f.aic)
+            h = self.max_order if hold_back is None else int(hold_back)
+            best = min((self.get(p, h) for p in range(1, self.max_order + 1)), key=lambda f: f.aic)
+            return best if hold_back is not None else self.get(best.order)
         p = self.max_order if order is None else order
+        h = (p if isinstance(p, int | np.integer) else 0) if hold_back is None else int(hold_back)
         if isinstance(p, bool) or not isinstance(p, int | np.integer) or not 1 <= p <= self.max_order:
             raise InvalidParameterError(f"order must be 'aic' or an integer in 1..{self.max_order}, got {order!r}")
         if not p <= h <= self.max_order:

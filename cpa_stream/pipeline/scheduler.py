@@ -66,12 +66,15 @@ class AssessmentScheduler:
     mode : {"thread", "inline"}
     key : callable or None
         ``key(job) -> window index`` for the coalescing report.
+    limits : dict or None
+        Per-unit ``(max_backlog, backlog)`` overriding the two arguments above.
     """
 
     def __init__(self, run: Callable[[Any], Any], on_result: Callable[[Any], None], *,
                  on_event: Callable[[dict], None] | None = None, max_backlog: int = 4,
                  backlog: Literal["coalesce", "keep_all"] = "coalesce",
-                 mode: Literal["thread", "inline"] = "thread", key: Callable[[Any], Any] | None = None):
+                 mode: Literal["thread", "inline"] = "thread", key: Callable[[Any], Any] | None = None,
+                 limits: dict[str, tuple[int, str]] | None = None):
         if backlog not in ("coalesce", "keep_all"):
             raise InvalidParameterError(f"backlog: expected 'coalesce' or 'keep_all', got {backlog!r}")
         if mode not in ("thread", "inline"):
@@ -81,6 +84,7 @@ class AssessmentScheduler:
         self._run, self._on_result, self._on_event = run, on_result, on_event
         self.max_backlog, self.backlog, self.mode = int(max_backlog), backlog, mode
         self._key = key or (lambda job: None)
+        self._limits = dict(limits or {})
         self._queues: dict[str, deque] = {}
         self._order: deque[str] = deque()          # round-robin of units with work
         self._cv = threading.Condition()
@@ -106,7 +110,8 @@ class AssessmentScheduler:
         with self._cv:
             q = self._queues.setdefault(unit, deque())
             q.append(job)
-            if self.backlog == "coalesce" and len(q) > self.max_backlog:
+            bound, policy = self._limits.get(unit, (self.max_backlog, self.backlog))
+            if policy == "coalesce" and len(q) > bound:
                 while len(q) > 1:
                     skipped.append(self._key(q.popleft()))
                 self.skipped += len(skipped)

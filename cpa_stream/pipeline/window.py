@@ -111,6 +111,7 @@ class SlidingWindows:
         self._stat = np.empty((R, 0), np.int8)
         self._buf_start = start             # grid index of column 0 of the buffer
         self._next_window = None if start is None else -(-start // self.hop)
+        self._ar_fed = -1 if start is None else start
         if self._ar is not None:
             self._ar.reset()
 
@@ -142,8 +143,16 @@ class SlidingWindows:
         vals, stat = block.values[:, pos : pos + take], block.status[:, pos : pos + take]
         self._vals = np.concatenate([self._vals, vals], axis=1)
         self._stat = np.concatenate([self._stat, stat], axis=1)
-        if self._ar is not None:
-            self._ar.update(vals[self.roles.index(self.ar_role)])
+
+    def _feed_ar(self, upto: int) -> None:
+        """Feed the AR the rows up to grid index ``upto`` in grid-determined chunks.
+
+        Chunks run from one window end to the next, whatever the message batching,
+        so the running sums (and their rounding) are identical live and in replay.
+        """
+        lo = max(self._ar_fed, self._buf_start) - self._buf_start
+        self._ar.update(self._vals[self.roles.index(self.ar_role), lo : upto - self._buf_start])
+        self._ar_fed = upto
 
     def _advance(self) -> None:
         self._next_window += 1
@@ -165,6 +174,7 @@ class SlidingWindows:
                 invalid[role] = {STATUS_NAMES[int(c)]: int(n) for c, n in zip(codes, counts)}
         point, note = None, None
         if self._ar is not None:
+            self._feed_ar(start + self.window)
             try:
                 point = self._ar.get(self.ar_order)
             except CpaError as exc:
