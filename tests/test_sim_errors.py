@@ -13,7 +13,7 @@ from cpa_stream.sim.loop import ClosedLoop, run_signals, simulate
 from cpa_stream.sim.mismatch import Mismatch, parse_mismatch
 from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
 from cpa_stream.sim.scenarios import get_scenario
-from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, discretise, fopdt, lags
+from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, discretise, fopdt, lags, second_order
 
 G = DiscreteTF(np.r_[0, 0.5], np.r_[1, -0.5], 1.0)
 G2 = TFMatrix(((G, None), (None, G)), 1.0)
@@ -49,6 +49,7 @@ CASES = [
     (lambda: DiscreteTF(np.ones(2), np.r_[0.0, 1.0]), r"den\[0\]: the z⁰ coefficient must be non-zero"),
     (lambda: DiscreteTF(np.r_[np.nan], np.ones(1)), r"num, den: coefficients must be finite"),
     (lambda: G.delayed(-2), r"samples: cannot advance by 2 samples a transfer function with delay 1"),
+    (lambda: second_order(1.0, 0.0, 0.5), r"tau_s, zeta: expected both > 0, got 0\.0, 0\.5"),
     (lambda: discretise(fopdt(1.0, 5.0), 0.0), r"ts_s must be a finite sample time > 0, got 0\.0"),
     # plant.py
     (lambda: TFMatrix(((G,),), 1.0, ("a", "a")), r"output_names: expected 1 distinct names, got \('a', 'a'\)"),

@@ -79,3 +79,14 @@ def test_tfmatrix_apply_and_realisation_agree():
     np.testing.assert_allclose(np.array(ys).T, g.apply(u), atol=1e-12)
     s = g.step_response(30)
     np.testing.assert_allclose(s[:, 0, 0], _fopdt_step(2.0, 10.0, 3.0, np.arange(30.0)), atol=1e-12)
+
+
+def test_underdamped_second_order_step_by_hand():
+    from cpa_stream.sim.transfer import second_order
+
+    k, tau, zeta, theta = 1.7, 4.0, 0.3, 2.25
+    g = discretise(second_order(k, tau, zeta, theta), 1.0)
+    t = np.arange(40.0) - theta
+    wd = np.sqrt(1 - zeta**2) / tau
+    ref = k * (1 - np.exp(-zeta * t / tau) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t)))
+    np.testing.assert_allclose(g.step_response(40), np.where(t > 0, ref, 0.0), atol=1e-12)

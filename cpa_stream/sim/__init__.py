@@ -1,0 +1,25 @@
+"""Closed-loop plant simulator and the thesis scenario library (numerical core, no I/O).
+
+>>> from cpa_stream.sim import get_scenario
+>>> res = get_scenario("harris-example").simulate(500, seed=0, reps=4)
+>>> res.y.shape, res.ts_s
+((4, 1, 500), 1.0)
+"""
+from __future__ import annotations
+
+from .controllers import ControllerSS, DMCController, TransferController, imc_fopdt, imc_invert, imc_q, pi_controller
+from .dither import DitherSpec
+from .loop import ClosedLoop, closed_loop_radius, run_signals, simulate
+from .mismatch import MISMATCH_PRESETS, Mismatch, parse_mismatch
+from .plant import DisturbanceModel, StateSpace, TFMatrix
+from .results import SimulationResult
+from .scenarios import Scenario, get_scenario, list_scenarios
+from .transfer import ContinuousTF, DiscreteTF, discretise, fopdt, lags, second_order
+
+__all__ = [
+    "ContinuousTF", "DiscreteTF", "discretise", "fopdt", "lags", "second_order",
+    "TFMatrix", "StateSpace", "DisturbanceModel", "DitherSpec",
+    "ControllerSS", "TransferController", "DMCController", "imc_fopdt", "imc_invert", "imc_q", "pi_controller",
+    "ClosedLoop", "simulate", "run_signals", "closed_loop_radius", "SimulationResult",
+    "Mismatch", "parse_mismatch", "MISMATCH_PRESETS", "Scenario", "get_scenario", "list_scenarios",
+]

@@ -12,8 +12,8 @@ every scenario: ``noise_variance``, ``setpoint_dither_variance``,
 Examples
 --------
 >>> sc = get_scenario("shell-dmc", mismatch="shell-example-1")
->>> sc.loop.plant[1, 0].gain, sc.loop.model[1, 0].gain
-(6.1..., 5.39...)
+>>> round(sc.loop.plant[1, 0].gain, 9), round(sc.loop.model[1, 0].gain, 9)
+(6.1, 5.39)
 >>> res = sc.simulate(duration_s=200.0, seed=3)
 >>> res.y.shape
 (3, 20)

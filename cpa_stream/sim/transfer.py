@@ -34,7 +34,7 @@ from scipy import signal
 
 from ..errors import InvalidParameterError
 
-__all__ = ["ContinuousTF", "DiscreteTF", "fopdt", "lags", "discretise"]
+__all__ = ["ContinuousTF", "DiscreteTF", "fopdt", "lags", "second_order", "discretise"]
 
 _TINY = 1e-12
 
@@ -67,6 +67,9 @@ class ContinuousTF:
     dead_time_s: float = 0.0
 
     def __post_init__(self):
+        object.__setattr__(self, "num", tuple(float(x) for x in self.num))
+        object.__setattr__(self, "den", tuple(float(x) for x in self.den))
+        object.__setattr__(self, "dead_time_s", float(self.dead_time_s))
         if self.dead_time_s < 0 or not math.isfinite(self.dead_time_s):
             raise InvalidParameterError(f"dead_time_s must be finite and >= 0, got {self.dead_time_s!r}")
         if len(self.den) == 0 or self.den[0] == 0:
@@ -102,6 +105,22 @@ def lags(gain: float, tau_s=(), lead_s=(), dead_time_s: float = 0.0) -> Continuo
 def fopdt(gain: float, tau_s: float, dead_time_s: float = 0.0) -> ContinuousTF:
     """First order plus dead time ``K e^{-θs}/(τs + 1)``."""
     return lags(gain, (tau_s,), (), dead_time_s)
+
+
+def second_order(gain: float, tau_s: float, zeta: float, dead_time_s: float = 0.0, lead_s=()) -> ContinuousTF:
+    """``gain · Π(lead·s + 1) / (τ²s² + 2ζτs + 1) · e^{-θs}`` (underdamped for ζ < 1).
+
+    Examples
+    --------
+    >>> second_order(2.0, 5.0, 0.5).den
+    (25.0, 5.0, 1.0)
+    """
+    if not (tau_s > 0 and zeta > 0):
+        raise InvalidParameterError(f"tau_s, zeta: expected both > 0, got {tau_s!r}, {zeta!r}")
+    num = np.array([float(gain)])
+    for t in lead_s:
+        num = np.convolve(num, [float(t), 1.0])
+    return ContinuousTF(tuple(num), (tau_s**2, 2.0 * zeta * tau_s, 1.0), float(dead_time_s))
 
 
 @dataclass(frozen=True)

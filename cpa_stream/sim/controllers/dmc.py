@@ -20,8 +20,8 @@ Examples
 >>> from cpa_stream.sim.plant import TFMatrix
 >>> from cpa_stream.sim.transfer import fopdt
 >>> g = TFMatrix.from_continuous([[fopdt(1.0, 5.0, 2.0)]], ts_s=1.0)
->>> DMCController(20, 2).realise(g).c.shape      # states: model copy + last move
-(1, 7)
+>>> DMCController(20, 2).realise(g).c.shape      # states: model copy (3) + last move
+(1, 4)
 """
 from __future__ import annotations
 
