@@ -158,8 +158,9 @@ def prepare_series(
     if difference and (raw.max(axis=1) == raw.min(axis=1)).any():
         raise ConstantDataError(f"y: a series is constant{after} (zero variance); no model can be fitted")
     mean = raw.mean(axis=1) if demean else np.zeros(raw.shape[0])
-    padded = np.zeros((raw.shape[0], sfft.next_fast_len(n + order, real=True)))
+    padded = np.empty((raw.shape[0], fft_length(n + order)))
     np.subtract(raw, mean[:, None], out=padded[:, :n])
+    padded[:, n:] = 0.0
     return padded[:, :n], mean, padded
 
 
@@ -182,13 +183,28 @@ def _fft_bases(n_fft: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     return inv, fwd
 
 
+#: Up to this order, lag products and residuals are summed directly in time;
+#: above it the FFT is faster (benchmarks/ar_fit_speed.py, B = 2000, N = 1000).
+DIRECT_MAX_ORDER = 2
+
+
+def fft_length(n: int) -> int:
+    """Zero-padded FFT length for ``n`` samples: a power of two unless a 5-smooth length is 20% shorter.
+
+    numpy's pocketfft ran 1024 points ~40% faster than 1008 or 1040.
+    """
+    fast = sfft.next_fast_len(n, real=True)
+    pow2 = 1 << (n - 1).bit_length()
+    return pow2 if pow2 <= 1.2 * fast else fast
+
+
 def _spectrum(x: np.ndarray, p: int, padded: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """rfft of every row zero-padded to a fast length >= N + p (no circular wrap for lags <= p).
 
     ``padded``, when given, already holds the rows and their zero padding.
     """
-    if padded is None:
-        padded = np.zeros((x.shape[0], sfft.next_fast_len(x.shape[1] + p, real=True)))
+    if padded is None or padded.shape[1] < x.shape[1] + p:
+        padded = np.zeros((x.shape[0], fft_length(x.shape[1] + p)))
         padded[:, : x.shape[1]] = x
     return np.fft.rfft(padded, axis=1), padded.shape[1]  # numpy's pocketfft beat scipy.fft 2x here
 
@@ -197,10 +213,15 @@ def lag_products(x: np.ndarray, p: int, spectrum=None) -> np.ndarray:
     """Full-sample lag products ``c_k = Σ_{t=k}^{N-1} x_t x_{t-k}``, ``k = 0..p``, shape ``(B, p+1)``.
 
     One zero-padded FFT per row; lags come from a small real matrix product
-    with the power spectrum instead of a full inverse FFT.
+    with the power spectrum instead of a full inverse FFT. Without a
+    ``spectrum`` and for ``p <= DIRECT_MAX_ORDER`` the sums are taken directly.
     """
+    if spectrum is None and p <= DIRECT_MAX_ORDER:
+        n = x.shape[1]
+        return np.stack([np.einsum("bt,bt->b", x[:, k:], x[:, : n - k]) for k in range(p + 1)], axis=1)
     spec, n_fft = spectrum if spectrum is not None else _spectrum(x, p)
-    power = spec.real**2 + spec.imag**2
+    power = np.square(spec.real)
+    power += np.square(spec.imag)
     return power @ _fft_bases(n_fft, p)[0]
 
 
@@ -238,6 +259,20 @@ def _gram_batch_last(x: np.ndarray, p: int, h: int, spectrum) -> np.ndarray:
     return gram
 
 
+#: A lag whose energy is explained by the earlier lags to within this share makes
+#: the Gram matrix numerically singular (the fit would lose all accuracy).
+SINGULAR_TOL = 1e-10
+
+
+def _raise_singular(rows: np.ndarray, p: int):
+    raise ConstantDataError(
+        f"y: the lagged Gram matrix of {rows.size} series (rows {rows[:5].tolist()}) is singular or nearly so "
+        f"(a lag equals a combination of the others to within {SINGULAR_TOL:g} of its energy): the series "
+        f"follow an exact recursion of order < {p} (e.g. a pure sinusoid) or are integrated; "
+        f"use difference=d or a lower order"
+    )
+
+
 def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cholesky of the augmented Gram matrix: RSS of every nested order in one factorisation.
 
@@ -257,14 +292,17 @@ def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = gram.shape[1] - 1
     perm = np.r_[1 : p + 1, 0]
     batch_last = np.moveaxis(gram, 0, 2)  # our own Gram matrices are stored this way: row copies
+    ordered = np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1))
     try:
-        chol = np.linalg.cholesky(np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1)))
+        chol = np.linalg.cholesky(ordered)
     except np.linalg.LinAlgError:
-        bad = np.flatnonzero(np.linalg.eigvalsh(gram)[:, 0] <= 0)
-        raise ConstantDataError(
-            f"y: the lagged Gram matrix of {bad.size} series (rows {bad[:5].tolist()}) is singular: "
-            f"the series follow an exact recursion of order < {p} (e.g. a pure sinusoid); fit a lower order"
-        ) from None
+        eig = np.linalg.eigvalsh(ordered[:, :p, :p])
+        _raise_singular(np.flatnonzero(eig[:, 0] <= SINGULAR_TOL * eig[:, -1]), p)
+    # share of each lag's energy not explained by the lags before it; below the
+    # tolerance the normal equations lose all accuracy (rounding can even keep chol alive)
+    fresh = np.diagonal(chol, axis1=1, axis2=2)[:, :p] ** 2 / np.diagonal(ordered, axis1=1, axis2=2)[:, :p]
+    if (fresh < SINGULAR_TOL).any():
+        _raise_singular(np.flatnonzero((fresh < SINGULAR_TOL).any(axis=1)), p)
     z2 = chol[:, p, :p] ** 2
     tail = np.cumsum(z2[:, ::-1], axis=1)[:, ::-1]  # tail[:, m] = Σ_{i>=m} z_i²
     rss = chol[:, p, p, None] ** 2 + np.concatenate([tail, np.zeros((gram.shape[0], 1))], axis=1)
@@ -293,10 +331,16 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
 def ar_residuals(x: np.ndarray, ar: np.ndarray, hold_back: int, spectrum=None) -> np.ndarray:
     """One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``, shape ``(B, N - hold_back)``.
 
-    A linear convolution through the series' (possibly shared) zero-padded FFT.
+    A linear convolution through the series' (possibly shared) zero-padded FFT;
+    without a ``spectrum`` and for ``p <= DIRECT_MAX_ORDER``, a sum over lags.
     """
     n = x.shape[1]
     p = ar.shape[1] - 1
+    if spectrum is None and p <= DIRECT_MAX_ORDER:
+        resid = x[:, hold_back:].copy()
+        for i in range(1, p + 1):
+            resid += ar[:, i, None] * x[:, hold_back - i : n - i]
+        return resid
     spec, n_fft = spectrum if spectrum is not None else _spectrum(x, p)
     if n_fft < n + p:  # a spectrum made for a lower order would wrap around
         spec, n_fft = _spectrum(x, p)
@@ -398,7 +442,7 @@ def fit_ar(
         raise InvalidParameterError(f"hold_back must be >= order ({p}), got {hb}")
     x, mean, padded = prepare_series(y, p, hb, demean=demean, difference=d)
     bsz = x.shape[0]
-    spectrum = _spectrum(x, p, padded)
+    spectrum = _spectrum(x, p, padded) if p > DIRECT_MAX_ORDER else None
     if method == "burg":
         polys, s2 = burg_recursion(x, p)
         ar, sigma2 = polys[:, -1], s2[:, -1]

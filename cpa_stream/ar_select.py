@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 
 from .ar import (
+    DIRECT_MAX_ORDER,
     METHODS,
     ARFit,
     ARMethod,
@@ -134,7 +135,7 @@ def select_ar_order(
     check_choice(method, "method", METHODS)
     d = check_int(difference, "difference", 0)
     x, mean, padded = prepare_series(y, pmax, pmax, demean=demean, difference=d)
-    spectrum = _spectrum(x, pmax, padded)
+    spectrum = _spectrum(x, pmax, padded) if pmax > DIRECT_MAX_ORDER else None
     sigma2_all, n_ic, coefficients = _nested_fits(x, pmax, method, spectrum)
     table = information_criterion(sigma2_all, n_ic, ic)
     order = np.argmin(table, axis=1) + 1  # first minimum: ties go to the lower order

@@ -92,9 +92,10 @@ def test_burg_matches_statsmodels(batch, order):
         assert_close(fit.sigma2[b], sigma2)
 
 
+@pytest.mark.parametrize("order", [1, 2, 4])
 @pytest.mark.parametrize("method", ["ls", "yule_walker", "burg"])
-def test_residuals_are_the_fitted_polynomial_applied_to_the_data(batch, method):
-    fit = fit_ar(batch, 4, method=method, hold_back=6)
+def test_residuals_are_the_fitted_polynomial_applied_to_the_data(batch, method, order):
+    fit = fit_ar(batch, order, method=method, hold_back=6)
     x = batch - batch.mean(axis=1, keepdims=True)
     for b in range(batch.shape[0]):
         assert_close(fit.resid[b], lfilter(fit.ar[b], [1.0], x[b])[6:])
@@ -132,10 +133,18 @@ def test_fast_gram_equals_direct_gram(p, hold_back):
     assert (fast == np.swapaxes(fast, 1, 2)).all()
 
 
-def test_lag_products_equal_numpy_correlate():
+@pytest.mark.parametrize("p", [1, 2, 3, 30])
+def test_lag_products_equal_numpy_correlate(p):
     x = np.random.default_rng(3).standard_normal((3, 257))
     full = np.stack([np.correlate(row, row, "full")[256:] for row in x])
-    np.testing.assert_allclose(lag_products(x, 30), full[:, :31], rtol=1e-12, atol=1e-11)
+    np.testing.assert_allclose(lag_products(x, p), full[:, : p + 1], rtol=1e-12, atol=1e-11)
+    via_fft = lag_products(x, p, spectrum=ar._spectrum(x, p))  # the path small orders skip
+    np.testing.assert_allclose(via_fft, full[:, : p + 1], rtol=1e-12, atol=1e-11)
+
+
+def test_fft_length_prefers_powers_of_two():
+    assert ar.fft_length(1020) == 1024 and ar.fft_length(1002) == 1024
+    assert ar.fft_length(1100) == 1125  # 2048 would be 82% longer than the 5-smooth 1125
 
 
 # ----------------------------------------------------------- order selection
@@ -315,10 +324,20 @@ def test_constant_series_rejected(batch):
         fit_ar(ramp, 2, difference=1)
 
 
-def test_exactly_predictable_series_rejected():
-    sine = np.sin(0.3 * np.arange(200))  # satisfies an exact AR(2) recursion
-    with pytest.raises(ConstantDataError, match=r"lagged Gram matrix of 1 series \(rows \[0\]\) is singular"):
-        fit_ar(sine, 4, demean=False)
+@pytest.mark.parametrize("order", [2, 4, 20])
+def test_exactly_predictable_series_rejected(order):
+    t = np.arange(300)
+    exact = np.exp(0.01 * t) if order == 2 else np.sin(0.3 * t)  # exact AR(1) / AR(2) recursions
+    noisy = np.random.default_rng(0).standard_normal((2, 300))
+    with pytest.raises(ConstantDataError, match=r"lagged Gram matrix of 1 series \(rows \[1\]\) is singular or nearly so"):
+        fit_ar(np.vstack([noisy[0], exact, noisy[1]]), order, demean=False)
+
+
+def test_integrated_series_asks_for_differencing():
+    triple_walk = np.cumsum(np.cumsum(np.cumsum(np.random.default_rng(0).standard_normal(1000))))
+    with pytest.raises(ConstantDataError, match=r"are integrated; use difference=d or a lower order"):
+        select_ar_order(triple_walk, 8)
+    assert 1 <= select_ar_order(triple_walk, 8, difference=3).order[0] <= 8
 
 
 def test_bad_shape_rejected():
