@@ -53,6 +53,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import lfilter
 
 from .ar import check_series, fit_ar
+from .arma_ml import exact_loglike, ml_objective
 from .errors import InvalidParameterError
 
 __all__ = ["ARMAFit", "fit_arma", "arma_min_length", "ROOT_LIMIT"]
@@ -287,14 +288,24 @@ def _damping(lam, nu, rho, accepted):
     return lam, nu
 
 
-def _refine(x, theta, p, h, max_iter, tol):
-    """Levenberg–Marquardt on the CSS, all rows at once; returns theta, resid, converged, n_iter."""
+def css_objective(x: np.ndarray, h: int, p: int):
+    """``pass_fn(rows, ar, ma) -> (resid, JJᵀ, Jr)`` of the CSS for :func:`refine`."""
     work = np.empty((x.shape[0], p + 1, x.shape[1] - h))
     work[:, 1:] = _lagged(x, h, p)
-    resid, gram, grad = _css_pass(x, work, np.arange(x.shape[0]), *_split(theta, p))
+    return lambda rows, ar, ma: _css_pass(x, work, rows, ar, ma)
+
+
+def refine(pass_fn, theta: np.ndarray, p: int, max_iter: int, tol: float):
+    """Levenberg–Marquardt on a sum of squares ``Σ r²``, all rows at once.
+
+    ``pass_fn(rows, ar, ma)`` returns the residual vectors ``r`` of the selected
+    rows with ``J Jᵀ`` and ``J r``; ``theta`` is ``(B, p+q)`` (modified in place).
+    Returns ``theta, r, converged, n_iter``.
+    """
+    resid, gram, grad = pass_fn(np.arange(theta.shape[0]), *_split(theta, p))
     ssr = np.sum(resid**2, axis=1)
-    lam, nu = np.full(x.shape[0], _LAMBDA0), np.full(x.shape[0], 2.0)
-    active = np.ones(x.shape[0], dtype=bool)
+    lam, nu = np.full(theta.shape[0], _LAMBDA0), np.full(theta.shape[0], 2.0)
+    active = np.ones(theta.shape[0], dtype=bool)
     n_iter = 0
     while active.any() and n_iter < max_iter:
         n_iter += 1
@@ -315,7 +326,7 @@ def _refine(x, theta, p, h, max_iter, tol):
         gain = np.full(rows.size, -np.inf)
         if ok.size:
             sel = rows[ok]
-            r_new, g_new, d_new = _css_pass(x, work, sel, ar_c[ok], ma_c[ok])
+            r_new, g_new, d_new = pass_fn(sel, ar_c[ok], ma_c[ok])
             s_new = np.sum(r_new**2, axis=1)
             gain[ok] = ssr[sel] - s_new
             imp = gain[ok] > 0
@@ -354,13 +365,13 @@ def fit_arma(
     q: int,
     *,
     demean: bool = True,
-    method: Literal["css"] = "css",
+    method: Literal["css", "ml"] = "css",
     max_iter: int = 50,
     tol: float = 1e-8,
     start: ARMAFit | tuple[np.ndarray, np.ndarray] | None = None,
     hold_back: int | None = None,
 ) -> ARMAFit:
-    """Fit ARMA(p, q) to every row of ``y`` by conditional least squares.
+    """Fit ARMA(p, q) to every row of ``y`` by conditional least squares (or exact ML).
 
     Parameters
     ----------
@@ -370,9 +381,13 @@ def fit_arma(
         AR and MA orders (``p + q ≥ 1``).
     demean : bool
         Remove each row's mean first (the model has no constant).
-    method : {"css"}
-        Conditional sum of squares; exact Gaussian ML is not implemented (see
-        the module docstring for how far the two differ).
+    method : {"css", "ml"}
+        ``"css"``: conditional sum of squares (fast; the default). ``"ml"``:
+        exact Gaussian maximum likelihood (:mod:`cpa_stream.arma_ml`), started
+        from the CSS fit — several times slower, recommended for short windows
+        (N ≲ 300) where CSS lets AR roots drift to the unit circle. ``resid``
+        are then the one-step innovations of all N samples, ``sigma2`` the ML
+        variance ``Σ v²/f / N`` and ``aic`` uses the exact likelihood.
     max_iter : int
         Levenberg–Marquardt iterations at most.
     tol : float
@@ -382,7 +397,7 @@ def fit_arma(
         bootstrap replicates); default Hannan–Rissanen.
     hold_back : int, optional
         First residual index ``h ≥ p`` (default ``p``); a common ``h`` makes
-        fits of different orders comparable on the same sample.
+        fits of different orders comparable on the same sample. CSS only.
 
     Returns
     -------
@@ -396,26 +411,21 @@ def fit_arma(
     >>> fit.ar.shape, fit.ma.shape, fit.resid.shape
     ((3, 3), (3, 2), (3, 298))
     """
-    p, q = _check_order(p, "p"), _check_order(q, "q")
-    if p + q == 0:
-        raise InvalidParameterError("p + q must be >= 1 (ARMA(0, 0) has no parameters to fit), got p = q = 0")
-    if method != "css":
-        raise InvalidParameterError(f"method must be 'css', got {method!r}")
-    if int(max_iter) != max_iter or max_iter < 1:
-        raise InvalidParameterError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    if not tol > 0:
-        raise InvalidParameterError(f"tol must be > 0, got {tol!r}")
-    h = p if hold_back is None else _check_order(hold_back, "hold_back")
-    if h < p:
-        raise InvalidParameterError(f"hold_back ({h}) must be >= p ({p})")
+    p, q, h = _check_options(p, q, method, max_iter, tol, hold_back)
     arr, _ = check_series(y, min_length=arma_min_length(p, q, h))
     mean = arr.mean(axis=1) if demean else np.zeros(arr.shape[0])
     x = arr - mean[:, None]
     theta = _start_params(x, p, q, start)
-    theta, resid, converged, n_iter = _refine(x, theta, p, h, int(max_iter), float(tol))
+    theta, resid, converged, n_iter = refine(css_objective(x, h, p), theta, p, int(max_iter), float(tol))
+    nobs = x.shape[1] - h if method == "css" else x.shape[1]
+    if method == "css":
+        sigma2 = np.sum(resid**2, axis=1) / nobs
+        llf = -0.5 * nobs * (np.log(2 * np.pi * sigma2) + 1)
+    else:
+        theta, _, converged, n_ml = refine(ml_objective(x, p), theta, p, int(max_iter), float(tol))
+        n_iter += n_ml
+        llf, sigma2, resid = exact_loglike(x, *_split(theta, p))
     ar, ma = _split(theta, p)
-    nobs = x.shape[1] - h
-    sigma2 = np.sum(resid**2, axis=1) / nobs
     return ARMAFit(
         ar=ar,
         ma=ma,
@@ -424,8 +434,28 @@ def fit_arma(
         order=(p, q),
         nobs=nobs,
         mean=mean,
-        aic=nobs * (np.log(2 * np.pi * sigma2) + 1) + 2 * (p + q + 1),
+        aic=-2 * llf + 2 * (p + q + 1),
         converged=converged,
         n_iter=n_iter,
-        method="css",
+        method=method,
     )
+
+
+def _check_options(p, q, method, max_iter, tol, hold_back) -> tuple[int, int, int]:
+    p, q = _check_order(p, "p"), _check_order(q, "q")
+    if p + q == 0:
+        raise InvalidParameterError("p + q must be >= 1 (ARMA(0, 0) has no parameters to fit), got p = q = 0")
+    if method not in ("css", "ml"):
+        raise InvalidParameterError(f"method must be 'css' or 'ml', got {method!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise InvalidParameterError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if not tol > 0:
+        raise InvalidParameterError(f"tol must be > 0, got {tol!r}")
+    if method == "ml" and hold_back is not None:
+        raise InvalidParameterError(
+            f"hold_back applies to method='css' only (the exact likelihood uses every sample), got {hold_back!r}"
+        )
+    h = p if hold_back is None else _check_order(hold_back, "hold_back")
+    if h < p:
+        raise InvalidParameterError(f"hold_back ({h}) must be >= p ({p})")
+    return p, q, h

@@ -16,6 +16,7 @@ from statsmodels.tsa.arima.model import ARIMA
 
 from cpa_stream.ar import fit_ar
 from cpa_stream.arma import ROOT_LIMIT, ARMAFit, arma_min_length, fit_arma
+from cpa_stream.arma_ml import exact_loglike
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
 from cpa_stream.indices import harris_index
 from cpa_stream.model_select import select_model
@@ -39,11 +40,15 @@ def simulate(ar, ma, n, seeds, sigma=0.6, burn=500):
     return np.array(rows)
 
 
-def statsmodels_fit(x, p, q):
-    """Exact-ML reference; polynomials converted to the SPEC sign convention."""
+def statsmodels_result(x, p, q):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence / non-invertible-start chatter
-        res = ARIMA(x - x.mean(), order=(p, 0, q), trend="n").fit(method_kwargs={"maxiter": 1000})
+        return ARIMA(x - x.mean(), order=(p, 0, q), trend="n").fit(method_kwargs={"maxiter": 1000})
+
+
+def statsmodels_fit(x, p, q):
+    """Exact-ML reference; polynomials converted to the SPEC sign convention."""
+    res = statsmodels_result(x, p, q)
     return np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams]
 
 
@@ -85,6 +90,54 @@ def test_arma55_worked_example_xi_matches_statsmodels_ml(worked_example):
     for b in range(y.shape[0]):
         xi_ref = harris_index(*statsmodels_fit(y[b], 5, 5), 4)
         assert xi[b] == pytest.approx(xi_ref, rel=0.02)
+
+
+# --------------------------------------------------------------------------- exact ML
+
+
+@pytest.mark.parametrize("p, q", [(2, 1), (5, 5)])
+def test_exact_loglike_equals_statsmodels_at_the_same_parameters(worked_example, p, q):
+    """Kalman filter check, independent of any optimiser: statsmodels loglike at (params, σ̂²)."""
+    y = simulate(*worked_example, 300, seeds=[25])[0]
+    x = y - y.mean()
+    res = statsmodels_result(y, p, q)
+    llf, sigma2, v = exact_loglike(x[None], np.r_[1.0, -res.arparams][None], np.r_[1.0, res.maparams][None])
+    ref = res.model.loglike(np.r_[res.arparams, res.maparams, sigma2])
+    assert llf[0] == pytest.approx(ref, rel=1e-9)
+    assert v.shape == (1, 300)
+
+
+@pytest.mark.parametrize(
+    "ar_true, ma_true",
+    [pytest.param([1, -0.6], [1, 0.4], id="arma11"), pytest.param([1, -1.0, 0.5], [1, -0.3], id="arma21")],
+)
+def test_ml_equals_statsmodels_ml(ar_true, ma_true):
+    """Same estimator, so agreement is to optimiser precision, not statistical."""
+    p, q = len(ar_true) - 1, len(ma_true) - 1
+    y = simulate(ar_true, ma_true, 200, seeds=[26, 27], sigma=1.0)
+    fit = fit_arma(y, p, q, method="ml")
+    assert fit.converged.all() and fit.method == "ml" and fit.nobs == 200 and fit.resid.shape == (2, 200)
+    for b in range(2):
+        res = statsmodels_result(y[b], p, q)
+        np.testing.assert_allclose(fit.ar[b], np.r_[1.0, -res.arparams], atol=2e-4)
+        np.testing.assert_allclose(fit.ma[b], np.r_[1.0, res.maparams], atol=2e-4)
+        assert -0.5 * fit.aic[b] + (p + q + 1) == pytest.approx(res.llf, abs=1e-5)
+        assert fit.sigma2[b] == pytest.approx(res.params[-1], rel=1e-3)
+
+
+def test_ml_arma55_reaches_the_statsmodels_optimum(worked_example):
+    """At N = 300 our optimum is as good as statsmodels' wherever statsmodels' lies inside our
+    admissible set; the truth has an MA unit root, and statsmodels may stop just beyond
+    ROOT_LIMIT (seed 28: MA root 0.99995, llf 0.0024 higher), where we allow 0.01."""
+    y = simulate(*worked_example, 300, seeds=[28, 29, 30])
+    fit = fit_arma(y, 5, 5, method="ml")
+    llf = -0.5 * fit.aic + 11
+    for b in range(y.shape[0]):
+        res = statsmodels_result(y[b], 5, 5)
+        inside = np.abs(np.roots(np.r_[1.0, res.maparams])).max() < ROOT_LIMIT
+        assert llf[b] >= res.llf - (1e-3 if inside else 1e-2)
+        xi_ref = harris_index(np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams], 4)
+        assert harris_index(fit.ar[b], fit.ma[b], 4) == pytest.approx(xi_ref, rel=0.01)
 
 
 # --------------------------------------------------------------------------- the worked example: AR bias
@@ -264,7 +317,9 @@ def test_non_finite_and_constant_data_are_rejected():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"method": "ml"}, r"method must be 'css', got 'ml'"),
+        ({"method": "mle"}, r"method must be 'css' or 'ml', got 'mle'"),
+        ({"method": "ml", "hold_back": 3}, r"hold_back applies to method='css' only .*got 3"),
+        ({"max_iter": 2.5}, r"max_iter must be an integer >= 1, got 2.5"),
         ({"max_iter": 0}, r"max_iter must be an integer >= 1, got 0"),
         ({"tol": 0.0}, r"tol must be > 0, got 0.0"),
         ({"hold_back": 0}, r"hold_back \(0\) must be >= p \(1\)"),
