@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import signal, stats
 
-from cpa_stream.errors import InvalidParameterError
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 from cpa_stream.mismatch.xcorr import dither_xcorr, pair_label
 
 N_SEEDS = 100
@@ -83,6 +83,17 @@ def test_holm_is_never_less_powerful_than_bonferroni():
     np.testing.assert_allclose(bonf.p_adjusted, np.minimum(9 * bonf.p_value, 1))
 
 
+def test_constant_dither_column_is_left_out_of_the_family():
+    rng = np.random.default_rng(6)
+    eps, ud = _mismatch_g21_g22(rng)
+    ud[2] = 0.0  # input 3 held: no dither
+    res = dither_xcorr(eps, ud, 50)
+    assert np.isnan(res.q[:, 2]).all() and not res.flagged[:, 2].any()
+    full = dither_xcorr(eps, ud[:2], 50)
+    np.testing.assert_allclose(res.p_adjusted[:, :2], full.p_adjusted)  # family of 6 pairs, not 9
+    assert res.labels() == ["G21", "G22"]
+
+
 def test_errors_name_the_parameter():
     rng = np.random.default_rng(0)
     eps, ud = rng.standard_normal((2, 500)), rng.standard_normal((2, 500))
@@ -94,5 +105,7 @@ def test_errors_name_the_parameter():
         dither_xcorr(eps, ud, 60)
     with pytest.raises(InvalidParameterError, match=r"level must be in \(0.5, 1\), got 0.05"):
         dither_xcorr(eps, ud, 10, level=0.05)
+    with pytest.raises(InsufficientDataError, match="ud/eps: every dither is constant"):
+        dither_xcorr(eps, np.zeros_like(ud), 10)
     with pytest.raises(InvalidParameterError, match="eps: expected 500 samples"):
         dither_xcorr(eps[:, :400], ud, 10)

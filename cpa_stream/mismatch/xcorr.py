@@ -51,7 +51,9 @@ class DitherXcorrResult:
     band : float
         Per-lag band half-width ``z_{1−α/2}/√N`` (display only).
     q : ndarray, shape (n_out, n_in)
-        Portmanteau statistic (on the prewhitened series).
+        Portmanteau statistic (on the prewhitened series). Columns whose
+        dither is constant (a held input, SPEC §7) are NaN here, in ``r`` and
+        in the p-values, and are left out of the family.
     p_value : ndarray, shape (n_out, n_in)
         ``χ²_{L+1}`` upper tail of ``q``.
     p_adjusted : ndarray, shape (n_out, n_in)
@@ -180,14 +182,21 @@ def dither_xcorr(
         raise InvalidParameterError(f"max_lag must be an integer in [0, N/10) = [0, {n // 10}), got {max_lag!r}")
     if n < 100 + max_order:
         raise InsufficientDataError(f"eps/ud: {n} samples, but at least {100 + max_order} are needed")
-    r = _corr(e, d, max_lag)
+    active = np.ptp(d, axis=1) > 0  # a held input's dither is zero: its column is not tested (NaN)
+    if not active.any() or np.any(np.ptp(e, axis=1) == 0):
+        raise InsufficientDataError("ud/eps: every dither is constant or some eps is constant; nothing can be tested")
+    r = np.full((e.shape[0], d.shape[0], max_lag + 1), np.nan)
+    r[:, active] = _corr(e, d[active], max_lag)
     ew = _whiten(e, max_order) if prewhiten != "none" else e
-    dw = _whiten(d, max_order) if prewhiten == "both" else (d[:, max_order:] if prewhiten == "eps" else d)
+    da = d[active]
+    dw = _whiten(da, max_order) if prewhiten == "both" else (da[:, max_order:] if prewhiten == "eps" else da)
     nobs = ew.shape[1]
-    q = nobs * (_corr(ew, dw, max_lag) ** 2).sum(axis=-1)
+    q = np.full(r.shape[:2], np.nan)
+    q[:, active] = nobs * (_corr(ew, dw, max_lag) ** 2).sum(axis=-1)
     p = stats.chi2.sf(q, max_lag + 1)
-    p_adj = _adjust(p, correction)
-    flagged = p_adj < 1 - level
+    p_adj = np.full_like(p, np.nan)
+    p_adj[:, active] = _adjust(p[:, active], correction)
+    flagged = np.where(np.isnan(p_adj), False, p_adj < 1 - level)
     rows = tuple(int(i) for i in np.flatnonzero(flagged.any(axis=1)))
     cols = tuple(int(j) for j in np.flatnonzero(flagged.any(axis=0)))
     return DitherXcorrResult(
