@@ -179,3 +179,11 @@ def test_example_2_as_printed_is_unstable_with_integral_action():
     with pytest.raises(UnstableModelError, match=r"spectral radius 1\.01\d+ >= 1 with controller 'dmc'"):
         sc.simulate(100, seed=0)
     assert closed_loop_radius(get_scenario("shell-dmc", mismatch="shell-example-2").loop) < 1
+
+
+@pytest.mark.parametrize("name", ["shell-dmc", "mimo-3x3"])
+def test_mimo_dmc_tracks_setpoints_without_offset(name):
+    sc = get_scenario(name, noise_variance=0.0, input_dither_variance=0.0)
+    res = sc.simulate(300, setpoint=[1.0, -0.5, 0.2], seed=0)
+    np.testing.assert_allclose(res.y[:, -1], [1.0, -0.5, 0.2], atol=1e-6)
+    assert np.all(res.ud == 0) and np.all(res.v == 0)
