@@ -146,10 +146,10 @@ def _realise(loop: ClosedLoop, hold: tuple[int, ...]) -> _Realised:
     feed_w = np.vstack([np.zeros((npx + nmx, 3 * ny)), k.b])
     a = linalg.block_diag(p.a, m.a, k.a) + feed_u @ uz + feed_w @ wz
     b = feed_u @ ue + feed_w @ we
-    ev = np.zeros((2 * ny + nu, 2 * ny + nu))[:ny]
-    ev[:, ny:2 * ny] = np.eye(ny)
-    c = np.vstack([cp, cm, uz])
-    d = np.vstack([ev, np.zeros((ny, 2 * ny + nu)), ue])
+    y_e = np.zeros((ny, 2 * ny + nu))
+    y_e[:, ny:2 * ny] = np.eye(ny)                              # y = C x + v
+    c = np.vstack([cp, cm, uz])                                 # outputs [y; yhat; u]
+    d = np.vstack([y_e, np.zeros((ny, 2 * ny + nu)), ue])
     radius = float(np.max(np.abs(np.linalg.eigvals(a)))) if nz else 0.0
     return _Realised(a, b, c, d, radius)
 
