@@ -131,6 +131,8 @@ def test_reset_forgets():
          r"revert: x must equal the oldest values of the window \(in order\)"),
         (lambda: _filled(), lambda e: e.get(3), InvalidParameterError, r"order must be 'aic' or an integer in 1..2, got 3"),
         (lambda: _filled(), lambda e: e.get(2, hold_back=1), InvalidParameterError, r"hold_back must be in 2..2, got 1"),
+        (lambda: _filled(), lambda e: e.get("aic", hold_back=1), InvalidParameterError,
+         r"hold_back: order='aic' compares orders on hold_back = max_order \(2\), got 1"),
         (lambda: _filled(), lambda e: e.get("bic"), InvalidParameterError, r"order must be 'aic' or an integer in 1..2, got 'bic'"),
         (lambda: _filled(5), lambda e: e.get(2), InsufficientDataError,
          r"window: 5 samples, but at least 6 are needed \(hold_back 2 \+ order 2 \+ 2\)"),

@@ -223,6 +223,10 @@ class Pipeline:
     # ------------------------------------------------------------ stats
     def stats(self) -> dict[str, Any]:
         """A snapshot of the counters (plain dicts and ints, JSON-ready)."""
+        with self._lock:                 # counters change under feed(); copy them consistently
+            return self._stats_locked()
+
+    def _stats_locked(self) -> dict[str, Any]:
         loops = {}
         for name, unit in self._units.items():
             st = unit.aligner.stats

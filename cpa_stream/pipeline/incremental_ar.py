@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
 
@@ -168,13 +169,18 @@ class IncrementalAR:
             self.n_missing += x.size
             return
         self.n_missing += int(np.isnan(x).sum())
-        lo = max(self._start, old_end - self.max_order)
+        P = self.max_order
+        lo = max(self._start, old_end - P)
         seg = self._z(lo, self._end)
         off = old_end - lo
-        for k in range(self.max_order + 1):
-            a = max(off, k)
-            if a < seg.size:
-                self.lag_sums[k] += seg[a:] @ seg[a - k : seg.size - k]
+        if off == P:   # usual case: one (L, P+1) lag view, one mat-vec; lags[s, k] = seg[s - k]
+            lags = sliding_window_view(seg, P + 1)[:, ::-1]
+            self.lag_sums += seg[off:] @ lags
+        else:          # start of the stream: fewer than P earlier samples
+            for k in range(P + 1):
+                a = max(off, k)
+                if a < seg.size:
+                    self.lag_sums[k] += seg[a:] @ seg[a - k : seg.size - k]
         self.total += seg[off:].sum()
         self._since_recompute += x.size
         if self._since_recompute >= self.recompute_every:
@@ -195,11 +201,15 @@ class IncrementalAR:
             return
         s = self._start
         if not math.isnan(self.shift):
-            seg = self._z(s, min(self._end, s + count + self.max_order))
-            for k in range(self.max_order + 1):
-                m = min(count, seg.size - k)
-                if m > 0:
-                    self.lag_sums[k] -= seg[k : k + m] @ seg[:m]
+            P = self.max_order
+            seg = self._z(s, min(self._end, s + count + P))
+            if seg.size == count + P:     # lags[m, k] = seg[m + k]
+                self.lag_sums -= seg[:count] @ sliding_window_view(seg, P + 1)[:count]
+            else:
+                for k in range(P + 1):
+                    m = min(count, seg.size - k)
+                    if m > 0:
+                        self.lag_sums[k] -= seg[k : k + m] @ seg[:m]
             self.total -= seg[:count].sum()
         self.n_missing -= int(np.isnan(self._buf[s : s + count]).sum())
         self._start += count
@@ -227,7 +237,8 @@ class IncrementalAR:
         head = self._z(s, s + h)
         tail_rev = self._z(self._end - p, self._end)[::-1] if p else np.empty(0)
         head_rev = head[::-1][:p]
-        head_lag = np.array([head[k:] @ head[: h - k] if k < h else 0.0 for k in range(p + 1)])
+        head_lag = np.correlate(head, head, "full")[h - 1 : h + p] if h else np.zeros(p + 1)
+        head_lag = np.concatenate([head_lag, np.zeros(p + 1 - head_lag.size)])   # lags >= h: no head terms
         first_row = self.lag_sums[: p + 1] - head_lag
         e = np.outer(head_rev, head_rev) - np.outer(tail_rev, tail_rev)
         S = np.empty((p + 1, p + 1))
@@ -255,32 +266,44 @@ class IncrementalAR:
         hold_back : int or None
             Observations held back; default the order (as :func:`fit_ar`).
         """
-        if order == "aic":
+        if order == "aic":   # one moment matrix serves every order on the common hold-back
             h = self.max_order if hold_back is None else int(hold_back)
-            best = min((self.get(p, h) for p in range(1, self.max_order + 1)), key=lambda f: f.aic)
+            if h != self.max_order:
+                raise InvalidParameterError(f"hold_back: order='aic' compares orders on hold_back = max_order "
+                                            f"({self.max_order}), got {hold_back!r}")
+            mom, m = self._moments_checked(self.max_order, h)
+            best = min((self._solve(mom, m, p, h) for p in range(1, self.max_order + 1)), key=lambda f: f.aic)
             return best if hold_back is not None else self.get(best.order)
         p = self.max_order if order is None else order
-        h = (p if isinstance(p, int | np.integer) else 0) if hold_back is None else int(hold_back)
         if isinstance(p, bool) or not isinstance(p, int | np.integer) or not 1 <= p <= self.max_order:
             raise InvalidParameterError(f"order must be 'aic' or an integer in 1..{self.max_order}, got {order!r}")
+        h = int(p) if hold_back is None else int(hold_back)
         if not p <= h <= self.max_order:
             raise InvalidParameterError(f"hold_back must be in {p}..{self.max_order}, got {hold_back!r}")
+        mom, m = self._moments_checked(int(p), h)
+        return self._solve(mom, m, int(p), h)
+
+    def _moments_checked(self, p: int, h: int) -> tuple[np.ndarray, float]:
         if self.n < h + p + 2:
             raise InsufficientDataError(f"window: {self.n} samples, but at least {h + p + 2} are needed "
                                         f"(hold_back {h} + order {p} + 2)")
         if self.n_missing:
             raise NonFiniteDataError(f"window: {self.n_missing} missing/non-finite sample(s); no fit until they leave")
-        mom, m = self._centred_moments(int(p), h)
-        nobs = self.n - h
+        mom, m = self._centred_moments(p, h)
         if mom[0, 0] <= 0.0:
             raise ConstantDataError("window: constant (zero variance); no model can be fitted")
+        return mom, m
+
+    def _solve(self, mom: np.ndarray, m: float, p: int, h: int) -> IncrementalARFit:
+        """Fit of order ``p`` from the leading ``(p+1)²`` block of the moments (hold-back ``h``)."""
+        nobs = self.n - h
         try:
-            phi = np.linalg.solve(mom[1:, 1:], mom[1:, 0])
+            phi = np.linalg.solve(mom[1 : p + 1, 1 : p + 1], mom[1 : p + 1, 0])
         except np.linalg.LinAlgError:
             raise ConstantDataError("window: singular lag matrix (constant or degenerate data)") from None
-        sigma2 = max(float(mom[0, 0] - phi @ mom[1:, 0]), 0.0) / nobs
+        sigma2 = max(float(mom[0, 0] - phi @ mom[1 : p + 1, 0]), 0.0) / nobs
         llf = -0.5 * nobs * (math.log(2 * math.pi) + math.log(sigma2) + 1.0) if sigma2 > 0 else math.inf
         return IncrementalARFit(
-            ar=np.concatenate([[1.0], -phi]), sigma2=sigma2, order=int(p), nobs=nobs, hold_back=h,
+            ar=np.concatenate([[1.0], -phi]), sigma2=sigma2, order=p, nobs=nobs, hold_back=h,
             mean=self.shift + m, aic=-2.0 * llf + 2.0 * (p + 1),
         )
