@@ -56,11 +56,14 @@ from .ar import check_series, fit_ar
 from .arma_ml import exact_loglike, ml_objective
 from .errors import InvalidParameterError
 
-__all__ = ["ARMAFit", "fit_arma", "arma_min_length", "ROOT_LIMIT"]
+__all__ = ["ARMAFit", "fit_arma", "arma_min_length", "refine", "css_objective", "KAPPA_LIMIT"]
 
-#: Largest root modulus accepted for ``A`` (stationarity) and ``C`` (invertibility).
-ROOT_LIMIT = 0.9999
-_CLIP = ROOT_LIMIT * (1 - 1e-7)  # projection radius, safely inside ROOT_LIMIT after rounding
+#: Bound on the reflection coefficients of ``A`` and ``C``: every fit is stationary and
+#: invertible (all roots strictly inside the unit circle), yet can approach an MA unit root.
+KAPPA_LIMIT = 1 - 1e-7
+_KAPPA_MAX = KAPPA_LIMIT
+_U_MAX = float(np.arctanh(KAPPA_LIMIT))
+_U_STEP = 1e-7
 _LAMBDA0 = 1e-3
 _LAMBDA_MAX = 1e10
 
@@ -201,37 +204,26 @@ def _roots(poly: np.ndarray) -> np.ndarray:
     return np.linalg.eigvals(comp)
 
 
-def _max_root(poly: np.ndarray) -> np.ndarray:
-    if poly.shape[1] == 1:
-        return np.zeros(poly.shape[0])
-    return np.abs(_roots(poly)).max(axis=1)
-
-
-def _pull_inside(poly: np.ndarray, limit: float, how: Literal["reflect", "clip"]) -> tuple[np.ndarray, np.ndarray]:
-    """Move roots of modulus ``≥ limit`` inside: ``"reflect"`` to ``1/r̄`` (capped at
-    ``limit``), ``"clip"`` radially onto ``limit``. Returns the polynomials and
-    their largest root modulus before the move.
+def _reflect_inside(poly: np.ndarray, limit: float) -> np.ndarray:
+    """Replace roots of modulus ``≥ limit`` by their reflection ``1/r̄`` (capped at ``limit``).
 
     Reflection keeps the spectral shape of the factor: the natural repair of a
-    non-invertible MA or explosive AR *start*. Clipping is the projection of a
-    refinement step onto the admissible set, so a fit whose optimum lies on the
-    boundary (an MA unit root from integral action) reaches it in a few steps.
+    non-invertible MA or explosive AR start.
     """
     if poly.shape[1] == 1:
-        return poly, np.zeros(poly.shape[0])
+        return poly
     roots = _roots(poly)
     mod = np.abs(roots)
     outside = mod >= limit
     if not outside.any():
-        return poly, mod.max(axis=1)
+        return poly
     safe = np.where(mod > 0, mod, 1.0)
-    target = np.minimum(1.0 / safe, limit) if how == "reflect" else limit
-    roots = np.where(outside, roots / safe * target, roots)
+    roots = np.where(outside, roots / safe * np.minimum(1.0 / safe, limit), roots)
     out = np.ones((poly.shape[0], 1), dtype=complex)
     for k in range(roots.shape[1]):  # multiply by (1 − r_k z⁻¹), batched over rows
         out = np.concatenate([out, np.zeros((out.shape[0], 1))], axis=1)
         out[:, 1:] -= roots[:, k, None] * out[:, :-1]
-    return np.where(outside.any(axis=1)[:, None], out.real, poly), mod.max(axis=1)
+    return np.where(outside.any(axis=1)[:, None], out.real, poly)
 
 
 def _css_pass(x: np.ndarray, work: np.ndarray, rows: np.ndarray, ar: np.ndarray, ma: np.ndarray):
@@ -295,17 +287,80 @@ def css_objective(x: np.ndarray, h: int, p: int):
     return lambda rows, ar, ma: _css_pass(x, work, rows, ar, ma)
 
 
+def _step_up(kappa: np.ndarray) -> np.ndarray:
+    """Monic lag polynomials ``(B, m+1)`` from reflection coefficients ``(B, m)`` (Levinson step-up)."""
+    poly = np.ones((kappa.shape[0], 1))
+    for k in range(kappa.shape[1]):
+        ext = np.concatenate([poly, np.zeros((poly.shape[0], 1))], axis=1)
+        poly = ext + kappa[:, k, None] * ext[:, ::-1]
+    return poly
+
+
+def _step_down(poly: np.ndarray) -> np.ndarray:
+    """Reflection coefficients ``(B, m)`` of monic lag polynomials whose roots lie inside the circle."""
+    kappa = np.zeros((poly.shape[0], poly.shape[1] - 1))
+    cur = poly.copy()
+    for k in range(poly.shape[1] - 1, 0, -1):
+        kap = cur[:, k].copy()
+        kappa[:, k - 1] = kap
+        cur = (cur[:, :k] - kap[:, None] * cur[:, k:0:-1]) / (1.0 - kap[:, None] ** 2)
+    return kappa
+
+
+def _to_theta(u: np.ndarray, p: int) -> np.ndarray:
+    """Unconstrained ``u`` → ``[α, c]``: ``κ = tanh u`` per polynomial, then step-up.
+
+    Every ``u`` maps to a stationary ``A`` and an invertible ``C`` (|κ| < 1), so the
+    refinement needs no projection and approaches a boundary optimum (an MA unit
+    root) smoothly, as statsmodels' transform does.
+    """
+    kap = np.tanh(u)
+    return np.concatenate([_step_up(kap[:, :p])[:, 1:], _step_up(kap[:, p:])[:, 1:]], axis=1)
+
+
+def _to_u(theta: np.ndarray, p: int) -> np.ndarray:
+    ar, ma = _split(theta, p)
+    kap = np.concatenate([_step_down(ar), _step_down(ma)], axis=1)
+    return np.arctanh(np.clip(kap, -_KAPPA_MAX, _KAPPA_MAX))
+
+
+def _dtheta_du(u: np.ndarray, p: int) -> np.ndarray:
+    """Forward-difference ``∂θ/∂u`` ``(B, k, k)``; exactness is not needed: ``Dᵀg = 0 ⇔ g = 0``."""
+    base = _to_theta(u, p)
+    k = u.shape[1]
+    pts = np.repeat(u[:, None, :], k, axis=1)
+    pts[:, np.arange(k), np.arange(k)] += _U_STEP
+    cols = _to_theta(pts.reshape(-1, k), p).reshape(u.shape[0], k, k)
+    return ((cols - base[:, None, :]) / _U_STEP).transpose(0, 2, 1)
+
+
+def _in_u(pass_fn, p: int):
+    """Wrap a θ-space ``pass_fn`` into u-space: ``G_u = Dᵀ G D``, ``g_u = Dᵀ g``."""
+
+    def wrapped(rows, u):
+        theta = _to_theta(u, p)
+        resid, gram, grad = pass_fn(rows, *_split(theta, p))
+        dmat = _dtheta_du(u, p)
+        gram_u = dmat.transpose(0, 2, 1) @ gram @ dmat
+        return resid, gram_u, (dmat.transpose(0, 2, 1) @ grad[..., None])[..., 0]
+
+    return wrapped
+
+
 def refine(pass_fn, theta: np.ndarray, p: int, max_iter: int, tol: float):
     """Levenberg–Marquardt on a sum of squares ``Σ r²``, all rows at once.
 
     ``pass_fn(rows, ar, ma)`` returns the residual vectors ``r`` of the selected
-    rows with ``J Jᵀ`` and ``J r``; ``theta`` is ``(B, p+q)`` (modified in place).
+    rows with ``J Jᵀ`` and ``J r`` (θ-space); the iteration runs on the
+    unconstrained reflection-coefficient parameters ``u`` (:func:`_to_theta`).
     Returns ``theta, r, converged, n_iter``.
     """
-    resid, gram, grad = pass_fn(np.arange(theta.shape[0]), *_split(theta, p))
+    fn = _in_u(pass_fn, p)
+    u = _to_u(theta, p)
+    resid, gram, grad = fn(np.arange(u.shape[0]), u)
     ssr = np.sum(resid**2, axis=1)
-    lam, nu = np.full(theta.shape[0], _LAMBDA0), np.full(theta.shape[0], 2.0)
-    active = np.ones(theta.shape[0], dtype=bool)
+    lam, nu = np.full(u.shape[0], _LAMBDA0), np.full(u.shape[0], 2.0)
+    active = np.ones(u.shape[0], dtype=bool)
     n_iter = 0
     while active.any() and n_iter < max_iter:
         n_iter += 1
@@ -313,32 +368,21 @@ def refine(pass_fn, theta: np.ndarray, p: int, max_iter: int, tol: float):
         step = _lm_step(gram[rows], grad[rows], lam[rows])
         # predicted decrease of S = Σr² from its quadratic model: −(2 δ·g + δᵀGδ)
         pred = -(2 * np.einsum("bk,bk->b", step, grad[rows]) + np.einsum("bk,bkl,bl->b", step, gram[rows], step))
-        ar_c, ma_c = _split(theta[rows] + step, p)
-        (ar_c, r_ar), (ma_c, r_ma) = _pull_inside(ar_c, _CLIP, "clip"), _pull_inside(ma_c, _CLIP, "clip")
-        cand = np.concatenate([ar_c[:, 1:], ma_c[:, 1:]], axis=1)
-        # a pulled-in candidate is admissible unless it was far outside (its rounding is then
-        # unreliable): re-check only those rows
-        ok = np.ones(rows.size, dtype=bool)
-        far = (r_ar > 1.5) | (r_ma > 1.5)
-        if far.any():
-            ok[far] = (_max_root(ar_c[far]) < ROOT_LIMIT) & (_max_root(ma_c[far]) < ROOT_LIMIT)
-        ok = np.flatnonzero(ok)
-        gain = np.full(rows.size, -np.inf)
-        if ok.size:
-            sel = rows[ok]
-            r_new, g_new, d_new = pass_fn(sel, ar_c[ok], ma_c[ok])
-            s_new = np.sum(r_new**2, axis=1)
-            gain[ok] = ssr[sel] - s_new
-            imp = gain[ok] > 0
-            acc, pos = sel[imp], ok[imp]
-            theta[acc], resid[acc], ssr[acc] = cand[pos], r_new[imp], s_new[imp]
-            gram[acc], grad[acc] = g_new[imp], d_new[imp]
-        better = gain > 0
+        cand = np.clip(u[rows] + step, -_U_MAX, _U_MAX)
+        r_new, g_new, d_new = fn(rows, cand)
+        s_new = np.sum(r_new**2, axis=1)
+        # a non-finite objective (exact likelihood at a numerically singular start-up) is a rejection
+        gain = np.where(np.isfinite(s_new) & np.isfinite(g_new).all(axis=(1, 2)), ssr[rows] - s_new, -np.inf)
+        imp = gain > 0
+        acc = rows[imp]
+        u[acc], resid[acc], ssr[acc] = cand[imp], r_new[imp], s_new[imp]
+        gram[acc], grad[acc] = g_new[imp], d_new[imp]
+        better = imp
         rel = np.where(better, gain, 0.0) / (ssr[rows] + np.where(better, gain, 0.0))
         lam[rows], nu[rows] = _damping(lam[rows], nu[rows], gain / np.maximum(pred, 1e-300), better)
         done = (better & (rel < tol)) | (lam[rows] > _LAMBDA_MAX)
         active[rows[done]] = False
-    return theta, resid, ~active, n_iter
+    return _to_theta(u, p), resid, ~active, n_iter
 
 
 def _start_params(x, p, q, start) -> np.ndarray:
@@ -354,8 +398,8 @@ def _start_params(x, p, q, start) -> np.ndarray:
                 f"got {ar.shape} and {ma.shape}"
             )
         ar, ma = np.broadcast_to(ar, (bsz, p + 1)), np.broadcast_to(ma, (bsz, q + 1))
-    ar = _pull_inside(ar, 0.99, "reflect")[0]
-    ma = _pull_inside(ma, 0.99, "reflect")[0]
+    ar = _reflect_inside(ar, 0.99)
+    ma = _reflect_inside(ma, 0.99)
     return np.concatenate([ar[:, 1:], ma[:, 1:]], axis=1)
 
 

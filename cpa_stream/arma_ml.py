@@ -96,8 +96,11 @@ def exact_loglike(x: np.ndarray, ar: np.ndarray, ma: np.ndarray) -> tuple[np.nda
 
 
 def _scaled(x, ar, ma) -> np.ndarray:
-    v, f = kalman_innovations(x, ar, ma)
-    return v / np.sqrt(f) * np.exp(np.mean(np.log(f), axis=1, keepdims=True) / 2)
+    # near a unit AR root the start-up covariance is numerically singular: let it give
+    # non-finite values, which the refinement treats as a rejected step
+    with np.errstate(all="ignore"):
+        v, f = kalman_innovations(x, ar, ma)
+        return v / np.sqrt(f) * np.exp(np.mean(np.log(f), axis=1, keepdims=True) / 2)
 
 
 def ml_objective(x: np.ndarray, p: int):

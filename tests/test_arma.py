@@ -15,7 +15,7 @@ from scipy.signal import lfilter
 from statsmodels.tsa.arima.model import ARIMA
 
 from cpa_stream.ar import fit_ar
-from cpa_stream.arma import ROOT_LIMIT, ARMAFit, arma_min_length, fit_arma
+from cpa_stream.arma import ARMAFit, arma_min_length, fit_arma
 from cpa_stream.arma_ml import exact_loglike
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
 from cpa_stream.indices import harris_index
@@ -126,16 +126,14 @@ def test_ml_equals_statsmodels_ml(ar_true, ma_true):
 
 
 def test_ml_arma55_reaches_the_statsmodels_optimum(worked_example):
-    """At N = 300 our optimum is as good as statsmodels' wherever statsmodels' lies inside our
-    admissible set; the truth has an MA unit root, and statsmodels may stop just beyond
-    ROOT_LIMIT (seed 28: MA root 0.99995, llf 0.0024 higher), where we allow 0.01."""
+    """At N = 300 our optimum is at least as good as statsmodels' (ARMA(5,5) is multimodal and
+    its optimum here sits near the MA unit root of the truth: seed 28 has MA root 0.99995)."""
     y = simulate(*worked_example, 300, seeds=[28, 29, 30])
     fit = fit_arma(y, 5, 5, method="ml")
     llf = -0.5 * fit.aic + 11
     for b in range(y.shape[0]):
         res = statsmodels_result(y[b], 5, 5)
-        inside = np.abs(np.roots(np.r_[1.0, res.maparams])).max() < ROOT_LIMIT
-        assert llf[b] >= res.llf - (1e-3 if inside else 1e-2)
+        assert llf[b] >= res.llf - 1e-3
         xi_ref = harris_index(np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams], 4)
         assert harris_index(fit.ar[b], fit.ma[b], 4) == pytest.approx(xi_ref, rel=0.01)
 
@@ -221,14 +219,14 @@ def test_non_invertible_truth_gives_the_invertible_twin():
 
 
 def test_unit_root_ma_stays_on_the_admissible_side():
-    """Over-differenced white noise has C = 1 − z⁻¹ exactly: the fit stops at |root| < ROOT_LIMIT."""
+    """Over-differenced white noise has C = 1 − z⁻¹ exactly: the fit approaches it from inside."""
     rng = np.random.default_rng(14)
     y = np.diff(rng.standard_normal((4, 1001)), axis=1)
     fit = fit_arma(y, 1, 1)
     roots_ma = np.abs(np.stack([np.roots(m) for m in fit.ma])).max(axis=1)
     roots_ar = np.abs(np.stack([np.roots(a) for a in fit.ar])).max(axis=1)
-    assert (roots_ma < ROOT_LIMIT).all() and (roots_ma > 0.95).all()
-    assert (roots_ar < ROOT_LIMIT).all()
+    assert (roots_ma < 1).all() and (roots_ma > 0.95).all()
+    assert (roots_ar < 1).all()
 
 
 def test_warm_start_from_a_fit_converges_faster(worked_example):
