@@ -11,7 +11,7 @@ vs a Python loop over time vectorised across rows.
 
 Usage::
 
-    python benchmarks/arma_speed.py [--reps 1000] [--n 1000] [--sm-fits 8]
+    python benchmarks/arma_speed.py [--reps 1000] [--n 1000] [--sm-fits 8] [--ml-reps 50]
 """
 from __future__ import annotations
 
@@ -88,7 +88,20 @@ def compare_filters(reps: int, n: int, seed: int) -> tuple[float, float]:
     return t1 - t0, t2 - t1
 
 
-def main(reps: int = 1000, n: int = 1000, sm_fits: int = 8, seed: int = 0) -> None:
+def time_ml(y: np.ndarray, xi_sm: np.ndarray) -> float:
+    """``method="ml"`` (the same estimator as statsmodels) on a subset of rows."""
+    t0 = time.perf_counter()
+    fit = fit_arma(y, 5, 5, method="ml")
+    per_fit = (time.perf_counter() - t0) / y.shape[0]
+    xi = harris_index(fit.ar, fit.ma, 4)[: xi_sm.size]
+    rel = np.abs(xi / xi_sm - 1)
+    print(f"  cpa_stream fit_arma(method='ml') on {y.shape[0]} rows: {per_fit * 1e3:7.1f} ms per fit "
+          f"({fit.converged.mean():.0%} converged); xi vs statsmodels: median |rel diff| {np.median(rel):.2%}, "
+          f"max {rel.max():.2%}")
+    return per_fit
+
+
+def main(reps: int = 1000, n: int = 1000, sm_fits: int = 8, seed: int = 0, ml_reps: int = 50) -> None:
     y = simulate(reps, n, seed)
     t0 = time.perf_counter()
     fit = fit_arma(y, 5, 5)
@@ -105,6 +118,9 @@ def main(reps: int = 1000, n: int = 1000, sm_fits: int = 8, seed: int = 0) -> No
     rel = np.abs(xi[:sm_fits] / xi_sm - 1)
     print(f"  xi, CSS vs statsmodels ML on those {sm_fits} fits: median |rel diff| {np.median(rel):.2%}, "
           f"max {rel.max():.2%};  mean xi over all B: {xi.mean():.3f} (truth 1.516)")
+    if ml_reps:
+        ml_per_fit = time_ml(y[: max(ml_reps, sm_fits)], xi_sm)
+        print(f"  ML speed-up per fit vs statsmodels: {per_fit / ml_per_fit:5.1f}x")
     per_row, time_loop = compare_filters(reps, n, seed)
     print(f"Recursive 1/C filter, different C per row, (B, 6, N) = ({reps}, 6, {n}):")
     print(f"  lfilter per row: {per_row * 1e3:7.1f} ms   time loop vectorised over rows: {time_loop * 1e3:7.1f} ms")
@@ -116,5 +132,6 @@ if __name__ == "__main__":
     parser.add_argument("--n", type=int, default=1000, help="samples per replicate N (default 1000)")
     parser.add_argument("--sm-fits", type=int, default=8, help="statsmodels fits timed (default 8)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ml-reps", type=int, default=50, help="rows fitted with method='ml' (0: skip)")
     args = parser.parse_args()
-    main(args.reps, args.n, args.sm_fits, args.seed)
+    main(args.reps, args.n, args.sm_fits, args.seed, args.ml_reps)

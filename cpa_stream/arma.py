@@ -1,4 +1,4 @@
-"""Batched ARMA(p, q) fitting by conditional least squares (SPEC §1, ARMA route).
+"""Batched ARMA(p, q) fitting: conditional least squares or exact ML (SPEC §1, ARMA route).
 
 Why ARMA: a loop with integral action puts a zero of ``ψ = C/A`` on the unit
 circle, so no finite AR approximates ``y`` well and the AR-route Harris index
@@ -13,23 +13,30 @@ convention ``A(z⁻¹) y_t = C(z⁻¹) a_t``:
 
 Estimator
 ---------
-Conditional sum of squares (CSS): with ``h = hold_back`` (default ``p``),
-``a_t = 0`` for ``t < h`` and ``a_t = (A y)_t − Σ c_j a_{t−j}`` for ``t ≥ h``;
-minimise ``S = Σ_{t≥h} a_t²``. Start: Hannan–Rissanen (long AR by least squares,
-then a regression on lagged ``y`` and lagged long-AR residuals). Refinement:
-Levenberg–Marquardt on ``S`` for all rows at once, with the exact derivatives
+Conditional sum of squares (CSS, the default): with ``h = hold_back`` (default
+``p``), ``a_t = 0`` for ``t < h`` and ``a_t = (A y)_t − Σ c_j a_{t−j}`` for
+``t ≥ h``; minimise ``S = Σ_{t≥h} a_t²``. Start: Hannan–Rissanen (long AR by
+least squares, then a regression on lagged ``y`` and lagged long-AR residuals);
+start roots outside the unit circle are reflected inside. Refinement:
+Levenberg–Marquardt (Nielsen damping) on ``S`` for all rows at once, with the
+exact derivatives
 
     ∂a_t/∂α_i = (1/C) [y_{t−i} 1(t ≥ h)],     ∂a_t/∂c_j = −(1/C) a_{t−j},
 
 batched ``(B, k, k)`` normal equations, per-row damping, acceptance and
-convergence. Steps that would make ``A`` non-stationary or ``C`` non-invertible
-(a root with modulus ≥ :data:`ROOT_LIMIT`) are rejected like steps that raise
-``S``; roots of the start outside that radius are reflected inside.
+convergence. The iteration runs on ``u = artanh κ``, ``κ`` the reflection
+coefficients of ``A`` and of ``C`` (``|κ| ≤`` :data:`KAPPA_LIMIT`), so every
+iterate is stationary and invertible and a boundary optimum — the MA unit root
+of integral action — is approached smoothly rather than by rejected steps.
 
-CSS is not exact Gaussian maximum likelihood (statsmodels ``ARIMA.fit()``); the
-two agree to ``O(1/N)``. The difference is largest for short series and MA roots
-near the unit circle — exactly the worked example; ``tests/test_arma.py`` states
-the measured agreement of the Harris index.
+``method="ml"`` continues from the CSS fit with the exact Gaussian likelihood
+(:mod:`cpa_stream.arma_ml`), equal to statsmodels ``ARIMA.fit()``. Measured on
+the worked example, ARMA(5,5), 200–400 replicates (quantiles 2.5/50/97.5 % of ξ̂;
+reference/examples.md A gives statsmodels-ML truths): at N = 1000 CSS gives
+1.402/1.502/1.621 (ML reference 1.416/1.507/1.607) and ξ within ~1 % of ML per
+series; at N = 200 1.301/1.505/1.788 (ref. 1.301/1.515/1.789); but at N ≤ 100
+CSS lets AR roots drift to the unit circle and ξ̂ gets a heavy right tail
+(N = 50: 97.5 % quantile 11.8, ref. 2.86), which ``"ml"`` removes (2.49).
 
 Examples
 --------

@@ -1,9 +1,11 @@
 """Batched ARMA fitting (SPEC §1, ARMA route) and model comparison across classes.
 
 Reference: statsmodels ``ARIMA(order=(p, 0, q), trend="n").fit()`` (exact Gaussian
-ML) on demeaned data. Our estimator is conditional least squares (CSS), so
-agreement is statistical, O(1/N), not to rounding; the tolerances below are what
-CSS vs exact ML gives at N = 1000 (measured: ξ within 1.2 % on the worked example).
+ML) on demeaned data. The default estimator is conditional least squares (CSS), so
+that agreement is statistical, O(1/N), not to rounding; the tolerances below are
+what CSS vs exact ML gives at N = 1000 (measured: ξ within 1.2 % on the worked
+example). ``method="ml"`` is the same estimator as statsmodels: its likelihood is
+checked to 1e-9 and its optimum to optimiser precision.
 """
 from __future__ import annotations
 
