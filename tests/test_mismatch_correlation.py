@@ -80,16 +80,26 @@ def test_toeplitz_variance_below_white_shortcut_monte_carlo():
     assert sd_w == pytest.approx(MC_WHITE_SD[500], rel=0.25)
 
 
-@pytest.mark.parametrize("n", [500, 1000])
-def test_analytic_toeplitz_variance_matches_monte_carlo_truth(n):
-    rng = np.random.default_rng(20 + n)
+def test_analytic_toeplitz_variance_matches_monte_carlo_with_the_input_fixed():
+    """The sandwich is conditional on u: compare with a 300-rep MC over v only, N = 500 (one batched solve)."""
+    rng = np.random.default_rng(520)
+    for _ in range(2):
+        y, u = reference_b(rng, 500)
+        fit = estimate_fir(y, u, 81)
+        analytic = np.sqrt(fir_covariance(y, u, fit)[0].sum())
+        v = signal.lfilter([1, -0.4], [1, -0.6], rng.normal(0.0, np.sqrt(0.1), (300, 800)), axis=-1)[:, 300:]
+        mc = FIREstimator(u, 81).solve(signal.lfilter(G_NUM, G_DEN, u) + v).sum(axis=(-1, -2)).std(ddof=1)
+        assert analytic == pytest.approx(mc, rel=0.25)
+
+
+def test_analytic_toeplitz_variance_near_unconditional_truth_at_n_1000():
+    """At N = 1000 (n_coef/N = 0.08) the conditional s.e. is close to the 4000-rep MC truth 0.146."""
+    rng = np.random.default_rng(1020)
     ses = []
     for _ in range(3):
-        y, u = reference_b(rng, n)
-        fit = estimate_fir(y, u, 81)
-        ses.append(np.sqrt(fir_covariance(y, u, fit)[0].sum()))
-    # large-N formula conditional on u: it ignores the finite-sample spread of R̂⁻¹ (n_coef/N = 0.16 at N = 500)
-    assert MC_TOEPLITZ_SD[n] / 1.5 < np.median(ses) < 1.5 * MC_TOEPLITZ_SD[n], ses
+        y, u = reference_b(rng, 1000)
+        ses.append(np.sqrt(fir_covariance(y, u, estimate_fir(y, u, 81))[0].sum()))
+    assert MC_TOEPLITZ_SD[1000] / 1.5 < np.median(ses) < 1.5 * MC_TOEPLITZ_SD[1000], ses
 
 
 def test_analytic_white_variance_is_of_the_right_size():

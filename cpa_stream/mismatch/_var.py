@@ -104,11 +104,10 @@ def simulate_var(coefs: np.ndarray, innovations: np.ndarray) -> np.ndarray:
     if k == 1:
         den = np.r_[1.0, -coefs[:, 0, 0]]
         return signal.lfilter([1.0], den, innovations[..., 0], axis=1)[..., None]
-    stack = coefs.transpose(0, 2, 1).reshape(p * k, k)  # rows: lag-major, then channel
+    # rows of M: A_p^T, …, A_1^T, so that the window x_{t-p..t-1} (a contiguous view per replicate) times M is x̂_t
+    m = coefs[::-1].transpose(0, 2, 1).reshape(p * k, k)
     out = np.zeros((b, t_len + p, k))
     out[:, p:] = innovations
     for t in range(p, t_len + p):
-        # state [x_{t-1}, …, x_{t-p}] flattened lag-major
-        state = out[:, t - 1 :: -1][:, :p] if t - 1 - p < 0 else out[:, t - 1 : t - 1 - p : -1]
-        out[:, t] += state.reshape(b, p * k) @ stack
+        out[:, t] += out[:, t - p : t].reshape(b, p * k) @ m
     return out[:, p:]

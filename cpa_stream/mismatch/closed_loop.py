@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy import fft as sp_fft
 
 from ..errors import InvalidParameterError
 from ._var import fit_var
@@ -28,19 +29,23 @@ __all__ = ["ClosedLoopThetaResult", "closed_loop_theta", "fir_matrix_inverse", "
 
 
 def fir_matrix_product(a: np.ndarray, b: np.ndarray, n_terms: int) -> np.ndarray:
-    """First ``n_terms`` coefficients of ``A(z⁻¹) B(z⁻¹)``; a (..., p, q, Ka), b (..., q, s, Kb) → (..., p, s, n_terms)."""
-    ak = np.moveaxis(a, -1, -3)  # (..., K, p, q)
-    bk = np.moveaxis(b, -1, -3)
-    out = np.zeros(ak.shape[:-3] + (n_terms, a.shape[-3], b.shape[-2]))
-    for k in range(n_terms):
-        m = np.arange(max(0, k - bk.shape[-3] + 1), min(k, ak.shape[-3] - 1) + 1)
-        if m.size:
-            out[..., k, :, :] = np.einsum("...mij,...mjl->...il", ak[..., m, :, :], bk[..., k - m, :, :])
-    return np.moveaxis(out, -3, -1)
+    """First ``n_terms`` coefficients of ``A(z⁻¹) B(z⁻¹)``; a (..., p, q, Ka), b (..., q, s, Kb) → (..., p, s, n_terms).
+
+    By FFT of length ≥ ``Ka + Kb − 1`` (no wrap-around: exact up to rounding).
+    """
+    nfft = sp_fft.next_fast_len(a.shape[-1] + b.shape[-1] - 1, real=True)
+    fa, fb = sp_fft.rfft(a, nfft), sp_fft.rfft(b, nfft)
+    prod = (fa[..., :, :, None, :] * fb[..., None, :, :, :]).sum(axis=-3)
+    out = sp_fft.irfft(prod, nfft)[..., :n_terms]
+    if out.shape[-1] < n_terms:
+        out = np.concatenate([out, np.zeros(out.shape[:-1] + (n_terms - out.shape[-1],))], axis=-1)
+    return out
 
 
 def fir_matrix_inverse(omega: np.ndarray, n_terms: int) -> np.ndarray:
     """First ``n_terms`` coefficients of ``Ω(z⁻¹)⁻¹`` for omega (..., n, n, K), by ``W_k = −Ω₀⁻¹ Σ_{m≥1} Ω_m W_{k−m}``.
+
+    Each step is one batched matrix product ``[Ω_1 … Ω_k] [W_{k−1}; …; W_0]``.
 
     Examples
     --------
@@ -50,20 +55,24 @@ def fir_matrix_inverse(omega: np.ndarray, n_terms: int) -> np.ndarray:
     [1.0, 0.5, 0.25, 0.125]
     """
     om = np.moveaxis(omega, -1, -3)  # (..., K, n, n)
+    n = om.shape[-1]
     cond = np.linalg.cond(om[..., 0, :, :])
     if not np.all(np.isfinite(cond)) or np.max(cond) > 1e10:
         raise InvalidParameterError(
             f"omega: the lag-0 coefficient r → u must be invertible (condition number {np.max(cond):.3g}); "
             "the controller must act on the set-point without delay"
         )
+    lead = om.shape[:-3]
     w0 = np.linalg.inv(om[..., 0, :, :])
-    w = np.zeros(om.shape[:-3] + (n_terms,) + om.shape[-2:])
+    w = np.zeros(lead + (n_terms, n, n))
     w[..., 0, :, :] = w0
+    # horizontal stack [Ω_1, Ω_2, …]: (..., n, (K-1)·n)
+    horiz = np.swapaxes(om[..., 1:, :, :], -3, -2).reshape(lead + (n, (om.shape[-3] - 1) * n))
     for k in range(1, n_terms):
-        m = np.arange(1, min(k, om.shape[-3] - 1) + 1)
-        if m.size:
-            acc = np.einsum("...mij,...mjl->...il", om[..., m, :, :], w[..., k - m, :, :])
-            w[..., k, :, :] = -w0 @ acc
+        m = min(k, om.shape[-3] - 1)
+        if m:
+            vert = w[..., k - 1 :: -1, :, :][..., :m, :, :].reshape(lead + (m * n, n))  # [W_{k-1}; …; W_{k-m}]
+            w[..., k, :, :] = -w0 @ (horiz[..., :, : m * n] @ vert)
     return np.moveaxis(w, -3, -1)
 
 
@@ -90,7 +99,8 @@ class ClosedLoopThetaResult:
     theta_star : ndarray, shape (B, n_out, n_in, n_theta)
     var_order : int
     level, alpha : float
-        ``alpha`` defaults to ``(1 − level)/n_theta`` (Bonferroni across lags).
+        ``alpha`` defaults to ``(1 − level)/(n_theta · n_out · n_in)``
+        (Bonferroni across lags and pairs: family-wise level ``1 − level``).
     """
 
     pi: np.ndarray
@@ -154,7 +164,9 @@ def closed_loop_theta(
         As :func:`~cpa_stream.mismatch.sieve.sieve_bootstrap_fir`; the VAR is
         fitted to ``[v¹; v²]`` (``n_out + n_in`` channels).
     alpha : float, optional
-        Per-coefficient level of ``mismatched`` / ``delay_samples``.
+        Per-coefficient level of ``mismatched`` / ``delay_samples``; default
+        Bonferroni over all coefficients of all pairs (SPEC §7: automated
+        decisions control false alarms across lags and pairs).
 
     Returns
     -------
@@ -177,10 +189,11 @@ def closed_loop_theta(
     theta = _theta(g[:n_out], g[n_out:], nt)
     blocks = []
     for v in sieve_innovations(var, est.n, n_boot, rng, burn_in):
-        gs = np.moveaxis(est.solve(fitted[:, None, :] + v), 1, 0)  # (b, k, n_r, n_coef)
+        v += fitted[:, None, :]
+        gs = np.moveaxis(est.solve(v), 1, 0)  # (b, k, n_r, n_coef)
         blocks.append(_theta(gs[:, :n_out], gs[:, n_out:], nt))
     theta_star = np.concatenate(blocks)
-    a = (1 - level) / nt if alpha is None else alpha
+    a = (1 - level) / (nt * n_out * n_in) if alpha is None else alpha
     ct = summarise(theta, theta_star, level)
     gain = theta.sum(axis=-1)
     ck = summarise(gain, theta_star.sum(axis=-1), level)

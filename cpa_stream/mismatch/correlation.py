@@ -149,8 +149,10 @@ class FIREstimator:
 
     def solve(self, y: np.ndarray) -> np.ndarray:
         """FIR coefficients for outputs ``y`` of shape (..., N); returns (..., n_in, n_coef)."""
-        yd = y - y.mean(axis=-1, keepdims=True)
-        rhs = self._filter(yd) @ self.phi / self.nobs  # (..., n_in*n_coef)
+        if self.prefilter.size > 1:
+            rhs = self._filter(y - y.mean(axis=-1, keepdims=True)) @ self.phi / self.nobs
+        else:  # (y − ȳ)Φ = yΦ − ȳ·1ᵀΦ: no demeaned copy of a (…, B, N) block
+            rhs = (y @ self.phi - y.mean(axis=-1)[..., None] * self.phi.sum(axis=0)) / self.nobs
         lead = rhs.shape[:-1]
         if self.method == "toeplitz":
             if self.n_in == 1 and rhs.ndim == 1:

@@ -22,7 +22,7 @@ from .correlation import FIREstimator, FIRFit, _channels, fir_response
 __all__ = ["SieveFIRResult", "sieve_bootstrap_fir", "sieve_innovations", "first_significant", "summarise"]
 
 #: replicates generated per block, to bound memory at (channels, block, N)
-BLOCK = 250
+BLOCK = 500
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ def sieve_innovations(var: VARFit, n: int, n_boot: int, rng: np.random.Generator
         b = min(BLOCK, n_boot - start)
         idx = rng.integers(0, e.shape[0], size=(b, n + burn_in))  # one index for every channel
         v = simulate_var(var.coefs, e[idx])[:, burn_in:]
-        yield v.transpose(2, 0, 1)
+        yield np.ascontiguousarray(v.transpose(2, 0, 1))
 
 
 def solve_resampled_input(y: np.ndarray, u: np.ndarray, n_coef: int, method: str) -> np.ndarray:
@@ -217,7 +217,7 @@ def sieve_bootstrap_fir(
     fit = FIRFit(g=g, gain=g.sum(axis=-1), resid=resid, method=method, nobs=est.nobs)
     if input_resampling == "fixed":
         var = fit_var(resid[:, n_coef:], max_order=max_order, order=order)  # skip the start-up transient of ĝ*u
-        blocks = [est.solve(y_hat[:, None, :] + v) for v in sieve_innovations(var, est.n, n_boot, rng, burn_in)]
+        blocks = [est.solve(np.add(v, y_hat[:, None, :], out=v)) for v in sieve_innovations(var, est.n, n_boot, rng, burn_in)]
         g_star = np.concatenate(blocks, axis=1).transpose(1, 0, 2, 3)  # (B, n_out, n_in, n_coef)
     elif input_resampling == "sieve" and method != "prewhiten":
         n_out = resid.shape[0]

@@ -260,7 +260,7 @@ def update_model(g_old, pi, q_num, q_den, *, pi_star=None, level: float = 0.95) 
     >>> import numpy as np
     >>> # Ĝ = 0.5 z⁻¹, Q = 2 (its inverse), plant 0.6 z⁻¹: Π = θQ/(1+θQ) = 0.2z⁻¹/(1+0.2z⁻¹)
     >>> pi = 0.2 * (-0.2) ** np.arange(8) ; pi = np.r_[0, pi[:-1]]
-    >>> update_model(np.r_[0, 0.5, np.zeros(6)], pi, [2.0], [1.0]).g.round(6).tolist()[:3]
+    >>> (update_model(np.r_[0, 0.5, np.zeros(6)], pi, [2.0], [1.0]).g.round(6) + 0.0).tolist()[:3]
     [0.0, 0.6, 0.0]
     """
     g0 = np.asarray(g_old, dtype=float).ravel()
