@@ -11,7 +11,11 @@ Wire format (UTF-8 JSON object)::
 
 Decisions this module fixes (DESIGN §1 leaves them open):
 
-* **Unknown keys are errors** (a typo such as ``"val"`` must not silently drop data).
+* **Unknown keys are errors** (a typo such as ``"val"`` must not silently drop data),
+  and so are **duplicate keys** (JSON would keep the last one silently).
+* **Limits**: at most ``MAX_PAYLOAD_BYTES`` bytes (checked before parsing) and
+  ``MAX_SAMPLES`` samples; nesting too deep for the parser is a ``PayloadError``
+  like any other malformed payload, never a ``RecursionError``.
 * **An empty batch is an error**: DESIGN's ``k >= 0`` means at least one sample;
   an empty message carries nothing and points at a bug upstream.
 * ``t`` and ``v`` are JSON numbers (``true``/``false`` and strings are rejected);
@@ -58,12 +62,16 @@ __all__ = [
     "parse_topic",
     "make_topic",
     "MAX_SAMPLES",
+    "MAX_PAYLOAD_BYTES",
 ]
 
 SCHEMA_NAME = "cpa.Samples"
 SIGNALS: tuple[str, ...] = ("r", "y", "u", "ud", "rd", "yhat", "eps", "mode")
 DEFAULT_PREFIX = "plant"
 MAX_SAMPLES = 1_000_000
+#: Largest accepted payload: checked before parsing, so a hostile sender cannot make
+#: the decoder build a huge object graph (1e6 samples of ~25 bytes each fit).
+MAX_PAYLOAD_BYTES = 64 << 20
 _KEYS = frozenset({"t", "v", "q"})
 _NUMBER = {"type": "number"}
 _NUMBER_OR_NULL = {"type": ["number", "null"]}
@@ -157,18 +165,35 @@ def _quality(items: list) -> np.ndarray:
         raise PayloadError(f"'q': integer out of int64 range: {exc}") from exc
 
 
-def _parse(payload: bytes | bytearray | memoryview | str) -> dict:
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
+    obj = dict(pairs)
+    if len(obj) != len(pairs):
+        seen: set[str] = set()
+        dup = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise PayloadError(f"payload: duplicate key {dup!r} (a second value would silently replace the first)")
+    return obj
+
+
+def _parse(payload: bytes | bytearray | memoryview | str, max_bytes: int) -> dict:
     if isinstance(payload, (bytes, bytearray, memoryview)):
+        if len(payload) > max_bytes:
+            raise PayloadError(f"payload: {len(payload)} bytes exceed max_bytes={max_bytes}")
         try:
             payload = bytes(payload).decode("utf-8")
         except UnicodeDecodeError as exc:
             raise PayloadError(f"payload: expected UTF-8 JSON, invalid byte at offset {exc.start}") from exc
     elif not isinstance(payload, str):
         raise PayloadError(f"payload: expected bytes or str, got {type(payload).__name__}")
+    elif len(payload) > max_bytes:
+        raise PayloadError(f"payload: {len(payload)} characters exceed max_bytes={max_bytes}")
     try:
-        obj = json.loads(payload)
+        obj = json.loads(payload, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as exc:
         raise PayloadError(f"payload: invalid JSON ({exc.msg} at char {exc.pos})") from exc
+    except RecursionError:  # json recurses per nesting level: "[[[[…" must not escape as a crash
+        raise PayloadError("payload: invalid JSON (nested too deeply)") from None
+    except ValueError as exc:  # int literal beyond sys.get_int_max_str_digits()
+        raise PayloadError(f"payload: invalid JSON (number too long: {exc})") from None
     if not isinstance(obj, dict):
         raise PayloadError(f"payload: expected a JSON object with keys 't', 'v'[, 'q'], got {type(obj).__name__}")
     keys = obj.keys()
@@ -210,7 +235,8 @@ def _validate(t: np.ndarray, v: np.ndarray, q: np.ndarray | None) -> None:
         raise PayloadError(f"'v': non-finite value {v[i]} at index {i} is not marked bad by 'q' (q must be non-zero)")
 
 
-def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES) -> Samples:
+def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES,
+                   max_bytes: int = MAX_PAYLOAD_BYTES) -> Samples:
     """Decode and validate one DESIGN §1 payload.
 
     Parameters
@@ -219,6 +245,8 @@ def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES) -> S
         UTF-8 JSON, batch or single-sample form.
     max_samples : int
         Largest accepted batch (guards memory against a hostile or broken sender).
+    max_bytes : int
+        Largest accepted payload, checked before the JSON is parsed.
 
     Returns
     -------
@@ -236,7 +264,7 @@ def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES) -> S
     >>> decode_samples('{"t": [0, 1], "v": [null, 2.0], "q": [1, 0]}').v.tolist()
     [nan, 2.0]
     """
-    t, v, q = _as_lists(_parse(payload), max_samples)
+    t, v, q = _as_lists(_parse(payload, max_bytes), max_samples)
     ta, va = _numbers("t", t, allow_null=False), _numbers("v", v, allow_null=True)
     qa = None if q is None else _quality(q)
     _validate(ta, va, qa)
