@@ -56,7 +56,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import lfilter
 
 from .ar import check_series, fit_ar
@@ -161,22 +160,6 @@ def _lagged(x: np.ndarray, start: int, lags: int) -> np.ndarray:
     return out
 
 
-def _long_ar_resid(x: np.ndarray, m: int) -> np.ndarray:
-    """Residuals ``(B, N)`` of a least-squares AR(m) (zeros for ``t < m``).
-
-    The normal equations come from one batched product of the sliding-window
-    view with itself (no copy of the ``(B, N, m+1)`` lag matrix), several times
-    faster than :func:`cpa_stream.ar.fit_ar` at ``m ≈ 20``, ``B = 1000``.
-    """
-    win = sliding_window_view(x, m + 1, axis=1)  # win[:, t, k] = x[t + k]; target at k = m
-    gram = win.transpose(0, 2, 1) @ win
-    coef = np.linalg.solve(gram[:, :m, :m], -gram[:, :m, m:])  # x_t + Σ β x_{t-m+k} = e_t
-    poly = np.concatenate([coef[..., 0], np.ones((x.shape[0], 1))], axis=1)
-    out = np.zeros_like(x)
-    out[:, m:] = (win @ poly[..., None])[..., 0]
-    return out
-
-
 def _solve_ls(design: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Batched least squares, ``design`` (B, k, n), ``target`` (B, n) → (B, k)."""
     gram = design @ design.transpose(0, 2, 1)
@@ -192,7 +175,8 @@ def _hannan_rissanen(x: np.ndarray, p: int, q: int) -> tuple[np.ndarray, np.ndar
     if q == 0:
         return fit_ar(x, p, demean=False).ar, np.ones((bsz, 1))
     m = _long_ar_order(n, p, q)
-    ehat = _long_ar_resid(x, m)
+    ehat = np.zeros_like(x)
+    ehat[:, m:] = fit_ar(x, m, demean=False).resid
     start = m + q
     blocks = [_lagged(x, start, p)] if p else []
     blocks.append(_lagged(ehat, start, q))

@@ -16,7 +16,9 @@ plus the innovation variance)::
 
 i.e. ``n_eff ln σ̂² + 2k`` plus a constant shared by all candidates. This is the
 convention of :func:`cpa_stream.ar_select.select_ar_order`: for AR candidates
-``1..P`` alone the table equals its ``ic_table``.
+``1..P`` alone the table equals its ``ic_table``. The comparison uses the
+*conditional* likelihood (CSS) for every candidate: the exact likelihood of
+``fit_arma(method="ml")`` uses all N samples and is not on this common sample.
 
 Examples
 --------
