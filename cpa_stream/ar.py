@@ -33,6 +33,7 @@ from .errors import ConstantDataError, InsufficientDataError, InvalidParameterEr
 from .indices import is_stable
 
 __all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "select_ar_order", "check_series", "prepare_series",
+           "row_blocks", "prepare_blocks", "block_gram", "block_residuals", "SeriesBlock",
            "lag_products", "lagged_gram", "nested_ls", "nested_coefficients", "ar_residuals", "burg_recursion"]
 
 ARMethod = Literal["ls", "yule_walker", "burg"]
@@ -132,16 +133,14 @@ def prepare_series(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validate, difference ``d`` times and demean; return ``(x, mean, padded)``.
 
-    ``x`` (B, N - d) is a view of ``padded`` (B, n_fft), the same rows followed by
-    zeros up to the fast FFT length ``>= N - d + order``, so the spectrum needs no copy.
-    Raises :class:`InvalidParameterError` when ``order`` is not below the window
-    length and :class:`InsufficientDataError` when fewer than ``order + 2``
-    observations remain after the hold-back (the seed contract's minimum,
-    shared with :class:`cpa_stream.pipeline.IncrementalAR`).
+    ``x`` (B, N - d) is a view of ``padded`` (B, n_fft): the rows followed by
+    zeros up to the FFT length :func:`fft_length` ``(N - d + order)``, so the
+    spectrum needs no copy. Raises :class:`InvalidParameterError` when ``order``
+    is not below the window length and :class:`InsufficientDataError` when fewer
+    than ``order + 2`` observations remain after the hold-back (the seed
+    contract's minimum, shared with :class:`cpa_stream.pipeline.IncrementalAR`).
     """
-    arr = np.atleast_2d(np.asarray(y, dtype=float))
-    if arr.ndim != 2:
-        raise InvalidParameterError(f"y: expected shape (N,) or (B, N), got {np.shape(y)}")
+    arr = _as_batch(y)
     n = arr.shape[1] - difference
     after = f" after differencing {difference} time(s)" if difference else ""
     if order >= n:
@@ -162,6 +161,76 @@ def prepare_series(
     np.subtract(raw, mean[:, None], out=padded[:, :n])
     padded[:, n:] = 0.0
     return padded[:, :n], mean, padded
+
+
+def _as_batch(y) -> np.ndarray:
+    arr = np.atleast_2d(np.asarray(y, dtype=float))
+    if arr.ndim != 2 or arr.shape[0] == 0:
+        raise InvalidParameterError(f"y: expected shape (N,) or (B, N) with B >= 1, got {np.shape(y)}")
+    return arr
+
+
+#: The (B, N)-sized steps (validation, FFTs, residuals) run on blocks of rows of
+#: about this many bytes, so that a block's arrays stay in cache; the small
+#: (B, p+1, p+1) algebra runs on the whole batch. B = 2000, N = 1000 selection:
+#: 57 ms in one block, 37 ms in blocks of 128-256 rows (shared machine).
+ROW_BLOCK_BYTES = 2**20
+#: Up to this order, lag products and residuals are summed directly in time;
+#: above it the FFT is faster (measured at B = 2000, N = 1000).
+DIRECT_MAX_ORDER = 2
+
+
+def row_blocks(n_rows: int, n_fft: int) -> list[slice]:
+    """Slices of at least 16 rows covering ``range(n_rows)``, about :data:`ROW_BLOCK_BYTES` each."""
+    step = max(16, ROW_BLOCK_BYTES // (8 * n_fft))
+    return [slice(s, min(s + step, n_rows)) for s in range(0, n_rows, step)]
+
+
+@dataclass(frozen=True)
+class SeriesBlock:
+    """One block of prepared rows: the demeaned series, its spectrum and its lag products."""
+
+    rows: slice
+    x: np.ndarray
+    mean: np.ndarray
+    spectrum: tuple[np.ndarray, int] | None
+    lags: np.ndarray | None  # (b, p+1) full-sample lag products c_0..c_p
+
+
+def prepare_blocks(y, order: int, hold_back: int, *, demean: bool, difference: int,
+                   lags: bool = True) -> list[SeriesBlock]:
+    """:func:`prepare_series`, spectrum and lag products of ``y``, block by block.
+
+    A non-finite value is counted over the whole batch, not only its block.
+    """
+    arr = _as_batch(y)
+    n_fft = fft_length(max(arr.shape[1] - difference + order, 1))
+    blocks = []
+    try:
+        for rows in row_blocks(arr.shape[0], n_fft):
+            x, mean, padded = prepare_series(arr[rows], order, hold_back, demean=demean, difference=difference)
+            spectrum = _spectrum(x, order, padded) if order > DIRECT_MAX_ORDER else None
+            blocks.append(SeriesBlock(rows, x, mean, spectrum, lag_products(x, order, spectrum) if lags else None))
+    except NonFiniteDataError:
+        check_series(arr, min_length=1)  # re-raises with the count over the whole batch
+        raise
+    return blocks
+
+
+def _stack(blocks: list[SeriesBlock], part) -> np.ndarray:
+    return np.concatenate([part(b) for b in blocks])
+
+
+def block_gram(blocks: list[SeriesBlock], p: int, hold_back: int) -> np.ndarray:
+    """Lagged Gram matrices of the whole batch, ``(B, p+1, p+1)`` (see :func:`lagged_gram`)."""
+    n = blocks[0].x.shape[1]
+    return np.moveaxis(_gram_batch_last(_stack(blocks, lambda b: b.lags), _stack(blocks, lambda b: b.x[:, :hold_back]),
+                                        _stack(blocks, lambda b: b.x[:, n - p :]), p, hold_back), 2, 0)
+
+
+def block_residuals(blocks: list[SeriesBlock], ar: np.ndarray, hold_back: int) -> np.ndarray:
+    """:func:`ar_residuals` block by block, ``(B, N - hold_back)``."""
+    return _stack(blocks, lambda b: ar_residuals(b.x, ar[b.rows], hold_back, b.spectrum))
 
 
 @lru_cache(maxsize=32)
@@ -235,19 +304,22 @@ def lagged_gram(x: np.ndarray, p: int, hold_back: int, spectrum=None) -> np.ndar
     which touch only the first ``h`` and last ``p`` samples.
     Equals the direct ``X.T @ X`` of the lag matrix to rounding (tested).
     """
-    return np.moveaxis(_gram_batch_last(x, p, hold_back, spectrum), 2, 0)
+    n = x.shape[1]
+    return np.moveaxis(_gram_batch_last(lag_products(x, p, spectrum), x[:, :hold_back], x[:, n - p :], p, hold_back),
+                       2, 0)
 
 
-def _gram_batch_last(x: np.ndarray, p: int, h: int, spectrum) -> np.ndarray:
-    """:func:`lagged_gram` as a contiguous ``(p+1, p+1, B)`` array: every slice below is a run of rows."""
-    bsz, n = x.shape
-    row0 = lag_products(x, p, spectrum)
-    head = x[:, :h]
+def _gram_batch_last(lags: np.ndarray, head: np.ndarray, tail: np.ndarray, p: int, h: int) -> np.ndarray:
+    """:func:`lagged_gram` from lag products and edge samples, as a contiguous ``(p+1, p+1, B)`` array.
+
+    Batch last: every slice below is a run of whole rows.
+    """
+    row0 = lags.copy()
     for k in range(min(p, h - 1) + 1):
         row0[:, k] -= np.einsum("bt,bt->b", head[:, k:], head[:, : h - k])
-    u = np.ascontiguousarray(x[:, h - 1 :: -1][:, :p].T)  # x_{h-1-l}, l = 0..p-1
-    v = np.ascontiguousarray(x[:, n - 1 : n - 1 - p : -1].T)  # x_{N-1-l}
-    gram = np.empty((p + 1, p + 1, bsz))
+    u = np.ascontiguousarray(head[:, ::-1][:, :p].T)  # x_{h-1-l}, l = 0..p-1
+    v = np.ascontiguousarray(tail[:, ::-1].T)  # x_{N-1-l}
+    gram = np.empty((p + 1, p + 1, lags.shape[0]))
     gram[0] = row0.T
     for i in range(1, p + 1):
         row = gram[i, i:]
@@ -349,11 +421,11 @@ def ar_residuals(x: np.ndarray, ar: np.ndarray, hold_back: int, spectrum=None) -
     return np.fft.irfft(a_spec, n=n_fft, axis=1)[:, hold_back:n]
 
 
-def _yule_walker_gram(x: np.ndarray, p: int, spectrum=None) -> np.ndarray:
+def _yule_walker_gram(lags: np.ndarray, n: int) -> np.ndarray:
     """Toeplitz matrices ``r_{|i-j|}`` with ``r_k = c_k / N`` (statsmodels ``method="mle"``)."""
-    r = lag_products(x, p, spectrum).T / x.shape[1]
+    p = lags.shape[1] - 1
     lag = np.abs(np.arange(p + 1)[:, None] - np.arange(p + 1)[None, :])
-    return np.moveaxis(r[lag], 2, 0)
+    return np.moveaxis((lags.T / n)[lag], 2, 0)
 
 
 def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
@@ -440,24 +512,23 @@ def fit_ar(
     hb = p if hold_back is None else check_int(hold_back, "hold_back", 0)
     if hb < p:
         raise InvalidParameterError(f"hold_back must be >= order ({p}), got {hb}")
-    x, mean, padded = prepare_series(y, p, hb, demean=demean, difference=d)
-    bsz = x.shape[0]
-    spectrum = _spectrum(x, p, padded) if p > DIRECT_MAX_ORDER else None
+    blocks = prepare_blocks(y, p, hb, demean=demean, difference=d, lags=method != "burg")
+    n = blocks[0].x.shape[1]
     if method == "burg":
-        polys, s2 = burg_recursion(x, p)
-        ar, sigma2 = polys[:, -1], s2[:, -1]
+        fits = [burg_recursion(b.x, p) for b in blocks]
+        ar, sigma2 = (np.concatenate([f[i][:, -1] for f in fits]) for i in (0, 1))
     else:
-        gram = lagged_gram(x, p, hb, spectrum) if method == "ls" else _yule_walker_gram(x, p, spectrum)
+        gram = block_gram(blocks, p, hb) if method == "ls" else _yule_walker_gram(_stack(blocks, lambda b: b.lags), n)
         chol, rss = nested_ls(gram)
-        ar = nested_coefficients(chol, np.full(bsz, p))
-        sigma2 = rss[:, p] / (x.shape[1] - hb) if method == "ls" else rss[:, p]
+        ar = nested_coefficients(chol, np.full(gram.shape[0], p))
+        sigma2 = rss[:, p] / (n - hb) if method == "ls" else rss[:, p]
     return ARFit(
         ar=ar,
         sigma2=sigma2,
-        resid=ar_residuals(x, ar, hb, spectrum),
-        order=np.full(bsz, p),
-        nobs=x.shape[1] - hb,
-        mean=mean,
+        resid=block_residuals(blocks, ar, hb),
+        order=np.full(ar.shape[0], p),
+        nobs=n - hb,
+        mean=_stack(blocks, lambda b: b.mean),
         method=method,
         difference=d,
         hold_back=hb,

@@ -31,20 +31,19 @@ from typing import Literal
 import numpy as np
 
 from .ar import (
-    DIRECT_MAX_ORDER,
     METHODS,
     ARFit,
     ARMethod,
-    _spectrum,
+    SeriesBlock,
     _yule_walker_gram,
-    ar_residuals,
+    block_gram,
+    block_residuals,
     burg_recursion,
     check_choice,
     check_int,
-    lagged_gram,
     nested_coefficients,
     nested_ls,
-    prepare_series,
+    prepare_blocks,
 )
 
 __all__ = ["select_ar_order", "information_criterion", "CRITERIA"]
@@ -74,18 +73,18 @@ def information_criterion(sigma2: np.ndarray, nobs: int, ic: Criterion = "aic") 
     return nobs * (np.log(2 * np.pi * s2) + 1) + penalty * k
 
 
-def _nested_fits(x: np.ndarray, pmax: int, method: str, spectrum) -> tuple[np.ndarray, int, object]:
+def _nested_fits(blocks: list[SeriesBlock], pmax: int, method: str):
     """Innovation variances of orders 1..pmax ``(B, pmax)``, the criterion's n, and a coefficient maker."""
-    n = x.shape[1]
+    n = blocks[0].x.shape[1]
     if method == "burg":
-        polys, sigma2 = burg_recursion(x, pmax)
-        rows = np.arange(x.shape[0])
-        return sigma2, n, lambda order: polys[rows, order - 1]
+        fits = [burg_recursion(b.x, pmax) for b in blocks]
+        polys, sigma2 = (np.concatenate([f[i] for f in fits]) for i in (0, 1))
+        return sigma2, n, lambda order: polys[np.arange(polys.shape[0]), order - 1]
     if method == "ls":
-        chol, rss = nested_ls(lagged_gram(x, pmax, pmax, spectrum))
+        chol, rss = nested_ls(block_gram(blocks, pmax, pmax))
         nobs = n - pmax
         return rss[:, 1:] / nobs, nobs, lambda order: nested_coefficients(chol, order)
-    chol, rss = nested_ls(_yule_walker_gram(x, pmax, spectrum))
+    chol, rss = nested_ls(_yule_walker_gram(np.concatenate([b.lags for b in blocks]), n))
     return rss[:, 1:], n, lambda order: nested_coefficients(chol, order)
 
 
@@ -134,20 +133,19 @@ def select_ar_order(
     check_choice(ic, "ic", CRITERIA)
     check_choice(method, "method", METHODS)
     d = check_int(difference, "difference", 0)
-    x, mean, padded = prepare_series(y, pmax, pmax, demean=demean, difference=d)
-    spectrum = _spectrum(x, pmax, padded) if pmax > DIRECT_MAX_ORDER else None
-    sigma2_all, n_ic, coefficients = _nested_fits(x, pmax, method, spectrum)
+    blocks = prepare_blocks(y, pmax, pmax, demean=demean, difference=d, lags=method != "burg")
+    sigma2_all, n_ic, coefficients = _nested_fits(blocks, pmax, method)
     table = information_criterion(sigma2_all, n_ic, ic)
     order = np.argmin(table, axis=1) + 1  # first minimum: ties go to the lower order
     ar = coefficients(order)
-    rows = np.arange(x.shape[0])
+    resid = block_residuals(blocks, ar, pmax)
     return ARFit(
         ar=ar,
-        sigma2=sigma2_all[rows, order - 1],
-        resid=ar_residuals(x, ar, pmax, spectrum),
+        sigma2=sigma2_all[np.arange(ar.shape[0]), order - 1],
+        resid=resid,
         order=order,
-        nobs=x.shape[1] - pmax,
-        mean=mean,
+        nobs=resid.shape[1],
+        mean=np.concatenate([b.mean for b in blocks]),
         method=method,
         difference=d,
         hold_back=pmax,

@@ -145,6 +145,7 @@ def test_lag_products_equal_numpy_correlate(p):
 def test_fft_length_prefers_powers_of_two():
     assert ar.fft_length(1020) == 1024 and ar.fft_length(1002) == 1024
     assert ar.fft_length(1100) == 1125  # 2048 would be 82% longer than the 5-smooth 1125
+    assert ar.fft_length(1) >= 1
 
 
 # ----------------------------------------------------------- order selection
@@ -341,8 +342,50 @@ def test_integrated_series_asks_for_differencing():
 
 
 def test_bad_shape_rejected():
-    with pytest.raises(InvalidParameterError, match=r"expected shape \(N,\) or \(B, N\), got \(2, 3, 40\)"):
+    with pytest.raises(InvalidParameterError, match=r"expected shape \(N,\) or \(B, N\) with B >= 1, got \(2, 3, 40\)"):
         fit_ar(np.zeros((2, 3, 40)), 2)
+    with pytest.raises(InvalidParameterError, match=r"with B >= 1, got \(0, 40\)"):
+        select_ar_order(np.zeros((0, 40)), 2)
+
+
+# ------------------------------------------------------------ row blocks
+
+
+@pytest.fixture
+def small_blocks(monkeypatch):
+    """Blocks of 16 rows, so that a 40-row batch spans three."""
+    monkeypatch.setattr(ar, "ROW_BLOCK_BYTES", 1)  # the 16-row minimum applies
+
+
+def test_row_blocks_cover_the_batch(monkeypatch):
+    monkeypatch.setattr(ar, "ROW_BLOCK_BYTES", 2**21)
+    blocks = ar.row_blocks(1000, 1024)
+    assert blocks[0] == slice(0, 256) and blocks[-1] == slice(768, 1000) and len(blocks) == 4
+
+
+@pytest.mark.parametrize("method", ["ls", "yule_walker", "burg"])
+def test_blocked_fit_equals_one_block(small_blocks, method):
+    y = simulate("ar3_mix", 300, rows=40, seed=9)
+    assert len(ar.row_blocks(40, ar.fft_length(300 + 6))) == 3
+    blocked_fit, blocked_sel = fit_ar(y, 6, method=method), select_ar_order(y, 6, method=method)
+    ar.ROW_BLOCK_BYTES = 2**30
+    one_fit, one_sel = fit_ar(y, 6, method=method), select_ar_order(y, 6, method=method)
+    for a, b in [(blocked_fit, one_fit), (blocked_sel, one_sel)]:
+        for name in ("ar", "sigma2", "resid", "mean"):
+            assert_close(getattr(a, name), getattr(b, name), tol=1e-13)
+        np.testing.assert_array_equal(a.order, b.order)
+    np.testing.assert_allclose(blocked_sel.ic_table, one_sel.ic_table, rtol=1e-13)
+
+
+def test_errors_name_rows_of_the_whole_batch(small_blocks):
+    y = simulate("ar2", 300, rows=40, seed=3)
+    y[35] = np.sin(0.3 * np.arange(300))
+    with pytest.raises(ConstantDataError, match=r"lagged Gram matrix of 1 series \(rows \[35\]\)"):
+        fit_ar(y, 5, demean=False)
+    y[35] = 0.0
+    y[2, 5] = y[20, 5] = y[39, 9] = np.nan
+    with pytest.raises(NonFiniteDataError, match=r"y: 3 non-finite value\(s\)"):
+        select_ar_order(y, 5)
 
 
 def test_prepare_series_pads_for_the_fft(batch):
