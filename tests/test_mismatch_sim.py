@@ -82,3 +82,20 @@ def test_reference_c_dead_time_iteration_ends_at_the_true_delay(reference_c):
     assert dt.delay_samples == 17
     assert dt.delay_lo <= 17 <= dt.delay_hi
     assert dt.trials[0] == (5, 5) and dt.stopped == "stopped_following"
+
+
+@pytest.mark.parametrize("preset, expected", [("shell-example-2", [(1, 0), (1, 1), (2, 0)]), (None, [])])
+def test_shell_set_point_dither_theta_bands_flag_exactly_the_mismatched_models(preset, expected):
+    """Reference D example 3 (§4.3): θ̂ = Π̂ Ω̂⁻¹ from set-point dither, N = 3000, 80 coefficients."""
+    from cpa_stream.mismatch.closed_loop import closed_loop_theta
+
+    sc = sim.get_scenario("shell-dmc", mismatch=preset, setpoint_dither_variance=1.0, input_dither_variance=0.0)
+    res = sc.simulate(3000, seed=1)
+    th = closed_loop_theta(res.eps, res.u, res.rd, 80, n_boot=300, seed=1)
+    assert sorted(map(tuple, np.argwhere(th.mismatched).tolist())) == expected
+    # the size stays uncertain at N = 3000: a 40-run MC gave gain s.d. 0.30–0.70 and mean bootstrap s.e. 0.39–0.64
+    assert np.all((th.gain_se > 0.2) & (th.gain_se < 1.0))
+    if preset:  # the gain errors are correlated across pairs; this window sits ~2.6 s.e. high on G31
+        true_gain = {(1, 0): 6.1 - 5.39, (1, 1): 6.1 - 5.72, (2, 0): 5.0 - 4.38}
+        for (i, j), k in true_gain.items():
+            assert abs(th.gain[i, j] - k) < 3 * th.gain_se[i, j]
