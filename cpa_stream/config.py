@@ -366,20 +366,36 @@ def load_config(path_or_text: str | Path) -> PipelineConfig:
     Raises
     ------
     ConfigError
-        Malformed TOML, unknown keys, wrong types, missing required keys.
+        Malformed TOML (also: nested too deeply, not UTF-8), unknown keys, wrong types,
+        missing required keys, a path that cannot be read.
     FileNotFoundError
         A path that does not exist.
     """
     if isinstance(path_or_text, Path) or ("\n" not in path_or_text and "[" not in path_or_text):
-        text = Path(path_or_text).read_text(encoding="utf-8")
-        origin = str(path_or_text)
+        text, origin = _read_text(path_or_text), str(path_or_text)
     else:
         text, origin = path_or_text, "<text>"
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config {origin}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses per nesting level of arrays / inline tables
+        raise ConfigError(f"config {origin}: not valid TOML: arrays or inline tables nested too deeply") from None
+    except ValueError as exc:  # an integer beyond sys.get_int_max_str_digits()
+        raise ConfigError(f"config {origin}: not valid TOML: {exc}") from None
     return config_from_dict(doc)
+
+
+def _read_text(path: str | Path) -> str:
+    """The file's text; FileNotFoundError stays itself, every other failure is a ConfigError."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config {path}: expected UTF-8 text, invalid byte at offset {exc.start}") from None
+    except (OSError, ValueError) as exc:  # a directory, no permission, a name too long, a NUL byte
+        raise ConfigError(f"config {str(path)[:80]!r}: cannot be read as a file: {exc}") from None
 
 
 def config_from_prefix(
