@@ -37,7 +37,7 @@ from statsmodels.tsa.ar_model import AutoReg, ar_select_order  # noqa: E402
 
 from cpa_stream import ar as ar_mod  # noqa: E402
 from cpa_stream.ar import fit_ar  # noqa: E402
-from cpa_stream.ar_select import information_criterion, select_ar_order  # noqa: E402
+from cpa_stream.ar_select import information_criterion, nested_coefficients, nested_ls, select_ar_order  # noqa: E402
 
 
 def simulate(reps: int, n: int, seed: int) -> np.ndarray:
@@ -86,20 +86,19 @@ def statsmodels_select(y: np.ndarray, max_order: int) -> tuple[float, np.ndarray
 
 def stages(y: np.ndarray, pmax: int, repeat: int) -> dict[str, float]:
     """Median seconds of each stage of select_ar_order (same calls, run one by one)."""
-    x, _, padded = ar_mod.prepare_series(y, pmax, pmax, demean=True, difference=0)
-    spec = ar_mod._spectrum(x, pmax, padded)
-    gram = ar_mod.lagged_gram(x, pmax, pmax, spec)
-    chol, rss = ar_mod.nested_ls(gram)
-    order = np.argmin(information_criterion(rss[:, 1:] / x.shape[1], x.shape[1]), axis=1) + 1
-    poly = ar_mod.nested_coefficients(chol, order)
+    blocks = ar_mod.prepare_blocks(y, pmax, pmax, demean=True, difference=0)
+    gram = ar_mod.block_gram(blocks, pmax, pmax)
+    chol, rss = nested_ls(gram)
+    nobs = y.shape[1] - pmax
+    order = np.argmin(information_criterion(rss[:, 1:] / nobs, nobs), axis=1) + 1
+    poly = nested_coefficients(chol, order)
     return {
-        "validate, demean, pad": median_time(lambda: ar_mod.prepare_series(y, pmax, pmax, demean=True,
-                                                                           difference=0), repeat),
-        "rfft": median_time(lambda: ar_mod._spectrum(x, pmax, padded), repeat),
-        "lag products + edges": median_time(lambda: ar_mod.lagged_gram(x, pmax, pmax, spec), repeat),
-        "Cholesky, nested RSS": median_time(lambda: ar_mod.nested_ls(gram), repeat),
-        "coefficients": median_time(lambda: ar_mod.nested_coefficients(chol, order), repeat),
-        "residuals (FFT)": median_time(lambda: ar_mod.ar_residuals(x, poly, pmax, spec), repeat),
+        "validate, demean, rfft, lag products (row blocks)": median_time(
+            lambda: ar_mod.prepare_blocks(y, pmax, pmax, demean=True, difference=0), repeat),
+        "Gram edge corrections": median_time(lambda: ar_mod.block_gram(blocks, pmax, pmax), repeat),
+        "Cholesky, nested RSS": median_time(lambda: nested_ls(gram), repeat),
+        "coefficients": median_time(lambda: nested_coefficients(chol, order), repeat),
+        "residuals (FFT, row blocks)": median_time(lambda: ar_mod.block_residuals(blocks, poly, pmax), repeat),
     }
 
 
@@ -127,7 +126,7 @@ def main(reps: int, n: int, max_order: int, sm_rows: int, repeat: int, seed: int
 
     print("\nselect_ar_order stages")
     for name, sec in stages(y, max_order, repeat).items():
-        print(f"  {name:24s} {sec * 1e3:7.2f} ms")
+        print(f"  {name:50s} {sec * 1e3:7.2f} ms")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,8 @@ Speed comes from the structure of the lagged Gram matrix: with hold-back ``h``,
 ``G_ij = Σ_{t=h}^{N-1} x_{t-i} x_{t-j}`` is the full-sample lag product
 ``c_{|i-j|}`` (one FFT per series for all lags) minus head/tail corrections
 that touch only the first ``h`` and last ``p`` samples (:func:`lagged_gram`).
-Residuals reuse the same FFT. Order selection over all nested orders at once
-lives in :mod:`cpa_stream.ar_select`.
+Residuals reuse the same FFT. The Cholesky solve of every nested order at once
+and order selection live in :mod:`cpa_stream.ar_select`.
 
 Examples
 --------
@@ -34,7 +34,7 @@ from .indices import is_stable
 
 __all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "select_ar_order", "check_series", "prepare_series",
            "row_blocks", "prepare_blocks", "block_gram", "block_residuals", "SeriesBlock",
-           "lag_products", "lagged_gram", "nested_ls", "nested_coefficients", "ar_residuals", "burg_recursion"]
+           "lag_products", "lagged_gram", "ar_residuals", "burg_recursion", "fft_length"]
 
 ARMethod = Literal["ls", "yule_walker", "burg"]
 #: Valid values of ``method``.
@@ -331,75 +331,6 @@ def _gram_batch_last(lags: np.ndarray, head: np.ndarray, tail: np.ndarray, p: in
     return gram
 
 
-#: A lag whose energy is explained by the earlier lags to within this share makes
-#: the Gram matrix numerically singular (the fit would lose all accuracy).
-SINGULAR_TOL = 1e-10
-
-
-def _raise_singular(rows: np.ndarray, p: int):
-    raise ConstantDataError(
-        f"y: the lagged Gram matrix of {rows.size} series (rows {rows[:5].tolist()}) is singular or nearly so "
-        f"(a lag equals a combination of the others to within {SINGULAR_TOL:g} of its energy): the series "
-        f"follow an exact recursion of order < {p} (e.g. a pure sinusoid) or are integrated; "
-        f"use difference=d or a lower order"
-    )
-
-
-def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cholesky of the augmented Gram matrix: RSS of every nested order in one factorisation.
-
-    Parameters
-    ----------
-    gram : ndarray, shape (B, p+1, p+1)
-        Lag-indexed (index 0 = regressand) Gram or Toeplitz matrices.
-
-    Returns
-    -------
-    chol : ndarray, shape (B, p+1, p+1)
-        Lower Cholesky factor of the matrix reordered to ``(lag 1, …, lag p, lag 0)``.
-    rss : ndarray, shape (B, p+1)
-        ``rss[:, m]`` = residual sum of squares of regressing lag 0 on lags ``1..m``:
-        ``L_pp² + Σ_{i>=m} L_pi²`` (sums of squares, no cancellation).
-    """
-    p = gram.shape[1] - 1
-    perm = np.r_[1 : p + 1, 0]
-    batch_last = np.moveaxis(gram, 0, 2)  # our own Gram matrices are stored this way: row copies
-    ordered = np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1))
-    try:
-        chol = np.linalg.cholesky(ordered)
-    except np.linalg.LinAlgError:
-        eig = np.linalg.eigvalsh(ordered[:, :p, :p])
-        _raise_singular(np.flatnonzero(eig[:, 0] <= SINGULAR_TOL * eig[:, -1]), p)
-    # share of each lag's energy not explained by the lags before it; below the
-    # tolerance the normal equations lose all accuracy (rounding can even keep chol alive)
-    fresh = np.diagonal(chol, axis1=1, axis2=2)[:, :p] ** 2 / np.diagonal(ordered, axis1=1, axis2=2)[:, :p]
-    if (fresh < SINGULAR_TOL).any():
-        _raise_singular(np.flatnonzero((fresh < SINGULAR_TOL).any(axis=1)), p)
-    z2 = chol[:, p, :p] ** 2
-    tail = np.cumsum(z2[:, ::-1], axis=1)[:, ::-1]  # tail[:, m] = Σ_{i>=m} z_i²
-    rss = chol[:, p, p, None] ** 2 + np.concatenate([tail, np.zeros((gram.shape[0], 1))], axis=1)
-    return chol, rss
-
-
-def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
-    """AR polynomials ``(B, p+1)`` of per-row order ``order`` from :func:`nested_ls`'s factor.
-
-    Solves ``L_mmᵀ φ = z_m`` by back-substitution on the full factor with
-    ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
-    and leaves the leading block's solution, so one pass serves every order.
-    Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
-    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
-    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
-    """
-    bsz, p = chol.shape[0], chol.shape[1] - 1
-    z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)
-    phi = np.zeros((bsz, p))
-    for i in range(p - 1, -1, -1):
-        acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
-        phi[:, i] = acc / chol[:, i, i]
-    return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
-
-
 def ar_residuals(x: np.ndarray, ar: np.ndarray, hold_back: int, spectrum=None) -> np.ndarray:
     """One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``, shape ``(B, N - hold_back)``.
 
@@ -512,6 +443,8 @@ def fit_ar(
     hb = p if hold_back is None else check_int(hold_back, "hold_back", 0)
     if hb < p:
         raise InvalidParameterError(f"hold_back must be >= order ({p}), got {hb}")
+    from .ar_select import nested_coefficients, nested_ls  # ar_select builds on this module
+
     blocks = prepare_blocks(y, p, hb, demean=demean, difference=d, lags=method != "burg")
     n = blocks[0].x.shape[1]
     if method == "burg":

@@ -41,16 +41,85 @@ from .ar import (
     burg_recursion,
     check_choice,
     check_int,
-    nested_coefficients,
-    nested_ls,
     prepare_blocks,
 )
+from .errors import ConstantDataError
 
-__all__ = ["select_ar_order", "information_criterion", "CRITERIA"]
+__all__ = ["select_ar_order", "information_criterion", "nested_ls", "nested_coefficients", "CRITERIA",
+           "SINGULAR_TOL"]
 
 Criterion = Literal["aic", "bic"]
 #: Valid values of ``ic``.
 CRITERIA: tuple[str, ...] = ("aic", "bic")
+
+
+#: A lag whose energy is explained by the earlier lags to within this share makes
+#: the Gram matrix numerically singular (the fit would lose all accuracy).
+SINGULAR_TOL = 1e-10
+
+
+def _raise_singular(rows: np.ndarray, p: int):
+    raise ConstantDataError(
+        f"y: the lagged Gram matrix of {rows.size} series (rows {rows[:5].tolist()}) is singular or nearly so "
+        f"(a lag equals a combination of the others to within {SINGULAR_TOL:g} of its energy): the series "
+        f"follow an exact recursion of order < {p} (e.g. a pure sinusoid) or are integrated; "
+        f"use difference=d or a lower order"
+    )
+
+
+def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky of the augmented Gram matrix: RSS of every nested order in one factorisation.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (B, p+1, p+1)
+        Lag-indexed (index 0 = regressand) Gram or Toeplitz matrices.
+
+    Returns
+    -------
+    chol : ndarray, shape (B, p+1, p+1)
+        Lower Cholesky factor of the matrix reordered to ``(lag 1, …, lag p, lag 0)``.
+    rss : ndarray, shape (B, p+1)
+        ``rss[:, m]`` = residual sum of squares of regressing lag 0 on lags ``1..m``:
+        ``L_pp² + Σ_{i>=m} L_pi²`` (sums of squares, no cancellation).
+    """
+    p = gram.shape[1] - 1
+    perm = np.r_[1 : p + 1, 0]
+    batch_last = np.moveaxis(gram, 0, 2)  # our own Gram matrices are stored this way: row copies
+    ordered = np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1))
+    try:
+        chol = np.linalg.cholesky(ordered)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(ordered[:, :p, :p])
+        _raise_singular(np.flatnonzero(eig[:, 0] <= SINGULAR_TOL * eig[:, -1]), p)
+    # share of each lag's energy not explained by the lags before it; below the
+    # tolerance the normal equations lose all accuracy (rounding can even keep chol alive)
+    fresh = np.diagonal(chol, axis1=1, axis2=2)[:, :p] ** 2 / np.diagonal(ordered, axis1=1, axis2=2)[:, :p]
+    if (fresh < SINGULAR_TOL).any():
+        _raise_singular(np.flatnonzero((fresh < SINGULAR_TOL).any(axis=1)), p)
+    z2 = chol[:, p, :p] ** 2
+    tail = np.cumsum(z2[:, ::-1], axis=1)[:, ::-1]  # tail[:, m] = Σ_{i>=m} z_i²
+    rss = chol[:, p, p, None] ** 2 + np.concatenate([tail, np.zeros((gram.shape[0], 1))], axis=1)
+    return chol, rss
+
+
+def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """AR polynomials ``(B, p+1)`` of per-row order ``order`` from :func:`nested_ls`'s factor.
+
+    Solves ``L_mmᵀ φ = z_m`` by back-substitution on the full factor with
+    ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
+    and leaves the leading block's solution, so one pass serves every order.
+    Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
+    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
+    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
+    """
+    bsz, p = chol.shape[0], chol.shape[1] - 1
+    z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)
+    phi = np.zeros((bsz, p))
+    for i in range(p - 1, -1, -1):
+        acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
+        phi[:, i] = acc / chol[:, i, i]
+    return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
 
 
 def information_criterion(sigma2: np.ndarray, nobs: int, ic: Criterion = "aic") -> np.ndarray:
