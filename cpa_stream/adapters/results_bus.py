@@ -1,0 +1,133 @@
+"""Window results on the bus (DESIGN §3): ``put`` on ``cpa/<loop>/<index>``, answer ``get`` on ``cpa/**``.
+
+Each assessed window is published as UTF-8 JSON (``application/json``) on:
+
+``cpa/<loop>/harris``
+    ``{"loop", "window", "start_s", "end_s", "n", "stationary", "order", "model",
+    "xi", "eta", "bias", "se", "ci", ...}`` (the DESIGN §5 ``harris`` object plus
+    the window's identity);
+``cpa/<loop>/settling_time``
+    the same identity plus the DESIGN §5 ``settling_time`` object (``value``, ``ci`` …);
+``cpa/<loop>/window``
+    the whole record (:meth:`WindowResult.to_dict`, DESIGN §5 window under
+    ``assessment``), incomplete windows and their flags included.
+
+A queryable on ``cpa/**`` answers every ``get`` with the latest payload of each
+stored key the query's key expression intersects, replying with that *concrete*
+key (STACK-NOTES: not ``query.key_expr``). It is not a storage: a ``put`` by
+anyone else on ``cpa/**`` is never subscribed to, and a query's payload or
+parameters are ignored — the bus can read results, never change them.
+
+Examples
+--------
+>>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as s:
+...     with ResultsBus(s) as bus:
+...         key = bus.publish("FIC101", "harris", {"xi": 1.5})
+...         replies = [str(r.ok.key_expr) for r in s.get("cpa/**", timeout=2) if r.ok is not None]
+>>> key, replies
+('cpa/FIC101/harris', ['cpa/FIC101/harris'])
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from typing import Any
+
+import zenoh
+
+from ..errors import InvalidParameterError
+
+__all__ = ["ResultsBus", "result_documents", "DEFAULT_RESULTS_PREFIX"]
+
+DEFAULT_RESULTS_PREFIX = "cpa"
+log = logging.getLogger(__name__)
+
+_IDENTITY = ("loop", "window", "start_s", "end_s", "n", "stationary", "order", "model", "seed", "complete")
+
+
+def result_documents(record: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``{index: JSON document}`` for one :meth:`WindowResult.to_dict` record.
+
+    Examples
+    --------
+    >>> docs = result_documents({"loop": "L1", "window": 3, "complete": False, "assessment": None})
+    >>> sorted(docs), docs["window"]["window"]
+    (['window'], 3)
+    """
+    out = {"window": record}
+    a = record.get("assessment")
+    if a:
+        ident = {k: a.get(k, record.get(k)) for k in _IDENTITY}
+        ident.update(loop=record.get("loop"), window=record.get("window"), seed=record.get("seed"),
+                     complete=record.get("complete"))
+        out["harris"] = {**ident, **a["harris"]}
+        out["settling_time"] = {**ident, **a["settling_time"]}
+    return out
+
+
+class ResultsBus:
+    """Publisher of window results plus the ``cpa/**`` queryable of the latest ones.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    prefix : str
+        First key level (default ``cpa``).
+    """
+
+    def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_RESULTS_PREFIX):
+        if not prefix or any(c in prefix for c in "*$?#") or prefix.startswith("/") or prefix.endswith("/"):
+            raise InvalidParameterError(f"prefix: expected a plain key expression chunk like 'cpa', got {prefix!r}")
+        self.session, self.prefix = session, prefix
+        self._lock = threading.Lock()
+        self.latest: dict[str, bytes] = {}
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self.published = self.queries = self.replies = 0
+        self._queryable = session.declare_queryable(f"{prefix}/**", self._on_query)
+
+    def publish(self, loop: str, index: str, doc: dict[str, Any]) -> str:
+        """Put ``doc`` (JSON, NaN refused) on ``<prefix>/<loop>/<index>``; remember it for ``get``."""
+        key = f"{self.prefix}/{loop}/{index}"
+        data = json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
+        with self._lock:
+            pub = self._pubs.get(key)
+            if pub is None:
+                pub = self._pubs[key] = self.session.declare_publisher(
+                    key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE)
+            self.latest[key] = data
+            self.published += 1
+        pub.put(data)
+        return key
+
+    def publish_record(self, record: dict[str, Any]) -> list[str]:
+        """Publish every document of one window record (see :func:`result_documents`)."""
+        return [self.publish(record["loop"], index, doc) for index, doc in result_documents(record).items()]
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        # Answer from memory only; whatever the query carries (payload, parameters) is not acted on.
+        with self._lock:
+            self.queries += 1
+            hits = [(k, v) for k, v in self.latest.items() if zenoh.KeyExpr(k).intersects(query.key_expr)]
+        for key, data in hits:
+            try:
+                query.reply(key, data, encoding=zenoh.Encoding.APPLICATION_JSON)
+                with self._lock:
+                    self.replies += 1
+            except zenoh.ZError as exc:  # the querier went away
+                log.debug("reply to %s failed: %s", query.key_expr, exc)
+
+    def close(self) -> None:
+        self._queryable.undeclare()
+        with self._lock:
+            pubs, self._pubs = list(self._pubs.values()), {}
+        for pub in pubs:
+            pub.undeclare()
+
+    def __enter__(self) -> ResultsBus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

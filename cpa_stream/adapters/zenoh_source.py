@@ -1,0 +1,210 @@
+"""Zenoh → pipeline: subscribe the configured keys (or key expressions) and feed what arrives.
+
+:class:`ZenohSource` declares one subscriber per key and hands every received
+``PUT`` to a sink ``sink(topic, payload_bytes, receive_time_ns)`` — normally
+:meth:`cpa_stream.pipeline.Pipeline.feed`, which decodes, aligns and counts
+(bad payloads, unknown topics, gaps … are the pipeline's business).
+
+Decisions:
+
+* **Never drop.** ``handler="callback"`` (default) feeds from Zenoh's own
+  receive thread: a slow sink back-pressures Zenoh (publishers declared with
+  ``CongestionControl.BLOCK`` wait), nothing is discarded. ``handler="fifo"``
+  gives each subscriber a large ``FifoChannel`` drained by one thread per
+  subscriber (a full FIFO blocks Zenoh, it does not discard; a ``RingChannel``
+  would) — use it with one or a few key expressions.
+* **Receive time** is ``time.time_ns()`` when the sample is handed to the sink.
+* **Only samples are acted on.** ``DELETE`` samples carry no data: counted, not fed.
+* **Shutdown** (:meth:`stop`): subscribers are undeclared, FIFOs drained (what
+  was received is fed), and later callbacks are refused and counted
+  (``after_stop``) instead of reaching a closed pipeline.
+* :meth:`switch` swaps the sink atomically after feeding it a backlog first
+  (``watch`` without a configuration buffers while it discovers the loops).
+
+Examples
+--------
+>>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> got = []
+>>> with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as s:
+...     with ZenohSource(s, lambda topic, data, ns: got.append((topic, data)), ["plant/a/L1/y"]) as src:
+...         s.put("plant/a/L1/y", b'{"t":0,"v":1}')
+...         _ = src.wait_for(1, timeout_s=5)
+>>> got, src.stats.messages
+([('plant/a/L1/y', b'{"t":0,"v":1}')], 1)
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import zenoh
+
+from ..errors import InvalidParameterError
+
+__all__ = ["ZenohSource", "SourceStats", "Sink", "FIFO_CAPACITY", "keys_for_config"]
+
+#: ``sink(topic, payload_bytes, receive_time_ns)``
+Sink = Callable[[str, bytes, int], None]
+FIFO_CAPACITY = 100_000
+Handler = Literal["callback", "fifo"]
+
+
+@dataclass(frozen=True)
+class SourceStats:
+    """What a :class:`ZenohSource` received.
+
+    Attributes
+    ----------
+    messages, payload_bytes : int
+        ``PUT`` samples handed to the sink, and their payload bytes.
+    deletes : int
+        ``DELETE`` samples (no data; counted, not fed).
+    after_stop : int
+        Samples that arrived while stopping, after the sink was closed (counted, not fed).
+    sink_errors : int
+        Times the sink raised (logged; the source keeps running).
+    per_topic : dict
+        Messages per topic.
+    """
+
+    messages: int = 0
+    payload_bytes: int = 0
+    deletes: int = 0
+    after_stop: int = 0
+    sink_errors: int = 0
+    per_topic: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"messages": self.messages, "payload_bytes": self.payload_bytes, "deletes": self.deletes,
+                "after_stop": self.after_stop, "sink_errors": self.sink_errors, "per_topic": dict(self.per_topic)}
+
+
+def keys_for_config(config) -> list[str]:
+    """Every topic a :class:`~cpa_stream.config.PipelineConfig` reads (sorted, unique)."""
+    return sorted({topic for unit in config.units for topic in unit.signals.values()})
+
+
+class ZenohSource:
+    """Subscribe ``keys`` on ``session`` and feed every received sample to ``sink``.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    sink : callable
+        ``sink(topic, payload_bytes, receive_time_ns)``.
+    keys : sequence of str
+        Concrete keys and/or key expressions (``plant/**``), one subscriber each.
+    handler : {"callback", "fifo"}
+        See the module docstring.
+    capacity : int
+        FIFO capacity per subscriber (``handler="fifo"``).
+    """
+
+    def __init__(self, session: zenoh.Session, sink: Sink, keys: Sequence[str] | str, *,
+                 handler: Handler = "callback", capacity: int = FIFO_CAPACITY):
+        keys = [keys] if isinstance(keys, str) else list(keys)
+        if not keys:
+            raise InvalidParameterError("keys: expected at least one key expression to subscribe, got none")
+        if handler not in ("callback", "fifo"):
+            raise InvalidParameterError(f"handler: expected 'callback' or 'fifo', got {handler!r}")
+        if capacity < 1:
+            raise InvalidParameterError(f"capacity: expected a positive FIFO size, got {capacity!r}")
+        self.session, self.keys, self.handler, self.capacity = session, keys, handler, int(capacity)
+        self._sink = sink
+        self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
+        self._closed = False
+        self._subs: list = []
+        self._pumps: list[threading.Thread] = []
+        self._n = self._bytes = self._deletes = self._after = self._errors = 0
+        self._per_topic: Counter = Counter()
+
+    # ------------------------------------------------------------ lifecycle
+    def start(self) -> ZenohSource:
+        """Declare the subscribers (idempotent)."""
+        if self._subs:
+            return self
+        for key in self.keys:
+            try:
+                if self.handler == "callback":
+                    self._subs.append(self.session.declare_subscriber(key, self._take))
+                else:
+                    sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.capacity))
+                    self._subs.append(sub)
+                    pump = threading.Thread(target=self._pump, args=(sub.handler,), daemon=True,
+                                            name=f"cpa-zenoh-{key}")
+                    pump.start()
+                    self._pumps.append(pump)
+            except zenoh.ZError as exc:
+                raise InvalidParameterError(f"keys: {key!r} is not a valid Zenoh key expression ({exc})") from exc
+        return self
+
+    def stop(self, timeout_s: float = 10.0) -> SourceStats:
+        """Undeclare, feed what is still queued, then refuse (and count) anything later."""
+        for sub in self._subs:
+            sub.undeclare()          # FIFO channels close once drained: the pumps end
+        for pump in self._pumps:
+            pump.join(timeout_s)
+        with self._lock:
+            self._closed = True
+        self._subs, self._pumps = [], []
+        return self.stats
+
+    def __enter__(self) -> ZenohSource:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def switch(self, sink: Sink, backlog: Iterable[tuple[str, bytes, int]] = ()) -> None:
+        """Feed ``backlog`` to ``sink``, then make it the sink, with no sample in between."""
+        with self._lock:
+            for topic, data, ns in backlog:
+                sink(topic, data, ns)
+            self._sink = sink
+
+    # ------------------------------------------------------------ receiving
+    def _take(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self._lock:
+                self._deletes += 1
+            return
+        topic, data = str(sample.key_expr), sample.payload.to_bytes()
+        with self._arrived:
+            if self._closed:
+                self._after += 1
+                return
+            self._n += 1
+            self._bytes += len(data)
+            self._per_topic[topic] += 1
+            try:
+                self._sink(topic, data, time.time_ns())
+            except Exception:  # a sink failure must not kill Zenoh's receive thread
+                self._errors += 1
+                import logging
+
+                logging.getLogger(__name__).exception("sink raised on %s", topic)
+            self._arrived.notify_all()
+
+    def _pump(self, handler) -> None:
+        while True:
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:  # channel closed and empty: the subscriber was undeclared
+                return
+            self._take(sample)
+
+    # ------------------------------------------------------------ counts
+    @property
+    def stats(self) -> SourceStats:
+        with self._lock:
+            return SourceStats(self._n, self._bytes, self._deletes, self._after, self._errors, dict(self._per_topic))
+
+    def wait_for(self, messages: int, timeout_s: float) -> bool:
+        """Block until ``messages`` samples were fed in total; False on timeout."""
+        with self._arrived:
+            return self._arrived.wait_for(lambda: self._n >= messages, timeout=timeout_s)

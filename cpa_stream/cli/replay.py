@@ -1,0 +1,106 @@
+"""cpa-stream replay: a DESIGN §1 MCAP log into the pipeline (as fast as possible) or onto Zenoh.
+
+Examples::
+
+    cpa-stream replay plant.mcap --config loops.toml --save replay.rrd --json -
+    cpa-stream replay plant.mcap --publish --speed 10 -e tcp/127.0.0.1:7447
+
+Into the pipeline (default): the payloads are fed in file order exactly as the
+live source would feed them, every window is assessed (``backlog = "keep_all"``),
+seeds depend only on (seed, loop, window start), so the recording and ``--json``
+equal those of a live ``watch`` of the same samples. A truncated log is read up
+to the cut and the report says so.
+
+``--publish``: ``read → put`` of the same bytes onto Zenoh, paced by plant time ×
+``--speed`` (0 or inf: as fast as possible); no assessment here (run ``watch``).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..errors import InvalidParameterError
+from .common import add_json_arg, write_json
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("replay", help="replay an MCAP log into the pipeline or onto Zenoh",
+                              description=__doc__.splitlines()[0], conflict_handler="resolve")
+    p.add_argument("log", metavar="LOG.mcap", help="DESIGN §1 MCAP log")
+    add_zenoh_args(p)
+    from ..adapters.stream_runner import add_loop_config_arg
+    from recorders.rerun_sink import add_rerun_args
+
+    add_loop_config_arg(p)
+    p.add_argument("--topics", action="append", default=None, metavar="KEYEXPR",
+                   help="only these topics / patterns (repeatable; default all)")
+    p.add_argument("--publish", action="store_true", help="put the messages on Zenoh instead of assessing them")
+    p.add_argument("--speed", type=float, default=1.0, help="with --publish: plant seconds per wall second (0/inf: fast)")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                   help="with --publish: wait up to S seconds for a subscriber on each topic")
+    p.add_argument("--signals", action="store_true", help="also log the raw signals to the recording")
+    add_rerun_args(p, zenoh_connect=True)
+    add_json_arg(p)
+    return p
+
+
+def _publish(args) -> int:
+    from replay.to_zenoh import replay_to_zenoh
+
+    if not args.speed >= 0:
+        raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
+    with open_session(config_from_args(args)) as session:
+        rep = replay_to_zenoh(args.log, session, speed=args.speed, topics=args.topics,
+                              wait_subscribers_s=args.wait_subscribers)
+    print(f"cpa-stream replay: {rep.messages} messages ({rep.payload_bytes} bytes) published in {rep.elapsed_s:.2f} s; "
+          f"{rep.read.summary()}", file=sys.stderr)
+    write_json({"messages": rep.messages, "payload_bytes": rep.payload_bytes, "undecodable": rep.undecodable,
+                "elapsed_s": rep.elapsed_s, "stopped_early": rep.read.stopped_early, "error": rep.read.error,
+                "per_topic": rep.read.per_topic}, args.json)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.publish:
+        return _publish(args)
+    if args.loops_config is None:
+        raise InvalidParameterError("--config: replay into the pipeline needs a loop configuration (or use --publish)")
+    from replay.to_pipeline import replay_config, replay_to_pipeline
+
+    from ..adapters.stream_runner import StreamRunner, open_sink, print_report
+    from ..config import load_config
+
+    config = replay_config(load_config(args.loops_config))
+    runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-replay", config, default_save="replay.rrd"),
+                          tap_signals=args.signals)
+    tty = sys.stderr.isatty()
+
+    def progress(n: int, nbytes: int) -> None:
+        if tty and n % 10_000 == 0:
+            done = sum(len(v) for v in runner.windows.values())
+            sys.stderr.write(f"\rcpa-stream replay: {n} messages, {done} windows assessed")
+            sys.stderr.flush()
+
+    try:
+        rep = replay_to_pipeline(args.log, runner.feed, topics=args.topics,
+                                 pending=lambda: runner.pipeline.stats()["queue_depth"], progress=progress)
+    finally:
+        res = runner.close()
+    if tty:
+        sys.stderr.write("\n")
+    res.extra["replay"] = rep.to_dict()
+    rate = res.stats["samples_in"] / rep.elapsed_s if rep.elapsed_s > 0 else math.inf
+    print(f"cpa-stream replay: {rep.read.summary()}; {res.stats['samples_in']} samples fed in {rep.elapsed_s:.2f} s "
+          f"({rate:.3g} samples/s)", file=sys.stderr)
+    print_report(res, args)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .main import main
+
+    sys.exit(main(["replay", *sys.argv[1:]]))
