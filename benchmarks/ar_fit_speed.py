@@ -108,10 +108,16 @@ def main(reps: int, n: int, max_order: int, sm_rows: int, repeat: int, seed: int
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}, median of {repeat} runs")
 
     ours = median_time(lambda: select_ar_order(y, max_order), repeat)
+    bare = median_time(lambda: select_ar_order(y, max_order, residuals=False), repeat)
+    fft_pair = median_time(lambda: np.fft.irfft(np.fft.rfft(y, n=ar_mod.fft_length(n + max_order), axis=1),
+                                                axis=1), repeat)
     sm_per_row, sm_orders = statsmodels_select(y[:sm_rows], max_order)
     agree = np.mean(select_ar_order(y[:sm_rows], max_order).order == sm_orders)
     print("\nAIC order selection over 1..max_order, every row")
     print(f"  cpa_stream select_ar_order (batched):  {ours * 1e3:8.2f} ms  (budget 60 ms)")
+    print(f"  ... with residuals=False:              {bare * 1e3:8.2f} ms")
+    print(f"  yardstick: one rfft + irfft of the batch {fft_pair * 1e3:6.2f} ms "
+          f"(selection = {ours / fft_pair:.1f} of them)")
     print(f"  statsmodels loop, {sm_rows} rows x {reps / sm_rows:.0f} (extrapolated): "
           f"{sm_per_row * reps * 1e3:8.1f} ms  ({sm_per_row * 1e3:.2f} ms per row)")
     print(f"  ratio statsmodels / ours: {sm_per_row * reps / ours:8.1f}x; same order chosen on "

@@ -55,8 +55,10 @@ class ARFit:
         (statsmodels ``yule_walker(method="mle")``, squared); ``"burg"``: the mean
         of the squared forward and backward order-p prediction errors,
         ``(1 − k_p²) d_p / (2 (N − p))`` (statsmodels ``burg``).
-    resid : ndarray, shape (B, nobs)
-        One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``.
+    resid : ndarray, shape (B, nobs), or None
+        One-step residuals ``A(z⁻¹) x_t`` for ``t = hold_back … N-1``; ``None``
+        when the fit was asked for none (``residuals=False``, e.g. bootstrap
+        replicates that only need the model: a quarter of the selection's time).
     order : ndarray of int, shape (B,)
         Order of each row (rows of a lower order are zero-padded in ``ar``).
     nobs : int
@@ -77,7 +79,7 @@ class ARFit:
 
     ar: np.ndarray
     sigma2: np.ndarray
-    resid: np.ndarray
+    resid: np.ndarray | None
     order: np.ndarray
     nobs: int
     mean: np.ndarray
@@ -237,7 +239,8 @@ def block_residuals(blocks: list[SeriesBlock], ar: np.ndarray, hold_back: int) -
 def _fft_bases(n_fft: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     """Real matrices for lags 0..p of a zero-padded length-``n_fft`` real FFT.
 
-    ``inv`` (F, p+1) turns the power spectrum into lag products; ``fwd`` (p+1, 2F) is the interleaved rfft of a length-(p+1) sequence.
+    ``inv`` (F, p+1) turns the power spectrum into lag products; ``fwd`` (p+1, 2F)
+    is the interleaved (re, im) rfft of a length-(p+1) sequence.
     """
     f = np.arange(n_fft // 2 + 1)
     w = np.full(f.size, 2.0)
@@ -250,11 +253,6 @@ def _fft_bases(n_fft: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     for arr in (inv, fwd):
         arr.flags.writeable = False
     return inv, fwd
-
-
-#: Up to this order, lag products and residuals are summed directly in time;
-#: above it the FFT is faster (benchmarks/ar_fit_speed.py, B = 2000, N = 1000).
-DIRECT_MAX_ORDER = 2
 
 
 def fft_length(n: int) -> int:
@@ -406,6 +404,7 @@ def fit_ar(
     demean: bool = True,
     hold_back: int | None = None,
     difference: int = 0,
+    residuals: bool = True,
 ) -> ARFit:
     """AR(order) fit of every row of ``y``.
 
@@ -427,6 +426,8 @@ def fit_ar(
         First sample used as a regressand (``>= order``; default ``order``).
     difference : int
         Apply ``(1 − z⁻¹)^d`` before demeaning (SPEC §1, non-stationary windows).
+    residuals : bool
+        Compute ``resid`` (else it is ``None``).
 
     Examples
     --------
@@ -458,7 +459,7 @@ def fit_ar(
     return ARFit(
         ar=ar,
         sigma2=sigma2,
-        resid=block_residuals(blocks, ar, hb),
+        resid=block_residuals(blocks, ar, hb) if residuals else None,
         order=np.full(ar.shape[0], p),
         nobs=n - hb,
         mean=_stack(blocks, lambda b: b.mean),
@@ -476,6 +477,7 @@ def select_ar_order(
     method: ARMethod = "ls",
     demean: bool = True,
     difference: int = 0,
+    residuals: bool = True,
 ) -> ARFit:
     """Per-row order selection by AIC/BIC; see :func:`cpa_stream.ar_select.select_ar_order`.
 
@@ -484,4 +486,4 @@ def select_ar_order(
     """
     from .ar_select import select_ar_order as select
 
-    return select(y, max_order, ic=ic, method=method, demean=demean, difference=difference)
+    return select(y, max_order, ic=ic, method=method, demean=demean, difference=difference, residuals=residuals)

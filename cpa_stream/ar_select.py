@@ -165,6 +165,7 @@ def select_ar_order(
     method: ARMethod = "ls",
     demean: bool = True,
     difference: int = 0,
+    residuals: bool = True,
 ) -> ARFit:
     """Fit AR models of every order ``1..max_order`` and keep, per row, the one minimising ``ic``.
 
@@ -179,6 +180,8 @@ def select_ar_order(
         Remove each row's mean (after differencing) first.
     difference : int
         Apply ``(1 − z⁻¹)^d`` before demeaning.
+    residuals : bool
+        Compute ``resid`` (else it is ``None``; the FFT filtering is a quarter of the time).
 
     Returns
     -------
@@ -207,13 +210,13 @@ def select_ar_order(
     table = information_criterion(sigma2_all, n_ic, ic)
     order = np.argmin(table, axis=1) + 1  # first minimum: ties go to the lower order
     ar = coefficients(order)
-    resid = block_residuals(blocks, ar, pmax)
+    resid = block_residuals(blocks, ar, pmax) if residuals else None
     return ARFit(
         ar=ar,
         sigma2=sigma2_all[np.arange(ar.shape[0]), order - 1],
         resid=resid,
         order=order,
-        nobs=resid.shape[1],
+        nobs=blocks[0].x.shape[1] - pmax,
         mean=np.concatenate([b.mean for b in blocks]),
         method=method,
         difference=d,

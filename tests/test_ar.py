@@ -204,6 +204,14 @@ def test_select_is_reexported_from_ar(batch):
     np.testing.assert_array_equal(ar.select_ar_order(batch, 5, ic="bic").ar, select_ar_order(batch, 5, ic="bic").ar)
 
 
+def test_residuals_can_be_skipped(batch):
+    full, bare = select_ar_order(batch, 6), select_ar_order(batch, 6, residuals=False)
+    assert bare.resid is None and bare.nobs == full.nobs
+    np.testing.assert_array_equal(bare.ar, full.ar)
+    assert fit_ar(batch, 3, residuals=False).resid is None
+    assert ar.select_ar_order(batch, 6, residuals=False).resid is None
+
+
 def test_selection_shapes_and_record(batch):
     fit = select_ar_order(batch, 7, difference=1)
     assert isinstance(fit, ARFit)
@@ -330,7 +338,8 @@ def test_exactly_predictable_series_rejected(order):
     t = np.arange(300)
     exact = np.exp(0.01 * t) if order == 2 else np.sin(0.3 * t)  # exact AR(1) / AR(2) recursions
     noisy = np.random.default_rng(0).standard_normal((2, 300))
-    with pytest.raises(ConstantDataError, match=r"lagged Gram matrix of 1 series \(rows \[1\]\) is singular or nearly so"):
+    singular = r"lagged Gram matrix of 1 series \(rows \[1\]\) is singular or nearly so"
+    with pytest.raises(ConstantDataError, match=singular):
         fit_ar(np.vstack([noisy[0], exact, noisy[1]]), order, demean=False)
 
 
