@@ -25,18 +25,21 @@ exact derivatives
 
 batched ``(B, k, k)`` normal equations, per-row damping, acceptance and
 convergence. The iteration runs on ``u = artanh κ``, ``κ`` the reflection
-coefficients of ``A`` and of ``C`` (``|κ| ≤`` :data:`KAPPA_LIMIT`), so every
+coefficients of ``A`` and of ``C`` (bounded by :data:`AR_KAPPA_LIMIT`,
+:data:`MA_KAPPA_LIMIT`), so every
 iterate is stationary and invertible and a boundary optimum — the MA unit root
 of integral action — is approached smoothly rather than by rejected steps.
 
 ``method="ml"`` continues from the CSS fit with the exact Gaussian likelihood
 (:mod:`cpa_stream.arma_ml`), equal to statsmodels ``ARIMA.fit()``. Measured on
-the worked example, ARMA(5,5), 200–400 replicates (quantiles 2.5/50/97.5 % of ξ̂;
-reference/examples.md A gives statsmodels-ML truths): at N = 1000 CSS gives
-1.402/1.502/1.621 (ML reference 1.416/1.507/1.607) and ξ within ~1 % of ML per
-series; at N = 200 1.301/1.505/1.788 (ref. 1.301/1.515/1.789); but at N ≤ 100
-CSS lets AR roots drift to the unit circle and ξ̂ gets a heavy right tail
-(N = 50: 97.5 % quantile 11.8, ref. 2.86), which ``"ml"`` removes (2.49).
+the worked example, ARMA(5,5), 200–400 replicates, 2.5/50/97.5 % quantiles of ξ̂
+(in brackets: statsmodels-ML reference, reference/examples.md A):
+
+* N = 1000, CSS: 1.404/1.502/1.621 [1.416/1.507/1.607]; N = 500: 1.371/1.507/1.683
+  [1.374/1.502/1.661]; N = 200: 1.308/1.508/1.803 [1.301/1.515/1.789];
+* N = 100, CSS: 1.158/1.577/2.119, ML: 1.247/1.609/2.062 [1.251/1.582/2.170];
+* N = 50, CSS: 1.089/1.683/14.2 (heavy tail: CSS pays nothing for near-unit AR
+  roots), ML: 1.233/1.741/2.596 [1.262/1.732/2.858]. Use ``"ml"`` below N ≈ 200.
 
 Examples
 --------
@@ -62,13 +65,15 @@ from .ar import check_series, fit_ar
 from .arma_ml import exact_loglike, ml_objective
 from .errors import InvalidParameterError
 
-__all__ = ["ARMAFit", "fit_arma", "arma_min_length", "refine", "css_objective", "KAPPA_LIMIT"]
+__all__ = ["ARMAFit", "fit_arma", "arma_min_length", "refine", "css_objective",
+           "MA_KAPPA_LIMIT", "AR_KAPPA_LIMIT"]
 
-#: Bound on the reflection coefficients of ``A`` and ``C``: every fit is stationary and
-#: invertible (all roots strictly inside the unit circle), yet can approach an MA unit root.
-KAPPA_LIMIT = 1 - 1e-7
-_KAPPA_MAX = KAPPA_LIMIT
-_U_MAX = float(np.arctanh(KAPPA_LIMIT))
+#: Bounds on the reflection coefficients of ``C`` and ``A``: every fit is invertible and
+#: stationary. The MA bound lets a fit approach the unit-circle zero of integral action;
+#: the AR bound keeps it away from a unit AR root, which no windowed stationary loop has
+#: and which CSS (no start-up penalty) would otherwise reach on short windows (ξ̂ → ∞).
+MA_KAPPA_LIMIT = 1 - 1e-7
+AR_KAPPA_LIMIT = 0.999
 _U_STEP = 1e-7
 _LAMBDA0 = 1e-3
 _LAMBDA_MAX = 1e10
@@ -312,7 +317,12 @@ def _to_theta(u: np.ndarray, p: int) -> np.ndarray:
 def _to_u(theta: np.ndarray, p: int) -> np.ndarray:
     ar, ma = _split(theta, p)
     kap = np.concatenate([_step_down(ar), _step_down(ma)], axis=1)
-    return np.arctanh(np.clip(kap, -_KAPPA_MAX, _KAPPA_MAX))
+    bound = _kappa_bound(p, kap.shape[1])
+    return np.arctanh(np.clip(kap, -bound, bound))
+
+
+def _kappa_bound(p: int, k: int) -> np.ndarray:
+    return np.r_[np.full(p, AR_KAPPA_LIMIT), np.full(k - p, MA_KAPPA_LIMIT)]
 
 
 def _dtheta_du(u: np.ndarray, p: int) -> np.ndarray:
@@ -348,6 +358,7 @@ def refine(pass_fn, theta: np.ndarray, p: int, max_iter: int, tol: float):
     """
     fn = _in_u(pass_fn, p)
     u = _to_u(theta, p)
+    u_max = np.arctanh(_kappa_bound(p, u.shape[1]))
     resid, gram, grad = fn(np.arange(u.shape[0]), u)
     ssr = np.sum(resid**2, axis=1)
     lam, nu = np.full(u.shape[0], _LAMBDA0), np.full(u.shape[0], 2.0)
@@ -359,7 +370,7 @@ def refine(pass_fn, theta: np.ndarray, p: int, max_iter: int, tol: float):
         step = _lm_step(gram[rows], grad[rows], lam[rows])
         # predicted decrease of S = Σr² from its quadratic model: −(2 δ·g + δᵀGδ)
         pred = -(2 * np.einsum("bk,bk->b", step, grad[rows]) + np.einsum("bk,bkl,bl->b", step, gram[rows], step))
-        cand = np.clip(u[rows] + step, -_U_MAX, _U_MAX)
+        cand = np.clip(u[rows] + step, -u_max, u_max)
         r_new, g_new, d_new = fn(rows, cand)
         s_new = np.sum(r_new**2, axis=1)
         # a non-finite objective (exact likelihood at a numerically singular start-up) is a rejection

@@ -17,7 +17,7 @@ from scipy.signal import lfilter
 from statsmodels.tsa.arima.model import ARIMA
 
 from cpa_stream.ar import fit_ar
-from cpa_stream.arma import ARMAFit, arma_min_length, fit_arma
+from cpa_stream.arma import AR_KAPPA_LIMIT, ARMAFit, arma_min_length, fit_arma
 from cpa_stream.arma_ml import exact_loglike
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
 from cpa_stream.indices import harris_index
@@ -229,6 +229,15 @@ def test_unit_root_ma_stays_on_the_admissible_side():
     roots_ar = np.abs(np.stack([np.roots(a) for a in fit.ar])).max(axis=1)
     assert (roots_ma < 1).all() and (roots_ma > 0.95).all()
     assert (roots_ar < 1).all()
+
+
+def test_ar_roots_are_kept_off_the_unit_circle():
+    """A random walk is outside the model class: the AR root stops at the documented bound."""
+    y = np.cumsum(np.random.default_rng(31).standard_normal((2, 2000)), axis=1)
+    for method in ("css", "ml"):
+        fit = fit_arma(y, 1, 1, method=method)
+        assert (np.abs(fit.ar[:, 1]) <= AR_KAPPA_LIMIT + 1e-12).all()
+        assert (np.abs(fit.ar[:, 1]) > 0.99).all()
 
 
 def test_warm_start_from_a_fit_converges_faster(worked_example):
