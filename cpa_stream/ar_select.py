@@ -84,9 +84,11 @@ def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ``L_pp² + Σ_{i>=m} L_pi²`` (sums of squares, no cancellation).
     """
     p = gram.shape[1] - 1
-    perm = np.r_[1 : p + 1, 0]
-    batch_last = np.moveaxis(gram, 0, 2)  # our own Gram matrices are stored this way: row copies
-    ordered = np.ascontiguousarray(batch_last[perm][:, perm].transpose(2, 0, 1))
+    ordered = np.empty_like(gram, order="C")  # one copy that also moves lag 0 last
+    ordered[:, :p, :p] = gram[:, 1:, 1:]
+    ordered[:, :p, p] = gram[:, 1:, 0]
+    ordered[:, p, :p] = gram[:, 0, 1:]
+    ordered[:, p, p] = gram[:, 0, 0]
     try:
         chol = np.linalg.cholesky(ordered)
     except np.linalg.LinAlgError:
