@@ -13,6 +13,9 @@ Decisions:
   gives each subscriber a large ``FifoChannel`` drained by one thread per
   subscriber (a full FIFO blocks Zenoh, it does not discard; a ``RingChannel``
   would) — use it with one or a few key expressions.
+* **Exactly once.** Keys may overlap (``plant/**`` next to the configured
+  ``plant/a/L1/y``): each sample is taken only by the first subscriber, in
+  ``keys`` order, whose key expression includes its key.
 * **Receive time** is ``time.time_ns()`` when the sample is handed to the sink.
 * **Only samples are acted on.** ``DELETE`` samples carry no data: counted, not fed.
 * **Shutdown** (:meth:`stop`): subscribers are undeclared, FIFOs drained (what
@@ -34,6 +37,7 @@ Examples
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import Counter
@@ -122,20 +126,27 @@ class ZenohSource:
         self._pumps: list[threading.Thread] = []
         self._n = self._bytes = self._deletes = self._after = self._errors = 0
         self._per_topic: Counter = Counter()
+        self._exprs: list = []
+        self._owners: dict[str, int] = {}
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> ZenohSource:
         """Declare the subscribers (idempotent)."""
         if self._subs:
             return self
-        for key in self.keys:
+        try:
+            self._exprs = [zenoh.KeyExpr(k) for k in self.keys]
+        except zenoh.ZError as exc:
+            raise InvalidParameterError(f"keys: expected valid Zenoh key expressions, got {self.keys!r} ({exc})") from exc
+        for index, key in enumerate(self.keys):
+            take = functools.partial(self._take, index)
             try:
                 if self.handler == "callback":
-                    self._subs.append(self.session.declare_subscriber(key, self._take))
+                    self._subs.append(self.session.declare_subscriber(key, take))
                 else:
                     sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.capacity))
                     self._subs.append(sub)
-                    pump = threading.Thread(target=self._pump, args=(sub.handler,), daemon=True,
+                    pump = threading.Thread(target=self._pump, args=(sub.handler, take), daemon=True,
                                             name=f"cpa-zenoh-{key}")
                     pump.start()
                     self._pumps.append(pump)
@@ -168,12 +179,22 @@ class ZenohSource:
             self._sink = sink
 
     # ------------------------------------------------------------ receiving
-    def _take(self, sample: zenoh.Sample) -> None:
+    def _owner(self, topic: str) -> int:
+        owner = self._owners.get(topic)
+        if owner is None:
+            owner = next((i for i, e in enumerate(self._exprs) if e.includes(topic)), -1)
+            self._owners[topic] = owner
+        return owner
+
+    def _take(self, index: int, sample: zenoh.Sample) -> None:
+        topic = str(sample.key_expr)
+        if len(self._exprs) > 1 and self._owner(topic) not in (index, -1):
+            return                          # another subscriber of ours takes this key
         if sample.kind == zenoh.SampleKind.DELETE:
             with self._lock:
                 self._deletes += 1
             return
-        topic, data = str(sample.key_expr), sample.payload.to_bytes()
+        data = sample.payload.to_bytes()
         with self._arrived:
             if self._closed:
                 self._after += 1
@@ -190,13 +211,13 @@ class ZenohSource:
                 logging.getLogger(__name__).exception("sink raised on %s", topic)
             self._arrived.notify_all()
 
-    def _pump(self, handler) -> None:
+    def _pump(self, handler, take) -> None:
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel closed and empty: the subscriber was undeclared
                 return
-            self._take(sample)
+            take(sample)
 
     # ------------------------------------------------------------ counts
     @property
