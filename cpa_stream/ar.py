@@ -106,13 +106,19 @@ def check_series(y, min_length: int, name: str = "y") -> tuple[np.ndarray, bool]
         raise InsufficientDataError(
             f"{name}: {arr.shape[1]} samples, but at least {min_length} are needed"
         )
-    # row sums are cheap and propagate NaN/inf; count exactly only when one is seen
-    if not np.isfinite(arr.sum(axis=1)).all():
+    _row_sums_checked(arr, name)
+    return arr, single
+
+
+def _row_sums_checked(arr: np.ndarray, name: str = "y") -> np.ndarray:
+    """Row sums of a finite, non-constant ``(B, N)`` batch (else the errors of :func:`check_series`)."""
+    sums = arr.sum(axis=1)  # cheap and propagates NaN/inf; count exactly only when one is seen
+    if not np.isfinite(sums).all():
         bad = int((~np.isfinite(arr)).sum())
         raise NonFiniteDataError(f"{name}: {bad} non-finite value(s) (NaN/inf); mark or remove them first")
     if (arr.max(axis=1) == arr.min(axis=1)).any():
         raise ConstantDataError(f"{name}: a series is constant (zero variance); no model can be fitted")
-    return arr, single
+    return sums
 
 
 def check_int(value, name: str, minimum: int) -> int:
@@ -154,11 +160,14 @@ def prepare_series(
             f"y: {n} samples{after} leave {n - hold_back} observation(s) after hold_back={hold_back}, "
             f"but an AR({order}) model needs at least {order + 2} (order + 2)"
         )
-    arr, _ = check_series(arr, min_length=1)
+    sums = _row_sums_checked(arr)
     raw = np.diff(arr, n=difference, axis=1) if difference else arr
     if difference and (raw.max(axis=1) == raw.min(axis=1)).any():
         raise ConstantDataError(f"y: a series is constant{after} (zero variance); no model can be fitted")
-    mean = raw.mean(axis=1) if demean else np.zeros(raw.shape[0])
+    if not demean:
+        mean = np.zeros(raw.shape[0])
+    else:  # the row sums of the undifferenced series are the mean's own pass (np.mean sums the same way)
+        mean = raw.mean(axis=1) if difference else sums / n
     padded = np.empty((raw.shape[0], fft_length(n + order)))
     np.subtract(raw, mean[:, None], out=padded[:, :n])
     padded[:, n:] = 0.0
