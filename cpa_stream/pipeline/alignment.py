@@ -27,6 +27,17 @@ Decisions
   (a clock jump, a long outage) finalises all pending rows and restarts the grid
   at that slot; the skipped slots are counted as gaps of every signal and the
   next block carries ``resync=True``, so no gigantic block of NaN is built.
+  A sample more than ``resync_samples`` slots *before* the first non-final row
+  (the clock stepped back, or the stream returns after one far-future garbage
+  time stamp) restarts the grid there the same way, instead of every later
+  sample being dropped as late forever. The anchor ``t0`` never moves, so the
+  grid phase (and window boundaries) survive both.
+* **Time stamps out of range**: a batch with a sample ``2**53`` or more sample
+  times from the anchor (no exact grid slot; typically nanoseconds sent as
+  seconds) raises :class:`~cpa_stream.errors.PayloadError` before anything is
+  changed; :class:`~cpa_stream.pipeline.engine.Pipeline` counts it as a bad
+  message. A lone garbage *first* time stamp still anchors the grid: configure
+  ``t0_s`` where that matters.
 
 Examples
 --------
@@ -44,6 +55,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InvalidParameterError, PayloadError
+
+_MAX_INDEX = 2.0**53  # grid indices beyond this are not exact in float64: no meaningful slot
 
 __all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES"]
 
@@ -155,9 +168,14 @@ class LoopAligner:
         """Ingest samples of one signal; return the blocks that became final."""
         if role not in self._row:
             raise InvalidParameterError(f"role: expected one of {self.roles}, got {role!r}")
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        v = np.atleast_1d(np.asarray(v, dtype=float))
-        q = None if q is None else np.atleast_1d(np.asarray(q))
+        try:
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            v = np.atleast_1d(np.asarray(v, dtype=float))
+            q = None if q is None else np.atleast_1d(np.asarray(q))
+        except (TypeError, ValueError) as exc:  # strings, ragged lists: a bad message, not a crash
+            raise PayloadError(f"samples: expected numeric t, v (and q), got {type(exc).__name__}: {exc}") from None
+        if q is not None and q.dtype.kind not in "iubf":
+            raise PayloadError(f"samples: expected numeric quality q (0 = good), got dtype {q.dtype}")
         if t.shape != v.shape or t.ndim != 1 or (q is not None and q.shape != t.shape):
             raise PayloadError(f"samples: t, v (and q) must be 1-D and equally long, got {t.shape}, {v.shape}"
                                f"{'' if q is None else ', ' + str(q.shape)}")
@@ -165,9 +183,7 @@ class LoopAligner:
             raise PayloadError(f"samples: {int((~np.isfinite(t)).sum())} non-finite time stamp(s)")
         if t.size == 0:
             return []
-        if self.t0_s is None:
-            self.t0_s = float(t[0])
-        k = np.rint((t - self.t0_s) / self.ts_s).astype(np.int64)
+        k = self._grid_index(t)
         status = np.full(t.size, GOOD, dtype=np.int8)
         status[~np.isfinite(v)] = NON_FINITE
         if q is not None:
@@ -176,15 +192,30 @@ class LoopAligner:
         out: list[AlignedBlock] = []
         while k.size:
             ref = max(int(self._seen.max()), self._next - 1)
-            jump = k > ref + self.resync_samples
+            ahead, behind = k > ref + self.resync_samples, k < self._next - self.resync_samples
+            jump = ahead | behind
             self._place(self._row[role], k[~jump], v[~jump], status[~jump])
             if not jump.any():
                 break
+            start = int(k[ahead].min()) if ahead.any() else int(k[behind].min())
             k, v, status = k[jump], v[jump], status[jump]
             out.extend(self._emit(int(self._seen.max())))
-            self._resync(int(k.min()))
+            self._resync(start)
         out.extend(self._emit(self._final_upto()))
         return out
+
+    def _grid_index(self, t: np.ndarray) -> np.ndarray:
+        """Grid slots of ``t``; the anchor is set only from a batch that passes this check."""
+        t0 = float(t[0]) if self.t0_s is None else self.t0_s
+        with np.errstate(over="ignore", invalid="ignore"):
+            kf = np.rint((t - t0) / self.ts_s)
+        bad = ~(np.abs(kf) < _MAX_INDEX)       # also catches inf / NaN from an overflowing difference
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise PayloadError(f"samples: time stamp {float(t[i])!r} s is {kf[i]:.3g} sample times from the grid anchor "
+                               f"t0_s={t0!r}; expected fewer than 2**53 (wrong unit, or a corrupt clock?)")
+        self.t0_s = t0
+        return kf.astype(np.int64)
 
     def _place(self, r: int, k: np.ndarray, v: np.ndarray, status: np.ndarray) -> None:
         late = k < self._next
@@ -249,11 +280,14 @@ class LoopAligner:
 
     def _resync(self, start: int) -> None:
         skipped = start - self._next
-        for role in self.roles:
-            self.stats.gaps[role] += skipped
+        if skipped >= 0:
+            for role in self.roles:
+                self.stats.gaps[role] += skipped
+            message = f"grid restarted at index {start}: {skipped} slot(s) without data skipped"
+        else:
+            message = f"grid restarted at index {start}: the clock stepped back {-skipped} slot(s)"
         self.stats.resyncs += 1
-        self.notes.append({"kind": "resync", "count": skipped, "start_index": start,
-                           "message": f"grid restarted at index {start}: {skipped} slot(s) without data skipped"})
+        self.notes.append({"kind": "resync", "count": skipped, "start_index": start, "message": message})
         self._next = start
         self._seen[:] = start - 1
         self._resync_pending = True
