@@ -1,0 +1,317 @@
+"""cpa-stream validate: Monte Carlo coverage and model-order studies (SPEC §4, DESIGN §5).
+
+Examples::
+
+    cpa-stream validate coverage --scenario harris-example --n 50,100,200,500,1000 --mc 400 --reps 499 \\
+        --order aic --seed 1 --json coverage.json --chunk-dir runs/cov-aic
+    cpa-stream validate coverage --n 200 --mc 200 --reps 199 --model arma --methods normal,percentile,bc_percentile
+    cpa-stream validate order --n 200,1000 --mc 400 --fixed 10,20 --arma 5,5 --json order.json
+
+``--chunk-dir`` keeps every finished chunk of windows as JSON; rerunning the same
+command continues where an interrupted run stopped (a different configuration in
+the same directory is refused). ``--save OUT.rrd`` writes coverage against ``N``
+per method (timeline ``n``) to a Rerun recording; ``--plot DIR`` writes PNG
+figures (needs matplotlib).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from ..bootstrap import AssessmentConfig
+from ..errors import InvalidParameterError
+from ..intervals import ALL_METHODS
+from ..validation import ANALYTIC_METHODS, CoverageStudyConfig, WindowRecord, coverage_study, order_study
+from .common import add_json_arg, progress, write_json
+
+__all__ = ["add_parser", "run", "DirectoryStore", "parse_int_list", "format_coverage", "format_order"]
+
+_DEFAULT_AR = "normal,bc_normal,percentile,bc_percentile,normal_method,delta"
+_DEFAULT_ARMA = "normal,bc_normal,percentile,bc_percentile,normal_method"
+
+
+def parse_int_list(text: str, name: str) -> tuple[int, ...]:
+    """``"50,100"`` → ``(50, 100)``; anything else is a bad-input error naming ``name``."""
+    try:
+        vals = tuple(int(t) for t in str(text).split(",") if t.strip())
+    except ValueError:
+        vals = ()
+    if not vals:
+        raise InvalidParameterError(f"{name}: expected comma-separated integers, got {text!r}")
+    return vals
+
+
+def _order(text: str):
+    return "aic" if text == "aic" else parse_int_list(text, "--order")[0]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("validate", help="Monte Carlo coverage / model-order study (SPEC §4)",
+                              description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="study", required=True, metavar="STUDY")
+    c = sub.add_parser("coverage", help="actual coverage of every interval method against the true ξ and τ_s")
+    c.add_argument("--scenario", default="harris-example")
+    c.add_argument("--n", default="50,100,200,500,1000", help="window lengths, comma-separated")
+    c.add_argument("--mc", type=int, default=400, help="Monte Carlo windows per N (default 400)")
+    c.add_argument("--reps", type=int, default=499, help="bootstrap replicates B (default 499)")
+    c.add_argument("--order", default="aic", help="AR order: aic or an integer (default aic)")
+    c.add_argument("--max-order", type=int, default=20)
+    c.add_argument("--no-reselect", action="store_true", help="refit replicates at the window's AIC order")
+    c.add_argument("--model", choices=("ar", "arma"), default="ar")
+    c.add_argument("--arma-order", default="5,5", help="p,q of the ARMA route (default 5,5)")
+    c.add_argument("--methods", default=None,
+                   help=f"comma-separated: bootstrap {', '.join(ALL_METHODS)}; analytic {', '.join(ANALYTIC_METHODS)} "
+                        f"(default {_DEFAULT_AR}; ARMA: {_DEFAULT_ARMA})")
+    c.add_argument("--profile-mc", type=int, default=50, help="windows per N for profile_likelihood (default 50)")
+    c.add_argument("--nested-reps", type=int, default=25, help="inner draws for bootstrap_t (default 25)")
+    c.add_argument("--b-grid", default=None, help="B' values for coverage vs B, e.g. 49,99,199,499 (each <= --reps)")
+    c.add_argument("--level", type=float, default=0.95)
+    c.add_argument("--draw", choices=("nonparametric", "parametric"), default="nonparametric")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--chunk-dir", default=None, metavar="DIR", help="save/resume per-chunk JSON here")
+    c.add_argument("--chunk-size", type=int, default=50, help="windows per chunk (default 50)")
+    _common(c)
+    o = sub.add_parser("order", help="fixed vs AIC order: variance of ξ̂ and the order histogram")
+    o.add_argument("--scenario", default="harris-example")
+    o.add_argument("--n", default="50,100,200,500,1000")
+    o.add_argument("--mc", type=int, default=400)
+    o.add_argument("--fixed", default="10,20", help="fixed AR orders, comma-separated")
+    o.add_argument("--max-order", type=int, default=20)
+    o.add_argument("--arma", default=None, metavar="P,Q", help="also fit ARMA(P,Q)")
+    o.add_argument("--arma-method", choices=("css", "ml"), default="css")
+    o.add_argument("--seed", type=int, default=0)
+    _common(o)
+    return p
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    add_json_arg(p)
+    p.add_argument("--save", metavar="OUT.rrd", default=None, help="write the results to a Rerun recording")
+    p.add_argument("--plot", metavar="DIR", default=None, help="write PNG figures into DIR (matplotlib)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+class DirectoryStore:
+    """:class:`cpa_stream.validation.ChunkStore` on a directory: ``study.json`` + one JSON file per chunk."""
+
+    def __init__(self, root: str | Path, study: dict):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        head = self.root / "study.json"
+        if head.exists():
+            old = json.loads(head.read_text(encoding="utf-8"))
+            if old != study:
+                diff = sorted(k for k in set(old) | set(study) if old.get(k) != study.get(k))
+                raise InvalidParameterError(
+                    f"--chunk-dir: {self.root} holds a study with different settings ({', '.join(diff)}); "
+                    "use another directory or the same settings to resume"
+                )
+        else:
+            self._write(head, study)
+
+    @staticmethod
+    def _write(path: Path, obj) -> None:
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(obj, allow_nan=False), encoding="utf-8")
+        os.replace(tmp, path)  # atomic: a killed run never leaves half a chunk
+
+    def _path(self, n: int, start: int, stop: int) -> Path:
+        return self.root / f"n{n}_{start:06d}-{stop:06d}.json"
+
+    def load(self, n: int, start: int, stop: int):
+        path = self._path(n, start, stop)
+        if not path.exists():
+            return None
+        return [WindowRecord.from_dict(d) for d in json.loads(path.read_text(encoding="utf-8"))]
+
+    def save(self, n: int, start: int, stop: int, records) -> None:
+        self._write(self._path(n, start, stop), [r.to_dict() for r in records])
+
+
+def _pct(x) -> str:
+    return "—" if x is None or x != x else f"{100 * x:5.1f}"
+
+
+def _num(x, spec: str = ".3f") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+def format_coverage(doc: dict) -> str:
+    """Human-readable tables of a ``validate coverage`` document (one block per N)."""
+    lines = [f"scenario {doc['scenario']}: true xi = {doc['true']['xi']:.6f}, tau_s = {doc['true']['settling_time']}"]
+    for n, d in doc["by_n"].items():
+        t = d["truth"]
+        q = t["quantiles"]
+        lines.append(f"\nN = {n}: xi-hat mean {t['mean']:.4f}  var {t['var']:.5f}  sd {t['se']:.4f}  quantiles "
+                     f"{q['0.025']:.3f} / {q['0.5']:.3f} / {q['0.975']:.3f}  ({t['n']} windows, {t['n_invalid']} invalid, "
+                     f"{d['elapsed_s']:.0f} s)")
+        lines.append(f"  {'method':<20}{'cover%':>7}{'±MC':>6}{'pseudo%':>8}{'width':>8}{'bias est':>9}{'se est':>8}{'failed':>7}")
+        for m, c in d["methods"].items():
+            be = "—" if c["mean_bias_estimate"] is None else f"{c['mean_bias_estimate']:.4f}"
+            se = "—" if c["mean_se_estimate"] is None else f"{c['mean_se_estimate']:.4f}"
+            lines.append(f"  {m:<20}{_pct(c['coverage']):>7}{_pct(c['coverage_se']):>6}{_pct(c['coverage_pseudo_true']):>8}"
+                         f"{_num(c['mean_width']):>8}{be:>9}{se:>8}{c['n_failed']:>7}")
+        st = d["settling_time"]
+        lines.append("  tau_s coverage %: " + ", ".join(f"{m} {_pct(c['coverage']).strip()}" for m, c in st["methods"].items()))
+        for b, row in d["by_b"].items():
+            lines.append(f"  B'={b:>5}: " + ", ".join(f"{m} {_pct(c['coverage']).strip()}" for m, c in row.items()))
+    return "\n".join(lines)
+
+
+def format_order(doc: dict) -> str:
+    lines = [f"scenario {doc['scenario']}: true xi = {doc['true']['xi']:.6f}"]
+    for n, d in doc["by_n"].items():
+        lines.append(f"\nN = {n}  ({d['elapsed_s']:.1f} s)")
+        lines.append(f"  {'model':<12}{'mean':>8}{'var':>10}{'2.5%':>8}{'50%':>8}{'97.5%':>8}{'pseudo':>8}{'invalid':>8}")
+        for m, s in d["models"].items():
+            q = s["quantiles"]
+            ps = "—" if s["pseudo_true"] is None else f"{s['pseudo_true']:.3f}"
+            lines.append(f"  {m:<12}{s['mean']:>8.3f}{s['var']:>10.5f}{q['0.025']:>8.3f}{q['0.5']:>8.3f}{q['0.975']:>8.3f}"
+                         f"{ps:>8}{s['n_invalid']:>8}")
+        lines.append("  AIC orders: " + ", ".join(f"{k}:{v}" for k, v in d["order_histogram"].items()))
+    return "\n".join(lines)
+
+
+def _coverage_config(args) -> CoverageStudyConfig:
+    model = args.model
+    names = [m.strip() for m in (args.methods or (_DEFAULT_ARMA if model == "arma" else _DEFAULT_AR)).split(",") if m.strip()]
+    bad = [m for m in names if m not in ALL_METHODS and m not in ANALYTIC_METHODS]
+    if bad or not names:
+        raise InvalidParameterError(f"--methods: unknown method(s) {bad}; valid: {list(ALL_METHODS) + list(ANALYTIC_METHODS)}")
+    boot = tuple(m for m in names if m in ALL_METHODS)
+    if not boot:
+        raise InvalidParameterError(f"--methods: expected at least one bootstrap method of {list(ALL_METHODS)}, got {names}")
+    pq = parse_int_list(args.arma_order, "--arma-order")
+    if len(pq) != 2:
+        raise InvalidParameterError(f"--arma-order: expected P,Q, got {args.arma_order!r}")
+    assessment = AssessmentConfig(
+        reps=args.reps, order=_order(args.order), max_order=args.max_order, model=model, arma_order=pq,
+        reselect_order=not args.no_reselect, level=args.level, methods=boot, nested_reps=args.nested_reps, draw=args.draw,
+    )
+    return CoverageStudyConfig(
+        scenario=args.scenario, n_values=parse_int_list(args.n, "--n"), mc=args.mc, assessment=assessment,
+        analytic=tuple(m for m in names if m in ("normal_method", "delta")),
+        profile_windows=min(args.profile_mc, args.mc) if "profile_likelihood" in names else 0,
+        b_grid=parse_int_list(args.b_grid, "--b-grid") if args.b_grid else (), seed=args.seed,
+    )
+
+
+def _progress(args):
+    enabled = not args.no_progress
+    return lambda items, total, label: progress(items, total, label, enabled=enabled)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.study == "coverage":
+        config = _coverage_config(args)
+        store = DirectoryStore(args.chunk_dir, config.to_dict()) if args.chunk_dir else None
+        doc = coverage_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args)).to_dict()
+        text = format_coverage(doc)
+    else:
+        arma = parse_int_list(args.arma, "--arma") if args.arma else None
+        if arma is not None and len(arma) != 2:
+            raise InvalidParameterError(f"--arma: expected P,Q, got {args.arma!r}")
+        fixed = parse_int_list(args.fixed, "--fixed") if args.fixed else ()
+        doc = order_study(args.scenario, n_values=parse_int_list(args.n, "--n"), mc=args.mc, fixed_orders=fixed,
+                          max_order=args.max_order, arma_order=arma, arma_method=args.arma_method, seed=args.seed).to_dict()
+        text = format_order(doc)
+    write_json(doc, args.json)
+    if args.json != "-":
+        print(text)
+    if args.save:
+        write_recording(doc, args.study, args.save)
+    if args.plot:
+        write_plots(doc, args.study, args.plot)
+    return 0
+
+
+def _series(doc: dict, study: str) -> dict[str, tuple[list[int], list[float]]]:
+    """Entity path → (N values, values): coverage per method, or var(ξ̂) per model."""
+    out: dict[str, tuple[list[int], list[float]]] = {}
+    for n, d in doc["by_n"].items():
+        items = d["methods"].items() if study == "coverage" else d["models"].items()
+        for name, c in items:
+            key = f"validation/{study}/xi/{name}/" + ("coverage" if study == "coverage" else "var")
+            val = c["coverage"] if study == "coverage" else c["var"]
+            ns, vs = out.setdefault(key, ([], []))
+            ns.append(int(n))
+            vs.append(float("nan") if val is None else float(val))
+    return out
+
+
+def write_recording(doc: dict, study: str, path: str) -> None:
+    """Coverage (or variance) against N per method, timeline ``n``, plus the JSON document."""
+    import numpy as np
+    import rerun as rr
+
+    rec = rr.RecordingStream(f"cpa-stream-validate-{study}")
+    rec.set_log_time_enabled(False)
+    rec.save(path)
+    for key, (ns, vs) in _series(doc, study).items():
+        rec.log(key, rr.SeriesLines(names=key.split("/")[3]), static=True)
+        rec.send_columns(key, indexes=[rr.TimeColumn("n", sequence=np.asarray(ns))],
+                         columns=rr.Scalars.columns(scalars=np.asarray(vs)))
+    if study == "coverage":
+        ns = np.asarray([int(n) for n in doc["by_n"]])
+        level = float(doc["config"]["level"])
+        rec.send_columns(f"validation/{study}/xi/nominal", indexes=[rr.TimeColumn("n", sequence=ns)],
+                         columns=rr.Scalars.columns(scalars=np.full(ns.size, level)))
+    rec.log(f"validation/{study}/document", rr.TextDocument(json.dumps(doc, allow_nan=False), media_type="application/json"),
+            static=True)
+    rec.flush()
+
+
+def write_plots(doc: dict, study: str, directory: str) -> list[Path]:
+    """PNG figures: coverage vs N (with ±2 MC errors) and vs B', or var(ξ̂) vs N and the AIC order histogram."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover - optional dependency
+        raise InvalidParameterError("--plot: needs matplotlib (pip install cpa-stream[report])") from None
+    out_dir = Path(directory)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ns = [int(n) for n in doc["by_n"]]
+    if study == "coverage":
+        for m in next(iter(doc["by_n"].values()))["methods"]:
+            c = [doc["by_n"][str(n)]["methods"][m] for n in ns]
+            cov = [float("nan") if x["coverage"] is None else x["coverage"] for x in c]
+            ax.errorbar(ns, cov, yerr=[2 * (x["coverage_se"] or 0.0) for x in c], marker="o", label=m)
+        ax.axhline(doc["config"]["level"], color="k", lw=0.8)
+        ax.set(xscale="log", xlabel="N", ylabel="coverage of the true ξ", title=doc["scenario"])
+    else:
+        for m in next(iter(doc["by_n"].values()))["models"]:
+            var = [doc["by_n"][str(n)]["models"][m]["var"] for n in ns]
+            ax.plot(ns, [float("nan") if v is None else v for v in var], marker="o", label=m)
+        ax.set(xscale="log", yscale="log", xlabel="N", ylabel="var(ξ̂)", title=doc["scenario"])
+    ax.legend(fontsize=8)
+    paths.append(out_dir / f"{study}_vs_n.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    for n, d in doc["by_n"].items():
+        extra = d.get("by_b") if study == "coverage" else {"hist": d["order_histogram"]}
+        if not extra:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        if study == "coverage":
+            bs = [int(b) for b in extra]
+            for m in next(iter(extra.values())):
+                cov = [extra[str(b)][m]["coverage"] for b in bs]
+                ax.plot(bs, [float("nan") if c is None else c for c in cov], marker="o", label=m)
+            ax.axhline(doc["config"]["level"], color="k", lw=0.8)
+            ax.set(xscale="log", xlabel="B", ylabel="coverage of the true ξ", title=f"N = {n}")
+            ax.legend(fontsize=8)
+        else:
+            h = extra["hist"]
+            ax.bar([int(k) for k in h], list(h.values()))
+            ax.set(xlabel="AIC order", ylabel="windows", title=f"N = {n}")
+        paths.append(out_dir / f"{study}_{'vs_b' if study == 'coverage' else 'orders'}_n{n}.png")
+        fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    return paths
