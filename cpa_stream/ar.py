@@ -12,6 +12,13 @@ that touch only the first ``h`` and last ``p`` samples (:func:`lagged_gram`).
 Residuals reuse the same FFT. The Cholesky solve of every nested order at once
 and order selection live in :mod:`cpa_stream.ar_select`.
 
+Accuracy: solving the normal equations squares the condition number. On
+stationary data the fits equal statsmodels to ~1e-14; on a random walk to
+~1e-12; on a doubly integrated walk AR(20) coefficients differ by ~1e-8 from
+statsmodels' QR-based OLS. A lag that the earlier lags explain to within 1e-10
+of its energy raises :class:`~cpa_stream.errors.ConstantDataError` suggesting
+``difference=d`` (SPEC §1 asks for differencing of non-stationary windows anyway).
+
 Examples
 --------
 >>> import numpy as np
@@ -182,10 +189,11 @@ def _as_batch(y) -> np.ndarray:
 
 
 #: The (B, N)-sized steps (validation, FFTs, residuals) run on blocks of rows of
-#: about this many bytes, so that a block's arrays stay in cache; the small
-#: (B, p+1, p+1) algebra runs on the whole batch. B = 2000, N = 1000 selection:
-#: 57 ms in one block, 37 ms in blocks of 128-256 rows (shared machine).
-ROW_BLOCK_BYTES = 2**20
+#: about this many bytes of padded series, which bounds the temporaries; the
+#: small (B, p+1, p+1) algebra runs on the whole batch. On the shared 2-core
+#: development box, 1-4 MiB blocks and one block timed within noise at B = 2000,
+#: N = 1000 (an early 57 -> 37 ms gain did not reproduce); retune on a quiet machine.
+ROW_BLOCK_BYTES = 2**22
 #: Up to this order, lag products and residuals are summed directly in time;
 #: above it the FFT is faster (measured at B = 2000, N = 1000).
 DIRECT_MAX_ORDER = 2
