@@ -193,7 +193,7 @@ def _as_batch(y) -> np.ndarray:
 #: small (B, p+1, p+1) algebra runs on the whole batch. On the shared 2-core
 #: development box, 1-4 MiB blocks and one block timed within noise at B = 2000,
 #: N = 1000 (an early 57 -> 37 ms gain did not reproduce); retune on a quiet machine.
-ROW_BLOCK_BYTES = 2**22
+ROW_BLOCK_BYTES = 2**20
 #: Up to this order, lag products and residuals are summed directly in time;
 #: above it the FFT is faster (measured at B = 2000, N = 1000).
 DIRECT_MAX_ORDER = 2
@@ -210,7 +210,8 @@ class SeriesBlock:
     """One block of prepared rows: the demeaned series, its spectrum and its lag products."""
 
     rows: slice
-    x: np.ndarray
+    x: np.ndarray  # a view of ``padded``
+    padded: np.ndarray
     mean: np.ndarray
     spectrum: tuple[np.ndarray, int] | None
     lags: np.ndarray | None  # (b, p+1) full-sample lag products c_0..c_p
@@ -229,7 +230,7 @@ def prepare_blocks(y, order: int, hold_back: int, *, demean: bool, difference: i
         for rows in row_blocks(arr.shape[0], n_fft):
             x, mean, padded = prepare_series(arr[rows], order, hold_back, demean=demean, difference=difference)
             spectrum = _spectrum(x, order, padded) if order > DIRECT_MAX_ORDER else None
-            blocks.append(SeriesBlock(rows, x, mean, spectrum, lag_products(x, order, spectrum) if lags else None))
+            blocks.append(SeriesBlock(rows, x, padded, mean, spectrum, lag_products(x, order, spectrum) if lags else None))
     except NonFiniteDataError:
         check_series(arr, min_length=1)  # re-raises with the count over the whole batch
         raise
@@ -248,8 +249,24 @@ def block_gram(blocks: list[SeriesBlock], p: int, hold_back: int) -> np.ndarray:
 
 
 def block_residuals(blocks: list[SeriesBlock], ar: np.ndarray, hold_back: int) -> np.ndarray:
-    """:func:`ar_residuals` block by block, ``(B, N - hold_back)``."""
-    return _stack(blocks, lambda b: ar_residuals(b.x, ar[b.rows], hold_back, b.spectrum))
+    """:func:`ar_residuals` block by block, ``(B, N - hold_back)``.
+
+    The FFT path filters into each block's ``padded`` buffer (the blocks are
+    spent afterwards): fresh pages cost more than the arithmetic here (a VM page
+    fault per 4 KiB), so the only new batch-sized array is the result.
+    """
+    n = blocks[0].x.shape[1]
+    out = np.empty((ar.shape[0], n - hold_back))
+    for b in blocks:
+        if b.spectrum is None:
+            out[b.rows] = ar_residuals(b.x, ar[b.rows], hold_back)
+            continue
+        spec, n_fft = b.spectrum
+        a_spec = (ar[b.rows] @ _fft_bases(n_fft, ar.shape[1] - 1)[1]).view(np.complex128)
+        a_spec *= spec
+        np.fft.irfft(a_spec, n=n_fft, axis=1, out=b.padded)
+        out[b.rows] = b.padded[:, hold_back:n]
+    return out
 
 
 @lru_cache(maxsize=32)
