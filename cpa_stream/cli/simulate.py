@@ -4,6 +4,14 @@ Example::
 
     cpa-stream simulate shell-dmc --duration 20000 --seed 1 --mismatch shell-example-1 --mcap shell.mcap
     cpa-stream simulate harris-example --duration 600 --publish -e tcp/127.0.0.1:7447 --speed 10
+    cpa-stream simulate --model examples/siso_imc_model.toml --plant examples/siso_imc_plant.toml --duration 3000 --mcap run.mcap
+
+With ``--model FILE`` (DESIGN §6) instead of a scenario, the controller and its
+model ``Ĝ`` come from the model file and the true plant from ``--plant FILE``
+(default: the model itself); the disturbance is ``1/(τ_d s + 1)`` on white noise
+(``--noise-variance``, ``--disturbance-tau``) and the dithers are white
+(``--input-dither``, ``--setpoint-dither`` variances). The area defaults to the
+model file's stem.
 
 Topics follow DESIGN §1, ``<prefix>/<area>/<loop>/<signal>`` with ``area`` the
 scenario name (``--area`` to change it). A SISO scenario is one loop named
@@ -33,7 +41,16 @@ INPUT_SIGNALS = ("u", "ud")
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("simulate", help="run a closed-loop scenario to MCAP and/or Zenoh",
                               description=__doc__.splitlines()[0], epilog="scenarios: " + ", ".join(list_scenarios()))
-    p.add_argument("scenario", metavar="SCENARIO", help="one of: " + ", ".join(list_scenarios()))
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
+                   help="one of: " + ", ".join(list_scenarios()) + " (or give --model)")
+    p.add_argument("--model", default=None, metavar="FILE", help="process model file (DESIGN §6) instead of a scenario")
+    p.add_argument("--plant", default=None, metavar="FILE", help="with --model: the true plant's model file (default: the model)")
+    p.add_argument("--noise-variance", type=float, default=0.1, help="with --model: white-noise variance per output (default 0.1)")
+    p.add_argument("--disturbance-tau", type=float, default=5.0, metavar="SECONDS",
+                   help="with --model: disturbance time constant (default 5 s)")
+    p.add_argument("--input-dither", type=float, default=1.0, metavar="VAR", help="with --model: input dither variance (default 1)")
+    p.add_argument("--setpoint-dither", type=float, default=0.0, metavar="VAR",
+                   help="with --model: set-point dither variance (default 0)")
     p.add_argument("--duration", type=float, required=True, metavar="SECONDS", help="plant seconds to simulate (after burn-in)")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: fresh entropy)")
     p.add_argument("--mismatch", default=None, metavar="SPEC",
@@ -83,6 +100,12 @@ def topics_for(res, prefix: str, area: str) -> dict[str, tuple[np.ndarray, np.nd
 
 
 def _check(args) -> None:
+    if (args.scenario is None) == (args.model is None):
+        raise InvalidParameterError("SCENARIO / --model: give exactly one of a scenario name and --model FILE")
+    if args.plant and not args.model:
+        raise InvalidParameterError("--plant: only meaningful with --model FILE")
+    if args.model and (args.mismatch or args.param):
+        raise InvalidParameterError("--mismatch / --param: scenario options; with --model give the plant as --plant FILE")
     if not (args.mcap or args.publish or args.json):
         raise InvalidParameterError("--mcap / --publish / --json: give at least one destination for the signals")
     if not args.duration > 0:
@@ -96,13 +119,31 @@ def _check(args) -> None:
             raise InvalidParameterError(f"--prefix/--area: expected a plain key expression chunk, got {part!r}")
 
 
+def _model_scenario(args):
+    """A :class:`~cpa_stream.sim.scenarios.Scenario` from ``--model`` / ``--plant`` files."""
+    from pathlib import Path
+
+    from ..model_file import load_model
+    from ..sim.scenarios import Scenario
+    from ..workflow.loop import build_loop
+
+    model = load_model(args.model)
+    plant = load_model(args.plant) if args.plant else model
+    loop = build_loop(model, plant, noise_variance=args.noise_variance, disturbance_tau_s=args.disturbance_tau,
+                      input_dither_variance=args.input_dither, setpoint_dither_variance=args.setpoint_dither)
+    params = (("disturbance_tau_s", args.disturbance_tau), ("input_dither_variance", args.input_dither),
+              ("model", args.model), ("noise_variance", args.noise_variance), ("plant", args.plant or args.model),
+              ("setpoint_dither_variance", args.setpoint_dither))
+    name = Path(args.model).stem
+    return Scenario(name, f"model file {args.model}, plant {args.plant or args.model}", loop, (), params)
+
+
 def run(args: argparse.Namespace) -> int:
     _check(args)
-    params = parse_params(args.param)
-    sc = get_scenario(args.scenario, mismatch=args.mismatch, **params)
+    sc = _model_scenario(args) if args.model else get_scenario(args.scenario, mismatch=args.mismatch, **parse_params(args.param))
     res = sc.simulate(duration_s=args.duration, seed=args.seed, hold=args.hold)
     res_t = res.t_s + args.t0
-    signals = {k: (res_t, v) for k, (_, v) in topics_for(res, args.prefix, args.area or args.scenario).items()}
+    signals = {k: (res_t, v) for k, (_, v) in topics_for(res, args.prefix, args.area or sc.name).items()}
     summary = {
         "scenario": sc.name, "description": sc.description, "ts_s": res.ts_s, "n_samples": res.n_samples,
         "burn_in_samples": res.burn_in_samples, "seed": args.seed, "mismatch": args.mismatch, "held_inputs": list(res.held_inputs),
