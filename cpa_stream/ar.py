@@ -9,8 +9,9 @@ Speed comes from the structure of the lagged Gram matrix: with hold-back ``h``,
 ``G_ij = Σ_{t=h}^{N-1} x_{t-i} x_{t-j}`` is the full-sample lag product
 ``c_{|i-j|}`` (one FFT per series for all lags) minus head/tail corrections
 that touch only the first ``h`` and last ``p`` samples (:func:`lagged_gram`).
-Residuals reuse the same FFT. The Cholesky solve of every nested order at once
-and order selection live in :mod:`cpa_stream.ar_select`.
+Residuals reuse the same FFT. The one-pass solvers of every nested order
+(Cholesky for LS and Yule-Walker, Burg's lattice) and order selection live in
+:mod:`cpa_stream.ar_select`.
 
 Accuracy: solving the normal equations squares the condition number. On
 stationary data the fits equal statsmodels to ~1e-14; on a random walk to
@@ -41,7 +42,7 @@ from .indices import is_stable
 
 __all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "select_ar_order", "check_series", "prepare_series",
            "row_blocks", "prepare_blocks", "block_gram", "block_residuals", "SeriesBlock",
-           "lag_products", "lagged_gram", "ar_residuals", "burg_recursion", "fft_length"]
+           "lag_products", "lagged_gram", "ar_residuals", "fft_length"]
 
 ARMethod = Literal["ls", "yule_walker", "burg"]
 #: Valid values of ``method``.
@@ -391,45 +392,6 @@ def _yule_walker_gram(lags: np.ndarray, n: int) -> np.ndarray:
     return np.moveaxis((lags.T / n)[lag], 2, 0)
 
 
-def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
-    """Burg's reflection coefficients and the AR polynomials of every order 1..p.
-
-    Batched over rows, the recursion of statsmodels ``pacf_burg``.
-
-    Returns
-    -------
-    polys : ndarray, shape (B, p, p+1)
-        ``polys[:, m-1]`` is the monic AR(m) polynomial, zero-padded.
-    sigma2 : ndarray, shape (B, p)
-        ``(1 − k_m²) d_m / (2 (N − m))`` for ``m = 1..p`` (statsmodels' convention).
-    """
-    bsz, n = x.shape
-    u = x[:, ::-1].copy()
-    v = u.copy()
-    kappa = np.zeros((bsz, p + 1))
-    d = np.zeros((bsz, p + 1))
-    d[:, 1] = np.einsum("bt,bt->b", u[:, :-1], u[:, :-1]) + np.einsum("bt,bt->b", v[:, 1:], v[:, 1:])
-    kappa[:, 1] = 2 / d[:, 1] * np.einsum("bt,bt->b", v[:, 1:], u[:, :-1])
-    for i in range(1, p):
-        ki = kappa[:, i, None]
-        u_new = u[:, :-1] - ki * v[:, 1:]
-        v[:, 1:] = v[:, 1:] - ki * u[:, :-1]
-        u[:, 1:] = u_new
-        d[:, i + 1] = (1 - kappa[:, i] ** 2) * d[:, i] - v[:, i] ** 2 - u[:, -1] ** 2
-        kappa[:, i + 1] = 2 / d[:, i + 1] * np.einsum("bt,bt->b", v[:, i + 1 :], u[:, i:-1])
-    sigma2 = (1 - kappa[:, 1:] ** 2) * d[:, 1:] / (2.0 * (n - np.arange(1, p + 1)))
-    # Levinson step-up from reflection coefficients: φ^(m)_j = φ^(m-1)_j − k_m φ^(m-1)_{m-j}
-    polys = np.zeros((bsz, p, p + 1))
-    phi = np.zeros((bsz, p + 1))
-    for m in range(1, p + 1):
-        prev = phi[:, 1:m].copy()
-        phi[:, 1:m] = prev - kappa[:, m, None] * prev[:, ::-1]
-        phi[:, m] = kappa[:, m]
-        polys[:, m - 1, 1:] = -phi[:, 1:]
-    polys[:, :, 0] = 1.0
-    return polys, sigma2
-
-
 def fit_ar(
     y,
     order: int,
@@ -478,7 +440,7 @@ def fit_ar(
     hb = p if hold_back is None else check_int(hold_back, "hold_back", 0)
     if hb < p:
         raise InvalidParameterError(f"hold_back must be >= order ({p}), got {hb}")
-    from .ar_select import nested_coefficients, nested_ls  # ar_select builds on this module
+    from .ar_select import burg_recursion, nested_coefficients, nested_ls  # ar_select builds on this module
 
     blocks = prepare_blocks(y, p, hb, demean=demean, difference=d, lags=method != "burg")
     n = blocks[0].x.shape[1]

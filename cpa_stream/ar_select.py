@@ -38,15 +38,14 @@ from .ar import (
     _yule_walker_gram,
     block_gram,
     block_residuals,
-    burg_recursion,
     check_choice,
     check_int,
     prepare_blocks,
 )
 from .errors import ConstantDataError
 
-__all__ = ["select_ar_order", "information_criterion", "nested_ls", "nested_coefficients", "CRITERIA",
-           "SINGULAR_TOL"]
+__all__ = ["select_ar_order", "information_criterion", "nested_ls", "nested_coefficients", "burg_recursion",
+           "CRITERIA", "SINGULAR_TOL"]
 
 Criterion = Literal["aic", "bic"]
 #: Valid values of ``ic``.
@@ -122,6 +121,45 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
         acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
         phi[:, i] = acc / chol[:, i, i]
     return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
+
+
+def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Burg's reflection coefficients and the AR polynomials of every order 1..p.
+
+    Batched over rows, the recursion of statsmodels ``pacf_burg``.
+
+    Returns
+    -------
+    polys : ndarray, shape (B, p, p+1)
+        ``polys[:, m-1]`` is the monic AR(m) polynomial, zero-padded.
+    sigma2 : ndarray, shape (B, p)
+        ``(1 − k_m²) d_m / (2 (N − m))`` for ``m = 1..p`` (statsmodels' convention).
+    """
+    bsz, n = x.shape
+    u = x[:, ::-1].copy()
+    v = u.copy()
+    kappa = np.zeros((bsz, p + 1))
+    d = np.zeros((bsz, p + 1))
+    d[:, 1] = np.einsum("bt,bt->b", u[:, :-1], u[:, :-1]) + np.einsum("bt,bt->b", v[:, 1:], v[:, 1:])
+    kappa[:, 1] = 2 / d[:, 1] * np.einsum("bt,bt->b", v[:, 1:], u[:, :-1])
+    for i in range(1, p):
+        ki = kappa[:, i, None]
+        u_new = u[:, :-1] - ki * v[:, 1:]
+        v[:, 1:] = v[:, 1:] - ki * u[:, :-1]
+        u[:, 1:] = u_new
+        d[:, i + 1] = (1 - kappa[:, i] ** 2) * d[:, i] - v[:, i] ** 2 - u[:, -1] ** 2
+        kappa[:, i + 1] = 2 / d[:, i + 1] * np.einsum("bt,bt->b", v[:, i + 1 :], u[:, i:-1])
+    sigma2 = (1 - kappa[:, 1:] ** 2) * d[:, 1:] / (2.0 * (n - np.arange(1, p + 1)))
+    # Levinson step-up from reflection coefficients: φ^(m)_j = φ^(m-1)_j − k_m φ^(m-1)_{m-j}
+    polys = np.zeros((bsz, p, p + 1))
+    phi = np.zeros((bsz, p + 1))
+    for m in range(1, p + 1):
+        prev = phi[:, 1:m].copy()
+        phi[:, 1:m] = prev - kappa[:, m, None] * prev[:, ::-1]
+        phi[:, m] = kappa[:, m]
+        polys[:, m - 1, 1:] = -phi[:, 1:]
+    polys[:, :, 0] = 1.0
+    return polys, sigma2
 
 
 def information_criterion(sigma2: np.ndarray, nobs: int, ic: Criterion = "aic") -> np.ndarray:
