@@ -5,8 +5,9 @@ candidate orders share one **common hold-back of ``max_order``** samples, so
 each order is fitted to the same ``nobs = N - d - max_order`` regressands and
 the criteria are comparable. One Cholesky factorisation of the augmented
 lagged Gram matrix ``[X y]`` (regressors first) gives the residual sum of
-squares of every nested order (:func:`cpa_stream.ar.nested_ls`); one batched
-triangular system then gives each row's coefficients.
+squares of every nested order (:func:`nested_ls`); one batched back-substitution
+then gives each row's coefficients (:func:`nested_coefficients`). Burg's lattice
+recursion (:func:`burg_recursion`) likewise yields every order on the way.
 
 Relation to statsmodels ``ar_select_order(x, maxlag, ic=..., trend="n")`` on
 demeaned data:
