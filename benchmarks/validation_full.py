@@ -1,0 +1,130 @@
+"""The full Monte Carlo validation behind docs/validation.md (SPEC §4), printed as tables with run times.
+
+Parts (each a `cpa-stream validate` configuration; seeds fixed, so every number
+is reproducible; `--part` runs one):
+
+  aic      AR route, AIC order re-selected per replicate, N = 50..1000, M = 1000, B = 999,
+           coverage vs B' = 49, 99, 199, 499, 999; analytic normal and delta methods
+  ar10     AR(10) fixed order, N = 50..1000, M = 500, B = 499
+  arma     ARMA(5,5) route (CSS), N = 50..1000, M = 200, B = 199
+  boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, 1000, M = 100, B = 199
+  profile  profile likelihood vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
+  order    model-order study: AR(4), AR(10), AR(20), AIC, ARMA(5,5) CSS, N = 50..1000, M = 1000
+  batching per-window loop vs one (K·B, N) block: is batching windows worth it?
+
+`--scale S` multiplies every M (e.g. 0.1 for a quick look). Chunks go to
+`--out DIR/<part>/` so an interrupted run resumes; JSON documents to
+`DIR/<part>.json`. Timings depend on machine load: the development machine is
+shared, so they are noisy.
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/validation_full.py --out out/validation [--part aic] [--scale 1]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from cpa_stream.ar import select_ar_order  # noqa: E402
+from cpa_stream.bootstrap import AssessmentConfig, residual_bootstrap  # noqa: E402
+from cpa_stream.cli.validate import DirectoryStore, format_coverage, format_order  # noqa: E402
+from cpa_stream.validation import CoverageStudyConfig, coverage_study, order_study, simulate_windows  # noqa: E402
+
+NS = (50, 100, 200, 500, 1000)
+BOOT = ("normal", "bc_normal", "percentile", "bc_percentile")
+
+
+def _cov(mc, **kw):
+    return lambda s: CoverageStudyConfig(mc=max(2, int(mc * s)), **kw)
+
+
+PARTS = {
+    "aic": _cov(1000, n_values=NS, seed=1, b_grid=(49, 99, 199, 499, 999),
+                assessment=AssessmentConfig(reps=999, order="aic", methods=BOOT)),
+    "ar10": _cov(500, n_values=NS, seed=2, assessment=AssessmentConfig(reps=499, order=10, methods=BOOT)),
+    "arma": _cov(200, n_values=NS, seed=3, analytic=("normal_method",),
+                 assessment=AssessmentConfig(reps=199, model="arma", methods=BOOT)),
+    "boott": _cov(100, n_values=(200, 1000), seed=4,
+                  assessment=AssessmentConfig(reps=199, order="aic", methods=BOOT + ("bootstrap_t",), nested_reps=25)),
+    "profile": _cov(100, n_values=(200, 1000), seed=5, profile_windows=100,
+                    assessment=AssessmentConfig(reps=99, order=10, methods=("normal", "percentile"))),
+}
+
+
+def _progress(items, total, label):
+    t0 = time.perf_counter()
+    for i, item in enumerate(items, 1):
+        yield item
+        print(f"    {label}: chunk {i}/{total}, {time.perf_counter() - t0:.0f} s", flush=True)
+
+
+def run_coverage(name: str, scale: float, out: Path) -> None:
+    cfg = PARTS[name](scale)
+    store = DirectoryStore(out / name, cfg.to_dict())
+    t0 = time.perf_counter()
+    doc = coverage_study(cfg, chunk_size=50, store=store, progress=_progress).to_dict()
+    (out / f"{name}.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
+    print(f"\n=== {name}: {json.dumps(cfg.to_dict())}\n{format_coverage(doc)}\n=== {name} took {time.perf_counter() - t0:.0f} s\n",
+          flush=True)
+
+
+def run_order(scale: float, out: Path) -> None:
+    t0 = time.perf_counter()
+    doc = order_study(n_values=NS, mc=max(2, int(1000 * scale)), fixed_orders=(4, 10, 20), arma_order=(5, 5), seed=6).to_dict()
+    (out / "order.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
+    print(f"\n=== order\n{format_order(doc)}\n=== order took {time.perf_counter() - t0:.0f} s\n", flush=True)
+
+
+def run_batching(n: int = 1000, k: int = 20, reps: int = 499) -> None:
+    """Lower bound of batching K windows: one select_ar_order on the (K·B, N) block (no draws, no filters)
+    against K residual_bootstrap calls, which also draw, filter and compute intervals."""
+    y = simulate_windows("harris-example", n, k, seed=7)
+    cfg = AssessmentConfig(reps=reps, order="aic")
+    t0 = time.perf_counter()
+    for i in range(k):
+        residual_bootstrap(y[i], delay_samples=4, config=cfg, seed=i)
+    loop = time.perf_counter() - t0
+    block = np.repeat(y, reps, axis=0)
+    t0 = time.perf_counter()
+    select_ar_order(block, 20, ic="aic")
+    fit_only = time.perf_counter() - t0
+    print(f"\n=== batching (N={n}, K={k} windows, B={reps}): loop of residual_bootstrap {loop:.2f} s; "
+          f"one AIC fit of the ({k * reps}, {n}) block alone {fit_only:.2f} s; ratio loop/block-fit {loop / fit_only:.2f}\n",
+          flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/validation")
+    ap.add_argument("--part", action="append", choices=(*PARTS, "order", "batching"), default=None)
+    ap.add_argument("--scale", type=float, default=1.0)
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    for part in args.part or ["batching", "order", "aic", "arma", "boott", "profile", "ar10"]:
+        print(f"--- {part} started {time.strftime('%H:%M:%S')}", flush=True)
+        if part == "order":
+            run_order(args.scale, out)
+        elif part == "batching":
+            run_batching()
+        else:
+            run_coverage(part, args.scale, out)
+    print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
