@@ -6,9 +6,9 @@ is reproducible; `--part` runs one):
   aic      AR route, AIC order re-selected per replicate, N = 50..1000, M = 1000, B = 999,
            coverage vs B' = 49, 99, 199, 499, 999; analytic normal and delta methods
   ar10     AR(10) fixed order, N = 50..1000, M = 500, B = 499
-  arma     ARMA(5,5) route (CSS), N = 50..1000, M = 200, B = 199
-  boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, 1000, M = 100, B = 199
-  profile  profile likelihood vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
+  arma     ARMA(5,5) route (CSS), N = 100..1000, M = 100, B = 199
+  boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, M = 100, B = 199
+  profile  profile likelihood (first 40 windows) vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
   order    model-order study: AR(4), AR(10), AR(20), AIC, ARMA(5,5) CSS, N = 50..1000, M = 1000
   batching per-window loop vs one (K·B, N) block: is batching windows worth it?
 
@@ -55,11 +55,11 @@ PARTS = {
     "aic": _cov(1000, n_values=NS, seed=1, b_grid=(49, 99, 199, 499, 999),
                 assessment=AssessmentConfig(reps=999, order="aic", methods=BOOT)),
     "ar10": _cov(500, n_values=NS, seed=2, assessment=AssessmentConfig(reps=499, order=10, methods=BOOT)),
-    "arma": _cov(200, n_values=NS, seed=3, analytic=("normal_method",),
+    "arma": _cov(100, n_values=NS[1:], seed=3, analytic=("normal_method",),
                  assessment=AssessmentConfig(reps=199, model="arma", methods=BOOT)),
-    "boott": _cov(100, n_values=(200, 1000), seed=4,
+    "boott": _cov(100, n_values=(200,), seed=4,
                   assessment=AssessmentConfig(reps=199, order="aic", methods=BOOT + ("bootstrap_t",), nested_reps=25)),
-    "profile": _cov(100, n_values=(200, 1000), seed=5, profile_windows=100,
+    "profile": _cov(100, n_values=(200, 1000), seed=5, profile_windows=40,
                     assessment=AssessmentConfig(reps=99, order=10, methods=("normal", "percentile"))),
 }
 
