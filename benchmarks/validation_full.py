@@ -10,6 +10,7 @@ is reproducible; `--part` runs one):
   boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, M = 100, B = 199
   profile  profile likelihood (first 40 windows) vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
   order    model-order study: AR(4), AR(10), AR(20), AIC, ARMA(5,5) CSS, N = 50..1000, M = 1000
+  order_ml ARMA(5,5) by exact Gaussian ML (the reference's estimator), N = 50, 100, 200, M = 200
   batching per-window loop vs one (K·B, N) block: is batching windows worth it?
 
 `--scale S` multiplies every M (e.g. 0.1 for a quick look). Chunks go to
@@ -88,6 +89,14 @@ def run_order(scale: float, out: Path) -> None:
     print(f"\n=== order\n{format_order(doc)}\n=== order took {time.perf_counter() - t0:.0f} s\n", flush=True)
 
 
+def run_order_ml(scale: float, out: Path) -> None:
+    t0 = time.perf_counter()
+    doc = order_study(n_values=(50, 100, 200), mc=max(2, int(200 * scale)), fixed_orders=(), arma_order=(5, 5),
+                      arma_method="ml", seed=8).to_dict()
+    (out / "order_ml.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
+    print(f"\n=== order_ml\n{format_order(doc)}\n=== order_ml took {time.perf_counter() - t0:.0f} s\n", flush=True)
+
+
 def run_batching(n: int = 1000, k: int = 20, reps: int = 499) -> None:
     """Lower bound of batching K windows: one select_ar_order on the (K·B, N) block (no draws, no filters)
     against K residual_bootstrap calls, which also draw, filter and compute intervals."""
@@ -106,19 +115,103 @@ def run_batching(n: int = 1000, k: int = 20, reps: int = 499) -> None:
           flush=True)
 
 
+def _p(x) -> str:
+    return "—" if x is None else f"{100 * x:.1f}"
+
+
+def _f(x, spec=".3f") -> str:
+    return "—" if x is None else format(x, spec)
+
+
+def markdown_coverage(doc: dict, methods=None) -> str:
+    """Markdown table of a coverage document: one row per (N, method)."""
+    rows = ["| N | true mean ξ̂ (sd) | method | coverage % ± MC | pseudo-true cover % | mean width | "
+            "bias est. (true bias) | se est. (true sd) | failed |", "|" + " --- |" * 9]
+    for n, d in doc["by_n"].items():
+        t = d["truth"]
+        for m, c in d["methods"].items():
+            if methods and m not in methods:
+                continue
+            rows.append(f"| {n} | {t['mean']:.3f} ({t['se']:.3f}) | {m} | {_p(c['coverage'])} ± {_p(c['coverage_se'])} | "
+                        f"{_p(c['coverage_pseudo_true'])} | {_f(c['mean_width'])} | {_f(c['mean_bias_estimate'])} "
+                        f"({t['bias']:+.3f}) | {_f(c['mean_se_estimate'])} ({t['se']:.3f}) | {c['n_failed']} |")
+    return "\n".join(rows)
+
+
+def markdown_by_b(doc: dict) -> str:
+    rows = []
+    for n, d in doc["by_n"].items():
+        if not d["by_b"]:
+            continue
+        ms = list(next(iter(d["by_b"].values())))
+        if not rows:
+            rows = ["| N | B | " + " | ".join(ms) + " |", "|" + " --- |" * (2 + len(ms))]
+        for b, row in d["by_b"].items():
+            rows.append(f"| {n} | {b} | " + " | ".join(f"{_p(row[m]['coverage'])} ± {_p(row[m]['coverage_se'])}" for m in ms) + " |")
+    return "\n".join(rows)
+
+
+def markdown_settling(doc: dict) -> str:
+    ms = list(next(iter(doc["by_n"].values()))["settling_time"]["methods"])
+    rows = ["| N | mean τ̂_s | P(τ̂_s = 6) n/a | " + " | ".join(ms) + " |", "|" + " --- |" * (3 + len(ms))]
+    for n, d in doc["by_n"].items():
+        st = d["settling_time"]
+        rows.append(f"| {n} | {st['truth']['mean']:.2f} | median {st['truth']['quantiles']['0.5']:.0f} | "
+                    + " | ".join(_p(st["methods"][m]["coverage"]) for m in ms) + " |")
+    return "\n".join(rows)
+
+
+def markdown_order(doc: dict) -> str:
+    rows = ["| N | model | mean | variance | 2.5 % | 50 % | 97.5 % | pseudo-true | invalid |", "|" + " --- |" * 9]
+    for n, d in doc["by_n"].items():
+        for m, s in d["models"].items():
+            q = s["quantiles"]
+            rows.append(f"| {n} | {m} | {s['mean']:.3f} | {s['var']:.4g} | {q['0.025']:.3f} | {q['0.5']:.3f} | "
+                        f"{q['0.975']:.3f} | {_f(s['pseudo_true'])} | {s['n_invalid']} |")
+    hist = ["| N | AIC orders (order: windows) |", "| --- | --- |"]
+    hist += [f"| {n} | " + ", ".join(f"{k}: {v}" for k, v in d["order_histogram"].items()) + " |" for n, d in doc["by_n"].items()]
+    return "\n".join(rows) + "\n\n" + "\n".join(hist)
+
+
+def report(out: Path) -> None:
+    """Print the markdown tables of docs/validation.md from the JSON documents under ``out``."""
+    for name in ("order", "order_ml", *PARTS):
+        path = out / f"{name}.json"
+        if not path.exists():
+            print(f"\n## {name}: not run\n")
+            continue
+        doc = json.loads(path.read_text())
+        print(f"\n## {name}\n")
+        if name.startswith("order"):
+            print(markdown_order(doc))
+            continue
+        per_n = ", ".join(f"{n}: {d['elapsed_s']:.0f} s" for n, d in doc["by_n"].items())
+        print(f"config: `{json.dumps(doc['config'])}`, run time {doc['elapsed_s']:.0f} s (per N: {per_n})\n")
+        print(markdown_coverage(doc))
+        if any(d["by_b"] for d in doc["by_n"].values()):
+            print("\ncoverage vs B:\n\n" + markdown_by_b(doc))
+        print("\nsettling time τ_s = 6, coverage %:\n\n" + markdown_settling(doc))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/validation")
-    ap.add_argument("--part", action="append", choices=(*PARTS, "order", "batching"), default=None)
+    ap.add_argument("--part", action="append", choices=(*PARTS, "order", "order_ml", "batching"), default=None)
     ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--report", action="store_true", help="print the markdown tables from the JSON under --out, run nothing")
     args = ap.parse_args()
     out = Path(args.out)
+    if args.report:
+        report(out)
+        return
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    for part in args.part or ["batching", "order", "aic", "arma", "boott", "profile", "ar10"]:
+    for part in args.part or ["batching", "order", "order_ml", "aic", "arma", "boott", "profile", "ar10"]:
         print(f"--- {part} started {time.strftime('%H:%M:%S')}", flush=True)
         if part == "order":
             run_order(args.scale, out)
+        elif part == "order_ml":
+            run_order_ml(args.scale, out)
         elif part == "batching":
             run_batching()
         else:
