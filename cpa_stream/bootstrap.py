@@ -210,7 +210,8 @@ class _Fit:
     order: np.ndarray  # (B,)
 
 
-def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None, start: _Fit | None = None) -> _Fit:
+def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None, start: _Fit | None = None,
+         residuals: bool = True) -> _Fit:
     """Fit every row of ``y`` (B, N) as the config says; ``fixed_order`` overrides AIC.
 
     ``start`` warm-starts ARMA refits of replicates from the window's own fit
@@ -227,13 +228,14 @@ def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None, start
         from . import ar as ar_mod
 
         if fixed_order is not None:
-            f = ar_mod.fit_ar(y, fixed_order, demean=True)
+            f = ar_mod.fit_ar(y, fixed_order, demean=True, residuals=residuals)
         else:
-            f = ar_mod.select_ar_order(y, config.max_order, ic="aic", demean=True)
+            f = ar_mod.select_ar_order(y, config.max_order, ic="aic", demean=True, residuals=residuals)
         ma = np.ones((y.shape[0], 1))
         order = np.asarray(f.order)
     ar = np.atleast_2d(f.ar)
-    return _Fit(ar, ma, np.atleast_1d(np.asarray(f.sigma2, float)), np.atleast_2d(f.resid), np.asarray(order).astype(int))
+    resid = np.empty((y.shape[0], 0)) if f.resid is None else np.atleast_2d(f.resid)
+    return _Fit(ar, ma, np.atleast_1d(np.asarray(f.sigma2, float)), resid, np.asarray(order).astype(int))
 
 
 def _statistics(fit: _Fit, delay_samples: int, threshold: float) -> dict[str, np.ndarray]:
@@ -392,7 +394,8 @@ def residual_bootstrap(
     n, burn = arr.size, _burn_in(point.ar[0], point.ma[0], config)
     e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
     ystar = lfilter(point.ma[0], point.ar[0], e, axis=1)[:, burn:]
-    reps_fit = _fit(ystar, config, fixed_order, start=point)
+    # replicate residuals are only needed for the nested (bootstrap-t) draws
+    reps_fit = _fit(ystar, config, fixed_order, start=point, residuals="bootstrap_t" in config.methods)
     replicates = _statistics(reps_fit, delay_samples, config.threshold)
     se_inner = None
     if "bootstrap_t" in config.methods:
