@@ -10,7 +10,7 @@ is reproducible; `--part` runs one):
   boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, M = 100, B = 199
   profile  profile likelihood (first 40 windows) vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
   order    model-order study: AR(4), AR(10), AR(20), AIC, ARMA(5,5) CSS, N = 50..1000, M = 1000
-  order_ml ARMA(5,5) by exact Gaussian ML (the reference's estimator), N = 50, 100, 200, M = 200
+  order_ml ARMA(5,5) by exact Gaussian ML (the reference's estimator), N = 50, 100, 200, M = 100
   batching per-window loop vs one (K·B, N) block: is batching windows worth it?
 
 `--scale S` multiplies every M (e.g. 0.1 for a quick look). Chunks go to
@@ -91,7 +91,7 @@ def run_order(scale: float, out: Path) -> None:
 
 def run_order_ml(scale: float, out: Path) -> None:
     t0 = time.perf_counter()
-    doc = order_study(n_values=(50, 100, 200), mc=max(2, int(200 * scale)), fixed_orders=(), arma_order=(5, 5),
+    doc = order_study(n_values=(50, 100, 200), mc=max(2, int(100 * scale)), fixed_orders=(), arma_order=(5, 5),
                       arma_method="ml", seed=8).to_dict()
     (out / "order_ml.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
     print(f"\n=== order_ml\n{format_order(doc)}\n=== order_ml took {time.perf_counter() - t0:.0f} s\n", flush=True)
@@ -132,9 +132,9 @@ def markdown_coverage(doc: dict, methods=None) -> str:
         for m, c in d["methods"].items():
             if methods and m not in methods:
                 continue
-            rows.append(f"| {n} | {t['mean']:.3f} ({t['se']:.3f}) | {m} | {_p(c['coverage'])} ± {_p(c['coverage_se'])} | "
+            rows.append(f"| {n} | {_f(t['mean'])} ({_f(t['se'])}) | {m} | {_p(c['coverage'])} ± {_p(c['coverage_se'])} | "
                         f"{_p(c['coverage_pseudo_true'])} | {_f(c['mean_width'])} | {_f(c['mean_bias_estimate'])} "
-                        f"({t['bias']:+.3f}) | {_f(c['mean_se_estimate'])} ({t['se']:.3f}) | {c['n_failed']} |")
+                        f"({_f(t['bias'], '+.3f')}) | {_f(c['mean_se_estimate'])} ({_f(t['se'])}) | {c['n_failed']} |")
     return "\n".join(rows)
 
 
@@ -153,10 +153,10 @@ def markdown_by_b(doc: dict) -> str:
 
 def markdown_settling(doc: dict) -> str:
     ms = list(next(iter(doc["by_n"].values()))["settling_time"]["methods"])
-    rows = ["| N | mean τ̂_s | P(τ̂_s = 6) n/a | " + " | ".join(ms) + " |", "|" + " --- |" * (3 + len(ms))]
+    rows = ["| N | mean τ̂_s | median τ̂_s | " + " | ".join(ms) + " |", "|" + " --- |" * (3 + len(ms))]
     for n, d in doc["by_n"].items():
         st = d["settling_time"]
-        rows.append(f"| {n} | {st['truth']['mean']:.2f} | median {st['truth']['quantiles']['0.5']:.0f} | "
+        rows.append(f"| {n} | {_f(st['truth']['mean'], '.2f')} | {_f(st['truth']['quantiles']['0.5'], '.0f')} | "
                     + " | ".join(_p(st["methods"][m]["coverage"]) for m in ms) + " |")
     return "\n".join(rows)
 
@@ -166,8 +166,8 @@ def markdown_order(doc: dict) -> str:
     for n, d in doc["by_n"].items():
         for m, s in d["models"].items():
             q = s["quantiles"]
-            rows.append(f"| {n} | {m} | {s['mean']:.3f} | {s['var']:.4g} | {q['0.025']:.3f} | {q['0.5']:.3f} | "
-                        f"{q['0.975']:.3f} | {_f(s['pseudo_true'])} | {s['n_invalid']} |")
+            rows.append(f"| {n} | {m} | {_f(s['mean'])} | {_f(s['var'], '.4g')} | {_f(q['0.025'])} | {_f(q['0.5'])} | "
+                        f"{_f(q['0.975'])} | {_f(s['pseudo_true'])} | {s['n_invalid']} |")
     hist = ["| N | AIC orders (order: windows) |", "| --- | --- |"]
     hist += [f"| {n} | " + ", ".join(f"{k}: {v}" for k, v in d["order_histogram"].items()) + " |" for n, d in doc["by_n"].items()]
     return "\n".join(rows) + "\n\n" + "\n".join(hist)

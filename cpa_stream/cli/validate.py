@@ -145,8 +145,8 @@ def format_coverage(doc: dict) -> str:
     for n, d in doc["by_n"].items():
         t = d["truth"]
         q = t["quantiles"]
-        lines.append(f"\nN = {n}: xi-hat mean {t['mean']:.4f}  var {t['var']:.5f}  sd {t['se']:.4f}  quantiles "
-                     f"{q['0.025']:.3f} / {q['0.5']:.3f} / {q['0.975']:.3f}  ({t['n']} windows, {t['n_invalid']} invalid, "
+        lines.append(f"\nN = {n}: xi-hat mean {_num(t['mean'], '.4f')}  var {_num(t['var'], '.5f')}  sd {_num(t['se'], '.4f')}"
+                     f"  quantiles {_num(q['0.025'])} / {_num(q['0.5'])} / {_num(q['0.975'])}  ({t['n']} windows, {t['n_invalid']} invalid, "
                      f"{d['elapsed_s']:.0f} s)")
         lines.append(f"  {'method':<20}{'cover%':>7}{'±MC':>6}{'pseudo%':>8}{'width':>8}{'bias est':>9}{'se est':>8}{'failed':>7}")
         for m, c in d["methods"].items():
@@ -169,7 +169,8 @@ def format_order(doc: dict) -> str:
         for m, s in d["models"].items():
             q = s["quantiles"]
             ps = "—" if s["pseudo_true"] is None else f"{s['pseudo_true']:.3f}"
-            lines.append(f"  {m:<12}{s['mean']:>8.3f}{s['var']:>10.5f}{q['0.025']:>8.3f}{q['0.5']:>8.3f}{q['0.975']:>8.3f}"
+            lines.append(f"  {m:<12}{_num(s['mean']):>8}{_num(s['var'], '.5f'):>10}{_num(q['0.025']):>8}{_num(q['0.5']):>8}"
+                         f"{_num(q['0.975']):>8}"
                          f"{ps:>8}{s['n_invalid']:>8}")
         lines.append("  AIC orders: " + ", ".join(f"{k}:{v}" for k, v in d["order_histogram"].items()))
     return "\n".join(lines)

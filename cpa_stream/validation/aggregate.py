@@ -68,8 +68,8 @@ class SamplingDistribution:
     bias: float | None = None
 
     def to_dict(self) -> dict:
-        return {"mean": self.mean, "var": self.var, "quantiles": dict(self.quantiles), "n": self.n,
-                "n_invalid": self.n_invalid, "bias": self.bias, "se": math.sqrt(self.var)}
+        return {"mean": _opt(self.mean), "var": _opt(self.var), "quantiles": {k: _opt(v) for k, v in self.quantiles.items()},
+                "n": self.n, "n_invalid": self.n_invalid, "bias": _opt(self.bias), "se": _opt(math.sqrt(self.var))}
 
 
 @dataclass(frozen=True)
@@ -103,11 +103,15 @@ class MethodCoverage:
     coverage_pseudo_true_se: float | None = None
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """JSON-ready: non-finite numbers (a method that failed everywhere) become ``None``."""
+        return {k: (_opt(v) if isinstance(v, float) else v) for k, v in asdict(self).items()}
 
 
-def sampling_distribution(estimates, true_value: float | None = None) -> SamplingDistribution:
+def sampling_distribution(estimates, true_value: float | None = None, *, strict: bool = True) -> SamplingDistribution:
     """Mean, variance and quantiles of the finite ``estimates``.
+
+    With fewer than 2 finite estimates: raise (``strict``) or return an all-NaN
+    distribution that still counts them (a study keeps going and reports it).
 
     Examples
     --------
@@ -118,6 +122,9 @@ def sampling_distribution(estimates, true_value: float | None = None) -> Samplin
     arr = np.asarray(estimates, dtype=float).ravel()
     ok = np.isfinite(arr)
     if ok.sum() < 2:
+        if not strict:
+            nan = math.nan
+            return SamplingDistribution(int(ok.sum()), int(arr.size - ok.sum()), nan, nan, {str(p): nan for p in QUANTILES})
         raise InsufficientDataError(f"estimates: need at least 2 finite estimates, got {int(ok.sum())} of {arr.size}")
     x = arr[ok]
     q = np.quantile(x, QUANTILES)

@@ -243,8 +243,8 @@ def summarise_windows(records: list[WindowRecord], truth: ScenarioTruth, config:
         hi = {m: np.array([r.ci_by_b.get(b, {}).get(m, (np.nan, np.nan))[1] for r in records]) for m in boot}
         by_b[b] = {m: method_coverage(lo[m], hi[m], truth.xi, pseudo_target=p_xi) for m in boot}
     return CoverageAtN(
-        n=int(n), truth=sampling_distribution(xi_hat, truth.xi), methods=methods,
-        settling_truth=sampling_distribution(tau_hat, truth.settling_time),
+        n=int(n), truth=sampling_distribution(xi_hat, truth.xi, strict=False), methods=methods,
+        settling_truth=sampling_distribution(tau_hat, truth.settling_time, strict=False),
         settling_methods=_coverages(records, "settling_time", boot, float(truth.settling_time), p_tau, True),
         by_b=by_b, order_histogram=dict(Counter(r.order for r in records if r.order >= 0)),
         n_failed_windows=sum(1 for r in records if r.error), elapsed_s=float(elapsed_s),

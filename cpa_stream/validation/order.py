@@ -113,16 +113,16 @@ def order_study(
         models, pseudo = {}, {}
         for p in fixed:
             f = fit_ar(y, p)
-            models[f"ar({p})"] = sampling_distribution(_xi(f.ar, None, b), truth.xi)
+            models[f"ar({p})"] = sampling_distribution(_xi(f.ar, None, b), truth.xi, strict=False)
             pseudo[f"ar({p})"] = truth.pseudo_true_xi[p]
         sel = select_ar_order(y, max_order, ic="aic")
         orders = np.asarray(sel.order).astype(int)
-        models["ar(aic)"] = sampling_distribution(_xi(sel.ar, None, b), truth.xi)
+        models["ar(aic)"] = sampling_distribution(_xi(sel.ar, None, b), truth.xi, strict=False)
         hist = Counter(int(p) for p in orders)
         pseudo["ar(aic)"] = truth.pseudo_true_xi[hist.most_common(1)[0][0]]
         if arma_order is not None:
             fa = fit_arma(y, int(arma_order[0]), int(arma_order[1]), method=arma_method)
-            models[f"arma({arma_order[0]},{arma_order[1]})"] = sampling_distribution(_xi(fa.ar, fa.ma, b), truth.xi)
+            models[f"arma({arma_order[0]},{arma_order[1]})"] = sampling_distribution(_xi(fa.ar, fa.ma, b), truth.xi, strict=False)
         by_n[n] = OrderAtN(n, models, pseudo, dict(sorted(hist.items())), time.perf_counter() - t0)
     settings = {"n_values": list(n_values), "mc": mc, "fixed_orders": list(fixed), "max_order": max_order,
                 "arma_order": None if arma_order is None else list(arma_order), "arma_method": arma_method, "seed": seed}
