@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UnstableModelError
+from ..errors import InvalidParameterError, UnstableModelError
 from ..model_file import ControllerSpec, ElementSpec, ProcessModel
 from ..sim.loop import closed_loop_radius, simulate
 from .data import WorkflowData
@@ -115,15 +115,24 @@ def _draw(kind: str, rng):
     return model, plant, tuple(truth)
 
 
-def draw_case(seed: int, *, kind: str | None = None, n_samples: int = 3000, input_dither_variance: float = 1.0) -> Case:
-    """A seeded case: plant, model, closed-loop data with input dither, and the hidden truth."""
+def draw_case(seed: int, *, kind: str | None = None, n_samples: int = 3000, input_dither_variance: float = 1.0,
+              dither: str = "input") -> Case:
+    """A seeded case: plant, model, closed-loop data with dither, and the hidden truth.
+
+    ``dither="setpoint"`` puts a white set-point dither of ``input_dither_variance``
+    on every output instead of the input dither (thesis §3.5 style).
+    """
+    if dither not in ("input", "setpoint"):
+        raise InvalidParameterError(f"dither: expected 'input' or 'setpoint', got {dither!r}")
     rng = np.random.default_rng(seed)
     kind = str(rng.choice(KINDS)) if kind is None else kind
     for _ in range(20):
         model, plant, truth = _draw(kind, rng)
         tau_d = float(rng.uniform(15.0, 40.0)) if kind == "disturbance" else 5.0
         noise = float(rng.uniform(0.3, 0.6)) if kind == "disturbance" else 0.1
-        loop = build_loop(model, plant, noise_variance=noise, disturbance_tau_s=tau_d, input_dither_variance=input_dither_variance)
+        var = {"input_dither_variance": 0.0, "setpoint_dither_variance": input_dither_variance} if dither == "setpoint" else \
+            {"input_dither_variance": input_dither_variance}
+        loop = build_loop(model, plant, noise_variance=noise, disturbance_tau_s=tau_d, **var)
         try:
             if closed_loop_radius(loop) < 0.995:
                 break
@@ -132,6 +141,7 @@ def draw_case(seed: int, *, kind: str | None = None, n_samples: int = 3000, inpu
     else:  # pragma: no cover
         raise UnstableModelError(f"seed {seed}: no stable {kind!r} draw in 20 tries")
     res = simulate(loop, n_samples, seed=rng)
-    data = WorkflowData.from_arrays(res.y, res.u, ud=res.ud, ts_s=res.ts_s)
+    data = WorkflowData.from_arrays(res.y, res.u, ud=res.ud if dither == "input" else None,
+                                    rd=res.rd if dither == "setpoint" else None, ts_s=res.ts_s)
     desc = "; ".join(f"{model.label(t.i, t.j) if (t.i, t.j) in plant.elements else ''} {t.effect} {t.value:.3g}" for t in truth) or kind
     return Case(kind, seed, model, plant, data, truth, desc)
