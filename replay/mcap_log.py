@@ -149,8 +149,8 @@ class McapLogReader:
             else:
                 yield record
             self._offset = f.tell()
-            if isinstance(record, Footer):
-                return
+        # The loop ends after the footer *and* the closing magic: resuming the reader past the footer
+        # is what checks that magic, so a damaged file end is reported instead of passing as complete.
 
     def raw(self) -> Iterator[RawMessage]:
         """Yield the selected messages in file order."""
