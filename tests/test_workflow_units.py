@@ -1,6 +1,8 @@
 """Workflow pieces on exact inputs: naming from a known θ, attribution with the planner, composition, errors."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -34,7 +36,7 @@ def _theta_for(model, plant, i, j, rng, noise=0.002, b=200):
 ])
 def test_one_effect_is_named_alone_with_its_value(change, effect, value):
     model = siso_model()
-    plant = model.with_element(0, 0, ElementSpec(**{**model.elements[(0, 0)].__dict__, **change}))
+    plant = model.with_element(0, 0, replace(model.elements[(0, 0)], **change))
     theta, star = _theta_for(model, plant, 0, 0, np.random.default_rng(0))
     fit = fit_element(model, 0, 0, theta, star)
     assert [e.effect for e in fit.effects] == [effect]

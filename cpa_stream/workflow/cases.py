@@ -13,7 +13,7 @@ Examples
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -71,14 +71,14 @@ def _modify(plant: ProcessModel, model: ProcessModel, kind: str, i: int, j: int,
     e = plant.elements[(i, j)]
     if kind == "gain":
         r = float(np.exp(_ratio(rng)))
-        return plant.with_element(i, j, ElementSpec(**{**e.__dict__, "gain": e.gain * r})), model, HiddenEffect(i, j, kind, r, "under" if r > 1 else "over")
+        return plant.with_element(i, j, replace(e, gain=e.gain * r)), model, HiddenEffect(i, j, kind, r, "under" if r > 1 else "over")
     if kind == "dead_time":
         k = int(rng.choice([-1, 2, 3, 4])) if e.dead_time_s >= 2 else int(rng.choice([2, 3, 4]))
-        return (plant.with_element(i, j, ElementSpec(**{**e.__dict__, "dead_time_s": e.dead_time_s + k * plant.ts_s})), model,
+        return (plant.with_element(i, j, replace(e, dead_time_s=e.dead_time_s + k * plant.ts_s)), model,
                 HiddenEffect(i, j, kind, k, "under" if k > 0 else "over"))
     if kind == "time_constant":
         r = float(rng.choice([rng.uniform(0.45, 0.6), rng.uniform(1.7, 2.2)]))
-        return (plant.with_element(i, j, ElementSpec(**{**e.__dict__, "tau_s": tuple(r * t for t in e.tau_s)})), model,
+        return (plant.with_element(i, j, replace(e, tau_s=tuple(r * t for t in e.tau_s))), model,
                 HiddenEffect(i, j, kind, r, "under" if r > 1 else "over"))
     if kind == "missing_interaction":
         return plant, model.with_element(i, j, None), HiddenEffect(i, j, kind, e.gain, "missing")

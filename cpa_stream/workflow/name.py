@@ -28,7 +28,7 @@ family (``missing_interaction``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -213,7 +213,7 @@ def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star:
     if significant:
         rem_star = gs - (g - rem)[None]
         effects.append(_effect(label, "unmodelled_dynamics", rem.sum(), _interval(rem_star.sum(axis=1), level), "gain"))
-        new = ElementSpec(**{**new.__dict__, "theta_fir": tuple(float(v) for v in rem + np.r_[new.theta_fir, np.zeros(n)][:n])})
+        new = replace(new, theta_fir=tuple(float(v) for v in rem + np.r_[new.theta_fir, np.zeros(n)][:n]))
     if not effects:
         return ElementFit(new, (), True, f"{label}: θ̂ is significant but no single parameter is, and the model family "
                                            "fits; more data or a hold experiment is needed")

@@ -59,7 +59,9 @@ def _name_all(pm: ProcessModel, found, data: WorkflowData, est: slice, lag: int,
     fits = {p: name_pair(pm, *p, found.theta, level=level, remainder="never") for p in sorted(found.mismatched)}
     if not fits:
         return fits
-    trial = correct_model(pm, {p: f for p, f in fits.items()} | {p: _force(f) for p, f in fits.items() if not f.effects})
+    trial = pm
+    for (i, j), f in fits.items():  # every parametric point estimate, named or not, for the trial correction
+        trial = trial.with_element(i, j, f.spec)
     eps = prediction_error(trial.tf_matrix(), data.y, data.u)[:, est]
     x = dither_xcorr(eps, data.dither[:, est], lag, level=level)
     for (i, j) in fits:
@@ -67,13 +69,6 @@ def _name_all(pm: ProcessModel, found, data: WorkflowData, est: slice, lag: int,
         if still:
             fits[(i, j)] = name_pair(pm, i, j, found.theta, level=level, remainder="always")
     return fits
-
-
-def _force(fit):
-    """A fit without named effects still carries its parametric point estimate for the trial correction."""
-    from dataclasses import replace
-
-    return replace(fit, effects=(None,))
 
 
 def _check(pm: ProcessModel, data: WorkflowData) -> None:
