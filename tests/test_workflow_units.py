@@ -166,3 +166,14 @@ def test_run_workflow_checks_model_against_data():
 
     with pytest.raises(InvalidParameterError, match="data: sample time 2.0 s differs from the model's ts_s = 1.0 s"):
         run_workflow(case.model, replace(case.data, ts_s=2.0))
+
+
+def test_a_later_gain_round_refines_a_missing_interaction_instead_of_adding_an_effect():
+    pm = mimo_model().with_element(0, 1, None)
+    r1 = (Finding("y1", "u2", 0, 1, (Effect("missing_interaction", 0.7, (0.6, 0.8), "missing", "gain", ""),), "mismatch", _ev(0, 1)),)
+    r2 = (Finding("y1", "u2", 0, 1, (Effect("gain", 1.1, (1.0, 1.2), "under", "ratio", ""),
+                                     Effect("dead_time", 1.0, (1.0, 1.0), "under", "samples", "")), "mismatch", _ev(0, 1)),)
+    (f,) = combine_findings(pm, [r1, r2])
+    (e,) = f.effects
+    assert e.effect == "missing_interaction" and e.estimate == pytest.approx(0.77) and e.ci == pytest.approx((0.7, 0.84))
+    assert e.text.startswith("y1←u2 is zero in the model, but the plant has gain 0.77 [0.7, 0.84]")

@@ -42,6 +42,11 @@ def _compose(prev: Effect, new: Effect, label: str) -> Effect:
     return Effect(new.effect, est, ci, direction, new.unit, _text(label, new.effect, est, *ci))
 
 
+def _scale_missing(prev: Effect, gain: Effect, label: str) -> Effect:
+    est, ci = prev.estimate * gain.estimate, (prev.estimate * gain.ci[0], prev.estimate * gain.ci[1])
+    return Effect(prev.effect, est, ci, prev.direction, prev.unit, _text(label, prev.effect, est, *ci))
+
+
 def combine_findings(pm: ProcessModel, rounds: list[tuple[Finding, ...]]) -> tuple[Finding, ...]:
     """One :class:`Finding` per pair: evidence of the first round, effects composed over all rounds."""
     if not rounds:
@@ -57,8 +62,13 @@ def combine_findings(pm: ProcessModel, rounds: list[tuple[Finding, ...]]) -> tup
                 status[p], notes[p] = "ambiguous", f.note
             for e in f.effects:
                 have = effects.setdefault(p, {})
-                have[e.effect] = _compose(have[e.effect], e, pm.label(*p)) if e.effect in have else e
                 status[p] = "mismatch"
+                if "missing_interaction" in have and e.effect in ("gain", "dead_time", "time_constant"):
+                    # refining an element the model lacked: only its gain is reported (against zero)
+                    if e.effect == "gain":
+                        have["missing_interaction"] = _scale_missing(have["missing_interaction"], e, pm.label(*p))
+                    continue
+                have[e.effect] = _compose(have[e.effect], e, pm.label(*p)) if e.effect in have else e
     out = []
     for p, f in sorted(first.items()):
         eff = tuple(effects.get(p, {}).values())
