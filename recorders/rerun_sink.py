@@ -28,6 +28,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from .blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
+
 __all__ = ["RerunSink", "add_rerun_args", "open_recording", "make_blueprint", "BAND_METHOD"]
 
 log = logging.getLogger(__name__)
@@ -80,43 +82,6 @@ def open_recording(
 
 def _wants_viewer(args: argparse.Namespace) -> bool:
     return bool(getattr(args, "rerun_connect", False) or getattr(args, "rerun_serve", False))
-
-
-def make_blueprint(
-    loops: Sequence[str],
-    *,
-    mismatch_pairs: Sequence[tuple[str, str]] = (),
-    alarm_xi: float | None = None,
-    max_loop_tabs: int = 50,
-) -> rrb.Blueprint:
-    """One tab per loop (index with band, settling time, order/stationarity, signals, ε correlations),
-    one view per mismatch pair, and the event log."""
-    tabs = []
-    for loop in list(loops)[:max_loop_tabs]:
-        base = f"loops/{loop}"
-        tabs.append(
-            rrb.Vertical(
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(origin=f"{base}/harris/xi", name=f"{loop} Harris ξ (1 = minimum variance)"),
-                    rrb.TimeSeriesView(origin=f"{base}/settling_time", name=f"{loop} settling time [samples]"),
-                ),
-                rrb.Horizontal(
-                    rrb.TimeSeriesView(origin=f"{base}/signals", name=f"{loop} signals"),
-                    rrb.TimeSeriesView(
-                        name=f"{loop} model order / stationary",
-                        contents=[f"{base}/order", f"{base}/stationary"],
-                    ),
-                    rrb.BarChartView(origin=f"{base}/xcorr", name=f"{loop} ε–dither correlation"),
-                ),
-                name=loop,
-            )
-        )
-    for out, inp in mismatch_pairs:
-        tabs.append(rrb.TimeSeriesView(origin=f"mismatch/{out}__{inp}", name=f"θ̂ {out}←{inp}"))
-    if mismatch_pairs:
-        tabs.append(rrb.TimeSeriesView(origin="mismatch/gap", name="prediction-error gap"))
-    main = rrb.Tabs(*tabs) if tabs else rrb.TextLogView(origin="events", name="events")
-    return rrb.Blueprint(rrb.Vertical(main, rrb.TextLogView(origin="events", name="events"), row_shares=[4, 1]))
 
 
 def _num(x: Any) -> float:

@@ -1,0 +1,386 @@
+"""Rerun blueprints for cpa-stream recordings, laid out for a control engineer (DESIGN §4).
+
+What a user sees first is a **loop ranking** (worst Harris index first), so a plant
+with 1000 loops stays navigable; then one tab per loop with
+
+* the Harris index ξ (1 = minimum variance) with its interval band and a red
+  reference line at the user's alarm threshold, and η = 1/ξ (0–1, as plant tools show it);
+* the closed-loop settling time τ_s [samples] with its band, the selected model
+  order and the stationarity verdict per window;
+* the raw signals (PV/SP/prediction, OP/dither) and the ε–dither cross-correlation
+  bars r(k) with their ±1.96/√N band;
+
+one tab per mismatch pair (θ̂ impulse response with bands, SPEC §8) and the
+before/after prediction-error panel (SPEC §9), a validation tab (SPEC §4), and the
+event log along the bottom. Names, colours and units are set here, as view
+overrides, so every writer gets the same picture.
+
+The ranking and the correlation envelope are data, not layout: :func:`log_summary`
+writes ``summary/…`` (the ranking table, ranked ξ bars, loop counts) and
+:func:`log_xcorr_envelope` writes the band as bars beside the correlations.
+
+Examples
+--------
+>>> bp = make_blueprint(["FIC101", "TIC200"], alarm_xi=2.0)
+>>> type(bp).__name__
+'Blueprint'
+>>> [t.name for t in loop_tabs(["FIC101"])]
+['FIC101']
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+__all__ = [
+    "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
+    "log_summary", "log_xcorr_envelope", "rank_loops", "ranking_markdown", "LoopRankResult",
+    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY",
+]
+
+#: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
+PALETTE: dict[str, tuple[int, int, int]] = {
+    "index": (31, 119, 180), "band": (158, 198, 230), "alarm": (214, 39, 40), "eta": (44, 160, 44),
+    "settling": (148, 103, 189), "settling_band": (197, 176, 213), "order": (140, 86, 75),
+    "stationary": (23, 190, 207), "pv": (31, 119, 180), "sp": (127, 127, 127), "yhat": (44, 160, 44),
+    "op": (255, 127, 14), "dither": (188, 189, 34), "eps": (227, 119, 194), "xcorr": (31, 119, 180),
+    "xcorr_band": (199, 199, 199), "theta": (255, 127, 14), "before": (214, 39, 40), "after": (44, 160, 44),
+}
+#: distinct colours for one line per loop in the overview
+CYCLE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+         (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+
+#: DESIGN §1 signal roles, named as a control engineer reads them
+SIGNAL_NAMES: dict[str, tuple[str, str]] = {
+    "y": ("PV y (measured)", "pv"), "r": ("SP r (set-point)", "sp"), "yhat": ("model prediction ŷ", "yhat"),
+    "u": ("OP u (controller output)", "op"), "ud": ("input dither u_d", "dither"),
+    "rd": ("set-point dither r_d", "dither"), "eps": ("prediction error ε = y − ŷ", "eps"),
+    "mode": ("mode (auto = 1)", "dither"),
+}
+
+#: entity paths the summary writer uses
+SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
+           "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}
+
+BAND_METHOD = "bc_percentile"
+
+
+def _lines(name: str, color: str, width: float = 2.0) -> rr.SeriesLines:
+    return rr.SeriesLines(names=name, colors=[PALETTE[color]], widths=width)
+
+
+def _whole_history() -> rrb.TimeAxis:
+    # the viewer's default x range follows the time cursor over a few seconds; an engineer wants the whole record
+    everything = rrb.TimeRangeBoundary.infinite()
+    return rrb.TimeAxis(view_range=rrb.TimeRange(start=everything, end=everything))
+
+
+def _ts_view(name: str, series: Mapping[str, rr.SeriesLines], *, y_range: tuple[float, float] | None = None,
+             legend: bool = True) -> rrb.TimeSeriesView:
+    """A time-series view over exactly ``series`` (path → style), legend top-left."""
+    return rrb.TimeSeriesView(
+        name=name, origin="/", contents=[f"+ {p}" for p in series], overrides=dict(series), axis_x=_whole_history(),
+        axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=False) if y_range else None,
+        plot_legend=rrb.PlotLegend(corner="LeftTop", visible=legend),
+    )
+
+
+# --------------------------------------------------------------------------- per loop
+def _index_views(base: str, alarm_xi: float | None, band: str) -> list[rrb.View]:
+    xi = {f"{base}/harris/xi": _lines("ξ (Harris index)", "index", 2.5),
+          f"{base}/harris/xi/ci_low": _lines(f"ξ 95% low ({band})", "band", 1.0),
+          f"{base}/harris/xi/ci_high": _lines(f"ξ 95% high ({band})", "band", 1.0)}
+    if alarm_xi is not None:
+        xi[f"{base}/harris/xi/alarm"] = _lines(f"alarm ξ = {alarm_xi:g}", "alarm", 2.5)
+    eta = {f"{base}/harris/eta": _lines("η = 1/ξ (1 = minimum variance)", "eta", 2.5),
+           f"{base}/harris/eta/ci_low": _lines("η 95% low", "band", 1.0),
+           f"{base}/harris/eta/ci_high": _lines("η 95% high", "band", 1.0)}
+    return [_ts_view("Harris index ξ  (1 = minimum variance; higher = worse)", xi),
+            _ts_view("η = 1/ξ  (0–1, higher = better)", eta, y_range=(0.0, 1.05))]
+
+
+def _model_views(base: str, band: str) -> list[rrb.View]:
+    st = {f"{base}/settling_time": _lines("τ_s", "settling", 2.5),
+          f"{base}/settling_time/ci_low": _lines(f"τ_s 95% low ({band})", "settling_band", 1.0),
+          f"{base}/settling_time/ci_high": _lines(f"τ_s 95% high ({band})", "settling_band", 1.0)}
+    return [_ts_view("closed-loop settling time τ_s [samples]", st),
+            _ts_view("model order p (AIC)", {f"{base}/order": _lines("order p", "order")}, legend=False),
+            _ts_view("stationary window? (1 = yes, 0 = no)", {f"{base}/stationary": _lines("stationary", "stationary")},
+                     y_range=(-0.1, 1.1), legend=False)]
+
+
+def _signal_views(base: str) -> list[rrb.View]:
+    def group(roles: Sequence[str]) -> dict[str, rr.SeriesLines]:
+        return {f"{base}/signals/{s}": _lines(SIGNAL_NAMES[s][0], SIGNAL_NAMES[s][1], 1.2) for s in roles}
+
+    return [_ts_view("process: PV, SP, prediction", group(["y", "r", "yhat"])),
+            _ts_view("controller: OP and dither", group(["u", "ud", "rd"])),
+            rrb.BarChartView(origin=f"{base}/xcorr", name="ε–dither cross-correlation r(k) by lag k "
+                             "(blue past the grey ±1.96/√N band = significant)", plot_legend=rrb.PlotLegend(visible=False))]
+
+
+def loop_tab(loop: str, *, alarm_xi: float | None = None, band_method: str = BAND_METHOD) -> rrb.Vertical:
+    """The tab of one loop: indices with bands (top), model (middle), signals and correlations (bottom)."""
+    base = f"loops/{loop}"
+    return rrb.Vertical(
+        rrb.Horizontal(*_index_views(base, alarm_xi, band_method), column_shares=[2, 1]),
+        rrb.Horizontal(*_model_views(base, band_method), column_shares=[2, 1, 1]),
+        rrb.Horizontal(*_signal_views(base), column_shares=[2, 2, 2]),
+        row_shares=[3, 2, 2], name=loop,
+    )
+
+
+def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
+              max_tabs: int = 50) -> list[rrb.Vertical]:
+    """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest)."""
+    return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method) for lp in list(loops)[:max_tabs]]
+
+
+# --------------------------------------------------------------------------- plant summary
+def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20) -> rrb.Horizontal:
+    """The plant overview: the ranking table (worst ξ first), ranked bars, and counts over time."""
+    counts = {SUMMARY["assessed"]: _lines("loops assessed", "dither", 1.5)}
+    if alarm_xi is not None:
+        counts[SUMMARY["above_alarm"]] = _lines(f"loops with ξ > {alarm_xi:g}", "alarm", 2.0)
+    trend = {f"loops/{lp}/harris/xi": rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5)
+             for k, lp in enumerate(list(loops)[:max_series])}
+    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name="latest ξ per loop, worst first (bar k = rank k)",
+                              plot_legend=rrb.PlotLegend(visible=False)),
+             _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts)]
+    if trend:
+        right.insert(1, _ts_view(f"ξ of {len(trend)} loop(s) over time", trend))
+    return rrb.Horizontal(
+        rrb.TextDocumentView(origin=SUMMARY["ranking"], name="loop ranking: worst Harris index first"),
+        rrb.Vertical(*right), column_shares=[3, 2], name="plant summary",
+    )
+
+
+# --------------------------------------------------------------------------- mismatch, validation
+def mismatch_tab(output: str, input_: str) -> rrb.Vertical:
+    """θ̂_ij = G_ij − Ĝ_ij as impulse response (lag axis) with its band; zero outside the band = no mismatch."""
+    base = f"mismatch/{output}__{input_}"
+    theta = {f"{base}/theta": _lines(f"θ̂ {output}←{input_}", "theta", 2.5),
+             f"{base}/theta/ci_low": _lines("95% low", "band", 1.0),
+             f"{base}/theta/ci_high": _lines("95% high", "band", 1.0)}
+    return rrb.Vertical(
+        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}: impulse response by lag (band excludes 0 ⇒ mismatch)",
+                 theta),
+        rrb.BarChartView(origin=base, name=f"θ̂ {output}←{input_} coefficients", plot_legend=rrb.PlotLegend(visible=False)),
+        row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
+    )
+
+
+def _gap_tab() -> rrb.Horizontal:
+    return rrb.Horizontal(
+        rrb.TimeSeriesView(origin="mismatch/gap", name="prediction error before / after the model correction"),
+        rrb.BarChartView(origin="mismatch/gap", name="prediction-error variance: before vs after"),
+        rrb.TextDocumentView(origin="mismatch", contents="mismatch/report/**", name="findings"),
+        column_shares=[3, 2, 2], name="gap: before / after",
+    )
+
+
+def validation_tab(methods: Sequence[str], *, level: float = 0.95) -> rrb.Horizontal:
+    """SPEC §4 coverage study: actual coverage per interval method vs window length N, nominal level in red."""
+    cov = {f"validation/coverage/{m}": rr.SeriesLines(names=m, colors=[CYCLE[k % 10]], widths=2.0)
+           for k, m in enumerate(methods)}
+    cov["validation/coverage/nominal"] = _lines(f"nominal {level:.0%}", "alarm", 1.5)
+    width = {f"validation/width/{m}": rr.SeriesLines(names=m, colors=[CYCLE[k % 10]], widths=2.0)
+             for k, m in enumerate(methods)}
+    return rrb.Horizontal(_ts_view("actual coverage of the true ξ (timeline n = window length N)", cov),
+                          _ts_view("mean interval width", width), name="coverage")
+
+
+def _tab_index(tabs: Sequence[rrb.Container | rrb.View], name: str | None) -> int | None:
+    # Rerun matches an active tab by name only for views; containers go by position
+    if name is None:
+        return None
+    names = [t.name for t in tabs]
+    if name not in names:
+        from cpa_stream.errors import ConfigError
+
+        raise ConfigError(f"active_tab: expected one of {', '.join(map(str, names))}; got {name!r}")
+    return names.index(name)
+
+
+def make_blueprint(
+    loops: Sequence[str],
+    *,
+    mismatch_pairs: Sequence[tuple[str, str]] = (),
+    alarm_xi: float | None = None,
+    max_loop_tabs: int = 50,
+    band_method: str = BAND_METHOD,
+    validation_methods: Sequence[str] = (),
+    timeline: str = "plant_time",
+    active_tab: str | None = None,
+) -> rrb.Blueprint:
+    """The whole viewport: plant summary, loop tabs, mismatch and validation tabs, events along the bottom.
+
+    Parameters
+    ----------
+    loops : sequence of str
+        Loop names (``loops/<loop>/…``); tabs for the first ``max_loop_tabs``.
+    mismatch_pairs : sequence of (output, input)
+        Flagged pairs: one θ̂ tab each, plus the before/after gap tab.
+    alarm_xi : float, optional
+        The user's alarm threshold on ξ (drawn red where the sink logs ``harris/xi/alarm``).
+    validation_methods : sequence of str
+        Interval methods of a coverage study (``validation/…``); adds the coverage tab.
+    timeline : str
+        The timeline the viewer opens on (``plant_time`` puts signals and indices on one axis).
+    active_tab : str, optional
+        The tab shown first (a loop name, ``"plant summary"``, ``"θ̂ y1←u2"`` …); default the summary.
+
+    Examples
+    --------
+    >>> bp = make_blueprint(["L1"], mismatch_pairs=[("y1", "u2")], alarm_xi=2.0)
+    >>> isinstance(bp, rrb.Blueprint)
+    True
+    """
+    tabs: list[rrb.Container | rrb.View] = []
+    if loops:
+        tabs.append(summary_tab(loops, alarm_xi=alarm_xi))
+    tabs += loop_tabs(loops, alarm_xi=alarm_xi, band_method=band_method, max_tabs=max_loop_tabs)
+    tabs += [mismatch_tab(o, i) for o, i in mismatch_pairs]
+    if mismatch_pairs:
+        tabs.append(_gap_tab())
+    if validation_methods:
+        tabs.append(validation_tab(validation_methods))
+    events = rrb.TextLogView(origin="events", name="event log (flags, skipped windows, errors)")
+    main = rrb.Vertical(rrb.Tabs(*tabs, active_tab=_tab_index(tabs, active_tab)), events, row_shares=[5, 1]) if tabs else events
+    return rrb.Blueprint(
+        main, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=timeline), auto_views=False,
+    )
+
+
+# --------------------------------------------------------------------------- summary data
+@dataclass(frozen=True)
+class LoopRankResult:
+    """One row of the plant ranking (worst ξ first); NaN where a window gave no value."""
+
+    rank: int
+    loop: str
+    xi: float
+    ci_low: float
+    ci_high: float
+    eta: float
+    settling: float
+    order: int | None
+    stationary: bool | None
+    status: str
+
+
+def _f(x: Any) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _status(xi: float, lo: float, alarm_xi: float | None, flags: Sequence[str]) -> str:
+    if math.isnan(xi):
+        return "not assessed" + (f": {flags[0]}" if flags else "")
+    if alarm_xi is None:
+        return "assessed"
+    if lo > alarm_xi:
+        return "ALARM (whole interval above)"
+    return "above alarm" if xi > alarm_xi else "ok"
+
+
+def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: float | None = None,
+               band_method: str = BAND_METHOD) -> list[LoopRankResult]:
+    """Loops ordered worst first: highest ξ, ties by name; loops without a ξ last.
+
+    ``latest`` maps each loop to its latest DESIGN §5 window record (or ``None``).
+
+    Examples
+    --------
+    >>> wins = {"A": {"harris": {"xi": 1.2}}, "B": {"harris": {"xi": 3.0}}, "C": None}
+    >>> [(r.rank, r.loop) for r in rank_loops(wins)]
+    [(1, 'B'), (2, 'A'), (3, 'C')]
+    """
+    rows = []
+    for loop, w in latest.items():
+        w = w or {}
+        h, st = w.get("harris") or {}, w.get("settling_time") or {}
+        lo, hi = ((h.get("ci") or {}).get(band_method) or (None, None))[:2]
+        xi = _f(h.get("xi"))
+        stat = w.get("stationary")
+        rows.append((loop, xi, _f(lo), _f(hi), _f(h.get("eta")), _f(st.get("value")), w.get("order"),
+                     None if stat is None else bool(stat), _status(xi, _f(lo), alarm_xi, w.get("flags") or [])))
+    rows.sort(key=lambda r: (math.isnan(r[1]), -r[1] if not math.isnan(r[1]) else 0.0, r[0]))
+    return [LoopRankResult(k + 1, *r) for k, r in enumerate(rows)]
+
+
+def _cell(x: float, fmt: str) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
+                     max_rows: int = 1000) -> str:
+    """The ranking as a Markdown table (what the summary tab shows)."""
+    alarm = f"alarm threshold ξ = {alarm_xi:g}; " if alarm_xi is not None else ""
+    n_alarm = sum(1 for r in ranked if alarm_xi is not None and not math.isnan(r.xi) and r.xi > alarm_xi)
+    head = [f"**{len(ranked)} loops**, worst Harris index first. {alarm}"
+            f"{n_alarm} above alarm. ξ = 1 is minimum variance; η = 1/ξ. "
+            f"Interval: 95% {band_method}.", "",
+            "| # | loop | ξ | 95% interval | η | τ_s [samples] | order | stationary | status |",
+            "|---:|:---|---:|:---|---:|---:|---:|:---|:---|"]
+    body = [f"| {r.rank} | {r.loop} | {_cell(r.xi, '.3g')} | [{_cell(r.ci_low, '.3g')}, {_cell(r.ci_high, '.3g')}] | "
+            f"{_cell(r.eta, '.2f')} | {_cell(r.settling, '.0f')} | {r.order if r.order is not None else '–'} | "
+            f"{'–' if r.stationary is None else ('yes' if r.stationary else 'no')} | {r.status} |"
+            for r in ranked[:max_rows]]
+    tail = [f"", f"… and {len(ranked) - max_rows} more loops (see `cpa-stream inspect`)."] if len(ranked) > max_rows else []
+    return "\n".join(head + body + tail)
+
+
+def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] | None], *,
+                alarm_xi: float | None = None, band_method: str = BAND_METHOD, window: int | None = None,
+                plant_time_s: float | None = None, max_rows: int = 1000) -> list[LoopRankResult]:
+    """Write the plant summary (``summary/…``) for the latest window of every loop; returns the ranking.
+
+    Call it after each round of windows (live) or once at the end (batch); with
+    ``window``/``plant_time_s`` the ranking is scrubbable on those timelines.
+    """
+    if window is not None:
+        rec.set_time("window", sequence=int(window))
+    if plant_time_s is not None:
+        rec.set_time("plant_time", timestamp=float(plant_time_s))
+    ranked = rank_loops(latest, alarm_xi=alarm_xi, band_method=band_method)
+    rec.log(SUMMARY["ranking"], rr.TextDocument(ranking_markdown(ranked, alarm_xi=alarm_xi, band_method=band_method,
+                                                                 max_rows=max_rows), media_type="text/markdown"))
+    xis = np.array([r.xi for r in ranked if not math.isnan(r.xi)], dtype=float)
+    if xis.size:
+        rec.log(SUMMARY["xi_ranked"], rr.BarChart(xis, abscissa=np.arange(1, xis.size + 1, dtype=float),
+                                                  color=PALETTE["index"]))
+    rec.log(SUMMARY["assessed"], rr.Scalars([float(xis.size)]))
+    if alarm_xi is not None:
+        rec.log(SUMMARY["above_alarm"], rr.Scalars([float(np.count_nonzero(xis > alarm_xi))]))
+    return ranked
+
+
+def log_xcorr_envelope(rec: rr.RecordingStream, loop: str, eps: str, dither: str, r: np.ndarray, band: float,
+                       *, index: int | None = None, plant_time_s: float | None = None) -> None:
+    """ε–dither correlations r(k) drawn over their ±band as grey bars: a blue bar past the grey is significant.
+
+    Writes ``loops/<loop>/xcorr/<eps>__<dither>/band_high`` and ``…/band_low``
+    (BarCharts of ±band on the same lags) next to the sink's correlation bars,
+    and re-logs the correlation with lag abscissa and a narrower bar.
+    """
+    if index is not None:
+        rec.set_time("window", sequence=int(index))
+    if plant_time_s is not None:
+        rec.set_time("plant_time", timestamp=float(plant_time_s))
+    r = np.asarray(r, dtype=float)
+    lags = np.arange(r.size, dtype=float)
+    path = f"loops/{loop}/xcorr/{eps}__{dither}"
+    for name, sign in (("band_high", 1.0), ("band_low", -1.0)):
+        rec.log(f"{path}/{name}", rr.BarChart(np.full(r.size, sign * float(band)), abscissa=lags,
+                                              color=PALETTE["xcorr_band"], widths=np.full(r.size, 0.9)))
+    rec.log(path, rr.BarChart(r, abscissa=lags, color=PALETTE["xcorr"], widths=np.full(r.size, 0.5)))

@@ -1,0 +1,161 @@
+"""What a user sees: a recording served by Rerun's own web viewer, opened in headless Chromium.
+
+The recording is written with the real sink and blueprint (two loops, one above the
+alarm threshold, signals, ε–dither correlations with their band, events, the plant
+summary). The browser test asserts that each view of the loop tab is *drawn*: the
+colours of its series sit where the blueprint puts that view, with the shape they
+must have (the alarm threshold is a horizontal line across the index plot, the
+correlation bars stand over their grey band), and that it is neither blank nor the
+loading/welcome screen. The browser is installed by the session fixture when missing;
+the test skips, with the reason, only where it cannot be installed.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+import viewer_helpers as vh
+from cpa_stream.errors import ConfigError
+from recorders.blueprints import (
+    PALETTE, SUMMARY, log_summary, log_xcorr_envelope, make_blueprint, rank_loops, ranking_markdown,
+)
+from recorders.rerun_sink import RerunSink
+
+ALARM = 2.0
+LOOPS = ["FIC101", "TIC205"]
+
+
+def _window(k: int, xi: float) -> dict:
+    x = xi * (1 + 0.04 * math.sin(k))
+    return {"start_s": 300.0 * k, "end_s": 300.0 * k + 599, "n": 600, "stationary": k != 3, "order": 4 + k % 3,
+            "harris": {"xi": x, "eta": 1 / x, "bias": 0.01, "se": 0.1,
+                       "ci": {"bc_percentile": [max(1.0, x - 0.4), x + 0.5]}},
+            "settling_time": {"value": 8 + k % 4, "bias": 0, "se": 1, "ci": {"bc_percentile": [5, 14]}}}
+
+
+def write_recording(path, *, active_tab: str | None = "TIC205") -> dict[str, list[dict]]:
+    """Two loops as the pipeline's sink writes them; returns the window records."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("cpa-viewer-test", recording_id="viewer-test")
+    rec.set_log_time_enabled(False)
+    rec.save(str(path), default_blueprint=make_blueprint(LOOPS, alarm_xi=ALARM, active_tab=active_tab))
+    sink = RerunSink(rec, alarm_xi=ALARM)
+    wins = {"FIC101": [_window(k, 1.3) for k in range(8)], "TIC205": [_window(k, 3.4) for k in range(8)]}
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 2700.0)
+    for loop, ws in wins.items():
+        sink.log_windows(loop, ws)
+        y = np.cumsum(rng.standard_normal(t.size)) * 0.05
+        sink.log_signal(loop, "y", t, 50 + y)
+        sink.log_signal(loop, "r", t, np.full(t.size, 50.0))
+        sink.log_signal(loop, "u", t, 20 - 3 * y)
+    r = np.array([0.02, -0.05, 0.45, 0.30, 0.12, -0.04, 0.03, 0.01, -0.02, 0.02, 0.0])
+    log_xcorr_envelope(rec, "TIC205", "eps", "rd", r, band=0.09, index=7, plant_time_s=2699.0)
+    rec.set_time("plant_time", timestamp=1499.0)   # the live runner's events carry both timelines
+    sink.log_event("TIC205 window 3: not stationary (ADF/KPSS)", level="warning", window=3)
+    log_summary(rec, {lp: ws[-1] for lp, ws in wins.items()}, alarm_xi=ALARM, window=7, plant_time_s=2699.0)
+    sink.close()
+    return wins
+
+
+# --------------------------------------------------------------------------- browser
+@pytest.fixture(scope="session")
+def browser():
+    t0 = time.monotonic()
+    setup, why = vh.ensure_browser(timeout_s=600)
+    if setup is None:
+        pytest.skip(f"headless Chromium unavailable: {why}")
+    print(f"\nbrowser ready in {time.monotonic() - t0:.1f} s (chromium {setup.chromium})")
+    return setup
+
+
+def _present(rgb: np.ndarray, colour, box, *, tol: int = 20, min_px: int = 40) -> np.ndarray:
+    """Mask of ``colour`` inside ``box`` (fractions x0, x1, y0, y1); asserts enough pixels are there."""
+    sub = vh.region(rgb, *box)
+    mask = vh.colour_mask(sub, colour, tol)
+    assert mask.sum() >= min_px, f"colour {colour} has {mask.sum()} px in region {box}; expected ≥ {min_px}"
+    return mask
+
+
+def _loop_tab_drawn(rgb: np.ndarray) -> bool:
+    return vh.colour_mask(vh.region(rgb, 0, 0.66, 0.05, 0.45), PALETTE["alarm"], 20).sum() > 100
+
+
+def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
+    rrd = tmp_path / "viewer.rrd"
+    write_recording(rrd)
+    t0 = time.monotonic()
+    with vh.ServedRecording(rrd, log_path=tmp_path / "rerun.log") as srv, \
+            vh.ViewerPage(browser, srv.viewer_url, width=1400, height=900) as page:
+        shot = page.shot_until(tmp_path / "loop.png", _loop_tab_drawn, timeout_s=150)
+    print(f"viewer drawn after {time.monotonic() - t0:.1f} s (stable={shot.stable})")
+    assert shot.stable, "the page never showed two identical consecutive frames"
+    rgb = vh.load_rgb(shot.png)
+    h, w = rgb.shape[:2]
+    assert vh.distinct_colours(rgb) > 200, "blank or loading screen"
+    # top row, left: ξ (blue) with its band (light blue) and the alarm threshold as a horizontal red line
+    xi_box = (0.0, 0.66, 0.05, 0.45)
+    alarm = _present(rgb, PALETTE["alarm"], xi_box, min_px=150)
+    x0, x1, y0, y1 = vh.bbox(alarm)
+    assert x1 - x0 > 0.3 * w and y1 - y0 < 0.03 * h, f"alarm is not a horizontal line: bbox {vh.bbox(alarm)}"
+    xi = _present(rgb, PALETTE["index"], xi_box, min_px=150)
+    assert vh.bbox(xi)[2] < y0, "ξ of the bad loop (3.4) should be drawn above the alarm line at 2"
+    _present(rgb, PALETTE["band"], xi_box, min_px=100)
+    # top row, right: η in green, never in the ξ plot
+    _present(rgb, PALETTE["eta"], (0.66, 1.0, 0.05, 0.45), min_px=100)
+    # middle row: settling time (purple), order (brown), stationarity (cyan)
+    _present(rgb, PALETTE["settling"], (0.0, 0.5, 0.4, 0.65), min_px=100)
+    _present(rgb, PALETTE["order"], (0.45, 0.78, 0.4, 0.65), min_px=50)
+    _present(rgb, PALETTE["stationary"], (0.72, 1.0, 0.4, 0.65), min_px=50)
+    # bottom row: PV (blue) and SP (grey); OP (orange); correlation bars over their grey band
+    _present(rgb, PALETTE["pv"], (0.0, 0.34, 0.6, 0.86), min_px=100)
+    _present(rgb, PALETTE["op"], (0.33, 0.67, 0.6, 0.86), min_px=100)
+    bars = _present(rgb, PALETTE["xcorr"], (0.66, 1.0, 0.6, 0.86), min_px=100)
+    band = _present(rgb, PALETTE["xcorr_band"], (0.66, 1.0, 0.6, 0.86), tol=6, min_px=100)
+    assert vh.bbox(bars)[2] < vh.bbox(band)[2], "significant lags should rise above the ±band"
+
+
+# --------------------------------------------------------------------------- no browser needed
+def test_recording_carries_the_summary_and_envelope(tmp_path):
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "s.rrd"
+    write_recording(rrd)
+    ents = {str(c.entity_path).strip("/") for c in RrdReader(str(rrd)).stream().to_chunks()}
+    assert {SUMMARY["ranking"], SUMMARY["xi_ranked"], SUMMARY["above_alarm"], SUMMARY["assessed"]} <= ents
+    assert {"loops/TIC205/xcorr/eps__rd", "loops/TIC205/xcorr/eps__rd/band_high",
+            "loops/TIC205/xcorr/eps__rd/band_low", "loops/TIC205/harris/xi/alarm"} <= ents
+
+
+def test_ranking_is_worst_first_with_unassessed_last():
+    latest = {"A": _window(0, 1.2), "B": _window(0, 5.0), "C": {"harris": None, "flags": ["not assessed: gap"]},
+              "D": _window(0, 2.2)}
+    ranked = rank_loops(latest, alarm_xi=ALARM)
+    assert [r.loop for r in ranked] == ["B", "D", "A", "C"]
+    assert [r.rank for r in ranked] == [1, 2, 3, 4]
+    assert ranked[0].status == "ALARM (whole interval above)"     # [4.6, 5.5] > 2
+    assert ranked[1].status == "above alarm"                      # 2.2 > 2 but the interval reaches 1.8
+    assert ranked[2].status == "ok" and ranked[3].status.startswith("not assessed")
+    md = ranking_markdown(ranked, alarm_xi=ALARM)
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert [ln.split("|")[2].strip() for ln in rows] == ["B", "D", "A", "C"]
+    assert "2 above alarm" in md
+
+
+def test_thousand_loops_stay_navigable():
+    loops = [f"L{k:04d}" for k in range(1000)]
+    bp = make_blueprint(loops, alarm_xi=ALARM, max_loop_tabs=50)
+    tabs = bp.root_container.contents[0].contents
+    assert tabs[0].name == "plant summary" and len(tabs) == 51
+    latest = {lp: _window(0, 1.0 + (k * 37 % 1000) / 100) for k, lp in enumerate(loops)}
+    md = ranking_markdown(rank_loops(latest), max_rows=100)
+    assert md.count("\n| ") == 101 and "… and 900 more loops" in md
+
+
+def test_unknown_active_tab_is_a_clear_error():
+    with pytest.raises(ConfigError, match=r"active_tab: expected one of plant summary, L1; got 'L2'"):
+        make_blueprint(["L1"], active_tab="L2")
