@@ -144,3 +144,18 @@ def test_order_study_ar10_matches_the_reference_at_n1000():
     assert d.quantiles["0.975"] < REF["xi"]  # the whole distribution sits below the truth
     assert res.pseudo_true["ar(10)"] == pytest.approx(REF["pseudo_true_xi"]["10"], abs=5e-4)
     assert sum(res.order_histogram.values()) == 300 and min(res.order_histogram) >= 1
+
+
+def test_ci_coverage_of_the_ar_aic_route_matches_the_full_study():
+    """CI version of the default route (M = 60, B = 99, N = 200) against the full study's B' = 99 row.
+
+    Tolerance: 3.5 Monte Carlo errors of an M = 60 coverage (e.g. ±0.18 at 0.79, ±0.08 at 0.97).
+    """
+    exp = json.loads((Path(__file__).parent / "data" / "validation_ci_expected.json").read_text())
+    cfg = CoverageStudyConfig(n_values=(200,), mc=60, seed=21, analytic=(),
+                              assessment=AssessmentConfig(reps=99, order="aic"))
+    res = coverage_study(cfg).by_n[200]
+    for m, c_full in exp["coverage_true"].items():
+        c = res.methods[m]
+        tol = 3.5 * np.sqrt(c_full * (1 - c_full) / 60)
+        assert abs(c.coverage - c_full) <= tol, (m, c.coverage, c_full, tol)
