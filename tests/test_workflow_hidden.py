@@ -83,4 +83,5 @@ def test_the_result_serialises_to_the_design_json(runs):
         assert {"output", "input", "effect", "estimate", "ci", "direction", "evidence"} <= set(r)
         assert r["evidence"]["p_adjusted"] < 0.05 and r["evidence"]["statistic"] > 0
     assert loads_model(doc["corrected_model"]["toml"]) == res.corrected_model
+    assert len(doc["corrected_model"]["elements"]) == len(res.corrected_model.elements)
     assert doc["gap"]["closed"] is True and len(doc["iterations"]) == len(res.iterations)

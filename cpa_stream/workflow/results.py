@@ -19,6 +19,17 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _element_json(pm, i: int, j: int, e) -> dict:
+    out = {"output": pm.outputs[i], "input": pm.inputs[j], "dead_time_s": e.dead_time_s}
+    if e.is_lag_form:
+        out.update(gain=e.gain, tau_s=list(e.tau_s), lead_s=list(e.lead_s))
+    else:
+        out.update(num=list(e.num), den=list(e.den))
+    if e.theta_fir:
+        out["theta_fir"] = list(e.theta_fir)
+    return out
+
+
 @dataclass(frozen=True)
 class PairEvidence:
     """What the data say about one ``(output, input)`` pair.
@@ -258,7 +269,9 @@ class WorkflowResult:
                                "ambiguous": [list(p) for p in sorted(it.find.ambiguous)],
                                "experiments": list(it.find.experiments)} for it in self.iterations],
                "stopped": self.stopped,
-               "corrected_model": {"toml": dumps_model(self.corrected_model)}}
+               "corrected_model": {"toml": dumps_model(self.corrected_model),
+                                   "elements": [_element_json(self.corrected_model, i, j, e)
+                                                for (i, j), e in sorted(self.corrected_model.elements.items())]}}
         if self.gap is not None:
             g = self.gap
             out["gap"] = {"n_samples": g.n_samples, "start_s": g.start_s, "end_s": g.end_s,
