@@ -3,6 +3,7 @@
 Pure numerical core (arrays and model files in, frozen results out). Modules:
 
 * :mod:`.data` — measured signals, ``eps = y − Ĝu``, the estimation / held-out split;
+* :mod:`.theta` — ``θ̂ = Π̂Ω̂⁻¹`` with a disturbance-sieve bootstrap;
 * :mod:`.find` — dither correlations + ``θ̂`` bands → mismatched / ambiguous pairs, hold experiments;
 * :mod:`.name` — the fixed effect vocabulary, estimates with intervals;
 * :mod:`.correct` — the corrected model, effects composed over rounds;
@@ -17,9 +18,10 @@ from .find import find_mismatch
 from .name import ElementFit, fit_element, name_pair
 from .results import EFFECTS, Effect, Finding, FindResult, GapResult, GapStats, IterationResult, PairEvidence, WorkflowResult
 from .run import auto_n_coef, run_workflow
+from .theta import ThetaFit, estimate_theta
 
 __all__ = [
     "WorkflowData", "prediction_error", "find_mismatch", "ElementFit", "fit_element", "name_pair",
     "EFFECTS", "Effect", "Finding", "FindResult", "GapResult", "GapStats", "IterationResult", "PairEvidence",
-    "WorkflowResult", "auto_n_coef", "run_workflow",
+    "WorkflowResult", "auto_n_coef", "run_workflow", "ThetaFit", "estimate_theta",
 ]

@@ -8,7 +8,8 @@ Two tests, each with a stated family-wise level ``1 − level``:
    rows × flagged columns (input dither) or in flagged rows (set-point dither)
    can be mismatched.
 2. The attribution: ``θ̂ = Π̂ Ω̂⁻¹`` with the dither as the instrument and
-   sieve-bootstrap bands (:func:`~cpa_stream.mismatch.closed_loop.closed_loop_theta`).
+   disturbance-sieve bootstrap bands (:func:`~cpa_stream.workflow.theta.estimate_theta`;
+   same estimator as :func:`~cpa_stream.mismatch.closed_loop.closed_loop_theta`, different bootstrap).
    With an input dither the instrument is ``u_d`` itself: ``u = Ω u_d + …``
    with ``Ω₀ = I`` (the controller sees a dither only through the plant), and
    ``eps = θ u + v`` gives ``Π = θ Ω`` exactly as for set-point dither.

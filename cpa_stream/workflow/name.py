@@ -229,6 +229,6 @@ def _apply(spec: ElementSpec, ts_s: float, scale: float, shift: int, rho: float)
 
 
 def name_pair(pm: ProcessModel, i: int, j: int, theta_result, *, level: float = 0.95, remainder="auto") -> ElementFit:
-    """:func:`fit_element` on pair ``(i, j)`` of a :class:`~cpa_stream.mismatch.closed_loop.ClosedLoopThetaResult`."""
+    """:func:`fit_element` on pair ``(i, j)`` of a :class:`~cpa_stream.workflow.theta.ThetaFit`."""
     return fit_element(pm, i, j, theta_result.theta[i, j], theta_result.theta_star[:, i, j], level=level,
                        alpha=1 - level, remainder=remainder)
