@@ -136,6 +136,13 @@ class ZenohSource:
             return self
         try:
             self._exprs = [zenoh.KeyExpr(k) for k in self.keys]
+            # A concrete key includes only itself: look those up in a dict, scan only the wildcard ones
+            # (a scan of 10 000 configured keys per new topic took minutes at plant scale).
+            self._exact = {}
+            for i, k in enumerate(self.keys):
+                if not any(c in k for c in "*$"):
+                    self._exact.setdefault(k, i)
+            self._wild = [(i, e) for i, (k, e) in enumerate(zip(self.keys, self._exprs)) if any(c in k for c in "*$")]
         except zenoh.ZError as exc:
             raise InvalidParameterError(f"keys: expected valid Zenoh key expressions, got {self.keys!r} ({exc})") from exc
         for index, key in enumerate(self.keys):
@@ -182,7 +189,9 @@ class ZenohSource:
     def _owner(self, topic: str) -> int:
         owner = self._owners.get(topic)
         if owner is None:
-            owner = next((i for i, e in enumerate(self._exprs) if e.includes(topic)), -1)
+            exact = self._exact.get(topic, len(self.keys))
+            owner = next((i for i, e in self._wild if i < exact and e.includes(topic)), exact)
+            owner = -1 if owner == len(self.keys) else owner
             self._owners[topic] = owner
         return owner
 
