@@ -193,12 +193,16 @@ class StreamRunner:
         Events written to the TextLog before the rest are only counted.
     on_record : callable, optional
         ``on_record(loop, record)`` after each window (progress lines, tests).
+    workers : int
+        Assessments in parallel: ``1`` (default) on the pipeline's worker thread,
+        more on a process pool (:class:`cpa_stream.pipeline.workers.ParallelPipeline`;
+        ``assess`` must then be picklable).
     """
 
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
                  assess=None, tap_signals: bool = False, band_method: str = "bc_percentile",
                  xi_alarm: float = XI_ALARM, max_event_logs: int = 10_000, max_first_events: int = 200,
-                 on_record: Callable[[str, dict], None] | None = None):
+                 on_record: Callable[[str, dict], None] | None = None, workers: int = 1):
         self.config, self.sink, self.bus = config, sink, bus
         self.band_method, self.xi_alarm = band_method, xi_alarm
         self.max_event_logs, self.max_first_events = max_event_logs, max_first_events
@@ -212,7 +216,14 @@ class StreamRunner:
         if tap_signals:
             self._tap = {}
             self._tap_roles = {t: (u.name, role) for u in config.loops for role, t in u.signals.items()}
-        self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event, mode=mode)
+        if workers > 1:
+            from ..pipeline.workers import ParallelPipeline
+
+            self.pipeline = ParallelPipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
+                                             workers=workers)
+        else:
+            self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
+                                     mode=mode)
         self.closed = False
 
     # ------------------------------------------------------------ input

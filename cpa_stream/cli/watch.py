@@ -19,6 +19,15 @@ recording is closed validly, and the summary table plus the counts (gaps, bad
 samples, late, duplicates, unknown topics, malformed messages, skipped windows)
 go to stdout, with ``--json`` (``-`` for stdout) the same as JSON. Once
 subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr.
+
+Many workers on one bus (docs/scaling.md): ``--shard K/N`` keeps the loops whose
+name hashes to shard K (:mod:`cpa_stream.sharding`), so N workers started with
+``1/N`` … ``N/N`` and the same ``--config`` split the plant without talking to
+each other. Each worker announces itself on ``cpa/@workers/<--worker-id>``
+(liveliness token + a queryable with its loops and their last window; read by
+``cpa-stream status``) and, with ``--state FILE``, resumes after a restart
+without a duplicated or lost window (:mod:`cpa_stream.adapters.worker`).
+``--workers P`` assesses P windows at a time on worker processes.
 """
 from __future__ import annotations
 
@@ -53,6 +62,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-results", action="store_true", help="do not publish results on cpa/**")
     p.add_argument("--results-prefix", default="cpa", help="first key level of the results (default cpa)")
     p.add_argument("--signals", action="store_true", help="also log the raw signals to the recording at the end")
+    w = p.add_argument_group("workers", "sharing a plant among workers (docs/scaling.md)")
+    w.add_argument("--shard", default="1/1", metavar="K/N", help="assess only the loops of shard K of N (default 1/1)")
+    w.add_argument("--worker-id", default=None, metavar="ID",
+                   help="name on cpa/@workers/<ID> (default <host>-shard<K>of<N>)")
+    w.add_argument("--workers", type=int, default=1, metavar="P",
+                   help="assessments in parallel on worker processes (default 1: one thread)")
+    w.add_argument("--state", default=None, metavar="FILE",
+                   help="resume log: after a restart, continue after the last window published")
+    w.add_argument("--history-timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the historian's samples when resuming (default 10)")
     add_rerun_args(p, zenoh_connect=True)
     add_json_arg(p)
     return p
@@ -68,6 +87,11 @@ def _check(args) -> None:
         raise InvalidParameterError(f"--duration: expected seconds > 0, got {args.duration}")
     if not args.discover > 0:
         raise InvalidParameterError(f"--discover: expected seconds > 0, got {args.discover}")
+    if args.workers < 1:
+        raise InvalidParameterError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.worker_id is not None and (not args.worker_id or any(c in args.worker_id for c in "/*$?#@ ")):
+        raise InvalidParameterError(f"--worker-id: expected one key chunk without / * $ ? # @ or spaces, "
+                                    f"got {args.worker_id!r}")
 
 
 def _discover(session, args, stop: threading.Event):
@@ -93,42 +117,64 @@ def _discover(session, args, stop: threading.Event):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..adapters.results_bus import ResultsBus
-    from ..adapters.stream_runner import StreamRunner, open_sink, print_report
-    from ..adapters.zenoh_source import ZenohSource, keys_for_config
+    from ..adapters.stream_runner import print_report
     from ..config import load_config
+    from ..sharding import parse_shard
 
     _check(args)
+    shard = parse_shard(args.shard)
     config = load_config(args.loops_config) if args.loops_config else None
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     try:
         with open_session(config_from_args(args)) as session:
-            source, backlog = None, []
-            if config is None:
-                config, source, backlog = _discover(session, args, stop)
-            bus = None if args.no_results else ResultsBus(session, args.results_prefix)
-            runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
-                                  bus=bus, tap_signals=args.signals)
-            if source is None:
-                keys = keys_for_config(config) + ([args.key] if args.key else [])
-                source = ZenohSource(session, runner.feed, keys).start()
-                print(f"{READY_LINE} {' '.join(keys)}", file=sys.stderr, flush=True)
-            else:
-                source.switch(runner.feed, backlog)
-                backlog.clear()
-            _wait(stop, source, runner, args.duration, start)
-            stats = source.stop()
-            res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start})
-            if bus is not None:
-                res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
-                bus.close()
+            res = _watch(session, args, config, shard, stop, start)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
     print_report(res, args)
     return 0
+
+
+def _watch(session, args, config, shard, stop: threading.Event, start: float):
+    from ..adapters.results_bus import ResultsBus
+    from ..adapters.stream_runner import StreamRunner, open_sink
+    from ..adapters.worker import ShardWorker, default_worker_id
+    from ..adapters.zenoh_source import ZenohSource, keys_for_config
+    from ..sharding import select_config
+
+    source, backlog = None, []
+    if config is None:
+        config, source, backlog = _discover(session, args, stop)
+    config = select_config(config, shard)
+    if not config.units:
+        print(f"cpa-stream watch: shard {shard} owns none of the configured loops", file=sys.stderr)
+    worker = ShardWorker(session, config, shard=shard, worker_id=args.worker_id or default_worker_id(shard),
+                         prefix=args.results_prefix, state_path=args.state, history_timeout_s=args.history_timeout)
+    bus = None if args.no_results else ResultsBus(session, args.results_prefix)
+    runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
+                          bus=worker.guard(bus), tap_signals=args.signals, workers=args.workers,
+                          on_record=worker.on_record)
+    if source is None:
+        keys = keys_for_config(config) + ([args.key] if args.key else [])
+        source = ZenohSource(session, lambda *m: backlog.append(m), keys or [f"{args.results_prefix}/@none"])
+        source.start()
+        print(f"{READY_LINE} {' '.join(keys)} (shard {shard}, {len(config.units)} loops, worker "
+              f"{worker.presence.worker_id})", file=sys.stderr, flush=True)
+    worker.catch_up(runner, source, backlog)
+    _wait(stop, source, runner, args.duration, start)
+    stats = source.stop()
+    res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
+                              "worker": {"id": worker.presence.worker_id, "shard": str(shard),
+                                         "resumed": worker.presence.resumed,
+                                         "lost_windows": worker.presence.lost_windows,
+                                         "history_samples": worker.history_samples}})
+    worker.close()
+    if bus is not None:
+        res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
+        bus.close()
+    return res
 
 
 def _wait(stop: threading.Event, source, runner, duration: float | None, start: float) -> None:
