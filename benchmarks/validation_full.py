@@ -6,7 +6,7 @@ is reproducible; `--part` runs one):
   aic      AR route, AIC order re-selected per replicate, N = 50..1000, M = 1000, B = 999,
            coverage vs B' = 49, 99, 199, 499, 999; analytic normal and delta methods
   ar10     AR(10) fixed order, N = 50..1000, M = 500, B = 499
-  arma     ARMA(5,5) route (CSS), N = 100..1000, M = 100, B = 199
+  arma     ARMA(5,5) route (CSS), N = 200, 1000, M = 100, B = 199
   boott    bootstrap-t (25 inner draws), AR AIC route, N = 200, M = 100, B = 199
   profile  profile likelihood (first 40 windows) vs normal/delta, AR(10), N = 200, 1000, M = 100, B = 99
   order    model-order study: AR(4), AR(10), AR(20), AIC, ARMA(5,5) CSS, N = 50..1000, M = 1000
@@ -56,7 +56,7 @@ PARTS = {
     "aic": _cov(1000, n_values=NS, seed=1, b_grid=(49, 99, 199, 499, 999),
                 assessment=AssessmentConfig(reps=999, order="aic", methods=BOOT)),
     "ar10": _cov(500, n_values=NS, seed=2, assessment=AssessmentConfig(reps=499, order=10, methods=BOOT)),
-    "arma": _cov(100, n_values=NS[1:], seed=3, analytic=("normal_method",),
+    "arma": _cov(100, n_values=(200, 1000), seed=3, analytic=("normal_method",),
                  assessment=AssessmentConfig(reps=199, model="arma", methods=BOOT)),
     "boott": _cov(100, n_values=(200,), seed=4,
                   assessment=AssessmentConfig(reps=199, order="aic", methods=BOOT + ("bootstrap_t",), nested_reps=25)),
@@ -173,20 +173,53 @@ def markdown_order(doc: dict) -> str:
     return "\n".join(rows) + "\n\n" + "\n".join(hist)
 
 
+def partial_document(name: str, out: Path) -> dict | None:
+    """The document of an unfinished part from the chunks it completed (consecutive from window 0, per N)."""
+    from cpa_stream.bootstrap import AssessmentConfig as _AC  # noqa: F401 - config objects come from PARTS
+    from cpa_stream.sim import get_scenario
+    from cpa_stream.validation import scenario_truth, summarise_windows
+
+    head = out / name / "study.json"
+    if not head.exists():
+        return None
+    cfg = PARTS[name](1.0)
+    if json.loads(head.read_text()) != cfg.to_dict():
+        return None
+    store = DirectoryStore(out / name, cfg.to_dict())
+    truth = scenario_truth(get_scenario(cfg.scenario), max_order=20)
+    by_n = {}
+    for n in cfg.n_values:
+        recs = []
+        for lo in range(0, cfg.mc, 50):
+            chunk = store.load(n, lo, min(cfg.mc, lo + 50))
+            if chunk is None:
+                break
+            recs += chunk
+        if len(recs) >= 2:
+            d = summarise_windows(recs, truth, cfg, n).to_dict()
+            d["partial"] = f"{len(recs)} of {cfg.mc} windows"
+            by_n[str(n)] = d
+    return {"scenario": cfg.scenario, "true": {"xi": truth.xi, "settling_time": truth.settling_time},
+            "config": cfg.to_dict(), "by_n": by_n, "elapsed_s": float("nan"), "partial": True}
+
+
 def report(out: Path) -> None:
-    """Print the markdown tables of docs/validation.md from the JSON documents under ``out``."""
+    """Print the markdown tables of docs/validation.md from the JSON documents under ``out``
+    (an unfinished part is summarised from its completed chunks and marked partial)."""
     for name in ("order", "order_ml", *PARTS):
         path = out / f"{name}.json"
-        if not path.exists():
+        doc = json.loads(path.read_text()) if path.exists() else (None if name.startswith("order") else partial_document(name, out))
+        if doc is None or not doc["by_n"]:
             print(f"\n## {name}: not run\n")
             continue
-        doc = json.loads(path.read_text())
-        print(f"\n## {name}\n")
+        print(f"\n## {name}" + (" (PARTIAL: " + "; ".join(f"N={n}: {d['partial']}" for n, d in doc["by_n"].items()) + ")"
+                                 if doc.get("partial") else "") + "\n")
         if name.startswith("order"):
             print(markdown_order(doc))
             continue
         per_n = ", ".join(f"{n}: {d['elapsed_s']:.0f} s" for n, d in doc["by_n"].items())
-        print(f"config: `{json.dumps(doc['config'])}`, run time {doc['elapsed_s']:.0f} s (per N: {per_n})\n")
+        total = "unfinished" if doc.get("partial") else f"{doc['elapsed_s']:.0f} s (per N: {per_n})"
+        print(f"config: `{json.dumps(doc['config'])}`, run time {total}\n")
         print(markdown_coverage(doc))
         if any(d["by_b"] for d in doc["by_n"].values()):
             print("\ncoverage vs B:\n\n" + markdown_by_b(doc))

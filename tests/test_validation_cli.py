@@ -89,6 +89,8 @@ def test_coverage_recording_holds_the_document(tmp_path, capsys):
     paths = set()
     for chunk in RrdReader(str(rrd)).stream().to_chunks():
         paths.add(str(chunk.entity_path))
-    assert "/validation/coverage/xi/percentile/coverage" in paths or "validation/coverage/xi/percentile/coverage" in paths
-    assert any(p.endswith("validation/coverage/document") for p in paths)
+    paths = {p.lstrip("/") for p in paths}
+    # the paths recorders.blueprints.validation_tab draws
+    assert {"validation/coverage/percentile", "validation/width/percentile", "validation/coverage/nominal",
+            "validation/coverage/delta", "validation/coverage/document"} <= paths
     assert (tmp_path / "p" / "coverage_vs_n.png").exists()

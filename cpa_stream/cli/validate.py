@@ -230,36 +230,44 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _series(doc: dict, study: str) -> dict[str, tuple[list[int], list[float]]]:
-    """Entity path → (N values, values): coverage per method, or var(ξ̂) per model."""
+    """Entity path → (N values, values): coverage and width per method (the paths
+    ``recorders.blueprints.validation_tab`` draws), or var(ξ̂) per model."""
     out: dict[str, tuple[list[int], list[float]]] = {}
+
+    def put(key: str, n: str, val) -> None:
+        ns, vs = out.setdefault(key, ([], []))
+        ns.append(int(n))
+        vs.append(float("nan") if val is None else float(val))
+
     for n, d in doc["by_n"].items():
-        items = d["methods"].items() if study == "coverage" else d["models"].items()
-        for name, c in items:
-            key = f"validation/{study}/xi/{name}/" + ("coverage" if study == "coverage" else "var")
-            val = c["coverage"] if study == "coverage" else c["var"]
-            ns, vs = out.setdefault(key, ([], []))
-            ns.append(int(n))
-            vs.append(float("nan") if val is None else float(val))
+        if study == "coverage":
+            for m, c in d["methods"].items():
+                put(f"validation/coverage/{m}", n, c["coverage"])
+                put(f"validation/width/{m}", n, c["mean_width"])
+            put("validation/coverage/nominal", n, doc["config"]["level"])
+        else:
+            for m, s in d["models"].items():
+                put(f"validation/order/var/{m}", n, s["var"])
     return out
 
 
 def write_recording(doc: dict, study: str, path: str) -> None:
-    """Coverage (or variance) against N per method, timeline ``n``, plus the JSON document."""
+    """Coverage and width (or var(ξ̂)) against N per method on timeline ``n``, plus the JSON document."""
     import numpy as np
     import rerun as rr
 
+    blueprint = None
+    if study == "coverage":
+        from recorders.blueprints import make_blueprint
+
+        methods = list(next(iter(doc["by_n"].values()))["methods"])
+        blueprint = make_blueprint([], validation_methods=methods, timeline="n")
     rec = rr.RecordingStream(f"cpa-stream-validate-{study}")
     rec.set_log_time_enabled(False)
-    rec.save(path)
+    rec.save(path, default_blueprint=blueprint)
     for key, (ns, vs) in _series(doc, study).items():
-        rec.log(key, rr.SeriesLines(names=key.split("/")[3]), static=True)
         rec.send_columns(key, indexes=[rr.TimeColumn("n", sequence=np.asarray(ns))],
                          columns=rr.Scalars.columns(scalars=np.asarray(vs)))
-    if study == "coverage":
-        ns = np.asarray([int(n) for n in doc["by_n"]])
-        level = float(doc["config"]["level"])
-        rec.send_columns(f"validation/{study}/xi/nominal", indexes=[rr.TimeColumn("n", sequence=ns)],
-                         columns=rr.Scalars.columns(scalars=np.full(ns.size, level)))
     rec.log(f"validation/{study}/document", rr.TextDocument(json.dumps(doc, allow_nan=False), media_type="application/json"),
             static=True)
     rec.flush()
