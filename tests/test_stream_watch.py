@@ -101,7 +101,7 @@ assert wait_matching([pubs[k] for k in {wait!r}], 20), "no subscriber"
 time.sleep(0.5)
 for k, p in msgs:
     pubs[k].put(p.encode(), timestamp=session.new_timestamp())
-time.sleep(0.5)
+time.sleep(1.5)  # closing the session drops what is still queued
 print("published", len(msgs), file=sys.stderr, flush=True)
 """
 
@@ -233,3 +233,39 @@ def test_a_separate_process_gets_the_latest_result_per_key(run):
     assert h["xi"] == final["CLEAN"][7]["harris"]["xi"] and h["ci"] == final["CLEAN"][7]["harris"]["ci"]
     assert got["cpa/CLEAN/settling_time"]["value"] == final["CLEAN"][7]["settling_time"]["value"]
     assert got["cpa/CLEAN/window"]["window"] == 7
+
+
+PACED = """
+from recorders.publisher import declare_publishers, wait_matching
+from cpa_stream.payload import encode_samples
+keys = ["plant/d/FIC1/y", "plant/d/FIC1/u", "plant/d/TIC2/y", "plant/d/TIC2/mode"]
+pubs = declare_publishers(session, keys)
+assert wait_matching(pubs.values(), 20)
+for s in range(0, 400, 10):
+    for k in keys:
+        pubs[k].put(encode_samples([float(t) for t in range(s, s + 10)], [0.5] * 10))
+    time.sleep(0.05)
+time.sleep(1.0)
+print("done", file=sys.stderr, flush=True)
+"""
+
+
+def test_watch_without_config_discovers_the_loops_and_loses_nothing(tmp_path):
+    port = free_port()
+    watch = spawn(["cpa_stream.cli.main", "watch", "--key", "plant/**", "--ts", "1", "--delay", "2", "--discover", "3",
+                   "-l", f"tcp/127.0.0.1:{port}", "--save", str(tmp_path / "w.rrd"), "--json", "-"])
+    try:
+        watch.wait_for("discovering loops", timeout=30)
+        pub = spawn(peer_code(connect_ports=[port]) + PACED)
+        rc, _, err = pub.finish(timeout=60)
+        assert rc == 0, err
+        watch.popen.send_signal(signal.SIGTERM)
+        wrc, out, werr = watch.finish(timeout=60)
+    finally:
+        watch.kill()
+    assert wrc == 0, werr
+    js = json.loads(out)
+    assert set(js["stats"]["loops"]) == {"FIC1", "TIC2"}
+    assert js["source"]["messages"] == 160 and js["stats"]["samples_in"] == 1600   # 'mode' is a signal of TIC2
+    assert js["stats"]["unknown_topics"] == {}
+    assert read_recording(tmp_path / "w.rrd") == {}                 # valid file; 400 samples < one window
