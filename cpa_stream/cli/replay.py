@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 
 from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
 from ..errors import InvalidParameterError
@@ -85,16 +86,18 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(f"\rcpa-stream replay: {n} messages, {done} windows assessed")
             sys.stderr.flush()
 
+    start = time.monotonic()
     try:
         rep = replay_to_pipeline(args.log, runner.feed, topics=args.topics,
                                  pending=lambda: runner.pipeline.stats()["queue_depth"], progress=progress)
     finally:
         res = runner.close()
+    wall = time.monotonic() - start
     if tty:
         sys.stderr.write("\n")
-    res.extra["replay"] = rep.to_dict()
-    rate = res.stats["samples_in"] / rep.elapsed_s if rep.elapsed_s > 0 else math.inf
-    print(f"cpa-stream replay: {rep.read.summary()}; {res.stats['samples_in']} samples fed in {rep.elapsed_s:.2f} s "
+    res.extra["replay"] = rep.to_dict() | {"wall_s": wall}
+    rate = res.stats["samples_in"] / wall if wall > 0 else math.inf
+    print(f"cpa-stream replay: {rep.read.summary()}; {res.stats['samples_in']} samples assessed in {wall:.2f} s "
           f"({rate:.3g} samples/s)", file=sys.stderr)
     print_report(res, args)
     return 0

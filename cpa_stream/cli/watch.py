@@ -14,7 +14,11 @@ the samples received meanwhile are fed once the loops are known (none is lost).
 Each window result is logged to the recording (``--save``, default ``watch.rrd``,
 or ``--rerun-connect`` / ``--serve``) and published on ``cpa/<loop>/<index>``
 with a ``get``-able queryable on ``cpa/**`` (``--no-results`` to switch off).
-SIGINT / SIGTERM (or ``--duration``) stop it: pending rows are assessed, the
+Windows sit on the grid ``t0_s + k·ts_s``; without ``t0_s`` in the configuration
+the first sample received anchors it, so to get the same windows as a replay of
+a log that started earlier, set ``t0_s``. Use ``backlog = "keep_all"`` for a
+watch that must assess every window (the default coalesces when behind, and
+says so). SIGINT / SIGTERM (or ``--duration``) stop it: pending rows are assessed, the
 recording is closed validly, and the summary table plus the counts (gaps, bad
 samples, late, duplicates, unknown topics, malformed messages, skipped windows)
 go to stdout, with ``--json`` (``-`` for stdout) the same as JSON. Once
