@@ -159,3 +159,16 @@ def test_ci_coverage_of_the_ar_aic_route_matches_the_full_study():
         c = res.methods[m]
         tol = 3.5 * np.sqrt(c_full * (1 - c_full) / 60)
         assert abs(c.coverage - c_full) <= tol, (m, c.coverage, c_full, tol)
+
+
+def test_bootstrap_t_and_profile_likelihood_paths_count_every_window():
+    """Tiny run through the nested bootstrap and the (fragile, costly) profile likelihood on the first windows."""
+    cfg = CoverageStudyConfig(n_values=(200,), mc=4, seed=22, profile_windows=2,
+                              assessment=AssessmentConfig(reps=39, order=4, nested_reps=5,
+                                                          methods=("normal", "bootstrap_t")))
+    res = coverage_study(cfg).by_n[200]
+    bt = res.methods["bootstrap_t"]
+    assert bt.n + bt.n_failed == 4 and bt.mean_se_estimate is not None
+    prof = res.methods["profile_likelihood"]
+    assert prof.n + prof.n_failed == 2  # only the first profile_windows windows, failures counted
+    assert prof.mean_bias_estimate is None and prof.mean_se_estimate is None
