@@ -133,13 +133,14 @@ def main() -> None:
     names = [f"L{k:03d}" for k in range(a.loops)]
     parts = [(str(path), text, names[i::a.workers], str(d / f"bench-{i}.rrd") if a.rrd else None)
              for i in range(a.workers)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if a.workers == 1:
         out = [replay_part(parts[0])]
     else:
         with mp.get_context("spawn").Pool(a.workers) as pool:
             out = pool.map(replay_part, parts)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0 if a.workers == 1 else float("nan")
     windows, samples = sum(o[0] for o in out), sum(o[1] for o in out)
     per_window = baseline(a.loops, n, a.sample)
     base = per_window * windows / a.workers
@@ -147,6 +148,8 @@ def main() -> None:
           f"(N={WINDOW}, hop={HOP}, B={REPS}), {a.workers} worker(s): {wall:.1f} s wall")
     print(f"  {n / wall:.0f}x real time (target >= 100x), {samples / wall / 1e3:.0f} k samples/s, "
           f"{wall / windows * 1e3 * a.workers:.1f} ms per window per worker")
+    if a.workers == 1:  # on a shared machine the CPU time says what an idle core would do
+        print(f"  process CPU {cpu:.1f} s ({cpu / wall:.0%} of wall): {n / cpu:.0f}x real time per busy core")
     print(f"  baseline (stationarity + assess_window direct, {a.sample} windows): {per_window * 1e3:.1f} ms/window "
           f"-> {base:.1f} s for all windows / {a.workers} worker(s); replay / baseline = {wall / base:.2f}")
 
