@@ -163,25 +163,30 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
 
 # --------------------------------------------------------------------------- mismatch, validation
 def mismatch_tab(output: str, input_: str) -> rrb.Vertical:
-    """θ̂_ij = G_ij − Ĝ_ij as impulse response (lag axis) with its band; zero outside the band = no mismatch."""
+    """θ̂_ij = G_ij − Ĝ_ij as impulse response (timeline ``lag``) with its band; a band that excludes 0 = mismatch."""
     base = f"mismatch/{output}__{input_}"
-    theta = {f"{base}/theta": _lines(f"θ̂ {output}←{input_}", "theta", 2.5),
-             f"{base}/theta/ci_low": _lines("95% low", "band", 1.0),
-             f"{base}/theta/ci_high": _lines("95% high", "band", 1.0)}
+    theta = {f"{base}/theta": _lines(f"θ̂ {output}←{input_} (first round)", "theta", 2.5),
+             f"{base}/theta/ci_low": _lines("95% band low", "band", 1.2),
+             f"{base}/theta/ci_high": _lines("95% band high", "band", 1.2)}
+    later = rrb.TimeSeriesView(origin=base, name=f"θ̂ {output}←{input_}, every round (later rounds shrink toward 0)",
+                               axis_x=_whole_history(), plot_legend=rrb.PlotLegend(corner="RightTop"))
     return rrb.Vertical(
-        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}: impulse response by lag (band excludes 0 ⇒ mismatch)",
-                 theta),
-        rrb.BarChartView(origin=base, name=f"θ̂ {output}←{input_} coefficients", plot_legend=rrb.PlotLegend(visible=False)),
-        row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
+        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}, by lag [samples]: band excluding 0 ⇒ mismatch", theta),
+        later, row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
     )
 
 
 def _gap_tab() -> rrb.Horizontal:
     return rrb.Horizontal(
-        rrb.TimeSeriesView(origin="mismatch/gap", name="prediction error before / after the model correction"),
-        rrb.BarChartView(origin="mismatch/gap", name="prediction-error variance: before vs after"),
-        rrb.TextDocumentView(origin="mismatch", contents="mismatch/report/**", name="findings"),
-        column_shares=[3, 2, 2], name="gap: before / after",
+        rrb.Vertical(
+            rrb.TimeSeriesView(origin="mismatch/gap", name="held-out prediction error ε before (red) / after (green) "
+                               "the correction — timeline plant_time", axis_x=_whole_history()),
+            rrb.TimeSeriesView(origin="mismatch/iterations", name="ε variance per round — timeline iteration",
+                               axis_x=_whole_history()),
+            rrb.BarChartView(origin="mismatch/gap", name="prediction-error variance before vs after"),
+        ),
+        rrb.TextDocumentView(origin="mismatch/result", name="findings, corrected model, gap (DESIGN §5 JSON)"),
+        column_shares=[3, 2], name="gap: before / after",
     )
 
 
@@ -216,7 +221,7 @@ def make_blueprint(
     max_loop_tabs: int = 50,
     band_method: str = BAND_METHOD,
     validation_methods: Sequence[str] = (),
-    timeline: str = "plant_time",
+    timeline: str | None = None,
     active_tab: str | None = None,
 ) -> rrb.Blueprint:
     """The whole viewport: plant summary, loop tabs, mismatch and validation tabs, events along the bottom.
@@ -231,8 +236,9 @@ def make_blueprint(
         The user's alarm threshold on ξ (drawn red where the sink logs ``harris/xi/alarm``).
     validation_methods : sequence of str
         Interval methods of a coverage study (``validation/…``); adds the coverage tab.
-    timeline : str
-        The timeline the viewer opens on (``plant_time`` puts signals and indices on one axis).
+    timeline : str, optional
+        The timeline the viewer opens on; default ``plant_time`` (signals and indices on one
+        axis), or ``lag`` for a mismatch-only recording (θ̂ is an impulse response by lag).
     active_tab : str, optional
         The tab shown first (a loop name, ``"plant summary"``, ``"θ̂ y1←u2"`` …); default the summary.
 
@@ -253,6 +259,8 @@ def make_blueprint(
         tabs.append(validation_tab(validation_methods))
     events = rrb.TextLogView(origin="events", name="event log (flags, skipped windows, errors)")
     main = rrb.Vertical(rrb.Tabs(*tabs, active_tab=_tab_index(tabs, active_tab)), events, row_shares=[5, 1]) if tabs else events
+    if timeline is None:
+        timeline = "lag" if mismatch_pairs and not loops else "n" if validation_methods and not loops else "plant_time"
     return rrb.Blueprint(
         main, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=timeline), auto_views=False,

@@ -81,6 +81,17 @@ def _present(rgb: np.ndarray, colour, box, *, tol: int = 20, min_px: int = 40) -
     return mask
 
 
+def _longest_run(flags: np.ndarray) -> tuple[int, int]:
+    """``(start, length)`` of the longest run of True (separator lines are 1–2 rows, the envelope many)."""
+    best, start = (0, 0), None
+    for i, f in enumerate([*flags, False]):
+        if f and start is None:
+            start = i
+        elif not f and start is not None:
+            best, start = max(best, (start, i - start), key=lambda r: r[1]), None
+    return best
+
+
 def _loop_tab_drawn(rgb: np.ndarray) -> bool:
     return vh.colour_mask(vh.region(rgb, 0, 0.66, 0.05, 0.45), PALETTE["alarm"], 20).sum() > 100
 
@@ -95,15 +106,17 @@ def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     print(f"viewer drawn after {time.monotonic() - t0:.1f} s (stable={shot.stable})")
     assert shot.stable, "the page never showed two identical consecutive frames"
     rgb = vh.load_rgb(shot.png)
-    h, w = rgb.shape[:2]
+    w = rgb.shape[1]
     assert vh.distinct_colours(rgb) > 200, "blank or loading screen"
     # top row, left: ξ (blue) with its band (light blue) and the alarm threshold as a horizontal red line
     xi_box = (0.0, 0.66, 0.05, 0.45)
     alarm = _present(rgb, PALETTE["alarm"], xi_box, min_px=150)
-    x0, x1, y0, y1 = vh.bbox(alarm)
-    assert x1 - x0 > 0.3 * w and y1 - y0 < 0.03 * h, f"alarm is not a horizontal line: bbox {vh.bbox(alarm)}"
+    per_row = alarm.sum(axis=1)          # the legend's red dot aside, one long horizontal run
+    line_y = int(per_row.argmax())
+    assert per_row[line_y - 2:line_y + 3].sum() > 0.3 * w, f"alarm is no horizontal line: {per_row.max()} px"
     xi = _present(rgb, PALETTE["index"], xi_box, min_px=150)
-    assert vh.bbox(xi)[2] < y0, "ξ of the bad loop (3.4) should be drawn above the alarm line at 2"
+    xi_rows = np.nonzero(xi.sum(axis=1) > 20)[0]   # rows where the ξ line runs (not the legend's dot)
+    assert xi_rows.size and np.median(xi_rows) < line_y, "ξ of the bad loop (3.4) should be drawn above alarm 2"
     _present(rgb, PALETTE["band"], xi_box, min_px=100)
     # top row, right: η in green, never in the ξ plot
     _present(rgb, PALETTE["eta"], (0.66, 1.0, 0.05, 0.45), min_px=100)
@@ -114,9 +127,13 @@ def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     # bottom row: PV (blue) and SP (grey); OP (orange); correlation bars over their grey band
     _present(rgb, PALETTE["pv"], (0.0, 0.34, 0.6, 0.86), min_px=100)
     _present(rgb, PALETTE["op"], (0.33, 0.67, 0.6, 0.86), min_px=100)
-    bars = _present(rgb, PALETTE["xcorr"], (0.66, 1.0, 0.6, 0.86), min_px=100)
-    band = _present(rgb, PALETTE["xcorr_band"], (0.66, 1.0, 0.6, 0.86), tol=6, min_px=100)
-    assert vh.bbox(bars)[2] < vh.bbox(band)[2], "significant lags should rise above the ±band"
+    corr = vh.region(rgb, 0.66, 1.0, 0.6, 0.86)          # bar fills are translucent: match blends
+    bars, band = vh.tint_mask(corr, PALETTE["xcorr"]), vh.tint_mask(corr, PALETTE["xcorr_band"])
+    assert bars.sum() > 300 and band.sum() > 1000, f"correlation bars {bars.sum()} px, band {band.sum()} px"
+    band_top, band_height = _longest_run(band.sum(axis=1) > 0.4 * band.shape[1])   # the envelope spans every lag
+    bar_rows = np.nonzero(bars.sum(axis=1) > 5)[0]
+    assert band_height > 10 and bar_rows.size, f"envelope {band_height} rows high, bars in {bar_rows.size} rows"
+    assert bar_rows.min() < band_top - 5, "significant lags should rise above the ±band"
 
 
 # --------------------------------------------------------------------------- no browser needed

@@ -281,3 +281,14 @@ def distinct_colours(rgb: np.ndarray) -> int:
     """How many distinct colours (quantised to 5 bits) a picture has: a loading screen has few."""
     q = (rgb >> 3).astype(np.int32)
     return int(np.unique(q[..., 0] << 10 | q[..., 1] << 5 | q[..., 2]).size)
+
+
+def tint_mask(rgb: np.ndarray, colour: tuple[int, int, int], *, min_alpha: float = 0.5, tol: float = 14.0) -> np.ndarray:
+    """Pixels that are ``colour`` laid over the picture's background with opacity ≥ ``min_alpha``
+    (bar fills are translucent, so their pixels are blends, not the colour itself)."""
+    px = rgb.reshape(-1, 3).astype(float)
+    bg = np.median(px, axis=0)
+    d = np.asarray(colour, float) - bg
+    alpha = (px - bg) @ d / max(float(d @ d), 1e-9)
+    resid = np.abs(px - (bg + alpha[:, None] * d)).max(axis=1)
+    return ((alpha >= min_alpha) & (alpha <= 1.1) & (resid <= tol)).reshape(rgb.shape[:2])
