@@ -28,10 +28,14 @@ def _loop(**kw):
 
 
 def _sim_args(**kw):
-    base = dict(scenario="harris-example", duration=10.0, seed=None, mismatch=None, param=[], hold=[], mcap=None,
-                publish=False, speed=1.0, batch=10, prefix="plant", area=None, t0=0.0, json="-")
-    base.update(kw)
-    return argparse.Namespace(**base)
+    # parse through the command's own parser so every option keeps its default as the command grows
+    from cpa_stream.cli.simulate import add_parser
+
+    args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(
+        ["harris-example", "--duration", "10", "--json", "-"])
+    for key, value in kw.items():
+        setattr(args, key, value)
+    return args
 
 
 def _cli(**kw):
