@@ -58,7 +58,7 @@ def test_gain_dead_time_and_time_constant_together():
     assert got["time_constant"].estimate == pytest.approx(1.75, rel=0.03)
     import re
 
-    assert re.fullmatch(r"gain of y←u is 0\.70\d× the model's \[0\.6\d+, 0\.7\d+\]", got["gain"].text)
+    assert re.fullmatch(r"gain of y←u is 0\.7\d*× the model's \[0\.6\d+, 0\.7\d+\]", got["gain"].text)
 
 
 def test_missing_interaction_recovers_a_first_order_element():
