@@ -14,8 +14,8 @@ client    (none)                           ``tcp/127.0.0.1:7447``
 router    ``tcp/127.0.0.1:7447``           (none)
 ========  ===============================  ===============================
 
-The connect default applies only when ``listen`` is not given either (a
-session told where to listen dials nobody unless told). ``7447`` is Zenoh's
+The connect default applies only when ``listen`` is not given either, on the
+command line or in the file (a session told where to listen dials nobody unless told). ``7447`` is Zenoh's
 conventional router port, so ``cpa-stream record`` with no
 options finds a ``zenohd`` (or a ``--mode router`` cpa-stream) on the same host.
 A peer whose connect endpoint is absent keeps retrying in the background.
@@ -124,8 +124,10 @@ def make_config(
     if listen or not _mentions(text, "listen"):
         conf.insert_json5("listen/endpoints", json.dumps(listen or _DEFAULT_LISTEN[mode]))
     if connect or not _mentions(text, "connect"):
-        # Only --listen given: a listener waits to be connected to, it dials nobody.
-        conf.insert_json5("connect/endpoints", json.dumps(connect or ([] if listen else _DEFAULT_CONNECT[mode])))
+        # A listener (from --listen or from the file) waits to be connected to, it dials nobody: otherwise a
+        # TLS-only file would silently gain a plain-TCP link to 127.0.0.1:7447.
+        listens = bool(listen) or _mentions(text, "listen")
+        conf.insert_json5("connect/endpoints", json.dumps(connect or ([] if listens else _DEFAULT_CONNECT[mode])))
     return conf
 
 
