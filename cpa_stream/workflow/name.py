@@ -90,44 +90,21 @@ def _templates(make, rhos: np.ndarray, shifts: np.ndarray, ts_s: float, n: int) 
     return out
 
 
-def _fit_refined(x: np.ndarray, tmpl: np.ndarray, free_gain: bool):
-    """As :func:`_fit` on a (K, R, n) grid, with a parabolic step between neighbouring ratios.
-
-    Returns ``(k index, fractional r index, scale)`` per row; the ratio grid is
-    uniform in its logarithm, so the fractional index maps straight to a ratio
-    (intervals are then not quantised to the grid's 2 % steps).
-    """
-    n_k, n_r, n = tmpl.shape
-    flat = tmpl.reshape(-1, n)
+def _fit(x: np.ndarray, tmpl: np.ndarray, free_gain: bool):
+    """Least squares over the template grid for each row of ``x`` (M, n): ``(index, scale, sse)``."""
+    flat = tmpl.reshape(-1, tmpl.shape[-1])
     cross = x @ flat.T
     tt = np.einsum("kn,kn->k", flat, flat)
     xx = np.einsum("mn,mn->m", x, x)[:, None]
-    scale = cross / np.where(tt > 0, tt, 1.0) if free_gain else np.ones_like(cross)
-    sse = (xx - scale * cross) if free_gain else (xx - 2 * cross + tt)
+    if free_gain:
+        scale = cross / np.where(tt > 0, tt, 1.0)
+        sse = xx - scale * cross
+    else:
+        scale = np.ones_like(cross)
+        sse = xx - 2 * cross + tt
     best = sse.argmin(axis=1)
     rows = np.arange(x.shape[0])
-    k_i, r_i = best // n_r, best % n_r
-    if n_r < 3:
-        return k_i, r_i.astype(float), scale[rows, best]
-    sse3, sc3 = sse.reshape(-1, n_k, n_r), scale.reshape(-1, n_k, n_r)
-    c = np.clip(r_i, 1, n_r - 2)
-    s0, s1, s2 = (sse3[rows, k_i, c + d] for d in (-1, 0, 1))
-    den = s0 - 2 * s1 + s2
-    step = np.where(den > 0, 0.5 * (s0 - s2) / np.where(den > 0, den, 1.0), 0.0)
-    step = np.clip(step, -0.5, 0.5)
-    step = np.where(r_i == c, step, 0.0)  # at the grid's edge: no refinement
-    g0, g1, g2 = (sc3[rows, k_i, c + d] for d in (-1, 0, 1))
-    sc = g1 + 0.5 * step * (g2 - g0) + 0.5 * step**2 * (g2 - 2 * g1 + g0)
-    return k_i, c + step, np.where(r_i == c, sc, scale[rows, best])
-
-
-def _at(grid: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """Log-linear interpolation of a log-uniform grid at fractional indices."""
-    lg = np.log(grid)
-    i = np.clip(np.floor(pos).astype(int), 0, grid.size - 2) if grid.size > 1 else np.zeros(pos.shape, int)
-    if grid.size == 1:
-        return np.full(pos.shape, grid[0])
-    return np.exp(lg[i] + (pos - i) * (lg[i + 1] - lg[i]))
+    return best, scale[rows, best], sse[rows, best]
 
 
 def _remainder(g: np.ndarray, gs: np.ndarray, fitted: np.ndarray, alpha: float):
@@ -164,7 +141,7 @@ def _effect(label, eff, est, ci, unit) -> Effect:
 
 
 def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift):
-    """Joint fit, decision, restricted refit: ``(named, estimates)``, estimates with the point first, then replicates."""
+    """Joint fit, decision, restricted refit: ``(named, estimates, fitted impulse, replicate estimates)``."""
     n = g.size
     b0 = int(np.floor(spec.dead_time_s / ts_s + 1e-9))
     shifts = np.arange(-b0, max_shift + 1)
@@ -172,8 +149,8 @@ def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift):
     tmpl = _templates(lambda r: _scaled(spec, r, spec.dead_time_s), rhos, shifts, ts_s, n)
     tmpl = tmpl * spec.continuous().gain
     x = np.vstack([g[None], gs])
-    k_i, r_pos, scale = _fit_refined(x, tmpl, True)
-    k_all, r_all = shifts[k_i], _at(rhos, r_pos)
+    best, scale, _ = _fit(x, tmpl, True)
+    k_all, r_all = shifts[best // rhos.size], rhos[best % rhos.size]
     lo_k, hi_k = _interval(k_all[1:], level)
     lo_s, hi_s = _interval(scale[1:], level)
     lo_r, hi_r = _interval(r_all[1:], level)
@@ -184,8 +161,10 @@ def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift):
     r_idx = np.arange(rhos.size) if named["time_constant"] else np.array([int(np.argmin(np.abs(np.log(rhos))))])
     r_sel = rhos[r_idx]
     sub = tmpl[np.searchsorted(shifts, k_sel)][:, r_idx]
-    k_i, r_pos, scale = _fit_refined(x, sub, named["gain"])
-    return named, {"dead_time": k_sel[k_i], "gain": scale, "time_constant": _at(r_sel, r_pos)}
+    best, scale, _ = _fit(x, sub, named["gain"])
+    kk, rr = k_sel[best // r_sel.size], r_sel[best % r_sel.size]
+    fitted = scale[0] * sub.reshape(-1, n)[best[0]]
+    return named, {"dead_time": kk, "gain": scale, "time_constant": rr}, fitted
 
 
 def _missing(g, gs, ts_s, level):
@@ -193,8 +172,10 @@ def _missing(g, gs, ts_s, level):
     taus = ts_s * np.exp(np.linspace(np.log(0.3), np.log(max(n / 3, 1.0)), 121))
     shifts = np.arange(0, n // 2)
     tmpl = _templates(lambda t: fopdt(1.0, t, 0.0), taus, shifts, ts_s, n)
-    k_i, t_pos, scale = _fit_refined(np.vstack([g[None], gs]), tmpl, True)
-    return scale, shifts[k_i], _at(taus, t_pos)
+    best, scale, _ = _fit(np.vstack([g[None], gs]), tmpl, True)
+    k, tau = shifts[best // taus.size], taus[best % taus.size]
+    fitted = scale[0] * tmpl.reshape(-1, n)[best[0]]
+    return scale, k, tau, fitted
 
 
 def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star: np.ndarray, *,
@@ -214,20 +195,20 @@ def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star:
     g_model = pm.tf_matrix()[i, j].impulse_response(n) if spec is not None else np.zeros(n)
     g, gs = g_model + theta, g_model[None] + theta_star
     if spec is None:
-        scale, k, tau = _missing(g, gs, pm.ts_s, level)
+        scale, k, tau, fitted = _missing(g, gs, pm.ts_s, level)
         new = ElementSpec(gain=float(scale[0]), tau_s=(float(tau[0]),), dead_time_s=float(k[0]) * pm.ts_s)
         effects = [_effect(label, "missing_interaction", scale[0], _interval(scale[1:], level), "gain")]
-        rem, significant = _remainder(g, gs, new.discrete(pm.ts_s).impulse_response(n), alpha)
+        rem, significant = _remainder(g, gs, fitted, alpha)
     elif spec.theta_fir:
         new, effects, rem, significant = spec, [], g - g_model, True
     else:
         ms = n // 3 if max_shift is None else max_shift
-        named, est = _parametric(spec, g, gs, pm.ts_s, level, ms)
+        named, est, fitted = _parametric(spec, g, gs, pm.ts_s, level, ms)
         units = {"dead_time": "samples", "gain": "ratio", "time_constant": "ratio"}
         effects = [_effect(label, e, est[e][0], _interval(est[e][1:], level), units[e])
                    for e in ("dead_time", "gain", "time_constant") if named[e]]
         new = _apply(spec, pm.ts_s, float(est["gain"][0]), int(est["dead_time"][0]), float(est["time_constant"][0]))
-        rem, significant = _remainder(g, gs, new.discrete(pm.ts_s).impulse_response(n), alpha)
+        rem, significant = _remainder(g, gs, fitted, alpha)
     significant = {"auto": significant, "never": False, "always": True}[remainder]
     if significant:
         rem_star = gs - (g - rem)[None]
