@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "mismatch": "mismatch",
     "validate": "validate",
     "inspect": "inspect",
+    "status": "status",
 }
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2

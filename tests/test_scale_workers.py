@@ -1,0 +1,212 @@
+"""Three ``watch --shard K/3`` workers and a router-mode session over loopback; one worker killed and restarted.
+
+One scripted run (module fixture):
+
+* this test process opens a Zenoh session in **router** mode and collects
+  every ``cpa/<loop>/window`` put;
+* a publisher process (client) is the plant historian: it puts batches of 9
+  loops' ``y`` and answers ``_time`` history queries (:class:`HistoryServer`);
+* three ``cpa-stream watch --shard K/3 --state FILE`` workers (clients) split
+  the loops by hash;
+* once worker 2/3 has published some windows it is **SIGKILLed**; while it is
+  down ``cpa-stream status --config`` must show its loops as ``unassessed``;
+  then it is started again with the same arguments and resumes.
+
+Then: every loop's windows arrived exactly once each, 0..W-1 (no duplicate, no
+loss), the restarted worker says it resumed from history, and every published
+window equals the same window computed directly by the pipeline on the same
+data (the recomputed windows are the ones the dead worker would have sent).
+"""
+from __future__ import annotations
+
+import json
+import signal
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from helpers_zenoh import free_port, loopback_config, peer_code, spawn
+from scipy.signal import lfilter
+
+from cpa_stream.adapters.stream_runner import window_record
+from cpa_stream.config import load_config
+from cpa_stream.pipeline import Pipeline
+from cpa_stream.sharding import parse_shard
+
+LOOPS = [f"L{i}" for i in range(9)]
+N, BATCH, PAUSE_S = 1200, 20, 0.12
+WINDOW, HOP = 40, 20
+WINDOWS = (N - WINDOW) // HOP + 1
+CONFIG = textwrap.dedent(f"""\
+    [defaults]
+    window = {WINDOW}
+    hop = {HOP}
+    reps = 49
+    max_order = 4
+    seed = 3
+    stationarity = "off"
+    reorder_samples = 0
+    backlog = "keep_all"
+    methods = ["percentile"]
+    """) + "".join(f'[[loop]]\nname = "{k}"\nts_s = 1.0\nt0_s = 0.0\ndelay_samples = 2\ny = "plant/s/{k}/y"\n'
+                   for k in LOOPS)
+
+
+def _signal(i: int) -> np.ndarray:
+    return lfilter([1.0], [1.0, -0.5], np.random.default_rng(100 + i).standard_normal(N))
+
+
+PUBLISHER = """
+import os
+import numpy as np
+from scipy.signal import lfilter
+from cpa_stream.adapters.history import HistoryServer
+from cpa_stream.payload import encode_samples
+hist = HistoryServer(session, "plant/**")
+loops = {loops!r}
+ys = {{k: lfilter([1.0], [1.0, -0.5], np.random.default_rng(100 + i).standard_normal({n})) for i, k in enumerate(loops)}}
+pubs = {{k: session.declare_publisher(f"plant/s/{{k}}/y", congestion_control=zenoh.CongestionControl.BLOCK)
+        for k in loops}}
+while not os.path.exists({flag!r}):
+    time.sleep(0.05)
+time.sleep(0.5)
+print("publishing", file=sys.stderr, flush=True)
+for s in range(0, {n}, {batch}):
+    t = np.arange(s, s + {batch}, dtype=float)
+    for k in loops:
+        hist.add(f"plant/s/{{k}}/y", t, ys[k][s:s + {batch}])
+        pubs[k].put(encode_samples(t, ys[k][s:s + {batch}]))
+    time.sleep({pause})
+print("published", file=sys.stderr, flush=True)
+while True:          # keep answering history queries until the test ends
+    time.sleep(1)
+"""
+
+
+def _worker(tmp, port: int, k: int, run: int):
+    return spawn(["cpa_stream.cli.main", "watch", "--config", str(tmp / "loops.toml"), "-m", "client", "-e",
+                  f"tcp/127.0.0.1:{port}", "--shard", f"{k}/3", "--worker-id", f"w{k}", "--state",
+                  str(tmp / f"w{k}.state"), "--save", str(tmp / f"w{k}-{run}.rrd"), "--json",
+                  str(tmp / f"w{k}-{run}.json")])
+
+
+class Collector:
+    def __init__(self, session):
+        self.lock = threading.Lock()
+        self.got: dict[str, list[dict]] = {k: [] for k in LOOPS}
+        self.sub = session.declare_subscriber("cpa/*/window", self._on)
+
+    def _on(self, sample) -> None:
+        doc = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            self.got.setdefault(doc["loop"], []).append(doc)
+
+    def count(self, loops) -> int:
+        with self.lock:
+            return sum(len(self.got[k]) for k in loops)
+
+    def wait(self, pred, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            time.sleep(0.1)
+        return pred()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("scale")
+    (tmp / "loops.toml").write_text(CONFIG)
+    port = free_port()
+    victim = [k for k in LOOPS if parse_shard("2/3").owns(k)]
+    procs = []
+    with zenoh.open(loopback_config(port, mode="router")) as router:
+        col = Collector(router)
+        try:
+            pub = spawn(peer_code(connect_ports=[port], mode="client") + PUBLISHER.format(
+                loops=LOOPS, n=N, batch=BATCH, pause=PAUSE_S, flag=str(tmp / "go")))
+            workers = {k: _worker(tmp, port, k, 1) for k in (1, 2, 3)}
+            procs += [pub, *workers.values()]
+            for w in workers.values():
+                w.wait_for("cpa-stream watch: watching", timeout=60)
+            (tmp / "go").touch()
+            assert col.wait(lambda: col.count(victim) >= 6 * len(victim), 60), "worker 2/3 published nothing"
+            workers[2].popen.send_signal(signal.SIGKILL)
+            workers[2].popen.wait(10)
+            killed_at = {k: len(col.got[k]) for k in victim}
+            status = spawn(["cpa_stream.cli.main", "status", "-m", "client", "-e", f"tcp/127.0.0.1:{port}",
+                            "--config", str(tmp / "loops.toml"), "--timeout", "2", "--json", "-"])
+            procs.append(status)
+            rc, sout, serr = status.finish(timeout=60)
+            assert rc == 0, serr
+            restarted = _worker(tmp, port, 2, 2)
+            procs.append(restarted)
+            restarted.wait_for("cpa-stream watch: watching", timeout=60)
+            pub.wait_for("published", timeout=120)
+            done = col.wait(lambda: all(len(col.got[k]) >= WINDOWS for k in LOOPS), 90)
+            time.sleep(0.5)                    # a duplicate would arrive now
+            for w in (workers[1], workers[3], restarted):
+                w.popen.send_signal(signal.SIGTERM)
+            outs = {}
+            for name, w in (("w1", workers[1]), ("w3", workers[3]), ("w2b", restarted)):
+                wrc, _, werr = w.finish(timeout=60)
+                assert wrc == 0, werr
+            outs = {name: json.loads((tmp / f"{name[:2]}-{1 if name != 'w2b' else 2}.json").read_text())
+                    for name in ("w1", "w3", "w2b")}
+        finally:
+            for p in procs:
+                p.kill()
+        col.sub.undeclare()
+    return {"got": col.got, "done": done, "status": json.loads(sout), "victim": victim, "killed_at": killed_at,
+            "outs": outs, "tmp": tmp}
+
+
+def test_every_window_arrives_exactly_once(run):
+    assert run["done"], {k: len(v) for k, v in run["got"].items()}
+    for loop, docs in run["got"].items():
+        assert sorted(d["window"] for d in docs) == list(range(WINDOWS)), loop   # no loss, no duplicate
+
+
+def test_the_killed_worker_was_restarted_mid_stream_and_resumed_from_history(run):
+    w2 = run["outs"]["w2b"]["worker"]
+    assert set(w2["resumed"]) == set(run["victim"])
+    assert all(0 <= run["killed_at"][k] - 1 <= w2["resumed"][k] < WINDOWS - 1 for k in run["victim"])
+    assert w2["history_samples"] > 0 and w2["lost_windows"] == {}
+    assert run["outs"]["w1"]["worker"]["resumed"] == {} == run["outs"]["w3"]["worker"]["resumed"]
+
+
+def test_status_shows_the_dead_workers_loops_as_unassessed(run):
+    st = run["status"]
+    rows = {r["loop"]: r for r in st["loops"]}
+    assert set(rows) == set(LOOPS)
+    assert sorted(w["worker"] for w in st["workers"]) == ["w1", "w3"]
+    for loop, row in rows.items():
+        if loop in run["victim"]:
+            assert row["state"] == "unassessed" and row["worker"] is None, row
+        else:
+            assert row["state"] == "ok" and row["worker"] in ("w1", "w3") and row["window"] >= 0, row
+    assert st["counts"]["unassessed"] == len(run["victim"])
+
+
+def test_published_windows_equal_the_pipeline_on_the_same_data(run):
+    cfg = load_config(CONFIG)
+    direct = {}
+    with Pipeline(cfg, mode="inline", on_result=lambda r: direct.__setitem__((r.loop, r.window), r)) as p:
+        for i, k in enumerate(LOOPS):
+            p.feed(f"plant/s/{k}/y", (np.arange(N, dtype=float), _signal(i)))
+    assert len(direct) == len(LOOPS) * WINDOWS
+    for loop, docs in run["got"].items():
+        for d in docs:
+            ref = direct[(loop, d["window"])]
+            assert d["seed"] == ref.seed
+            rec = window_record(ref)
+            # the bootstrap assessment is bit for bit the same; the incremental AR point estimate restarts its
+            # running sums at the resume point, so it agrees to rounding only
+            point, ref_point = d["assessment"].pop("point"), rec.pop("point")
+            assert d["assessment"] == rec, (loop, d["window"])
+            assert point["order"] == ref_point["order"]
+            assert point["xi"] == pytest.approx(ref_point["xi"], rel=1e-9)
