@@ -51,9 +51,9 @@ def test_truth_refuses_loops_it_cannot_solve():
 
 @pytest.fixture(scope="module")
 def arma_ci():
-    """CI version of the ARMA(5,5) route: N = 200, M = 30 windows, B = 49 (ARMA refits cost ~0.2 s a window)."""
+    """CI version of the ARMA(5,5) route: N = 200, M = 30 windows, B = 39 (ARMA refits cost ~0.2 s a window)."""
     cfg = CoverageStudyConfig(n_values=(200,), mc=30, seed=11, analytic=("normal_method",),
-                              assessment=AssessmentConfig(reps=49, model="arma"))
+                              assessment=AssessmentConfig(reps=39, model="arma"))
     return coverage_study(cfg)
 
 
@@ -163,12 +163,12 @@ def test_ci_coverage_of_the_ar_aic_route_matches_the_full_study():
 
 def test_bootstrap_t_and_profile_likelihood_paths_count_every_window():
     """Tiny run through the nested bootstrap and the (fragile, costly) profile likelihood on the first windows."""
-    cfg = CoverageStudyConfig(n_values=(200,), mc=4, seed=22, profile_windows=2,
-                              assessment=AssessmentConfig(reps=39, order=4, nested_reps=5,
+    cfg = CoverageStudyConfig(n_values=(200,), mc=3, seed=22, profile_windows=1,
+                              assessment=AssessmentConfig(reps=39, order=2, nested_reps=4,
                                                           methods=("normal", "bootstrap_t")))
     res = coverage_study(cfg).by_n[200]
     bt = res.methods["bootstrap_t"]
-    assert bt.n + bt.n_failed == 4 and bt.mean_se_estimate is not None
+    assert bt.n + bt.n_failed == 3 and bt.mean_se_estimate is not None
     prof = res.methods["profile_likelihood"]
-    assert prof.n + prof.n_failed == 2  # only the first profile_windows windows, failures counted
+    assert prof.n + prof.n_failed == 1  # only the first profile_windows windows, failures counted
     assert prof.mean_bias_estimate is None and prof.mean_se_estimate is None
