@@ -203,6 +203,33 @@ def partial_document(name: str, out: Path) -> dict | None:
             "config": cfg.to_dict(), "by_n": by_n, "elapsed_s": float("nan"), "partial": True}
 
 
+#: ../shared/reference/examples.md section A: ARMA(5,5) Gaussian ML, 400 repetitions per N (mean, var, quantiles),
+#: then the thesis's variance and "true 95 % interval" as the reference quotes them
+REFERENCE_A = {"50": (1.806, 0.160, (1.262, 1.732, 2.858), 0.42, "(1.0, 1.90)"),
+               "100": (1.605, 0.049, (1.251, 1.582, 2.170), 0.052, "(1.0, 1.90)"),
+               "200": (1.522, 0.0151, (1.301, 1.515, 1.789), 0.017, "(1.30, 1.81)"),
+               "500": (1.508, 0.0054, (1.374, 1.502, 1.661), 0.0058, "(1.44, 1.74)"),
+               "1000": (1.508, 0.0023, (1.416, 1.507, 1.607), 0.0027, "(1.43, 1.63)")}
+
+
+def markdown_reference(doc: dict) -> str:
+    """Our order-study distributions beside reference section A and the thesis."""
+    rows = ["| N | ours ARMA(5,5) CSS: mean / var / 2.5, 50, 97.5 % | reference ARMA(5,5) ML: mean / var / quantiles | "
+            "thesis var | thesis \"true 95 % interval\" | ours AR(AIC): mean / var | ours AR(10): mean / var |",
+            "|" + " --- |" * 7]
+    for n, (m, v, q, tv, ti) in REFERENCE_A.items():
+        if n not in doc["by_n"] or "arma(5,5)" not in doc["by_n"][n]["models"]:
+            continue
+        mods = doc["by_n"][n]["models"]
+        a, ai, a10 = mods["arma(5,5)"], mods["ar(aic)"], mods.get("ar(10)")
+        aq = a["quantiles"]
+        ar10 = "—" if a10 is None else f"{_f(a10['mean'])} / {_f(a10['var'], '.4g')} ({a10['n_invalid']} invalid)"
+        rows.append(f"| {n} | {_f(a['mean'])} / {_f(a['var'], '.4g')} / {_f(aq['0.025'])}, {_f(aq['0.5'])}, {_f(aq['0.975'])} | "
+                    f"{m} / {v} / {q[0]}, {q[1]}, {q[2]} | {tv} | {ti} | {_f(ai['mean'])} / {_f(ai['var'], '.4g')} "
+                    f"({ai['n_invalid']} invalid) | {ar10} |")
+    return "\n".join(rows)
+
+
 def report(out: Path) -> None:
     """Print the markdown tables of docs/validation.md from the JSON documents under ``out``
     (an unfinished part is summarised from its completed chunks and marked partial)."""
@@ -215,7 +242,7 @@ def report(out: Path) -> None:
         print(f"\n## {name}" + (" (PARTIAL: " + "; ".join(f"N={n}: {d['partial']}" for n, d in doc["by_n"].items()) + ")"
                                  if doc.get("partial") else "") + "\n")
         if name.startswith("order"):
-            print(markdown_order(doc))
+            print(markdown_reference(doc) + "\n\n" + markdown_order(doc))
             continue
         per_n = ", ".join(f"{n}: {d['elapsed_s']:.0f} s" for n, d in doc["by_n"].items())
         total = "unfinished" if doc.get("partial") else f"{doc['elapsed_s']:.0f} s (per N: {per_n})"
