@@ -140,8 +140,11 @@ def _effect(label, eff, est, ci, unit) -> Effect:
     return Effect(eff, float(est), (float(ci[0]), float(ci[1])), _direction(eff, est), unit, _text(label, eff, est, *ci))
 
 
-def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift):
-    """Joint fit, decision, restricted refit: ``(named, estimates, fitted impulse, replicate estimates)``."""
+def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift, only=None):
+    """Joint fit, decision, restricted refit: ``(named, estimates, fitted impulse)``.
+
+    ``only``: a subset of the significant effects to keep (the rest fixed at the model's values).
+    """
     n = g.size
     b0 = int(np.floor(spec.dead_time_s / ts_s + 1e-9))
     shifts = np.arange(-b0, max_shift + 1)
@@ -157,6 +160,8 @@ def _parametric(spec: ElementSpec, g, gs, ts_s, level, max_shift):
     tol = 1e-9
     named = {"dead_time": lo_k > 0 or hi_k < 0, "gain": lo_s > 1 + tol or hi_s < 1 - tol,
              "time_constant": rhos.size > 1 and (lo_r > 1 + tol or hi_r < 1 - tol)}
+    if only is not None:
+        named = {e: v and e in only for e, v in named.items()}
     k_sel = shifts if named["dead_time"] else np.zeros(1, int)
     r_idx = np.arange(rhos.size) if named["time_constant"] else np.array([int(np.argmin(np.abs(np.log(rhos))))])
     r_sel = rhos[r_idx]
@@ -180,14 +185,15 @@ def _missing(g, gs, ts_s, level):
 
 def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star: np.ndarray, *,
                 level: float = 0.95, alpha: float = 0.05, max_shift: int | None = None,
-                remainder: Literal["auto", "never", "always"] = "auto") -> ElementFit:
+                remainder: Literal["auto", "never", "always"] = "auto", only=None) -> ElementFit:
     """Name the effect(s) on pair ``(i, j)`` from ``θ̂_ij`` (n,) and its replicates (B, n).
 
     ``remainder``: ``"auto"`` adds ``unmodelled_dynamics`` when a coefficient of the
     remainder leaves its Bonferroni band at ``alpha``; ``"never"`` / ``"always"``
     leave that decision to the caller (:func:`~cpa_stream.workflow.run.run_workflow`
     decides it on the data: does the parametric correction still leave the
-    dither correlation significant?).
+    dither correlation significant?). ``only`` restricts the named parameters to a
+    subset of the significant ones (the caller's smallest sufficient set).
     """
     n = theta.size
     label = pm.label(i, j)
@@ -203,7 +209,7 @@ def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star:
         new, effects, rem, significant = spec, [], g - g_model, True
     else:
         ms = n // 3 if max_shift is None else max_shift
-        named, est, fitted = _parametric(spec, g, gs, pm.ts_s, level, ms)
+        named, est, fitted = _parametric(spec, g, gs, pm.ts_s, level, ms, only)
         units = {"dead_time": "samples", "gain": "ratio", "time_constant": "ratio"}
         effects = [_effect(label, e, est[e][0], _interval(est[e][1:], level), units[e])
                    for e in ("dead_time", "gain", "time_constant") if named[e]]
@@ -228,7 +234,8 @@ def _apply(spec: ElementSpec, ts_s: float, scale: float, shift: int, rho: float)
     return ElementSpec(num=tuple(scale * v for v in spec.num), den=den, dead_time_s=dead)
 
 
-def name_pair(pm: ProcessModel, i: int, j: int, theta_result, *, level: float = 0.95, remainder="auto") -> ElementFit:
+def name_pair(pm: ProcessModel, i: int, j: int, theta_result, *, level: float = 0.95, remainder="auto",
+              only=None) -> ElementFit:
     """:func:`fit_element` on pair ``(i, j)`` of a :class:`~cpa_stream.workflow.theta.ThetaFit`."""
     return fit_element(pm, i, j, theta_result.theta[i, j], theta_result.theta_star[:, i, j], level=level,
-                       alpha=1 - level, remainder=remainder)
+                       alpha=1 - level, remainder=remainder, only=only)

@@ -49,25 +49,48 @@ def _round_findings(pm, found, fits) -> tuple[Finding, ...]:
     return tuple(out)
 
 
-def _name_all(pm: ProcessModel, found, data: WorkflowData, est: slice, lag: int, level: float) -> dict:
-    """Parametric fits first; a pair whose correlation the parametric correction leaves significant gets the remainder.
+ORDER = ("dead_time", "gain", "time_constant")
 
-    The remainder decision is made on the data (the calibrated portmanteau test
-    of ``eps`` recomputed with the parametric correction), not on the
-    bootstrap bands of single coefficients.
-    """
-    fits = {p: name_pair(pm, *p, found.theta, level=level, remainder="never") for p in sorted(found.mismatched)}
-    if not fits:
-        return fits
+
+def _clears(pm: ProcessModel, fits: dict, pair, data: WorkflowData, est: slice, lag: int, level: float) -> bool:
+    """Does correcting every pair by ``fits`` leave ``pair`` (its row, for set-point dither) unflagged on the estimation data?"""
     trial = pm
-    for (i, j), f in fits.items():  # every parametric point estimate, named or not, for the trial correction
+    for (i, j), f in fits.items():  # every parametric point estimate, named or not
         trial = trial.with_element(i, j, f.spec)
-    eps = prediction_error(trial.tf_matrix(), data.y, data.u)[:, est]
-    x = dither_xcorr(eps, data.dither[:, est], lag, level=level)
-    for (i, j) in fits:
-        still = x.flagged[i, j] if data.dither_kind == "input" else x.flagged[i].any()
-        if still:
-            fits[(i, j)] = name_pair(pm, i, j, found.theta, level=level, remainder="always")
+    x = dither_xcorr(prediction_error(trial.tf_matrix(), data.y, data.u)[:, est], data.dither[:, est], lag, level=level)
+    i, j = pair
+    return not (x.flagged[i, j] if data.dither_kind == "input" else x.flagged[i].any())
+
+
+def _name_all(pm: ProcessModel, found, data: WorkflowData, est: slice, lag: int, level: float) -> dict:
+    """Name every mismatched pair: the smallest sufficient set of effects, then the remainder if needed.
+
+    The bootstrap intervals propose the candidate effects (those whose interval
+    excludes the null); the calibrated portmanteau test of ``eps`` recomputed
+    with the correction decides how many are needed: subsets are tried by size,
+    in the order dead time → gain → time constant, and the first one whose
+    correction clears the pair's correlation on the estimation data is kept.
+    If none does, all candidates are kept and the additive remainder is added
+    (``unmodelled_dynamics``).
+    """
+    from itertools import combinations
+
+    fits = {p: name_pair(pm, *p, found.theta, level=level, remainder="never") for p in sorted(found.mismatched)}
+    for p in list(fits):
+        cand = tuple(e.effect for e in fits[p].effects)
+        chosen = None
+        for size in range(1, len(cand)):
+            for sub in combinations([e for e in ORDER if e in cand], size):
+                trial = name_pair(pm, *p, found.theta, level=level, remainder="never", only=sub)
+                if _clears(pm, {**fits, p: trial}, p, data, est, lag, level):
+                    chosen = trial
+                    break
+            if chosen is not None:
+                break
+        if chosen is not None:
+            fits[p] = chosen
+        elif not _clears(pm, fits, p, data, est, lag, level):
+            fits[p] = name_pair(pm, *p, found.theta, level=level, remainder="always")
     return fits
 
 
