@@ -246,6 +246,10 @@ def loads_model(text: str, *, source: str = "<string>") -> ProcessModel:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib recurses per nesting level of arrays / inline tables
+        raise ConfigError(f"{source}: not valid TOML (arrays or inline tables nested too deeply)") from None
+    except ValueError as exc:  # an integer beyond sys.get_int_max_str_digits()
+        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
     unknown = sorted(set(doc) - TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(TOP_KEYS)}")
@@ -270,7 +274,11 @@ def load_model(path: str | Path) -> ProcessModel:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such model file: {path}")
-    return loads_model(path.read_text(encoding="utf-8"), source=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: expected UTF-8 text, invalid byte at offset {exc.start}") from None
+    return loads_model(text, source=str(path))
 
 
 # --------------------------------------------------------------------------- writing

@@ -136,3 +136,52 @@ def test_cli_reports_a_bad_config_with_exit_2(tmp_path, capsys):
     data.write_text("t,y\n0,1\n1,2\n")
     rc = main(["assess", str(data), "--config", str(cfg)])
     assert rc == 2 and "nested too deeply" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the process model file (DESIGN §6)
+
+MODEL_BASE = 'ts_s = 10.0\noutputs = ["y1", "y2"]\ninputs = ["u1"]\n[[model]]\noutput = "y1"\ninput = "u1"\n'
+model_values = st.sampled_from(['1', '-3', '0', '2.5', 'nan', 'inf', '"x"', 'true', '[]', '[1.0, 2.0]', '[0.0]',
+                                '[-1.0]', '{a = 1}', '"y1"', '"y2"', '"u1"', '1e400', '[[1]]', '1e-320', '1e300',
+                                '"dmc"', '"imc"', '"pi"', '[1, 0.5]', '[50.0]'])
+model_keys = st.sampled_from(["gain", "tau_s", "dead_time_s", "num", "den", "lead_s", "output", "input", "ts_s",
+                              "outputs", "inputs", "zzz", "kind", "prediction_horizon", "control_horizon",
+                              "move_suppression", "lambda_s", "kc", "ti_s"])
+model_lines = st.tuples(model_keys, model_values).map(lambda kv: f"{kv[0]} = {kv[1]}")
+
+
+@FUZZ
+@given(st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=3),
+       st.booleans())
+def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, element, controller, with_ctrl):
+    from cpa_stream.model_file import dumps_model, loads_model
+
+    text = "\n".join([*top, MODEL_BASE, *element, *(["[controller]", *controller] if with_ctrl else [])]) + "\n"
+    try:
+        pm = loads_model(text)
+    except ConfigError as exc:
+        assert str(exc)
+        return
+    again = loads_model(dumps_model(pm))          # what we write, we read back the same
+    assert again.ts_s == pm.ts_s and again.outputs == pm.outputs and again.inputs == pm.inputs
+    assert set(again.elements) == set(pm.elements)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("a = " + "[" * 50_000 + "\n", r"<string>: not valid TOML \(arrays or inline tables nested too deeply\)"),
+    ("ts_s = 1" + "0" * 5000 + "\n", r"<string>: not valid TOML \(Exceeds the limit \(4300 digits\)"),
+])
+def test_pathological_model_files_are_config_errors(text, match):
+    from cpa_stream.model_file import loads_model
+
+    with pytest.raises(ConfigError, match=match):
+        loads_model(text)
+
+
+def test_a_model_file_that_is_not_utf8_is_a_config_error(tmp_path):
+    from cpa_stream.model_file import load_model
+
+    f = tmp_path / "m.toml"
+    f.write_bytes(b"ts_s = 1.0\n# caf\xe9\n")
+    with pytest.raises(ConfigError, match=r"m.toml: expected UTF-8 text, invalid byte at offset 16"):
+        load_model(f)
