@@ -81,13 +81,13 @@ def _whole_history() -> rrb.TimeAxis:
     return rrb.TimeAxis(view_range=rrb.TimeRange(start=everything, end=everything))
 
 
-def _ts_view(name: str, series: Mapping[str, rr.SeriesLines], *, y_range: tuple[float, float] | None = None,
-             legend: bool = True) -> rrb.TimeSeriesView:
+def _ts_view(name: str, series: Mapping[str, rr.SeriesLines | rr.SeriesPoints], *, y_range: tuple[float, float] | None = None,
+             legend: bool = True, corner: str = "LeftTop") -> rrb.TimeSeriesView:
     """A time-series view over exactly ``series`` (path → style), legend top-left."""
     return rrb.TimeSeriesView(
         name=name, origin="/", contents=[f"+ {p}" for p in series], overrides=dict(series), axis_x=_whole_history(),
         axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=False) if y_range else None,
-        plot_legend=rrb.PlotLegend(corner="LeftTop", visible=legend),
+        plot_legend=rrb.PlotLegend(corner=corner, visible=legend),
     )
 
 
@@ -145,9 +145,11 @@ def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_metho
 # --------------------------------------------------------------------------- plant summary
 def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20) -> rrb.Horizontal:
     """The plant overview: the ranking table (worst ξ first), ranked bars, and counts over time."""
-    counts = {SUMMARY["assessed"]: _lines("loops assessed", "dither", 1.5)}
+    # points, not lines: a batch run writes one count, which a line would not show
+    counts = {SUMMARY["assessed"]: rr.SeriesPoints(names="loops assessed", colors=[PALETTE["sp"]], marker_sizes=4.0)}
     if alarm_xi is not None:
-        counts[SUMMARY["above_alarm"]] = _lines(f"loops with ξ > {alarm_xi:g}", "alarm", 2.0)
+        counts[SUMMARY["above_alarm"]] = rr.SeriesPoints(names=f"loops with ξ > {alarm_xi:g}",
+                                                         colors=[PALETTE["alarm"]], marker_sizes=5.0)
     trend = {f"loops/{lp}/harris/xi": rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5)
              for k, lp in enumerate(list(loops)[:max_series])}
     right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name="latest ξ per loop, worst first (bar k = rank k)",
@@ -171,22 +173,24 @@ def mismatch_tab(output: str, input_: str) -> rrb.Vertical:
     later = rrb.TimeSeriesView(origin=base, name=f"θ̂ {output}←{input_}, every round (later rounds shrink toward 0)",
                                axis_x=_whole_history(), plot_legend=rrb.PlotLegend(corner="RightTop"))
     return rrb.Vertical(
-        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}, by lag [samples]: band excluding 0 ⇒ mismatch", theta),
+        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}, by lag [samples]: band excluding 0 ⇒ mismatch", theta,
+                 corner="RightTop"),
         later, row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
     )
 
 
 def _gap_tab() -> rrb.Horizontal:
+    """SPEC §9 step 4 on held-out data: ε before (red) and after (green) the correction, per round, the result."""
     return rrb.Horizontal(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="mismatch/gap", name="held-out prediction error ε before (red) / after (green) "
-                               "the correction — timeline plant_time", axis_x=_whole_history()),
+                               "the model correction — timeline plant_time", axis_x=_whole_history()),
             rrb.TimeSeriesView(origin="mismatch/iterations", name="ε variance per round — timeline iteration",
                                axis_x=_whole_history()),
-            rrb.BarChartView(origin="mismatch/gap", name="prediction-error variance before vs after"),
+            row_shares=[3, 1],
         ),
         rrb.TextDocumentView(origin="mismatch/result", name="findings, corrected model, gap (DESIGN §5 JSON)"),
-        column_shares=[3, 2], name="gap: before / after",
+        column_shares=[3, 1], name="gap: before / after",
     )
 
 
