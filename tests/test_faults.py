@@ -36,7 +36,7 @@ LOOPS = """
 [defaults]
 window = 200
 hop = 100
-reps = 20
+reps = 40
 order = 2
 max_order = 2
 stationarity = "off"
@@ -179,6 +179,8 @@ def test_watch_reconnects_counts_the_outages_and_closes_a_valid_recording(outage
     loops = doc["stats"]["loops"]["L"]
     windows = doc["loops"][0]["windows"]
     assert windows and max(w["start_s"] for w in windows) >= 100_000        # assessing after both outages
+    late = [w for w in windows if w.get("complete", True) and w["start_s"] >= 100_000]
+    assert late and all((w.get("harris") or {}).get("xi") for w in late), late[:1]   # and they were assessed
     assert loops["gaps"]["y"] > 0 and doc["events"].get("gap", 0) + doc["events"].get("resync", 0) >= 1
     assert loops["late"] == {} and loops["duplicates"] == {}
     from test_files_damaged import rrd_verify

@@ -183,3 +183,77 @@ def test_a_live_recording_terminated_by_sigterm_is_closed_validly(tmp_path):
     out, rc = _interrupt_live_sink(tmp_path, signal.SIGTERM)
     v = rrd_verify(out)
     assert v.returncode == 0, v.stdout + v.stderr
+
+
+LOOPS = """
+[defaults]
+window = 200
+hop = 200
+reps = 40
+order = 2
+max_order = 2
+stationarity = "off"
+methods = ["percentile"]
+[[loop]]
+name = "L1"
+ts_s = 1.0
+t0_s = 0.0
+delay_samples = 2
+y = "plant/a/L1/y"
+"""
+
+
+def test_replay_of_a_truncated_log_assesses_the_readable_part_and_reports_the_cut(cut_log, tmp_path, capsys):
+    (tmp_path / "loops.toml").write_text(LOOPS)
+    rc = main(["replay", str(cut_log), "--config", str(tmp_path / "loops.toml"), "--json", str(tmp_path / "r.json"),
+               "--save", str(tmp_path / "r.rrd")])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    got, report = read_prefix(cut_log.read_bytes())
+    doc = json.loads((tmp_path / "r.json").read_text())
+    read = doc["replay"]["read"]
+    assert read["stopped_early"] and read["offset"] == report.offset and read["messages"] == len(got)
+    assert f"stopped early at byte {report.offset}" in err
+    windows = doc["loops"][0]["windows"]
+    assert len(windows) == len(got) * PER_MSG // 200 and all(w["harris"]["xi"] for w in windows)
+    assert rrd_verify(tmp_path / "r.rrd").returncode == 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_watch_writing_a_recording_closes_it_validly_on_sigint_and_sigterm(tmp_path, sig):
+    from helpers_zenoh import free_port, peer_code, spawn
+
+    (tmp_path / "loops.toml").write_text(LOOPS)
+    port = free_port()
+    out = tmp_path / "w.rrd"
+    watch = spawn(["cpa_stream.cli.main", "watch", "--config", str(tmp_path / "loops.toml"), "-l",
+                   f"tcp/127.0.0.1:{port}", "--no-results", "--save", str(out), "--duration", "60"])
+    pub = None
+    try:
+        watch.wait_for("cpa-stream watch: watching", 30)
+        pub = spawn(peer_code(connect_ports=[port]) + """
+import numpy as np
+from recorders.publisher import declare_publishers, wait_matching
+from cpa_stream.payload import encode_samples
+p = declare_publishers(session, ["plant/a/L1/y"])["plant/a/L1/y"]
+assert wait_matching([p], 20)
+y = np.random.default_rng(1).standard_normal(1000)
+for i in range(0, 1000, 50):
+    p.put(encode_samples(np.arange(i, i + 50, dtype=float), y[i:i + 50]))
+print("sent", file=sys.stderr, flush=True)
+time.sleep(60)
+""")
+        pub.wait_for("sent", 30)
+        time.sleep(2.0)                                   # windows assessed and logged live
+        watch.popen.send_signal(sig)
+        rc, _, err = watch.finish(60)
+    finally:
+        watch.kill()
+        if pub is not None:
+            pub.kill()
+    assert rc == 0, err
+    v = rrd_verify(out)
+    assert v.returncode == 0, v.stdout + v.stderr
+    from cpa_stream.adapters.rrd_reader import read_recording
+
+    assert len(read_recording(out)["L1"]) == 5
