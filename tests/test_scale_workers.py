@@ -87,10 +87,12 @@ while True:          # keep answering history queries until the test ends
 
 
 def _worker(tmp, port: int, k: int, run: int):
+    # worker 3 subscribes plant/s/** and filters (the large-shard path), the others their own tags
+    extra = ["--max-subscriptions", "1"] if k == 3 else []
     return spawn(["cpa_stream.cli.main", "watch", "--config", str(tmp / "loops.toml"), "-m", "client", "-e",
                   f"tcp/127.0.0.1:{port}", "--shard", f"{k}/3", "--worker-id", f"w{k}", "--state",
                   str(tmp / f"w{k}.state"), "--save", str(tmp / f"w{k}-{run}.rrd"), "--json",
-                  str(tmp / f"w{k}-{run}.json")])
+                  str(tmp / f"w{k}-{run}.json"), *extra])
 
 
 class Collector:
@@ -177,6 +179,15 @@ def test_the_killed_worker_was_restarted_mid_stream_and_resumed_from_history(run
     assert all(0 <= run["killed_at"][k] - 1 <= w2["resumed"][k] < WINDOWS - 1 for k in run["victim"])
     assert w2["history_samples"] > 0 and w2["lost_windows"] == {}
     assert run["outs"]["w1"]["worker"]["resumed"] == {} == run["outs"]["w3"]["worker"]["resumed"]
+
+
+def test_a_wildcard_worker_drops_other_shards_tags_and_counts_them(run):
+    w3, w1 = run["outs"]["w3"], run["outs"]["w1"]
+    mine = [k for k in LOOPS if parse_shard("3/3").owns(k)]
+    assert w3["source"]["messages"] == len(LOOPS) * (N // BATCH)               # it received every tag
+    assert w3["worker"]["foreign_messages"] == (len(LOOPS) - len(mine)) * (N // BATCH)
+    assert w3["stats"]["samples_in"] == len(mine) * N and w3["stats"]["unknown_topics"] == {}
+    assert w1["worker"]["foreign_messages"] == 0 and w1["source"]["messages"] == N // BATCH
 
 
 def test_status_shows_the_dead_workers_loops_as_unassessed(run):

@@ -54,7 +54,7 @@ from ..payload import Samples, decode_samples
 from ..sharding import Shard
 
 __all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "resume_starts", "WorkerPresence",
-           "ResumeGuard", "TrimmingSink", "default_worker_id"]
+           "ResumeGuard", "TrimmingSink", "TopicFilter", "covering_keys", "default_worker_id", "ShardWorker"]
 
 log = logging.getLogger(__name__)
 WORKERS_CHUNK = "@workers"
@@ -183,6 +183,39 @@ class TrimmingSink:
             self.sink(topic, Samples(s.t[keep], s.v[keep], None if s.q is None else s.q[keep]), receive_time_ns)
         else:
             self.trimmed += len(s)
+
+
+def covering_keys(topics: Iterable[str], max_keys: int = 256) -> tuple[list[str], frozenset[str] | None]:
+    """Subscriptions for ``topics``: the topics themselves, or, past ``max_keys``, one ``<area>/**`` per area.
+
+    Declaring one subscriber per tag costs ~10 ms each at 10 000 tags (100 s to
+    start, measured), so a large shard subscribes its areas' wildcards instead and
+    filters: the second value is then the set of topics to accept (None: all).
+
+    Examples
+    --------
+    >>> keys, accept = covering_keys(["plant/a/L1/y", "plant/a/L2/y", "plant/b/L3/u"], max_keys=2)
+    >>> keys, sorted(accept)
+    (['plant/a/**', 'plant/b/**'], ['plant/a/L1/y', 'plant/a/L2/y', 'plant/b/L3/u'])
+    """
+    topics = sorted(set(topics))
+    if len(topics) <= max_keys:
+        return topics, None
+    areas = sorted({t.rsplit("/", 2)[0] if t.count("/") >= 2 else t for t in topics})
+    return [f"{a}/**" for a in areas], frozenset(topics)
+
+
+class TopicFilter:
+    """Forward only ``accept``-ed topics to ``sink``; count the rest (other shards' tags under a wildcard)."""
+
+    def __init__(self, sink: Callable[..., None], accept: frozenset[str] | None):
+        self.sink, self.accept, self.foreign = sink, accept, 0
+
+    def __call__(self, topic: str, data, receive_time_ns: int | None = None) -> None:
+        if self.accept is None or topic in self.accept:
+            self.sink(topic, data, receive_time_ns)
+        else:
+            self.foreign += 1
 
 
 class ResumeGuard:
@@ -322,6 +355,7 @@ class ShardWorker:
         self.history_samples = 0
         self.trimmed = 0
         self._sink: TrimmingSink | None = None
+        self.filter: TopicFilter | None = None
 
     def guard(self, bus):
         return None if bus is None else ResumeGuard(bus, self.done)
@@ -341,9 +375,10 @@ class ShardWorker:
                 "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
                 "workers": s.get("workers", {"count": 1, "executor": "thread"}),
                 "history_samples": self.history_samples,
+                "foreign_messages": self.filter.foreign if self.filter is not None else 0,
                 "trimmed_samples": self._sink.trimmed if self._sink is not None else 0}
 
-    def catch_up(self, runner, source, backlog: list) -> None:
+    def catch_up(self, runner, source, backlog: list, accept: frozenset[str] | None = None) -> None:
         """Feed the history of resumed loops, then the buffered live samples, then switch the source to live."""
         from .history import fetch_history
 
@@ -359,7 +394,8 @@ class ShardWorker:
             log.warning("no history for %d topic(s) (e.g. %s): windows since the restart point are lost and "
                         "reported", len(missing), missing[0])
         self._sink = TrimmingSink(runner.feed, cut)
-        source.switch(self._sink, backlog)
+        self.filter = TopicFilter(self._sink, accept)
+        source.switch(self.filter, backlog)
         backlog.clear()
 
     def close(self) -> None:

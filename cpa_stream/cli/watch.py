@@ -74,6 +74,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="assessments in parallel on worker processes (default 1: one thread)")
     w.add_argument("--state", default=None, metavar="FILE",
                    help="resume log: after a restart, continue after the last window published")
+    w.add_argument("--max-subscriptions", type=int, default=256, metavar="K",
+                   help="past K configured tags, subscribe each area's <area>/** and filter (default 256)")
     w.add_argument("--history-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the historian's samples when resuming (default 10)")
     add_rerun_args(p, zenoh_connect=True)
@@ -144,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
 def _watch(session, args, config, shard, stop: threading.Event, start: float):
     from ..adapters.results_bus import ResultsBus
     from ..adapters.stream_runner import StreamRunner, open_sink
-    from ..adapters.worker import ShardWorker, default_worker_id
+    from ..adapters.worker import ShardWorker, covering_keys, default_worker_id
     from ..adapters.zenoh_source import ZenohSource, keys_for_config
     from ..sharding import select_config
 
@@ -160,20 +162,26 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
                           bus=worker.guard(bus), tap_signals=args.signals, workers=args.workers,
                           on_record=worker.on_record)
+    # discovered loops of other shards: not ours, not "unknown" either
+    accept = frozenset(keys_for_config(config)) if source is not None and shard.count > 1 else None
     if source is None:
-        keys = keys_for_config(config) + ([args.key] if args.key else [])
+        keys, accept = covering_keys(keys_for_config(config), args.max_subscriptions)
+        if accept is not None and args.key:
+            accept = None                    # --key: foreign topics under it are the pipeline's (counted unknown)
+        keys += [args.key] if args.key else []
         source = ZenohSource(session, lambda *m: backlog.append(m), keys or [f"{args.results_prefix}/@none"])
         source.start()
         print(f"{READY_LINE} {' '.join(keys)} (shard {shard}, {len(config.units)} loops, worker "
               f"{worker.presence.worker_id})", file=sys.stderr, flush=True)
-    worker.catch_up(runner, source, backlog)
+    worker.catch_up(runner, source, backlog, accept)
     _wait(stop, source, runner, args.duration, start)
     stats = source.stop()
     res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
                               "worker": {"id": worker.presence.worker_id, "shard": str(shard),
                                          "resumed": worker.presence.resumed,
                                          "lost_windows": worker.presence.lost_windows,
-                                         "history_samples": worker.history_samples}})
+                                         "history_samples": worker.history_samples,
+                                         "foreign_messages": worker.filter.foreign}})
     worker.close()
     if bus is not None:
         res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
