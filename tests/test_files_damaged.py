@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import re
 import signal
 import subprocess
@@ -19,6 +20,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+#: CPA_FUZZ_SCALE=20 multiplies every example count (the deep run docs/reliability.md reports)
+SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
 
 from cpa_stream.cli.main import main
 from cpa_stream.payload import encode_samples
@@ -52,7 +56,7 @@ def read_prefix(data: bytes):
     return got, it.report
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=120 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(["zstd", "none"]), st.floats(0, 1), st.integers(0, 255), st.booleans())
 def test_any_single_byte_flip_or_cut_yields_an_intact_prefix_and_a_report(kind, where, value, cut):
     data = GOOD_ZSTD if kind == "zstd" else GOOD_RAW
@@ -219,8 +223,9 @@ def test_replay_of_a_truncated_log_assesses_the_readable_part_and_reports_the_cu
     assert rrd_verify(tmp_path / "r.rrd").returncode == 0
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_watch_writing_a_recording_closes_it_validly_on_sigint_and_sigterm(tmp_path, sig):
+def test_watch_writing_a_recording_closes_it_validly_on_sigterm(tmp_path):
+    """SIGTERM (what a service manager sends); SIGINT is covered by tests/test_faults.py's watch."""
+    sig = signal.SIGTERM
     from helpers_zenoh import free_port, peer_code, spawn
 
     (tmp_path / "loops.toml").write_text(LOOPS)

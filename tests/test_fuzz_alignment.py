@@ -15,11 +15,15 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+#: CPA_FUZZ_SCALE=20 multiplies every example count (the deep run docs/reliability.md reports)
+SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
 
 from cpa_stream.config import load_config
 from cpa_stream.errors import PayloadError
@@ -27,7 +31,7 @@ from cpa_stream.payload import decode_samples, encode_samples
 from cpa_stream.pipeline import LoopAligner, Pipeline
 from cpa_stream.pipeline.alignment import MISSING
 
-FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=80 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 times = st.one_of(st.floats(-50, 400), st.integers(-10, 300).map(float),
                   st.sampled_from([1e300, -1e300, 1.7e18, -5e6, 1e7, math.nan, math.inf, -0.0]))
@@ -122,7 +126,7 @@ def run(garbage_at: int | None = None, garbage=()) -> tuple[dict, dict]:
 CLEAN_RUN, CLEAN_STATS = run()
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(garbage_item, min_size=1, max_size=8), st.integers(3, 15))
 def test_after_a_garbage_burst_the_clean_stream_gives_the_same_windows(garbage, at_batch):
     g = at_batch * BATCH

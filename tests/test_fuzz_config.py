@@ -6,17 +6,21 @@ key; files that are not UTF-8, nested too deeply or not files at all are
 """
 from __future__ import annotations
 
+import os
 import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+#: CPA_FUZZ_SCALE=20 multiplies every example count (the deep run docs/reliability.md reports)
+SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
+
 from cpa_stream.config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
 from cpa_stream.config import _DEFAULT_KEYS as DEFAULT_KEYS
 from cpa_stream.errors import ConfigError
 
-FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=200 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 values = (st.none() | st.booleans() | st.integers(-(10**20), 10**20) | st.floats() | st.text(max_size=5)
           | st.sampled_from(["aic", "ar", "arma", "auto", "off", "keep_all", "p/a/L/u"])
@@ -81,7 +85,7 @@ def test_random_toml_text_is_a_valid_config_or_a_config_error(defaults, loop, ju
     check_valid(cfg)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60 * SCALE, deadline=None)
 @given(st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=10).filter(
     lambda k: k not in {*DEFAULT_KEYS, *LOOP, *GROUP, "u", "r", "eps", "ud", "rd", "yhat", "mode", "t0_s"}),
     st.sampled_from(["config", "defaults", "loop", "group"]))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 
 import numpy as np
@@ -14,10 +15,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+#: CPA_FUZZ_SCALE=20 multiplies every example count (the deep run docs/reliability.md reports)
+SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
+
 from cpa_stream.errors import PayloadError
 from cpa_stream.payload import MAX_PAYLOAD_BYTES, decode_samples, encode_samples
 
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=150 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 json_scalars = st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=8)
 json_values = st.recursive(json_scalars, lambda inner: st.lists(inner, max_size=4)
@@ -83,7 +87,7 @@ def test_any_unknown_key_is_rejected_by_name(key):
         decode_samples(json.dumps(doc))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60 * SCALE, deadline=None)
 @given(st.lists(st.tuples(st.floats(allow_nan=False, allow_infinity=False), st.floats()), min_size=1, max_size=20))
 def test_nonfinite_values_need_a_bad_quality_mark(rows):
     t = [r[0] for r in rows]

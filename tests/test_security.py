@@ -201,9 +201,9 @@ def test_mutual_tls_lets_in_only_clients_with_a_certificate_from_the_ca(tmp_path
     port, rec = _tls_recorder(tmp_path, certs, mtls=True, n=10)
     try:
         plain = make_config("peer", connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])
-        assert not _publish(plain, 3, 300, 1.5)                                              # plain TCP
-        assert not _publish(_client_conf(certs, port, None, None), 5, 100, 1.5)              # no certificate
-        assert not _publish(_client_conf(certs, port, "rogue.key", "rogue.pem"), 5, 200, 1.5)  # wrong CA
+        assert not _publish(plain, 3, 300, 1.0)                                              # plain TCP
+        assert not _publish(_client_conf(certs, port, None, None), 5, 100, 1.0)              # no certificate
+        assert not _publish(_client_conf(certs, port, "rogue.key", "rogue.pem"), 5, 200, 1.0)  # wrong CA
         assert _publish(_client_conf(certs, port, "client.key", "client.pem"), 10, 0, 15)
         rc, out, err = rec.finish(timeout=30)
     finally:
