@@ -214,7 +214,8 @@ REFERENCE_A = {"50": (1.806, 0.160, (1.262, 1.732, 2.858), 0.42, "(1.0, 1.90)"),
 
 def markdown_reference(doc: dict) -> str:
     """Our order-study distributions beside reference section A and the thesis."""
-    rows = ["| N | ours ARMA(5,5) CSS: mean / var / 2.5, 50, 97.5 % | reference ARMA(5,5) ML: mean / var / quantiles | "
+    est = str(doc["config"].get("arma_method", "css")).upper()
+    rows = [f"| N | ours ARMA(5,5) {est}: mean / var / 2.5, 50, 97.5 % | reference ARMA(5,5) ML: mean / var / quantiles | "
             "thesis var | thesis \"true 95 % interval\" | ours AR(AIC): mean / var | ours AR(10): mean / var |",
             "|" + " --- |" * 7]
     for n, (m, v, q, tv, ti) in REFERENCE_A.items():
