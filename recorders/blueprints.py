@@ -38,6 +38,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cpa_stream.errors import ConfigError
+
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
     "log_summary", "log_xcorr_envelope", "rank_loops", "ranking_markdown", "LoopRankResult",
@@ -211,8 +213,6 @@ def _tab_index(tabs: Sequence[rrb.Container | rrb.View], name: str | None) -> in
         return None
     names = [t.name for t in tabs]
     if name not in names:
-        from cpa_stream.errors import ConfigError
-
         raise ConfigError(f"active_tab: expected one of {', '.join(map(str, names))}; got {name!r}")
     return names.index(name)
 
