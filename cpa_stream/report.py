@@ -8,6 +8,7 @@ assessed (gaps, bad samples, a failed fit) keep their place with ``harris`` and
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from typing import Any
 
@@ -43,8 +44,16 @@ def window_record(result: Any) -> dict[str, Any]:
     rec["window"] = result.window
     rec["seed"] = result.seed
     if result.point is not None:
-        rec["point"] = {k: (None if v is None else float(v) if k != "order" else int(v)) for k, v in result.point.items()}
+        rec["point"] = {k: (int(v) if k == "order" and v is not None else _finite(v)) for k, v in result.point.items()}
     return rec
+
+
+def _finite(v: Any) -> float | None:
+    """JSON has no inf/NaN: a non-finite number (e.g. ξ of an unstable point fit) becomes null."""
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
 
 
 def loop_report(loop: str, results: Iterable[Any]) -> dict[str, Any]:

@@ -28,6 +28,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from .blueprints import log_summary, log_xcorr_envelope
 from .blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 
 __all__ = ["RerunSink", "add_rerun_args", "open_recording", "make_blueprint", "BAND_METHOD"]
@@ -201,18 +202,25 @@ class RerunSink:
             columns=rr.Scalars.columns(scalars=values[::step]),
         )
 
-    def log_xcorr(self, loop: str, eps: str, dither: str, r: np.ndarray, band: float, index: int | None = None) -> None:
-        """ε–dither cross-correlation by lag as a bar chart, with its ±band as a two-value entity."""
-        if index is not None:
-            self.rec.set_time("window", sequence=int(index))
-        path = f"loops/{loop}/xcorr/{eps}__{dither}"
-        self.rec.log(path, rr.BarChart(np.asarray(r, float)))
-        self.rec.log(f"{path}/band", rr.Scalars([float(band), -float(band)]))
+    def log_xcorr(self, loop: str, eps: str, dither: str, r: np.ndarray, band: float, index: int | None = None,
+                  *, plant_time_s: float | None = None) -> None:
+        """ε–dither cross-correlation by lag, drawn over its ±band (a bar past the band is significant)."""
+        log_xcorr_envelope(self.rec, loop, eps, dither, r, band, index=index, plant_time_s=plant_time_s)
 
-    def log_event(self, text: str, *, level: str = "info", window: int | None = None) -> None:
+    def log_event(self, text: str, *, level: str = "info", window: int | None = None,
+                  plant_time_s: float | None = None) -> None:
+        """One line of the ``events`` TextLog, on the window and plant-time timelines when given."""
         if window is not None:
             self.rec.set_time("window", sequence=int(window))
+        if plant_time_s is not None:
+            self.rec.set_time("plant_time", timestamp=float(plant_time_s))
         self.rec.log("events", rr.TextLog(text, level=LEVELS.get(level.lower(), "INFO")))
+
+    def log_summary(self, latest: Mapping[str, Mapping[str, Any] | None], *, window: int | None = None,
+                    plant_time_s: float | None = None):
+        """The plant-summary ranking (worst ξ first) of the latest window of every loop."""
+        return log_summary(self.rec, latest, alarm_xi=self.alarm_xi, band_method=self.band_method,
+                           window=window, plant_time_s=plant_time_s)
 
     def close(self) -> None:
         self.rec.flush()

@@ -110,3 +110,20 @@ def test_assess_writes_recording_that_inspect_reads(tmp_path):
                   "--save", rrd)
     back = read_recording(rrd)
     assert back[rep["loop"]] == rep["windows"]
+
+
+def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
+    """Short windows of the faulty TE data fit unstable point models (ξ = inf): null, never inf, in JSON and .rrd."""
+    from cpa_stream.adapters.rrd_reader import read_recording, read_scalars
+
+    rrd = tmp_path / "u.rrd"
+    rep = _assess(tmp_path, TE / "d14_te.dat", "--column", 9, "--ts", 180, "--delay", 2, "--window", 200,
+                  "--hop", 100, "--reps", 60, "--save", rrd)
+    assert read_recording(rrd)[rep["loop"]] == rep["windows"]
+    _, assessed = read_scalars(rrd, "summary/loops_assessed")
+    assert assessed.tolist() == [1.0]
+    from rerun.chunk import RrdReader
+
+    rows = sum(c.num_rows for c in RrdReader(str(rrd)).stream().to_chunks()
+               if str(c.entity_path).strip("/") == f"loops/{rep['loop']}/signals/y")
+    assert rows == 960  # the raw PV is in the recording too

@@ -53,7 +53,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     m.add_argument("--difference", choices=["never", "auto", "always"], help="differencing of non-stationary windows")
     m.add_argument("--stationarity", choices=["adf_kpss", "off"], help="per-window stationarity test")
     add_json_arg(p)
-    p.add_argument("--save", metavar="OUT.rrd", help="also write a Rerun recording of the results")
+    p.add_argument("--save", metavar="OUT.rrd", help="also write a Rerun recording of the results (and the signals)")
+    p.add_argument("--alarm-xi", type=float, default=2.0,
+                   help="Harris-index alarm line and ranking threshold in the recording (default 2, i.e. η = 0.5)")
     p.add_argument("--quiet", action="store_true", help="no table on stdout")
     return p
 
@@ -198,20 +200,31 @@ def run(args: argparse.Namespace) -> int:
         for rep in reports:
             print(format_windows(rep["loop"], rep["windows"]))
     if args.save:
-        _save(args.save, reports)
+        _save(args.save, reports, cfg, series, args.alarm_xi)
     write_json(reports[0] if len(reports) == 1 else reports, args.json)
     return 0
 
 
-def _save(path: str, reports: list[dict]) -> None:
+def _save(path: str, reports: list[dict], cfg: PipelineConfig, series: dict, alarm_xi: float | None) -> None:
+    """Recording of a batch run: window history, the loops' signals, flags as events, the plant ranking."""
     from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
 
     ns = argparse.Namespace(save=path)
-    rec = open_recording(ns, "cpa-stream-assess", blueprint=make_blueprint([r["loop"] for r in reports]))
-    sink = RerunSink(rec)
+    loops = [r["loop"] for r in reports]
+    rec = open_recording(ns, "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
+    sink = RerunSink(rec, alarm_xi=alarm_xi)
+    for unit in cfg.loops:
+        for signal, topic in unit.signals.items():
+            if topic in series:
+                sink.log_signal(unit.name, signal, *series[topic])
+    latest = {}
     for rep in reports:
         sink.log_windows(rep["loop"], rep["windows"])
+        assessed = [w for w in rep["windows"] if w.get("harris")]
+        latest[rep["loop"]] = assessed[-1] if assessed else None
         for k, w in enumerate(rep["windows"]):
             for flag in w.get("flags") or []:
-                sink.log_event(f"{rep['loop']} window {k}: {flag}", level="warning", window=k)
+                sink.log_event(f"{rep['loop']} window {k}: {flag}", level="warning", window=k, plant_time_s=w["end_s"])
+    last = max((w["end_s"] for rep in reports for w in rep["windows"]), default=None)
+    sink.log_summary(latest, plant_time_s=last)
     sink.close()
