@@ -125,5 +125,5 @@ def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
     from rerun.chunk import RrdReader
 
     rows = sum(c.num_rows for c in RrdReader(str(rrd)).stream().to_chunks()
-               if str(c.entity_path).strip("/") == f"loops/{rep['loop']}/signals/y")
+               if str(c.entity_path).strip("/") == f"loops/{rep['loop']}/signals/y" and not c.is_static)
     assert rows == 960  # the raw PV is in the recording too
