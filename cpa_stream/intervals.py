@@ -136,11 +136,16 @@ def bc_percentile_interval(estimate: float, replicates, level: float, **_) -> tu
     """Bias-corrected percentile (BC) interval (T2.21).
 
     ``z₀ = Γ⁻¹(#{Φ̂* < Φ̂}/B)``, ``α₁ = Γ(2z₀ + z_{α/2})``, ``α₂ = Γ(2z₀ + z_{1−α/2})``.
+    Replicates *equal* to ``Φ̂`` count one half (mid-rank): T2.21 assumes a
+    continuous statistic, where ties have probability zero, but the settling time
+    is an integer and most of its replicates tie with ``Φ̂``; counting them as
+    "not below" made z₀ strongly negative and the τ_s BC interval covered 8–78 %
+    in the validation study. For continuous ξ nothing changes.
     When no (or every) replicate lies below ``Φ̂``, ``z₀ = ∓∞`` and the interval
     collapses onto the sample minimum / maximum (ranks clamped).
     """
     reps = _sorted_finite(replicates)
-    frac = np.count_nonzero(reps < estimate) / reps.size
+    frac = (np.count_nonzero(reps < estimate) + 0.5 * np.count_nonzero(reps == estimate)) / reps.size
     z0 = float(ndtri(frac))
     zlo, zhi = float(ndtri((1.0 - level) / 2)), float(ndtri(1.0 - (1.0 - level) / 2))
     with np.errstate(invalid="ignore"):

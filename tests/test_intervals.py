@@ -32,7 +32,7 @@ REPS = [1.52, 1.31, 1.77, 1.44, 1.60, 1.38, 1.49, 1.95, 1.41, 1.56, 1.47, 1.63, 
         1.50, 1.58, 1.35, 1.71, 1.46, 1.53, 1.42, 1.66, 1.39, 1.48, 1.55, 1.82, 1.45,
         1.51, 1.33, 1.62, 1.43, 1.57, 1.68, 1.40, 1.54, 1.36, 1.59, 1.74, 1.47, 1.61]
 REPS_SORTED = sorted(REPS)
-EST = 1.47  # Φ̂: 14 replicates are strictly below it (1.29 … 1.46); the two ties at 1.47 are not
+EST = 1.47  # Φ̂: 14 replicates are strictly below it (1.29 … 1.46), two tie with it
 
 
 def test_fixture_facts():
@@ -73,14 +73,24 @@ def test_percentile_non_integer_ranks_round_outwards():
 
 
 def test_bc_percentile_t2_21():
-    # z0 = Γ⁻¹(14/39) = −0.361202 (ties with Φ̂ do not count as below);
-    # α1 = Γ(2z0 − 1.96) = 0.003655 → rank floor(40·0.003655) = floor(0.146) = 0 → clamped to 1;
-    # α2 = Γ(2z0 + 1.96) = 0.892061 → rank ceil(40·0.892061) = ceil(35.68) = 36
+    # z0 = Γ⁻¹((14 + 2/2)/39) = Γ⁻¹(15/39) = −0.293381 (the two ties with Φ̂ count one half each);
+    # α1 = Γ(2z0 − 1.96) = 0.005437 → rank floor(40·0.005437) = 0 → clamped to 1;
+    # α2 = Γ(2z0 + 1.96) = 0.915172 → rank ceil(40·0.915172) = ceil(36.61) = 37
     nd = NormalDist()
-    z0 = nd.inv_cdf(14 / 39)
-    assert z0 == pytest.approx(-0.361202, abs=1e-6)
-    assert nd.cdf(2 * z0 + Z975) * 40 == pytest.approx(35.682, abs=1e-3)
-    assert bc_percentile_interval(EST, REPS, 0.95) == (1.29, 1.74)
+    z0 = nd.inv_cdf(15 / 39)
+    assert z0 == pytest.approx(-0.293381, abs=1e-6)
+    assert nd.cdf(2 * z0 + Z975) * 40 == pytest.approx(36.607, abs=1e-3)
+    assert bc_percentile_interval(EST, REPS, 0.95) == (1.29, REPS_SORTED[36])
+    assert REPS_SORTED[36] == 1.77
+
+
+def test_bc_percentile_integer_statistic_with_ties():
+    # τ_s-like replicates: 10 below, 20 tied with Φ̂ = 6, 9 above. Mid-rank z0 = Γ⁻¹(20/39) = +0.032142,
+    # α1 = Γ(0.064284 − 1.959964) = 0.029035 → rank floor(1.16) = 1; α2 = Γ(0.064284 + 1.959964) = 0.978460
+    # → rank ceil(39.14) = 40 → clamped to 39. Counting ties as "not below" would give z0 = Γ⁻¹(10/39) < 0.
+    reps = [5.0] * 10 + [6.0] * 20 + [8.0] * 9
+    assert NormalDist().inv_cdf(20 / 39) == pytest.approx(0.032142, abs=1e-6)
+    assert bc_percentile_interval(6.0, reps, 0.95) == (5.0, 8.0)
 
 
 def test_bc_percentile_shifts_upper_rank_near_the_median():
