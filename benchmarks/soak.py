@@ -112,7 +112,10 @@ def digest(result) -> str:
 
 
 def run_once(log: Path, cfg, *, sample_memory: bool, interval_s: float = 0.5) -> dict:
-    digests: dict[tuple[str, int], str] = {}
+    # One running hash per loop (constant memory, so the benchmark's own bookkeeping cannot look like a leak);
+    # results of one loop arrive in window order (one worker, per-loop FIFO, keep_all).
+    digests: dict[str, "hashlib._Hash"] = {}
+    counts: dict[str, int] = {}
     lock = threading.Lock()
     events: dict[str, int] = {}
     plant = {"t": 0.0}
@@ -122,7 +125,8 @@ def run_once(log: Path, cfg, *, sample_memory: bool, interval_s: float = 0.5) ->
     def on_result(r):
         d = digest(r)
         with lock:
-            digests[(r.loop, r.window)] = d
+            digests.setdefault(r.loop, hashlib.blake2b(digest_size=16)).update(f"{r.window}:{d};".encode())
+            counts[r.loop] = counts.get(r.loop, 0) + 1
 
     def on_event(e):
         with lock:
@@ -158,7 +162,7 @@ def run_once(log: Path, cfg, *, sample_memory: bool, interval_s: float = 0.5) ->
     if sample_memory:
         thread.join()
         memory.append((plant["t"] / 3600, rss_mb()))
-    return {"digests": digests, "stats": pipe.stats(), "events": events, "memory": memory,
+    return {"digests": {k: (counts[k], h.hexdigest()) for k, h in digests.items()}, "stats": pipe.stats(), "events": events, "memory": memory,
             "elapsed_s": time.monotonic() - t0, "replay": rep.to_dict()}
 
 
@@ -225,8 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     if second is not None:
         a, b = first["digests"], second["digests"]
-        result["fresh_run"] = {"windows": len(b), "identical": a == b,
-                               "differing": sum(a.get(k) != b.get(k) for k in set(a) | set(b)),
+        result["fresh_run"] = {"windows": sum(n for n, _ in b.values()), "identical": a == b,
+                               "loops_differing": sum(a.get(k) != b.get(k) for k in set(a) | set(b)),
                                "elapsed_s": second["elapsed_s"]}
     ok = (result["memory"]["flat"] and st["samples_in"] == written["samples"]
           and not any(result["samples_lost"].values()) and st["windows"]["assessed"] == expected_windows
