@@ -21,17 +21,21 @@ import argparse
 import json
 import logging
 import math
+import time
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cpa_stream.shutdown import sigterm_as_interrupt
+
 from .blueprints import log_summary, log_xcorr_envelope
 from .blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 
-__all__ = ["RerunSink", "add_rerun_args", "open_recording", "make_blueprint", "BAND_METHOD"]
+__all__ = ["RerunSink", "add_rerun_args", "open_recording", "serve_loopback", "make_blueprint", "BAND_METHOD"]
 
 log = logging.getLogger(__name__)
 
@@ -68,17 +72,66 @@ def open_recording(
     default_save: str | None = None,
 ) -> rr.RecordingStream:
     """A ``RecordingStream`` wired to the sink the user chose (file, viewer or served)."""
+    sigterm_as_interrupt()  # a SIGTERM must still leave a valid .rrd (footer written at exit)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     rec.set_log_time_enabled(False)  # wall-clock time would make equal data give unequal files
     save = getattr(args, "save", None) or (None if _wants_viewer(args) else default_save)
     if save:
         rec.save(save, default_blueprint=blueprint)
     elif getattr(args, "rerun_serve", False):
-        url = rec.serve_grpc(default_blueprint=blueprint)
-        log.warning("serving the recording at %s", url)
+        url = serve_loopback(rec, blueprint=blueprint)
+        log.warning("serving the recording at %s (bound to 127.0.0.1)", url)
     elif getattr(args, "rerun_connect", False):
         rec.connect_grpc(getattr(args, "rerun_url", None), default_blueprint=blueprint)
     return rec
+
+
+def serve_loopback(rec: rr.RecordingStream, *, blueprint: rrb.Blueprint | None = None, port: int | None = None,
+                   web_viewer: bool = True) -> str:
+    """Serve ``rec`` to viewers from a gRPC (+ web viewer) server bound to 127.0.0.1 only.
+
+    ``RecordingStream.serve_grpc`` binds 0.0.0.0 in rerun 0.41 and takes no address,
+    so the real ``rerun`` binary is started with ``--bind 127.0.0.1`` and the stream
+    connects to it; the server is stopped when this process exits.
+    """
+    import atexit
+    import socket
+    import subprocess
+
+    import rerun_cli
+
+    if port is None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+    exe = str(Path(rerun_cli.__file__).with_name("rerun"))
+    cmd = [exe, "--serve-web" if web_viewer else "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)]
+    if web_viewer:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            cmd += ["--web-viewer-port", str(sock.getsockname()[1])]
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    atexit.register(_stop, proc)
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise OSError(f"rerun server exited with status {proc.returncode}: {' '.join(cmd)}")
+        with socket.socket() as sock:
+            if sock.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        time.sleep(0.1)
+    rec.connect_grpc(url, default_blueprint=blueprint)
+    return url
+
+
+def _stop(proc) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except Exception:
+            proc.kill()
 
 
 def _wants_viewer(args: argparse.Namespace) -> bool:

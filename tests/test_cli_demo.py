@@ -58,7 +58,7 @@ def test_xcorr_view_has_content_for_the_dithered_loop(demo):
     from rerun.chunk import RrdReader
 
     paths = {str(c.entity_path).strip("/") for c in RrdReader(str(tmp / "d.rrd")).stream().to_chunks()}
-    assert "loops/oscillating/xcorr/eps__rd" in paths and "loops/oscillating/xcorr/eps__rd/band" in paths
+    assert "loops/oscillating/xcorr/eps__rd" in paths and "loops/oscillating/xcorr/eps__rd/band_high" in paths
     assert {"loops/tuned/signals/y", "loops/oscillating/signals/eps"} <= paths
     assert not any(p.startswith("loops/tuned/xcorr") for p in paths)
 

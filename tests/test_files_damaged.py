@@ -181,8 +181,6 @@ def test_a_live_recording_interrupted_by_sigint_is_closed_validly(tmp_path):
     assert len(read_recording(out)["L"]) > 10
 
 
-@pytest.mark.xfail(strict=True, reason="open_recording installs no SIGTERM handler: the process dies without "
-                   "the RRD footer (requested from the rerun_sink owner; this test flips when it lands)")
 def test_a_live_recording_terminated_by_sigterm_is_closed_validly(tmp_path):
     out, rc = _interrupt_live_sink(tmp_path, signal.SIGTERM)
     v = rrd_verify(out)

@@ -344,15 +344,14 @@ time.sleep(30)
 """
 
 
-@pytest.mark.xfail(strict=True, reason="open_recording(--serve) calls rec.serve_grpc(), which binds 0.0.0.0 in rerun "
-                   "0.41 despite the --serve help text (requested from the rerun_sink owner)")
 def test_rerun_serve_binds_loopback_only():
+    """--serve: every listening socket of the serving process and its children is on loopback."""
     proc = spawn(SERVE.format(repo=str(REPO)))
     try:
         proc.wait_for("serving", timeout=30)
         time.sleep(0.5)
-        socks = [c for c in psutil.Process(proc.popen.pid).net_connections(kind="inet")
-                 if c.status == psutil.CONN_LISTEN]
+        tree = [psutil.Process(proc.popen.pid), *psutil.Process(proc.popen.pid).children(recursive=True)]
+        socks = [c for p in tree for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
         assert socks and all(c.laddr.ip in ("127.0.0.1", "::1") for c in socks), socks
     finally:
         proc.kill()

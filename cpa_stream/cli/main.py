@@ -14,6 +14,7 @@ import logging
 import sys
 
 from ..errors import CpaError
+from ..shutdown import sigterm_as_interrupt
 
 __all__ = ["main", "COMMANDS"]
 
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    sigterm_as_interrupt()  # commands that need their own SIGTERM handling install it later
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
