@@ -24,7 +24,8 @@ Measured over ``--measure-s`` seconds after ``--warm-s`` of warm-up: windows due
 end-to-end figure and the part after the batch that closed the window was
 published (the batching delay itself is the plant's choice) — and the worker's
 queue depth (``cpa/@workers/**`` queries, the same ones ``cpa-stream status`` uses).
-A level is **kept in real time** when ≥ 99 % of the due windows arrived, the p95
+A level is **kept in real time** when ≥ 99 % of the due windows arrived assessed
+(complete, no error, ξ present), the p95
 of the post-batch latency is under ``--max-latency-s`` and the queue at the end
 is not growing.
 
@@ -148,13 +149,50 @@ def _one(job):
     return run_window(job, default_assess)
 
 
-def baseline_s(count: int = 8) -> float:
+def baseline_s(count: int = 8) -> tuple[float, float]:
+    """(wall, CPU) seconds per window on one thread; CPU time does not count the other jobs' share."""
     jobs = _windows(count)
     _one(jobs[0])
+    t, c = time.perf_counter(), time.thread_time()
+    for j in jobs:
+        _one(j)
+    return (time.perf_counter() - t) / len(jobs), (time.thread_time() - c) / len(jobs)
+
+
+def gil_probe(count: int = 8) -> dict[str, float]:
+    """Assessments beside a pure-Python thread (what ingest is): their slow-down, and the thread's speed."""
+    jobs = _windows(count)
+    _one(jobs[0])
+
+    def spin(stop, out):
+        n = 0
+        while not stop.is_set():
+            n += 1
+        out.append(n)
+
     t = time.perf_counter()
     for j in jobs:
         _one(j)
-    return (time.perf_counter() - t) / len(jobs)
+    alone = time.perf_counter() - t
+    stop, out = threading.Event(), []
+    th = threading.Thread(target=spin, args=(stop, out))
+    t = time.perf_counter()
+    th.start()
+    for j in jobs:
+        _one(j)
+    beside = time.perf_counter() - t
+    stop.set()
+    th.join()
+    rate_beside = out[0] / (time.perf_counter() - t)
+    stop, out = threading.Event(), []
+    th = threading.Thread(target=spin, args=(stop, out))
+    t = time.perf_counter()
+    th.start()
+    time.sleep(min(beside, 3.0))
+    stop.set()
+    th.join()
+    rate_alone = out[0] / (time.perf_counter() - t)
+    return {"assessment_slowdown": beside / alone, "python_thread_speed": rate_beside / rate_alone}
 
 
 def executors(workers: int, count: int = 16) -> dict[str, float]:
@@ -185,6 +223,8 @@ class Collector:
         self.arrived: dict[tuple[str, int], float] = {}
         self.end_s: dict[tuple[str, int], float] = {}
         self.duplicates = 0
+        self.assessed: set[tuple[str, int]] = set()      # complete, no error, ξ present
+        self.reasons: dict[str, int] = {}                 # why the others were not assessed
         self.sub = session.declare_subscriber("cpa/*/window", self._on)
 
     def _on(self, sample) -> None:
@@ -197,6 +237,12 @@ class Collector:
             else:
                 self.arrived[key] = now
                 self.end_s[key] = float(doc["end_s"])
+                a = doc.get("assessment") or {}
+                if doc.get("complete") and not doc.get("error") and (a.get("harris") or {}).get("xi") is not None:
+                    self.assessed.add(key)
+                else:
+                    why = doc.get("error") or "; ".join(doc.get("flags") or []) or "no assessment"
+                    self.reasons[why[:120]] = self.reasons.get(why[:120], 0) + 1
 
 
 def _presence(session) -> dict:
@@ -257,7 +303,8 @@ def run_level(n: int, args, tmp: Path) -> dict:
     closing = [col.arrived[d] - (t0 + args.batch_s * np.ceil((col.end_s[d] - t0) / args.batch_s))
                for d in due if d in col.arrived]
     pct = lambda xs, q: float(np.percentile(xs, q)) if xs else float("nan")  # noqa: E731
-    res.update(due=len(due), arrived=len(got), duplicates=col.duplicates, windows_per_s=len(got) / args.measure_s,
+    res.update(due=len(due), arrived=len(got), assessed=sum(d in col.assessed for d in due),
+               duplicates=col.duplicates, not_assessed=dict(col.reasons), windows_per_s=len(got) / args.measure_s,
                loops_per_s=len(got) * HOP / args.measure_s,
                latency_s={q: pct(got, q) for q in (50, 95, 99, 100)},
                after_batch_s={q: pct(closing, q) for q in (50, 95, 99, 100)},
@@ -265,14 +312,15 @@ def run_level(n: int, args, tmp: Path) -> dict:
                load_end=load(), fleet=[x.strip() for x in fleet_log if "late" in x][:3])
     qd = [d for d in res["queue_depth"] if d is not None]
     growing = len(qd) >= 2 and qd[-1] > max(4 * args.workers, 0.05 * len(due)) and qd[-1] >= qd[0]
-    res["kept"] = bool(due) and len(got) >= 0.99 * len(due) and res["after_batch_s"][95] <= args.max_latency_s \
+    res["kept"] = bool(due) and res["assessed"] >= 0.99 * len(due) and res["after_batch_s"][95] <= args.max_latency_s \
         and not growing
     return res
 
 
 def report(r: dict) -> str:
     lat, ab = r["latency_s"], r["after_batch_s"]
-    return (f"{r['loops']:6d} loops: {'KEPT' if r['kept'] else 'behind'}  due {r['due']}, arrived {r['arrived']}, "
+    return (f"{r['loops']:6d} loops: {'KEPT' if r['kept'] else 'behind'}  due {r['due']}, arrived {r['arrived']} "
+            f"({r['assessed']} assessed), "
             f"dup {r['duplicates']}; {r['windows_per_s']:.1f} windows/s = {r['loops_per_s']:.0f} loops/s; "
             f"latency p50/p95/p99/max {lat[50]:.1f}/{lat[95]:.1f}/{lat[99]:.1f}/{lat[100]:.1f} s "
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
@@ -307,13 +355,18 @@ def main(argv=None) -> int:
         one = ex["one thread"]
         print("executors, ms per window: " + ", ".join(f"{k} {v * 1e3:.1f} ({one / v:.2f}x)" for k, v in ex.items())
               + f"  [load {load()}]", flush=True)
+        g = out["gil"] = gil_probe()
+        print(f"GIL: assessments beside a pure-Python thread take {g['assessment_slowdown']:.1f}x as long, the "
+              f"thread runs at {g['python_thread_speed']:.2f} of its speed alone  [load {load()}]", flush=True)
         if args.executors_only:
             return 0
-    cost = baseline_s()
+    cost, cpu = baseline_s()
     predicted = args.workers * HOP / cost
-    out.update(baseline_ms=cost * 1e3, predicted_loops=predicted)
-    print(f"baseline: {cost * 1e3:.1f} ms per window (one core) -> predicted {predicted:.0f} loops on "
-          f"{args.workers} cores  [load {load()}]", flush=True)
+    out.update(baseline_ms=cost * 1e3, baseline_cpu_ms=cpu * 1e3, predicted_loops=predicted,
+               predicted_idle_loops=args.workers * HOP / cpu)
+    print(f"baseline: {cost * 1e3:.1f} ms wall, {cpu * 1e3:.1f} ms CPU per window (one thread) -> predicted "
+          f"{predicted:.0f} loops on {args.workers} cores at this load, {args.workers * HOP / cpu:.0f} on idle cores  "
+          f"[load {load()}]", flush=True)
     levels = [int(x) for x in args.levels.split(",")]
     start, results = time.time(), []
     with tempfile.TemporaryDirectory(prefix="plant_scale_") as tmp:

@@ -7,6 +7,11 @@ batch ``fit_ar`` of the whole window, and their ratio; then samples/s through
 """
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
 import argparse
 import time
 

@@ -17,6 +17,11 @@ and runs the workflow on the model and the data only. Printed:
 """
 from __future__ import annotations
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
 import argparse
 import time
 from collections import Counter, defaultdict
