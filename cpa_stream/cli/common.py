@@ -52,7 +52,7 @@ def format_windows(loop: str, windows: Sequence[Mapping[str, Any]], methods: Seq
     for k, w in enumerate(windows):
         h, st = w.get("harris") or {}, w.get("settling_time") or {}
         stat = {True: "yes", False: "no"}.get(w.get("stationary"), "—")
-        row = [str(k), _fmt(w.get("start_s"), ".1f"), _fmt(w.get("end_s"), ".1f"), _fmt(w.get("n"), "d"), stat,
+        row = [str(w.get("window", k)), _fmt(w.get("start_s"), ".1f"), _fmt(w.get("end_s"), ".1f"), _fmt(w.get("n"), "d"), stat,
                _fmt(w.get("order"), "d"), _fmt(h.get("xi")), _fmt(h.get("eta")), _fmt(h.get("bias")), _fmt(h.get("se"))]
         row += [_ci(h, m, ".3f") for m in methods] + [_fmt(st.get("value"), ".0f")]
         row += [_ci(st, m, ".0f") for m in methods[:1]] + [",".join(w.get("flags") or []) or ""]
