@@ -44,7 +44,7 @@ from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
 from cpa_stream import ar as ar_module  # noqa: E402
 from cpa_stream import bootstrap as bs  # noqa: E402
 from cpa_stream.assessment import AssessmentConfig, assess_window, summarise_bootstrap  # noqa: E402
-from cpa_stream.indices import harris_index, settling_time  # noqa: E402
+from cpa_stream.indices import closed_loop_indices, harris_index, settling_time  # noqa: E402
 
 DELAY = 4
 METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
@@ -72,7 +72,7 @@ def _replicate_series(y: np.ndarray, config: AssessmentConfig, count: int, seed:
     point, _ = bs._point_fit(y, config)
     burn = bs._burn_in(point.ar[0], point.ma[0], config)
     e = bs._draw(np.random.default_rng(seed), point.resid, point.sigma2, (count, y.size + burn), config.draw)
-    return lfilter(point.ma[0], point.ar[0], e, axis=1)[:, burn:]
+    return bs.filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
 
 
 def loop_seconds(y: np.ndarray, config: AssessmentConfig, subset: int, fit_one) -> float:
@@ -127,15 +127,15 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
     rng = np.random.default_rng(0)
     shape = (config.reps, y.size + burn)
     e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
-    ystar = lfilter(point.ma[0], point.ar[0], e, axis=1)[:, burn:]
-    fit = bs._fit(ystar, config, fixed)
+    ystar = bs.filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
+    fit = bs._fit(ystar, config, fixed, residuals=False)
     res = bs.residual_bootstrap(y, delay_samples=DELAY, config=config, seed=0)
     stages = {
         "draw (B, N+Nb)": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
-        "lfilter axis=1": lambda: lfilter(point.ma[0], point.ar[0], e, axis=1),
-        "refit (ar.py)": lambda: bs._fit(ystar, config, fixed),
-        "harris_index (indices.py)": lambda: harris_index(fit.ar, fit.ma, DELAY),
-        "settling_time (indices.py)": lambda: settling_time(fit.ar, fit.ma, config.threshold),
+        "filter Ĉ/Â (shared recursion)": lambda: bs.filter_shared(point.ar[0], point.ma[0], e),
+        "refit (ar.py)": lambda: bs._fit(ystar, config, fixed, residuals=False),
+        "ξ, η, τ_s (indices.closed_loop_indices)": lambda: closed_loop_indices(
+            fit.ar, fit.ma, delay_samples=DELAY, threshold=config.threshold),
         "intervals (3 indices)": lambda: summarise_bootstrap(res, config),
     }
     print(f"  stage profile ({bs._model_name(config, int(point.order[0]))}, order={config.order}), median ms:")

@@ -190,3 +190,15 @@ def test_arma_route():
     assert res.model == "arma(1,1)"
     assert res.estimate["xi"] == pytest.approx(float(np.squeeze(harris_index(fit.ar, fit.ma, delay_samples=2))), rel=1e-9)
     assert np.isfinite(res.replicates["xi"]).sum() >= 35
+
+
+@pytest.mark.parametrize(("ar", "ma"), [([1.0, -0.6, 0.2], [1.0]), ([1.0, -0.9], [1.0, 0.4, -0.2]), ([1.0], [1.0, 0.5])],
+                         ids=["ar2", "arma12", "ma1"])
+def test_filter_shared_equals_lfilter_row_by_row(ar, ma):
+    from scipy.signal import lfilter
+
+    from cpa_stream.bootstrap import filter_shared
+
+    e = np.random.default_rng(7).standard_normal((25, 300))
+    np.testing.assert_allclose(filter_shared(np.array(ar), np.array(ma), e), lfilter(ma, ar, e, axis=1),
+                               rtol=1e-10, atol=1e-12)
