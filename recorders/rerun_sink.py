@@ -110,7 +110,8 @@ def serve_loopback(rec: rr.RecordingStream, *, blueprint: rrb.Blueprint | None =
         with socket.socket() as sock:
             sock.bind(("127.0.0.1", 0))
             cmd += ["--web-viewer-port", str(sock.getsockname()[1])]
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=_die_with_parent)
     atexit.register(_stop, proc)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     deadline = time.monotonic() + 30
@@ -123,6 +124,16 @@ def serve_loopback(rec: rr.RecordingStream, *, blueprint: rrb.Blueprint | None =
         time.sleep(0.1)
     rec.connect_grpc(url, default_blueprint=blueprint)
     return url
+
+
+def _die_with_parent() -> None:
+    """In the child: ask Linux to SIGTERM it when its parent dies, even by SIGKILL (no orphaned server)."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
 
 
 def _stop(proc) -> None:

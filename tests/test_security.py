@@ -355,6 +355,9 @@ def test_rerun_serve_binds_loopback_only():
         assert socks and all(c.laddr.ip in ("127.0.0.1", "::1") for c in socks), socks
     finally:
         proc.kill()
+    # the server child must not outlive a parent killed with SIGKILL (no orphan holding the ports)
+    gone, alive = psutil.wait_procs(tree[1:], timeout=10)
+    assert not alive, alive
 
 
 def test_command_line_rerun_servers_are_told_to_bind_loopback():
