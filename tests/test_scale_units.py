@@ -220,7 +220,9 @@ def test_time_range_round_trips_and_rejects_garbage():
 
 
 def test_status_states():
-    loop = lambda w, pub, state="ok": {"window": w, "end_s": 1.0, "published_s": pub, "state": state, "hop_s": 10.0}  # noqa: E731
+    def loop(w, pub, state="ok"):
+        return {"window": w, "end_s": 1.0, "published_s": pub, "state": state, "hop_s": 10.0}
+
     docs = {"w1": {"worker": "w1", "shard": "1/2", "loops": {"OK": loop(3, 95.0), "OLD": loop(3, 50.0),
                                                              "NEW": loop(None, None), "ERR": loop(2, 99.0, "error"),
                                                              "TWICE": loop(1, 99.0)}},

@@ -221,3 +221,21 @@ def test_published_windows_equal_the_pipeline_on_the_same_data(run):
             assert d["assessment"] == rec, (loop, d["window"])
             assert point["order"] == ref_point["order"]
             assert point["xi"] == pytest.approx(ref_point["xi"], rel=1e-9)
+
+
+def test_each_worker_wrote_its_own_recording_and_they_merge_by_loop(run):
+    from cpa_stream.adapters.rrd_reader import merge_recordings
+
+    tmp, resumed = run["tmp"], run["outs"]["w2b"]["worker"]["resumed"]
+    merged = merge_recordings([tmp / "w1-1.rrd", tmp / "w3-1.rrd", tmp / "w2-2.rrd"])
+    assert set(merged) == set(LOOPS)
+    for loop, wins in merged.items():
+        assert [w["window"] for w in wins] == list(range(WINDOWS)), loop
+        if loop in run["victim"]:
+            # The aligner fills the grid from t0_s to the first (history) sample with gap rows, so the restarted
+            # worker's recording holds windows 0..resume point as incomplete placeholders (never published on
+            # the bus: ResumeGuard); the windows after it are the assessed ones.
+            first = resumed[loop] + 1
+            assert not any(w["complete"] for w in wins[:first]) and all(w["complete"] for w in wins[first:]), loop
+        else:
+            assert all(w["complete"] for w in wins), loop

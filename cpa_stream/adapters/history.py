@@ -103,7 +103,8 @@ class HistoryServer:
             have = self._store.get(topic)
             if have is None:
                 have = self._store[topic] = [np.empty(0), np.empty(0)]
-            have[0], have[1] = np.concatenate([have[0], t])[-self.capacity:], np.concatenate([have[1], v])[-self.capacity:]
+            have[0] = np.concatenate([have[0], t])[-self.capacity:]
+            have[1] = np.concatenate([have[1], v])[-self.capacity:]
 
     def _on_query(self, query: zenoh.Query) -> None:
         with self._lock:

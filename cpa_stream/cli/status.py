@@ -140,8 +140,8 @@ def run(args: argparse.Namespace) -> int:
     workers += [{"worker": wid, "shard": None, "host": None, "pid": None, "loops": None, "queue_depth": None,
                  "lost_windows": {}, "state": "silent"} for wid in alive if wid not in docs]
     out = sys.stderr if args.json == "-" else sys.stdout
-    print(f"workers: {len(workers)} ({', '.join(w['worker'] + ' ' + str(w['shard'] or '?') for w in workers) or 'none'})",
-          file=out)
+    names = ", ".join(f"{w['worker']} {w['shard'] or '?'}" for w in workers) or "none"
+    print(f"workers: {len(workers)} ({names})", file=out)
     print(_table(rows), file=out)
     counts: dict[str, int] = {}
     for r in rows:
