@@ -84,3 +84,16 @@ def test_bad_options_are_refused_with_the_reason(argv, match, capsys):
     with pytest.raises(InvalidParameterError, match=match):
         demo_cli.run(build_parser().parse_args(["demo", *argv]))
     assert main(["demo", *argv]) == 2 and "error: --" in capsys.readouterr().err
+
+
+def test_demo_recording_ranks_the_loops_and_draws_the_alarm_line(demo):
+    """The blueprint opens on the plant summary: the runner must write it, and the alarm line per loop."""
+    tmp, *_ = demo
+    from recorders.blueprints import SUMMARY
+
+    from cpa_stream.adapters.rrd_reader import read_scalars
+
+    _, assessed = read_scalars(tmp / "d.rrd", SUMMARY["assessed"])
+    assert assessed.size >= 1 and assessed[-1] == 3.0
+    _, alarm = read_scalars(tmp / "d.rrd", "loops/oscillating/harris/xi/alarm")
+    assert alarm.size > 0 and set(alarm.tolist()) == {2.0}

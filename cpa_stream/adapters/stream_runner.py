@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ __all__ = ["StreamRunner", "RunResult", "LoopSummary", "window_record", "summary
 
 log = logging.getLogger(__name__)
 XI_ALARM = 2.0
+SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording
 SETTLING_LIMIT = 300
 _WARN_KINDS = {"bad_message", "unknown_topic", "gap", "bad_samples", "late", "duplicate", "resync",
                "incomplete_window", "coalesced", "window_dropped", "non_stationary"}
@@ -212,6 +214,8 @@ class StreamRunner:
         self.event_counts: Counter = Counter()
         self.first_events: list[dict] = []
         self._logged_events = 0
+        self._latest: dict[str, dict | None] = {u.name: None for u in config.loops}
+        self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
         self._tap: dict[str, list[Samples]] | None = None
         if tap_signals:
             self._tap = {}
@@ -247,6 +251,9 @@ class StreamRunner:
             if self.sink is not None:
                 if result.kind == "loop":
                     self.sink.log_window(result.loop, rec, result.window)
+                    if rec.get("harris"):
+                        self._latest[result.loop] = rec
+                    self._log_summary(rec, result.window)
                 if result.xcorr is not None:
                     self._log_xcorr(result)
         if self.bus is not None:
@@ -256,6 +263,17 @@ class StreamRunner:
                 log.exception("publishing %s window %d failed", result.loop, result.window)
         if self._on_record is not None:
             self._on_record(result.loop, rec)
+
+    def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False) -> None:
+        """The worst-first plant ranking, refreshed at most every SUMMARY_EVERY_S (O(loops) each time)."""
+        now = time.monotonic()
+        if not force and now < self._summary_due:
+            return
+        self._summary_due = now + SUMMARY_EVERY_S
+        try:
+            self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"))
+        except Exception:  # the recording must not stop the assessment
+            log.exception("logging the plant summary failed")
 
     def _log_xcorr(self, result: WindowResult) -> None:
         x = result.xcorr
@@ -309,6 +327,8 @@ class StreamRunner:
             if self.sink is not None:
                 with self._lock:
                     self._log_tap()
+                    last = max((r for r in self._latest.values() if r), key=lambda r: r["end_s"], default=None)
+                    self._log_summary(last, None if last is None else last.get("window"), force=True)
                     self.sink.close()
         stats = self.pipeline.stats()
         return RunResult(self.summary(), {k: list(v) for k, v in self.windows.items()}, stats,
@@ -339,10 +359,10 @@ def open_sink(args, application_id: str, config: PipelineConfig, *, default_save
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
     from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
 
-    blueprint = make_blueprint([u.name for u in config.loops])
+    blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
     rec = open_recording(args, application_id, recording_id=recording_id, blueprint=blueprint,
                          default_save=default_save)
-    return RerunSink(rec)
+    return RerunSink(rec, alarm_xi=XI_ALARM)
 
 
 def print_report(res: RunResult, args, *, file=None) -> None:
