@@ -145,7 +145,12 @@ class McapLogWriter:
         self.close()
 
 
-def _batches(topic: str, sig: tuple, batch_size: int):
+def signal_batches(topic: str, sig: tuple, batch_size: int):
+    """Encoded DESIGN §1 batches of one signal: ``(t_first, t_last, topic, payload, n_samples)``.
+
+    Shared by the log writer (ordered by first ``t``) and the live publisher
+    (sent when the last ``t`` has happened).
+    """
     t = np.asarray(sig[0], dtype=np.float64)
     v = np.asarray(sig[1], dtype=np.float64)
     q = None if len(sig) < 3 or sig[2] is None else np.asarray(sig[2])
@@ -153,7 +158,7 @@ def _batches(topic: str, sig: tuple, batch_size: int):
         raise InvalidParameterError(f"signals[{topic!r}]: expected equally long 1-D t and v, got {t.shape} and {v.shape}")
     for i in range(0, t.size, batch_size):
         sl = slice(i, i + batch_size)
-        yield float(t[i]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl])
+        yield float(t[i]), float(t[sl][-1]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl]), t[sl].size
 
 
 def write_signals(
@@ -177,10 +182,10 @@ def write_signals(
     """
     if batch_size < 1:
         raise InvalidParameterError(f"batch_size: expected a positive number of samples, got {batch_size}")
-    batches = [b for topic, sig in signals.items() for b in _batches(topic, sig, batch_size)]
+    batches = [b for topic, sig in signals.items() for b in signal_batches(topic, sig, batch_size)]
     batches.sort(key=lambda b: b[0])  # stable: ties keep the mapping's topic order
     with McapLogWriter(path_or_file, chunk_size=chunk_size) as w:
-        for t0, topic, payload in batches:
+        for t0, _, topic, payload, _ in batches:
             ns = seconds_to_ns(t0)
             w.write(topic, payload, log_time_ns=ns, publish_time_ns=ns)
     return len(batches)

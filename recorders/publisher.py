@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.payload import encode_samples
+from .mcap_log import signal_batches
 
 __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
 
@@ -63,16 +63,9 @@ def wait_matching(publishers, timeout_s: float) -> bool:
 
 
 def _schedule(signals: Mapping[str, tuple], batch_size: int) -> list[tuple[float, str, bytes, int]]:
-    out = []
-    for topic, sig in signals.items():
-        t = np.asarray(sig[0], dtype=np.float64)
-        v = np.asarray(sig[1], dtype=np.float64)
-        q = None if len(sig) < 3 or sig[2] is None else np.asarray(sig[2])
-        if t.ndim != 1 or t.shape != v.shape:
-            raise InvalidParameterError(f"signals[{topic!r}]: expected equally long 1-D t and v, got {t.shape} and {v.shape}")
-        for i in range(0, t.size, batch_size):
-            sl = slice(i, i + batch_size)
-            out.append((float(t[sl][-1]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl]), t[sl].size))
+    """``(t_last, topic, payload, n)`` of every batch, in the order they happen in plant time."""
+    out = [(t_last, topic, payload, n) for topic, sig in signals.items()
+           for _, t_last, topic, payload, n in signal_batches(topic, sig, batch_size)]
     out.sort(key=lambda b: b[0])
     return out
 
