@@ -32,6 +32,7 @@ from typing import IO, NamedTuple
 
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -43,6 +44,25 @@ __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_ra
 MAX_REASONS = 5
 _UNKNOWN_SIZE = 4 << 30  # record size limit for a source we cannot measure (a pipe)
 # What a cut or damaged file raises inside mcap / zstandard / struct.
+_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
+
+
+class _StrictStreamReader(StreamReader):
+    """mcap's reader, but an unknown record type is damage, not something to skip.
+
+    The MCAP spec lets readers skip unknown records for forward compatibility;
+    a log written by this project has none, and a flipped opcode byte would
+    otherwise drop a whole chunk silently and carry on with the next one (found
+    by the damaged-file fuzz test), so a reader would yield a message sequence
+    with a hole in it. Reading stops there and the report says why.
+    """
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode not in _KNOWN_OPCODES:
+            raise McapError(f"unknown record type 0x{opcode:02x} ({length} bytes): damaged file")
+        return super()._read_record(opcode, length)
+
+
 _READ_ERRORS = (McapError, zstandard.ZstdError, EOFError, struct.error, ValueError, OSError, MemoryError)
 
 
@@ -142,7 +162,8 @@ class McapLogReader:
                           self._stopped[1], self._offset, dict(self._per_topic))
 
     def _records(self, f: IO[bytes], size: int) -> Iterator:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True, record_size_limit=max(size, 1))
+        reader = _StrictStreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True,
+                                     record_size_limit=max(size, 1))
         for record in reader.records:
             if isinstance(record, Chunk):
                 yield from breakup_chunk(record, validate_crc=True)

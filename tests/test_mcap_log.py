@@ -195,3 +195,37 @@ def test_size_estimate_tracks_the_file_and_negative_times_clamp():
         assert w.size_bytes >= len(buf.getvalue())
     w.close()
     assert seconds_to_ns(-3.0) == 0 and seconds_to_ns(1.5) == 1_500_000_000
+
+
+def test_unknown_record_type_stops_reading_instead_of_skipping_a_chunk(tmp_path):
+    """A flipped opcode byte must not silently drop a chunk and carry on (the reader would yield a hole)."""
+    import struct
+
+    import numpy as np
+
+    from recorders.mcap_log import write_signals
+    from replay.mcap_log import iter_raw
+
+    path = tmp_path / "a.mcap"
+    t = np.arange(400.0)
+    write_signals(path, {"plant/a/L/y": (t, np.sin(t))}, batch_size=10, chunk_size=2000)
+    data = bytearray(path.read_bytes())
+    pos, chunks = 8, []
+    while pos < len(data) - 8:
+        opcode, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if opcode == 0x06:
+            chunks.append(pos)
+        if opcode == 0x02:  # footer
+            break
+        pos += 9 + length
+    assert len(chunks) >= 3
+    data[chunks[1]] = 0x7E  # the second chunk becomes an "unknown" record
+    path.write_bytes(bytes(data))
+    it = iter_raw(path)
+    got = list(it)
+    from cpa_stream.payload import decode_samples
+
+    assert 0 < len(got) < 40
+    times = np.concatenate([decode_samples(m.data).t for m in got])
+    np.testing.assert_array_equal(times, np.arange(times.size))  # an intact prefix, no hole
+    assert it.report.stopped_early and "unknown record type 0x7e" in it.report.error
