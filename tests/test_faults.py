@@ -149,7 +149,10 @@ def test_the_recorder_reconnects_and_loses_nothing_delivered_while_connected(out
     t = signals[TOPIC].t
     assert stats["messages"] == len(t) and np.all(np.diff(t) > 0)          # no duplicates, in order
     segs = runs(t)
-    assert segs[0][0] == 0 and segs[0][1] >= 400                            # everything before the router died
+    # Everything before the router died.  "sent 400" is printed right after put(400); the
+    # messages still in the router's socket buffers when it is SIGKILLed are lost with it
+    # (CI once saw 399), so only those put well before the kill (>= 150 ms) must be there.
+    assert segs[0][0] == 0 and segs[0][1] >= 350, segs
     assert segs[-1] == (100_000, 100_599)                                   # every message of the new publisher
     assert 2 <= len(segs) <= 3, segs                                        # one hole per outage, none inside a run
     assert segs[-2][1] - segs[-2][0] >= 500                                 # the first publisher came back through the new router
