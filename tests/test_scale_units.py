@@ -1,11 +1,15 @@
-"""Sharding, the parallel scheduler, resume bookkeeping and status states, without a bus."""
+"""Sharding, the scheduler with several workers (threads, processes), resume bookkeeping and status states,
+without a bus."""
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 
 import numpy as np
 import pytest
+from helpers_pool import slow_identity
 
 from cpa_stream.adapters.history import parse_time_range, time_range
 from cpa_stream.adapters.worker import ResumeGuard, ResumeLog, TrimmingSink, resume_starts
@@ -15,7 +19,7 @@ from cpa_stream.config import load_config
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.payload import encode_samples
 from cpa_stream.pipeline import Pipeline
-from cpa_stream.pipeline.workers import ParallelPipeline, PoolScheduler
+from cpa_stream.pipeline.scheduler import AssessmentScheduler
 from cpa_stream.sharding import ALL, Shard, parse_shard, select_config, shard_of
 
 # ---------------------------------------------------------------- sharding
@@ -99,7 +103,7 @@ def test_pool_scheduler_keeps_per_loop_order_and_runs_in_parallel():
         return job
 
     done = []
-    sch = PoolScheduler(slow, done.append, workers=3, executor="thread", backlog="keep_all")
+    sch = AssessmentScheduler(slow, done.append, workers=3, executor="thread", backlog="keep_all")
     for w in range(10):
         for loop in ("A", "B", "C"):
             sch.submit(loop, (loop, w))
@@ -119,8 +123,8 @@ def test_pool_scheduler_counts_failures_and_still_coalesces():
         time.sleep(0.02)
         return job
 
-    sch = PoolScheduler(run, done.append, on_event=events.append, workers=2, executor="thread", max_backlog=2,
-                        key=lambda j: j)
+    sch = AssessmentScheduler(run, done.append, on_event=events.append, workers=2, executor="thread", max_backlog=2,
+                              key=lambda j: j)
     for j in range(20):
         sch.submit("A", j)
     sch.close()
@@ -130,24 +134,29 @@ def test_pool_scheduler_counts_failures_and_still_coalesces():
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(workers=0), r"workers: expected an integer >= 1, got 0"),
-    (dict(executor="gpu"), r"executor: expected 'process' or 'thread', got 'gpu'"),
-    (dict(mode="inline", executor="thread"), r"mode: PoolScheduler runs jobs on its workers, expected 'thread'"),
+    (dict(workers=1.5), r"workers: expected an integer >= 1, got 1.5"),
+    (dict(executor="gpu"), r"executor: expected 'thread' or 'process', got 'gpu'"),
+    (dict(mode="inline", workers=2), r"mode: 'inline' runs each job in submit\(\) on the calling thread, so it "
+                                     r"needs workers=1 and executor='thread', got workers=2, executor='thread'"),
+    (dict(mode="inline", executor="process"), r"mode: 'inline' .* got workers=1, executor='process'"),
 ])
-def test_pool_scheduler_errors(kwargs, match):
+def test_scheduler_worker_errors(kwargs, match):
     with pytest.raises(InvalidParameterError, match=match):
-        PoolScheduler(lambda j: j, lambda r: None, **kwargs)
+        AssessmentScheduler(lambda j: j, lambda r: None, **kwargs)
 
 
-def test_parallel_pipeline_rejects_inline_mode():
-    with pytest.raises(InvalidParameterError, match=r"mode: ParallelPipeline assesses on its workers"):
-        ParallelPipeline(CFG, mode="inline", executor="thread")
+def test_pipeline_passes_its_worker_options_to_the_scheduler():
+    with pytest.raises(InvalidParameterError, match=r"mode: 'inline' runs each job in submit\(\)"):
+        Pipeline(CFG, mode="inline", workers=2)
+    with Pipeline(CFG, workers=3) as p:
+        assert p.stats()["workers"] == {"count": 3, "executor": "thread", "pool_restarts": 0}
 
 
 def test_process_pool_gives_the_same_windows_as_the_single_thread():
     y = {i: np.random.default_rng(i).standard_normal(200) for i in range(3)}
     out = {}
     for name, make in (("one", lambda cb: Pipeline(CFG, on_result=cb)),
-                       ("pool", lambda cb: ParallelPipeline(CFG, on_result=cb, workers=2, executor="process"))):
+                       ("pool", lambda cb: Pipeline(CFG, on_result=cb, workers=2, executor="process"))):
         got = []
         with make(got.append) as p:
             for i in range(3):
@@ -155,6 +164,30 @@ def test_process_pool_gives_the_same_windows_as_the_single_thread():
         assert all(r.error is None for r in got), got[0].error
         out[name] = {(r.loop, r.window): r.assessment.to_dict() for r in got}
     assert len(out["one"]) == 3 * 8 and out["one"] == out["pool"]
+
+
+def test_a_killed_worker_process_is_replaced_once_and_later_windows_are_still_assessed():
+    events, done = [], []
+    sch = AssessmentScheduler(slow_identity, done.append, on_event=events.append, workers=2, executor="process",
+                              backlog="keep_all", key=lambda job: job[1])
+    first_pids = list(sch.worker_pids)
+    for w in range(12):
+        for loop in ("A", "B"):
+            sch.submit(loop, (loop, w))
+    deadline = time.monotonic() + 60
+    while len(done) < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(first_pids[0], signal.SIGKILL)                 # mid-run: 20 windows still to go
+    assert sch.flush(120)
+    sch.close()
+    kinds = [e["kind"] for e in events]
+    assert sch.pool_restarts == 1 and kinds.count("pool_restarted") == 1    # one pool broke, replaced once
+    assert 1 <= sch.failed <= 2 and kinds.count("assess_error") == sch.failed  # only the jobs in flight were lost
+    assert all("BrokenProcessPool" in e["message"] for e in events if e["kind"] == "assess_error")
+    assert sch.completed + sch.failed == 24 and first_pids[0] not in sch.worker_pids
+    for loop in ("A", "B"):
+        got = [w for lp, w in done if lp == loop]
+        assert got == sorted(got) and got[-1] == 11 and len(got) >= 10, (loop, got)  # later windows assessed
 
 
 # ---------------------------------------------------------------- resume bookkeeping

@@ -196,9 +196,11 @@ class StreamRunner:
     on_record : callable, optional
         ``on_record(loop, record)`` after each window (progress lines, tests).
     workers : int
-        Assessments in parallel: ``1`` (default) on the pipeline's worker thread,
-        more on a process pool (:class:`cpa_stream.pipeline.workers.ParallelPipeline`;
-        ``assess`` must then be picklable).
+        Assessments in parallel: ``1`` (default) on the pipeline's assessment thread
+        (or inline, with ``mode="inline"``), more on a pool of worker processes
+        (``Pipeline(..., workers=P, executor="process")``, see
+        :mod:`cpa_stream.pipeline.workers`; ``assess`` must then be picklable, and
+        ``mode`` is ignored).
     """
 
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
@@ -220,14 +222,10 @@ class StreamRunner:
         if tap_signals:
             self._tap = {}
             self._tap_roles = {t: (u.name, role) for u in config.loops for role, t in u.signals.items()}
-        if workers > 1:
-            from ..pipeline.workers import ParallelPipeline
-
-            self.pipeline = ParallelPipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
-                                             workers=workers)
-        else:
-            self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
-                                     mode=mode)
+        parallel = workers > 1
+        self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
+                                 mode="thread" if parallel else mode, workers=workers,
+                                 executor="process" if parallel else "thread")
         self.closed = False
 
     # ------------------------------------------------------------ input

@@ -6,12 +6,13 @@ payload bytes, decoded here); results and events leave through callbacks.
 
 Data path per message: topic → (loop, signal) → :class:`LoopAligner` (grid, gaps,
 late, duplicates) → :class:`SlidingWindows` (window ``w`` = grid ``[w·H, w·H+N)``,
-incremental AR point estimate) → :class:`AssessmentScheduler` (worker thread) →
-:func:`run_window` (stationarity, assessment, ε–dither correlation) → ``on_result``.
+incremental AR point estimate) → :class:`AssessmentScheduler` (``workers``
+threads, or processes with ``executor="process"``) → :func:`run_window`
+(stationarity, assessment, ε–dither correlation) → ``on_result``.
 
 Threads: :meth:`feed` may be called from several threads (Zenoh callbacks);
 ingest is serialised by a lock that assessments never take. ``on_result`` runs on
-the worker thread (on the feeding thread in ``mode="inline"``); ``on_event`` on
+a dispatcher thread (on the feeding thread in ``mode="inline"``); ``on_event`` on
 whichever thread noticed the event. Without callbacks, results and events are
 put on the :attr:`Pipeline.results` / :attr:`Pipeline.events` queues.
 
@@ -39,6 +40,7 @@ Examples
 """
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -53,6 +55,7 @@ from .jobs import Assess, WindowJob, default_assess, required_roles, run_window,
 from .records import PipelineEvent, WindowResult
 from .scheduler import AssessmentScheduler
 from .window import SlidingWindows
+from .workers import Executor
 
 __all__ = ["Pipeline"]
 
@@ -86,12 +89,18 @@ class Pipeline:
         Receive :class:`WindowResult` / :class:`PipelineEvent`; default: the queues.
     mode : {"thread", "inline"}
         Where assessments run (see :mod:`cpa_stream.pipeline.scheduler`).
+    workers : int
+        Assessments in parallel (``mode="thread"`` only).
+    executor : {"thread", "process"}
+        In dispatcher threads or on ``workers`` spawned processes (then
+        ``assess`` must be picklable; see :mod:`cpa_stream.pipeline.workers`).
+        Results are the same either way.
     """
 
     def __init__(self, config: PipelineConfig, *, assess: Assess | None = None,
                  on_result: Callable[[WindowResult], None] | None = None,
                  on_event: Callable[[PipelineEvent], None] | None = None,
-                 mode: Literal["thread", "inline"] = "thread"):
+                 mode: Literal["thread", "inline"] = "thread", workers: int = 1, executor: Executor = "thread"):
         self.config = config
         self.results: queue.SimpleQueue = queue.SimpleQueue()
         self.events: queue.SimpleQueue = queue.SimpleQueue()
@@ -107,10 +116,11 @@ class Pipeline:
         self.bad_messages = 0
         self.unknown_topics: Counter = Counter()
         d = config.defaults
+        # a partial of a module-level function: picklable for executor="process", the same call in a thread
         self._scheduler = AssessmentScheduler(
-            lambda job: run_window(job, self._assess), self._on_result, on_event=self._scheduler_event,
-            max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=lambda job: job.window,
-            limits={u.name: (u.max_backlog, u.backlog) for u in config.units})
+            functools.partial(run_window, assess=self._assess), self._on_result, on_event=self._scheduler_event,
+            max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=_window_of,
+            limits={u.name: (u.max_backlog, u.backlog) for u in config.units}, workers=workers, executor=executor)
 
     # ------------------------------------------------------------ events
     def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:
@@ -243,5 +253,10 @@ class Pipeline:
             "samples_in": sum(sum(v["samples_in"].values()) for v in loops.values()),
             "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
                         "incomplete": sum(u.incomplete for u in self._units.values())},
-            "queue_depth": s.depth, "max_queue_depth": s.max_depth,
+            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
+            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
         }
+
+
+def _window_of(job: WindowJob) -> int:
+    return job.window

@@ -1,24 +1,33 @@
 """Run window assessments off the ingest path, with an explicit back-pressure policy.
 
-Why a worker *thread* (not a process pool): the expensive part of an assessment
-is the batched bootstrap — ``(B, N)`` blocks through ``lfilter``, ``einsum`` and
-LAPACK solves — and numpy releases the GIL inside those calls, so ingest keeps
-running while the worker computes. Ingest itself is vectorised per message (a
-few numpy calls per batch, microseconds of GIL). A process pool would add
-pickling of every window and result, a start-up cost, and would require the
-injected ``assess`` callable to be picklable (no closures, no lambdas). The
-pure-Python parts of an assessment (small-array bookkeeping) do hold the GIL and
-slow ingest down, never stop it: :meth:`AssessmentScheduler.submit` only appends
-to a deque under a lock that the worker never holds while assessing.
+One scheduler for every case: ``workers`` dispatcher threads take jobs from
+per-unit queues and run them in-thread (``executor="thread"``) or on a pool of
+``workers`` spawned processes (``executor="process"``). Which one to choose and
+why is measured in :mod:`cpa_stream.pipeline.workers`; in short, one thread
+(the default) keeps ingest and assessment in one process with no pickling, and
+processes give assessments their own interpreters when more than one core is
+to be used. :meth:`AssessmentScheduler.submit` only appends to a deque under a
+lock that no dispatcher holds while assessing, so ingest never waits for an
+assessment.
 
 Back-pressure: each unit (loop / group) has its own queue of pending windows.
 When a unit has more than ``max_backlog`` windows waiting and the policy is
 ``"coalesce"``, all but the newest are dropped, counted in ``skipped`` and
 reported through ``on_event`` (kind ``"coalesced"``, with the skipped window
-indices): the live output stays current and the worker catches up. ``"keep_all"``
+indices): the live output stays current and the workers catch up. ``"keep_all"``
 never drops (replay, batch). Samples are never dropped either way — only
 assessments of windows are skipped, and each skip is reported. Units are served
 round-robin, so one busy loop cannot starve the others.
+
+Order: at most one window of a unit is in flight at a time, so each unit's
+results leave in window order whatever ``workers`` is. ``watch`` relies on that
+to resume after a restart from the last window published per loop.
+
+A worker process that dies (killed, out of memory) breaks a
+:class:`~concurrent.futures.ProcessPoolExecutor` for good. The jobs in flight at
+that moment fail (``"assess_error"`` events); the scheduler then replaces the
+pool once, counts it in ``pool_restarts`` and reports a ``"pool_restarted"``
+event, and later windows are assessed on the new pool.
 
 ``mode="inline"`` runs each job inside :meth:`~AssessmentScheduler.submit` (tests,
 batch tools that want the results in order on one thread).
@@ -32,16 +41,31 @@ Examples
 >>> sch.close()
 >>> done
 [0, 2, 4]
+
+Two dispatcher threads, one window of a loop in flight at a time:
+
+>>> done = []
+>>> sch = AssessmentScheduler(lambda job: job * 2, on_result=done.append, workers=2)
+>>> for j in range(4):
+...     sch.submit("L%d" % (j % 2), j)
+>>> sch.close()
+>>> sorted(done)
+[0, 2, 4, 6]
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import logging
+import multiprocessing as mp
+import os
 import threading
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Literal
 
 from ..errors import InvalidParameterError
+from .workers import Executor, warm_worker
 
 __all__ = ["AssessmentScheduler"]
 
@@ -49,15 +73,17 @@ log = logging.getLogger(__name__)
 
 
 class AssessmentScheduler:
-    """One worker thread serving per-unit queues of jobs.
+    """Dispatcher threads serving per-unit queues of jobs.
 
     Parameters
     ----------
     run : callable
         ``run(job) -> result``; exceptions are caught, reported as an
-        ``"assess_error"`` event and counted in ``failed``.
+        ``"assess_error"`` event and counted in ``failed``. With
+        ``executor="process"``, ``run`` and each job must be picklable (a
+        module-level function or a :func:`functools.partial` of one).
     on_result : callable
-        Called with each result, from the worker thread.
+        Called with each result, from a dispatcher thread (in this process).
     on_event : callable or None
         Called with ``dict(kind=..., loop=..., message=..., **data)``.
     max_backlog : int
@@ -68,34 +94,54 @@ class AssessmentScheduler:
         ``key(job) -> window index`` for the coalescing report.
     limits : dict or None
         Per-unit ``(max_backlog, backlog)`` overriding the two arguments above.
+    workers : int
+        Jobs in flight at a time (dispatcher threads, and processes with
+        ``executor="process"``), ``>= 1``.
+    executor : {"thread", "process"}
+        Where ``run`` executes: in the dispatcher thread, or on a pool of
+        ``workers`` spawned processes, warmed up before the first job.
+
+    Attributes
+    ----------
+    submitted, completed, failed, skipped : int
+    max_depth : int
+        Most windows ever waiting at once.
+    pool_restarts : int
+        Broken process pools replaced.
+    worker_pids : list of int
+        Process ids of the current pool's workers that ran a warm-up task
+        (empty without a pool).
     """
 
     def __init__(self, run: Callable[[Any], Any], on_result: Callable[[Any], None], *,
                  on_event: Callable[[dict], None] | None = None, max_backlog: int = 4,
                  backlog: Literal["coalesce", "keep_all"] = "coalesce",
                  mode: Literal["thread", "inline"] = "thread", key: Callable[[Any], Any] | None = None,
-                 limits: dict[str, tuple[int, str]] | None = None):
-        if backlog not in ("coalesce", "keep_all"):
-            raise InvalidParameterError(f"backlog: expected 'coalesce' or 'keep_all', got {backlog!r}")
-        if mode not in ("thread", "inline"):
-            raise InvalidParameterError(f"mode: expected 'thread' or 'inline', got {mode!r}")
-        if max_backlog < 1:
-            raise InvalidParameterError(f"max_backlog: expected an integer >= 1, got {max_backlog!r}")
+                 limits: dict[str, tuple[int, str]] | None = None, workers: int = 1, executor: Executor = "thread"):
+        _check(backlog, mode, max_backlog, workers, executor)
         self._run, self._on_result, self._on_event = run, on_result, on_event
         self.max_backlog, self.backlog, self.mode = int(max_backlog), backlog, mode
+        self.workers, self.executor = workers, executor
         self._key = key or (lambda job: None)
         self._limits = dict(limits or {})
         self._queues: dict[str, deque] = {}
         self._order: deque[str] = deque()          # round-robin of units with work
+        self._inflight: set[str] = set()
+        self._running = 0
         self._cv = threading.Condition()
-        self._busy = False
+        self._count_lock = threading.Lock()       # counters change on several dispatchers at once
+        self._pool_lock = threading.Lock()
         self._closed = False
         self.submitted = self.completed = self.failed = self.skipped = 0
-        self.max_depth = 0
-        self._thread = None
+        self.max_depth = self.pool_restarts = 0
+        self.worker_pids: list[int] = []
+        self._pool = self._new_pool() if executor == "process" else None
+        self._threads: list[threading.Thread] = []
         if mode == "thread":
-            self._thread = threading.Thread(target=self._loop, name="cpa-assess", daemon=True)
-            self._thread.start()
+            self._threads = [threading.Thread(target=self._loop, name="cpa-assess" + (f"-{i}" if i else ""),
+                                              daemon=True) for i in range(workers)]
+            for t in self._threads:
+                t.start()
 
     # ------------------------------------------------------------ ingest side
     def submit(self, unit: str, job: Any) -> None:
@@ -126,52 +172,98 @@ class AssessmentScheduler:
 
     @property
     def depth(self) -> int:
-        """Windows waiting (not counting the one being assessed)."""
+        """Windows waiting (not counting those being assessed)."""
         return sum(len(q) for q in self._queues.values())
 
-    # ------------------------------------------------------------ worker side
+    @property
+    def in_flight(self) -> int:
+        """Jobs being assessed right now."""
+        return self._running
+
+    # ------------------------------------------------------------ dispatch side
     def _next(self) -> tuple[str, Any] | None:
-        while self._order:
+        """Round-robin over units with work that have no window in flight (keeps per-unit order)."""
+        for _ in range(len(self._order)):
             unit = self._order.popleft()
             q = self._queues[unit]
+            if not q:
+                continue
+            if unit in self._inflight:
+                self._order.append(unit)
+                continue
+            job = q.popleft()
             if q:
-                job = q.popleft()
-                if q:
-                    self._order.append(unit)
-                return unit, job
+                self._order.append(unit)
+            return unit, job
         return None
 
     def _loop(self) -> None:
         while True:
             with self._cv:
-                while not self._closed and not self._order:
+                while (item := self._next()) is None:
+                    if self._closed and not self.depth:      # closed and drained
+                        self._cv.notify_all()
+                        return
                     self._cv.wait()
-                item = self._next()
-                if item is None:        # closed and drained
-                    self._cv.notify_all()
-                    return
-                self._busy = True
+                self._inflight.add(item[0])
+                self._running += 1
             try:
                 self._execute(*item)
             finally:
                 with self._cv:
-                    self._busy = False
+                    self._inflight.discard(item[0])
+                    self._running -= 1
                     self._cv.notify_all()
 
     def _execute(self, unit: str, job: Any) -> None:
         try:
-            result = self._run(job)
-        except Exception as exc:  # a bad window must not kill the worker
-            self.failed += 1
+            result = self._call(job)
+        except Exception as exc:  # a bad window (or a dead worker process) must not stop the others
+            with self._count_lock:
+                self.failed += 1
             log.exception("assessment of %s failed", unit)
             self._event({"kind": "assess_error", "loop": unit, "window": self._key(job),
                          "message": f"{type(exc).__name__}: {exc}"})
             return
-        self.completed += 1
+        with self._count_lock:
+            self.completed += 1
         try:
             self._on_result(result)
         except Exception:
             log.exception("on_result callback raised")
+
+    def _call(self, job: Any) -> Any:
+        if self._pool is None:
+            return self._run(job)
+        with self._pool_lock:            # waits while a broken pool is being replaced
+            pool = self._pool
+        try:
+            return pool.submit(self._run, job).result()
+        except BrokenProcessPool:
+            self._replace_pool(pool)
+            raise
+
+    # ------------------------------------------------------------ the process pool
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        # BLAS threads per worker: one (STACK-NOTES); read by numpy at import in the child
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        self.worker_pids = sorted(set(pool.map(warm_worker, range(4 * self.workers))))
+        return pool
+
+    def _replace_pool(self, broken: cf.ProcessPoolExecutor) -> None:
+        """Replace ``broken`` once, however many dispatchers saw it break."""
+        with self._pool_lock:
+            if self._pool is not broken or self._closed:
+                return
+            broken.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            with self._count_lock:
+                self.pool_restarts += 1
+        self._event({"kind": "pool_restarted", "loop": None, "count": self.pool_restarts,
+                     "worker_pids": list(self.worker_pids),
+                     "message": f"a worker process died and broke the pool; started a new one "
+                                f"(restart {self.pool_restarts}, workers {self.worker_pids})"})
 
     def _event(self, ev: dict) -> None:
         log.info("%s", ev["message"])
@@ -185,12 +277,32 @@ class AssessmentScheduler:
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until every queued job is done; False if ``timeout`` passed first."""
         with self._cv:
-            return self._cv.wait_for(lambda: not self._busy and not self.depth, timeout=timeout)
+            return self._cv.wait_for(lambda: not self._running and not self.depth, timeout=timeout)
 
     def close(self, timeout: float | None = None) -> None:
-        """Finish the queued jobs, then stop the worker."""
+        """Finish the queued jobs, then stop the dispatchers and the process pool."""
         with self._cv:
             self._closed = True
             self._cv.notify_all()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        for t in self._threads:
+            t.join(timeout)
+        with self._pool_lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _check(backlog: str, mode: str, max_backlog: int, workers: int, executor: str) -> None:
+    if backlog not in ("coalesce", "keep_all"):
+        raise InvalidParameterError(f"backlog: expected 'coalesce' or 'keep_all', got {backlog!r}")
+    if mode not in ("thread", "inline"):
+        raise InvalidParameterError(f"mode: expected 'thread' or 'inline', got {mode!r}")
+    if max_backlog < 1:
+        raise InvalidParameterError(f"max_backlog: expected an integer >= 1, got {max_backlog!r}")
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise InvalidParameterError(f"workers: expected an integer >= 1, got {workers!r}")
+    if executor not in ("thread", "process"):
+        raise InvalidParameterError(f"executor: expected 'thread' or 'process', got {executor!r}")
+    if mode == "inline" and (workers != 1 or executor != "thread"):
+        raise InvalidParameterError(f"mode: 'inline' runs each job in submit() on the calling thread, so it needs "
+                                    f"workers=1 and executor='thread', got workers={workers!r}, "
+                                    f"executor={executor!r}")
