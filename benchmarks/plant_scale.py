@@ -253,6 +253,20 @@ def _presence(session) -> dict:
     return {}
 
 
+def watch_evidence(path: Path, log_lines: list[str]) -> dict:
+    """What the worker itself saw: gap / resync counts from its ``--json`` and its transport warnings."""
+    out: dict = {"watch_events": {}, "watch_gaps": None, "watch_log": []}
+    try:
+        doc = json.loads(path.read_text())
+        out["watch_events"] = doc.get("events", {})
+        out["watch_gaps"] = sum(sum((lp.get("gaps") or {}).values()) for lp in doc["stats"]["loops"].values())
+    except (OSError, ValueError, KeyError) as exc:
+        out["watch_events"] = {"unreadable": f"{type(exc).__name__}: {exc}"}
+    keep = [x.strip() for x in log_lines if any(w in x for w in ("WARN", "ERROR", "close", "Close", "lease"))]
+    out["watch_log"] = keep[:20]
+    return out
+
+
 def run_level(n: int, args, tmp: Path) -> dict:
     import zenoh
     from helpers_zenoh import free_port, loopback_config
@@ -261,19 +275,23 @@ def run_level(n: int, args, tmp: Path) -> dict:
     cfg.write_text(config_text(n))
     port = free_port()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    watch_env = dict(env, RUST_LOG="zenoh=warn")        # the worker's transport warnings go to its stderr
     res: dict = {"loops": n, "load_start": load()}
     with zenoh.open(loopback_config(port, mode="router")) as router:
         col = Collector(router)
         watch = subprocess.Popen(
             [sys.executable, "-m", "cpa_stream.cli.main", "watch", "--config", str(cfg), "-m", "client", "-e",
              f"tcp/127.0.0.1:{port}", "--workers", str(args.workers), "--save", str(tmp / f"w{n}.rrd"),
-             "--worker-id", "bench"], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             "--worker-id", "bench", "--json", str(tmp / f"w{n}.json")], cwd=REPO, env=watch_env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, text=True)
         ready = time.time()
+        watch_log: list[str] = []
         for line in watch.stderr:
+            watch_log.append(line)
             if "cpa-stream watch: watching" in line:
                 break
         res["watch_start_s"] = time.time() - ready
-        threading.Thread(target=lambda: [None for _ in watch.stderr], daemon=True).start()
+        threading.Thread(target=lambda: watch_log.extend(watch.stderr), daemon=True).start()
         t0 = float(int(time.time() + args.lead_s + n * args.lead_per_loop_s))
         horizon = args.warm_s + args.measure_s
         fl = subprocess.Popen([sys.executable, __file__, "--fleet-child", json.dumps([port, n, t0, args.batch_s,
@@ -296,6 +314,7 @@ def run_level(n: int, args, tmp: Path) -> dict:
         except subprocess.TimeoutExpired:
             watch.kill()
         col.sub.undeclare()
+    res.update(watch_evidence(tmp / f"w{n}.json", watch_log))
     off = offsets(n)
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 3)
            if lo <= t0 + off[k] + w * HOP < hi]
@@ -324,7 +343,9 @@ def report(r: dict) -> str:
             f"dup {r['duplicates']}; {r['windows_per_s']:.1f} windows/s = {r['loops_per_s']:.0f} loops/s; "
             f"latency p50/p95/p99/max {lat[50]:.1f}/{lat[95]:.1f}/{lat[99]:.1f}/{lat[100]:.1f} s "
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
-            f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}")
+            f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}"
+            + (f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
+               + "".join(f"\n        worker log: {x[:200]}" for x in r.get("watch_log", [])[:8])))
 
 
 def main(argv=None) -> int:

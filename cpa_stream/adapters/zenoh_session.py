@@ -158,7 +158,12 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:
-    """Open a session, turning Zenoh's failure into a :class:`ConfigError` that says why."""
+    """Open a session, turning Zenoh's failure into a :class:`ConfigError` that says why.
+
+    Zenoh's own log goes to stderr when ``RUST_LOG`` is set (``RUST_LOG=zenoh=warn``
+    shows transports closed by a peer, lease expiries, reconnections).
+    """
+    zenoh.try_init_log_from_env()
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
