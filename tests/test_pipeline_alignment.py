@@ -1,4 +1,4 @@
-"""Grid alignment: jitter, gaps, NaN, bad quality, out-of-order, late, duplicates, skew bound, resync."""
+"""Grid alignment: jitter, gaps, NaN, bad quality, out-of-order, late, duplicates, skew bound, resync, grid start."""
 from __future__ import annotations
 
 import numpy as np
@@ -125,6 +125,51 @@ def test_samples_before_the_anchor_are_late():
     al.add("y", [5.0, 6.0], [1.0, 2.0])
     al.add("y", [3.0], [0.0])
     assert al.stats.late["y"] == 1
+
+
+# ---------------------------------------------------------------- grid start
+
+
+@pytest.mark.parametrize("offset", [37, 12_345], ids=["within-resync", "beyond-resync"])
+def test_with_t0_the_grid_starts_at_the_first_samples_slot_without_gaps(offset):
+    al = LoopAligner("L", 0.5, ("y", "u"), t0_s=100.0, reorder_samples=0, resync_samples=1000)
+    t = 100.0 + (offset + np.arange(50)) * 0.5
+    blocks = al.add("y", t, np.ones(50)) + al.add("u", t, np.ones(50)) + al.flush()
+    start, vals, stat = _collect(blocks)
+    assert start == offset and vals.shape == (2, 50) and (stat == GOOD).all()      # absolute slot, no gap rows
+    assert al.stats.gaps == {} and al.stats.resyncs == 0 and not blocks[0].resync and al.stats.rows == 50
+    assert blocks[0].times_s[0] == t[0]
+
+
+def test_a_gap_after_the_first_sample_is_still_a_gap():
+    al = LoopAligner("L", 1.0, ("y",), t0_s=0.0, reorder_samples=0)
+    blocks = al.add("y", [500.0, 501.0, 504.0], [1.0, 2.0, 3.0]) + al.flush()
+    start, _, stat = _collect(blocks)
+    assert start == 500 and stat[0].tolist() == [GOOD, GOOD, MISSING, MISSING, GOOD] and al.stats.gaps["y"] == 2
+
+
+def test_another_signals_earlier_samples_move_the_start_back_until_a_row_is_final():
+    al = LoopAligner("L", 1.0, ("y", "u"), t0_s=0.0, reorder_samples=2, max_skew_samples=600)
+    out = al.add("y", 300.0 + np.arange(10), np.arange(10.0))
+    out += al.add("u", 295.0 + np.arange(15), np.arange(15.0))      # u's history reaches 5 slots further back
+    start, vals, stat = _collect(out + al.flush())
+    assert start == 295 and al.stats.late == {} and al.stats.gaps == {"y": 5}    # y's 5 missing rows are gaps
+    assert stat[0, :5].tolist() == [MISSING] * 5 and vals[1].tolist() == list(range(15))
+    al.add("u", [200.0], [0.0])                                     # rows are final now: late, not a new start
+    assert al.stats.late["u"] == 1
+
+
+def test_samples_before_a_configured_anchor_are_still_late():
+    al = LoopAligner("L", 1.0, ("y",), t0_s=10.0, reorder_samples=0)
+    blocks = al.add("y", [7.0, 8.0, 10.0, 11.0], [1.0, 1.0, 1.0, 1.0]) + al.flush()
+    assert blocks[0].start_index == 0 and al.stats.late["y"] == 2 and al.stats.gaps == {}
+
+
+def test_without_t0_the_first_sample_is_slot_zero_as_before():
+    al = LoopAligner("L", 1.0, ("y", "u"), reorder_samples=0)
+    out = al.add("y", [50.0, 51.0, 52.0], [1.0, 2.0, 3.0]) + al.add("u", [48.0, 49.0, 50.0, 52.0], [1.0] * 4)
+    start, _, stat = _collect(out + al.flush())
+    assert (start, al.t0_s, al.stats.late["u"]) == (0, 50.0, 2) and stat[1].tolist() == [GOOD, MISSING, GOOD]
 
 
 @pytest.mark.parametrize(

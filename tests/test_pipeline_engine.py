@@ -74,6 +74,33 @@ def test_live_and_replay_batchings_give_identical_results():
     assert [s[2] for s in runs[0]] == [window_seed(0, "L1", 100 * w) for w in range(len(runs[0]))]
 
 
+@pytest.mark.parametrize("late", [345, 12_345], ids=["within-resync", "beyond-resync"])
+def test_a_stream_joined_late_cuts_the_same_windows_without_placeholders(late):
+    # a worker started (or resumed) `late` samples after t0_s: no gap rows from t0_s, absolute window indices
+    n = late + 1000
+    t, y, u = _data(n, seed=4)
+
+    def run(lo):
+        res, events = [], []
+        with Pipeline(_cfg(backlog="keep_all"), assess=lambda y, **kw: y.copy(), on_result=res.append,
+                      on_event=events.append, mode="inline") as p:
+            _feed(p, t[lo:], y[lo:], u[lo:], 500)
+        return {r.window: r for r in res}, events
+
+    full, _ = run(0)
+    joined, events = run(late)
+    first = -(-late // 100)
+    assert sorted(joined) == list(range(first, (n - 200) // 100 + 1)) and first == {345: 4, 12_345: 124}[late]
+    kinds = {e.kind for e in events}
+    assert not kinds & {"gap", "incomplete_window", "resync", "window_dropped", "late"}, kinds
+    for w, r in joined.items():
+        ref = full[w]
+        assert r.complete and (r.start_index, r.seed, r.start_s, r.end_s) == (ref.start_index, ref.seed, ref.start_s,
+                                                                              ref.end_s)
+        assert np.array_equal(r.assessment, ref.assessment)                        # the same samples
+        assert r.point["order"] == ref.point["order"] and r.point["xi"] == pytest.approx(ref.point["xi"], rel=1e-9)
+
+
 def test_real_assessment_is_identical_across_batchings():
     pytest.importorskip("cpa_stream.assessment")
     t, y, u = _data(500, seed=3)

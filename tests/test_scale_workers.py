@@ -230,12 +230,14 @@ def test_each_worker_wrote_its_own_recording_and_they_merge_by_loop(run):
     merged = merge_recordings([tmp / "w1-1.rrd", tmp / "w3-1.rrd", tmp / "w2-2.rrd"])
     assert set(merged) == set(LOOPS)
     for loop, wins in merged.items():
-        assert [w["window"] for w in wins] == list(range(WINDOWS)), loop
+        got = [w["window"] for w in wins]
         if loop in run["victim"]:
-            # The aligner fills the grid from t0_s to the first (history) sample with gap rows, so the restarted
-            # worker's recording holds windows 0..resume point as incomplete placeholders (never published on
-            # the bus: ResumeGuard); the windows after it are the assessed ones.
-            first = resumed[loop] + 1
-            assert not any(w["complete"] for w in wins[:first]) and all(w["complete"] for w in wins[first:]), loop
+            # The restarted worker's grid starts at its first (history) sample, the start of the window after the
+            # resume point: its recording holds exactly the windows it assessed, with no incomplete placeholders
+            # for windows 0..resume point. (The killed worker's own .rrd, cut by SIGKILL, is not merged.)
+            assert got == list(range(resumed[loop] + 1, WINDOWS)), loop
         else:
-            assert all(w["complete"] for w in wins), loop
+            assert got == list(range(WINDOWS)), loop
+        assert all(w["complete"] for w in wins), loop
+    restarted = run["outs"]["w2b"]
+    assert restarted["stats"]["windows"]["incomplete"] == 0 and restarted["events"].get("gap", 0) == 0

@@ -10,6 +10,13 @@ Decisions
 * **Anchor**: ``t0`` is the loop's configured ``t0_s``, else the time of the first
   sample the loop receives (any signal). Live and replay agree when the same
   sample comes first, or when ``t0_s`` is configured.
+* **Grid start**: the first row is the slot of the earliest sample received
+  before any row is final (never before slot 0, the anchor); slots before it
+  are not materialised and are not gaps. Slot numbers stay absolute
+  (``round((t - t0) / ts_s)``), so a worker that starts, or restarts, hours
+  after ``t0_s`` cuts the same windows with the same indices and seeds as one
+  that ran from ``t0_s``, without a block of gap rows in front. A missing slot
+  *after* the grid start is a gap as always.
 * **Finality**: row ``k`` is final once *every* signal has been seen at least
   ``reorder_samples`` slots past ``k``, or once *any* signal is
   ``max_skew_samples`` past it (the memory bound: a stalled or absent signal
@@ -162,6 +169,7 @@ class LoopAligner:
         self._vals = np.full((len(self.roles), 0), np.nan)
         self._stat = np.full((len(self.roles), 0), MISSING, dtype=np.int8)
         self._resync_pending = False
+        self._start_open = True                          # the grid start may still move (see _open_grid)
 
     # ------------------------------------------------------------ ingest
     def add(self, role: str, t, v, q=None) -> list[AlignedBlock]:
@@ -189,6 +197,8 @@ class LoopAligner:
         if q is not None:
             status[q != 0] = BAD_QUALITY
         self.stats.samples[role] += t.size
+        if self._start_open:
+            self._open_grid(k)
         out: list[AlignedBlock] = []
         while k.size:
             ref = max(int(self._seen.max()), self._next - 1)
@@ -216,6 +226,29 @@ class LoopAligner:
                                f"t0_s={t0!r}; expected fewer than 2**53 (wrong unit, or a corrupt clock?)")
         self.t0_s = t0
         return kf.astype(np.int64)
+
+    def _open_grid(self, k: np.ndarray) -> None:
+        """Start the grid at the earliest slot seen (>= 0), or move it back while no row is final.
+
+        A first sample far from the anchor is the normal case of a loop with
+        ``t0_s`` (a worker started or resumed later): its rows start there.
+        Slots more than ``resync_samples`` before the current start are left
+        to the resync rule, so this buffer stays bounded.
+        """
+        fresh = bool((self._seen < 0).all()) and self._next == 0
+        floor = 0 if fresh else max(0, self._next - self.resync_samples)
+        cand = k[k >= floor]
+        if not cand.size:
+            return
+        start = int(cand.min())
+        if fresh:
+            self._next, self._seen[:] = start, start - 1
+        elif start < self._next:                 # another signal's earlier samples: extend the rows back
+            grow, R = self._next - start, len(self.roles)
+            self._vals = np.concatenate([np.full((R, grow), np.nan), self._vals], axis=1)
+            self._stat = np.concatenate([np.full((R, grow), MISSING, np.int8), self._stat], axis=1)
+            self._seen[self._seen == self._next - 1] = start - 1      # signals not seen yet
+            self._next = start
 
     def _place(self, r: int, k: np.ndarray, v: np.ndarray, status: np.ndarray) -> None:
         late = k < self._next
@@ -268,6 +301,7 @@ class LoopAligner:
                 n = int((stat[r] == code).sum())
                 if n:
                     ctr[role] += n
+        self._start_open = False
         block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
                              resync=self._resync_pending)
         self._resync_pending = False
@@ -287,6 +321,7 @@ class LoopAligner:
         else:
             message = f"grid restarted at index {start}: the clock stepped back {-skipped} slot(s)"
         self.stats.resyncs += 1
+        self._start_open = False
         self.notes.append({"kind": "resync", "count": skipped, "start_index": start, "message": message})
         self._next = start
         self._seen[:] = start - 1
