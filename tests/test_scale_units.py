@@ -152,6 +152,25 @@ def test_pipeline_passes_its_worker_options_to_the_scheduler():
         assert p.stats()["workers"] == {"count": 3, "executor": "thread", "pool_restarts": 0}
 
 
+def test_three_assessment_threads_give_the_inline_results_in_each_loops_window_order():
+    def assess(y, *, seed, **_kw):
+        time.sleep(0.002)                                      # let the threads interleave
+        return float(np.var(y)), seed
+
+    y = {i: np.random.default_rng(i).standard_normal(200) for i in range(6)}
+    out = {}
+    for name, kw in (("inline", dict(mode="inline")), ("threads", dict(workers=3))):
+        got = []
+        with Pipeline(CFG, assess=assess, on_result=got.append, **kw) as p:
+            for s in range(0, 200, 50):
+                for i in range(6):
+                    p.feed(f"plant/a/L{i}/y", (10.0 + np.arange(s, s + 50.0), y[i][s:s + 50]))
+        out[name] = got
+    for i in range(6):
+        per_loop = {name: [(r.window, r.assessment) for r in got if r.loop == f"L{i}"] for name, got in out.items()}
+        assert per_loop["threads"] == per_loop["inline"] and [w for w, _ in per_loop["inline"]] == list(range(8))
+
+
 def test_process_pool_gives_the_same_windows_as_the_single_thread():
     y = {i: np.random.default_rng(i).standard_normal(200) for i in range(3)}
     out = {}

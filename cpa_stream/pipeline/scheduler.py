@@ -132,6 +132,7 @@ class AssessmentScheduler:
         self._count_lock = threading.Lock()       # counters change on several dispatchers at once
         self._pool_lock = threading.Lock()
         self._closed = False
+        self._pool_shut = False                   # set once close() shuts the pool: never start another
         self.submitted = self.completed = self.failed = self.skipped = 0
         self.max_depth = self.pool_restarts = 0
         self.worker_pids: list[int] = []
@@ -254,7 +255,7 @@ class AssessmentScheduler:
     def _replace_pool(self, broken: cf.ProcessPoolExecutor) -> None:
         """Replace ``broken`` once, however many dispatchers saw it break."""
         with self._pool_lock:
-            if self._pool is not broken or self._closed:
+            if self._pool is not broken or self._pool_shut:   # replaced already, or shutting down
                 return
             broken.shutdown(wait=False, cancel_futures=True)
             self._pool = self._new_pool()
@@ -287,6 +288,7 @@ class AssessmentScheduler:
         for t in self._threads:
             t.join(timeout)
         with self._pool_lock:
+            self._pool_shut = True
             if self._pool is not None:
                 self._pool.shutdown(wait=True, cancel_futures=True)
 
