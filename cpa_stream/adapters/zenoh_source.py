@@ -7,12 +7,21 @@
 
 Decisions:
 
-* **Never drop.** ``handler="callback"`` (default) feeds from Zenoh's own
-  receive thread: a slow sink back-pressures Zenoh (publishers declared with
-  ``CongestionControl.BLOCK`` wait), nothing is discarded. ``handler="fifo"``
-  gives each subscriber a large ``FifoChannel`` drained by one thread per
-  subscriber (a full FIFO blocks Zenoh, it does not discard; a ``RingChannel``
-  would) — use it with one or a few key expressions.
+* **Never stall Zenoh.** ``handler="fifo"`` (default) gives each subscriber a
+  large ``FifoChannel``, filled by Zenoh's receive thread without the GIL and
+  drained by one thread per subscriber that feeds the sink. Back-pressure is
+  *not* lossless in Zenoh: a router that cannot push a ``BLOCK`` message to us
+  for ``transport/link/tx/queue/congestion_control/block/wait_before_close``
+  (5 s by default, the *sender's* setting) closes the transport ("Unable to
+  push non droppable network message … Closing transport!") and whatever was
+  in flight is lost. ``handler="callback"`` ran the sink (decoding, alignment,
+  windows) on the receive thread, each message first waiting for the GIL;
+  under CPU load a 10 000-message burst stalled the socket past 5 s and the
+  router dropped the worker (``benchmarks/plant_scale.py``, measured). The
+  FIFO absorbs such bursts: ``capacity`` messages per subscriber (a full FIFO
+  blocks Zenoh again — sustained overload — it never discards; a
+  ``RingChannel`` would). ``handler="callback"`` remains for tests and tiny
+  sinks.
 * **Exactly once.** Keys may overlap (``plant/**`` next to the configured
   ``plant/a/L1/y``): each sample is taken only by the first subscriber, in
   ``keys`` order, whose key expression includes its key.
@@ -109,7 +118,7 @@ class ZenohSource:
     """
 
     def __init__(self, session: zenoh.Session, sink: Sink, keys: Sequence[str] | str, *,
-                 handler: Handler = "callback", capacity: int = FIFO_CAPACITY):
+                 handler: Handler = "fifo", capacity: int = FIFO_CAPACITY):
         keys = [keys] if isinstance(keys, str) else list(keys)
         if not keys:
             raise InvalidParameterError("keys: expected at least one key expression to subscribe, got none")
