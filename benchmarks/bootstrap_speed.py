@@ -44,7 +44,9 @@ from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
 from cpa_stream import ar as ar_module  # noqa: E402
 from cpa_stream import bootstrap as bs  # noqa: E402
 from cpa_stream.assessment import AssessmentConfig, assess_window, summarise_bootstrap  # noqa: E402
+from cpa_stream.ar_select import select_ar_order_products  # noqa: E402
 from cpa_stream.indices import closed_loop_indices, harris_index, settling_time  # noqa: E402
+from cpa_stream.replicates import shared_model_products  # noqa: E402
 
 DELAY = 4
 METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
@@ -125,19 +127,36 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
     point, fixed = bs._point_fit(y, config)
     burn = bs._burn_in(point.ar[0], point.ma[0], config)
     rng = np.random.default_rng(0)
-    shape = (config.reps, y.size + burn)
-    e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
-    ystar = bs.filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
-    fit = bs._fit(ystar, config, fixed, residuals=False)
     res = bs.residual_bootstrap(y, delay_samples=DELAY, config=config, seed=0)
-    stages = {
-        "draw (B, N+Nb)": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
-        "filter Ĉ/Â (shared recursion)": lambda: bs.filter_shared(point.ar[0], point.ma[0], e),
-        "refit (ar.py)": lambda: bs._fit(ystar, config, fixed, residuals=False),
+    if config.model == "ar" and "bootstrap_t" not in config.methods:   # the lag-product path
+        shape = (y.size + burn, config.reps)
+        e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
+        p = config.max_order if fixed is None else fixed
+        prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
+        refit = (lambda: ar_module.fit_ar_products(prod, p)) if fixed is not None else \
+            (lambda: select_ar_order_products(prod, p))
+        fit = refit()
+        stages = {
+            "draw (N+Nb, B), time-major": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
+            "filter + lag products (replicates)": lambda: shared_model_products(
+                point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p),
+            "refit from lag products": refit,
+        }
+    else:
+        shape = (config.reps, y.size + burn)
+        e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
+        ystar = bs.filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
+        fit = bs._fit(ystar, config, fixed, residuals=False)
+        stages = {
+            "draw (B, N+Nb)": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
+            "filter Ĉ/Â (shared recursion)": lambda: bs.filter_shared(point.ar[0], point.ma[0], e),
+            "refit (ar.py)": lambda: bs._fit(ystar, config, fixed, residuals=False),
+        }
+    stages.update({
         "ξ, η, τ_s (indices.closed_loop_indices)": lambda: closed_loop_indices(
-            fit.ar, fit.ma, delay_samples=DELAY, threshold=config.threshold),
+            fit.ar, np.ones((fit.ar.shape[0], 1)), delay_samples=DELAY, threshold=config.threshold),
         "intervals (3 indices)": lambda: summarise_bootstrap(res, config),
-    }
+    })
     print(f"  stage profile ({bs._model_name(config, int(point.order[0]))}, order={config.order}), median ms:")
     for label, fn in stages.items():
         print(f"    {label:28s} {median_time(fn, repeat) * 1e3:8.2f}")

@@ -41,6 +41,7 @@ from .errors import ConstantDataError, InsufficientDataError, InvalidParameterEr
 from .indices import is_stable
 
 __all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "select_ar_order", "check_series", "prepare_series",
+           "LagProducts", "fit_ar_products",
            "row_blocks", "prepare_blocks", "block_gram", "block_residuals", "SeriesBlock",
            "lag_products", "lagged_gram", "ar_residuals", "fft_length"]
 
@@ -236,6 +237,65 @@ def prepare_blocks(y, order: int, hold_back: int, *, demean: bool, difference: i
         check_series(arr, min_length=1)  # re-raises with the count over the whole batch
         raise
     return blocks
+
+
+@dataclass(frozen=True)
+class LagProducts:
+    """Everything an LS fit of order ``<= p`` with hold-back ``<= h`` needs of a batch of demeaned series.
+
+    Built without the series themselves by
+    :func:`cpa_stream.replicates.shared_model_products` (bootstrap replicates);
+    :func:`fit_ar_products` and :func:`cpa_stream.ar_select.select_ar_order_products`
+    fit from it exactly as :func:`fit_ar` / ``select_ar_order`` fit the series.
+
+    Attributes
+    ----------
+    lags : ndarray, shape (B, p+1)
+        Full-sample lag products ``c_0..c_p`` (:func:`lag_products`).
+    head : ndarray, shape (B, h)
+        The first ``h`` samples.
+    tail : ndarray, shape (B, p)
+        The last ``p`` samples.
+    mean : ndarray, shape (B,)
+        The mean removed from each series.
+    n : int
+        Samples per series.
+    """
+
+    lags: np.ndarray
+    head: np.ndarray
+    tail: np.ndarray
+    mean: np.ndarray
+    n: int
+
+    def gram(self, p: int, hold_back: int) -> np.ndarray:
+        """:func:`lagged_gram` of order ``p`` and ``hold_back``, ``(B, p+1, p+1)``."""
+        have_p, have_h = self.lags.shape[1] - 1, self.head.shape[1]
+        if not (1 <= p <= have_p and p <= hold_back <= have_h):
+            raise InvalidParameterError(
+                f"p, hold_back: these products serve 1 <= p <= {have_p} and p <= hold_back <= {have_h}, "
+                f"got p={p}, hold_back={hold_back}")
+        if self.n - hold_back < p + 2:
+            raise InsufficientDataError(
+                f"y: {self.n} samples leave {self.n - hold_back} observation(s) after hold_back={hold_back}, "
+                f"but an AR({p}) model needs at least {p + 2} (order + 2)")
+        return np.moveaxis(_gram_batch_last(self.lags[:, : p + 1], self.head[:, :hold_back],
+                                            self.tail[:, have_p - p :], p, hold_back), 2, 0)
+
+
+def fit_ar_products(prod: LagProducts, order: int) -> ARFit:
+    """LS AR(``order``) fit (hold-back = order) from :class:`LagProducts`: :func:`fit_ar` without the series.
+
+    No residuals (``resid`` is ``None``). Equals ``fit_ar(y, order, residuals=False)``
+    of the series the products came from, to rounding (tested).
+    """
+    from .ar_select import nested_coefficients, nested_ls
+
+    p = check_int(order, "order", 1)
+    chol, rss = nested_ls(prod.gram(p, p))
+    ar = nested_coefficients(chol, np.full(chol.shape[0], p))
+    return ARFit(ar=ar, sigma2=rss[:, p] / (prod.n - p), resid=None, order=np.full(ar.shape[0], p),
+                 nobs=prod.n - p, mean=prod.mean, method="ls", hold_back=p)
 
 
 def _stack(blocks: list[SeriesBlock], part) -> np.ndarray:

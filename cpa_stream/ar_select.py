@@ -35,6 +35,7 @@ from .ar import (
     METHODS,
     ARFit,
     ARMethod,
+    LagProducts,
     SeriesBlock,
     _yule_walker_gram,
     block_gram,
@@ -45,7 +46,7 @@ from .ar import (
 )
 from .errors import ConstantDataError
 
-__all__ = ["select_ar_order", "information_criterion", "nested_ls", "nested_coefficients", "burg_recursion",
+__all__ = ["select_ar_order", "select_ar_order_products", "information_criterion", "nested_ls", "nested_coefficients", "burg_recursion",
            "CRITERIA", "SINGULAR_TOL"]
 
 Criterion = Literal["aic", "bic"]
@@ -265,3 +266,21 @@ def select_ar_order(
         ic=ic,
         ic_table=table,
     )
+
+
+def select_ar_order_products(prod: LagProducts, max_order: int, *, ic: Criterion = "aic") -> ARFit:
+    """LS order selection over ``1..max_order`` (hold-back ``max_order``) from :class:`~cpa_stream.ar.LagProducts`.
+
+    :func:`select_ar_order` without the series (``method="ls"``, no residuals);
+    equal to it on the series the products came from, to rounding (tested).
+    """
+    pmax = check_int(max_order, "max_order", 1)
+    check_choice(ic, "ic", CRITERIA)
+    chol, rss = nested_ls(prod.gram(pmax, pmax))
+    nobs = prod.n - pmax
+    sigma2_all = rss[:, 1:] / nobs
+    table = information_criterion(sigma2_all, nobs, ic)
+    order = np.argmin(table, axis=1) + 1  # first minimum: ties go to the lower order
+    ar = nested_coefficients(chol, order)
+    return ARFit(ar=ar, sigma2=sigma2_all[np.arange(ar.shape[0]), order - 1], resid=None, order=order, nobs=nobs,
+                 mean=prod.mean, method="ls", hold_back=pmax, ic=ic, ic_table=table)

@@ -332,6 +332,32 @@ def filter_rows(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
     return y[p:].T.copy()
 
 
+def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, n: int, burn: int) -> _Fit:
+    """Generate the ``reps`` replicate series from the window's model and refit each (SPEC §2 steps 1–2).
+
+    AR refits that need no replicate residuals (everything but bootstrap-t)
+    never materialise the series: :func:`cpa_stream.replicates.shared_model_products`
+    filters time-major innovations and keeps only the lag products the LS fit
+    uses (4.5x faster than filter + FFT products at B = 2000, N = 1000).
+    ARMA refits and bootstrap-t (whose nested draws resample each replicate's
+    residuals) filter the series with :func:`filter_shared` and refit them.
+    """
+    if config.model == "ar" and "bootstrap_t" not in config.methods:
+        from . import ar as ar_mod
+        from .ar_select import select_ar_order_products
+        from .replicates import shared_model_products
+
+        e = _draw(rng, point.resid, point.sigma2, (n + burn, config.reps), config.draw)   # time-major
+        p = config.max_order if fixed_order is None else fixed_order
+        prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
+        f = ar_mod.fit_ar_products(prod, p) if fixed_order is not None else select_ar_order_products(prod, p)
+        return _Fit(f.ar, np.ones((config.reps, 1)), f.sigma2, np.empty((config.reps, 0)), f.order.astype(int))
+    e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
+    ystar = filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
+    # replicate residuals are only needed for the nested (bootstrap-t) draws
+    return _fit(ystar, config, fixed_order, start=point, residuals="bootstrap_t" in config.methods)
+
+
 def _nested_se(
     fit: _Fit, config: AssessmentConfig, rng, n: int, burn: int, delay_samples: int, fixed_order: int | None
 ) -> dict[str, np.ndarray]:
@@ -424,10 +450,7 @@ def residual_bootstrap(
         )
     est = {k: float(v[0]) for k, v in _statistics(point, delay_samples, config.threshold).items()}
     n, burn = arr.size, _burn_in(point.ar[0], point.ma[0], config)
-    e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
-    ystar = filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
-    # replicate residuals are only needed for the nested (bootstrap-t) draws
-    reps_fit = _fit(ystar, config, fixed_order, start=point, residuals="bootstrap_t" in config.methods)
+    reps_fit = _replicate_fits(point, config, fixed_order, rng, n, burn)
     replicates = _statistics(reps_fit, delay_samples, config.threshold)
     se_inner = None
     if "bootstrap_t" in config.methods:

@@ -45,7 +45,11 @@ def default_workers() -> int:
 
 
 def warm_worker(_: int = 0) -> int:
-    """Start-up work of a worker process: import the assessment code once, before the first window."""
+    """Start-up work of a worker process: import the assessment code and load the compiled
+    replicate kernel (numba's on-disk cache; seconds when it must compile) before the first window."""
     from .. import assessment  # noqa: F401
+    from ..replicates import warm_up
+
+    warm_up()
 
     return os.getpid()
