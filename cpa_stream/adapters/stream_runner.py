@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 XI_ALARM = 2.0
 SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording
 SETTLING_LIMIT = 300
-_WARN_KINDS = {"bad_message", "unknown_topic", "gap", "bad_samples", "late", "duplicate", "resync",
+_WARN_KINDS = {"pool_restarted", "bad_message", "unknown_topic", "gap", "bad_samples", "late", "duplicate", "resync",
                "incomplete_window", "coalesced", "window_dropped", "non_stationary"}
 _ERROR_KINDS = {"assess_error"}
 
