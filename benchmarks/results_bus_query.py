@@ -14,12 +14,17 @@ across loops (``cpa/*/window``, what a resuming worker asks), everything
   the bus answering by the old scan, then by the index (replies included: for
   ``cpa/*/window`` the 10 000 replies, not the lookup, are most of the time).
 
+First, storing the documents: the bus's ``session.put`` against the old
+publish path (one ``declare_publisher`` per key, then ``Publisher.put``), kept
+here as the baseline and run on a session of its own (``--no-old-publish``
+skips it: it takes ~35 s at 30 000 keys).
+
 Times are medians of ``--repeat`` runs; on a shared machine they are noisy, the
 ratios (same run, same machine) less so.
 
 Usage::
 
-    python benchmarks/results_bus_query.py [--loops 10000] [--repeat 21] [--get-repeat 5]
+    python benchmarks/results_bus_query.py [--loops 10000] [--repeat 21] [--get-repeat 5] [--no-old-publish]
 """
 from __future__ import annotations
 
@@ -29,13 +34,14 @@ from pathlib import Path as _Path
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import socket  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
 import zenoh  # noqa: E402
 
-from cpa_stream.adapters.results_bus import ResultsBus  # noqa: E402
+from cpa_stream.adapters.results_bus import ResultsBus, result_documents  # noqa: E402
 from cpa_stream.adapters.zenoh_session import make_config  # noqa: E402
 
 
@@ -55,6 +61,26 @@ class BaselineBus(ResultsBus):
         ke = selector if isinstance(selector, zenoh.KeyExpr) else zenoh.KeyExpr(selector)
         with self._lock:
             return full_scan(self.latest, ke)
+
+
+def old_publish(session: zenoh.Session, records: list[dict]) -> float:
+    """Seconds to publish ``records`` the old way: a publisher declared per key on its first document."""
+    pubs: dict[str, zenoh.Publisher] = {}
+    t0 = time.perf_counter()
+    for rec in records:
+        for index, doc in result_documents(rec).items():
+            key = f"cpa/{rec['loop']}/{index}"
+            data = json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
+            pub = pubs.get(key)
+            if pub is None:
+                pub = pubs[key] = session.declare_publisher(
+                    key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE)
+            pub.put(data)
+    elapsed = time.perf_counter() - t0
+    for pub in pubs.values():
+        pub.undeclare()
+    return elapsed
 
 
 def _median_s(fn, repeat: int) -> float:
@@ -83,18 +109,25 @@ def _fmt(s: float) -> str:
     return f"{s * 1e3:9.3f} ms" if s >= 1e-3 else f"{s * 1e6:9.1f} µs"
 
 
-def main(loops: int, repeat: int, get_repeat: int) -> None:
+def main(loops: int, repeat: int, get_repeat: int, old_pub: bool = True) -> None:
     mid = f"L{loops // 2}"
     selectors = [("concrete key", f"cpa/{mid}/harris"), ("one loop **", f"cpa/{mid}/**"),
                  ("one loop *", f"cpa/{mid}/*"), ("one index", "cpa/*/window"), ("everything", "cpa/**")]
     port = _free_port()
     server_conf = make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], connect=[])
     client_conf = make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+    records = [_record(i) for i in range(loops)]
+    old_s = None
+    if old_pub:
+        with zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as s:
+            old_s = old_publish(s, records)
     with zenoh.open(server_conf) as server, BaselineBus(server) as bus:
         t0 = time.perf_counter()
-        for i in range(loops):
-            bus.publish_record(_record(i))
-        print(f"{len(bus.latest)} keys stored ({loops} loops × 3) in {time.perf_counter() - t0:.1f} s")
+        for rec in records:
+            bus.publish_record(rec)
+        new_s = time.perf_counter() - t0
+        print(f"{len(bus.latest)} keys stored ({loops} loops × 3): session.put {new_s:.2f} s", end="")
+        print(f", old declare_publisher per key {old_s:.2f} s ({old_s / new_s:.0f}×)" if old_s else "")
         print("\nlookup alone (median of %d)" % repeat)
         print(f"{'selector':<28} {'replies':>7} {'old scan':>12} {'index':>12} {'ratio':>9}")
         for name, sel in selectors:
@@ -130,5 +163,6 @@ if __name__ == "__main__":
     ap.add_argument("--loops", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=21, help="lookup timings per selector (median; the old scan a quarter)")
     ap.add_argument("--get-repeat", type=int, default=5, help="whole gets per selector and answer (median)")
+    ap.add_argument("--no-old-publish", action="store_true", help="skip the old publish path (~35 s at 30 000 keys)")
     a = ap.parse_args()
-    main(a.loops, a.repeat, a.get_repeat)
+    main(a.loops, a.repeat, a.get_repeat, not a.no_old_publish)

@@ -135,3 +135,41 @@ def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
     assert len(got["cpa/*/window"]) == n and len(got["cpa/L7/**"]) == 3 and got["cpa/nobody/*"] == []
     assert len(got["cpa/L1$*/window"]) == 111  # L1, L10..L19, L100..L199
     assert state["queries"] >= len(selectors) and state["replies"] >= sum(len(v) for v in got.values())
+
+
+SUBSCRIBER = """
+import json
+got = {{}}
+sub = session.declare_subscriber("cpa/**", lambda s: got.__setitem__(str(s.key_expr), (s.payload.to_bytes().decode(),
+                                                                                       str(s.encoding))))
+token = session.liveliness().declare_token("test/results-subscriber")
+print("subscribed", file=sys.stderr, flush=True)
+deadline = time.monotonic() + 30
+while len(got) < {n} and time.monotonic() < deadline:
+    time.sleep(0.05)
+print(json.dumps(got))
+token.undeclare(); sub.undeclare(); session.close()
+"""
+
+
+def test_subscriber_in_another_process_receives_every_document(tmp_path):
+    """Results go out with session.put (no publisher per key): a live subscriber still gets each one, as JSON."""
+    port, n = free_port(), 600
+    sub = spawn(peer_code(connect_ports=[port]) + SUBSCRIBER.format(n=n * 3))
+    try:
+        with zenoh.open(loopback_config(listen_port=port)) as s, ResultsBus(s) as bus:
+            sub.wait_for("subscribed", timeout=30)
+            deadline = time.monotonic() + 15  # the subscriber's declarations travel ahead of its token
+            while not [r for r in s.liveliness().get("test/results-subscriber", timeout=1) if r.ok is not None]:
+                assert time.monotonic() < deadline, sub.stderr()
+            for i in range(n):
+                for index in INDICES:
+                    bus.publish(f"L{i}", index, {"i": i, "index": index})
+            rc, out, err = sub.finish(timeout=40)
+            latest = {k: v.decode() for k, v in bus.latest.items()}
+    finally:
+        sub.kill()
+    assert rc == 0, err
+    got = json.loads(out.strip().splitlines()[-1])
+    assert {k: v for k, (v, _) in got.items()} == latest and len(latest) == n * 3
+    assert {enc for _, enc in got.values()} == {"application/json"}

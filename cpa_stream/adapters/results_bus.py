@@ -27,6 +27,11 @@ whose loop or index is not a plain chunk (a verbatim ``@`` chunk, a wildcard,
 a ``/``), is matched with Zenoh's own ``KeyExpr.intersects``
 (:meth:`ResultsBus.matching`).
 
+Documents go out with ``session.put`` (reliable, congestion control BLOCK),
+not a publisher declared per key: declaring slows as more are declared (36 s
+for a 10 000-loop worker's first 30 000 documents) and a session holding
+30 000 publishers makes every wildcard ``get`` slower in Zenoh's routing.
+
 Examples
 --------
 >>> from cpa_stream.adapters.zenoh_session import make_config, open_session
@@ -101,7 +106,6 @@ class ResultsBus:
         self._by_loop: dict[str, dict[str, bytes]] = {}   # plain loop chunk -> {key: payload}
         self._by_index: dict[str, dict[str, bytes]] = {}  # plain index chunk -> {key: payload}
         self._irregular: dict[str, bytes] = {}            # keys the shapes above cannot answer: always intersected
-        self._pubs: dict[str, zenoh.Publisher] = {}
         self.published = self.queries = self.replies = 0
         self._queryable = session.declare_queryable(f"{prefix}/**", self._on_query)
 
@@ -110,14 +114,13 @@ class ResultsBus:
         key = f"{self.prefix}/{loop}/{index}"
         data = json.dumps(doc, allow_nan=False, separators=(",", ":")).encode()
         with self._lock:
-            pub = self._pubs.get(key)
-            if pub is None:
-                pub = self._pubs[key] = self.session.declare_publisher(
-                    key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE)
             self._store(loop, index, key, data)
             self.published += 1
-        pub.put(data)
+        # session.put, not one declared publisher per key: declaring costs more the more are declared (~60 µs each
+        # at 1 000 keys, ~1 ms at 30 000: 33-42 s for a 10 000-loop worker's first windows); put stays ~2.5 µs.
+        # Reliable is Zenoh's default; BLOCK so that no result is dropped under congestion (STACK-NOTES).
+        self.session.put(key, data, encoding=zenoh.Encoding.APPLICATION_JSON,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
         return key
 
     def publish_record(self, record: dict[str, Any]) -> list[str]:
@@ -192,10 +195,6 @@ class ResultsBus:
 
     def close(self) -> None:
         self._queryable.undeclare()
-        with self._lock:
-            pubs, self._pubs = list(self._pubs.values()), {}
-        for pub in pubs:
-            pub.undeclare()
 
     def __enter__(self) -> ResultsBus:
         return self
