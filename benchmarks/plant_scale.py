@@ -253,6 +253,22 @@ def _presence(session) -> dict:
     return {}
 
 
+def cpu_seconds(pid: int) -> dict[str, float]:
+    """CPU seconds so far of the ``watch`` process itself and of its worker processes."""
+    import psutil
+
+    me = psutil.Process(pid)
+    kids = 0.0
+    for c in me.children(recursive=True):
+        try:
+            t = c.cpu_times()
+            kids += t.user + t.system
+        except psutil.Error:
+            pass
+    t = me.cpu_times()
+    return {"ingest": t.user + t.system, "assessment": kids}
+
+
 def watch_evidence(path: Path, log_lines: list[str]) -> dict:
     """What the worker itself saw: gap / resync counts from its ``--json`` and its transport warnings."""
     out: dict = {"watch_events": {}, "watch_gaps": None, "watch_log": []}
@@ -300,12 +316,16 @@ def run_level(n: int, args, tmp: Path) -> dict:
         fleet_log: list[str] = []
         threading.Thread(target=lambda: fleet_log.extend(fl.stderr), daemon=True).start()
         lo, hi = t0 + args.warm_s, t0 + horizon
-        depth = []
+        depth, cpu = [], {}
         while time.time() < hi + args.grace_s:
             time.sleep(5)
             if time.time() > lo:
+                if "start" not in cpu:
+                    cpu["start"] = (time.time(), cpu_seconds(watch.pid))
                 st = _presence(router)
                 depth.append((time.time() - t0, st.get("queue_depth"), st.get("in_flight")))
+            if time.time() > hi and "end" not in cpu:
+                cpu["end"] = (time.time(), cpu_seconds(watch.pid))
         final = _presence(router)
         fl.wait(60)
         watch.terminate()
@@ -315,6 +335,9 @@ def run_level(n: int, args, tmp: Path) -> dict:
             watch.kill()
         col.sub.undeclare()
     res.update(watch_evidence(tmp / f"w{n}.json", watch_log))
+    if "start" in cpu and "end" in cpu:       # cores used: the ingest process vs its assessment processes
+        wall = cpu["end"][0] - cpu["start"][0]
+        res["cores_used"] = {k: (cpu["end"][1][k] - cpu["start"][1][k]) / wall for k in ("ingest", "assessment")}
     off = offsets(n)
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 3)
            if lo <= t0 + off[k] + w * HOP < hi]
@@ -344,7 +367,8 @@ def report(r: dict) -> str:
             f"latency p50/p95/p99/max {lat[50]:.1f}/{lat[95]:.1f}/{lat[99]:.1f}/{lat[100]:.1f} s "
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
             f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}"
-            + (f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
+            + (f"\n        cores used: {r.get('cores_used')}"
+               f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
                + "".join(f"\n        worker log: {x[:200]}" for x in r.get("watch_log", [])[:8])))
 
 
