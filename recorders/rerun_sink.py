@@ -18,6 +18,7 @@ off so the same data give the same recording.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import math
@@ -159,6 +160,17 @@ def _band(est: Mapping[str, Any], method: str) -> tuple[float, float]:
     return (math.nan, math.nan) if not lo_hi else (_num(lo_hi[0]), _num(lo_hi[1]))
 
 
+@functools.lru_cache(maxsize=256)
+def _series_style(name: str, color: tuple, width: float) -> rr.SeriesLines:
+    """One ``SeriesLines`` per distinct style, shared by every loop's entities.
+
+    Building the archetype (attrs validation, Arrow conversion of the colour)
+    was most of the cost: 345 µs per static log with a fresh object against
+    78 µs reusing one, and a 10 000-loop worker styles 13 entities per loop.
+    """
+    return rr.SeriesLines(names=name, colors=[color], widths=width)
+
+
 class RerunSink:
     """Writes cpa-stream results into one Rerun recording.
 
@@ -181,7 +193,7 @@ class RerunSink:
     # -- styling, once per entity --------------------------------------------------
     def _style(self, path: str, name: str, color, width: float = 2.0) -> None:
         if path not in self._styled:
-            self.rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+            self.rec.log(path, _series_style(name, tuple(color), float(width)), static=True)
             self._styled.add(path)
 
     def _style_loop(self, loop: str) -> None:
