@@ -262,6 +262,13 @@ class LoopAligner:
             return
         off = k - self._next
         self._reserve(int(off.max()) + 1)
+        if k[0] > self._seen[r] and (k.size == 1 or bool((k[1:] > k[:-1]).all())):
+            # the common case, in order and past everything seen of this signal: no duplicate is
+            # possible (slots past the watermark were never filled), so skip the unique/lookup
+            self._stat[r, off] = status
+            self._vals[r, off] = np.where(status == GOOD, v, np.nan)
+            self._seen[r] = int(k[-1])
+            return
         uniq, first = np.unique(off, return_index=True)
         keep = first[self._stat[r, uniq] == MISSING]      # a placed sample is never MISSING
         ndup = off.size - keep.size
@@ -295,12 +302,13 @@ class LoopAligner:
             return []
         self._reserve(count)
         vals, stat = self._vals[:, :count].copy(), self._stat[:, :count].copy()
-        for r, role in enumerate(self.roles):
-            for code, ctr in ((MISSING, self.stats.gaps), (BAD_QUALITY, self.stats.bad_quality),
-                              (NON_FINITE, self.stats.non_finite)):
-                n = int((stat[r] == code).sum())
-                if n:
-                    ctr[role] += n
+        if stat.any():                                   # one pass when every row is good (the usual case)
+            for r, role in enumerate(self.roles):
+                counts = np.bincount(stat[r], minlength=NON_FINITE + 1)
+                for code, ctr in ((MISSING, self.stats.gaps), (BAD_QUALITY, self.stats.bad_quality),
+                                  (NON_FINITE, self.stats.non_finite)):
+                    if counts[code]:
+                        ctr[role] += int(counts[code])
         self._start_open = False
         block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
                              resync=self._resync_pending)

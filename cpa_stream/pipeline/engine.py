@@ -202,6 +202,8 @@ class Pipeline:
 
         from .alignment import BAD_QUALITY, MISSING, NON_FINITE
 
+        if not block.status.any():            # all good: the usual block costs one pass
+            return
         gaps = {r: int(n) for r, n in zip(block.roles, (block.status == MISSING).sum(axis=1)) if n}
         bad = {r: int(n) for r, n in zip(block.roles, np.isin(block.status, (BAD_QUALITY, NON_FINITE)).sum(axis=1)) if n}
         if gaps:
