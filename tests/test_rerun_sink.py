@@ -58,13 +58,14 @@ def test_windows_round_trip_exactly(tmp_path, live):
     np.testing.assert_allclose(lo, [w["harris"]["ci"]["bc_percentile"][0] for w in wins])
 
 
-def test_merge_by_loop_and_conflict(tmp_path):
-    a, _ = _write(tmp_path, "L1", "a.rrd")
+def test_merge_by_loop_and_identical_copies_once(tmp_path):
+    """Loops of several files side by side; the same loop's identical windows in two files appear once
+    (a restarted worker; different assessments of one window are tested in test_inspect_merge)."""
+    a, wins = _write(tmp_path, "L1", "a.rrd")
     b, _ = _write(tmp_path, "L2", "b.rrd")
     assert list(merge_recordings([a, b])) == ["L1", "L2"]
     c, _ = _write(tmp_path, "L1", "c.rrd")
-    with pytest.raises(DataFileError, match="loop 'L1' appears in both"):
-        merge_recordings([a, c])
+    assert merge_recordings([a, c])["L1"] == json.loads(json.dumps(wins))
 
 
 def test_unreadable_file_is_a_clear_error(tmp_path):
