@@ -147,7 +147,9 @@ def main(loops: int, repeat: int, get_repeat: int, old_pub: bool = True) -> None
                 got = {}
 
                 def get(sel=sel):
-                    got["n"] = sum(1 for r in client.get(sel, timeout=30) if r.ok is not None)
+                    # a deep reply channel: with Zenoh's default (256) a get of more replies can hang (docs/scaling.md §4)
+                    replies = client.get(sel, timeout=30, handler=zenoh.handlers.FifoChannel(1 << 20))
+                    got["n"] = sum(1 for r in replies if r.ok is not None)
 
                 bus.scan = True
                 old = _median_s(get, get_repeat)

@@ -102,27 +102,41 @@ session.close()
 """
 
 
+CLIENT = """
+import json
+deadline = time.monotonic() + 15  # until this session has met the bus's queryable
+while not [r for r in session.get("cpa/L0/window", timeout=2) if r.ok is not None]:
+    if time.monotonic() > deadline:
+        raise SystemExit("the results bus never answered")
+# A reply channel deeper than the replies: with Zenoh's default FIFO (256) a get of 300 replies hung past its
+# timeout in ~1 run in 10 on this machine (0 in 90 with this one), whichever bus answered.
+deep = lambda: zenoh.handlers.FifoChannel(1 << 16)  # noqa: E731
+got = {{sel: sorted((str(r.ok.key_expr), r.ok.payload.to_bytes().decode())
+                   for r in session.get(sel, timeout=5, handler=deep()) if r.ok is not None) for sel in {selectors!r}}}
+print(json.dumps(got))
+session.close()
+"""
+
+
 def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
-    """A bus in another process over tcp/127.0.0.1; every reply set equals the brute force over its stored keys."""
+    """Bus and querier in two other processes over tcp/127.0.0.1; every reply set equals the brute force."""
     port, n, stop = free_port(), 300, tmp_path / "stop"
+    selectors = ["cpa/L7/harris", "cpa/L7/**", "cpa/L5/*", "cpa/*/window", "cpa/*/harris", "cpa/**",
+                 "cpa/L1$*/window", "cpa/@verb/window", "cpa/nobody/*"]
     server = spawn(peer_code(listen_port=port) + SERVER.format(stop=str(stop), n=n))
+    client = None
     try:
         server.wait_for("ready", timeout=30)
-        selectors = ["cpa/L7/harris", "cpa/L7/**", "cpa/L5/*", "cpa/*/window", "cpa/*/harris", "cpa/**",
-                     "cpa/L1$*/window", "cpa/@verb/window", "cpa/nobody/*"]
-        got = {}
-        with zenoh.open(loopback_config(connect_ports=[port])) as s:
-            deadline = time.monotonic() + 10  # wait until the session has met the queryable
-            while not list(r for r in s.get("cpa/L0/window", timeout=2) if r.ok is not None):
-                assert time.monotonic() < deadline, server.stderr()
-            for sel in selectors:
-                got[sel] = sorted((str(r.ok.key_expr), r.ok.payload.to_bytes().decode())
-                                  for r in s.get(sel, timeout=5) if r.ok is not None)
+        client = spawn(peer_code(connect_ports=[port]) + CLIENT.format(selectors=selectors))
+        crc, cout, cerr = client.finish(timeout=60)
         stop.touch()
         rc, out, err = server.finish(timeout=30)
     finally:
         server.kill()
-    assert rc == 0, err
+        if client is not None:
+            client.kill()
+    assert crc == 0 and rc == 0, (cerr, err)
+    got = {sel: [tuple(kv) for kv in kvs] for sel, kvs in json.loads(cout.strip().splitlines()[-1]).items()}
     state = json.loads(out.strip().splitlines()[-1])
     latest = state["latest"]
     assert len(latest) == n * 3 - (n // 5) * 2 + 1  # incomplete windows publish only their window document
@@ -152,24 +166,35 @@ token.undeclare(); sub.undeclare(); session.close()
 """
 
 
-def test_subscriber_in_another_process_receives_every_document(tmp_path):
-    """Results go out with session.put (no publisher per key): a live subscriber still gets each one, as JSON."""
+PUBLISHER = """
+import json
+from cpa_stream.adapters.results_bus import ResultsBus
+deadline = time.monotonic() + 15  # the subscriber's declarations travel ahead of its liveliness token
+while not [r for r in session.liveliness().get("test/results-subscriber", timeout=1) if r.ok is not None]:
+    if time.monotonic() > deadline:
+        raise SystemExit("no subscriber showed up")
+with ResultsBus(session) as bus:
+    for i in range({n}):
+        for index in ("harris", "settling_time", "window"):
+            bus.publish(f"L{{i}}", index, {{"i": i, "index": index}})
+    print(json.dumps({{k: v.decode() for k, v in bus.latest.items()}}))
+    time.sleep(0.5)
+session.close()
+"""
+
+
+def test_subscriber_in_another_process_receives_every_document():
+    """Every published document reaches a live subscriber in another process, as JSON (BLOCK, reliable)."""
     port, n = free_port(), 600
+    pub = spawn(peer_code(listen_port=port) + PUBLISHER.format(n=n))
     sub = spawn(peer_code(connect_ports=[port]) + SUBSCRIBER.format(n=n * 3))
     try:
-        with zenoh.open(loopback_config(listen_port=port)) as s, ResultsBus(s) as bus:
-            sub.wait_for("subscribed", timeout=30)
-            deadline = time.monotonic() + 15  # the subscriber's declarations travel ahead of its token
-            while not [r for r in s.liveliness().get("test/results-subscriber", timeout=1) if r.ok is not None]:
-                assert time.monotonic() < deadline, sub.stderr()
-            for i in range(n):
-                for index in INDICES:
-                    bus.publish(f"L{i}", index, {"i": i, "index": index})
-            rc, out, err = sub.finish(timeout=40)
-            latest = {k: v.decode() for k, v in bus.latest.items()}
+        src, sout, serr = sub.finish(timeout=60)
+        prc, pout, perr = pub.finish(timeout=30)
     finally:
         sub.kill()
-    assert rc == 0, err
-    got = json.loads(out.strip().splitlines()[-1])
+        pub.kill()
+    assert src == 0 and prc == 0, (serr, perr)
+    got, latest = json.loads(sout.strip().splitlines()[-1]), json.loads(pout.strip().splitlines()[-1])
     assert {k: v for k, (v, _) in got.items()} == latest and len(latest) == n * 3
     assert {enc for _, enc in got.values()} == {"application/json"}
