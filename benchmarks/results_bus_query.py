@@ -147,7 +147,7 @@ def main(loops: int, repeat: int, get_repeat: int, old_pub: bool = True) -> None
                 got = {}
 
                 def get(sel=sel):
-                    # a deep reply channel: with Zenoh's default (256) a get of more replies can hang (docs/scaling.md §4)
+                    # deep reply channel: Zenoh's default (256) can hang on more replies (docs/scaling.md §4)
                     replies = client.get(sel, timeout=30, handler=zenoh.handlers.FifoChannel(1 << 20))
                     got["n"] = sum(1 for r in replies if r.ok is not None)
 
@@ -163,7 +163,7 @@ def main(loops: int, repeat: int, get_repeat: int, old_pub: bool = True) -> None
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--loops", type=int, default=10_000)
-    ap.add_argument("--repeat", type=int, default=21, help="lookup timings per selector (median; the old scan a quarter)")
+    ap.add_argument("--repeat", type=int, default=21, help="lookups per selector (median; old scan: a quarter)")
     ap.add_argument("--get-repeat", type=int, default=5, help="whole gets per selector and answer (median)")
     ap.add_argument("--no-old-publish", action="store_true", help="skip the old publish path (~35 s at 30 000 keys)")
     a = ap.parse_args()
