@@ -128,7 +128,10 @@ def last_published(session: zenoh.Session, loops: Iterable[str], *, prefix: str 
                    timeout_s: float = 3.0) -> dict[str, int]:
     """Highest window index any live results bus still answers for each of ``loops``."""
     wanted, out = set(loops), {}
-    for reply in session.get(f"{prefix}/*/window", timeout=timeout_s):
+    # One reply per loop on the site: Zenoh's default 256-slot reply channel sometimes hung past
+    # the timeout with more replies than that (8 of 136 loopback runs at 300 replies, none with a
+    # deep FIFO), and a site has thousands of loops.
+    for reply in session.get(f"{prefix}/*/window", timeout=timeout_s, handler=zenoh.handlers.FifoChannel(1 << 20)):
         if reply.ok is None:
             continue
         try:
