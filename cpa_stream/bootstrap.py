@@ -1,11 +1,16 @@
 """Residual bootstrap of the closed-loop indices (SPEC §2 steps 1–2, Fig. 2-1/2-2).
 
-All B replicates travel as one ``(B, N + N_b)`` block: innovations are drawn in
-one call, filtered through the *point* model ``Ĉ/Â`` by :func:`filter_shared`
-(one time recursion for all rows, 7× faster than ``lfilter`` row by row), the
-burn-in is discarded, and all B series are refitted by one batched fitter call
-(:func:`cpa_stream.ar.fit_ar`, :func:`cpa_stream.ar.select_ar_order` for AIC
-re-selection on every replicate, or :func:`cpa_stream.arma.fit_arma`). The
+All B replicates travel as one block: innovations are drawn in one call and
+filtered through the *point* model ``Ĉ/Â`` (zero initial state, the burn-in
+``N_b`` discarded), and all B replicates are refitted by one batched fitter call.
+For AR refits (all methods but bootstrap-t) the innovations are drawn
+time-major, ``(N + N_b, B)``, and :func:`cpa_stream.replicates.shared_model_products`
+reduces the replicates to the lag products the LS fit needs while it filters
+(:func:`cpa_stream.ar.fit_ar_products`, :func:`cpa_stream.ar_select.select_ar_order_products`
+for AIC re-selection on every replicate); the series are never stored. ARMA
+refits and bootstrap-t filter a ``(B, N + N_b)`` block with :func:`filter_shared`
+(one time recursion for all rows, 7× faster than ``lfilter`` row by row) and
+refit the series (:func:`cpa_stream.arma.fit_arma`, or the AR fitters). The
 indices of all replicates come from the batched functions of
 :mod:`cpa_stream.indices`.
 
