@@ -12,8 +12,9 @@ One scripted run (module fixture):
   down ``cpa-stream status --config`` must show its loops as ``unassessed``;
   then it is started again with the same arguments and resumes.
 
-Then: every loop's windows arrived exactly once each, 0..W-1 (no duplicate, no
-loss), the restarted worker says it resumed from history, and every published
+Then: every loop's windows 0..W-1 arrived (no loss), each once except at most the
+one window whose put was in flight at the SIGKILL (republished, identical), the
+restarted worker says it resumed from history, and every published
 window equals the same window computed directly by the pipeline on the same
 data (the recomputed windows are the ones the dead worker would have sent).
 """
@@ -167,16 +168,33 @@ def run(tmp_path_factory):
             "outs": outs, "tmp": tmp}
 
 
-def test_every_window_arrives_exactly_once(run):
-    assert run["done"], {k: len(v) for k, v in run["got"].items()}
+def test_every_window_arrives_and_only_an_in_flight_one_twice(run):
+    missing = {k: sorted(set(range(WINDOWS)) - {d["window"] for d in v}) for k, v in run["got"].items()}
+    assert run["done"], {"missing": {k: m for k, m in missing.items() if m}, "victim": run["victim"],
+                         "killed_at": run["killed_at"], "restarted": run["outs"]["w2b"].get("worker"),
+                         "events": run["outs"]["w2b"].get("events")}
+    resumed = run["outs"]["w2b"]["worker"]["resumed"]
+    dups = []
     for loop, docs in run["got"].items():
-        assert sorted(d["window"] for d in docs) == list(range(WINDOWS)), loop   # no loss, no duplicate
+        wins = [d["window"] for d in docs]
+        assert sorted(set(wins)) == list(range(WINDOWS)), loop                  # no loss
+        dups += [(loop, w) for w in sorted(set(wins)) if wins.count(w) > 1]
+    # A put has no acknowledgement: a window whose put was in flight when SIGKILL hit is not in the resume log
+    # and is republished after the restart (at-least-once). The worker assesses one window at a time and logs it
+    # only after a round trip through the router, so at most that one window, the first after the resume point.
+    assert len(dups) <= 1, dups
+    for loop, w in dups:
+        assert loop in run["victim"] and w == resumed[loop] + 1, (loop, w, resumed)
+        first, again = [d for d in run["got"][loop] if d["window"] == w][:2]
+        assert first["seed"] == again["seed"] and first["start_s"] == again["start_s"]
+        assert first["assessment"]["harris"] == again["assessment"]["harris"]
 
 
 def test_the_killed_worker_was_restarted_mid_stream_and_resumed_from_history(run):
     w2 = run["outs"]["w2b"]["worker"]
     assert set(w2["resumed"]) == set(run["victim"])
-    assert all(0 <= run["killed_at"][k] - 1 <= w2["resumed"][k] < WINDOWS - 1 for k in run["victim"])
+    # the log may lag the bus by the one window in flight (delivered, its round trip cut by the kill)
+    assert all(0 <= run["killed_at"][k] - 2 <= w2["resumed"][k] < WINDOWS - 1 for k in run["victim"])
     assert w2["history_samples"] > 0 and w2["lost_windows"] == {}
     assert run["outs"]["w1"]["worker"]["resumed"] == {} == run["outs"]["w3"]["worker"]["resumed"]
 
