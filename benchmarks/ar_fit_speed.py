@@ -26,6 +26,8 @@ import sys as _sys
 from pathlib import Path as _Path
 
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+from timing import median_time  # noqa: E402  (benchmarks/timing.py, beside this script)
 
 import os
 
@@ -50,14 +52,6 @@ def simulate(reps: int, n: int, seed: int) -> np.ndarray:
     e = np.random.default_rng(seed).standard_normal((reps, n + 200))
     return lfilter([1.0, 0.5], [1.0, -0.6, 0.3, -0.1], e, axis=1)[:, 200:] + 2.0
 
-
-def median_time(func, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        func()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def seed_fit_ar(y: np.ndarray, p: int) -> np.ndarray:

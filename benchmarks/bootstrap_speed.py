@@ -26,6 +26,8 @@ import sys as _sys
 from pathlib import Path as _Path
 
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+from timing import median_time  # noqa: E402  (benchmarks/timing.py, beside this script)
 
 import os
 
@@ -59,14 +61,6 @@ def window(n: int, seed: int) -> np.ndarray:
     a = np.random.default_rng(seed).normal(0.0, 0.6, n + 500)
     return lfilter(num / num[0], den / den[0], a)[500:]
 
-
-def median_time(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def _replicate_series(y: np.ndarray, config: AssessmentConfig, count: int, seed: int) -> np.ndarray:

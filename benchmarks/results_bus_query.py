@@ -32,11 +32,12 @@ import sys as _sys
 from pathlib import Path as _Path
 
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+from timing import median_time as _median_s  # noqa: E402  (benchmarks/timing.py)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import socket  # noqa: E402
-import statistics  # noqa: E402
 import time  # noqa: E402
 
 import zenoh  # noqa: E402
@@ -82,14 +83,6 @@ def old_publish(session: zenoh.Session, records: list[dict]) -> float:
         pub.undeclare()
     return elapsed
 
-
-def _median_s(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def _record(i: int) -> dict:

@@ -1,0 +1,16 @@
+"""The one timing helper the benchmark scripts share (run them from a checkout: ``python benchmarks/X.py``)."""
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+
+
+def median_time(fn: Callable[[], object], repeat: int) -> float:
+    """Median wall seconds of ``repeat`` calls of ``fn`` (the median resists a shared machine's spikes)."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(statistics.median(times))
