@@ -248,7 +248,47 @@ class _Profile:
             if abs(self._xi(res.x) - d) < 1e-6 * max(1.0, d) and (res.success or self._kkt(ds(res.x), res.x)):
                 self.start = res.x
                 return f.ssr * (1.0 + s(res.x))
+        phi = self._stationary_fit(d, gram)
+        if phi is not None:
+            self.start = phi
+            return f.ssr * (1.0 + s(phi))
         raise UnstableModelError(f"profile likelihood: the constrained fit at xi = {d:.6g} did not converge ({res.message})")
+
+    def _stationary_fit(self, d: float, gram: np.ndarray) -> np.ndarray | None:
+        """The same constrained fit over reflection coefficients ``κ = tanh u``: every iterate is stationary.
+
+        In ``φ`` the line search steps past the unit circle, where ξ is infinite
+        and its gradient meaningless; SLSQP then stops ("Rank-deficient equality
+        constraint subproblem"): at N = 200 every one of 40 AR(10) windows of the
+        worked example failed so for the upper limit. Over ``u`` the constraint is
+        finite and smooth everywhere; gradients are central differences in ``u``
+        (2p models per evaluation, batched). ``None`` if this fails too.
+        """
+        from .arma import _step_down, _step_up
+
+        f, p = self.fit, self.fit.phi.size
+        u0 = np.arctanh(np.clip(_step_down(_poly(self.start))[0], -1 + 1e-9, 1 - 1e-9))
+        phi_of = lambda u: -_step_up(np.tanh(np.atleast_2d(u)))[:, 1:]  # noqa: E731
+        s_of = lambda phi: np.einsum("bi,ij,bj->b", phi - f.phi, gram, phi - f.phi)  # noqa: E731
+        cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+        def grads(u):
+            key = u.tobytes()
+            if key not in cache:
+                h = 1e-6
+                pert = phi_of(np.concatenate([u + h * np.eye(p), u - h * np.eye(p)]))
+                sv, xv = s_of(pert), harris_index(_poly(pert), delay_samples=self.b)
+                cache.clear()
+                cache[key] = ((sv[:p] - sv[p:]) / (2 * h), (xv[:p] - xv[p:]) / (2 * h))
+            return cache[key]
+
+        cons = {"type": "eq", "fun": lambda u: self._xi(phi_of(u)[0]) - d, "jac": lambda u: grads(u)[1][None, :]}
+        res = minimize(lambda u: float(s_of(phi_of(u))[0]), u0, jac=lambda u: grads(u)[0], constraints=[cons],
+                       method="SLSQP", options={"ftol": 1e-12, "maxiter": 300})
+        phi = phi_of(res.x)[0]
+        if abs(self._xi(phi) - d) < 1e-6 * max(1.0, d) and (res.success or self._kkt(2.0 * gram @ (phi - f.phi), phi)):
+            return phi
+        return None
 
 
 def profile_likelihood_interval(

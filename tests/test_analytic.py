@@ -96,6 +96,47 @@ def test_profile_lower_limit_truncates_at_one():
     assert res.ci[0] == 1.0 and res.ci[1] > res.estimate
 
 
+def _worked_example_window(n: int, seed: int) -> np.ndarray:
+    """The SPEC §1 closed loop (as in benchmarks/bootstrap_speed.py), delay b = 4."""
+    ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
+    num = np.convolve([1, -0.4], ctrl_den)
+    den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
+    a = np.random.default_rng(seed).normal(0.0, 0.6, n + 500)
+    return lfilter(num / num[0], den / den[0], a)[500:]
+
+
+@pytest.mark.parametrize("seed", [1000, 1003])
+def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed):
+    """Short AR(10) windows: the upper limit needs constrained fits near the unit circle, where the φ-space
+    SLSQP failed on every one of 40 windows; the reflection-coefficient fallback keeps every iterate stationary."""
+    from cpa_stream import analytic as an
+
+    y = _worked_example_window(200, seed)
+    res = profile_likelihood_interval(y, delay_samples=4, order=10)
+    lo, hi = res.ci
+    assert 1.0 <= lo < res.estimate < hi < 10.0
+    fit = an._ls_fit(y, 10)
+    prof = an._Profile(fit, 4)
+    q = profile_quantile(0.95)
+    for limit in (lo, hi):
+        if limit > 1.0:
+            assert fit.nobs * math.log(prof.ssr(limit) / fit.ssr) == pytest.approx(q, abs=1e-5)
+
+
+def test_stationary_fallback_equals_the_direct_constrained_fit_where_both_converge():
+    from cpa_stream import analytic as an
+
+    fit = an._ls_fit(_worked_example_window(200, 1000), 10)
+    prof = an._Profile(fit, 4)
+    gram = fit.gram / fit.ssr
+    for d in (1.1, 1.3, 1.6):
+        direct = prof.ssr(d)
+        prof.start = fit.phi.copy()
+        phi = prof._stationary_fit(d, gram)
+        assert phi is not None
+        assert fit.ssr * (1 + float((phi - fit.phi) @ gram @ (phi - fit.phi))) == pytest.approx(direct, rel=1e-10)
+
+
 def test_profile_quantile_choices():
     assert profile_quantile(0.95) == pytest.approx(3.8415, abs=1e-4)
     assert profile_quantile(0.95, "thesis") == pytest.approx(5.0239, abs=1e-4)
