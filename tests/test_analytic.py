@@ -97,22 +97,24 @@ def test_profile_lower_limit_truncates_at_one():
 
 
 def _worked_example_window(n: int, seed: int) -> np.ndarray:
-    """The SPEC §1 closed loop (as in benchmarks/bootstrap_speed.py), delay b = 4."""
-    ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
-    num = np.convolve([1, -0.4], ctrl_den)
-    den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
-    a = np.random.default_rng(seed).normal(0.0, 0.6, n + 500)
-    return lfilter(num / num[0], den / den[0], a)[500:]
+    """One window of the SPEC §1 closed loop (the simulator's ``harris-example``), delay b = 4."""
+    from cpa_stream.sim import get_scenario
+
+    return get_scenario("harris-example").simulate(n, seed=seed).y[0]
 
 
 @pytest.mark.parametrize("seed", [1000, 1003])
-def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed):
+def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, monkeypatch):
     """Short AR(10) windows: the upper limit needs constrained fits near the unit circle, where the φ-space
     SLSQP failed on every one of 40 windows; the reflection-coefficient fallback keeps every iterate stationary."""
     from cpa_stream import analytic as an
 
     y = _worked_example_window(200, seed)
+    calls = []
+    fallback = an._Profile._stationary_fit
+    monkeypatch.setattr(an._Profile, "_stationary_fit", lambda self, d, g: calls.append(d) or fallback(self, d, g))
     res = profile_likelihood_interval(y, delay_samples=4, order=10)
+    assert calls                                        # these windows do need the fallback
     lo, hi = res.ci
     assert 1.0 <= lo < res.estimate < hi < 10.0
     fit = an._ls_fit(y, 10)
