@@ -14,7 +14,8 @@ The baselines are timed on a subset of replicates and extrapolated linearly to B
 (the output says how many). Both sides generate the replicate series the same
 way (draw + lfilter through the window model) and compute ξ and τ_s with
 :mod:`cpa_stream.indices`, so the ratio measures the fitting strategy. A stage
-profile of our side (draws, filter, refit, indices, intervals) is printed for (a) and (b).
+profile of our side (draws, filter, refit, indices, intervals) is printed for (a) and (b); for AR it
+also times the series path (``filter_shared`` + FFT lag products) on the same innovations.
 
 Usage::
 
@@ -130,10 +131,13 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
         refit = (lambda: ar_module.fit_ar_products(prod, p)) if fixed is not None else \
             (lambda: select_ar_order_products(prod, p))
         fit = refit()
+        e_rows = np.ascontiguousarray(e.T)
         stages = {
             "draw (N+Nb, B), time-major": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
             "filter + lag products (replicates)": lambda: shared_model_products(
                 point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p),
+            "  same by the series path": lambda: ar_module.prepare_blocks(
+                bs.filter_shared(point.ar[0], point.ma[0], e_rows)[:, burn:], p, p, demean=True, difference=0),
             "refit from lag products": refit,
         }
     else:

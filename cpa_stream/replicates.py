@@ -16,9 +16,10 @@ demeaned, zero-padded and Fourier transformed to get ``c_k``. Here each time ste
 updates all ``B`` replicates in a loop the compiler vectorises (replicates are
 the contiguous axis, ``e`` is time-major), and the products accumulate from a
 ring buffer of the last ``p + 1`` samples that stays in cache. Measured at
-B = 2000, N = 1000 + 200 burn-in, AR(10), one core: 12 ms against 53 ms for
-``filter_shared`` + :func:`cpa_stream.ar.prepare_blocks` (FFT lag products),
-with lag products equal to 4e-15 relative (``benchmarks/bootstrap_speed.py``).
+B = 2000, N = 1000 + 200 burn-in, AR(10), one core: 10–17 ms against 53–57 ms
+for ``filter_shared`` + :func:`cpa_stream.ar.prepare_blocks` (FFT lag products)
+on the same innovations (the stage profile of ``benchmarks/bootstrap_speed.py``),
+with lag products equal to 4e-15 relative.
 
 The series equal ``lfilter(ma, ar, e[:, b])[burn:]`` (zero initial state, the
 first ``burn`` samples discarded), as in :func:`~cpa_stream.bootstrap.filter_shared`,
