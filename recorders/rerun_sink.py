@@ -165,8 +165,9 @@ def _series_style(name: str, color: tuple, width: float) -> rr.SeriesLines:
     """One ``SeriesLines`` per distinct style, shared by every loop's entities.
 
     Building the archetype (attrs validation, Arrow conversion of the colour)
-    was most of the cost: 345 µs per static log with a fresh object against
-    78 µs reusing one, and a 10 000-loop worker styles 13 entities per loop.
+    was most of the cost: 123–345 µs per static log with a fresh object against
+    29–78 µs reusing one (``benchmarks/hot_paths.py``, quiet and loaded), and a
+    10 000-loop worker styles 13 entities per loop.
     """
     return rr.SeriesLines(names=name, colors=[color], widths=width)
 

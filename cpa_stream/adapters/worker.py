@@ -58,7 +58,8 @@ from ..errors import PayloadError
 from ..payload import Samples, decode_samples
 from ..sharding import Shard
 
-__all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts", "WorkerPresence",
+__all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
+           "WorkerPresence",
            "ResumeGuard", "TrimmingSink", "TopicFilter", "covering_keys", "default_worker_id", "ShardWorker"]
 
 log = logging.getLogger(__name__)
@@ -159,7 +160,7 @@ def delivery_barrier(session: zenoh.Session, prefix: str = "cpa", timeout_s: flo
     default priority share one queue per link, so the reply means the earlier
     puts were on the wire before it. ``False`` when no round trip completed
     within ``timeout_s`` (the router is gone: an error reply, or nothing).
-    Measured over loopback: ~1 ms; with the router SIGSTOPped the get waits the
+    Measured over loopback: 0.25 ms (``benchmarks/hot_paths.py``); with the router SIGSTOPped the get waits the
     full timeout. In peer mode without a router, a key no peer serves may be
     answered locally at once: the barrier then gives no guarantee.
     """

@@ -1,0 +1,144 @@
+"""Three small hot paths of a 10 000-loop worker, each against a baseline timed in the same run.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/hot_paths.py [--loops 10000]
+
+* **Feeding the pipeline** (decode, align, window buffers; no assessment): µs per
+  message for 5-sample and 1-sample messages spread over ``--loops`` loops, against
+  decoding the same payloads alone (the floor of any consumer).
+* **Styling a loop's entities in a recording**: a static ``SeriesLines`` log with a
+  fresh archetype object per entity (what ``RerunSink`` did) against one cached
+  object per style (what it does now, :func:`recorders.rerun_sink._series_style`).
+* **The resume log's delivery barrier** (:func:`cpa_stream.adapters.worker.delivery_barrier`):
+  one ``get`` round trip through a router process over loopback, against a ``put``.
+
+These back numbers quoted in ``docs/scaling.md`` and the modules' docstrings. The
+machine is shared: compare the ratios of one run.
+"""
+from __future__ import annotations
+
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+_sys.path.insert(0, str(_Path(__file__).resolve().parent))
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1] / "tests"))
+
+import argparse  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from timing import median_time  # noqa: E402
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+
+
+def feed(loops: int, per_message: int) -> tuple[float, float]:
+    """(µs per message fed, µs per message decoded alone) for ``per_message``-sample messages."""
+    from cpa_stream.config import load_config
+    from cpa_stream.payload import decode_samples, encode_samples
+    from cpa_stream.pipeline import Pipeline
+
+    body = "".join(f'[[loop]]\nname = "L{k:05d}"\nts_s = 1.0\ndelay_samples = 3\ny = "plant/s/L{k:05d}/y"\n'
+                   for k in range(loops))
+    cfg = load_config('[defaults]\nwindow = 1000\nhop = 500\nreps = 100\norder = 2\nstationarity = "off"\n'
+                      'reorder_samples = 0\n' + body)
+    pipe = Pipeline(cfg, assess=lambda y, **kw: None, on_result=lambda r: None, mode="inline")
+    rng = np.random.default_rng(0)
+    keys = [f"plant/s/L{k:05d}/y" for k in range(loops)]
+    for k in keys:                                # 500 samples of history: no window falls due below
+        pipe.feed(k, encode_samples(np.arange(500.0), rng.standard_normal(500)))
+    rounds = max(1, 30_000 // (loops * per_message)) if per_message > 1 else 3
+    msgs = [(k, encode_samples(500.0 + per_message * j + np.arange(per_message, dtype=float),
+                               rng.standard_normal(per_message)))
+            for j in range(rounds) for k in keys]
+    start = time.perf_counter()
+    for k, m in msgs:
+        pipe.feed(k, m)
+    fed = (time.perf_counter() - start) / len(msgs)
+    decoded = median_time(lambda: [decode_samples(m) for _, m in msgs[:5000]], 3) / min(5000, len(msgs))
+    pipe.close()
+    return fed * 1e6, decoded * 1e6
+
+
+def styles(entities: int = 2000) -> tuple[float, float]:
+    """(µs per static style log with a fresh object, µs with the cached one)."""
+    import rerun as rr
+
+    from recorders.rerun_sink import INDEX_COLOR, _series_style
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = rr.RecordingStream("cpa-bench", recording_id="styles")
+        rec.save(os.path.join(tmp, "styles.rrd"))
+        start = time.perf_counter()
+        for i in range(entities):
+            rec.log(f"loops/F{i}/harris/xi", rr.SeriesLines(names="ξ", colors=[INDEX_COLOR], widths=2.0), static=True)
+        fresh = (time.perf_counter() - start) / entities
+        start = time.perf_counter()
+        for i in range(entities):
+            rec.log(f"loops/C{i}/harris/xi", _series_style("ξ", INDEX_COLOR, 2.0), static=True)
+        cached = (time.perf_counter() - start) / entities
+        rec.flush()
+    return fresh * 1e6, cached * 1e6
+
+
+ROUTER = """
+import sys, time
+sys.path.insert(0, {repo!r}); sys.path.insert(0, {tests!r})
+import zenoh
+from helpers_zenoh import loopback_config
+session = zenoh.open(loopback_config({port}, mode="router"))
+print("up", flush=True)
+time.sleep(120)
+"""
+
+
+def barrier(count: int = 200) -> tuple[float, float]:
+    """(ms per delivery barrier, ms per put) from a client session through a router process."""
+    import zenoh
+    from helpers_zenoh import free_port, loopback_config
+
+    from cpa_stream.adapters.worker import delivery_barrier
+
+    port = free_port()
+    repo = str(_Path(__file__).resolve().parents[1])
+    router = subprocess.Popen([_sys.executable, "-c", ROUTER.format(repo=repo, tests=repo + "/tests", port=port)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        router.stdout.readline()
+        with zenoh.open(loopback_config(None, (port,), "client")) as s:
+            time.sleep(0.5)
+            delivery_barrier(s)
+            start = time.perf_counter()
+            for i in range(count):
+                s.put("cpa/bench/window", b"{}", congestion_control=zenoh.CongestionControl.BLOCK)
+            put = (time.perf_counter() - start) / count
+            start = time.perf_counter()
+            for _ in range(count):
+                assert delivery_barrier(s)
+            got = (time.perf_counter() - start) / count
+    finally:
+        router.kill()
+    return got * 1e3, put * 1e3
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--loops", type=int, default=10_000)
+    args = p.parse_args()
+    print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: compare ratios of one run)")
+    for n in (5, 1):
+        fed, dec = feed(args.loops, n)
+        print(f"pipeline feed, {n}-sample messages over {args.loops} loops: {fed:.1f} µs per message, "
+              f"decode alone {dec:.1f} µs ({fed / dec:.1f}x the decode)")
+    fresh, cached = styles()
+    print(f"static style log: fresh SeriesLines {fresh:.0f} µs, cached {cached:.0f} µs ({fresh / cached:.1f}x faster)")
+    got, put = barrier()
+    print(f"delivery barrier through a router over loopback: {got:.2f} ms per round trip ({put * 1e3:.1f} µs per put)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
