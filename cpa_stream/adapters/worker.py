@@ -59,8 +59,8 @@ from ..payload import Samples, decode_samples
 from ..sharding import Shard
 
 __all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
-           "WorkerPresence",
-           "ResumeGuard", "TrimmingSink", "TopicFilter", "covering_keys", "default_worker_id", "ShardWorker"]
+           "WorkerPresence", "ResumeGuard", "TrimmingSink", "TopicFilter", "covering_keys", "default_worker_id",
+           "ShardWorker"]
 
 log = logging.getLogger(__name__)
 WORKERS_CHUNK = "@workers"
