@@ -164,3 +164,28 @@ def test_inspect_conflict_exits_2_naming_both_files(tmp_path, restart, capsys):
     assert main(["inspect", a, c]) == 2
     err = capsys.readouterr().err
     assert "loop 'FIC101' window 1: two different assessments" in err and "run1.rrd" in err and "clash.rrd" in err
+
+
+def _save_twice(tmp_path, name: str, first: dict, again: dict, w: int = 2) -> str:
+    """One recording holding window ``w`` of one loop twice (what no writer of ours produces: damage)."""
+    parser = argparse.ArgumentParser()
+    add_rerun_args(parser)
+    args = parser.parse_args(["--save", str(tmp_path / name), "--headless"])
+    rec = open_recording(args, "cpa-test", recording_id=name, blueprint=make_blueprint([LOOP]))
+    sink = RerunSink(rec)
+    sink.log_window(LOOP, first, w)
+    sink.log_window(LOOP, again, w)
+    sink.close()
+    return args.save
+
+
+def test_a_window_stored_twice_in_one_file_follows_the_cross_file_rule_not_the_last_copy(tmp_path):
+    same = _save_twice(tmp_path, "same.rrd", _assessed(2), copy.deepcopy(_assessed(2)))
+    assert [w["window"] for w in read_recording(same)[LOOP]] == [2]
+    assert union_recordings([same]).duplicates == 1
+    better = _save_twice(tmp_path, "better.rrd", _assessed(2), _placeholder(2))
+    assert read_recording(better)[LOOP] == [json.loads(json.dumps(_assessed(2)))]   # not the later placeholder
+    clash = _save_twice(tmp_path, "clash.rrd", _assessed(2), _assessed(2, xi_shift=0.3))
+    with pytest.raises(DataFileError, match=r"loop 'FIC101' window 2: two different assessments, in .*clash\.rrd "
+                                            r"and .*clash\.rrd"):
+        read_recording(clash)

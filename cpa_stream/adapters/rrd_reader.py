@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,9 +40,9 @@ def _column(batch, suffix: str):
     return None
 
 
-def _read_windows(path: str | Path) -> dict[str, dict[int, dict]]:
-    """``{loop: {window index: record}}`` as stored (the index is the ``window`` timeline's)."""
-    found: dict[str, dict[int, dict]] = defaultdict(dict)
+def _iter_windows(path: str | Path) -> Iterator[tuple[str, int, dict]]:
+    """Every stored window record as ``(loop, window index, record)``, in file order (the index is the ``window``
+    timeline's); a window stored twice comes twice, for :func:`union_recordings` to judge."""
     for chunk in _chunks(str(path)):
         ent = str(chunk.entity_path).strip("/")
         parts = ent.split("/")
@@ -54,8 +54,7 @@ def _read_windows(path: str | Path) -> dict[str, dict[int, dict]]:
             continue
         for win, text in zip(windows, texts):
             doc = text[0] if isinstance(text, list) else text
-            found[parts[1]][int(win)] = json.loads(doc)
-    return found
+            yield parts[1], int(win), json.loads(doc)
 
 
 def read_recording(path: str | Path) -> dict[str, list[dict]]:
@@ -67,8 +66,7 @@ def read_recording(path: str | Path) -> dict[str, list[dict]]:
     Traceback (most recent call last):
     FileNotFoundError: no such recording: missing.rrd
     """
-    found = _read_windows(path)
-    return {loop: [recs[k] for k in sorted(recs)] for loop, recs in sorted(found.items())}
+    return union_recordings([path]).loops   # a window stored twice in one file: the same rule as across files
 
 
 def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
@@ -156,24 +154,23 @@ def union_recordings(paths: Iterable[str | Path]) -> MergeResult:
     files, duplicates, superseded = [], 0, 0
     for p in paths:
         files.append(str(p))
-        for loop, wins in _read_windows(p).items():
+        for loop, w, rec in _iter_windows(p):
             have = kept[loop]
-            for w, rec in wins.items():
-                if w not in have:
+            if w not in have:
+                have[w] = (rec, str(p))
+                continue
+            old, where = have[w]
+            if _same(old, rec):
+                duplicates += 1
+            elif _rank(old) == _rank(rec) == 2:
+                raise DataFileError(
+                    f"loop {loop!r} window {w}: two different assessments, in {where} and {p}; expected one "
+                    "assessment per (loop, window) or identical copies (overlapping shards with different "
+                    "configurations?)")
+            else:
+                superseded += 1
+                if _rank(rec) > _rank(old):
                     have[w] = (rec, str(p))
-                    continue
-                old, where = have[w]
-                if _same(old, rec):
-                    duplicates += 1
-                elif _rank(old) == _rank(rec) == 2:
-                    raise DataFileError(
-                        f"loop {loop!r} window {w}: two different assessments, in {where} and {p}; expected one "
-                        "assessment per (loop, window) or identical copies (overlapping shards with different "
-                        "configurations?)")
-                else:
-                    superseded += 1
-                    if _rank(rec) > _rank(old):
-                        have[w] = (rec, str(p))
     loops = {loop: [have[w][0] for w in sorted(have)] for loop, have in sorted(kept.items())}
     return MergeResult(loops=loops, files=tuple(files), duplicates=duplicates, superseded=superseded)
 
