@@ -277,13 +277,19 @@ _LOOP_OWN = ("name", "ts_s", "delay_samples", "t0_s", *LOOP_SIGNALS)
 _GROUP_OWN = ("name", "ts_s", "outputs", "inputs", "dither", "eps", "t0_s")
 
 
-def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
-    where = f"loop #{index + 1}"
+def _entry(table: Any, index: int, kind: str, own: tuple[str, ...]) -> str:
+    """Check one ``[[loop]]`` / ``[[group]]`` table's shape and keys; return how errors name it."""
+    where = f"{kind} #{index + 1}"
     if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table ([[loop]]), got {_type_name(table)}")
+        raise ConfigError(f"{where}: expected a table ([[{kind}]]), got {_type_name(table)}")
     if isinstance(table.get("name"), str):
-        where = f"loop {table['name']!r}"
-    _unknown(table, (*_LOOP_OWN, *_DEFAULT_KEYS), where)
+        where = f"{kind} {table['name']!r}"
+    _unknown(table, (*own, *_DEFAULT_KEYS), where)
+    return where
+
+
+def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
+    where = _entry(table, index, "loop", _LOOP_OWN)
     name, ts, t0 = _common(table, where)
     delay = _req(table, "delay_samples", where)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
@@ -307,12 +313,7 @@ def _topic_list(table: Mapping[str, Any], key: str, where: str, required: bool) 
 
 
 def _parse_group(table: Any, index: int, base: Defaults) -> GroupConfig:
-    where = f"group #{index + 1}"
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table ([[group]]), got {_type_name(table)}")
-    if isinstance(table.get("name"), str):
-        where = f"group {table['name']!r}"
-    _unknown(table, (*_GROUP_OWN, *_DEFAULT_KEYS), where)
+    where = _entry(table, index, "group", _GROUP_OWN)
     name, ts, t0 = _common(table, where)
     outputs = _topic_list(table, "outputs", where, True)
     inputs = _topic_list(table, "inputs", where, True)
