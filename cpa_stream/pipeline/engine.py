@@ -48,9 +48,11 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any, Literal
 
+import numpy as np
+
 from ..config import GroupConfig, LoopConfig, PipelineConfig
 from ..errors import CpaError, PayloadError
-from .alignment import AlignedBlock, LoopAligner
+from .alignment import BAD_QUALITY, MISSING, NON_FINITE, AlignedBlock, LoopAligner
 from .jobs import Assess, WindowJob, default_assess, required_roles, run_window, window_seed
 from .records import PipelineEvent, WindowResult
 from .scheduler import AssessmentScheduler
@@ -198,10 +200,6 @@ class Pipeline:
                            start_index=block.start_index)
 
     def _report_block(self, unit: _Unit, block: AlignedBlock) -> None:
-        import numpy as np
-
-        from .alignment import BAD_QUALITY, MISSING, NON_FINITE
-
         if not block.status.any():            # all good: the usual block costs one pass
             return
         gaps = {r: int(n) for r, n in zip(block.roles, (block.status == MISSING).sum(axis=1)) if n}
