@@ -126,8 +126,7 @@ class AssessmentScheduler:
         self._limits = dict(limits or {})
         self._queues: dict[str, deque] = {}
         self._order: deque[str] = deque()          # round-robin of units with work
-        self._inflight: set[str] = set()
-        self._running = 0
+        self._inflight: set[str] = set()           # units with a job being assessed (one each at most)
         self._cv = threading.Condition()
         self._count_lock = threading.Lock()       # counters change on several dispatchers at once
         self._pool_lock = threading.Lock()
@@ -179,7 +178,7 @@ class AssessmentScheduler:
     @property
     def in_flight(self) -> int:
         """Jobs being assessed right now."""
-        return self._running
+        return len(self._inflight)
 
     # ------------------------------------------------------------ dispatch side
     def _next(self) -> tuple[str, Any] | None:
@@ -207,13 +206,11 @@ class AssessmentScheduler:
                         return
                     self._cv.wait()
                 self._inflight.add(item[0])
-                self._running += 1
             try:
                 self._execute(*item)
             finally:
                 with self._cv:
                     self._inflight.discard(item[0])
-                    self._running -= 1
                     self._cv.notify_all()
 
     def _execute(self, unit: str, job: Any) -> None:
@@ -278,7 +275,7 @@ class AssessmentScheduler:
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until every queued job is done; False if ``timeout`` passed first."""
         with self._cv:
-            return self._cv.wait_for(lambda: not self._running and not self.depth, timeout=timeout)
+            return self._cv.wait_for(lambda: not self._inflight and not self.depth, timeout=timeout)
 
     def close(self, timeout: float | None = None) -> None:
         """Finish the queued jobs, then stop the dispatchers and the process pool."""
