@@ -42,9 +42,14 @@ import numpy as np  # noqa: E402
 from scipy.signal import lfilter  # noqa: E402
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order  # noqa: E402
 
-from cpa_stream import ar as ar_mod  # noqa: E402
-from cpa_stream.ar import fit_ar  # noqa: E402
-from cpa_stream.ar_select import information_criterion, nested_coefficients, nested_ls, select_ar_order  # noqa: E402
+from cpa_stream.models import ar as ar_mod  # noqa: E402
+from cpa_stream.models.ar import fit_ar  # noqa: E402
+from cpa_stream.models.ar_select import (
+    information_criterion,
+    nested_coefficients,
+    nested_ls,
+    select_ar_order,
+)  # noqa: E402
 
 
 def simulate(reps: int, n: int, seed: int) -> np.ndarray:

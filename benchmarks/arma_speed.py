@@ -5,7 +5,7 @@ the unit circle), N samples each. statsmodels is timed on a subset of fits and
 extrapolated to B (said so in the output); both run in this process, one BLAS
 thread, so the ratio is measured on the same machine in the same run.
 
-Also measures the design choice in :func:`cpa_stream.arma._css_pass`: recursive
+Also measures the design choice in :func:`cpa_stream.models.arma._css_pass`: recursive
 filtering with a *different* ``C`` per row, as ``scipy.signal.lfilter`` per row
 vs a Python loop over time vectorised across rows.
 
@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 from scipy.signal import lfilter  # noqa: E402
 from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
 
-from cpa_stream.arma import fit_arma  # noqa: E402
-from cpa_stream.indices import harris_index  # noqa: E402
+from cpa_stream.models.arma import fit_arma  # noqa: E402
+from cpa_stream.assess.indices import harris_index  # noqa: E402
 
 
 def worked_example_loop() -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ data, one BLAS thread, and prints the ratio (targets from the Foundation issue):
 The baselines are timed on a subset of replicates and extrapolated linearly to B
 (the output says how many). Both sides generate the replicate series the same
 way (draw + lfilter through the window model) and compute ξ and τ_s with
-:mod:`cpa_stream.indices`, so the ratio measures the fitting strategy. A stage
+:mod:`cpa_stream.assess.indices`, so the ratio measures the fitting strategy. A stage
 profile of our side (draws, filter, refit, indices, intervals) is printed for (a) and (b); for AR it
 also times the series path (``filter_shared`` + FFT lag products) on the same innovations.
 
@@ -44,12 +44,12 @@ from scipy.signal import lfilter  # noqa: E402
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order  # noqa: E402
 from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
 
-from cpa_stream import ar as ar_module  # noqa: E402
-from cpa_stream import bootstrap as bs  # noqa: E402
-from cpa_stream.assessment import AssessmentConfig, assess_window, summarise_bootstrap  # noqa: E402
-from cpa_stream.ar_select import select_ar_order_products  # noqa: E402
-from cpa_stream.indices import closed_loop_indices, harris_index, settling_time  # noqa: E402
-from cpa_stream.replicates import shared_model_products  # noqa: E402
+from cpa_stream.models import ar as ar_module  # noqa: E402
+from cpa_stream.assess import bootstrap as bs  # noqa: E402
+from cpa_stream.assess.assessment import AssessmentConfig, assess_window, summarise_bootstrap  # noqa: E402
+from cpa_stream.models.ar_select import select_ar_order_products  # noqa: E402
+from cpa_stream.assess.indices import closed_loop_indices, harris_index, settling_time  # noqa: E402
+from cpa_stream.assess.replicates import shared_model_products  # noqa: E402
 
 DELAY = 4
 METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
@@ -163,13 +163,10 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
 def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
     y = window(n, seed=0)
     print(f"N = {n}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, repeat {repeat} (timings on a shared machine are noisy)")
-    if hasattr(ar_module, "select_ar_order"):
-        cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
-        ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
-        report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
-        profile_stages(y, cfg, repeat)
-    else:
-        print("(a) skipped: cpa_stream.ar.select_ar_order does not exist yet")
+    cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
+    ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
+    report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
+    profile_stages(y, cfg, repeat)
     cfg = AssessmentConfig(reps=2000, order=10, methods=METHODS)
     ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
     report("(b) fixed AR(10), B=2000              ", ours, loop_seconds(y, cfg, subset, _autoreg_10), 2000, subset, 100)

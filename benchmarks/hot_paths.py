@@ -8,7 +8,7 @@
 * **Styling a loop's entities in a recording**: a static ``SeriesLines`` log with a
   fresh archetype object per entity (what ``RerunSink`` did) against one cached
   object per style (what it does now, :func:`recorders.rerun_sink._series_style`).
-* **The resume log's delivery barrier** (:func:`cpa_stream.adapters.worker.delivery_barrier`):
+* **The resume log's delivery barrier** (:func:`cpa_stream.bus.worker.delivery_barrier`):
   one ``get`` round trip through a router process over loopback, against a ``put``.
 
 These back numbers quoted in ``docs/scaling.md`` and the modules' docstrings. The
@@ -39,7 +39,7 @@ def feed(loops: int, per_message: int) -> tuple[float, float]:
     """(µs per message fed, µs per message decoded alone) for ``per_message``-sample messages."""
     from cpa_stream.config import load_config
     from cpa_stream.payload import decode_samples, encode_samples
-    from cpa_stream.pipeline import Pipeline
+    from cpa_stream.stream import Pipeline
 
     body = "".join(f'[[loop]]\nname = "L{k:05d}"\nts_s = 1.0\ndelay_samples = 3\ny = "plant/s/L{k:05d}/y"\n'
                    for k in range(loops))
@@ -100,7 +100,7 @@ def barrier(count: int = 200) -> tuple[float, float]:
     import zenoh
     from helpers_zenoh import free_port, loopback_config
 
-    from cpa_stream.adapters.worker import delivery_barrier
+    from cpa_stream.bus.worker import delivery_barrier
 
     port = free_port()
     repo = str(_Path(__file__).resolve().parents[1])

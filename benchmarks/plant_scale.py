@@ -30,12 +30,12 @@ of the post-batch latency is under ``--max-latency-s`` and the queue at the end
 is not growing.
 
 Baseline, timed in the same run and process: the assessment alone
-(:func:`cpa_stream.pipeline.jobs.run_window`) on windows of the same kind, one
+(:func:`cpa_stream.stream.jobs.run_window`) on windows of the same kind, one
 core; "predicted" capacity = P cores × hop / (seconds per window). The printed
 ratio measured / predicted is what ingest, alignment, scheduling, IPC, the bus
 and the recording leave of the raw assessment capacity. ``--executors`` also
 times the same windows on one thread, P threads and P processes (the measurement
-behind ``cpa_stream.pipeline.workers``' choice of processes).
+behind ``cpa_stream.stream.workers``' choice of processes).
 
 Timings on a shared machine are noisy: the load average is printed with every
 number; compare ratios from the same run only.
@@ -131,9 +131,9 @@ def _windows(count: int):
     from scipy.signal import lfilter
 
     from cpa_stream.config import load_config
-    from cpa_stream.pipeline.alignment import AlignedBlock
-    from cpa_stream.pipeline.jobs import WindowJob
-    from cpa_stream.pipeline.window import SlidingWindows
+    from cpa_stream.stream.alignment import AlignedBlock
+    from cpa_stream.stream.jobs import WindowJob
+    from cpa_stream.stream.window import SlidingWindows
 
     cfg = load_config(config_text(1))
     n = WINDOW + HOP * (count - 1)
@@ -144,7 +144,7 @@ def _windows(count: int):
 
 
 def _one(job):
-    from cpa_stream.pipeline.jobs import default_assess, run_window
+    from cpa_stream.stream.jobs import default_assess, run_window
 
     return run_window(job, default_assess)
 

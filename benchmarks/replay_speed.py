@@ -6,11 +6,11 @@
 The log (``--loops`` loops × ``--hours`` at 1 Hz, batches of ``--batch`` samples,
 one topic per loop) is generated once into ``--dir`` and reused. It is replayed
 with :func:`replay.to_pipeline.replay_to_pipeline` through
-:class:`cpa_stream.adapters.stream_runner.StreamRunner` (windows of 1000, hop 500,
+:class:`cpa_stream.stream.runner.StreamRunner` (windows of 1000, hop 500,
 B = 500, AIC order, ADF/KPSS stationarity, every window assessed); ``--workers K``
 splits the loops over K processes (each reads the log with its own topic filter).
 
-Baseline, timed in the same run: :func:`cpa_stream.pipeline.jobs.run_window`'s
+Baseline, timed in the same run: :func:`cpa_stream.stream.jobs.run_window`'s
 work — stationarity + ``assess_window`` — called directly on ``--sample``
 windows of the same data, extrapolated to every window. The printed ratio
 replay / baseline is the cost of reading, decoding, aligning, windowing,
@@ -71,7 +71,7 @@ def replay_part(args: tuple) -> tuple[int, int, float]:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from dataclasses import replace
 
-    from cpa_stream.adapters.stream_runner import StreamRunner
+    from cpa_stream.stream.runner import StreamRunner
     from replay.to_pipeline import replay_config, replay_to_pipeline
 
     path, text, names, rrd = args
@@ -79,9 +79,9 @@ def replay_part(args: tuple) -> tuple[int, int, float]:
     cfg = replace(cfg, loops=[u for u in cfg.loops if u.name in names])
     sink = None
     if rrd:
-        from recorders.rerun_sink import RerunSink, open_recording
+        from recorders.rerun_sink import RerunSink, RecordingTarget, open_recording
 
-        sink = RerunSink(open_recording(argparse.Namespace(save=rrd), "replay-bench"))
+        sink = RerunSink(open_recording(RecordingTarget(save=rrd), "replay-bench"))
     t0 = time.perf_counter()
     runner = StreamRunner(replay_config(cfg), sink=sink)
     replay_to_pipeline(path, runner.feed, topics=[u.signals["y"] for u in cfg.loops],
@@ -93,8 +93,8 @@ def replay_part(args: tuple) -> tuple[int, int, float]:
 
 def baseline(loops: int, n: int, sample: int) -> float:
     """Seconds per window of stationarity + assess_window, called directly (same settings)."""
-    from cpa_stream.assessment import AssessmentConfig, assess_window
-    from cpa_stream.pipeline.stationarity import check_stationarity
+    from cpa_stream.assess.assessment import AssessmentConfig, assess_window
+    from cpa_stream.assess.stationarity import check_stationarity
 
     cfg = load_config(config_text(1)).loops[0]
     acfg = AssessmentConfig(reps=cfg.reps, order=cfg.order, max_order=cfg.max_order, methods=tuple(cfg.methods))

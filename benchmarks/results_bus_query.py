@@ -42,8 +42,8 @@ import time  # noqa: E402
 
 import zenoh  # noqa: E402
 
-from cpa_stream.adapters.results_bus import ResultsBus, result_documents  # noqa: E402
-from cpa_stream.adapters.zenoh_session import make_config  # noqa: E402
+from cpa_stream.bus.results_bus import ResultsBus, result_documents  # noqa: E402
+from cpa_stream.bus.zenoh_session import make_config  # noqa: E402
 
 
 def full_scan(latest: dict[str, bytes], ke: zenoh.KeyExpr) -> list[tuple[str, bytes]]:

@@ -5,7 +5,7 @@ What it does, in order:
 1. writes a DESIGN §1 MCAP log of ``--loops`` loops × ``--hours`` plant hours
    (``y`` and ``u`` per loop, one message per ``--batch`` samples, AR(2) data
    seeded per loop), streamed hour by hour so generation itself stays small;
-2. replays it through :class:`~cpa_stream.pipeline.Pipeline` (thread mode, every
+2. replays it through :class:`~cpa_stream.stream.Pipeline` (thread mode, every
    window assessed: ``backlog = "keep_all"``, reading paused while windows queue —
    the ``cpa-stream replay`` path, :func:`replay.to_pipeline.replay_to_pipeline`),
    sampling the process's resident memory (psutil, else ``/proc/self/status``
@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cpa_stream.config import config_from_dict  # noqa: E402
 from cpa_stream.payload import encode_samples  # noqa: E402
-from cpa_stream.pipeline import Pipeline  # noqa: E402
+from cpa_stream.stream import Pipeline  # noqa: E402
 from recorders.mcap_log import McapLogWriter, seconds_to_ns  # noqa: E402
 from replay.to_pipeline import replay_to_pipeline  # noqa: E402
 

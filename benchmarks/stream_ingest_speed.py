@@ -4,13 +4,13 @@
 
 A publisher *process* puts the samples of ``--topics`` loops over loopback TCP
 (peer to peer, multicast scouting off, ``CongestionControl.BLOCK``) as fast as it
-can; this process receives them with :class:`cpa_stream.adapters.zenoh_source.ZenohSource`.
+can; this process receives them with :class:`cpa_stream.bus.zenoh_source.ZenohSource`.
 
 Two receivers, timed in the same run on the same traffic shape:
 
 * **baseline**: the source with a sink that only counts (Zenoh + the Python
   callback: the floor any Python consumer pays);
-* **pipeline**: the source feeding :meth:`cpa_stream.pipeline.Pipeline.feed`
+* **pipeline**: the source feeding :meth:`cpa_stream.stream.Pipeline.feed`
   (decode, align, window buffers, incremental AR, job submission; the
   assessment is a no-op stand-in so only ingest is measured).
 
@@ -30,15 +30,15 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from cpa_stream.adapters.zenoh_session import make_config, open_session  # noqa: E402
-from cpa_stream.adapters.zenoh_source import ZenohSource  # noqa: E402
+from cpa_stream.bus.zenoh_session import make_config, open_session  # noqa: E402
+from cpa_stream.bus.zenoh_source import ZenohSource  # noqa: E402
 from cpa_stream.config import load_config  # noqa: E402
-from cpa_stream.pipeline import Pipeline  # noqa: E402
+from cpa_stream.stream import Pipeline  # noqa: E402
 
 PUBLISHER = r"""
 import sys, time, json, zenoh, numpy as np
 sys.path.insert(0, {repo!r})
-from cpa_stream.adapters.zenoh_session import make_config
+from cpa_stream.bus.zenoh_session import make_config
 from cpa_stream.payload import encode_samples
 from recorders.publisher import declare_publishers, wait_matching
 port, topics, n, batch = {port}, {topics}, {n}, {batch}

@@ -39,8 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from cpa_stream.ar import select_ar_order  # noqa: E402
-from cpa_stream.bootstrap import AssessmentConfig, residual_bootstrap  # noqa: E402
+from cpa_stream.models.ar_select import select_ar_order  # noqa: E402
+from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap  # noqa: E402
 from cpa_stream.cli.validate import DirectoryStore, format_coverage, format_order  # noqa: E402
 from cpa_stream.validation import CoverageStudyConfig, coverage_study, order_study, simulate_windows  # noqa: E402
 
@@ -175,7 +175,7 @@ def markdown_order(doc: dict) -> str:
 
 def partial_document(name: str, out: Path) -> dict | None:
     """The document of an unfinished part from the chunks it completed (consecutive from window 0, per N)."""
-    from cpa_stream.bootstrap import AssessmentConfig as _AC  # noqa: F401 - config objects come from PARTS
+    from cpa_stream.assess.bootstrap import AssessmentConfig as _AC  # noqa: F401 - config objects come from PARTS
     from cpa_stream.sim import get_scenario
     from cpa_stream.validation import scenario_truth, summarise_windows
 

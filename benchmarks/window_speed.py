@@ -18,9 +18,9 @@ import time
 import numpy as np
 from scipy.signal import lfilter
 
-from cpa_stream.ar import fit_ar
+from cpa_stream.models.ar import fit_ar
 from cpa_stream.config import load_config
-from cpa_stream.pipeline import IncrementalAR, Pipeline
+from cpa_stream.stream import IncrementalAR, Pipeline
 
 
 def _ar_costs(y: np.ndarray, window: int, hop: int, order: int) -> tuple[float, float]:

@@ -2,7 +2,7 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 200 [--n 3000] [--reps 200]
 
-Each seed draws a case (:func:`cpa_stream.workflow.cases.draw_case`: kind, pair,
+Each seed draws a case (:func:`cpa_stream.mismatch.workflow.cases.draw_case`: kind, pair,
 size of the effect, SISO or 2×2), simulates closed-loop data with input dither
 and runs the workflow on the model and the data only. Printed:
 
@@ -28,8 +28,8 @@ from collections import Counter, defaultdict
 
 import numpy as np
 
-from cpa_stream.workflow import run_workflow
-from cpa_stream.workflow.cases import draw_case
+from cpa_stream.mismatch.workflow import run_workflow
+from cpa_stream.mismatch.workflow.cases import draw_case
 
 
 def score(case, res) -> dict:

@@ -48,7 +48,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .errors import PayloadError
+from cpa_stream.errors import PayloadError
 
 __all__ = [
     "Samples",

@@ -50,7 +50,7 @@ def te_recording(work: Path) -> Path:
     import numpy as np
     import rerun as rr
 
-    from cpa_stream.adapters.tabular import read_table
+    from replay.tabular import read_table
     from recorders.rerun_sink import RerunSink
 
     out = work / "te.rrd"

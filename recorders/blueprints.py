@@ -38,6 +38,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, verdict
 from cpa_stream.errors import ConfigError
 
 __all__ = [
@@ -70,7 +71,6 @@ SIGNAL_NAMES: dict[str, tuple[str, str]] = {
 SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
            "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}
 
-BAND_METHOD = "bc_percentile"
 
 
 def _lines(name: str, color: str, width: float = 2.0) -> rr.SeriesLines:
@@ -295,14 +295,11 @@ def _f(x: Any) -> float:
         return math.nan
 
 
-def _status(xi: float, lo: float, alarm_xi: float | None, flags: Sequence[str]) -> str:
-    if math.isnan(xi):
-        return "not assessed" + (f": {flags[0]}" if flags else "")
-    if alarm_xi is None:
-        return "assessed"
-    if lo > alarm_xi:
-        return "ALARM (whole interval above)"
-    return "above alarm" if xi > alarm_xi else "ok"
+def _status(rec: Mapping[str, Any], alarm_xi: float | None) -> str:
+    """The loop's :func:`~cpa_stream.assess.verdict.verdict`, with the first flag when it was not assessed."""
+    v = verdict(rec, xi_alarm=XI_ALARM if alarm_xi is None else alarm_xi)
+    flags = rec.get("flags") or []
+    return f"{v}: {flags[0]}" if v == "not assessed" and flags else v
 
 
 def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: float | None = None,
@@ -325,7 +322,7 @@ def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: floa
         xi = _f(h.get("xi"))
         stat = w.get("stationary")
         rows.append((loop, xi, _f(lo), _f(hi), _f(h.get("eta")), _f(st.get("value")), w.get("order"),
-                     None if stat is None else bool(stat), _status(xi, _f(lo), alarm_xi, w.get("flags") or [])))
+                     None if stat is None else bool(stat), _status(w, alarm_xi)))
     rows.sort(key=lambda r: (math.isnan(r[1]), -r[1] if not math.isnan(r[1]) else 0.0, r[0]))
     return [LoopRankResult(k + 1, *r) for k, r in enumerate(rows)]
 

@@ -36,7 +36,7 @@ import zenoh
 from cpa_stream.errors import InvalidParameterError, PayloadError
 from cpa_stream.payload import decode_samples
 
-from .mcap_log import DEFAULT_CHUNK_SIZE, McapLogWriter, seconds_to_ns
+from recorders.mcap_log import DEFAULT_CHUNK_SIZE, McapLogWriter, seconds_to_ns
 
 __all__ = ["RecordResult", "Historian", "record", "FIFO_CAPACITY", "MAX_REASONS"]
 

@@ -19,7 +19,7 @@ import json
 import numpy as np
 import rerun as rr
 
-from .rerun_sink import BAND_COLOR, INDEX_COLOR, RerunSink
+from recorders.rerun_sink import BAND_COLOR, INDEX_COLOR, RerunSink
 
 __all__ = ["MismatchSink"]
 
@@ -46,7 +46,7 @@ class MismatchSink(RerunSink):
                                   columns=rr.Scalars.columns(scalars=np.asarray(vals, float)))
 
     def log_workflow(self, result, *, eps_before=None, eps_after=None, t_s=None) -> None:
-        """Everything of a :class:`~cpa_stream.workflow.results.WorkflowResult`."""
+        """Everything of a :class:`~cpa_stream.mismatch.workflow.results.WorkflowResult`."""
         pm = result.original_model
         for it in result.iterations:
             th = it.find.theta

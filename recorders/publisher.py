@@ -8,7 +8,7 @@ topics are interleaved by plant time.
 
 Examples
 --------
->>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> from cpa_stream.bus.zenoh_session import make_config, open_session
 >>> with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as session:
 ...     r = publish_signals(session, {"plant/a/L1/y": ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])},
 ...                         speed=float("inf"), batch_size=2)
@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 
 from cpa_stream.errors import InvalidParameterError
-from .mcap_log import signal_batches
+from recorders.mcap_log import signal_batches
 
 __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
 

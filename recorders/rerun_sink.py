@@ -17,13 +17,13 @@ off so the same data give the same recording.
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -31,41 +31,41 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from cpa_stream.shutdown import sigterm_as_interrupt
+from cpa_stream.assess.results import WindowAssessment
+from cpa_stream.assess.verdict import BAND_METHOD
+from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
-from .blueprints import log_summary, log_xcorr_envelope
-from .blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
+from recorders.blueprints import log_summary, log_xcorr_envelope
+from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 
-__all__ = ["RerunSink", "add_rerun_args", "open_recording", "serve_loopback", "make_blueprint", "BAND_METHOD"]
+__all__ = ["RerunSink", "RecordingTarget", "open_recording", "serve_loopback", "make_blueprint"]
 
 log = logging.getLogger(__name__)
 
-#: the interval drawn as the band around each index (best coverage in the thesis)
-BAND_METHOD = "bc_percentile"
 INDEX_COLOR, BAND_COLOR, ALARM_COLOR = (31, 119, 180), (150, 180, 210), (214, 39, 40)
 LEVELS = {"info": "INFO", "warning": "WARN", "warn": "WARN", "error": "ERROR", "debug": "DEBUG"}
 
 
-def add_rerun_args(parser: argparse.ArgumentParser, *, zenoh_connect: bool = False) -> None:
-    """Rerun output options after ``rr.script_add_args``: ``--save``, ``--connect``, ``--serve``, ``--headless``.
+@dataclass(frozen=True)
+class RecordingTarget:
+    """Where a recording goes: an .rrd file, a running viewer, or a loopback server for viewers.
 
-    Commands that also talk to Zenoh keep ``--connect`` for the Zenoh endpoint (like
-    Zenoh's own tools); their viewer connection is ``--rerun-connect``.
+    ``save`` wins; else ``serve``, else ``connect`` (to ``url``, default Rerun's local viewer);
+    with none of them the recording goes to the caller's ``default_save`` file.
     """
-    group = parser.add_argument_group("Rerun output")
-    group.add_argument("--save", metavar="PATH.rrd", default=None, help="write the recording to this .rrd file")
-    flag = "--rerun-connect" if zenoh_connect else "--connect"
-    group.add_argument(flag, dest="rerun_connect", action="store_true", help="stream to a running Rerun viewer")
-    group.add_argument("--url", dest="rerun_url", default=None, help="viewer gRPC URL (default: Rerun's local one)")
-    group.add_argument(
-        "--serve", dest="rerun_serve", action="store_true",
-        help="host a gRPC server for viewers, bound to 127.0.0.1",
-    )
-    group.add_argument("--headless", action="store_true", help="never spawn a viewer window")
+
+    save: str | None = None
+    connect: bool = False
+    url: str | None = None
+    serve: bool = False
+
+    @property
+    def wants_viewer(self) -> bool:
+        return self.connect or self.serve
 
 
 def open_recording(
-    args: argparse.Namespace,
+    target: RecordingTarget,
     application_id: str,
     *,
     recording_id: str | None = None,
@@ -76,14 +76,14 @@ def open_recording(
     sigterm_as_interrupt()  # a SIGTERM must still leave a valid .rrd (footer written at exit)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     rec.set_log_time_enabled(False)  # wall-clock time would make equal data give unequal files
-    save = getattr(args, "save", None) or (None if _wants_viewer(args) else default_save)
+    save = target.save or (None if target.wants_viewer else default_save)
     if save:
         rec.save(save, default_blueprint=blueprint)
-    elif getattr(args, "rerun_serve", False):
+    elif target.serve:
         url = serve_loopback(rec, blueprint=blueprint)
         log.warning("serving the recording at %s (bound to 127.0.0.1)", url)
-    elif getattr(args, "rerun_connect", False):
-        rec.connect_grpc(getattr(args, "rerun_url", None), default_blueprint=blueprint)
+    elif target.connect:
+        rec.connect_grpc(target.url, default_blueprint=blueprint)
     return rec
 
 
@@ -146,18 +146,15 @@ def _stop(proc) -> None:
             proc.kill()
 
 
-def _wants_viewer(args: argparse.Namespace) -> bool:
-    return bool(getattr(args, "rerun_connect", False) or getattr(args, "rerun_serve", False))
-
-
 def _num(x: Any) -> float:
     return float("nan") if x is None else float(x)
 
 
-def _band(est: Mapping[str, Any], method: str) -> tuple[float, float]:
-    ci = (est or {}).get("ci") or {}
-    lo_hi = ci.get(method) or next(iter(ci.values()), None)
-    return (math.nan, math.nan) if not lo_hi else (_num(lo_hi[0]), _num(lo_hi[1]))
+def _typed(window: Mapping[str, Any]) -> WindowAssessment | None:
+    """The typed assessment of a window record, or None for a window that was not assessed."""
+    if not window.get("harris") or window["harris"].get("xi") is None:
+        return None
+    return WindowAssessment.from_dict(dict(window))
 
 
 @functools.lru_cache(maxsize=256)
@@ -216,20 +213,14 @@ class RerunSink:
             cols.setdefault(key, []).append(val)
 
         for w in windows:
-            harris = w.get("harris") or {}
-            put("harris/xi", _num(harris.get("xi")))
-            put("harris/eta", _num(harris.get("eta")))
-            lo, hi = _band(harris, self.band_method)
-            put("harris/xi/ci_low", lo)
-            put("harris/xi/ci_high", hi)
-            eta_ci = (harris.get("eta_ci") or {}).get(self.band_method)
-            put("harris/eta/ci_low", _num(eta_ci[0]) if eta_ci else (1 / hi if hi and hi == hi else math.nan))
-            put("harris/eta/ci_high", _num(eta_ci[1]) if eta_ci else (min(1.0, 1 / lo) if lo and lo == lo else math.nan))
-            st = w.get("settling_time") or {}
-            put("settling_time", _num(st.get("value")))
-            lo, hi = _band(st, self.band_method)
-            put("settling_time/ci_low", lo)
-            put("settling_time/ci_high", hi)
+            a = _typed(w)
+            xi, eta, tau = (None, None, None) if a is None else (a.harris["xi"], a.harris["eta"], a.settling_time)
+            method = ((w.get("harris") or {}).get("method")) or self.band_method
+            for key, est in (("harris/xi", xi), ("harris/eta", eta), ("settling_time", tau)):
+                lo, hi = (math.nan, math.nan) if est is None else est.ci.get(method, (math.nan, math.nan))
+                put(key, math.nan if est is None else float(est.value))
+                put(f"{key}/ci_low", float(lo))
+                put(f"{key}/ci_high", float(hi))
             put("order", _num(w.get("order")))
             stat = w.get("stationary")
             put("stationary", math.nan if stat is None else float(bool(stat)))

@@ -18,7 +18,7 @@ Examples
 >>> import io
 >>> import numpy as np
 >>> from cpa_stream.config import load_config
->>> from cpa_stream.pipeline import Pipeline
+>>> from cpa_stream.stream import Pipeline
 >>> from recorders.mcap_log import write_signals
 >>> log = io.BytesIO()
 >>> y = np.random.default_rng(0).standard_normal(300)
@@ -53,7 +53,7 @@ from typing import IO
 from cpa_stream.config import PipelineConfig
 from cpa_stream.errors import InvalidParameterError
 
-from .mcap_log import ReadReport, iter_raw
+from replay.mcap_log import ReadReport, iter_raw
 
 __all__ = ["PipelineReplayReport", "replay_to_pipeline", "replay_config"]
 
@@ -114,7 +114,7 @@ def replay_to_pipeline(
     path : path or binary file
     feed : callable
         ``feed(topic, payload_bytes, log_time_ns)`` — :meth:`Pipeline.feed` or
-        :meth:`StreamRunner.feed <cpa_stream.adapters.stream_runner.StreamRunner.feed>`.
+        :meth:`StreamRunner.feed <cpa_stream.stream.runner.StreamRunner.feed>`.
     topics : iterable of str, optional
         Exact topics or ``*``/``**`` patterns (default: all; unknown ones are counted by the pipeline).
     pending : callable, optional

@@ -10,7 +10,7 @@ is what the bus carried) but counted; it is paced by its ``publish_time``.
 Examples
 --------
 >>> import io
->>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> from cpa_stream.bus.zenoh_session import make_config, open_session
 >>> from recorders.mcap_log import write_signals
 >>> log = io.BytesIO()
 >>> _ = write_signals(log, {"plant/a/L1/y": ([0.0, 1.0], [1.0, 2.0])}, batch_size=1)
@@ -37,7 +37,7 @@ from cpa_stream.errors import InvalidParameterError
 
 from recorders.publisher import declare_publishers, wait_matching
 
-from .mcap_log import ReadReport, iter_raw
+from replay.mcap_log import ReadReport, iter_raw
 
 __all__ = ["ReplayReport", "replay_to_zenoh"]
 

@@ -41,7 +41,7 @@ def free_port() -> int:
 
 def loopback_config(listen_port: int | None = None, connect_ports=(), mode: str = "peer"):
     """Zenoh config on loopback only: listen on ``listen_port`` (None: no fixed port), connect to ``connect_ports``."""
-    from cpa_stream.adapters.zenoh_session import make_config
+    from cpa_stream.bus.zenoh_session import make_config
 
     if mode == "client" and not connect_ports:
         raise ValueError("loopback_config: a client needs connect_ports (it never listens)")

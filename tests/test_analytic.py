@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cpa_stream.analytic import (
+from cpa_stream.assess.analytic import (
     delta_method_interval,
     normal_method_interval,
     normal_method_variance,
     profile_likelihood_interval,
     profile_quantile,
 )
-from cpa_stream.assessment import AssessmentConfig, assess_window
+from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
 
 Z975 = 1.959963984540054
@@ -107,7 +107,7 @@ def _worked_example_window(n: int, seed: int) -> np.ndarray:
 def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, monkeypatch):
     """Short AR(10) windows: the upper limit needs constrained fits near the unit circle, where the φ-space
     SLSQP failed on every one of 40 windows; the reflection-coefficient fallback keeps every iterate stationary."""
-    from cpa_stream import analytic as an
+    from cpa_stream.assess import analytic as an
 
     y = _worked_example_window(200, seed)
     calls = []
@@ -126,7 +126,7 @@ def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, m
 
 
 def test_stationary_fallback_equals_the_direct_constrained_fit_where_both_converge():
-    from cpa_stream import analytic as an
+    from cpa_stream.assess import analytic as an
 
     fit = an._ls_fit(_worked_example_window(200, 1000), 10)
     prof = an._Profile(fit, 4)

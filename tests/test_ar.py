@@ -9,16 +9,22 @@ from scipy.signal import lfilter
 from statsmodels.regression.linear_model import burg, yule_walker
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order
 
-from cpa_stream import ar
-from cpa_stream.ar import ARFit, fit_ar, lag_products, lagged_gram, prepare_series
-from cpa_stream.ar_select import information_criterion, select_ar_order
+from cpa_stream.models import ar
+from cpa_stream.models.ar import (
+    ARFit,
+    fit_ar,
+    lag_products,
+    lagged_gram,
+    prepare_series,
+)
+from cpa_stream.models.ar_select import information_criterion, select_ar_order
 from cpa_stream.errors import (
     ConstantDataError,
     InsufficientDataError,
     InvalidParameterError,
     NonFiniteDataError,
 )
-from cpa_stream.indices import harris_index
+from cpa_stream.assess.indices import harris_index
 
 # (numerator, denominator) of stationary ARMA processes with distinct AIC orders
 PROCESSES = {
@@ -200,16 +206,11 @@ def test_selection_agrees_with_statsmodels_ar_select_order(ic):
     assert len(orders) >= 3, f"the series should exercise several orders, got {orders}"
 
 
-def test_select_is_reexported_from_ar(batch):
-    np.testing.assert_array_equal(ar.select_ar_order(batch, 5, ic="bic").ar, select_ar_order(batch, 5, ic="bic").ar)
-
-
 def test_residuals_can_be_skipped(batch):
     full, bare = select_ar_order(batch, 6), select_ar_order(batch, 6, residuals=False)
     assert bare.resid is None and bare.nobs == full.nobs
     np.testing.assert_array_equal(bare.ar, full.ar)
     assert fit_ar(batch, 3, residuals=False).resid is None
-    assert ar.select_ar_order(batch, 6, residuals=False).resid is None
 
 
 def test_selection_shapes_and_record(batch):
@@ -290,14 +291,14 @@ def test_order_must_be_below_window():
 
 @pytest.mark.parametrize("bad", [0, -2, 2.5, True, "3"])
 def test_order_must_be_positive_integer(bad):
-    with pytest.raises(InvalidParameterError, match="order must be an integer >= 1, got"):
+    with pytest.raises(InvalidParameterError, match="order: expected an integer >= 1, got"):
         fit_ar(np.zeros(50) + np.arange(50), bad)
 
 
 def test_max_order_and_difference_validated(batch):
-    with pytest.raises(InvalidParameterError, match="max_order must be an integer >= 1, got 0"):
+    with pytest.raises(InvalidParameterError, match="max_order: expected an integer >= 1, got 0"):
         select_ar_order(batch, 0)
-    with pytest.raises(InvalidParameterError, match="difference must be an integer >= 0, got -1"):
+    with pytest.raises(InvalidParameterError, match="difference: expected an integer >= 0, got -1"):
         fit_ar(batch, 2, difference=-1)
 
 
@@ -307,11 +308,11 @@ def test_hold_back_below_order_rejected(batch):
 
 
 def test_unknown_method_and_ic_list_valid_names(batch):
-    with pytest.raises(InvalidParameterError, match="method must be one of 'ls', 'yule_walker', 'burg', got 'ols'"):
+    with pytest.raises(InvalidParameterError, match=r"method: expected one of \['ls', 'yule_walker', 'burg'\], got 'ols'"):
         fit_ar(batch, 2, method="ols")
-    with pytest.raises(InvalidParameterError, match="method must be one of 'ls', 'yule_walker', 'burg', got 'mle'"):
+    with pytest.raises(InvalidParameterError, match=r"method: expected one of \['ls', 'yule_walker', 'burg'\], got 'mle'"):
         select_ar_order(batch, 3, method="mle")
-    with pytest.raises(InvalidParameterError, match="ic must be one of 'aic', 'bic', got 'hqic'"):
+    with pytest.raises(InvalidParameterError, match=r"ic: expected one of \['aic', 'bic'\], got 'hqic'"):
         select_ar_order(batch, 3, ic="hqic")
 
 

@@ -16,12 +16,17 @@ import pytest
 from scipy.signal import lfilter
 from statsmodels.tsa.arima.model import ARIMA
 
-from cpa_stream.ar import fit_ar
-from cpa_stream.arma import AR_KAPPA_LIMIT, ARMAFit, arma_min_length, fit_arma
-from cpa_stream.arma_ml import exact_loglike
+from cpa_stream.models.ar import fit_ar
+from cpa_stream.models.arma import (
+    AR_KAPPA_LIMIT,
+    ARMAFit,
+    arma_min_length,
+    fit_arma,
+)
+from cpa_stream.models.arma_ml import exact_loglike
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from cpa_stream.indices import harris_index
-from cpa_stream.model_select import select_model
+from cpa_stream.assess.indices import harris_index
+from cpa_stream.models.model_select import select_model
 
 XI_TRUE = 1.516078  # reference/examples.md A
 XI_AR10_PSEUDO_TRUE = 1.299
@@ -285,7 +290,7 @@ def test_ar_and_arma_q0_candidates_score_identically_on_the_common_sample():
 
 
 def test_ar_candidates_reproduce_select_ar_order_table():
-    ar_select = pytest.importorskip("cpa_stream.ar_select", reason="cpa_stream.ar_select not available")
+    ar_select = pytest.importorskip("cpa_stream.models.ar_select", reason="cpa_stream.models.ar_select not available")
     y = simulate([1, -0.6, 0.3], [1, 0.5], 1000, seeds=[23, 24], sigma=1.0)
     sel = select_model(y, [("ar", p) for p in range(1, 7)])
     ref = ar_select.select_ar_order(y, max_order=6, ic="aic")
@@ -297,7 +302,7 @@ def test_ar_candidates_reproduce_select_ar_order_table():
 
 @pytest.mark.parametrize("p, q", [(-1, 1), (1, -2), (2.5, 1), (True, 1), (1, "2")])
 def test_bad_orders_are_rejected(p, q):
-    with pytest.raises(InvalidParameterError, match=r"(p|q) must be an integer >= 0, got"):
+    with pytest.raises(InvalidParameterError, match=r"(p|q): expected an integer >= 0, got"):
         fit_arma(np.random.default_rng(0).standard_normal(200), p, q)
 
 
@@ -356,5 +361,5 @@ def test_bad_candidates_are_rejected(candidates, match):
 
 
 def test_bad_criterion_is_rejected():
-    with pytest.raises(InvalidParameterError, match="ic must be one of 'aic', 'bic', got 'hqic'"):
+    with pytest.raises(InvalidParameterError, match=r"ic: expected one of \['aic', 'bic'\], got 'hqic'"):
         select_model(np.random.default_rng(0).standard_normal(200), [("ar", 1)], ic="hqic")

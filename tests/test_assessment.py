@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cpa_stream.assessment import AssessmentConfig, assess_window
+from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.errors import InvalidParameterError, PayloadError
-from cpa_stream.results import IndexEstimate, WindowAssessment
+from cpa_stream.assess.results import IndexEstimate, WindowAssessment
 
 DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
 DESIGN_HARRIS_KEYS = {"xi", "eta", "bias", "se", "ci"}

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cpa_stream import ar as ar_module
-from cpa_stream.ar import fit_ar
-from cpa_stream.bootstrap import AssessmentConfig, filter_rows, residual_bootstrap
+from cpa_stream.models.ar import fit_ar
+from cpa_stream.assess.bootstrap import AssessmentConfig, filter_rows, residual_bootstrap
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
-from cpa_stream.indices import harris_index
+from cpa_stream.assess.indices import harris_index
 
 AR2 = np.array([1.0, -0.8, 0.3])  # y_t = 0.8 y_{t−1} − 0.3 y_{t−2} + a_t
 B_HORIZON = 2
@@ -60,7 +59,7 @@ def test_parametric_and_nonparametric_agree_in_spread_not_values(window):
 
 def test_nonparametric_draws_only_fitted_residuals():
     """Every nonparametric innovation is one of the window's residuals, re-centred to zero mean."""
-    from cpa_stream.bootstrap import _draw
+    from cpa_stream.assess.bootstrap import _draw
 
     rng = np.random.default_rng(0)
     resid = np.array([[1.0, 2.0, 4.0]])
@@ -171,7 +170,6 @@ def test_config_defaults_follow_design():
     assert AssessmentConfig(methods="normal").methods == ("normal",)
 
 
-@pytest.mark.skipif(not hasattr(ar_module, "select_ar_order"), reason="cpa_stream.ar.select_ar_order not written yet (AR engineer)")
 def test_aic_reselection_on_every_replicate(window):
     cfg = AssessmentConfig(reps=99, order="aic", max_order=8)
     res = residual_bootstrap(window, delay_samples=B_HORIZON, config=cfg, seed=0)
@@ -182,7 +180,7 @@ def test_aic_reselection_on_every_replicate(window):
 
 
 def test_arma_route():
-    arma = pytest.importorskip("cpa_stream.arma")
+    arma = pytest.importorskip("cpa_stream.models.arma")
     y = lfilter([1.0, 0.4], [1.0, -0.6], np.random.default_rng(4).standard_normal(800))
     cfg = AssessmentConfig(reps=39, model="arma", arma_order=(1, 1))
     res = residual_bootstrap(y, delay_samples=2, config=cfg, seed=0)
@@ -197,7 +195,7 @@ def test_arma_route():
 def test_filter_shared_equals_lfilter_row_by_row(ar, ma):
     from scipy.signal import lfilter
 
-    from cpa_stream.bootstrap import filter_shared
+    from cpa_stream.assess.bootstrap import filter_shared
 
     e = np.random.default_rng(7).standard_normal((25, 300))
     np.testing.assert_allclose(filter_shared(np.array(ar), np.array(ma), e), lfilter(ma, ar, e, axis=1),

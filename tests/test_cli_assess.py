@@ -18,7 +18,9 @@ DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile"}
 def _assess(tmp_path, *argv) -> dict:
     out = tmp_path / "out.json"
     assert main(["assess", *map(str, argv), "--json", str(out), "--quiet"]) == 0
-    return json.loads(out.read_text())
+    doc = json.loads(out.read_text())
+    assert list(doc) == ["loops"], "assess writes the same {'loops': [...]} document as replay and inspect"
+    return doc["loops"][0] if len(doc["loops"]) == 1 else doc["loops"]
 
 
 def _te(tmp_path, name):
@@ -103,7 +105,7 @@ def test_missing_file_and_column_exit_2(capsys, tmp_path):
 
 
 def test_assess_writes_recording_that_inspect_reads(tmp_path):
-    from cpa_stream.adapters.rrd_reader import read_recording
+    from replay.rrd import read_recording
 
     rrd = tmp_path / "a.rrd"
     rep = _assess(tmp_path, TE / "d00_te.dat", "--column", 9, "--delay", 2, "--reps", 60, "--window", 480,
@@ -114,7 +116,7 @@ def test_assess_writes_recording_that_inspect_reads(tmp_path):
 
 def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
     """Short windows of the faulty TE data fit unstable point models (ξ = inf): null, never inf, in JSON and .rrd."""
-    from cpa_stream.adapters.rrd_reader import read_recording, read_scalars
+    from replay.rrd import read_recording, read_scalars
 
     rrd = tmp_path / "u.rrd"
     rep = _assess(tmp_path, TE / "d14_te.dat", "--column", 9, "--ts", 180, "--delay", 2, "--window", 200,

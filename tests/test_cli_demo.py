@@ -6,7 +6,7 @@ import json
 import pytest
 from helpers_zenoh import spawn
 
-from cpa_stream.adapters.rrd_reader import read_recording, read_scalars
+from replay.rrd import read_recording, read_scalars
 from cpa_stream.cli.demo import DEMO_LOOPS, demo_config, demo_signals
 from cpa_stream.cli.main import main
 
@@ -91,7 +91,7 @@ def test_demo_recording_ranks_the_loops_and_draws_the_alarm_line(demo):
     tmp, *_ = demo
     from recorders.blueprints import SUMMARY
 
-    from cpa_stream.adapters.rrd_reader import read_scalars
+    from replay.rrd import read_scalars
 
     _, assessed = read_scalars(tmp / "d.rrd", SUMMARY["assessed"])
     assert assessed.size >= 1 and assessed[-1] == 3.0

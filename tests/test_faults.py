@@ -28,7 +28,7 @@ import pytest
 from helpers_zenoh import free_port, peer_code, spawn
 
 from cpa_stream.config import load_config
-from cpa_stream.pipeline import Pipeline
+from cpa_stream.stream import Pipeline
 from replay.mcap_log import iter_raw, load_signals
 
 TOPIC = "plant/a/L/y"

@@ -121,7 +121,7 @@ def test_assess_on_a_truncated_log_assesses_what_it_read_and_says_where_it_stopp
     assert rc == 0, err
     got, report = read_prefix(cut_log.read_bytes())
     assert f"stopped early at byte {report.offset}" in err and f"{len(got)} messages" in err
-    windows = json.loads(out.read_text())["windows"]
+    windows = json.loads(out.read_text())["loops"][0]["windows"]
     assert len(windows) == len(got) * PER_MSG // 200 >= 1      # every complete window of what was read
 
 
@@ -140,8 +140,8 @@ LIVE_SINK = r"""
 import sys, time
 sys.path.insert(0, {repo!r})
 import argparse
-from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
-rec = open_recording(argparse.Namespace(save={out!r}), "cpa-stream-test", blueprint=make_blueprint(["L"]))
+from recorders.rerun_sink import RerunSink, make_blueprint, RecordingTarget, open_recording
+rec = open_recording(RecordingTarget(save={out!r}), "cpa-stream-test", blueprint=make_blueprint(["L"]))
 sink = RerunSink(rec)
 print("writing", file=sys.stderr, flush=True)
 i = 0
@@ -176,7 +176,7 @@ def test_a_live_recording_interrupted_by_sigint_is_closed_validly(tmp_path):
     out, rc = _interrupt_live_sink(tmp_path, signal.SIGINT)
     v = rrd_verify(out)
     assert v.returncode == 0, v.stdout + v.stderr
-    from cpa_stream.adapters.rrd_reader import read_recording
+    from replay.rrd import read_recording
 
     assert len(read_recording(out)["L"]) > 10
 
@@ -257,6 +257,6 @@ time.sleep(60)
     assert rc == 0, err
     v = rrd_verify(out)
     assert v.returncode == 0, v.stdout + v.stderr
-    from cpa_stream.adapters.rrd_reader import read_recording
+    from replay.rrd import read_recording
 
     assert len(read_recording(out)["L1"]) == 5

@@ -28,8 +28,8 @@ SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
 from cpa_stream.config import load_config
 from cpa_stream.errors import PayloadError
 from cpa_stream.payload import decode_samples, encode_samples
-from cpa_stream.pipeline import LoopAligner, Pipeline
-from cpa_stream.pipeline.alignment import MISSING
+from cpa_stream.stream import LoopAligner, Pipeline
+from cpa_stream.stream.alignment import MISSING
 
 FUZZ = settings(max_examples=80 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

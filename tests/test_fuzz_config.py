@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
 
 from cpa_stream.config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
-from cpa_stream.config import _DEFAULT_KEYS as DEFAULT_KEYS
+from cpa_stream.config.loops import _DEFAULT_KEYS as DEFAULT_KEYS
 from cpa_stream.errors import ConfigError
 
 FUZZ = settings(max_examples=200 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -158,7 +158,7 @@ model_lines = st.tuples(model_keys, model_values).map(lambda kv: f"{kv[0]} = {kv
 @given(st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=3),
        st.booleans())
 def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, element, controller, with_ctrl):
-    from cpa_stream.model_file import dumps_model, loads_model
+    from cpa_stream.config.model_file import dumps_model, loads_model
 
     text = "\n".join([*top, MODEL_BASE, *element, *(["[controller]", *controller] if with_ctrl else [])]) + "\n"
     try:
@@ -176,14 +176,14 @@ def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, elem
     ("ts_s = 1" + "0" * 5000 + "\n", r"<string>: not valid TOML \(Exceeds the limit \(4300 digits\)"),
 ])
 def test_pathological_model_files_are_config_errors(text, match):
-    from cpa_stream.model_file import loads_model
+    from cpa_stream.config.model_file import loads_model
 
     with pytest.raises(ConfigError, match=match):
         loads_model(text)
 
 
 def test_a_model_file_that_is_not_utf8_is_a_config_error(tmp_path):
-    from cpa_stream.model_file import load_model
+    from cpa_stream.config.model_file import load_model
 
     f = tmp_path / "m.toml"
     f.write_bytes(b"ts_s = 1.0\n# caf\xe9\n")

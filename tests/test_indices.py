@@ -6,7 +6,13 @@ import pytest
 from statsmodels.tsa.arima_process import arma_acovf
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.indices import harris_index, impulse_response, is_stable, settling_time, sum_psi_squared
+from cpa_stream.models.lagpoly import is_stable
+from cpa_stream.assess.indices import (
+    harris_index,
+    impulse_response,
+    settling_time,
+    sum_psi_squared,
+)
 
 
 @pytest.fixture
@@ -89,7 +95,7 @@ def test_reflection_stability_agrees_with_roots():
 
 
 def test_fused_indices_equal_separate_functions(worked_example):
-    from cpa_stream.indices import closed_loop_indices
+    from cpa_stream.assess.indices import closed_loop_indices
 
     rng = np.random.default_rng(2)
     ar = _random_stable(rng, 40, 5)

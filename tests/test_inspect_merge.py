@@ -7,9 +7,10 @@ import json
 
 import pytest
 
-from cpa_stream.adapters.rrd_reader import merge_recordings, read_recording, union_recordings
+from replay.rrd import merge_recordings, read_recording, union_recordings
 from cpa_stream.errors import DataFileError
-from recorders.rerun_sink import RerunSink, add_rerun_args, make_blueprint, open_recording
+from cpa_stream.cli.options import add_rerun_args, recording_target
+from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
 
 LOOP = "FIC101"
 
@@ -38,7 +39,7 @@ def _save(tmp_path, name: str, windows: dict[int, dict], loop: str = LOOP, live:
     parser = argparse.ArgumentParser()
     add_rerun_args(parser)
     args = parser.parse_args(["--save", str(tmp_path / name), "--headless"])
-    rec = open_recording(args, "cpa-test", recording_id=name, blueprint=make_blueprint([loop]))
+    rec = open_recording(recording_target(args), "cpa-test", recording_id=name, blueprint=make_blueprint([loop]))
     sink = RerunSink(rec)
     if live:
         for w in sorted(windows):
@@ -149,7 +150,7 @@ def test_inspect_shows_the_union(restart, tmp_path, capsys):
     assert "2 recordings united by window: 1 identical window copies shown once, 4 unassessed copies" in cap.err
     table = [line.split()[0] for line in cap.out.splitlines()[2:] if line.strip()]
     assert table == [str(w) for w in range(10)]
-    data = json.loads(out.read_text())
+    data = json.loads(out.read_text())["loops"][0]
     assert data["loop"] == LOOP and [w["window"] for w in data["windows"]] == list(range(10))
     assert data["windows"][5:] == expected[5:] and all(w["complete"] for w in data["windows"])
 
@@ -171,7 +172,7 @@ def _save_twice(tmp_path, name: str, first: dict, again: dict, w: int = 2) -> st
     parser = argparse.ArgumentParser()
     add_rerun_args(parser)
     args = parser.parse_args(["--save", str(tmp_path / name), "--headless"])
-    rec = open_recording(args, "cpa-test", recording_id=name, blueprint=make_blueprint([LOOP]))
+    rec = open_recording(recording_target(args), "cpa-test", recording_id=name, blueprint=make_blueprint([LOOP]))
     sink = RerunSink(rec)
     sink.log_window(LOOP, first, w)
     sink.log_window(LOOP, again, w)

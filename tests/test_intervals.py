@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cpa_stream.errors import InsufficientDataError, InvalidParameterError
-from cpa_stream.intervals import (
+from cpa_stream.assess.intervals import (
     ALL_METHODS,
     INTERVAL_METHODS,
     bc_normal_interval,

@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from cpa_stream.errors import ConfigError
-from cpa_stream.model_file import ElementSpec, dumps_model, load_model, loads_model, write_model
+from cpa_stream.config.model_file import (
+    ElementSpec,
+    dumps_model,
+    load_model,
+    loads_model,
+    write_model,
+)
 from cpa_stream.sim.transfer import discretise, fopdt
 
 BASE = """

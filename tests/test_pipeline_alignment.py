@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from cpa_stream.errors import InvalidParameterError, PayloadError
-from cpa_stream.pipeline.alignment import BAD_QUALITY, GOOD, MISSING, NON_FINITE, LoopAligner
+from cpa_stream.stream.alignment import (
+    BAD_QUALITY,
+    GOOD,
+    MISSING,
+    NON_FINITE,
+    LoopAligner,
+)
 
 
 def _collect(blocks):

@@ -10,7 +10,7 @@ from scipy.signal import lfilter
 
 from cpa_stream.config import load_config
 from cpa_stream.payload import encode_samples
-from cpa_stream.pipeline import Pipeline, window_seed
+from cpa_stream.stream import Pipeline, window_seed
 
 LOOP = '''
 [defaults]
@@ -102,7 +102,7 @@ def test_a_stream_joined_late_cuts_the_same_windows_without_placeholders(late):
 
 
 def test_real_assessment_is_identical_across_batchings():
-    pytest.importorskip("cpa_stream.assessment")
+    pytest.importorskip("cpa_stream.assess.assessment")
     t, y, u = _data(500, seed=3)
     out = []
     for by in (500, 17):

@@ -1,4 +1,4 @@
-"""Incremental AR equals the batch LS fit (cpa_stream.ar.fit_ar) on every prefix and every window."""
+"""Incremental AR equals the batch LS fit (cpa_stream.models.ar.fit_ar) on every prefix and every window."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,9 +6,9 @@ import pytest
 from scipy.signal import lfilter
 from statsmodels.tsa.ar_model import ar_select_order
 
-from cpa_stream.ar import fit_ar
+from cpa_stream.models.ar import fit_ar
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from cpa_stream.pipeline.incremental_ar import IncrementalAR
+from cpa_stream.models.incremental_ar import IncrementalAR
 
 
 def _series(n, seed=0, offset=0.0):

@@ -6,7 +6,7 @@ import threading
 import pytest
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.pipeline.scheduler import AssessmentScheduler
+from cpa_stream.stream.scheduler import AssessmentScheduler
 
 
 class Gate:

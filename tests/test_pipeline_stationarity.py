@@ -8,7 +8,7 @@ import pytest
 from scipy.signal import lfilter
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.pipeline.stationarity import check_stationarity
+from cpa_stream.assess.stationarity import check_stationarity
 
 
 def test_white_noise_is_stationary_and_random_walk_is_unit_root():

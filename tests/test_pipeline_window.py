@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpa_stream.ar import fit_ar
+from cpa_stream.models.ar import fit_ar
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.pipeline.alignment import GOOD, MISSING, AlignedBlock
-from cpa_stream.pipeline.window import SlidingWindows
+from cpa_stream.stream.alignment import GOOD, MISSING, AlignedBlock
+from cpa_stream.stream.window import SlidingWindows
 
 
 def _block(start, y, status=None, resync=False, roles=("y",)):

@@ -15,7 +15,8 @@ import zenoh
 from helpers_zenoh import free_port, loopback_config, peer_code, spawn
 from mcap.reader import make_reader
 
-from cpa_stream.adapters.zenoh_session import add_zenoh_args, config_from_args, make_config
+from cpa_stream.bus.zenoh_session import make_config
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
 from cpa_stream.cli.main import main
 from cpa_stream.errors import ConfigError, InvalidParameterError
 from cpa_stream.payload import encode_samples
@@ -278,7 +279,7 @@ def test_add_zenoh_args_parses_like_zenohs_tools():
 
     p = add_zenoh_args(argparse.ArgumentParser())
     args = p.parse_args(["-m", "client", "-e", "tcp/127.0.0.1:17004", "--connect", "tcp/127.0.0.1:17005"])
-    conf = config_from_args(args)
+    conf = zenoh_config_from_args(args)
     assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:17004", "tcp/127.0.0.1:17005"]
     assert _get(conf, "mode") == "client" and args.zenoh_config is None
 

@@ -1,4 +1,4 @@
-"""Replicates reduced on the fly to lag products (cpa_stream.replicates) and the LS fits from them.
+"""Replicates reduced on the fly to lag products (cpa_stream.assess.replicates) and the LS fits from them.
 
 The compiled path must give what the series path gives: the same lag products,
 edges and means as filter_shared + prepare_blocks, the same AR fits as fit_ar /
@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cpa_stream import ar as ar_mod
-from cpa_stream import bootstrap as bs
-from cpa_stream.ar_select import select_ar_order, select_ar_order_products
-from cpa_stream.assessment import AssessmentConfig
+from cpa_stream.models import ar as ar_mod
+from cpa_stream.assess import bootstrap as bs
+from cpa_stream.models.ar_select import select_ar_order, select_ar_order_products
+from cpa_stream.assess.assessment import AssessmentConfig
 from cpa_stream.errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from cpa_stream.indices import closed_loop_indices
-from cpa_stream.replicates import shared_model_products
+from cpa_stream.assess.indices import closed_loop_indices
+from cpa_stream.assess.replicates import shared_model_products
 
 MODELS = {
     "ar2": (np.array([1.0, -1.2, 0.5]), np.ones(1)),

@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from cpa_stream.adapters.rrd_reader import merge_recordings, read_recording, read_scalars
+from replay.rrd import merge_recordings, read_recording, read_scalars
 from cpa_stream.errors import DataFileError
-from recorders.rerun_sink import RerunSink, add_rerun_args, make_blueprint, open_recording
+from cpa_stream.cli.options import add_rerun_args, recording_target
+from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
 
 
 def _window(k: int) -> dict:
@@ -30,7 +31,7 @@ def _args(tmp_path, name="r.rrd"):
 
 def _write(tmp_path, loop: str, name: str, live: bool = False):
     args = _args(tmp_path, name)
-    rec = open_recording(args, "cpa-test", recording_id=name, blueprint=make_blueprint([loop], alarm_xi=2.0))
+    rec = open_recording(recording_target(args), "cpa-test", recording_id=name, blueprint=make_blueprint([loop], alarm_xi=2.0))
     sink = RerunSink(rec, alarm_xi=2.0)
     wins = [_window(k) for k in range(4)]
     if live:
@@ -83,7 +84,7 @@ def test_inspect_command_prints_and_writes_json(tmp_path, capsys):
     assert main(["inspect", path, "--json", str(out_json)]) == 0
     printed = capsys.readouterr().out
     assert "loop FIC101" in printed and "bc_percentile" in printed
-    data = json.loads(out_json.read_text())
+    data = json.loads(out_json.read_text())["loops"][0]
     assert data["loop"] == "FIC101" and data["windows"] == json.loads(json.dumps(wins))
 
 
@@ -93,3 +94,18 @@ def test_inspect_unknown_loop_exits_2(tmp_path, capsys):
     path, _ = _write(tmp_path, "FIC101", "j.rrd")
     assert main(["inspect", path, "--loop", "NOPE"]) == 2
     assert "NOPE not in the recording" in capsys.readouterr().err
+
+
+def test_eta_band_is_etas_own_interval_of_the_records_method(tmp_path):
+    """η's band comes from η's interval (normal here: not 1/ξ's bounds), of the method the record recommends."""
+    w = _window(0)
+    w["harris"]["method"] = "normal"
+    w["harris"]["eta_estimate"] = {"value": 0.8, "bias": 0.0, "se": 0.1, "ci": {"normal": [0.62, 0.98]}}
+    path = str(tmp_path / "eta.rrd")
+    sink = RerunSink(open_recording(recording_target(argparse.Namespace(save=path)), "cpa-test"))
+    sink.log_windows("L", [w])
+    sink.close()
+    _, lo = read_scalars(path, "loops/L/harris/eta/ci_low")
+    _, hi = read_scalars(path, "loops/L/harris/eta/ci_high")
+    _, xlo = read_scalars(path, "loops/L/harris/xi/ci_low")
+    np.testing.assert_allclose([lo[0], hi[0], xlo[0]], [0.62, 0.98, w["harris"]["ci"]["normal"][0]])

@@ -9,7 +9,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cpa_stream.adapters.results_bus import ResultsBus
+from cpa_stream.bus.results_bus import ResultsBus
 from helpers_zenoh import free_port, loopback_config, peer_code, spawn
 
 LOOPS = ["L0", "L1", "L2", "L10"]
@@ -83,7 +83,7 @@ def test_random_selectors_answer_as_the_brute_force_scan(bus, chunks):
 
 SERVER = """
 import json, pathlib
-from cpa_stream.adapters.results_bus import ResultsBus
+from cpa_stream.bus.results_bus import ResultsBus
 stop = pathlib.Path({stop!r})
 with ResultsBus(session) as bus:
     for i in range({n}):
@@ -168,7 +168,7 @@ token.undeclare(); sub.undeclare(); session.close()
 
 PUBLISHER = """
 import json
-from cpa_stream.adapters.results_bus import ResultsBus
+from cpa_stream.bus.results_bus import ResultsBus
 deadline = time.monotonic() + 15  # the subscriber's declarations travel ahead of its liveliness token
 while not [r for r in session.liveliness().get("test/results-subscriber", timeout=1) if r.ok is not None]:
     if time.monotonic() > deadline:

@@ -11,16 +11,27 @@ import numpy as np
 import pytest
 from helpers_pool import slow_identity
 
-from cpa_stream.adapters.history import parse_time_range, time_range
-from cpa_stream.adapters.worker import ResumeGuard, ResumeLog, TrimmingSink, resume_starts
+from cpa_stream.bus.history import parse_time_range, time_range
+from cpa_stream.bus.worker import (
+    ResumeGuard,
+    ResumeLog,
+    TrimmingSink,
+    resume_starts,
+)
 from cpa_stream.cli.main import main
 from cpa_stream.cli.status import loop_states
 from cpa_stream.config import load_config
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.payload import encode_samples
-from cpa_stream.pipeline import Pipeline
-from cpa_stream.pipeline.scheduler import AssessmentScheduler
-from cpa_stream.sharding import ALL, Shard, parse_shard, select_config, shard_of
+from cpa_stream.stream import Pipeline
+from cpa_stream.stream.scheduler import AssessmentScheduler
+from cpa_stream.stream.sharding import (
+    ALL,
+    Shard,
+    parse_shard,
+    select_config,
+    shard_of,
+)
 
 # ---------------------------------------------------------------- sharding
 

@@ -32,10 +32,10 @@ import zenoh
 from helpers_zenoh import free_port, loopback_config, peer_code, spawn
 from scipy.signal import lfilter
 
-from cpa_stream.adapters.stream_runner import window_record
+from cpa_stream.stream.records import window_record
 from cpa_stream.config import load_config
-from cpa_stream.pipeline import Pipeline
-from cpa_stream.sharding import parse_shard
+from cpa_stream.stream import Pipeline
+from cpa_stream.stream.sharding import parse_shard
 
 LOOPS = [f"L{i}" for i in range(9)]
 N, BATCH, PAUSE_S = 1200, 20, 0.12
@@ -64,7 +64,7 @@ PUBLISHER = """
 import os
 import numpy as np
 from scipy.signal import lfilter
-from cpa_stream.adapters.history import HistoryServer
+from cpa_stream.bus.history import HistoryServer
 from cpa_stream.payload import encode_samples
 hist = HistoryServer(session, "plant/**")
 loops = {loops!r}
@@ -242,7 +242,7 @@ def test_published_windows_equal_the_pipeline_on_the_same_data(run):
 
 
 def test_each_worker_wrote_its_own_recording_and_they_merge_by_loop(run):
-    from cpa_stream.adapters.rrd_reader import merge_recordings
+    from replay.rrd import merge_recordings
 
     tmp, resumed = run["tmp"], run["outs"]["w2b"]["worker"]["resumed"]
     merged = merge_recordings([tmp / "w1-1.rrd", tmp / "w3-1.rrd", tmp / "w2-2.rrd"])

@@ -24,7 +24,7 @@ import pytest
 import zenoh
 from helpers_zenoh import REPO, free_port, peer_code, spawn
 
-from cpa_stream.adapters.zenoh_session import make_config
+from cpa_stream.bus.zenoh_session import make_config
 from cpa_stream.cli.main import COMMANDS, main
 from cpa_stream.payload import MAX_PAYLOAD_BYTES, encode_samples
 
@@ -216,7 +216,7 @@ def test_mutual_tls_lets_in_only_clients_with_a_certificate_from_the_ca(tmp_path
 
 def test_payload_and_batch_limits_hold_in_the_pipeline():
     from cpa_stream.config import load_config
-    from cpa_stream.pipeline import Pipeline
+    from cpa_stream.stream import Pipeline
 
     cfg = load_config('[defaults]\nwindow = 100\nhop = 100\nmax_order = 4\n[[loop]]\nname = "L"\nts_s = 1.0\n'
                       'delay_samples = 2\ny = "plant/a/L/y"\n')
@@ -268,9 +268,9 @@ def test_no_eval_exec_or_pickle_anywhere_in_the_package():
 
 def test_config_and_model_files_are_parsed_with_tomllib():
     text = {p.relative_to(REPO).as_posix(): p.read_text() for p in _sources()}
-    assert "tomllib.loads" in text["cpa_stream/config.py"]
-    if "cpa_stream/model_file.py" in text:
-        assert "tomllib" in text["cpa_stream/model_file.py"]
+    assert "tomllib.loads" in text["cpa_stream/config/loops.py"]
+    if "cpa_stream/config/model_file.py" in text:
+        assert "tomllib" in text["cpa_stream/config/model_file.py"]
     other_parsers = {"toml", "tomli", "json5", "pyjson5", "yaml", "configparser"}
     bad = [f"{p.relative_to(REPO)} imports {name}" for p in _sources()
            for kind, name, _ in _calls_and_imports(p) if kind == "import" and name in other_parsers]
@@ -304,12 +304,12 @@ def test_no_writable_storage_and_every_queryable_is_read_only():
             with_queryable.append(where)
             assert "declare_subscriber" not in names, f"{where} answers queries and also subscribes"
             assert not _handlers_reading_query_payload(path), f"{where} reads what a query carries"
-    assert "cpa_stream/adapters/results_bus.py" in with_queryable
+    assert "cpa_stream/bus/results_bus.py" in with_queryable
 
 
 def test_puts_and_query_payloads_on_cpa_change_no_result(tmp_path):
     """The results queryable answers from memory; puts by others and query payloads are ignored."""
-    from cpa_stream.adapters.results_bus import ResultsBus
+    from cpa_stream.bus.results_bus import ResultsBus
 
     port = free_port()
     with zenoh.open(make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], connect=[])) as s, ResultsBus(s) as bus:
@@ -337,8 +337,8 @@ session.close()
 SERVE = r"""
 import sys, time, argparse
 sys.path.insert(0, {repo!r})
-from recorders.rerun_sink import open_recording
-rec = open_recording(argparse.Namespace(rerun_serve=True, save=None), "cpa-stream-test")
+from recorders.rerun_sink import RecordingTarget, open_recording
+rec = open_recording(RecordingTarget(serve=True), "cpa-stream-test")
 print("serving", file=sys.stderr, flush=True)
 time.sleep(30)
 """

@@ -178,7 +178,7 @@ def test_cli_simulate_publishes_on_zenoh_to_a_separate_process():
     import sys
     import threading
 
-    from cpa_stream.adapters.zenoh_session import make_config, open_session
+    from cpa_stream.bus.zenoh_session import make_config, open_session
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     got: dict[str, list] = {}

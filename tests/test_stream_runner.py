@@ -9,10 +9,11 @@ import pytest
 import zenoh
 from helpers_zenoh import free_port, loopback_config, peer_code, spawn
 
-from cpa_stream.adapters.results_bus import ResultsBus, result_documents
-from cpa_stream.adapters.stream_runner import (LoopSummary, StreamRunner, summary_table, verdict,
-                                               window_record)
-from cpa_stream.adapters.zenoh_source import ZenohSource, keys_for_config
+from cpa_stream.bus.results_bus import ResultsBus, result_documents
+from cpa_stream.assess.verdict import verdict
+from cpa_stream.stream.records import window_record
+from cpa_stream.stream.runner import LoopSummary, StreamRunner, summary_table
+from cpa_stream.bus.zenoh_source import ZenohSource, keys_for_config
 from cpa_stream.cli.main import build_parser
 from cpa_stream.config import load_config
 from cpa_stream.errors import InvalidParameterError
@@ -73,7 +74,7 @@ def test_runner_records_complete_and_incomplete_windows_json_safe(tmp_path):
     recs = res.windows["L1"]
     assert [r["window"] for r in recs] == [0, 1, 2, 3, 4]
     assert [r["complete"] for r in recs] == [True, False, False, True, True]
-    assert recs[1]["harris"] if "harris" in recs[1] else True
+    assert recs[1]["harris"] is None and recs[1]["settling_time"] is None   # marked, never faked
     assert "incomplete window" in recs[1]["flags"][0] and recs[1]["start_s"] == 50.0
     assert recs[0]["harris"]["xi"] >= 1 and recs[0]["seed"] != recs[3]["seed"]
     json.dumps(res.to_json(), allow_nan=False)           # NaN never reaches the JSON
@@ -84,10 +85,10 @@ def test_runner_records_complete_and_incomplete_windows_json_safe(tmp_path):
 def test_event_log_is_capped_but_every_event_counted(tmp_path):
     from rerun.chunk import RrdReader
 
-    from recorders.rerun_sink import RerunSink, open_recording
+    from recorders.rerun_sink import RerunSink, RecordingTarget, open_recording
     import argparse
 
-    sink = RerunSink(open_recording(argparse.Namespace(save=str(tmp_path / "e.rrd")), "t"))
+    sink = RerunSink(open_recording(RecordingTarget(save=str(tmp_path / "e.rrd")), "t"))
     runner = StreamRunner(CFG, sink=sink, max_event_logs=3, mode="inline")
     for k in range(6):
         runner.feed(f"plant/a/X{k}/y", b'{"t":0,"v":1}')
@@ -196,5 +197,6 @@ def test_an_assessment_error_is_a_marked_window_with_verdict_error():
     runner.feed("plant/a/L1/y", encode_samples(np.arange(100.0), np.random.default_rng(1).standard_normal(100)))
     res = runner.close()
     (rec,) = res.windows["L1"]
-    assert rec["error"].startswith("InvalidParameterError: reps:") and "harris" not in rec
+    assert rec["error"].startswith("InvalidParameterError: reps:") and rec["harris"] is None
+    assert rec["flags"][-1].startswith("not assessed: InvalidParameterError: reps:")
     assert res.summary[0].verdict == "error"

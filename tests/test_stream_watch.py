@@ -24,8 +24,8 @@ import pytest
 from helpers_zenoh import REPO, free_port, peer_code, spawn
 from scipy.signal import lfilter
 
-from cpa_stream.adapters.rrd_reader import read_recording
-from cpa_stream.adapters.stream_runner import StreamRunner
+from replay.rrd import read_recording
+from cpa_stream.stream.runner import StreamRunner
 from cpa_stream.config import load_config
 from cpa_stream.payload import encode_samples
 from replay.to_pipeline import replay_config, replay_to_pipeline

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpa_stream.adapters.tabular import read_table
+from replay.tabular import read_table
 from cpa_stream.errors import DataFileError
 
 DATA = Path(__file__).parent / "data"

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cpa_stream.bootstrap import AssessmentConfig
+from cpa_stream.assess.bootstrap import AssessmentConfig
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.indices import impulse_response
+from cpa_stream.assess.indices import impulse_response
 from cpa_stream.sim import get_scenario
 from cpa_stream.validation import (CoverageStudyConfig, closed_loop_polynomials, coverage_study, order_study,
                                    scenario_truth)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cpa_stream.cli.main import main
-from cpa_stream.model_file import load_model
+from cpa_stream.config.model_file import load_model
 
 EX = Path(__file__).resolve().parents[1] / "examples"
 
@@ -51,8 +51,8 @@ def test_report_and_recording(siso_run):
 
 
 def test_csv_mimo_missing_interaction(tmp_path, capsys):
-    from cpa_stream.model_file import write_model
-    from cpa_stream.workflow.cases import draw_case
+    from cpa_stream.config.model_file import write_model
+    from cpa_stream.mismatch.workflow.cases import draw_case
 
     case = draw_case(12, kind="missing_interaction", n_samples=3000)
     write_model(case.model, tmp_path / "model.toml")

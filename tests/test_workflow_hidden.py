@@ -1,6 +1,6 @@
 """SPEC §9 on hidden effects: the workflow gets only the model and the data; the test knows the truth.
 
-Each case (``cpa_stream.workflow.cases.draw_case``) draws, from its seed, a plant
+Each case (``cpa_stream.mismatch.workflow.cases.draw_case``) draws, from its seed, a plant
 that differs from the model by nothing, by a changed disturbance only, or by
 one or two effects of the vocabulary on any pair, SISO (IMC) or 2×2 (DMC), and
 simulates 3000 samples of closed-loop data with input dither. Checked: the named
@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cpa_stream.workflow import run_workflow
-from cpa_stream.workflow.cases import draw_case
+from cpa_stream.mismatch.workflow import run_workflow
+from cpa_stream.mismatch.workflow.cases import draw_case
 
 CASES = [(k, s) for k in ("none", "disturbance", "gain", "dead_time", "time_constant", "missing_interaction",
                           "unmodelled_dynamics", "two") for s in (12, 13)]
@@ -72,7 +72,7 @@ def test_hidden_effects_are_found_named_corrected_and_the_gap_closes(runs, kind,
 def test_the_result_serialises_to_the_design_json(runs):
     import json
 
-    from cpa_stream.model_file import loads_model
+    from cpa_stream.config.model_file import loads_model
 
     case, res = runs("two", 12)
     doc = json.loads(json.dumps(res.to_json(), allow_nan=False))

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from cpa_stream.errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from cpa_stream.model_file import ElementSpec
-from cpa_stream.workflow import WorkflowData, fit_element, run_workflow
-from cpa_stream.workflow.cases import draw_case, mimo_model, siso_model
-from cpa_stream.workflow.correct import combine_findings
-from cpa_stream.workflow.data import check_split
-from cpa_stream.workflow.find import _attribute
-from cpa_stream.workflow.results import Effect, Finding, PairEvidence
-from cpa_stream.workflow.theta import estimate_theta
+from cpa_stream.config.model_file import ElementSpec
+from cpa_stream.mismatch.workflow import WorkflowData, fit_element, run_workflow
+from cpa_stream.mismatch.workflow.cases import draw_case, mimo_model, siso_model
+from cpa_stream.mismatch.workflow.correct import combine_findings
+from cpa_stream.mismatch.workflow.data import check_split
+from cpa_stream.mismatch.workflow.find import _attribute
+from cpa_stream.mismatch.workflow.results import Effect, Finding, PairEvidence
+from cpa_stream.mismatch.workflow.theta import estimate_theta
 
 N_COEF = 60
 

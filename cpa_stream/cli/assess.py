@@ -1,6 +1,6 @@
 """``cpa-stream assess FILE``: batch assessment of CSV / whitespace / Parquet / MCAP data.
 
-The file's samples go through the same :class:`~cpa_stream.pipeline.engine.Pipeline`
+The file's samples go through the same :class:`~cpa_stream.stream.engine.Pipeline`
 as ``watch`` and ``replay`` (inline, no window ever skipped), so a batch run and a
 live run on the same samples with the same seed give the same windows, indices
 and intervals.
@@ -20,9 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
-from ..errors import ConfigError, DataFileError
-from .common import add_json_arg, format_windows, write_json
+from cpa_stream.config import (
+    INTERVAL_METHODS,
+    PipelineConfig,
+    config_from_dict,
+    load_config,
+)
+from cpa_stream.errors import ConfigError, DataFileError
+from cpa_stream.cli.common import add_json_arg, format_windows, write_json
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +138,7 @@ def _row_range(text: str | None, n: int) -> slice:
 
 
 def _read_tabular(path: str, args) -> tuple[str, dict]:
-    from ..adapters.tabular import read_table
+    from replay.tabular import read_table
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
     table = read_table(path, columns=cols)
@@ -178,8 +183,8 @@ def _file_config(args) -> PipelineConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..pipeline.engine import Pipeline
-    from ..report import loop_report
+    from cpa_stream.stream.engine import Pipeline
+    from cpa_stream.stream.records import loop_record
 
     loop, series = _read_series(args)
     if args.config:
@@ -192,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         for topic, (t, v) in series.items():
             pipe.feed(topic, (t, v))
     by_loop = {u.name: [r for r in results if r.loop == u.name] for u in cfg.loops}
-    reports = [loop_report(name, res) for name, res in by_loop.items()]
+    reports = [loop_record(name, res) for name, res in by_loop.items()]
     for ev in events:
         if ev.kind not in ("unknown_topic",):
             print(f"cpa-stream assess: {ev.kind}: {ev.message}", file=sys.stderr)
@@ -201,17 +206,16 @@ def run(args: argparse.Namespace) -> int:
             print(format_windows(rep["loop"], rep["windows"]))
     if args.save:
         _save(args.save, reports, cfg, series, args.alarm_xi)
-    write_json(reports[0] if len(reports) == 1 else reports, args.json)
+    write_json({"loops": reports}, args.json)
     return 0
 
 
 def _save(path: str, reports: list[dict], cfg: PipelineConfig, series: dict, alarm_xi: float | None) -> None:
     """Recording of a batch run: window history, the loops' signals, flags as events, the plant ranking."""
-    from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
+    from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
 
-    ns = argparse.Namespace(save=path)
     loops = [r["loop"] for r in reports]
-    rec = open_recording(ns, "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
+    rec = open_recording(RecordingTarget(save=path), "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
     sink = RerunSink(rec, alarm_xi=alarm_xi)
     for unit in cfg.loops:
         for signal, topic in unit.signals.items():

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from .common import add_json_arg
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.cli.common import add_json_arg
 
 __all__ = ["add_parser", "run", "DEMO_LOOPS", "demo_signals", "demo_config"]
 
@@ -72,7 +72,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def demo_signals(duration_s: float, seed: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """``{topic: (t, v)}`` of every demo loop, ``duration_s`` plant seconds each."""
-    from ..sim import get_scenario
+    from cpa_stream.sim import get_scenario
 
     out = {}
     for k, lp in enumerate(DEMO_LOOPS):
@@ -85,7 +85,7 @@ def demo_signals(duration_s: float, seed: int) -> dict[str, tuple[np.ndarray, np
 
 def demo_config(*, reps: int = 200, seed: int = 1, window: int = 500, hop: int = 250):
     """The demo's loop configuration (every window assessed: ``backlog = "keep_all"``)."""
-    from ..config import load_config
+    from cpa_stream.config import load_config
 
     loops = "".join(
         f'[[loop]]\nname = "{lp.name}"\nts_s = 1.0\ndelay_samples = {lp.delay_samples}\n'
@@ -113,10 +113,11 @@ def _check(args) -> None:
 def run(args: argparse.Namespace) -> int:
     from recorders.publisher import publish_signals
 
-    from ..adapters.results_bus import ResultsBus
-    from ..adapters.stream_runner import StreamRunner, open_sink, print_report
-    from ..adapters.zenoh_session import make_config, open_session
-    from ..adapters.zenoh_source import ZenohSource, keys_for_config
+    from cpa_stream.bus.results_bus import ResultsBus
+    from cpa_stream.cli.options import open_sink, print_report
+    from cpa_stream.stream.runner import StreamRunner
+    from cpa_stream.bus.zenoh_session import make_config, open_session
+    from cpa_stream.bus.zenoh_source import ZenohSource, keys_for_config
 
     _check(args)
     start = time.monotonic()
@@ -151,6 +152,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["demo", *sys.argv[1:]]))

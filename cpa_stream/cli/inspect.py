@@ -1,7 +1,7 @@
 """``cpa-stream inspect FILE.rrd [FILE.rrd …]``: read recordings back and print indices with intervals.
 
 Several files (one per worker, or the recordings of a worker before and after a restart) are united by loop and
-window index (:func:`~cpa_stream.adapters.rrd_reader.union_recordings`): a window held twice is shown once, an
+window index (:func:`~replay.rrd.union_recordings`): a window held twice is shown once, an
 assessed copy replaces an incomplete placeholder, and two different assessments of one window are an error
 (exit 2). How many copies were dropped is said on stderr.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .common import add_json_arg, format_windows, write_json
+from cpa_stream.cli.common import add_json_arg, format_windows, write_json
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..adapters.rrd_reader import union_recordings
+    from replay.rrd import union_recordings
 
     merged = union_recordings(args.files)
     loops = merged.loops
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if args.loop:
         missing = sorted(set(args.loop) - set(loops))
         if missing:
-            from ..errors import DataFileError
+            from cpa_stream.errors import DataFileError
 
             raise DataFileError(f"loop(s) {', '.join(missing)} not in the recording(s); present: {', '.join(loops)}")
         loops = {k: v for k, v in loops.items() if k in args.loop}
@@ -43,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
             print(format_windows(loop, windows))
             print()
     payload = [{"loop": loop, "windows": windows} for loop, windows in loops.items()]
-    write_json(payload[0] if len(payload) == 1 else payload, args.json)
+    write_json({"loops": payload}, args.json)
     return 0

@@ -13,8 +13,8 @@ import importlib
 import logging
 import sys
 
-from ..errors import CpaError
-from ..shutdown import sigterm_as_interrupt
+from cpa_stream.errors import CpaError
+from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 __all__ = ["main", "COMMANDS"]
 

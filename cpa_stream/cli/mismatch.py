@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError, InvalidParameterError
-from ..model_file import ProcessModel, load_model, write_model
-from ..workflow import WorkflowData, prediction_error, run_workflow
-from .common import add_json_arg, write_json
+from cpa_stream.errors import DataFileError, InvalidParameterError
+from cpa_stream.config.model_file import ProcessModel, load_model, write_model
+from cpa_stream.mismatch.workflow import WorkflowData, prediction_error, run_workflow
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run", "load_data"]
 
@@ -85,7 +85,7 @@ def _mcap_columns(path: str, pm: ProcessModel, prefix: str | None) -> tuple[dict
 
 
 def _table_columns(path: str, pm: ProcessModel) -> tuple[dict, np.ndarray | None]:
-    from ..adapters.tabular import read_table
+    from replay.tabular import read_table
 
     tab = read_table(path)
     cols = {}
@@ -168,10 +168,10 @@ def run(args: argparse.Namespace) -> int:
         write_report(result, args.report, eps_before=eps_b, eps_after=eps_a, t_s=t_h)
     if args.save:
         from recorders.mismatch_sink import MismatchSink
-        from recorders.rerun_sink import make_blueprint, open_recording
+        from recorders.rerun_sink import RecordingTarget, make_blueprint, open_recording
 
         pairs = [(pm.outputs[i], pm.inputs[j]) for i in range(len(pm.outputs)) for j in range(len(pm.inputs))]
-        rec = open_recording(argparse.Namespace(save=args.save), "cpa-stream-mismatch",
+        rec = open_recording(RecordingTarget(save=args.save), "cpa-stream-mismatch",
                              blueprint=make_blueprint([], mismatch_pairs=pairs))
         sink = MismatchSink(rec)
         sink.log_workflow(result, eps_before=eps_b, eps_after=eps_a, t_s=t_h)
@@ -181,6 +181,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["mismatch", *sys.argv[1:]]))

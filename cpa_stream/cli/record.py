@@ -18,8 +18,9 @@ import signal
 import sys
 import threading
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import InvalidParameterError
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["add_parser", "run", "READY_LINE"]
 
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with open_session(config_from_args(args)) as session:
+        with open_session(zenoh_config_from_args(args)) as session:
             result = record(
                 session, args.key, args.out,
                 rotate_bytes=None if args.rotate_mb is None else args.rotate_mb * 1e6,

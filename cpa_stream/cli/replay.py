@@ -21,9 +21,10 @@ import math
 import sys
 import time
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import InvalidParameterError
-from .common import add_json_arg, write_json
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run"]
 
@@ -33,8 +34,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
     p.add_argument("log", metavar="LOG.mcap", help="DESIGN §1 MCAP log")
     add_zenoh_args(p)
-    from ..adapters.stream_runner import add_loop_config_arg
-    from recorders.rerun_sink import add_rerun_args
+    from cpa_stream.cli.options import add_loop_config_arg
+    from cpa_stream.cli.options import add_rerun_args
 
     add_loop_config_arg(p)
     p.add_argument("--topics", action="append", default=None, metavar="KEYEXPR",
@@ -54,7 +55,7 @@ def _publish(args) -> int:
 
     if not args.speed >= 0:
         raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
-    with open_session(config_from_args(args)) as session:
+    with open_session(zenoh_config_from_args(args)) as session:
         rep = replay_to_zenoh(args.log, session, speed=args.speed, topics=args.topics,
                               wait_subscribers_s=args.wait_subscribers)
     print(f"cpa-stream replay: {rep.messages} messages ({rep.payload_bytes} bytes) published in {rep.elapsed_s:.2f} s; "
@@ -72,8 +73,9 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidParameterError("--config: replay into the pipeline needs a loop configuration (or use --publish)")
     from replay.to_pipeline import replay_config, replay_to_pipeline
 
-    from ..adapters.stream_runner import StreamRunner, open_sink, print_report
-    from ..config import load_config
+    from cpa_stream.cli.options import open_sink, print_report
+    from cpa_stream.stream.runner import StreamRunner
+    from cpa_stream.config import load_config
 
     config = replay_config(load_config(args.loops_config))
     runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-replay", config, default_save="replay.rrd"),
@@ -104,6 +106,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["replay", *sys.argv[1:]]))

@@ -27,10 +27,11 @@ import sys
 
 import numpy as np
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import InvalidParameterError
-from ..sim.scenarios import get_scenario, list_scenarios
-from .common import add_json_arg, write_json
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.scenarios import get_scenario, list_scenarios
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run", "topics_for", "parse_params"]
 
@@ -123,9 +124,9 @@ def _model_scenario(args):
     """A :class:`~cpa_stream.sim.scenarios.Scenario` from ``--model`` / ``--plant`` files."""
     from pathlib import Path
 
-    from ..model_file import load_model
-    from ..sim.scenarios import Scenario
-    from ..workflow.loop import build_loop
+    from cpa_stream.config.model_file import load_model
+    from cpa_stream.sim.scenarios import Scenario
+    from cpa_stream.mismatch.workflow.loop import build_loop
 
     model = load_model(args.model)
     plant = load_model(args.plant) if args.plant else model
@@ -157,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     if args.publish:
         from recorders.publisher import publish_signals
 
-        with open_session(config_from_args(args)) as session:
+        with open_session(zenoh_config_from_args(args)) as session:
             pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch,
                                   wait_subscribers_s=args.wait_subscribers)
         summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s}
@@ -169,6 +170,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["simulate", *sys.argv[1:]]))

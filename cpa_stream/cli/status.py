@@ -27,9 +27,10 @@ import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import InvalidParameterError
-from .common import add_json_arg, write_json
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run", "loop_states", "collect"]
 
@@ -38,7 +39,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("status", help="list workers and loops on the bus (a loop nobody assesses shows)",
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
     add_zenoh_args(p)
-    from ..adapters.stream_runner import add_loop_config_arg
+    from cpa_stream.cli.options import add_loop_config_arg
 
     add_loop_config_arg(p)
     p.add_argument("--results-prefix", default="cpa", help="first key level of the results (default cpa)")
@@ -51,7 +52,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def collect(session, prefix: str = "cpa", timeout_s: float = 3.0) -> tuple[dict[str, dict], list[str]]:
     """``({worker_id: document}, [live worker ids])`` from the bus."""
-    from ..adapters.worker import WORKERS_CHUNK, workers_key
+    from cpa_stream.bus.worker import WORKERS_CHUNK, workers_key
 
     alive = []
     for reply in session.liveliness().get(workers_key(prefix), timeout=timeout_s):
@@ -124,14 +125,14 @@ def _table(rows: list[dict[str, Any]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import load_config
+    from cpa_stream.config import load_config
 
     if not args.timeout > 0:
         raise InvalidParameterError(f"--timeout: expected seconds > 0, got {args.timeout}")
     if not args.stale_hops > 0:
         raise InvalidParameterError(f"--stale-hops: expected a number of hops > 0, got {args.stale_hops}")
     configured = [u.name for u in load_config(args.loops_config).units] if args.loops_config else []
-    with open_session(config_from_args(args)) as session:
+    with open_session(zenoh_config_from_args(args)) as session:
         docs, alive = collect(session, args.results_prefix, args.timeout)
     rows = loop_states(docs, configured, stale_hops=args.stale_hops)
     workers = [{"worker": wid, "shard": d.get("shard"), "host": d.get("host"), "pid": d.get("pid"),
@@ -152,6 +153,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["status", *sys.argv[1:]]))

@@ -21,11 +21,17 @@ import os
 import sys
 from pathlib import Path
 
-from ..bootstrap import AssessmentConfig
-from ..errors import InvalidParameterError
-from ..intervals import ALL_METHODS
-from ..validation import ANALYTIC_METHODS, CoverageStudyConfig, WindowRecord, coverage_study, order_study
-from .common import add_json_arg, progress, write_json
+from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.assess.intervals import ALL_METHODS
+from cpa_stream.validation import (
+    ANALYTIC_METHODS,
+    CoverageStudyConfig,
+    WindowRecord,
+    coverage_study,
+    order_study,
+)
+from cpa_stream.cli.common import add_json_arg, progress, write_json
 
 __all__ = ["add_parser", "run", "DirectoryStore", "parse_int_list", "format_coverage", "format_order"]
 

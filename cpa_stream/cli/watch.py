@@ -25,12 +25,12 @@ go to stdout, with ``--json`` (``-`` for stdout) the same as JSON. Once
 subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr.
 
 Many workers on one bus (docs/scaling.md): ``--shard K/N`` keeps the loops whose
-name hashes to shard K (:mod:`cpa_stream.sharding`), so N workers started with
+name hashes to shard K (:mod:`cpa_stream.stream.sharding`), so N workers started with
 ``1/N`` … ``N/N`` and the same ``--config`` split the plant without talking to
 each other. Each worker announces itself on ``cpa/@workers/<--worker-id>``
 (liveliness token + a queryable with its loops and their last window; read by
 ``cpa-stream status``) and, with ``--state FILE``, resumes after a restart
-without a duplicated or lost window (:mod:`cpa_stream.adapters.worker`).
+without a duplicated or lost window (:mod:`cpa_stream.bus.worker`).
 ``--workers P`` assesses P windows at a time on worker processes.
 """
 from __future__ import annotations
@@ -41,9 +41,10 @@ import sys
 import threading
 import time
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import ConfigError, InvalidParameterError
-from .common import add_json_arg
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import ConfigError, InvalidParameterError
+from cpa_stream.cli.common import add_json_arg
 
 __all__ = ["add_parser", "run", "READY_LINE"]
 
@@ -54,8 +55,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("watch", help="attach to a live Zenoh bus and assess the loops",
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
     add_zenoh_args(p)
-    from ..adapters.stream_runner import add_loop_config_arg
-    from recorders.rerun_sink import add_rerun_args
+    from cpa_stream.cli.options import add_loop_config_arg
+    from cpa_stream.cli.options import add_rerun_args
 
     add_loop_config_arg(p)
     p.add_argument("-k", "--key", default=None, help="key expression to subscribe (required without --config)")
@@ -102,8 +103,8 @@ def _check(args) -> None:
 
 def _discover(session, args, stop: threading.Event):
     """Subscribe ``--key``, buffer for ``--discover`` s, build the loops; returns (config, source, backlog)."""
-    from ..adapters.zenoh_source import ZenohSource
-    from ..config import config_from_prefix
+    from cpa_stream.bus.zenoh_source import ZenohSource
+    from cpa_stream.config import config_from_prefix
 
     backlog: list[tuple[str, bytes, int]] = []
     source = ZenohSource(session, lambda *m: backlog.append(m), [args.key]).start()
@@ -123,9 +124,9 @@ def _discover(session, args, stop: threading.Event):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..adapters.stream_runner import print_report
-    from ..config import load_config
-    from ..sharding import parse_shard
+    from cpa_stream.cli.options import print_report
+    from cpa_stream.config import load_config
+    from cpa_stream.stream.sharding import parse_shard
 
     _check(args)
     shard = parse_shard(args.shard)
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     try:
-        with open_session(config_from_args(args)) as session:
+        with open_session(zenoh_config_from_args(args)) as session:
             res = _watch(session, args, config, shard, stop, start)
     finally:
         for s, h in previous.items():
@@ -144,11 +145,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _watch(session, args, config, shard, stop: threading.Event, start: float):
-    from ..adapters.results_bus import ResultsBus
-    from ..adapters.stream_runner import StreamRunner, open_sink
-    from ..adapters.worker import ShardWorker, covering_keys, default_worker_id
-    from ..adapters.zenoh_source import ZenohSource, keys_for_config
-    from ..sharding import select_config
+    from cpa_stream.bus.results_bus import ResultsBus
+    from cpa_stream.cli.options import open_sink
+    from cpa_stream.stream.runner import StreamRunner
+    from cpa_stream.bus.worker import ShardWorker, covering_keys, default_worker_id
+    from cpa_stream.bus.zenoh_source import ZenohSource, keys_for_config
+    from cpa_stream.stream.sharding import select_config
 
     source, backlog = None, []
     if config is None:
@@ -205,6 +207,6 @@ def _wait(stop: threading.Event, source, runner, duration: float | None, start: 
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["watch", *sys.argv[1:]]))

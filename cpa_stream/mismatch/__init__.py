@@ -15,15 +15,41 @@ Pairs are 0-based ``(output, input)`` everywhere; thesis ``G21`` is ``(1, 0)``
 """
 from __future__ import annotations
 
-from .closed_loop import ClosedLoopThetaResult, closed_loop_theta, fir_matrix_inverse, fir_matrix_product
-from .correlation import FIREstimator, FIRFit, estimate_fir, fir_covariance, fir_response
-from .planner import CandidateState, HoldExperiment, apply_result, initial_state, plan_experiments
-from .sieve import SieveFIRResult, sieve_bootstrap_fir
-from .siso import (
-    DeadTimeResult, GainMismatchResult, ModelUpdateResult, TimeConstantResult, correct_time_constant,
-    dead_time_from_data, estimate_gain_mismatch, gain_from_pi, iterate_dead_time, next_dead_time, update_model,
+from cpa_stream.mismatch.closed_loop import (
+    ClosedLoopThetaResult,
+    closed_loop_theta,
+    fir_matrix_inverse,
+    fir_matrix_product,
 )
-from .xcorr import DitherXcorrResult, dither_xcorr, pair_label
+from cpa_stream.mismatch.correlation import (
+    FIREstimator,
+    FIRFit,
+    estimate_fir,
+    fir_covariance,
+    fir_response,
+)
+from cpa_stream.mismatch.planner import (
+    CandidateState,
+    HoldExperiment,
+    apply_result,
+    initial_state,
+    plan_experiments,
+)
+from cpa_stream.mismatch.sieve import SieveFIRResult, sieve_bootstrap_fir
+from cpa_stream.mismatch.siso import (
+    DeadTimeResult,
+    GainMismatchResult,
+    ModelUpdateResult,
+    TimeConstantResult,
+    correct_time_constant,
+    dead_time_from_data,
+    estimate_gain_mismatch,
+    gain_from_pi,
+    iterate_dead_time,
+    next_dead_time,
+    update_model,
+)
+from cpa_stream.mismatch.xcorr import DitherXcorrResult, dither_xcorr, pair_label
 
 __all__ = [
     "FIRFit", "FIREstimator", "estimate_fir", "fir_covariance", "fir_response",

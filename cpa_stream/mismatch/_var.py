@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from scipy import signal
 
-from ..errors import InsufficientDataError, InvalidParameterError
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 
 __all__ = ["VARFit", "fit_var", "simulate_var"]
 

@@ -20,10 +20,15 @@ from typing import Literal
 import numpy as np
 from scipy import fft as sp_fft
 
-from ..errors import InvalidParameterError
-from ._var import fit_var
-from .correlation import FIREstimator, _channels, fir_response
-from .sieve import check_boot_args, delay_band, sieve_innovations, summarise
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.mismatch._var import fit_var
+from cpa_stream.mismatch.correlation import FIREstimator, _channels, fir_response
+from cpa_stream.mismatch.sieve import (
+    check_boot_args,
+    delay_band,
+    sieve_innovations,
+    summarise,
+)
 
 __all__ = ["ClosedLoopThetaResult", "closed_loop_theta", "fir_matrix_inverse", "fir_matrix_product"]
 

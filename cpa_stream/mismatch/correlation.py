@@ -19,8 +19,8 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import linalg, signal
 
-from ..errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from ._var import fit_var
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
+from cpa_stream.mismatch._var import fit_var
 
 __all__ = ["FIRFit", "FIREstimator", "estimate_fir", "fir_response", "fir_covariance", "cross_covariance"]
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import chain, combinations
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["HoldExperiment", "CandidateState", "initial_state", "predict", "plan_experiments", "apply_result"]
 

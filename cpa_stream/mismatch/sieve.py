@@ -15,9 +15,14 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal, stats
 
-from ..errors import InvalidParameterError
-from ._var import VARFit, fit_var, simulate_var
-from .correlation import FIREstimator, FIRFit, _channels, fir_response
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.mismatch._var import VARFit, fit_var, simulate_var
+from cpa_stream.mismatch.correlation import (
+    FIREstimator,
+    FIRFit,
+    _channels,
+    fir_response,
+)
 
 __all__ = ["SieveFIRResult", "sieve_bootstrap_fir", "sieve_innovations", "first_significant", "summarise"]
 

@@ -14,10 +14,10 @@ from typing import Callable, Literal
 import numpy as np
 from scipy import signal
 
-from ..errors import InvalidParameterError
-from .closed_loop import fir_matrix_inverse, fir_matrix_product
-from .correlation import _channels
-from .sieve import SieveFIRResult, sieve_bootstrap_fir
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.mismatch.closed_loop import fir_matrix_inverse, fir_matrix_product
+from cpa_stream.mismatch.correlation import _channels
+from cpa_stream.mismatch.sieve import SieveFIRResult, sieve_bootstrap_fir
 
 __all__ = [
     "GainMismatchResult", "gain_from_pi", "estimate_gain_mismatch",

@@ -26,8 +26,8 @@ import numpy as np
 from scipy import signal, stats
 from statsmodels.tsa.stattools import acovf, levinson_durbin
 
-from ..errors import InsufficientDataError, InvalidParameterError
-from .correlation import _channels, cross_covariance
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
+from cpa_stream.mismatch.correlation import _channels, cross_covariance
 
 __all__ = ["DitherXcorrResult", "dither_xcorr", "pair_label"]
 

@@ -7,14 +7,34 @@
 """
 from __future__ import annotations
 
-from .controllers import ControllerSS, DMCController, TransferController, imc_fopdt, imc_invert, imc_q, pi_controller
-from .dither import DitherSpec
-from .loop import ClosedLoop, closed_loop_radius, run_signals, simulate
-from .mismatch import MISMATCH_PRESETS, Mismatch, parse_mismatch
-from .plant import DisturbanceModel, StateSpace, TFMatrix
-from .results import SimulationResult
-from .scenarios import Scenario, get_scenario, list_scenarios
-from .transfer import ContinuousTF, DiscreteTF, discretise, fopdt, lags, second_order
+from cpa_stream.sim.controllers import (
+    ControllerSS,
+    DMCController,
+    TransferController,
+    imc_fopdt,
+    imc_invert,
+    imc_q,
+    pi_controller,
+)
+from cpa_stream.sim.dither import DitherSpec
+from cpa_stream.sim.loop import (
+    ClosedLoop,
+    closed_loop_radius,
+    run_signals,
+    simulate,
+)
+from cpa_stream.sim.mismatch import MISMATCH_PRESETS, Mismatch, parse_mismatch
+from cpa_stream.sim.plant import DisturbanceModel, StateSpace, TFMatrix
+from cpa_stream.sim.results import SimulationResult
+from cpa_stream.sim.scenarios import Scenario, get_scenario, list_scenarios
+from cpa_stream.sim.transfer import (
+    ContinuousTF,
+    DiscreteTF,
+    discretise,
+    fopdt,
+    lags,
+    second_order,
+)
 
 __all__ = [
     "ContinuousTF", "DiscreteTF", "discretise", "fopdt", "lags", "second_order",

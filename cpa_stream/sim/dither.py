@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["DitherSpec", "DitherKind"]
 

@@ -45,11 +45,11 @@ from typing import Literal, Protocol
 import numpy as np
 from scipy import linalg, signal
 
-from ..errors import InvalidParameterError, UnstableModelError
-from .controllers.base import ControllerSS, TransferController
-from .dither import DitherSpec
-from .plant import DisturbanceModel, TFMatrix
-from .results import SimulationResult
+from cpa_stream.errors import InvalidParameterError, UnstableModelError
+from cpa_stream.sim.controllers.base import ControllerSS, TransferController
+from cpa_stream.sim.dither import DitherSpec
+from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
+from cpa_stream.sim.results import SimulationResult
 
 __all__ = ["ClosedLoop", "Controller", "simulate", "run_signals", "closed_loop_radius"]
 

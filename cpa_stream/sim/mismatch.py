@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from .transfer import ContinuousTF, DiscreteTF, fopdt
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, fopdt
 
 __all__ = ["Mismatch", "parse_mismatch", "MISMATCH_PRESETS", "apply_mismatch"]
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg
 
-from ..errors import InvalidParameterError
-from .transfer import ContinuousTF, DiscreteTF, discretise
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, discretise
 
 __all__ = ["TFMatrix", "DisturbanceModel", "StateSpace"]
 

@@ -5,7 +5,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .plant import TFMatrix
+from cpa_stream.sim.plant import TFMatrix
 
 __all__ = ["SimulationResult"]
 

@@ -25,14 +25,19 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from .controllers import DMCController, TransferController, imc_fopdt, imc_invert
-from .dither import DitherSpec
-from .loop import ClosedLoop, simulate
-from .mismatch import Mismatch, apply_mismatch, parse_mismatch
-from .plant import DisturbanceModel, TFMatrix
-from .results import SimulationResult
-from .transfer import DiscreteTF, fopdt, lags
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.controllers import (
+    DMCController,
+    TransferController,
+    imc_fopdt,
+    imc_invert,
+)
+from cpa_stream.sim.dither import DitherSpec
+from cpa_stream.sim.loop import ClosedLoop, simulate
+from cpa_stream.sim.mismatch import Mismatch, apply_mismatch, parse_mismatch
+from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
+from cpa_stream.sim.results import SimulationResult
+from cpa_stream.sim.transfer import DiscreteTF, fopdt, lags
 
 __all__ = ["Scenario", "get_scenario", "list_scenarios", "SCENARIOS"]
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["ContinuousTF", "DiscreteTF", "fopdt", "lags", "second_order", "discretise"]
 

@@ -12,12 +12,29 @@ command line; ``benchmarks/validation_full.py`` runs the full study behind
 """
 from __future__ import annotations
 
-from .aggregate import MethodCoverage, SamplingDistribution, method_coverage, sampling_distribution
-from .coverage import (ChunkStore, CoverageAtN, CoverageStudyConfig, CoverageStudyResult, coverage_study,
-                       simulate_windows, summarise_windows)
-from .order import OrderAtN, OrderStudyResult, order_study
-from .truth import ScenarioTruth, closed_loop_polynomials, scenario_truth
-from .windows import ANALYTIC_METHODS, BOOTSTRAP_METHODS, WindowRecord, assess_mc_window
+from cpa_stream.validation.aggregate import (
+    MethodCoverage,
+    SamplingDistribution,
+    method_coverage,
+    sampling_distribution,
+)
+from cpa_stream.validation.coverage import (
+    ChunkStore,
+    CoverageAtN,
+    CoverageStudyConfig,
+    CoverageStudyResult,
+    coverage_study,
+    simulate_windows,
+    summarise_windows,
+)
+from cpa_stream.validation.order import OrderAtN, OrderStudyResult, order_study
+from cpa_stream.validation.truth import ScenarioTruth, closed_loop_polynomials, scenario_truth
+from cpa_stream.validation.windows import (
+    ANALYTIC_METHODS,
+    BOOTSTRAP_METHODS,
+    WindowRecord,
+    assess_mc_window,
+)
 
 __all__ = [
     "MethodCoverage", "SamplingDistribution", "method_coverage", "sampling_distribution",

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..errors import InsufficientDataError, InvalidParameterError
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 
 __all__ = ["SamplingDistribution", "MethodCoverage", "sampling_distribution", "method_coverage", "QUANTILES"]
 

@@ -22,7 +22,7 @@ finished chunks and a rerun continues where a previous one stopped.
 
 Examples
 --------
->>> from cpa_stream.bootstrap import AssessmentConfig
+>>> from cpa_stream.assess.bootstrap import AssessmentConfig
 >>> cfg = CoverageStudyConfig(n_values=(200,), mc=4, assessment=AssessmentConfig(reps=39, order=4), seed=1)
 >>> res = coverage_study(cfg)
 >>> res.by_n[200].truth.n, sorted(res.by_n[200].methods)[:2]
@@ -38,12 +38,17 @@ from typing import Protocol
 
 import numpy as np
 
-from ..bootstrap import AssessmentConfig
-from ..errors import InvalidParameterError
-from ..sim import get_scenario
-from .aggregate import MethodCoverage, SamplingDistribution, method_coverage, sampling_distribution
-from .truth import ScenarioTruth, scenario_truth
-from .windows import ANALYTIC_METHODS, WindowRecord, assess_mc_window
+from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim import get_scenario
+from cpa_stream.validation.aggregate import (
+    MethodCoverage,
+    SamplingDistribution,
+    method_coverage,
+    sampling_distribution,
+)
+from cpa_stream.validation.truth import ScenarioTruth, scenario_truth
+from cpa_stream.validation.windows import ANALYTIC_METHODS, WindowRecord, assess_mc_window
 
 __all__ = ["CoverageStudyConfig", "CoverageAtN", "CoverageStudyResult", "ChunkStore", "coverage_study",
            "simulate_windows", "summarise_windows"]

@@ -22,14 +22,15 @@ from typing import Literal
 
 import numpy as np
 
-from ..ar import fit_ar, select_ar_order
-from ..arma import fit_arma
-from ..errors import InvalidParameterError
-from ..indices import closed_loop_indices
-from ..sim import get_scenario
-from .aggregate import SamplingDistribution, sampling_distribution
-from .coverage import _ints, simulate_windows
-from .truth import ScenarioTruth, scenario_truth
+from cpa_stream.models.ar import fit_ar
+from cpa_stream.models.ar_select import select_ar_order
+from cpa_stream.models.arma import fit_arma
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.assess.indices import closed_loop_indices
+from cpa_stream.sim import get_scenario
+from cpa_stream.validation.aggregate import SamplingDistribution, sampling_distribution
+from cpa_stream.validation.coverage import _ints, simulate_windows
+from cpa_stream.validation.truth import ScenarioTruth, scenario_truth
 
 __all__ = ["OrderAtN", "OrderStudyResult", "order_study"]
 

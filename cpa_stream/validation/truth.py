@@ -7,7 +7,7 @@ loops) the closed-loop disturbance response is rational,
     y/a = G_d / (1 + K G) = (d_n k_d g_d) / (d_d (k_d g_d + k_n g_n)),
 
 so ``ψ`` and hence ``ξ`` and ``τ_s`` follow exactly from
-:func:`cpa_stream.indices.closed_loop_indices`. The AR route fits an AR(p)
+:func:`cpa_stream.assess.indices.closed_loop_indices`. The AR route fits an AR(p)
 *projection* of that process; as ``N → ∞`` least squares converges to the
 Yule–Walker solution at the true autocovariance (statsmodels ``arma_acovf``),
 whose indices are the *pseudo-true* values the AR-based intervals really
@@ -30,8 +30,8 @@ import numpy as np
 from scipy.linalg import solve_toeplitz
 from statsmodels.tsa.arima_process import arma_acovf
 
-from ..errors import InvalidParameterError
-from ..indices import closed_loop_indices
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.assess.indices import closed_loop_indices
 
 __all__ = ["ScenarioTruth", "scenario_truth", "closed_loop_polynomials"]
 

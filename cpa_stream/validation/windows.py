@@ -1,12 +1,12 @@
 """One Monte Carlo window: bootstrap and analytic intervals, kept as a plain record.
 
-:func:`assess_mc_window` runs :func:`cpa_stream.bootstrap.residual_bootstrap`
+:func:`assess_mc_window` runs :func:`cpa_stream.assess.bootstrap.residual_bootstrap`
 (batched over the B replicates) on one simulated window, forms every requested
 bootstrap interval for ``ξ`` and ``τ_s`` (and, for ``ξ``, the same intervals
 from the first ``B'`` replicates for every ``B'`` of a grid — replicates are
 i.i.d. given the window, so a prefix *is* a ``B'``-replicate bootstrap, and the
 coverage-vs-B curve costs no extra fits), and the analytic comparators of
-:mod:`cpa_stream.analytic`. The result is a :class:`WindowRecord`, which
+:mod:`cpa_stream.assess.analytic`. The result is a :class:`WindowRecord`, which
 round-trips through ``to_dict`` / ``from_dict`` so that a long study can be
 written chunk by chunk and resumed.
 
@@ -22,11 +22,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import ndtri
 
-from ..analytic import delta_method_interval, normal_method_interval, normal_method_variance, profile_likelihood_interval
-from ..assessment import summarise_bootstrap
-from ..bootstrap import AssessmentConfig, residual_bootstrap
-from ..errors import CpaError
-from ..intervals import summarise
+from cpa_stream.assess.analytic import (
+    delta_method_interval,
+    normal_method_interval,
+    normal_method_variance,
+    profile_likelihood_interval,
+)
+from cpa_stream.assess.assessment import summarise_bootstrap
+from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
+from cpa_stream.errors import CpaError
+from cpa_stream.assess.intervals import summarise
 
 __all__ = ["WindowRecord", "assess_mc_window", "ANALYTIC_METHODS", "BOOTSTRAP_METHODS"]
 

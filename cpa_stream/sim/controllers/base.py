@@ -17,8 +17,8 @@ from typing import Literal
 
 import numpy as np
 
-from ...errors import InvalidParameterError
-from ..plant import TFMatrix
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.plant import TFMatrix
 
 __all__ = ["ControllerSS", "TransferController", "Feedback"]
 

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import InvalidParameterError
-from ..plant import TFMatrix
-from .base import ControllerSS, _check_hold
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.plant import TFMatrix
+from cpa_stream.sim.controllers.base import ControllerSS, _check_hold
 
 __all__ = ["DMCController"]
 

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...errors import InvalidParameterError
-from ..plant import TFMatrix
-from ..transfer import DiscreteTF
-from .base import TransferController
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.plant import TFMatrix
+from cpa_stream.sim.transfer import DiscreteTF
+from cpa_stream.sim.controllers.base import TransferController
 
 __all__ = ["pi_controller"]
 

@@ -1,0 +1,109 @@
+"""Command-line options shared by the verbs, and their translation into the typed calls below the CLI.
+
+argparse lives in :mod:`cpa_stream.cli` and nowhere else: the layers below take typed
+values (:func:`~cpa_stream.bus.zenoh_session.make_config`,
+:class:`~recorders.rerun_sink.RecordingTarget`, :class:`~cpa_stream.config.PipelineConfig`).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import zenoh
+
+from cpa_stream.bus.zenoh_session import DEFAULT_ROUTER_ENDPOINT, MODES, make_config
+from cpa_stream.cli.common import write_json
+from cpa_stream.config import PipelineConfig
+from cpa_stream.assess.verdict import XI_ALARM
+from cpa_stream.stream.runner import RunResult, summary_table
+from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
+
+__all__ = ["add_zenoh_args", "zenoh_config_from_args", "add_rerun_args", "recording_target", "add_loop_config_arg",
+           "open_sink", "print_report"]
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add ``--mode``, ``--connect``, ``--listen``, ``--config`` (Zenoh tools' spelling).
+
+    Examples
+    --------
+    >>> p = add_zenoh_args(argparse.ArgumentParser())
+    >>> p.parse_args(["-e", "tcp/127.0.0.1:7448"]).connect
+    ['tcp/127.0.0.1:7448']
+    """
+    g = parser.add_argument_group("zenoh", "session options (loopback-only, multicast scouting off by default)")
+    g.add_argument("-m", "--mode", choices=MODES, default=None,
+                   help="session mode (default: the --config file's, else peer)")
+    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
+                   help=f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER_ENDPOINT} for peer/client)")
+    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)")
+    g.add_argument("-c", "--config", dest="zenoh_config", default=None, metavar="FILE",
+                   help="Zenoh JSON5 configuration file; command-line options override it")
+    return parser
+
+
+def zenoh_config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    """The :func:`make_config` of parsed :func:`add_zenoh_args` options."""
+    return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config)
+
+
+def add_rerun_args(parser: argparse.ArgumentParser, *, zenoh_connect: bool = False) -> None:
+    """Rerun output options after ``rr.script_add_args``: ``--save``, ``--connect``, ``--serve``, ``--headless``.
+
+    Commands that also talk to Zenoh keep ``--connect`` for the Zenoh endpoint (like
+    Zenoh's own tools); their viewer connection is ``--rerun-connect``.
+    """
+    group = parser.add_argument_group("Rerun output")
+    group.add_argument("--save", metavar="PATH.rrd", default=None, help="write the recording to this .rrd file")
+    flag = "--rerun-connect" if zenoh_connect else "--connect"
+    group.add_argument(flag, dest="rerun_connect", action="store_true", help="stream to a running Rerun viewer")
+    group.add_argument("--url", dest="rerun_url", default=None, help="viewer gRPC URL (default: Rerun's local one)")
+    group.add_argument(
+        "--serve", dest="rerun_serve", action="store_true",
+        help="host a gRPC server for viewers, bound to 127.0.0.1",
+    )
+    group.add_argument("--headless", action="store_true", help="never spawn a viewer window")
+
+
+def recording_target(args: argparse.Namespace) -> RecordingTarget:
+    """The :class:`RecordingTarget` of parsed :func:`add_rerun_args` options (a verb may define only ``--save``)."""
+    return RecordingTarget(save=getattr(args, "save", None), connect=bool(getattr(args, "rerun_connect", False)),
+                           url=getattr(args, "rerun_url", None), serve=bool(getattr(args, "rerun_serve", False)))
+
+
+def add_loop_config_arg(parser, *, required: bool = False) -> None:
+    """``--config LOOPS.toml`` (DESIGN §2). Call after ``add_zenoh_args`` on a parser made with
+    ``conflict_handler="resolve"``: Zenoh's own JSON5 file then stays on ``-c`` / ``--zenoh-config``."""
+    parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
+                        help="loop configuration (DESIGN §2 TOML)")
+    if any(a.dest == "zenoh_config" for a in parser._actions):
+        parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
+                            help="Zenoh JSON5 configuration file (also -c)")
+
+
+def open_sink(args: argparse.Namespace, application_id: str, config: PipelineConfig, *, default_save: str | None,
+              recording_id: str | None = None):
+    """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
+    blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
+    rec = open_recording(recording_target(args), application_id, recording_id=recording_id, blueprint=blueprint,
+                         default_save=default_save)
+    return RerunSink(rec, alarm_xi=XI_ALARM)
+
+
+def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
+    """The summary table and the counts (stdout, or stderr when ``--json -`` owns stdout); then ``--json``."""
+    out = file or (sys.stderr if getattr(args, "json", None) == "-" else sys.stdout)
+    print(summary_table(res.summary), file=out)
+    s = res.stats
+    counts = {k: sum(sum(v[k].values()) for v in s["loops"].values())
+              for k in ("gaps", "bad_quality", "non_finite", "late", "duplicates")}
+    w = s["windows"]
+    print(f"samples {s['samples_in']}, gaps {counts['gaps']}, bad quality {counts['bad_quality']}, "
+          f"non-finite {counts['non_finite']}, late {counts['late']}, duplicates {counts['duplicates']}, "
+          f"unknown topics {sum(s['unknown_topics'].values())}, malformed messages {s['bad_messages']}; "
+          f"windows {w['submitted']} ({w['assessed']} assessed, {w['incomplete']} incomplete, "
+          f"{w['skipped']} skipped, {w['failed']} failed)", file=out)
+    if res.events:
+        print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(res.events.items())), file=out)
+    write_json(res.to_json(), getattr(args, "json", None))

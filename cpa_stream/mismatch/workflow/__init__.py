@@ -1,0 +1,37 @@
+"""The model-plant mismatch workflow (SPEC §9): find → name → add → show the gap shrink.
+
+Pure numerical core (arrays and model files in, frozen results out). Modules:
+
+* :mod:`.data` — measured signals, ``eps = y − Ĝu``, the estimation / held-out split;
+* :mod:`.theta` — ``θ̂ = Π̂Ω̂⁻¹`` with a disturbance-sieve bootstrap;
+* :mod:`.find` — dither correlations + ``θ̂`` bands → mismatched / ambiguous pairs, hold experiments;
+* :mod:`.name` — the fixed effect vocabulary, estimates with intervals;
+* :mod:`.correct` — the corrected model, effects composed over rounds;
+* :mod:`.shrink` — before/after on held-out data;
+* :mod:`.run` — the loop; :mod:`.results` — result types;
+* :mod:`.loop`, :mod:`.cases` — simulating model files, hidden-effect test cases.
+"""
+from __future__ import annotations
+
+from cpa_stream.mismatch.workflow.data import WorkflowData, prediction_error
+from cpa_stream.mismatch.workflow.find import find_mismatch
+from cpa_stream.mismatch.workflow.name import ElementFit, fit_element, name_pair
+from cpa_stream.mismatch.workflow.results import (
+    EFFECTS,
+    Effect,
+    Finding,
+    FindResult,
+    GapResult,
+    GapStats,
+    IterationResult,
+    PairEvidence,
+    WorkflowResult,
+)
+from cpa_stream.mismatch.workflow.run import auto_n_coef, run_workflow
+from cpa_stream.mismatch.workflow.theta import ThetaFit, estimate_theta
+
+__all__ = [
+    "WorkflowData", "prediction_error", "find_mismatch", "ElementFit", "fit_element", "name_pair",
+    "EFFECTS", "Effect", "Finding", "FindResult", "GapResult", "GapStats", "IterationResult", "PairEvidence",
+    "WorkflowResult", "auto_n_coef", "run_workflow", "ThetaFit", "estimate_theta",
+]

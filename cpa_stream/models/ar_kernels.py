@@ -1,0 +1,126 @@
+"""The recursions every AR fit shares: nested least squares by one Cholesky factor, and Burg's.
+
+:func:`nested_ls` gives the residual sum of squares of *every* nested order
+``1..p`` from one factorisation of the lagged Gram matrix, and
+:func:`nested_coefficients` the polynomial of any per-row order from the same
+factor; :func:`burg_recursion` is Burg's method for all orders at once. Both are
+batched over rows (bootstrap replicates) and used by :mod:`~cpa_stream.models.ar`
+(one order) and :mod:`~cpa_stream.models.ar_select` (order selection).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from cpa_stream.errors import ConstantDataError
+
+__all__ = ["nested_ls", "nested_coefficients", "burg_recursion", "SINGULAR_TOL"]
+
+
+#: A lag whose energy is explained by the earlier lags to within this share makes
+#: the Gram matrix numerically singular (the fit would lose all accuracy).
+SINGULAR_TOL = 1e-10
+
+
+def _raise_singular(rows: np.ndarray, p: int):
+    raise ConstantDataError(
+        f"y: the lagged Gram matrix of {rows.size} series (rows {rows[:5].tolist()}) is singular or nearly so "
+        f"(a lag equals a combination of the others to within {SINGULAR_TOL:g} of its energy): the series "
+        f"follow an exact recursion of order < {p} (e.g. a pure sinusoid) or are integrated; "
+        f"use difference=d or a lower order"
+    )
+
+
+def nested_ls(gram: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky of the augmented Gram matrix: RSS of every nested order in one factorisation.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (B, p+1, p+1)
+        Lag-indexed (index 0 = regressand) Gram or Toeplitz matrices.
+
+    Returns
+    -------
+    chol : ndarray, shape (B, p+1, p+1)
+        Lower Cholesky factor of the matrix reordered to ``(lag 1, …, lag p, lag 0)``.
+    rss : ndarray, shape (B, p+1)
+        ``rss[:, m]`` = residual sum of squares of regressing lag 0 on lags ``1..m``:
+        ``L_pp² + Σ_{i>=m} L_pi²`` (sums of squares, no cancellation).
+    """
+    p = gram.shape[1] - 1
+    ordered = np.empty_like(gram, order="C")  # one copy that also moves lag 0 last
+    ordered[:, :p, :p] = gram[:, 1:, 1:]
+    ordered[:, :p, p] = gram[:, 1:, 0]
+    ordered[:, p, :p] = gram[:, 0, 1:]
+    ordered[:, p, p] = gram[:, 0, 0]
+    try:
+        chol = np.linalg.cholesky(ordered)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(ordered[:, :p, :p])
+        _raise_singular(np.flatnonzero(eig[:, 0] <= SINGULAR_TOL * eig[:, -1]), p)
+    # share of each lag's energy not explained by the lags before it; below the
+    # tolerance the normal equations lose all accuracy (rounding can even keep chol alive)
+    fresh = np.diagonal(chol, axis1=1, axis2=2)[:, :p] ** 2 / np.diagonal(ordered, axis1=1, axis2=2)[:, :p]
+    if (fresh < SINGULAR_TOL).any():
+        _raise_singular(np.flatnonzero((fresh < SINGULAR_TOL).any(axis=1)), p)
+    z2 = chol[:, p, :p] ** 2
+    tail = np.cumsum(z2[:, ::-1], axis=1)[:, ::-1]  # tail[:, m] = Σ_{i>=m} z_i²
+    rss = chol[:, p, p, None] ** 2 + np.concatenate([tail, np.zeros((gram.shape[0], 1))], axis=1)
+    return chol, rss
+
+
+def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """AR polynomials ``(B, p+1)`` of per-row order ``order`` from :func:`nested_ls`'s factor.
+
+    Solves ``L_mmᵀ φ = z_m`` by back-substitution on the full factor with
+    ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
+    and leaves the leading block's solution, so one pass serves every order.
+    Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
+    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
+    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
+    """
+    bsz, p = chol.shape[0], chol.shape[1] - 1
+    z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)
+    phi = np.zeros((bsz, p))
+    for i in range(p - 1, -1, -1):
+        acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
+        phi[:, i] = acc / chol[:, i, i]
+    return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
+
+
+def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Burg's reflection coefficients and the AR polynomials of every order 1..p.
+
+    Batched over rows, the recursion of statsmodels ``pacf_burg``.
+
+    Returns
+    -------
+    polys : ndarray, shape (B, p, p+1)
+        ``polys[:, m-1]`` is the monic AR(m) polynomial, zero-padded.
+    sigma2 : ndarray, shape (B, p)
+        ``(1 − k_m²) d_m / (2 (N − m))`` for ``m = 1..p`` (statsmodels' convention).
+    """
+    bsz, n = x.shape
+    u = x[:, ::-1].copy()
+    v = u.copy()
+    kappa = np.zeros((bsz, p + 1))
+    d = np.zeros((bsz, p + 1))
+    d[:, 1] = np.einsum("bt,bt->b", u[:, :-1], u[:, :-1]) + np.einsum("bt,bt->b", v[:, 1:], v[:, 1:])
+    kappa[:, 1] = 2 / d[:, 1] * np.einsum("bt,bt->b", v[:, 1:], u[:, :-1])
+    for i in range(1, p):
+        ki = kappa[:, i, None]
+        u_new = u[:, :-1] - ki * v[:, 1:]
+        v[:, 1:] = v[:, 1:] - ki * u[:, :-1]
+        u[:, 1:] = u_new
+        d[:, i + 1] = (1 - kappa[:, i] ** 2) * d[:, i] - v[:, i] ** 2 - u[:, -1] ** 2
+        kappa[:, i + 1] = 2 / d[:, i + 1] * np.einsum("bt,bt->b", v[:, i + 1 :], u[:, i:-1])
+    sigma2 = (1 - kappa[:, 1:] ** 2) * d[:, 1:] / (2.0 * (n - np.arange(1, p + 1)))
+    # Levinson step-up from reflection coefficients: φ^(m)_j = φ^(m-1)_j − k_m φ^(m-1)_{m-j}
+    polys = np.zeros((bsz, p, p + 1))
+    phi = np.zeros((bsz, p + 1))
+    for m in range(1, p + 1):
+        prev = phi[:, 1:m].copy()
+        phi[:, 1:m] = prev - kappa[:, m, None] * prev[:, ::-1]
+        phi[:, m] = kappa[:, m]
+        polys[:, m - 1, 1:] = -phi[:, 1:]
+    polys[:, :, 0] = 1.0
+    return polys, sigma2

@@ -1,0 +1,344 @@
+"""Align the tags of one loop on its sample grid ``t0 + k·ts_s`` (DESIGN §1), online.
+
+Each signal arrives on its own topic with its own timestamps. A sample at time
+``t`` belongs to grid slot ``k = round((t - t0) / ts_s)``, so jitter up to
+``ts_s/2`` is absorbed. Rows wait in a bounded pending buffer until they are
+*final*, then leave as :class:`AlignedBlock` s of consecutive grid rows.
+
+Decisions
+---------
+* **Anchor**: ``t0`` is the loop's configured ``t0_s``, else the time of the first
+  sample the loop receives (any signal). Live and replay agree when the same
+  sample comes first, or when ``t0_s`` is configured.
+* **Grid start**: the first row is the slot of the earliest sample received
+  before any row is final (never before slot 0, the anchor); slots before it
+  are not materialised and are not gaps. Slot numbers stay absolute
+  (``round((t - t0) / ts_s)``), so a worker that starts, or restarts, hours
+  after ``t0_s`` cuts the same windows with the same indices and seeds as one
+  that ran from ``t0_s``, without a block of gap rows in front. A missing slot
+  *after* the grid start is a gap as always.
+* **Finality**: row ``k`` is final once *every* signal has been seen at least
+  ``reorder_samples`` slots past ``k``, or once *any* signal is
+  ``max_skew_samples`` past it (the memory bound: a stalled or absent signal
+  cannot hold the loop; its missing rows become gaps).
+* **Out of order** samples for a row that is not yet final are put in place.
+  **Late** samples (row already final) are counted and dropped — never re-written
+  into emitted data.
+* **Duplicates** (a second sample for an occupied slot, same batch or later):
+  the first to arrive is kept, the rest counted. An error would stop a live
+  historian feed over a harmless re-send.
+* **Gaps** (no sample for a slot), **bad quality** (``q != 0``) and **non-finite**
+  values are marked in :attr:`AlignedBlock.status` and their value is NaN: never
+  interpolated.
+* **Resync**: a sample more than ``resync_samples`` slots beyond everything seen
+  (a clock jump, a long outage) finalises all pending rows and restarts the grid
+  at that slot; the skipped slots are counted as gaps of every signal and the
+  next block carries ``resync=True``, so no gigantic block of NaN is built.
+  A sample more than ``resync_samples`` slots *before* the first non-final row
+  (the clock stepped back, or the stream returns after one far-future garbage
+  time stamp) restarts the grid there the same way, instead of every later
+  sample being dropped as late forever. The anchor ``t0`` never moves, so the
+  grid phase (and window boundaries) survive both.
+* **Time stamps out of range**: a batch with a sample ``2**53`` or more sample
+  times from the anchor (no exact grid slot; typically nanoseconds sent as
+  seconds) raises :class:`~cpa_stream.errors.PayloadError` before anything is
+  changed; :class:`~cpa_stream.stream.engine.Pipeline` counts it as a bad
+  message. A lone garbage *first* time stamp still anchors the grid: configure
+  ``t0_s`` where that matters.
+
+Examples
+--------
+>>> al = LoopAligner("L1", ts_s=1.0, roles=("y", "u"), reorder_samples=0)
+>>> _ = al.add("y", [0.0, 1.1, 2.9], [1.0, 2.0, 3.0])
+>>> blocks = al.add("u", [0.0, 1.0, 2.0, 3.0], [5.0, 6.0, 7.0, 8.0])
+>>> blocks[0].start_index, blocks[0].status[0].tolist()      # y has no sample at k=2
+(0, [0, 0, 1, 0])
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cpa_stream.errors import InvalidParameterError, PayloadError
+
+_MAX_INDEX = 2.0**53  # grid indices beyond this are not exact in float64: no meaningful slot
+
+__all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES"]
+
+GOOD, MISSING, BAD_QUALITY, NON_FINITE = 0, 1, 2, 3
+STATUS_NAMES = {GOOD: "good", MISSING: "gap", BAD_QUALITY: "bad_quality", NON_FINITE: "non_finite"}
+
+
+@dataclass(frozen=True)
+class AlignedBlock:
+    """Consecutive final grid rows of one loop.
+
+    Attributes
+    ----------
+    loop : str
+    roles : tuple of str
+        Row order of ``values`` / ``status``.
+    start_index : int
+        Grid index of the first row (relative to ``t0_s``).
+    t0_s, ts_s : float
+        The grid: row ``i`` is at ``t0_s + (start_index + i)·ts_s``.
+    values : ndarray, shape (R, L)
+        Values; NaN where ``status != GOOD``.
+    status : ndarray of int8, shape (R, L)
+        :data:`GOOD`, :data:`MISSING`, :data:`BAD_QUALITY` or :data:`NON_FINITE`.
+    resync : bool
+        The grid restarted at this block (rows before it were skipped).
+    """
+
+    loop: str
+    roles: tuple[str, ...]
+    start_index: int
+    t0_s: float
+    ts_s: float
+    values: np.ndarray
+    status: np.ndarray
+    resync: bool = False
+
+    def __len__(self) -> int:
+        return int(self.values.shape[1])
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.status == GOOD
+
+    @property
+    def times_s(self) -> np.ndarray:
+        return self.t0_s + (self.start_index + np.arange(len(self))) * self.ts_s
+
+
+@dataclass
+class AlignStats:
+    """Counters of one aligner (public, mutable; read them through :meth:`LoopAligner.stats`)."""
+
+    samples: Counter = field(default_factory=Counter)
+    late: Counter = field(default_factory=Counter)
+    duplicates: Counter = field(default_factory=Counter)
+    gaps: Counter = field(default_factory=Counter)
+    bad_quality: Counter = field(default_factory=Counter)
+    non_finite: Counter = field(default_factory=Counter)
+    resyncs: int = 0
+    rows: int = 0
+
+
+class LoopAligner:
+    """Online, memory-bounded alignment of one loop's signals.
+
+    Parameters
+    ----------
+    loop : str
+    ts_s : float
+    roles : tuple of str
+        The loop's signals (``"y"``, ``"u"``, … or group roles ``"y:0"``).
+    t0_s : float or None
+        Grid anchor (see module notes).
+    reorder_samples, max_skew_samples : int
+        Finality rule (see module notes).
+    resync_samples : int or None
+        Jump that restarts the grid; default ``max(max_skew_samples, 1000)``.
+
+    Attributes
+    ----------
+    notes : list of dict
+        Things worth an event (late/duplicate counts per call, resyncs); the
+        caller drains it.
+    """
+
+    def __init__(self, loop: str, ts_s: float, roles: tuple[str, ...], *, t0_s: float | None = None,
+                 reorder_samples: int = 16, max_skew_samples: int = 5000, resync_samples: int | None = None):
+        if not ts_s > 0:
+            raise InvalidParameterError(f"ts_s: expected a sample time > 0 seconds, got {ts_s!r}")
+        if max_skew_samples < reorder_samples:
+            raise InvalidParameterError(
+                f"max_skew_samples ({max_skew_samples}) must be >= reorder_samples ({reorder_samples})")
+        self.loop, self.ts_s, self.roles = loop, float(ts_s), tuple(roles)
+        self._row = {r: i for i, r in enumerate(self.roles)}
+        self.t0_s = t0_s
+        self.reorder_samples, self.max_skew_samples = int(reorder_samples), int(max_skew_samples)
+        self.resync_samples = int(resync_samples if resync_samples is not None else max(max_skew_samples, 1000))
+        self.stats = AlignStats()
+        self.notes: list[dict] = []
+        self._next = 0                                   # first non-final grid index
+        self._seen = np.full(len(self.roles), -1, dtype=np.int64)  # per-role watermark
+        self._vals = np.full((len(self.roles), 0), np.nan)
+        self._stat = np.full((len(self.roles), 0), MISSING, dtype=np.int8)
+        self._resync_pending = False
+        self._start_open = True                          # the grid start may still move (see _open_grid)
+
+    # ------------------------------------------------------------ ingest
+    def add(self, role: str, t, v, q=None) -> list[AlignedBlock]:
+        """Ingest samples of one signal; return the blocks that became final."""
+        if role not in self._row:
+            raise InvalidParameterError(f"role: expected one of {self.roles}, got {role!r}")
+        try:
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            v = np.atleast_1d(np.asarray(v, dtype=float))
+            q = None if q is None else np.atleast_1d(np.asarray(q))
+        except (TypeError, ValueError) as exc:  # strings, ragged lists: a bad message, not a crash
+            raise PayloadError(f"samples: expected numeric t, v (and q), got {type(exc).__name__}: {exc}") from None
+        if q is not None and q.dtype.kind not in "iubf":
+            raise PayloadError(f"samples: expected numeric quality q (0 = good), got dtype {q.dtype}")
+        if t.shape != v.shape or t.ndim != 1 or (q is not None and q.shape != t.shape):
+            raise PayloadError(f"samples: t, v (and q) must be 1-D and equally long, got {t.shape}, {v.shape}"
+                               f"{'' if q is None else ', ' + str(q.shape)}")
+        if not np.isfinite(t).all():
+            raise PayloadError(f"samples: {int((~np.isfinite(t)).sum())} non-finite time stamp(s)")
+        if t.size == 0:
+            return []
+        k = self._grid_index(t)
+        status = np.full(t.size, GOOD, dtype=np.int8)
+        status[~np.isfinite(v)] = NON_FINITE
+        if q is not None:
+            status[q != 0] = BAD_QUALITY
+        self.stats.samples[role] += t.size
+        if self._start_open:
+            self._open_grid(k)
+        out: list[AlignedBlock] = []
+        while k.size:
+            ref = max(int(self._seen.max()), self._next - 1)
+            ahead, behind = k > ref + self.resync_samples, k < self._next - self.resync_samples
+            jump = ahead | behind
+            self._place(self._row[role], k[~jump], v[~jump], status[~jump])
+            if not jump.any():
+                break
+            start = int(k[ahead].min()) if ahead.any() else int(k[behind].min())
+            k, v, status = k[jump], v[jump], status[jump]
+            out.extend(self._emit(int(self._seen.max())))
+            self._resync(start)
+        out.extend(self._emit(self._final_upto()))
+        return out
+
+    def _grid_index(self, t: np.ndarray) -> np.ndarray:
+        """Grid slots of ``t``; the anchor is set only from a batch that passes this check."""
+        t0 = float(t[0]) if self.t0_s is None else self.t0_s
+        with np.errstate(over="ignore", invalid="ignore"):
+            kf = np.rint((t - t0) / self.ts_s)
+        bad = ~(np.abs(kf) < _MAX_INDEX)       # also catches inf / NaN from an overflowing difference
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise PayloadError(f"samples: time stamp {float(t[i])!r} s is {kf[i]:.3g} sample times from the grid anchor "
+                               f"t0_s={t0!r}; expected fewer than 2**53 (wrong unit, or a corrupt clock?)")
+        self.t0_s = t0
+        return kf.astype(np.int64)
+
+    def _open_grid(self, k: np.ndarray) -> None:
+        """Start the grid at the earliest slot seen (>= 0), or move it back while no row is final.
+
+        A first sample far from the anchor is the normal case of a loop with
+        ``t0_s`` (a worker started or resumed later): its rows start there.
+        Slots more than ``resync_samples`` before the current start are left
+        to the resync rule, so this buffer stays bounded.
+        """
+        fresh = bool((self._seen < 0).all()) and self._next == 0
+        floor = 0 if fresh else max(0, self._next - self.resync_samples)
+        cand = k[k >= floor]
+        if not cand.size:
+            return
+        start = int(cand.min())
+        if fresh:
+            self._next, self._seen[:] = start, start - 1
+        elif start < self._next:                 # another signal's earlier samples: extend the rows back
+            grow, R = self._next - start, len(self.roles)
+            self._vals = np.concatenate([np.full((R, grow), np.nan), self._vals], axis=1)
+            self._stat = np.concatenate([np.full((R, grow), MISSING, np.int8), self._stat], axis=1)
+            self._seen[self._seen == self._next - 1] = start - 1      # signals not seen yet
+            self._next = start
+
+    def _place(self, r: int, k: np.ndarray, v: np.ndarray, status: np.ndarray) -> None:
+        late = k < self._next
+        if late.any():
+            n = int(late.sum())
+            self.stats.late[self.roles[r]] += n
+            self.notes.append({"kind": "late", "role": self.roles[r], "count": n,
+                               "message": f"{n} sample(s) of {self.roles[r]!r} arrived after their row was final"})
+            k, v, status = k[~late], v[~late], status[~late]
+        if not k.size:
+            return
+        off = k - self._next
+        self._reserve(int(off.max()) + 1)
+        if k[0] > self._seen[r] and (k.size == 1 or bool((k[1:] > k[:-1]).all())):
+            # the common case, in order and past everything seen of this signal: no duplicate is
+            # possible (slots past the watermark were never filled), so skip the unique/lookup
+            self._stat[r, off] = status
+            self._vals[r, off] = np.where(status == GOOD, v, np.nan)
+            self._seen[r] = int(k[-1])
+            return
+        uniq, first = np.unique(off, return_index=True)
+        keep = first[self._stat[r, uniq] == MISSING]      # a placed sample is never MISSING
+        ndup = off.size - keep.size
+        if ndup:
+            self.stats.duplicates[self.roles[r]] += ndup
+            self.notes.append({"kind": "duplicate", "role": self.roles[r], "count": ndup,
+                               "message": f"{ndup} duplicate sample(s) of {self.roles[r]!r} (first kept)"})
+        o = off[keep]
+        self._stat[r, o] = status[keep]
+        self._vals[r, o] = np.where(status[keep] == GOOD, v[keep], np.nan)
+        self._seen[r] = max(int(self._seen[r]), int(k.max()))
+
+    def _reserve(self, length: int) -> None:
+        have = self._vals.shape[1]
+        if length <= have:
+            return
+        cap = max(length, 2 * have, 64)
+        R = len(self.roles)
+        self._vals = np.concatenate([self._vals, np.full((R, cap - have), np.nan)], axis=1)
+        self._stat = np.concatenate([self._stat, np.full((R, cap - have), MISSING, np.int8)], axis=1)
+
+    # ------------------------------------------------------------ finality
+    def _final_upto(self) -> int:
+        by_all = int(self._seen.min()) - self.reorder_samples
+        by_skew = int(self._seen.max()) - self.max_skew_samples
+        return max(by_all, by_skew)
+
+    def _emit(self, upto: int) -> list[AlignedBlock]:
+        count = upto - self._next + 1
+        if count <= 0:
+            return []
+        self._reserve(count)
+        vals, stat = self._vals[:, :count].copy(), self._stat[:, :count].copy()
+        if stat.any():                                   # one pass when every row is good (the usual case)
+            for r, role in enumerate(self.roles):
+                counts = np.bincount(stat[r], minlength=NON_FINITE + 1)
+                for code, ctr in ((MISSING, self.stats.gaps), (BAD_QUALITY, self.stats.bad_quality),
+                                  (NON_FINITE, self.stats.non_finite)):
+                    if counts[code]:
+                        ctr[role] += int(counts[code])
+        self._start_open = False
+        block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
+                             resync=self._resync_pending)
+        self._resync_pending = False
+        # drop the emitted rows from the pending buffer (one copy of what stays)
+        self._vals = self._vals[:, count:].copy()
+        self._stat = self._stat[:, count:].copy()
+        self._next += count
+        self.stats.rows += count
+        return [block]
+
+    def _resync(self, start: int) -> None:
+        skipped = start - self._next
+        if skipped >= 0:
+            for role in self.roles:
+                self.stats.gaps[role] += skipped
+            message = f"grid restarted at index {start}: {skipped} slot(s) without data skipped"
+        else:
+            message = f"grid restarted at index {start}: the clock stepped back {-skipped} slot(s)"
+        self.stats.resyncs += 1
+        self._start_open = False
+        self.notes.append({"kind": "resync", "count": skipped, "start_index": start, "message": message})
+        self._next = start
+        self._seen[:] = start - 1
+        self._resync_pending = True
+
+    def flush(self) -> list[AlignedBlock]:
+        """Finalise every pending row (end of a log, shutdown)."""
+        return self._emit(int(self._seen.max()))
+
+    @property
+    def pending_rows(self) -> int:
+        return max(0, int(self._seen.max()) - self._next + 1)

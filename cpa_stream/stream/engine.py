@@ -1,0 +1,275 @@
+"""The streaming pipeline: (topic, samples) in, per-window results and events out.
+
+Pure: no bus, log or recording library here. Adapters call :meth:`Pipeline.feed`
+with what they receive (decoded :class:`~cpa_stream.payload.Samples`, or the raw
+payload bytes, decoded here); results and events leave through callbacks.
+
+Data path per message: topic → (loop, signal) → :class:`LoopAligner` (grid, gaps,
+late, duplicates) → :class:`SlidingWindows` (window ``w`` = grid ``[w·H, w·H+N)``,
+incremental AR point estimate) → :class:`AssessmentScheduler` (``workers``
+threads, or processes with ``executor="process"``) → :func:`run_window`
+(stationarity, assessment, ε–dither correlation) → ``on_result``.
+
+Threads: :meth:`feed` may be called from several threads (Zenoh callbacks);
+ingest is serialised by a lock that assessments never take. ``on_result`` runs on
+a dispatcher thread (on the feeding thread in ``mode="inline"``); ``on_event`` on
+whichever thread noticed the event. Without callbacks, results and events are
+put on the :attr:`Pipeline.results` / :attr:`Pipeline.events` queues.
+
+Examples
+--------
+>>> import numpy as np
+>>> from cpa_stream.config import load_config
+>>> cfg = load_config('''
+... [defaults]
+... window = 200
+... hop = 100
+... stationarity = "off"
+... [[loop]]
+... name = "L1"
+... ts_s = 1.0
+... delay_samples = 2
+... y = "plant/a/L1/y"
+... ''')
+>>> seen = []
+>>> fake = lambda y, **kw: float(np.var(y))
+>>> with Pipeline(cfg, assess=fake, on_result=seen.append, mode="inline") as p:
+...     p.feed("plant/a/L1/y", (np.arange(500.0), np.random.default_rng(0).standard_normal(500)))
+>>> [(r.window, r.start_index, r.complete) for r in seen]
+[(0, 0, True), (1, 100, True), (2, 200, True), (3, 300, True)]
+"""
+from __future__ import annotations
+
+import functools
+import logging
+import queue
+import threading
+from collections import Counter
+from collections.abc import Callable
+from typing import Any, Literal
+
+import numpy as np
+
+from cpa_stream.config import GroupConfig, LoopConfig, PipelineConfig
+from cpa_stream.errors import CpaError, PayloadError
+from cpa_stream.stream.alignment import (
+    BAD_QUALITY,
+    MISSING,
+    NON_FINITE,
+    AlignedBlock,
+    LoopAligner,
+)
+from cpa_stream.stream.jobs import (
+    Assess,
+    WindowJob,
+    default_assess,
+    required_roles,
+    run_window,
+    window_seed,
+)
+from cpa_stream.stream.records import PipelineEvent, WindowResult
+from cpa_stream.stream.scheduler import AssessmentScheduler
+from cpa_stream.stream.window import SlidingWindows
+from cpa_stream.stream.workers import Executor
+
+__all__ = ["Pipeline"]
+
+log = logging.getLogger(__name__)
+
+
+class _Unit:
+    """Runtime state of one loop or group."""
+
+    def __init__(self, cfg: LoopConfig | GroupConfig):
+        self.cfg = cfg
+        roles = tuple(cfg.signals)
+        self.aligner = LoopAligner(cfg.name, cfg.ts_s, roles, t0_s=cfg.t0_s, reorder_samples=cfg.reorder_samples,
+                                   max_skew_samples=max(cfg.max_skew_samples, cfg.reorder_samples))
+        self.windows = SlidingWindows(cfg.name, roles, window=cfg.window, hop=cfg.hop, max_order=cfg.max_order,
+                                      ar_role="y" if cfg.kind == "loop" else None, ar_order=cfg.order)
+        self.required = required_roles(cfg)
+        self.incomplete = 0
+
+
+class Pipeline:
+    """Streaming assessment of every loop and group of a configuration.
+
+    Parameters
+    ----------
+    config : PipelineConfig
+    assess : callable or None
+        ``assess(y, *, loop, seed, start_s, end_s, difference, stationary)``;
+        default :func:`~cpa_stream.stream.jobs.default_assess`.
+    on_result, on_event : callable or None
+        Receive :class:`WindowResult` / :class:`PipelineEvent`; default: the queues.
+    mode : {"thread", "inline"}
+        Where assessments run (see :mod:`cpa_stream.stream.scheduler`).
+    workers : int
+        Assessments in parallel (``mode="thread"`` only).
+    executor : {"thread", "process"}
+        In dispatcher threads or on ``workers`` spawned processes (then
+        ``assess`` must be picklable; see :mod:`cpa_stream.stream.workers`).
+        Results are the same either way.
+    """
+
+    def __init__(self, config: PipelineConfig, *, assess: Assess | None = None,
+                 on_result: Callable[[WindowResult], None] | None = None,
+                 on_event: Callable[[PipelineEvent], None] | None = None,
+                 mode: Literal["thread", "inline"] = "thread", workers: int = 1, executor: Executor = "thread"):
+        self.config = config
+        self.results: queue.SimpleQueue = queue.SimpleQueue()
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+        self._on_result = on_result or self.results.put
+        self._on_event = on_event or self.events.put
+        self._assess = assess or default_assess
+        self._units = {u.name: _Unit(u) for u in config.units}
+        self._routes: dict[str, list[tuple[_Unit, str]]] = {}
+        for unit in self._units.values():
+            for role, topic in unit.cfg.signals.items():
+                self._routes.setdefault(topic, []).append((unit, role))
+        self._lock = threading.Lock()
+        self.bad_messages = 0
+        self.unknown_topics: Counter = Counter()
+        d = config.defaults
+        # a partial of a module-level function: picklable for executor="process", the same call in a thread
+        self._scheduler = AssessmentScheduler(
+            functools.partial(run_window, assess=self._assess), self._on_result, on_event=self._scheduler_event,
+            max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=_window_of,
+            limits={u.name: (u.max_backlog, u.backlog) for u in config.units}, workers=workers, executor=executor)
+
+    # ------------------------------------------------------------ events
+    def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:
+        log.debug("%s %s: %s", kind, loop, message)
+        try:
+            self._on_event(PipelineEvent(kind, loop, message, data))
+        except Exception:
+            log.exception("on_event callback raised")
+
+    def _scheduler_event(self, ev: dict) -> None:
+        ev = dict(ev)
+        self._emit(ev.pop("kind"), ev.pop("loop"), ev.pop("message"), **ev)
+
+    # ------------------------------------------------------------ ingest
+    def feed(self, topic: str, samples, receive_time_ns: int | None = None) -> None:
+        """Ingest one message: decoded ``Samples``, a ``(t, v[, q])`` tuple, or payload bytes.
+
+        Never waits for an assessment. Bad payloads and unknown topics are
+        counted and reported as events, never raised: a live feed must survive them.
+        ``receive_time_ns`` is accepted for adapters' symmetry; alignment uses plant time only.
+        """
+        with self._lock:
+            routes = self._routes.get(topic)
+            if routes is None:
+                self.unknown_topics[topic] += 1
+                if self.unknown_topics[topic] == 1:
+                    self._emit("unknown_topic", None, f"topic {topic!r} belongs to no configured loop (ignored, counted)",
+                               topic=topic)
+                return
+            try:
+                t, v, q = self._unpack(samples)
+                for unit, role in routes:
+                    self._ingest(unit, role, t, v, q)
+            except PayloadError as exc:
+                self.bad_messages += 1
+                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+
+    @staticmethod
+    def _unpack(samples) -> tuple[Any, Any, Any]:
+        if isinstance(samples, bytes | bytearray | memoryview | str):
+            from cpa_stream.payload import decode_samples
+
+            samples = decode_samples(bytes(samples) if not isinstance(samples, str) else samples.encode())
+        if hasattr(samples, "t") and hasattr(samples, "v"):
+            return samples.t, samples.v, getattr(samples, "q", None)
+        if isinstance(samples, tuple) and len(samples) in (2, 3):
+            return samples[0], samples[1], samples[2] if len(samples) == 3 else None
+        raise PayloadError(f"samples: expected Samples, (t, v[, q]) or payload bytes, got {type(samples).__name__}")
+
+    def _ingest(self, unit: _Unit, role: str, t, v, q) -> None:
+        blocks = unit.aligner.add(role, t, v, q)
+        self._drain_notes(unit)
+        self._push(unit, blocks)
+
+    def _drain_notes(self, unit: _Unit) -> None:
+        notes, unit.aligner.notes = unit.aligner.notes, []
+        for note in notes:
+            note = dict(note)
+            self._emit(note.pop("kind"), unit.cfg.name, note.pop("message"), **note)
+
+    def _push(self, unit: _Unit, blocks: list[AlignedBlock]) -> None:
+        for block in blocks:
+            self._report_block(unit, block)
+            dropped = unit.windows.dropped
+            for snap in unit.windows.push(block):
+                if not snap.complete(unit.required):
+                    unit.incomplete += 1
+                    self._emit("incomplete_window", unit.cfg.name,
+                               f"window {snap.index} has invalid rows: {snap.invalid}; marked, not assessed",
+                               window=snap.index, invalid=snap.invalid)
+                seed = window_seed(unit.cfg.seed, unit.cfg.name, snap.start_index)
+                self._scheduler.submit(unit.cfg.name, WindowJob(unit.cfg, snap, seed))
+            if unit.windows.dropped > dropped:
+                self._emit("window_dropped", unit.cfg.name, "grid restarted: the window being filled was dropped",
+                           start_index=block.start_index)
+
+    def _report_block(self, unit: _Unit, block: AlignedBlock) -> None:
+        if not block.status.any():            # all good: the usual block costs one pass
+            return
+        gaps = {r: int(n) for r, n in zip(block.roles, (block.status == MISSING).sum(axis=1)) if n}
+        bad = {r: int(n) for r, n in zip(block.roles, np.isin(block.status, (BAD_QUALITY, NON_FINITE)).sum(axis=1)) if n}
+        if gaps:
+            self._emit("gap", unit.cfg.name, f"missing grid points (not interpolated): {gaps}",
+                       start_index=block.start_index, counts=gaps)
+        if bad:
+            self._emit("bad_samples", unit.cfg.name, f"bad-quality / non-finite samples marked: {bad}",
+                       start_index=block.start_index, counts=bad)
+
+    # ------------------------------------------------------------ lifecycle
+    def flush(self, timeout: float | None = None) -> bool:
+        """Finalise all pending rows (end of data) and wait for every queued assessment."""
+        with self._lock:
+            for unit in self._units.values():
+                self._push(unit, unit.aligner.flush())
+        return self._scheduler.flush(timeout)
+
+    def close(self) -> None:
+        """:meth:`flush`, then stop the worker."""
+        self.flush()
+        self._scheduler.close()
+
+    def __enter__(self) -> Pipeline:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ stats
+    def stats(self) -> dict[str, Any]:
+        """A snapshot of the counters (plain dicts and ints, JSON-ready)."""
+        with self._lock:                 # counters change under feed(); copy them consistently
+            return self._stats_locked()
+
+    def _stats_locked(self) -> dict[str, Any]:
+        loops = {}
+        for name, unit in self._units.items():
+            st = unit.aligner.stats
+            loops[name] = {
+                "samples_in": dict(st.samples), "late": dict(st.late), "duplicates": dict(st.duplicates),
+                "gaps": dict(st.gaps), "bad_quality": dict(st.bad_quality), "non_finite": dict(st.non_finite),
+                "resyncs": st.resyncs, "rows": st.rows, "pending_rows": unit.aligner.pending_rows,
+                "windows": unit.windows.emitted, "windows_incomplete": unit.incomplete,
+                "windows_dropped": unit.windows.dropped,
+            }
+        s = self._scheduler
+        return {
+            "loops": loops, "bad_messages": self.bad_messages, "unknown_topics": dict(self.unknown_topics),
+            "samples_in": sum(sum(v["samples_in"].values()) for v in loops.values()),
+            "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
+                        "incomplete": sum(u.incomplete for u in self._units.values())},
+            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
+            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
+        }
+
+
+def _window_of(job: WindowJob) -> int:
+    return job.window
