@@ -19,12 +19,14 @@ True
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
+from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.config import GroupConfig, LoopConfig
 from cpa_stream.errors import CpaError
 from cpa_stream.assess.indices import harris_index
@@ -51,13 +53,20 @@ def required_roles(unit: LoopConfig | GroupConfig) -> tuple[str, ...]:
 def default_assess(y, *, loop: LoopConfig, seed: int, start_s: float, end_s: float, difference: int,
                    stationary: bool | None):
     """Assess with :func:`cpa_stream.assess.assessment.assess_window` and the loop's settings."""
-    from cpa_stream.assess.assessment import AssessmentConfig, assess_window
+    return assess_window(y, delay_samples=loop.delay_samples, config=assessment_config(loop, int(difference)),
+                         seed=seed, start_s=start_s, end_s=end_s, ts_s=loop.ts_s, stationary=stationary)
 
-    cfg = AssessmentConfig(reps=loop.reps, order=loop.order, max_order=loop.max_order, model=loop.model,
-                           level=loop.level, methods=tuple(loop.methods), threshold=loop.threshold,
-                           difference=int(difference))
-    return assess_window(y, delay_samples=loop.delay_samples, config=cfg, seed=seed, start_s=start_s,
-                         end_s=end_s, ts_s=loop.ts_s, stationary=stationary)
+
+def assessment_config(loop: LoopConfig, difference: int) -> AssessmentConfig:
+    """The loop's :class:`AssessmentConfig`, built (and validated) once per distinct setting, not per window."""
+    return _assessment_config(loop.reps, loop.order, loop.max_order, loop.model, loop.level, tuple(loop.methods),
+                              loop.threshold, int(difference))
+
+
+@functools.lru_cache(maxsize=1024)
+def _assessment_config(reps, order, max_order, model, level, methods, threshold, difference) -> AssessmentConfig:
+    return AssessmentConfig(reps=reps, order=order, max_order=max_order, model=model, level=level, methods=methods,
+                            threshold=threshold, difference=difference)
 
 
 @dataclass(frozen=True)

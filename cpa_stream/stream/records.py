@@ -138,8 +138,9 @@ class WindowResult:
     def stationary(self) -> bool | None:
         return None if self.stationarity is None else self.stationarity.stationary
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record; ``assessment`` is the DESIGN §5 window shape when present."""
+    def to_dict(self, *, assessment: bool = True) -> dict[str, Any]:
+        """JSON-ready facts of the result; ``assessment`` its own record when present (``assessment=False``
+        leaves it None, for a caller that already encoded it with :func:`window_record`)."""
         out: dict[str, Any] = {
             "loop": self.loop, "kind": self.kind, "window": self.window, "start_index": self.start_index,
             "n": self.n, "start_s": self.start_s, "end_s": self.end_s, "seed": self.seed,
@@ -148,7 +149,7 @@ class WindowResult:
             "differenced": self.differenced,
             "point": None if self.point is None else {k: _num(v) if k != "order" else v
                                                        for k, v in self.point.items()},
-            "assessment": self.assessment.to_dict() if hasattr(self.assessment, "to_dict") else None,
+            "assessment": self.assessment.to_dict() if assessment and hasattr(self.assessment, "to_dict") else None,
             "flags": list(self.flags), "error": self.error,
         }
         if self.xcorr is not None:

@@ -200,7 +200,8 @@ class StreamRunner:
                     self._log_xcorr(result)
         if self.bus is not None:
             try:
-                self.bus.publish_record({**json_safe(result.to_dict()), "assessment": rec if result.assessment else None})
+                self.bus.publish_record({**json_safe(result.to_dict(assessment=False)),
+                                        "assessment": rec if result.assessment else None})
             except Exception:  # the bus must not stop the assessment
                 log.exception("publishing %s window %d failed", result.loop, result.window)
         if self._on_record is not None:
