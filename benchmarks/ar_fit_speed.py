@@ -1,7 +1,7 @@
 """Batched AR fits and per-row AIC order selection vs statsmodels and the naive lag tensor.
 
 The residual bootstrap's hot path: B replicates of N samples, order re-selected
-by AIC over 1..20 on every replicate (SPEC §2). Three things are timed in this
+by AIC over 1..20 on every replicate (docs/methods.md#order-selection). Three things are timed in this
 process on one BLAS thread, so every ratio compares runs on the same machine in
 the same run:
 

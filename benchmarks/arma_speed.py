@@ -1,6 +1,6 @@
 """Batched ARMA(5,5) CSS fit vs a statsmodels ``ARIMA(order=(5,0,5)).fit()`` loop.
 
-Data: B replicates of the worked-example closed loop (SPEC §1, an MA zero on
+Data: B replicates of the worked-example closed loop (docs/methods.md#worked-example, an MA zero on
 the unit circle), N samples each. statsmodels is timed on a subset of fits and
 extrapolated to B (said so in the output); both run in this process, one BLAS
 thread, so the ratio is measured on the same machine in the same run.
@@ -38,7 +38,7 @@ from cpa_stream.indices import harris_index  # noqa: E402
 
 
 def worked_example_loop() -> tuple[np.ndarray, np.ndarray]:
-    """``(A, C)`` of the closed loop ``y = C/A a`` (reference/examples.md A)."""
+    """``(A, C)`` of the closed loop ``y = C/A a`` (docs/methods.md#worked-example)."""
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]

@@ -1,6 +1,6 @@
 """Speed of the residual bootstrap vs the obvious per-replicate statsmodels loop.
 
-One window of the worked-example closed loop (SPEC §1, reference/examples.md A),
+One window of the worked-example closed loop (docs/methods.md#worked-example),
 N samples; every case runs ours and the baseline in this process, on the same
 data, one BLAS thread, and prints the ratio (targets from the Foundation issue):
 

@@ -9,7 +9,7 @@ Set-up per level (all over loopback, nothing else reachable):
 * this process opens a **router**-mode Zenoh session and collects every
   ``cpa/<loop>/window`` result;
 * one **fleet** process (a child of this script) is the plant: ``N`` loops, each
-  tag on its own key (DESIGN §1), emitted in batched messages (one message per
+  tag on its own key (docs/formats.md#signals-and-topics), emitted in batched messages (one message per
   tag every ``--batch-s`` seconds, plant time = wall time, 1 Hz). Loops start
   staggered, so their window ends are spread uniformly over a hop, as in a
   plant whose loops came up at different times; each loop first gets the history

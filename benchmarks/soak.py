@@ -2,7 +2,7 @@
 
 What it does, in order:
 
-1. writes a DESIGN §1 MCAP log of ``--loops`` loops × ``--hours`` plant hours
+1. writes an MCAP log (docs/formats.md#mcap-logs) of ``--loops`` loops × ``--hours`` plant hours
    (``y`` and ``u`` per loop, one message per ``--batch`` samples, AR(2) data
    seeded per loop), streamed hour by hour so generation itself stays small;
 2. replays it through :class:`~cpa_stream.pipeline.Pipeline` (thread mode, every

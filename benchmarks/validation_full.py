@@ -1,4 +1,4 @@
-"""The full Monte Carlo validation behind docs/validation.md (SPEC §4), printed as tables with run times.
+"""The full Monte Carlo validation behind docs/validation.md (docs/methods.md#monte-carlo-validation), printed as tables with run times.
 
 Parts (each a `cpa-stream validate` configuration; seeds fixed, so every number
 is reproducible; `--part` runs one):
@@ -203,7 +203,7 @@ def partial_document(name: str, out: Path) -> dict | None:
             "config": cfg.to_dict(), "by_n": by_n, "elapsed_s": float("nan"), "partial": True}
 
 
-#: ../shared/reference/examples.md section A: ARMA(5,5) Gaussian ML, 400 repetitions per N (mean, var, quantiles),
+#: tests/data/validation_reference.json (section A of the worked-example reference): ARMA(5,5) Gaussian ML, 400 repetitions per N (mean, var, quantiles),
 #: then the thesis's variance and "true 95 % interval" as the reference quotes them
 REFERENCE_A = {"50": (1.806, 0.160, (1.262, 1.732, 2.858), 0.42, "(1.0, 1.90)"),
                "100": (1.605, 0.049, (1.251, 1.582, 2.170), 0.052, "(1.0, 1.90)"),

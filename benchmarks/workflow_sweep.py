@@ -1,4 +1,4 @@
-"""Sweep of the mismatch workflow over seeded hidden-effect cases (SPEC §9): naming accuracy, false alarms, gap.
+"""Sweep of the mismatch workflow over seeded hidden-effect cases (docs/methods.md#mismatch-workflow): naming accuracy, false alarms, gap.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 200 [--n 3000] [--reps 200]
 

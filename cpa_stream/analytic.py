@@ -1,11 +1,11 @@
-"""Analytic comparators of the Harris-index interval (SPEC §3, T2.7–T2.12).
+"""Analytic comparators of the Harris-index interval (T2.7–T2.12; docs/methods.md#analytic-comparators).
 
 They exist so that users and the validation can compare the bootstrap intervals
 with the classical ones on the same window; the thesis found the normal and
 linearisation methods under-estimate the variance tenfold at ``N = 50``. Each
 returns an :class:`AnalyticIntervalResult` whose ``ci`` is ``(lo, hi)``, the
 shape of :attr:`cpa_stream.results.IndexEstimate.ci` entries, with ξ's lower
-limit truncated at 1 as for the bootstrap (SPEC §2).
+limit truncated at 1 as for the bootstrap (docs/methods.md#truncation).
 
 All three work on a least-squares AR(p) fit of the window (the AR route):
 ``S(θ) = Σ (y_t − ŷ_{t|t−1})²`` is the conditional sum of squares over

@@ -1,8 +1,8 @@
-"""Batched autoregressive fitting (SPEC §1, AR route).
+"""Batched autoregressive fitting, the AR route (docs/methods.md#ar-estimators).
 
 Series come as ``(B, N)`` arrays (one series per row; 1-D input is one series,
 returned as a batch of one). Models are returned as monic lag polynomials
-``A = [1, α₁, …, α_p]`` in the SPEC's sign convention ``A(z⁻¹) y_t = a_t`` — the
+``A = [1, α₁, …, α_p]`` in the sign convention ``A(z⁻¹) y_t = a_t`` — the
 *negative* of statsmodels' ``AutoReg`` coefficients.
 
 Speed comes from the structure of the lagged Gram matrix: with hold-back ``h``,
@@ -18,7 +18,7 @@ stationary data the fits equal statsmodels to ~1e-14; on a random walk to
 ~1e-12; on a doubly integrated walk AR(20) coefficients differ by ~1e-8 from
 statsmodels' QR-based OLS. A lag that the earlier lags explain to within 1e-10
 of its energy raises :class:`~cpa_stream.errors.ConstantDataError` suggesting
-``difference=d`` (SPEC §1 asks for differencing of non-stationary windows anyway).
+``difference=d`` (non-stationary windows are differenced anyway, docs/methods.md#stationarity-tests).
 
 Examples
 --------
@@ -192,12 +192,11 @@ def _as_batch(y) -> np.ndarray:
 
 #: The (B, N)-sized steps (validation, FFTs, residuals) run on blocks of rows of
 #: about this many bytes of padded series, which bounds the temporaries; the
-#: small (B, p+1, p+1) algebra runs on the whole batch. On the shared 2-core
-#: development box, 1-4 MiB blocks and one block timed within noise at B = 2000,
-#: N = 1000 (an early 57 -> 37 ms gain did not reproduce); retune on a quiet machine.
+#: small (B, p+1, p+1) algebra runs on the whole batch. Block sizes timed within
+#: noise (docs/performance-notes.md#ar-fitting-kernels); retune on a quiet machine.
 ROW_BLOCK_BYTES = 2**20
 #: Up to this order, lag products and residuals are summed directly in time;
-#: above it the FFT is faster (measured at B = 2000, N = 1000).
+#: above it the FFT is faster (docs/performance-notes.md#ar-fitting-kernels).
 DIRECT_MAX_ORDER = 2
 
 
@@ -481,7 +480,7 @@ def fit_ar(
     hold_back : int, optional
         First sample used as a regressand (``>= order``; default ``order``).
     difference : int
-        Apply ``(1 − z⁻¹)^d`` before demeaning (SPEC §1, non-stationary windows).
+        Apply ``(1 − z⁻¹)^d`` before demeaning (non-stationary windows, docs/methods.md#stationarity-tests).
     residuals : bool
         Compute ``resid`` (else it is ``None``).
 

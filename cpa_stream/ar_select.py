@@ -1,4 +1,4 @@
-"""AR order selection by information criterion, every order in one pass (SPEC §1).
+"""AR order selection by information criterion, every order in one pass (docs/methods.md#order-selection).
 
 Every row of a ``(B, N)`` batch gets its own order from ``1..max_order``. All
 candidate orders share one **common hold-back of ``max_order``** samples, so
@@ -16,7 +16,7 @@ demeaned data:
   ``AIC = -2 llf + 2 (m + 1)``, ``BIC = -2 llf + ln(nobs) (m + 1)`` with
   ``llf = -nobs/2 (ln(2π σ²_m) + 1)``, ``σ²_m = RSS_m / nobs``: our
   ``ic_table[:, m-1]`` equals its ``aic[tuple(range(1, m+1))]``;
-* it also considers order 0; we select from ``1..max_order`` (SPEC §1);
+* it also considers order 0; we select from ``1..max_order`` (an order-0 model has no dynamics to assess);
 * ``sel.model.fit()`` refits the chosen order with its *own* hold-back
   (``m``); our coefficients, ``sigma2`` and residuals are those of the
   common-hold-back fit, i.e. ``AutoReg(x, m, trend="n", hold_back=max_order)``.
@@ -113,8 +113,8 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
     ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
     and leaves the leading block's solution, so one pass serves every order.
     Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
-    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
-    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
+    batched triangular solve, and the alternatives are slower
+    (docs/performance-notes.md#ar-fitting-kernels).
     """
     bsz, p = chol.shape[0], chol.shape[1] - 1
     z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)

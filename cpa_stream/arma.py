@@ -1,12 +1,12 @@
-"""Batched ARMA(p, q) fitting: conditional least squares or exact ML (SPEC §1, ARMA route).
+"""Batched ARMA(p, q) fitting: conditional least squares or exact ML (docs/methods.md#arma-estimators).
 
 Why ARMA: a loop with integral action puts a zero of ``ψ = C/A`` on the unit
 circle, so no finite AR approximates ``y`` well and the AR-route Harris index
 converges to the wrong value (worked example: AR(10) → 1.30 instead of 1.516).
 
 Series come as ``(B, N)`` arrays, one series per row (1-D input is one series);
-all rows are fitted at once. Models are monic lag polynomials in the SPEC's sign
-convention ``A(z⁻¹) y_t = C(z⁻¹) a_t``:
+all rows are fitted at once. Models are monic lag polynomials in the sign
+convention of docs/methods.md#conventions-and-signals, ``A(z⁻¹) y_t = C(z⁻¹) a_t``:
 
 * ``ar = [1, α₁, …, α_p]`` — the *negative* of statsmodels' AR parameters;
 * ``ma = [1, c₁, …, c_q]`` — the *same* sign as statsmodels' MA parameters.
@@ -31,15 +31,10 @@ iterate is stationary and invertible and a boundary optimum — the MA unit root
 of integral action — is approached smoothly rather than by rejected steps.
 
 ``method="ml"`` continues from the CSS fit with the exact Gaussian likelihood
-(:mod:`cpa_stream.arma_ml`), equal to statsmodels ``ARIMA.fit()``. Measured on
-the worked example, ARMA(5,5), 200–400 replicates, 2.5/50/97.5 % quantiles of ξ̂
-(in brackets: statsmodels-ML reference, reference/examples.md A):
-
-* N = 1000, CSS: 1.404/1.502/1.621 [1.416/1.507/1.607]; N = 500: 1.371/1.507/1.683
-  [1.374/1.502/1.661]; N = 200: 1.308/1.508/1.803 [1.301/1.515/1.789];
-* N = 100, CSS: 1.158/1.577/2.119, ML: 1.247/1.609/2.062 [1.251/1.582/2.170];
-* N = 50, CSS: 1.089/1.683/14.2 (heavy tail: CSS pays nothing for near-unit AR
-  roots), ML: 1.233/1.741/2.596 [1.262/1.732/2.858]. Use ``"ml"`` below N ≈ 200.
+(:mod:`cpa_stream.arma_ml`), equal to statsmodels ``ARIMA.fit()``. CSS matches the
+ML reference from N ≈ 200 up; below, CSS pays nothing for near-unit AR roots and
+ξ̂ gets a heavy right tail, so use ``"ml"`` below N ≈ 200
+(docs/performance-notes.md#arma-css-and-ml-accuracy).
 
 Examples
 --------
@@ -86,7 +81,7 @@ class ARMAFit:
     Attributes
     ----------
     ar : ndarray, shape (B, p+1)
-        Monic AR lag polynomials ``[1, α₁, …, α_p]`` (SPEC sign: ``A y = C a``).
+        Monic AR lag polynomials ``[1, α₁, …, α_p]`` (``A y = C a``).
     ma : ndarray, shape (B, q+1)
         Monic MA lag polynomials ``[1, c₁, …, c_q]``.
     sigma2 : ndarray, shape (B,)
@@ -175,7 +170,7 @@ def _solve_ls(design: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def _hannan_rissanen(x: np.ndarray, p: int, q: int) -> tuple[np.ndarray, np.ndarray]:
-    """Hannan–Rissanen start: ``(ar (B, p+1), ma (B, q+1))`` in SPEC sign."""
+    """Hannan–Rissanen start: ``(ar (B, p+1), ma (B, q+1))`` in the sign of ``A y = C a``."""
     bsz, n = x.shape
     if q == 0:
         return fit_ar(x, p, demean=False).ar, np.ones((bsz, 1))

@@ -1,7 +1,7 @@
 """Exact Gaussian likelihood of ARMA(p, q), batched across rows (``fit_arma(method="ml")``).
 
 Why: CSS ignores the start-up of the process. For short windows and the
-over-parameterised ARMA(5, 5) of SPEC §1 it lets AR roots drift to the unit
+over-parameterised ARMA(5, 5) of the ARMA route (docs/methods.md#arma-estimators) it lets AR roots drift to the unit
 circle (CSS pays nothing for the implied huge variance of the first samples),
 so ξ̂ gets a heavy right tail at N ≤ 100; the exact likelihood's initial-state
 term penalises that. At N ≥ 500 the two agree closely.

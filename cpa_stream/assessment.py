@@ -3,7 +3,7 @@
 :func:`assess_window` fits the window, bootstraps ξ, η and τ_s
 (:func:`cpa_stream.bootstrap.residual_bootstrap`), forms the requested intervals
 (:mod:`cpa_stream.intervals`) and returns a :class:`~cpa_stream.results.WindowAssessment`
-whose ``to_dict()`` is the DESIGN §5 window record.
+whose ``to_dict()`` is the window record (docs/formats.md#window-record).
 
 Examples
 --------
@@ -25,7 +25,7 @@ from .results import IndexEstimate, WindowAssessment
 
 __all__ = ["assess_window", "AssessmentConfig", "summarise_bootstrap"]
 
-#: SPEC §2: ξ lower limits truncate at 1, η upper limits at 1; τ_s ≥ 0.
+#: ξ lower limits truncate at 1, η upper limits at 1; τ_s ≥ 0 (docs/methods.md#truncation).
 _BOUNDS = {"xi": (1.0, None), "eta": (None, 1.0), "settling_time": (0.0, None)}
 
 
@@ -69,14 +69,14 @@ def assess_window(
     ts_s: float = 1.0,
     stationary: bool | None = None,
 ) -> WindowAssessment:
-    """Assess one window of the controlled variable (SPEC §1–§2).
+    """Assess one window of the controlled variable (docs/methods.md#harris-index, docs/methods.md#residual-bootstrap).
 
     Parameters
     ----------
     y : array_like, shape (N,)
         The window (finite samples on one grid; gaps must be handled upstream).
     delay_samples : int
-        Harris horizon ``b`` (SPEC §0).
+        Harris horizon ``b`` (docs/methods.md#harris-horizon-b).
     config : AssessmentConfig, optional
         Defaults to ``AssessmentConfig()``.
     seed : None, int, SeedSequence or Generator

@@ -1,4 +1,4 @@
-"""Residual bootstrap of the closed-loop indices (SPEC §2 steps 1–2, Fig. 2-1/2-2).
+"""Residual bootstrap of the closed-loop indices (Fig. 2-1/2-2; docs/methods.md#residual-bootstrap).
 
 All B replicates travel as one block: innovations are drawn in one call and
 filtered through the *point* model ``Ĉ/Â`` (zero initial state, the burn-in
@@ -9,7 +9,7 @@ reduces the replicates to the lag products the LS fit needs while it filters
 (:func:`cpa_stream.ar.fit_ar_products`, :func:`cpa_stream.ar_select.select_ar_order_products`
 for AIC re-selection on every replicate); the series are never stored. ARMA
 refits and bootstrap-t filter a ``(B, N + N_b)`` block with :func:`filter_shared`
-(one time recursion for all rows, 7× faster than ``lfilter`` row by row) and
+(one time recursion for all rows instead of ``lfilter`` row by row) and
 refit the series (:func:`cpa_stream.arma.fit_arma`, or the AR fitters). The
 indices of all replicates come from the batched functions of
 :mod:`cpa_stream.indices`.
@@ -51,7 +51,9 @@ __all__ = [
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
 _DEFAULT_METHODS = tuple(m for m in ALL_METHODS if m != "bootstrap_t")
-_ROWS_PER_CHUNK_BYTES = 16 * 2**20  # bound on one nested (rows, T) block; 16 MB measured faster than 64 MB
+#: bound on one nested (rows, T) block; 16 MB timed faster than larger blocks
+#: (docs/performance-notes.md#bootstrap-replicate-filtering)
+_ROWS_PER_CHUNK_BYTES = 16 * 2**20
 _BURN_IN_MIN, _BURN_IN_MAX = 200, 10_000
 
 
@@ -68,7 +70,7 @@ def _choice(name: str, value, options: tuple[str, ...]) -> None:
 
 @dataclass(frozen=True)
 class AssessmentConfig:
-    """Settings of a window assessment (field names follow DESIGN §2 where they overlap).
+    """Settings of a window assessment (field names follow the loop configuration where they overlap, docs/formats.md#defaults-table).
 
     Attributes
     ----------
@@ -102,7 +104,7 @@ class AssessmentConfig:
     nested_reps : int
         Inner draws per replicate for the bootstrap-t standard errors.
     threshold : float
-        Settling threshold ``ε_s`` (SPEC §1).
+        Settling threshold ``ε_s`` (docs/methods.md#settling-time).
     difference : int
         Difference the window this many times before fitting (non-stationary
         windows); the indices then describe the differenced series.
@@ -220,8 +222,8 @@ def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None, start
          residuals: bool = True) -> _Fit:
     """Fit every row of ``y`` (B, N) as the config says; ``fixed_order`` overrides AIC.
 
-    ``start`` warm-starts ARMA refits of replicates from the window's own fit
-    (measured: 2.4 s instead of 3.8 s for 1000 ARMA(5,5) refits).
+    ``start`` warm-starts ARMA refits of replicates from the window's own fit, which
+    converges in fewer iterations (docs/performance-notes.md#bootstrap-replicate-filtering).
     """
     if config.model == "arma":
         from .arma import fit_arma
@@ -281,8 +283,8 @@ def filter_shared(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
     """``lfilter(ma, ar, e, axis=1)`` for ONE model and many rows, zero initial state.
 
     The time recursion runs once for all rows, one small matrix-vector product
-    per step on a (T, rows) layout; ``lfilter`` instead runs its C loop row by row.
-    Measured for 2000 rows × 1200 samples, AR(17), one core: 12 ms against 82 ms.
+    per step on a (T, rows) layout; ``lfilter`` instead runs its C loop row by row,
+    several times slower for thousands of rows (docs/performance-notes.md#bootstrap-replicate-filtering).
 
     Examples
     --------
@@ -338,12 +340,12 @@ def filter_rows(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, n: int, burn: int) -> _Fit:
-    """Generate the ``reps`` replicate series from the window's model and refit each (SPEC §2 steps 1–2).
+    """Generate the ``reps`` replicate series from the window's model and refit each (docs/methods.md#residual-bootstrap).
 
     AR refits that need no replicate residuals (everything but bootstrap-t)
     never materialise the series: :func:`cpa_stream.replicates.shared_model_products`
     filters time-major innovations and keeps only the lag products the LS fit
-    uses (4.5x faster than filter + FFT products at B = 2000, N = 1000).
+    uses (docs/performance-notes.md#bootstrap-replicate-filtering).
     ARMA refits and bootstrap-t (whose nested draws resample each replicate's
     residuals) filter the series with :func:`filter_shared` and refit them.
     """
@@ -406,14 +408,14 @@ def _model_name(config: AssessmentConfig, order: int) -> str:
 def residual_bootstrap(
     y, *, delay_samples: int, config: AssessmentConfig | None = None, seed=None
 ) -> BootstrapResult:
-    """Residual bootstrap of ξ, η and τ_s of one window (SPEC §2 steps 1–2).
+    """Residual bootstrap of ξ, η and τ_s of one window (docs/methods.md#residual-bootstrap).
 
     Parameters
     ----------
     y : array_like, shape (N,)
         The window of the controlled variable.
     delay_samples : int
-        Harris horizon ``b`` (SPEC §0).
+        Harris horizon ``b`` (docs/methods.md#harris-horizon-b).
     config : AssessmentConfig
         Replicates, model, draw, interval methods (decides whether the nested
         bootstrap runs).
@@ -473,7 +475,7 @@ def residual_bootstrap(
 def _flags(est: dict[str, float], n_invalid: dict[str, int], reps: int) -> tuple[str, ...]:
     flags: list[str] = []
     if not np.isfinite(est["settling_time"]):
-        flags.append("settling_time rejected: tau_s > 300 samples or not provable (SPEC §1)")
+        flags.append("settling_time rejected: tau_s > 300 samples or not provable")
     if n_invalid["xi"]:
         flags.append(f"{n_invalid['xi']} of {reps} replicate fits unstable; left out of the xi/eta intervals")
     if n_invalid["settling_time"] > n_invalid["xi"]:

@@ -1,11 +1,11 @@
-"""Loop configuration (DESIGN §2): a TOML file of ``[defaults]``, ``[[loop]]`` and ``[[group]]``.
+"""Loop configuration (docs/formats.md#loop-configuration): a TOML file of ``[defaults]``, ``[[loop]]`` and ``[[group]]``.
 
 Every table is checked strictly: an unknown key is an error naming the key, the
 table it sits in and the valid keys; every value is type-checked; a loop may
 override any key of ``[defaults]``.
 
 ``[[loop]]`` (SISO; Harris index and settling time of ``y``)
-    ``name``, ``ts_s``, ``delay_samples`` (Harris horizon ``b``, SPEC §0) and the
+    ``name``, ``ts_s``, ``delay_samples`` (Harris horizon ``b``, docs/methods.md#harris-horizon-b) and the
     topic of ``y`` are required; ``u``, ``r``, ``yhat``, ``eps``, ``ud``, ``rd``,
     ``mode`` are optional topics. When ``eps`` and a dither (``ud`` and/or
     ``rd``) are named, every window also carries the ε–dither cross-correlation.
@@ -55,7 +55,7 @@ __all__ = [
     "INTERVAL_METHODS",
 ]
 
-#: Optional per-loop signal keys (topics), DESIGN §1 signal names.
+#: Optional per-loop signal keys (topics), the signal names of docs/formats.md#signals-and-topics.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
 INTERVAL_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
 Model = Literal["ar", "arma"]
@@ -66,7 +66,7 @@ Backlog = Literal["coalesce", "keep_all"]
 
 @dataclass(frozen=True)
 class Defaults:
-    """Settings every loop inherits (DESIGN §2 ``[defaults]``) unless it overrides them.
+    """Settings every loop inherits (``[defaults]``, docs/formats.md#defaults-table) unless it overrides them.
 
     Attributes
     ----------
@@ -86,7 +86,7 @@ class Defaults:
     seed : int
         Base seed; each window's seed derives from it, the loop name and the window start.
     threshold : float
-        Settling threshold ``ε_s`` (SPEC §1).
+        Settling threshold ``ε_s`` (docs/methods.md#settling-time).
     difference : {"never", "auto", "always"}
         ``auto`` differences windows the stationarity rule calls ``unit_root``.
     stationarity : {"adf_kpss", "off"}
@@ -356,7 +356,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> PipelineConfig:
 
 
 def load_config(path_or_text: str | Path) -> PipelineConfig:
-    """Read and validate a DESIGN §2 loop configuration.
+    """Read and validate a loop configuration (docs/formats.md#loop-configuration).
 
     Parameters
     ----------

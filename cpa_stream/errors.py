@@ -43,7 +43,7 @@ class ConfigError(CpaError, ValueError):
 
 
 class PayloadError(CpaError, ValueError):
-    """A bus / log payload does not follow DESIGN §1."""
+    """A bus / log payload does not follow docs/formats.md#sample-payload."""
 
 
 class DataFileError(CpaError, ValueError):

@@ -1,4 +1,6 @@
-"""Closed-loop impulse response and the indices computed from it (SPEC §1).
+"""Closed-loop impulse response and the indices computed from it.
+
+Definitions: docs/methods.md#harris-index and docs/methods.md#settling-time.
 
 Everything here works on *batches* of models: lag polynomials are arrays of
 shape ``(B, p + 1)`` (AR, ``A(z⁻¹) = 1 + α₁z⁻¹ + … + α_p z⁻ᵖ``) and ``(B, q + 1)``
@@ -38,7 +40,7 @@ __all__ = [
     "SETTLING_REJECT_SAMPLES",
 ]
 
-#: SPEC §1: a settling time beyond this many samples is flagged, not reported.
+#: A settling time beyond this many samples is flagged, not reported (docs/methods.md#settling-time).
 SETTLING_REJECT_SAMPLES = 300
 
 
@@ -180,7 +182,7 @@ def _sum_psi_squared(a: np.ndarray, c: np.ndarray) -> np.ndarray:
 def _check_delay(delay_samples: int) -> int:
     if int(delay_samples) != delay_samples or delay_samples < 1:
         raise InvalidParameterError(
-            f"delay_samples (Harris horizon b, SPEC §0) must be an integer >= 1, got {delay_samples!r}"
+            f"delay_samples (Harris horizon b: samples of dead time + 1) must be an integer >= 1, got {delay_samples!r}"
         )
     return int(delay_samples)
 
@@ -231,7 +233,7 @@ def settling_time(
     coefficients computed, ``Σ_{i≥n} ψ_i² = Σψ² − Σ_{i<n} ψ_i²``; once that remainder is
     ≤ ε_s² no later coefficient can exceed the threshold, so the result is proven.
     Where it cannot be proven within ``max_lag + 1`` coefficients, or ``τ_s > max_lag``,
-    the result is ``-1`` (flagged: SPEC §1 rejects settling times beyond 300 samples).
+    the result is ``-1`` (flagged: settling times beyond 300 samples are rejected, docs/methods.md#settling-time).
 
     Returns
     -------

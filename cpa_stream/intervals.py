@@ -1,4 +1,4 @@
-"""Bootstrap interval methods and replicate summaries (SPEC §2 step 3, T2.13–T2.21).
+"""Bootstrap interval methods and replicate summaries (T2.13–T2.21; docs/methods.md#interval-methods).
 
 One small function per method, chosen from :data:`INTERVAL_METHODS` by a
 :data:`IntervalMethod` name. Every method takes the point estimate ``Φ̂``, the
@@ -64,7 +64,7 @@ __all__ = [
 IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t"]
 ALL_METHODS: tuple[str, ...] = get_args(IntervalMethod)
 
-#: SPEC §2: a bias under this many standard errors is reported as negligible.
+#: A bias under this many standard errors is reported as negligible (docs/methods.md#bias-and-standard-error).
 NEGLIGIBLE_BIAS_SE = 0.25
 
 
@@ -139,8 +139,8 @@ def bc_percentile_interval(estimate: float, replicates, level: float, **_) -> tu
     Replicates *equal* to ``Φ̂`` count one half (mid-rank): T2.21 assumes a
     continuous statistic, where ties have probability zero, but the settling time
     is an integer and most of its replicates tie with ``Φ̂``; counting them as
-    "not below" made z₀ strongly negative and the τ_s BC interval covered 8–78 %
-    in the validation study. For continuous ξ nothing changes.
+    "not below" made z₀ strongly negative and the τ_s BC interval under-cover
+    badly (docs/performance-notes.md#interval-calibration). For continuous ξ nothing changes.
     When no (or every) replicate lies below ``Φ̂``, ``z₀ = ∓∞`` and the interval
     collapses onto the sample minimum / maximum (ranks clamped).
     """
@@ -213,8 +213,8 @@ def summarise(
     """Bias (T2.13), bias-corrected value (T2.14), se (T2.15) and the requested intervals.
 
     Non-finite replicates (unstable refits) are excluded here; the caller counts
-    and reports them. ``lower_bound`` / ``upper_bound`` truncate the limits (SPEC
-    §2: ξ ≥ 1, η ≤ 1).
+    and reports them. ``lower_bound`` / ``upper_bound`` truncate the limits
+    (ξ ≥ 1, η ≤ 1; docs/methods.md#truncation).
 
     Returns
     -------

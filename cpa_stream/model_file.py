@@ -1,4 +1,4 @@
-"""Process model files (DESIGN §6): TOML in, :class:`ProcessModel` out, and back.
+"""Process model files (docs/formats.md#process-model-file): TOML in, :class:`ProcessModel` out, and back.
 
 A model file is what the controller (or the simulation) believes the plant is::
 

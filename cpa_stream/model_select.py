@@ -1,7 +1,7 @@
-"""Information-criterion comparison across model classes: AR(p) and ARMA(p, q) (SPEC §1).
+"""Information-criterion comparison across model classes: AR(p) and ARMA(p, q) (docs/methods.md#model-class-comparison).
 
 The AR route is biased on loops with integral action (an MA zero on the unit
-circle); SPEC §1 asks that AIC can choose between AR and ARMA. Criteria of
+circle), so AIC must be able to choose between AR and ARMA. Criteria of
 different candidates are only comparable on the **same residual sample**, so
 every candidate is fitted with a common hold-back ``h = max p`` over the
 candidates: AR by least squares (:func:`cpa_stream.ar.fit_ar` with

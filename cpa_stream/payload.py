@@ -1,4 +1,4 @@
-"""The DESIGN §1 sample payload: encode, decode and validate; bus / log topic names.
+"""The sample payload (docs/formats.md#sample-payload): encode, decode and validate; bus / log topic names.
 
 Pure Python and numpy (no I/O library), so the recorder, the replayer, the
 pipeline and the tests share one definition of a valid message.
@@ -9,14 +9,14 @@ Wire format (UTF-8 JSON object)::
     {"t": t, "v": v}                                   single sample
     optional "q": quality per sample (same shape as "v"), 0 = good, else bad
 
-Decisions this module fixes (DESIGN §1 leaves them open):
+Decisions this module fixes (documented in the same section):
 
 * **Unknown keys are errors** (a typo such as ``"val"`` must not silently drop data),
   and so are **duplicate keys** (JSON would keep the last one silently).
 * **Limits**: at most ``MAX_PAYLOAD_BYTES`` bytes (checked before parsing) and
   ``MAX_SAMPLES`` samples; nesting too deep for the parser is a ``PayloadError``
   like any other malformed payload, never a ``RecursionError``.
-* **An empty batch is an error**: DESIGN's ``k >= 0`` means at least one sample;
+* **An empty batch is an error**: ``k >= 0`` in the batch form means at least one sample;
   an empty message carries nothing and points at a bug upstream.
 * ``t`` and ``v`` are JSON numbers (``true``/``false`` and strings are rejected);
   ``q`` entries are JSON integers.
@@ -25,7 +25,7 @@ Decisions this module fixes (DESIGN §1 leaves them open):
   writes non-finite values as ``null`` so its output is standard JSON; the decoder
   also accepts Python's ``NaN`` / ``Infinity`` tokens, under the same rule.
 * ``t`` need not be increasing inside a batch: gaps and order are the
-  pipeline's business (DESIGN §1), not the codec's.
+  pipeline's business (docs/formats.md#alignment-and-gaps), not the codec's.
 
 Examples
 --------
@@ -237,7 +237,7 @@ def _validate(t: np.ndarray, v: np.ndarray, q: np.ndarray | None) -> None:
 
 def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES,
                    max_bytes: int = MAX_PAYLOAD_BYTES) -> Samples:
-    """Decode and validate one DESIGN §1 payload.
+    """Decode and validate one sample payload.
 
     Parameters
     ----------
@@ -314,7 +314,7 @@ class Topic(NamedTuple):
 
 
 def parse_topic(topic: str) -> Topic:
-    """Split a DESIGN §1 key into prefix, area path, loop and signal.
+    """Split a sample key (docs/formats.md#signals-and-topics) into prefix, area path, loop and signal.
 
     Raises
     ------

@@ -1,6 +1,6 @@
 """Bootstrap replicate series through one shared model, reduced on the fly to lag products.
 
-The residual bootstrap (SPEC §2) filters ``B`` innovation series through the
+The residual bootstrap (docs/methods.md#residual-bootstrap) filters ``B`` innovation series through the
 window's own model ``Ĉ/Â`` and refits each replicate. For an AR refit by least
 squares, a replicate is needed only through its *lag products*
 ``c_k = Σ x_t x_{t-k}`` (``k = 0..p``) of the demeaned window, its first
@@ -15,11 +15,9 @@ only across replicates, one Python-level step per sample (:func:`cpa_stream.boot
 demeaned, zero-padded and Fourier transformed to get ``c_k``. Here each time step
 updates all ``B`` replicates in a loop the compiler vectorises (replicates are
 the contiguous axis, ``e`` is time-major), and the products accumulate from a
-ring buffer of the last ``p + 1`` samples that stays in cache. Measured at
-B = 2000, N = 1000 + 200 burn-in, AR(10), one core: 10–17 ms against 53–57 ms
-for ``filter_shared`` + :func:`cpa_stream.ar.prepare_blocks` (FFT lag products)
-on the same innovations (the stage profile of ``benchmarks/bootstrap_speed.py``),
-with lag products equal to 4e-15 relative.
+ring buffer of the last ``p + 1`` samples that stays in cache: several times
+faster than filtering and FFT lag products, to rounding the same products
+(docs/performance-notes.md#bootstrap-replicate-filtering).
 
 The series equal ``lfilter(ma, ar, e[:, b])[burn:]`` (zero initial state, the
 first ``burn`` samples discarded), as in :func:`~cpa_stream.bootstrap.filter_shared`,

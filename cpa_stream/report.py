@@ -1,4 +1,4 @@
-"""Pipeline results as the DESIGN §5 records every output shares (JSON, tables, recordings).
+"""Pipeline results as the window records every output shares (JSON, tables, recordings; docs/formats.md#window-record).
 
 One function turns a :class:`~cpa_stream.pipeline.records.WindowResult` into the
 window record of ``assess`` / ``inspect`` JSON, so that ``assess``, ``watch``,
@@ -16,7 +16,7 @@ __all__ = ["window_record", "loop_report"]
 
 
 def window_record(result: Any) -> dict[str, Any]:
-    """DESIGN §5 window dict of one pipeline window result.
+    """Window record of one pipeline window result (docs/formats.md#pipeline-additions).
 
     Examples
     --------

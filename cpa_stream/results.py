@@ -1,7 +1,7 @@
-"""Result records of one assessment window and their JSON form (DESIGN §5).
+"""Result records of one assessment window and their JSON form (docs/formats.md#window-record).
 
 :class:`IndexEstimate` holds one index with its bootstrap summary;
-:class:`WindowAssessment` one window. ``to_dict()`` gives exactly the DESIGN §5
+:class:`WindowAssessment` one window. ``to_dict()`` gives exactly the
 ``assess`` window shape, plus optional extra keys (``model``, ``flags``,
 ``diagnostics``, and per index ``value``, ``level``, ``bias_negligible``,
 ``bias_corrected``; η's own summary under ``harris.eta_estimate``).
@@ -59,7 +59,7 @@ def _same(a: float, b: float) -> bool:
 
 @dataclass(frozen=True, eq=False)
 class IndexEstimate:
-    """One index with its bootstrap summary (SPEC §2 step 3).
+    """One index with its bootstrap summary (docs/methods.md#bias-and-standard-error).
 
     Attributes
     ----------
@@ -131,7 +131,7 @@ class IndexEstimate:
 
 @dataclass(frozen=True, eq=False)
 class WindowAssessment:
-    """The assessment of one window (DESIGN §5 ``windows[i]``).
+    """The assessment of one window (``windows[i]`` of docs/formats.md#loop-record).
 
     Attributes
     ----------
@@ -148,7 +148,7 @@ class WindowAssessment:
     harris : dict[str, IndexEstimate]
         ``{"xi": …, "eta": …}``.
     settling_time : IndexEstimate
-        ``τ_s`` in samples (0-based lag, SPEC §1).
+        ``τ_s`` in samples (0-based lag, docs/methods.md#settling-time).
     flags : tuple[str, ...]
         Human-readable warnings (unstable refits, τ_s rejected, …).
     diagnostics : dict[str, Any]
@@ -181,7 +181,7 @@ class WindowAssessment:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """DESIGN §5 window dict (JSON-safe; NaN written as ``null``)."""
+        """The window record (docs/formats.md#window-record; JSON-safe; NaN written as ``null``)."""
         xi, eta = self.harris["xi"], self.harris["eta"]
         xd = xi.to_dict()
         harris = {"xi": xd.pop("value"), "eta": json_number(eta.value), "bias": xd.pop("bias"), "se": xd.pop("se"), "ci": xd.pop("ci")}
@@ -202,7 +202,7 @@ class WindowAssessment:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> WindowAssessment:
-        """Inverse of :meth:`to_dict`; accepts the minimal DESIGN §5 shape too."""
+        """Inverse of :meth:`to_dict`; accepts the minimal shape of docs/formats.md#index-estimate too."""
         _require(d, ("start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"), "window")
         h = d["harris"]
         _require(h, ("xi", "eta", "bias", "se", "ci"), "window.harris")

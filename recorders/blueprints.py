@@ -1,4 +1,4 @@
-"""Rerun blueprints for cpa-stream recordings, laid out for a control engineer (DESIGN §4).
+"""Rerun blueprints for cpa-stream recordings, laid out for a control engineer (docs/formats.md#rerun-recording).
 
 What a user sees first is a **loop ranking** (worst Harris index first), so a plant
 with 1000 loops stays navigable; then one tab per loop with
@@ -10,8 +10,8 @@ with 1000 loops stays navigable; then one tab per loop with
 * the raw signals (PV/SP/prediction, OP/dither) and the ε–dither cross-correlation
   bars r(k) with their ±1.96/√N band;
 
-one tab per mismatch pair (θ̂ impulse response with bands, SPEC §8) and the
-before/after prediction-error panel (SPEC §9), a validation tab (SPEC §4), and the
+one tab per mismatch pair (θ̂ impulse response with bands, docs/methods.md#closed-loop-mismatch-estimate) and the
+before/after prediction-error panel (docs/methods.md#shrink-step), a validation tab (docs/methods.md#monte-carlo-validation), and the
 event log along the bottom. Names, colours and units are set here, as view
 overrides, so every writer gets the same picture.
 
@@ -58,7 +58,7 @@ PALETTE: dict[str, tuple[int, int, int]] = {
 CYCLE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
          (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
-#: DESIGN §1 signal roles, named as a control engineer reads them
+#: signal roles (docs/formats.md#signals-and-topics), named as a control engineer reads them
 SIGNAL_NAMES: dict[str, tuple[str, str]] = {
     "y": ("PV y (measured)", "pv"), "r": ("SP r (set-point)", "sp"), "yhat": ("model prediction ŷ", "yhat"),
     "u": ("OP u (controller output)", "op"), "ud": ("input dither u_d", "dither"),
@@ -182,7 +182,7 @@ def mismatch_tab(output: str, input_: str) -> rrb.Vertical:
 
 
 def _gap_tab() -> rrb.Horizontal:
-    """SPEC §9 step 4 on held-out data: ε before (red) and after (green) the correction, per round, the result."""
+    """The shrink step on held-out data: ε before (red) and after (green) the correction, per round, the result."""
     return rrb.Horizontal(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="mismatch/gap", name="held-out prediction error ε before (red) / after (green) "
@@ -191,13 +191,13 @@ def _gap_tab() -> rrb.Horizontal:
                                axis_x=_whole_history()),
             row_shares=[3, 1],
         ),
-        rrb.TextDocumentView(origin="mismatch/result", name="findings, corrected model, gap (DESIGN §5 JSON)"),
+        rrb.TextDocumentView(origin="mismatch/result", name="findings, corrected model, gap (JSON)"),
         column_shares=[3, 1], name="gap: before / after",
     )
 
 
 def validation_tab(methods: Sequence[str], *, level: float = 0.95) -> rrb.Horizontal:
-    """SPEC §4 coverage study: actual coverage per interval method vs window length N, nominal level in red."""
+    """The Monte Carlo coverage study: actual coverage per interval method vs window length N, nominal level in red."""
     cov = {f"validation/coverage/{m}": rr.SeriesLines(names=m, colors=[CYCLE[k % 10]], widths=2.0)
            for k, m in enumerate(methods)}
     cov["validation/coverage/nominal"] = _lines(f"nominal {level:.0%}", "alarm", 1.5)
@@ -309,7 +309,7 @@ def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: floa
                band_method: str = BAND_METHOD) -> list[LoopRankResult]:
     """Loops ordered worst first: highest ξ, ties by name; loops without a ξ last.
 
-    ``latest`` maps each loop to its latest DESIGN §5 window record (or ``None``).
+    ``latest`` maps each loop to its latest window record (or ``None``).
 
     Examples
     --------

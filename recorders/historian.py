@@ -1,9 +1,9 @@
-"""The historian recorder: a Zenoh key expression → DESIGN §1 MCAP log(s).
+"""The historian recorder: a Zenoh key expression → MCAP log(s) (docs/formats.md#mcap-logs).
 
 Decisions:
 
 * **It records what it received.** Every sample's payload bytes are written
-  unchanged; a payload that is not a valid DESIGN §1 message is *still recorded*
+  unchanged; a payload that is not a valid sample payload is *still recorded*
   (a historian must not lose evidence) but counted as malformed, with the first
   few reasons, and its ``publish_time`` falls back to the receive time.
 * ``log_time`` is the wall-clock receive time (``time.time_ns()`` when the sample

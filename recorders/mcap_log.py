@@ -1,7 +1,7 @@
-"""MCAP writer for DESIGN §1 logs: one channel per topic, ``cpa.Samples`` jsonschema, json encoding.
+"""MCAP writer for sample logs (docs/formats.md#mcap-logs): one channel per topic, ``cpa.Samples`` jsonschema, json encoding.
 
 Files are zstd-chunked with **chunk indexes only** (message indexes are stored
-uncompressed and made a test log 5x larger, STACK-NOTES). Times are integer
+uncompressed and made a test log 5x larger). Times are integer
 nanoseconds at this edge: ``log_time`` = receive time, ``publish_time`` = ``t``
 of the first sample (clamped at 0, MCAP times are unsigned).
 
@@ -42,7 +42,7 @@ def seconds_to_ns(t_s: float) -> int:
 
 
 class McapLogWriter:
-    """Append DESIGN §1 messages to an MCAP file; use as a context manager.
+    """Append sample messages to an MCAP file; use as a context manager.
 
     Parameters
     ----------
@@ -146,7 +146,7 @@ class McapLogWriter:
 
 
 def signal_batches(topic: str, sig: tuple, batch_size: int):
-    """Encoded DESIGN §1 batches of one signal: ``(t_first, t_last, topic, payload, n_samples)``.
+    """Encoded sample batches of one signal: ``(t_first, t_last, topic, payload, n_samples)``.
 
     Shared by the log writer (ordered by first ``t``) and the live publisher
     (sent when the last ``t`` has happened).

@@ -1,4 +1,4 @@
-"""Rerun output of the mismatch workflow (DESIGN §4 ``mismatch/...``) on a :class:`~recorders.rerun_sink.RerunSink`.
+"""Rerun output of the mismatch workflow (``mismatch/...``, docs/formats.md#rerun-recording) on a :class:`~recorders.rerun_sink.RerunSink`.
 
 Entities (timeline ``lag`` for impulse responses, ``plant_time`` for signals,
 ``iteration`` for the per-round statistics):
@@ -9,7 +9,7 @@ Entities (timeline ``lag`` for impulse responses, ``plant_time`` for signals,
 * ``mismatch/gap/<output>/eps_before`` and ``/eps_after``: held-out prediction errors;
 * ``mismatch/gap/<output>/var_before`` / ``var_after`` and ``mismatch/gap/<output>/q_before`` / ``q_after``;
 * ``mismatch/iterations/<output>/eps_var``: estimation-segment variance per round;
-* ``mismatch/result``: the whole DESIGN §5 JSON as a text document;
+* ``mismatch/result``: the whole mismatch document (docs/formats.md#mismatch-document) as text;
 * ``events``: one line per named effect, ambiguity and the stop reason.
 """
 from __future__ import annotations

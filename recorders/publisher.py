@@ -2,8 +2,8 @@
 
 A batch is put when its *last* sample has happened in plant time: at wall time
 ``start + (t_last − t_min) / speed``. ``speed`` is ``inf`` (or 0) for "as fast as
-possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP lost
-1.8–12 % of a burst, STACK-NOTES) and ``application/json``; batches of all
+possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP loses
+part of a burst, docs/performance-notes.md#zenoh-publishing-and-subscribing) and ``application/json``; batches of all
 topics are interleaved by plant time.
 
 Examples
@@ -85,7 +85,7 @@ def publish_signals(
     ----------
     session : zenoh.Session
     signals : mapping
-        Topic → ``(t, v)`` or ``(t, v, q)`` arrays; topics are Zenoh keys (DESIGN §1).
+        Topic → ``(t, v)`` or ``(t, v, q)`` arrays; topics are Zenoh keys (docs/formats.md#signals-and-topics).
     speed : float
         Plant seconds per wall second; ``inf`` or 0 publishes as fast as possible.
     batch_size : int

@@ -1,13 +1,13 @@
-"""Rerun sink: window results, signals, correlations and events into a recording (DESIGN §4).
+"""Rerun sink: window results, signals, correlations and events into a recording (docs/formats.md#rerun-recording).
 
-Entity paths and timelines are the DESIGN §4 contract:
+Entity paths and timelines are that section's contract:
 
 * timelines ``window`` (sequence) and ``plant_time`` (timestamp, window end);
 * ``loops/<loop>/harris/xi`` (+ ``/ci_low``, ``/ci_high``), ``…/harris/eta``,
   ``loops/<loop>/settling_time`` (+ band), ``loops/<loop>/order``,
   ``loops/<loop>/stationary``, ``loops/<loop>/signals/<signal>``,
   ``loops/<loop>/xcorr/<eps>__<dither>`` (+ ``/band``), ``mismatch/...``, ``events``;
-* ``loops/<loop>/assessment``: the whole DESIGN §5 window record as JSON text, so
+* ``loops/<loop>/assessment``: the whole window record as JSON text, so
   that ``cpa-stream inspect`` reads back *every* interval method exactly, not only
   the band drawn in the plot.
 
@@ -165,9 +165,8 @@ def _series_style(name: str, color: tuple, width: float) -> rr.SeriesLines:
     """One ``SeriesLines`` per distinct style, shared by every loop's entities.
 
     Building the archetype (attrs validation, Arrow conversion of the colour)
-    was most of the cost: 123–345 µs per static log with a fresh object against
-    29–78 µs reusing one (``benchmarks/hot_paths.py``, quiet and loaded), and a
-    10 000-loop worker styles 13 entities per loop.
+    was most of the cost of a static log, and a 10 000-loop worker styles 13
+    entities per loop (docs/performance-notes.md#rerun-styling).
     """
     return rr.SeriesLines(names=name, colors=[color], widths=width)
 

@@ -1,4 +1,4 @@
-"""Read DESIGN §1 MCAP logs, surviving truncated or corrupt files and malformed payloads.
+"""Read sample MCAP logs (docs/formats.md#mcap-logs), surviving truncated or corrupt files and malformed payloads.
 
 The reader walks the file record by record (mcap's ``StreamReader``), so a log
 whose recorder was killed still yields every complete chunk before the cut,

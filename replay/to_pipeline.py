@@ -1,4 +1,4 @@
-"""Replay a DESIGN §1 MCAP log straight into the pipeline, as fast as the assessments allow.
+"""Replay an MCAP log (docs/formats.md#mcap-logs) straight into the pipeline, as fast as the assessments allow.
 
 The payload bytes go to ``feed`` exactly as the live source hands them over
 (``feed(topic, payload_bytes, log_time_ns)``), in file order — for a log the

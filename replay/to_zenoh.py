@@ -1,4 +1,4 @@
-"""Replay a DESIGN §1 MCAP log onto Zenoh: ``read → put`` with the *same* payload bytes.
+"""Replay an MCAP log (docs/formats.md#mcap-logs) onto Zenoh: ``read → put`` with the *same* payload bytes.
 
 Pacing follows the samples' plant time: a message is put at wall time
 ``start + (t_last − t_last₀) / speed``, where ``t_last`` is the message's last

@@ -1,4 +1,4 @@
-"""Analytic comparators (SPEC §3) against closed forms and the worked example."""
+"""Analytic comparators (docs/methods.md#analytic-comparators) against closed forms and the worked example."""
 from __future__ import annotations
 
 import math
@@ -41,7 +41,7 @@ def test_normal_method_worked_example_true_parameters():
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
     var = normal_method_variance(den / den[0], num / num[0], delay_samples=4, nobs=1000)
-    assert var * 1000 == pytest.approx(2.354, abs=5e-4)  # reference/examples.md A
+    assert var * 1000 == pytest.approx(2.354, abs=5e-4)  # tests/data/validation_reference.json
 
 
 @pytest.mark.parametrize("phi", [0.3, 0.8, -0.5])
@@ -97,7 +97,7 @@ def test_profile_lower_limit_truncates_at_one():
 
 
 def _worked_example_window(n: int, seed: int) -> np.ndarray:
-    """One window of the SPEC §1 closed loop (the simulator's ``harris-example``), delay b = 4."""
+    """One window of the worked-example closed loop (the simulator's ``harris-example``), delay b = 4."""
     from cpa_stream.sim import get_scenario
 
     return get_scenario("harris-example").simulate(n, seed=seed).y[0]

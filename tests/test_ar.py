@@ -1,4 +1,4 @@
-"""Batched AR fitting and order selection against statsmodels (SPEC §1, AR route)."""
+"""Batched AR fitting and order selection against statsmodels (docs/methods.md#ar-estimators)."""
 from __future__ import annotations
 
 import warnings
@@ -258,7 +258,7 @@ def test_stable_property():
 
 
 def test_worked_example_ar_route_converges_to_its_pseudo_true_index():
-    # reference/examples.md A: the AR(10) projection of the closed loop has ξ ≈ 1.299, not 1.516
+    # tests/data/validation_reference.json: the AR(10) projection of the closed loop has ξ ≈ 1.299, not 1.516
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]

@@ -1,4 +1,4 @@
-"""Batched ARMA fitting (SPEC §1, ARMA route) and model comparison across classes.
+"""Batched ARMA fitting (docs/methods.md#arma-estimators) and model comparison across classes.
 
 Reference: statsmodels ``ARIMA(order=(p, 0, q), trend="n").fit()`` (exact Gaussian
 ML) on demeaned data. The default estimator is conditional least squares (CSS), so
@@ -23,13 +23,13 @@ from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidP
 from cpa_stream.indices import harris_index
 from cpa_stream.model_select import select_model
 
-XI_TRUE = 1.516078  # reference/examples.md A
+XI_TRUE = 1.516078  # tests/data/validation_reference.json
 XI_AR10_PSEUDO_TRUE = 1.299
 
 
 @pytest.fixture(scope="module")
 def worked_example():
-    """Closed loop ψ = C/A of SPEC §1 (same construction as tests/test_indices.py)."""
+    """Closed loop ψ = C/A of the worked example (docs/methods.md#worked-example) (same construction as tests/test_indices.py)."""
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
@@ -49,7 +49,7 @@ def statsmodels_result(x, p, q):
 
 
 def statsmodels_fit(x, p, q):
-    """Exact-ML reference; polynomials converted to the SPEC sign convention."""
+    """Exact-ML reference; polynomials converted to the sign convention of docs/methods.md#conventions-and-signals."""
     res = statsmodels_result(x, p, q)
     return np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams]
 
@@ -144,7 +144,7 @@ def test_ml_arma55_reaches_the_statsmodels_optimum(worked_example):
 
 
 def test_long_realisation_arma_recovers_xi_where_ar10_is_biased(worked_example):
-    """SPEC §1: with an MA zero on the unit circle AR(10) converges to ≈1.30, ARMA(5,5) to 1.516.
+    """With an MA zero on the unit circle AR(10) converges to ≈1.30, ARMA(5,5) to 1.516.
 
     se(ξ̂) at N = 20000 is ≈ 0.011 (T2.7: Var ≈ 2.354/N), so 0.05 is > 4 se.
     """

@@ -1,4 +1,4 @@
-"""assess_window and the DESIGN §5 window record (to_dict / from_dict, JSON safety)."""
+"""assess_window and the window record (docs/formats.md#window-record) (to_dict / from_dict, JSON safety)."""
 from __future__ import annotations
 
 import json
@@ -12,9 +12,9 @@ from cpa_stream.assessment import AssessmentConfig, assess_window
 from cpa_stream.errors import InvalidParameterError, PayloadError
 from cpa_stream.results import IndexEstimate, WindowAssessment
 
-DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
-DESIGN_HARRIS_KEYS = {"xi", "eta", "bias", "se", "ci"}
-DESIGN_CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t"}
+WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
+HARRIS_KEYS = {"xi", "eta", "bias", "se", "ci"}
+CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t"}
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def window():
 
 @pytest.fixture(scope="module")
 def assessed(window):
-    cfg = AssessmentConfig(reps=99, order=2, methods=tuple(DESIGN_CI_KEYS), nested_reps=10)
+    cfg = AssessmentConfig(reps=99, order=2, methods=tuple(CI_KEYS), nested_reps=10)
     return assess_window(window, delay_samples=3, config=cfg, seed=2, start_s=100.0, ts_s=0.5)
 
 
@@ -35,7 +35,7 @@ def test_window_fields(assessed):
     assert set(assessed.harris) == {"xi", "eta"}
     xi, eta = assessed.harris["xi"], assessed.harris["eta"]
     assert eta.value == pytest.approx(1 / xi.value)
-    assert xi.value > 1.0 and set(xi.ci) == DESIGN_CI_KEYS
+    assert xi.value > 1.0 and set(xi.ci) == CI_KEYS
     assert all(lo >= 1.0 and lo <= hi for lo, hi in xi.ci.values())
     assert all(hi <= 1.0 and lo <= hi for lo, hi in eta.ci.values())
     assert assessed.diagnostics["reps"] == 99 and assessed.diagnostics["nested_reps"] == 10
@@ -50,9 +50,9 @@ def test_intervals_cover_the_point_estimate(assessed):
 
 def test_to_dict_is_the_design_shape_and_json_safe(assessed):
     d = assessed.to_dict()
-    assert DESIGN_WINDOW_KEYS <= set(d)
-    assert DESIGN_HARRIS_KEYS <= set(d["harris"])
-    assert set(d["harris"]["ci"]) == DESIGN_CI_KEYS
+    assert WINDOW_KEYS <= set(d)
+    assert HARRIS_KEYS <= set(d["harris"])
+    assert set(d["harris"]["ci"]) == CI_KEYS
     assert all(isinstance(v, list) and len(v) == 2 for v in d["harris"]["ci"].values())
     assert {"bias", "se", "ci"} <= set(d["settling_time"])
     assert d["harris"]["xi"] == assessed.harris["xi"].value
@@ -120,5 +120,5 @@ def test_settling_time_rejection_is_flagged_not_dropped():
 def test_errors(window):
     with pytest.raises(InvalidParameterError, match="ts_s: expected a sample time > 0 seconds, got 0"):
         assess_window(window, delay_samples=3, config=AssessmentConfig(reps=39, order=2), ts_s=0)
-    with pytest.raises(InvalidParameterError, match=r"delay_samples \(Harris horizon b, SPEC §0\) must be an integer >= 1"):
+    with pytest.raises(InvalidParameterError, match=r"delay_samples \(Harris horizon b: samples of dead time \+ 1\) must be an integer >= 1"):
         assess_window(window, delay_samples=0, config=AssessmentConfig(reps=39, order=2))

@@ -1,4 +1,4 @@
-"""Residual bootstrap (SPEC §2 steps 1–2): reproducibility, draws, filtering, accuracy of se."""
+"""Residual bootstrap (docs/methods.md#residual-bootstrap): reproducibility, draws, filtering, accuracy of se."""
 from __future__ import annotations
 
 import numpy as np

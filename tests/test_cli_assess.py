@@ -1,4 +1,4 @@
-"""`cpa-stream assess`: real data, every input format, DESIGN §5 JSON, exit codes."""
+"""`cpa-stream assess`: real data, every input format, the JSON of docs/formats.md#loop-record, exit codes."""
 from __future__ import annotations
 
 import json
@@ -11,8 +11,8 @@ from scipy.signal import lfilter
 from cpa_stream.cli.main import main
 
 TE = Path(__file__).parent / "data" / "tennessee-eastman"
-DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
-DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile"}
+WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
+CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile"}
 
 
 def _assess(tmp_path, *argv) -> dict:
@@ -48,9 +48,9 @@ def test_design_json_shape_and_windows(tmp_path):
     wins = rep["windows"]
     assert [w["start_s"] for w in wins] == [0.0, 400.0, 800.0, 1200.0]
     for w in wins:
-        assert DESIGN_WINDOW_KEYS <= set(w)
-        assert {"xi", "eta", "bias", "se", "ci"} <= set(w["harris"]) and set(w["harris"]["ci"]) == DESIGN_CI
-        assert set(w["settling_time"]["ci"]) == DESIGN_CI
+        assert WINDOW_KEYS <= set(w)
+        assert {"xi", "eta", "bias", "se", "ci"} <= set(w["harris"]) and set(w["harris"]["ci"]) == CI_KEYS
+        assert set(w["settling_time"]["ci"]) == CI_KEYS
         assert w["n"] == 400 and w["harris"]["xi"] >= 1.0
 
 

@@ -1,4 +1,4 @@
-"""DESIGN §2 loop configuration: defaults, overrides, groups, discovery, and every error message."""
+"""Loop configuration (docs/formats.md#loop-configuration): defaults, overrides, groups, discovery, and every error message."""
 from __future__ import annotations
 
 import pytest

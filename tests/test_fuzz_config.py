@@ -1,4 +1,4 @@
-"""Fuzzing the loop configuration (DESIGN §2): every document is a valid config or a ``ConfigError``.
+"""Fuzzing the loop configuration (docs/formats.md#loop-configuration): every document is a valid config or a ``ConfigError``.
 
 Also: every unknown key, wherever it sits, is named; wrong types are named with the
 key; files that are not UTF-8, nested too deeply or not files at all are
@@ -142,7 +142,7 @@ def test_cli_reports_a_bad_config_with_exit_2(tmp_path, capsys):
     assert rc == 2 and "nested too deeply" in capsys.readouterr().err
 
 
-# ---------------------------------------------------------------- the process model file (DESIGN §6)
+# ---------------------------------------------------------------- the process model file (docs/formats.md#process-model-file)
 
 MODEL_BASE = 'ts_s = 10.0\noutputs = ["y1", "y2"]\ninputs = ["u1"]\n[[model]]\noutput = "y1"\ninput = "u1"\n'
 model_values = st.sampled_from(['1', '-3', '0', '2.5', 'nan', 'inf', '"x"', 'true', '[]', '[1.0, 2.0]', '[0.0]',

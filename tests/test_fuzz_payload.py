@@ -1,4 +1,4 @@
-"""Fuzzing the DESIGN §1 payload decoder: any bytes in, a valid ``Samples`` or a ``PayloadError`` out.
+"""Fuzzing the sample payload decoder (docs/formats.md#sample-payload): any bytes in, a valid ``Samples`` or a ``PayloadError`` out.
 
 Nothing the bus can deliver may raise anything else (a Zenoh callback that raises
 kills the subscriber's handler thread) or allocate without bound.

@@ -1,4 +1,4 @@
-"""Indices of the exact worked example (SPEC §1, reference/examples.md A)."""
+"""Indices of the exact worked example (docs/methods.md#worked-example)."""
 from __future__ import annotations
 
 import numpy as np

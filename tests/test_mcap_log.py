@@ -102,7 +102,7 @@ def _log_with_chunks(n=400, chunk_size=2048) -> tuple[bytes, list[bytes]]:
 def test_truncated_file_reports_what_it_read_and_where_it_stopped(fraction):
     data, payloads = _log_with_chunks()
     cut = data[: int(len(data) * fraction)]
-    with pytest.raises(Exception):  # noqa: B017 - what mcap's indexed reader does (STACK-NOTES)
+    with pytest.raises(Exception):  # noqa: B017 - what mcap's indexed reader does
         list(make_reader(io.BytesIO(cut)).iter_messages())
     it = iter_raw(io.BytesIO(cut))
     got = [m.data for m in it]

@@ -1,4 +1,4 @@
-"""Process model files (DESIGN §6): parse, validate, round-trip, build the simulator objects."""
+"""Process model files (docs/formats.md#process-model-file): parse, validate, round-trip, build the simulator objects."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""DESIGN §1 payload codec: exact round trips, every rejection pinned, topic names."""
+"""Sample payload codec (docs/formats.md#sample-payload): exact round trips, every rejection pinned, topic names."""
 from __future__ import annotations
 
 import json

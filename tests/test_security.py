@@ -361,7 +361,7 @@ def test_rerun_serve_binds_loopback_only():
 
 
 def test_command_line_rerun_servers_are_told_to_bind_loopback():
-    """Every place that starts a Rerun server process passes --bind 127.0.0.1 (STACK-NOTES: it defaults to 0.0.0.0)."""
+    """Every place that starts a Rerun server process passes --bind 127.0.0.1 (Rerun's server defaults to 0.0.0.0)."""
     offenders = []
     for path in _sources():
         src = path.read_text()

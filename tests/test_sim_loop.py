@@ -1,4 +1,8 @@
-"""The closed-loop engine against exact closed-loop algebra (SPEC §1, §5, §7; reference A, C, D)."""
+"""The closed-loop engine against exact closed-loop algebra (reference A, C, D).
+
+Definitions: docs/methods.md#worked-example, docs/methods.md#mismatch-structure,
+docs/methods.md#hold-experiments.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -89,7 +93,7 @@ def test_pi_integral_action_tracks_a_setpoint_step():
     assert res.u[0, -1] == pytest.approx(0.75, abs=1e-6)
 
 
-# ---------------------------------------------------------------- SPEC §5 (IMC structure)
+# ---------------------------------------------------------------- IMC structure (docs/methods.md#mismatch-structure)
 def _imc_pieces(loop):
     g, gm, q = loop.plant[0, 0], loop.model[0, 0], loop.controller.k[0, 0]
     theta = g - gm
@@ -162,7 +166,7 @@ def test_dmc_dither_enters_plant_not_prediction():
 
 def test_holding_the_mismatched_input_removes_the_mismatch_signal():
     sc = get_scenario("shell-dmc", mismatch="shell-example-1")
-    res = sc.simulate(300, seed=5, hold=["u1"])                     # SPEC §7 Result 3
+    res = sc.simulate(300, seed=5, hold=["u1"])                     # Result 3 (docs/methods.md#hold-experiments)
     assert res.held_inputs == ("u1",)
     assert np.all(res.u[0] == 0) and np.all(res.ud[0] == 0) and np.std(res.ud[1]) > 0.5
     np.testing.assert_allclose(res.eps, res.v, atol=1e-10)

@@ -1,7 +1,7 @@
 """End to end over real Zenoh: publisher process → ``watch`` process and ``record`` process.
 
 One scripted run (module fixture) carries a clean loop and a loop with every
-kind of flaw DESIGN §1 names (a gap, NaN marked bad, a bad-quality value, an
+kind of flaw docs/formats.md#alignment-and-gaps names (a gap, NaN marked bad, a bad-quality value, an
 out-of-order batch, a late sample, a duplicated batch), plus a foreign key and
 a malformed payload. The tests then check that
 

@@ -1,4 +1,4 @@
-"""`cpa-stream validate coverage|order`: DESIGN §5 JSON shape, resumable chunk directory, outputs, bad input."""
+"""`cpa-stream validate coverage|order`: the JSON of docs/formats.md#coverage-document, resumable chunk directory, outputs, bad input."""
 from __future__ import annotations
 
 import json

@@ -78,7 +78,7 @@ def test_ci_truth_distribution_matches_the_reference(arma_ci):
 
 
 def test_ar_route_misses_the_truth_but_covers_its_pseudo_truth():
-    """SPEC §1 honesty check: AR(10) intervals at N = 1000 sit below ξ = 1.516, around the AR(10) projection."""
+    """AR-route honesty check (docs/methods.md#arma-estimators): AR(10) intervals at N = 1000 sit below ξ = 1.516, around the AR(10) projection."""
     cfg = CoverageStudyConfig(n_values=(1000,), mc=30, seed=12, assessment=AssessmentConfig(reps=99, order=10))
     res = coverage_study(cfg).by_n[1000]
     for m in ("normal", "percentile", "normal_method", "delta"):

@@ -1,4 +1,4 @@
-"""SPEC §9 on hidden effects: the workflow gets only the model and the data; the test knows the truth.
+"""The mismatch workflow (docs/methods.md#mismatch-workflow) on hidden effects: the workflow gets only the model and the data; the test knows the truth.
 
 Each case (``cpa_stream.workflow.cases.draw_case``) draws, from its seed, a plant
 that differs from the model by nothing, by a changed disturbance only, or by

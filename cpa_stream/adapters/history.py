@@ -9,7 +9,7 @@ selector parameter Zenoh storages use for time ranges::
 
 ``start_s`` / ``end_s`` are plant time in seconds (floats), the range is
 half-open ``[start_s, end_s)``. The answer is one or more replies on the topic's
-own key, each a DESIGN §1 batch payload; the worker concatenates them.
+own key, each a batch payload (docs/formats.md#sample-payload); the worker concatenates them.
 
 :class:`HistoryServer` is the answering side, for a synthetic historian (the
 tests' and benchmarks' publisher fleet) or a gateway in front of a real one: it

@@ -1,20 +1,20 @@
-"""Window results on the bus (DESIGN §3): ``put`` on ``cpa/<loop>/<index>``, answer ``get`` on ``cpa/**``.
+"""Window results on the bus (docs/formats.md#results-on-the-bus): ``put`` on ``cpa/<loop>/<index>``, answer ``get`` on ``cpa/**``.
 
 Each assessed window is published as UTF-8 JSON (``application/json``) on:
 
 ``cpa/<loop>/harris``
     ``{"loop", "window", "start_s", "end_s", "n", "stationary", "order", "model",
-    "xi", "eta", "bias", "se", "ci", ...}`` (the DESIGN §5 ``harris`` object plus
+    "xi", "eta", "bias", "se", "ci", ...}`` (the window record's ``harris`` object plus
     the window's identity);
 ``cpa/<loop>/settling_time``
-    the same identity plus the DESIGN §5 ``settling_time`` object (``value``, ``ci`` …);
+    the same identity plus the window record's ``settling_time`` object (``value``, ``ci`` …);
 ``cpa/<loop>/window``
-    the whole record (:meth:`WindowResult.to_dict`, DESIGN §5 window under
+    the whole record (:meth:`WindowResult.to_dict`, the window record of docs/formats.md#window-record under
     ``assessment``), incomplete windows and their flags included.
 
 A queryable on ``cpa/**`` answers every ``get`` with the latest payload of each
 stored key the query's key expression intersects, replying with that *concrete*
-key (STACK-NOTES: not ``query.key_expr``). It is not a storage: a ``put`` by
+key (not ``query.key_expr``, which may hold wildcards). It is not a storage: a ``put`` by
 anyone else on ``cpa/**`` is never subscribed to, and a query's payload or
 parameters are ignored — the bus can read results, never change them.
 
@@ -28,9 +28,9 @@ a ``/``), is matched with Zenoh's own ``KeyExpr.intersects``
 (:meth:`ResultsBus.matching`).
 
 Documents go out with ``session.put`` (reliable, congestion control BLOCK),
-not a publisher declared per key: declaring slows as more are declared (36 s
-for a 10 000-loop worker's first 30 000 documents) and a session holding
-30 000 publishers makes every wildcard ``get`` slower in Zenoh's routing.
+not a publisher declared per key: declaring slows as more are declared and a
+session holding 30 000 publishers makes every wildcard ``get`` slower in Zenoh's
+routing (docs/performance-notes.md#zenoh-publishing-and-subscribing).
 
 Examples
 --------
@@ -116,9 +116,9 @@ class ResultsBus:
         with self._lock:
             self._store(loop, index, key, data)
             self.published += 1
-        # session.put, not one declared publisher per key: declaring costs more the more are declared (~60 µs each
-        # at 1 000 keys, ~1 ms at 30 000: 33-42 s for a 10 000-loop worker's first windows); put stays ~2.5 µs.
-        # Reliable is Zenoh's default; BLOCK so that no result is dropped under congestion (STACK-NOTES).
+        # session.put, not one declared publisher per key: declaring slows with every key declared
+        # (docs/performance-notes.md#zenoh-publishing-and-subscribing).
+        # Reliable is Zenoh's default; BLOCK so that no result is dropped under congestion.
         self.session.put(key, data, encoding=zenoh.Encoding.APPLICATION_JSON,
                          congestion_control=zenoh.CongestionControl.BLOCK)
         return key

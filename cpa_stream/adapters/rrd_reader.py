@@ -1,7 +1,7 @@
 """Read cpa-stream recordings back through Rerun's own reader (``rerun.chunk.RrdReader``).
 
 The window records are the JSON documents the sink writes at
-``loops/<loop>/assessment`` (DESIGN §4/§5), ordered by the ``window`` timeline;
+``loops/<loop>/assessment`` (docs/formats.md#rerun-recording), ordered by the ``window`` timeline;
 the plotted scalars (``harris/xi`` …) are read too so a caller can check that
 what the viewer draws agrees with the records.
 """

@@ -4,7 +4,7 @@
 what it hands out:
 
 * each :class:`~cpa_stream.pipeline.WindowResult` becomes one *window record*
-  (:func:`window_record`: the DESIGN §5 window dict of its assessment, plus
+  (:func:`window_record`: the window record of its assessment, docs/formats.md#pipeline-additions, plus
   ``window``, ``complete``, ``seed``, ``point``, ``error`` and the pipeline's
   flags merged into ``flags``), logged to the Rerun sink (``log_window``, with the
   ε–dither correlation as ``log_xcorr``), published on the results bus, and kept
@@ -18,12 +18,12 @@ what it hands out:
   (``loops/<loop>/signals/<signal>``, decimated), closes the recording, and
   returns a :class:`RunResult` (summary, counts, records).
 
-Verdict (SPEC is silent; what a control engineer expects from a traffic light),
+Verdict (docs/methods.md#verdict; what a control engineer expects from a traffic light),
 on the *last assessed* window of a loop, using the ``band_method`` interval of ξ:
 ``"poor"`` when its lower limit exceeds ``xi_alarm`` (clearly worse than the alarm
 level), ``"ok"`` when its upper limit is below ``xi_alarm``, ``"marginal"`` when
 the interval straddles it, ``"slow"`` overriding ``"ok"`` when τ_s exceeds the
-SPEC §1 limit of 300 samples; ``"error"`` / ``"not assessed"`` / ``"no data"`` otherwise.
+300-sample limit of the settling time; ``"error"`` / ``"not assessed"`` / ``"no data"`` otherwise.
 """
 from __future__ import annotations
 
@@ -343,10 +343,10 @@ class StreamRunner:
 # ---------------------------------------------------------------- command-line glue (watch / replay / demo)
 
 def add_loop_config_arg(parser, *, required: bool = False) -> None:
-    """``--config LOOPS.toml`` (DESIGN §2). Call after ``add_zenoh_args`` on a parser made with
+    """``--config LOOPS.toml`` (docs/formats.md#loop-configuration). Call after ``add_zenoh_args`` on a parser made with
     ``conflict_handler="resolve"``: Zenoh's own JSON5 file then stays on ``-c`` / ``--zenoh-config``."""
     parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
-                        help="loop configuration (DESIGN §2 TOML)")
+                        help="loop configuration (TOML, docs/formats.md#loop-configuration)")
     if any(a.dest == "zenoh_config" for a in parser._actions):
         parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
                             help="Zenoh JSON5 configuration file (also -c)")

@@ -1,6 +1,6 @@
 """Tabular data files for batch assessment: CSV, whitespace-separated text, Parquet.
 
-DESIGN §5: one column per tag with a header row; the time column is ``t``
+docs/formats.md#tabular-inputs: one column per tag with a header row; the time column is ``t``
 (seconds) or absent (then the caller supplies ``ts_s``). Whitespace files without a
 header take column names from ``columns=`` or are addressed by 1-based index
 (``col1``, ``col2``, …, which is what ``--column N`` selects).

@@ -1,6 +1,6 @@
 """A watch worker on a shared bus: identity, presence, and resuming after a restart.
 
-Key space (results prefix ``cpa``, DESIGN §3):
+Key space (results prefix ``cpa``, docs/formats.md#key-space):
 
 ``cpa/<loop>/<index>``
     window results, unchanged (:mod:`cpa_stream.adapters.results_bus`).
@@ -134,9 +134,9 @@ def last_published(session: zenoh.Session, loops: Iterable[str], *, prefix: str 
                    timeout_s: float = 3.0) -> dict[str, int]:
     """Highest window index any live results bus still answers for each of ``loops``."""
     wanted, out = set(loops), {}
-    # One reply per loop on the site: Zenoh's default 256-slot reply channel sometimes hung past
-    # the timeout with more replies than that (8 of 136 loopback runs at 300 replies, none with a
-    # deep FIFO), and a site has thousands of loops.
+    # One reply per loop on the site: Zenoh's default 256-slot reply channel can hang past the
+    # timeout with more replies than that, and a site has thousands of loops
+    # (docs/performance-notes.md#zenoh-queries).
     for reply in session.get(f"{prefix}/*/window", timeout=timeout_s, handler=zenoh.handlers.FifoChannel(1 << 20)):
         if reply.ok is None:
             continue
@@ -160,9 +160,9 @@ def delivery_barrier(session: zenoh.Session, prefix: str = "cpa", timeout_s: flo
     default priority share one queue per link, so the reply means the earlier
     puts were on the wire before it. ``False`` when no round trip completed
     within ``timeout_s`` (the router is gone: an error reply, or nothing).
-    Measured over loopback: 0.25 ms (``benchmarks/hot_paths.py``); with the router SIGSTOPped the get waits the
-    full timeout. In peer mode without a router, a key no peer serves may be
-    answered locally at once: the barrier then gives no guarantee.
+    A loopback round trip is well under a millisecond; with the router stopped the get
+    waits the full timeout (docs/performance-notes.md#zenoh-queries). In peer mode
+    without a router, a key no peer serves may be answered locally at once: the barrier then gives no guarantee.
     """
     replies = list(session.get(f"{prefix}/@barrier/{session.zid()}", timeout=timeout_s))
     return not any(r.ok is None for r in replies)
@@ -214,9 +214,9 @@ class TrimmingSink:
 def covering_keys(topics: Iterable[str], max_keys: int = 256) -> tuple[list[str], frozenset[str] | None]:
     """Subscriptions for ``topics``: the topics themselves, or, past ``max_keys``, one ``<area>/**`` per area.
 
-    Declaring one subscriber per tag costs ~10 ms each at 10 000 tags (100 s to
-    start, measured), so a large shard subscribes its areas' wildcards instead and
-    filters: the second value is then the set of topics to accept (None: all).
+    Declaring one subscriber per tag makes a 10 000-tag worker slow to start
+    (docs/performance-notes.md#zenoh-publishing-and-subscribing), so a large shard
+    subscribes its areas' wildcards instead and filters: the second value is then the set of topics to accept (None: all).
 
     Examples
     --------
@@ -393,8 +393,8 @@ class ShardWorker:
         self.presence.note(loop, record, self._verdict(record))
         if self.state is not None:
             # Log the window only once its documents have left this process: a put is queued in Zenoh's
-            # transmission pipeline, so a SIGKILL right after it lost the window while the log said it was
-            # published (seen in the three-worker test under load). Not logged = republished after a restart.
+            # transmission pipeline, so a SIGKILL right after it could lose the window while the log said it
+            # was published (docs/performance-notes.md#zenoh-queries). Not logged = republished after a restart.
             if delivery_barrier(self.session, self.prefix, self.barrier_timeout_s):
                 self.state.record(loop, record["window"])
             else:

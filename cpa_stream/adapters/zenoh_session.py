@@ -1,7 +1,7 @@
 """Safe Zenoh session configuration shared by every command that talks to the bus.
 
-Zenoh's built-in default listens on every interface and scouts by UDP multicast
-(STACK-NOTES). Nothing here ever relies on it: every configuration built by
+Zenoh's built-in default listens on every interface and scouts by UDP multicast.
+Nothing here ever relies on it: every configuration built by
 :func:`make_config` sets ``scouting/multicast/enabled`` to false and lists
 explicit endpoints. With no ``--connect`` / ``--listen`` the defaults are
 loopback-only:

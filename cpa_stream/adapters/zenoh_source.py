@@ -14,10 +14,9 @@ Decisions:
   for ``transport/link/tx/queue/congestion_control/block/wait_before_close``
   (5 s by default, the *sender's* setting) closes the transport ("Unable to
   push non droppable network message … Closing transport!") and whatever was
-  in flight is lost. ``handler="callback"`` ran the sink (decoding, alignment,
-  windows) on the receive thread, each message first waiting for the GIL;
-  under CPU load a 10 000-message burst stalled the socket past 5 s and the
-  router dropped the worker (``benchmarks/plant_scale.py``, measured). The
+  in flight is lost. ``handler="callback"`` runs the sink (decoding, alignment,
+  windows) on the receive thread behind the GIL, which under CPU load stalls
+  the socket long enough for that (docs/performance-notes.md#zenoh-receive-path). The
   FIFO absorbs such bursts: ``capacity`` messages per subscriber (a full FIFO
   blocks Zenoh again — sustained overload — it never discards; a
   ``RingChannel`` would). ``handler="callback"`` remains for tests and tiny

@@ -31,15 +31,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("assess", help="batch assessment of a data file (CSV, whitespace, Parquet, MCAP)")
     p.add_argument("file", help="data file: .csv, .parquet, .mcap, or whitespace-separated text")
     src = p.add_argument_group("what to assess")
-    src.add_argument("--config", help="DESIGN §2 loop configuration (TOML); otherwise one loop from --column/--topic")
+    src.add_argument("--config", help="loop configuration (TOML, docs/formats.md#loop-configuration); otherwise one loop from --column/--topic")
     src.add_argument("--column", help="output (PV) column: a name, or a 1-based number for header-less files")
     src.add_argument("--columns", help="comma-separated names for a header-less whitespace file")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
     src.add_argument("--ts", type=float, default=None, help="sample time [s] when the file has no 't' column")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
-    m = p.add_argument_group("method (defaults as DESIGN §2)")
-    m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (SPEC §0); required without --config")
+    m = p.add_argument_group("method (defaults as docs/formats.md#defaults-table)")
+    m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (docs/methods.md#harris-horizon-b); required without --config")
     m.add_argument("--window", type=int, help="samples per window (default: the whole series)")
     m.add_argument("--hop", type=int, help="samples between window starts (default: the window)")
     m.add_argument("--reps", type=int, help="bootstrap replicates (default 1000)")
@@ -152,7 +152,7 @@ def _read_tabular(path: str, args) -> tuple[str, dict]:
 
 def _single_loop_config(loop: str, topic: str, t: np.ndarray, args, n: int) -> PipelineConfig:
     if args.delay is None:
-        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1, SPEC §0) is required")
+        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1) is required")
     ts = args.ts if args.ts is not None else (float(np.median(np.diff(t))) if len(t) > 1 else 1.0)
     window = args.window or n
     doc = {"defaults": {"window": window, "hop": args.hop or window, "backlog": "keep_all", **_overrides(args)},

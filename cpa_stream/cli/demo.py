@@ -6,10 +6,10 @@ Example::
     cpa-stream demo --duration 7200 --speed 600 --out plant.rrd --json demo.json
 
 Three loops from :mod:`cpa_stream.sim` scenarios, each tag on its own key
-``plant/demo/<loop>/<signal>`` (DESIGN §1):
+``plant/demo/<loop>/<signal>`` (docs/formats.md#signals-and-topics):
 
 ``harris``
-    the SPEC §1 worked example (true ξ = 1.516; the AR route reads it low, SPEC §1);
+    the worked example (true ξ = 1.516; the AR route reads it low, docs/methods.md#worked-example);
 ``tuned``
     FOPDT ``2e^{-5s}/(10s+1)`` under IMC with λ = 5 s, model = plant: close to minimum variance;
 ``oscillating``

@@ -4,7 +4,7 @@ Each subcommand lives in ``cpa_stream/cli/<name>.py`` and exposes
 ``add_parser(subparsers) -> argparse.ArgumentParser`` and ``run(args) -> int``.
 Modules are imported only when their command runs, so ``cpa-stream --help``
 stays fast and a broken adapter cannot take down unrelated commands.
-Exit status (DESIGN §5): 0 success, 2 bad input (reason on stderr), 1 internal error.
+Exit status (docs/formats.md#exit-statuses): 0 success, 2 bad input (reason on stderr), 1 internal error.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from ..shutdown import sigterm_as_interrupt
 
 __all__ = ["main", "COMMANDS"]
 
-#: subcommand name -> module under cpa_stream.cli (DESIGN §5 table order)
+#: subcommand name -> module under cpa_stream.cli (the README's table order)
 COMMANDS: dict[str, str] = {
     "demo": "demo",
     "watch": "watch",

@@ -1,4 +1,4 @@
-"""Model-plant mismatch detection: numerical core (SPEC §5–§8).
+"""Model-plant mismatch detection: numerical core (docs/methods.md#mismatch-structure onwards).
 
 Modules, one concept each:
 

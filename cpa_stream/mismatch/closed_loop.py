@@ -1,4 +1,4 @@
-"""Mismatch impulse responses from closed-loop set-point dither: ``θ̂ = Π̂ Ω̂⁻¹`` (SPEC §8, T4.33–T4.44).
+"""Mismatch impulse responses from closed-loop set-point dither: ``θ̂ = Π̂ Ω̂⁻¹`` (T4.33–T4.44; docs/methods.md#closed-loop-mismatch-estimate).
 
 One experiment with a dither on the set-point of every output gives
 ``Ω̂: r → u`` and ``Π̂: r → eps`` by correlation analysis with ``r`` as the
@@ -165,7 +165,7 @@ def closed_loop_theta(
         fitted to ``[v¹; v²]`` (``n_out + n_in`` channels).
     alpha : float, optional
         Per-coefficient level of ``mismatched`` / ``delay_samples``; default
-        Bonferroni over all coefficients of all pairs (SPEC §7: automated
+        Bonferroni over all coefficients of all pairs (docs/methods.md#dither-cross-correlation-test: automated
         decisions control false alarms across lags and pairs).
 
     Returns

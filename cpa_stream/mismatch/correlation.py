@@ -1,4 +1,4 @@
-"""FIR models by correlation analysis (SPEC §8, T4.1–T4.9, MIMO T4.20–T4.25).
+"""FIR models by correlation analysis (T4.1–T4.9, MIMO T4.20–T4.25; docs/methods.md#correlation-analysis).
 
 Signals are channels × samples: ``y`` of shape (N,) or (n_out, N), ``u`` of
 shape (N,) or (n_in, N). Means are removed first (deviation variables). The
@@ -173,7 +173,7 @@ def fir_response(g: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def estimate_fir(y, u, n_coef: int, *, method: Method = "toeplitz", max_order: int = 20) -> FIRFit:
-    """Estimate FIR models ``y ← u`` by correlation analysis (SPEC §8).
+    """Estimate FIR models ``y ← u`` by correlation analysis (docs/methods.md#correlation-analysis).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Partial-control hold experiments that resolve ambiguous mismatch candidates (SPEC §7, Results 3–4).
+"""Partial-control hold experiments that resolve ambiguous mismatch candidates (Results 3–4; docs/methods.md#hold-experiments).
 
 Indices are 0-based: pair ``(i, j)`` is output ``i`` and input ``j``
 (thesis ``G21`` = ``(1, 0)``).

@@ -1,4 +1,4 @@
-"""Sieve bootstrap of FIR estimates (SPEC §8, T4.10–T4.16, T4.28–T4.30).
+"""Sieve bootstrap of FIR estimates (T4.10–T4.16, T4.28–T4.30; docs/methods.md#sieve-bootstrap).
 
 ``v̂ = y − ĝ * u`` is modelled by a VAR (order by AIC); its residual *rows* are
 resampled jointly across channels, run through the VAR with a burn-in, added
@@ -35,7 +35,7 @@ class SieveFIRResult:
         The point estimate.
     g_se, g_lo, g_hi : ndarray, shape (n_out, n_in, n_coef)
         Bootstrap standard error and percentile band (order statistics at
-        ``(B+1)·α/2`` and ``(B+1)(1−α/2)``, SPEC §2) of each coefficient.
+        ``(B+1)·α/2`` and ``(B+1)(1−α/2)``, docs/methods.md#order-statistics) of each coefficient.
     g_lo_normal, g_hi_normal : ndarray
         Normal band ``ĝ ± z se``.
     gain, gain_se, gain_lo, gain_hi, gain_lo_normal, gain_hi_normal : ndarray, shape (n_out, n_in)
@@ -184,11 +184,10 @@ def sieve_bootstrap_fir(
     input_resampling : {"fixed", "sieve"}
         ``"fixed"`` keeps the observed ``u`` (inference conditional on the
         input; the normal matrix is factored once). ``"sieve"`` regenerates
-        ``u*`` too, from one VAR of the stacked rows ``[v̂; u]`` (SPEC §8 writes
+        ``u*`` too, from one VAR of the stacked rows ``[v̂; u]`` (the thesis writes
         ``y* = ĝ * u* + v*``): the bands then also carry the spread of the
         input's sample covariances, which matters when ``n_coef/N`` is not small
-        (reference B at N = 500: conditional s.e. ≈ 0.17 against the
-        unconditional Monte Carlo 0.237). Not with ``method="prewhiten"``.
+        (docs/performance-notes.md#interval-calibration). Not with ``method="prewhiten"``.
     seed : int or Generator, optional
 
     Returns

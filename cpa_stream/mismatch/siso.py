@@ -1,10 +1,10 @@
-"""SISO mismatch: gain from ``K_Π``, dead-time iteration, model update, FOPDT time constant (SPEC §6).
+"""SISO mismatch: gain from ``K_Π``, dead-time iteration, model update, FOPDT time constant (docs/methods.md#siso-mismatch).
 
 ``Π = ψ_εr = eps/r`` comes from correlation analysis with the set-point (dither)
 as the input (:func:`~cpa_stream.mismatch.sieve.sieve_bootstrap_fir`); every
 estimate here carries an interval from the sieve-bootstrap replicates of ``Π``
 pushed through the same (non-linear) map, not from a delta-method guess.
-Delays follow SPEC §0: ``b`` samples including the ZOH sample.
+Delays follow docs/methods.md#harris-horizon-b: ``b`` samples including the ZOH sample.
 """
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class GainMismatchResult:
     model_gain : float
     plant_gain, plant_gain_lo, plant_gain_hi, plant_gain_se : float
     ratio, ratio_lo, ratio_hi : float
-        ``K_G / K_Ĝ`` (the ``gain`` effect of SPEC §9).
+        ``K_G / K_Ĝ`` (the ``gain`` effect, docs/methods.md#effect-vocabulary).
     direction : {"over", "under", "none"}
         Model gain over-/under-estimated, or "none" when the interval of
         ``K_Π`` contains zero.
@@ -300,7 +300,7 @@ class TimeConstantResult:
     tau_s, tau_lo_s, tau_hi_s : float
     model_tau_s : float
     ratio, ratio_lo, ratio_hi : float
-        ``τ / τ̂`` (the ``time_constant`` effect of SPEC §9).
+        ``τ / τ̂`` (the ``time_constant`` effect, docs/methods.md#effect-vocabulary).
     direction : {"over", "under", "none"}
         Model time constant over-/under-estimated; "none" when the interval contains ``τ̂``.
     pattern : float
@@ -336,7 +336,7 @@ def correct_time_constant(
     pi, model_gain: float, model_tau_s: float, delay_samples: int, ts_s: float, q_num, q_den, *,
     pi_star=None, level: float = 0.95, n_grid: int = 400,
 ) -> TimeConstantResult:
-    """Time-constant correction of an FOPDT model whose gain and delay are already right (SPEC §6).
+    """Time-constant correction of an FOPDT model whose gain and delay are already right (docs/methods.md#siso-mismatch).
 
     The remaining set-point-step pattern in ``eps`` is the step response of
     ``Π``: its area is positive when the model is too slow (``τ̂ > τ``). The

@@ -1,7 +1,7 @@
-"""Dither cross-correlations and the portmanteau localisation of mismatch (SPEC §7, T3.42–T3.43).
+"""Dither cross-correlations and the portmanteau localisation of mismatch (T3.42–T3.43; docs/methods.md#dither-cross-correlation-test).
 
 Indices are **0-based** throughout: pair ``(i, j)`` is output ``i`` (``eps[i]``,
-DESIGN name ``y{i+1}``) and input ``j`` (``ud[j]``, ``u{j+1}``); thesis model
+topic name ``y{i+1}``) and input ``j`` (``ud[j]``, ``u{j+1}``); thesis model
 ``G21`` is pair ``(1, 0)`` (:func:`pair_label` converts).
 
 Decision rule. Per pair the Haugh (1976) portmanteau ``Q = N Σ_{k=0}^{L} r_k²``
@@ -13,7 +13,7 @@ the family (Holm by default, or Bonferroni) at family-wise level ``1 − level``
 ``prewhiten="both"`` (default) filters each ``eps_i`` and each dither by its
 own AR model (Yule–Walker, order by AIC) before ``Q`` is formed; ``"eps"`` whitens only
 ``eps`` (dither known white, e.g. Gaussian or a long PRBS, which is white-ish
-only: the reference is then approximate); ``"none"`` is the SPEC's raw form,
+only: the reference is then approximate); ``"none"`` is the raw form of T3.42–T3.43,
 valid only for white ``eps``. The reported ``r`` and band are always the raw
 correlations (what the thesis plots).
 """
@@ -52,7 +52,7 @@ class DitherXcorrResult:
         Per-lag band half-width ``z_{1−α/2}/√N`` (display only).
     q : ndarray, shape (n_out, n_in)
         Portmanteau statistic (on the prewhitened series). Columns whose
-        dither is constant (a held input, SPEC §7) are NaN here, in ``r`` and
+        dither is constant (a held input, docs/methods.md#hold-experiments) are NaN here, in ``r`` and
         in the p-values, and are left out of the family.
     p_value : ndarray, shape (n_out, n_in)
         ``χ²_{L+1}`` upper tail of ``q``.
@@ -89,8 +89,8 @@ class DitherXcorrResult:
 def _adjust(p: np.ndarray, correction: Correction) -> np.ndarray:
     """Holm / Bonferroni adjusted p-values, equal to statsmodels ``multipletests`` (pinned by a test).
 
-    Written out because ``multipletests`` runs ``gc.collect()`` on every call
-    (≈ 60 ms, 90 % of a localisation), which a streaming window cannot afford.
+    Written out because ``multipletests`` runs ``gc.collect()`` on every call, most
+    of a localisation's time (docs/performance-notes.md#multiple-test-correction-cost).
     """
     flat = p.ravel()
     m = flat.size

@@ -1,4 +1,4 @@
-"""Align the tags of one loop on its sample grid ``t0 + k·ts_s`` (DESIGN §1), online.
+"""Align the tags of one loop on its sample grid ``t0 + k·ts_s`` (docs/formats.md#alignment-and-gaps), online.
 
 Each signal arrives on its own topic with its own timestamps. A sample at time
 ``t`` belongs to grid slot ``k = round((t - t0) / ts_s)``, so jitter up to

@@ -55,7 +55,7 @@ class IncrementalARFit:
     Attributes
     ----------
     ar : ndarray, shape (p+1,)
-        Monic lag polynomial ``[1, α₁, …, α_p]`` (SPEC sign convention, as :func:`fit_ar`).
+        Monic lag polynomial ``[1, α₁, …, α_p]`` (sign convention of docs/methods.md#conventions-and-signals, as :func:`fit_ar`).
     sigma2 : float
         ``RSS / nobs``.
     order : int

@@ -26,7 +26,7 @@ def _num(x):
 
 @dataclass(frozen=True)
 class PipelineEvent:
-    """Something the user should see (DESIGN §4 ``events``): a skip, a flag, an error.
+    """Something the user should see (the ``events`` log, docs/formats.md#rerun-recording): a skip, a flag, an error.
 
     Attributes
     ----------
@@ -108,7 +108,7 @@ class WindowResult:
         return None if self.stationarity is None else self.stationarity.stationary
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record; ``assessment`` is the DESIGN §5 window shape when present."""
+        """JSON-ready record; ``assessment`` is the window record when present (docs/formats.md#results-on-the-bus)."""
         out: dict[str, Any] = {
             "loop": self.loop, "kind": self.kind, "window": self.window, "start_index": self.start_index,
             "n": self.n, "start_s": self.start_s, "end_s": self.end_s, "seed": self.seed,

@@ -243,7 +243,7 @@ class AssessmentScheduler:
 
     # ------------------------------------------------------------ the process pool
     def _new_pool(self) -> cf.ProcessPoolExecutor:
-        # BLAS threads per worker: one (STACK-NOTES); read by numpy at import in the child
+        # BLAS threads per worker: one, or P workers' thread pools oversubscribe the cores; read by numpy at import
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
         self.worker_pids = sorted(set(pool.map(warm_worker, range(4 * self.workers))))

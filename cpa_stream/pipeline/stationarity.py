@@ -23,11 +23,10 @@ does not reject               does not reject           ``inconclusive``  False 
 * Only ``unit_root``, where both tests agree, is differenced (``difference =
   "auto"``).
 
-Cost (N = 1000, one BLAS thread, machine shared with other jobs, so noisy):
-``adfuller`` with ``autolag="AIC"`` took ≈ 11 ms, with the lag fixed at
-statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert; 22 at N = 1000) ≈ 1.1 ms, KPSS ≈ 0.05 ms. The
-fixed lag is used: the decision needs a consistent test, not the lag that
-minimises AIC, and 10 ms per window per loop adds up on a busy historian.
+ADF's lag is fixed at statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert):
+the decision needs a consistent test, not the lag that minimises AIC, and the
+AIC search costs ten times the test on every window of every loop
+(docs/performance-notes.md#stationarity-test-cost).
 
 Examples
 --------

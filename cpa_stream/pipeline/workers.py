@@ -4,18 +4,11 @@
 assesses ``P`` windows at a time on spawned worker processes; the default,
 ``workers=1, executor="thread"``, is one assessment thread in this process.
 
-Why worker *processes* for more than one core (measured, see ``docs/scaling.md``
-and ``benchmarks/plant_scale.py --executors``): an assessment at N = 1000,
-B = 500 with AIC order selection spends a large share of its time in
-Python-level bookkeeping and small-array numpy calls that hold the GIL (order
-search, interval methods, stationarity tests); two threads gained far less than
-the second core could give, and every GIL-held millisecond of assessment is a
-millisecond the ingest path (JSON decoding and alignment of ~10 000 samples/s,
-which is pure GIL work) waits. Processes put ingest and assessments on separate
-interpreters. Their cost is small and bounded: a window crosses as one pickle
-(~9 kB for N = 1000: the arrays, the loop's frozen config, the incremental AR
-point estimate), a result comes back as ~1.3 kB, a round trip costs tens of
-microseconds against tens of milliseconds of work. The ``assess`` callable must
+Why worker *processes* for more than one core: much of an assessment holds the
+GIL (order search, interval methods, stationarity tests), so threads gain little
+and starve the ingest path, which is pure GIL work; processes put ingest and
+assessments on separate interpreters, at the cost of one small pickle per window
+(docs/performance-notes.md#worker-processes). The ``assess`` callable must
 then be picklable (a module-level function;
 :func:`~cpa_stream.pipeline.jobs.default_assess` is).
 ``executor="thread"`` keeps everything in-process (tests with closures; one

@@ -3,7 +3,7 @@
 ``"prbs"`` is a random binary sequence ``±σ`` that may switch once every
 ``clock_samples`` samples, each level drawn independently from the seeded
 generator (so channels and replicates are mutually independent, which the
-correlation tests of SPEC §7 rely on; shifted copies of one m-sequence would not
+correlation tests (docs/methods.md#dither-cross-correlation-test) rely on; shifted copies of one m-sequence would not
 be). Its variance is exactly ``variance``; with ``clock_samples = 1`` it is white.
 
 Examples

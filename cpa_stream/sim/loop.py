@@ -1,6 +1,6 @@
 """The closed-loop engine: plant ``G``, model ``Ĝ``, controller, disturbance, dither.
 
-Signal flow (SPEC §0, §5)::
+Signal flow (docs/methods.md#conventions-and-signals, docs/methods.md#mismatch-structure)::
 
     y    = G u + v,          v = G_d a
     yhat = Ĝ u               (total input, dither included)
@@ -93,7 +93,7 @@ class ClosedLoop:
             )
         for what, g in (("plant", self.plant), ("model", self.model)):
             if not g.is_strictly_proper():
-                raise InvalidParameterError(f"{what}: every element must be strictly proper (b >= 1 samples, SPEC §0), got delays {g.delay_samples().tolist()}")
+                raise InvalidParameterError(f"{what}: every element must be strictly proper (b >= 1 samples, the ZOH sample counted), got delays {g.delay_samples().tolist()}")
 
     @property
     def ts_s(self) -> float:
@@ -280,7 +280,7 @@ def simulate(
     setpoint : array_like, optional
         Base set-point, broadcastable to ``(n_outputs, n_samples)`` (0 in burn-in).
     hold : sequence of str or int
-        Inputs held at their operating point for the whole run, dither zeroed (SPEC §7).
+        Inputs held at their operating point for the whole run, dither zeroed (docs/methods.md#hold-experiments).
     method : {"auto", "step", "filter"}
     scenario : str
         Recorded in the result.

@@ -2,7 +2,7 @@
 
 A scenario is defined by its *model*; a :class:`Mismatch` changes one plant
 element ``G_ij`` (or, for a missing interaction, zeroes ``Ĝ_ij`` in the model),
-using the vocabulary of SPEC §9: gain ratio, dead-time change, time-constant
+using the vocabulary of docs/methods.md#effect-vocabulary: gain ratio, dead-time change, time-constant
 ratio, missing interaction, extra (unmodelled) dynamics, or an outright
 replacement of the element.
 

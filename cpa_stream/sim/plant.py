@@ -1,6 +1,6 @@
 """MIMO discrete LTI systems as matrices of SISO transfer functions, and disturbances.
 
-``G[i][j]`` maps input ``j`` to output ``i`` (SPEC §0); ``None`` is a zero element.
+``G[i][j]`` maps input ``j`` to output ``i`` (docs/methods.md#conventions-and-signals); ``None`` is a zero element.
 Signals are arrays whose last two axes are ``(channel, time)``: ``(n, N)`` or
 ``(reps, n, N)``.
 

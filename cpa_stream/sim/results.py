@@ -27,14 +27,14 @@ class SimulationResult:
     u : plant input, dither included (``u = u_c + ud``)
     y : plant output ``G u + v``
     yhat : model prediction ``Ĝ u`` — driven by the *total* input, dither included,
-        so ``eps = y − yhat = θu + v`` and SPEC §5 holds
+        so ``eps = y − yhat = θu + v`` and the structure of docs/methods.md#mismatch-structure holds
     eps : prediction error ``y − yhat``
     v, a : the disturbance and the white innovations that drove it
     ts_s : sample time (plant seconds)
     output_names, input_names : channel names
     plant, model : the true plant ``G`` and the controller's model ``Ĝ``
     controller : str, controller name
-    held_inputs : names of inputs held at their operating point (SPEC §7)
+    held_inputs : names of inputs held at their operating point (docs/methods.md#hold-experiments)
     burn_in_samples : samples simulated and discarded before ``t = 0``
     seed : the seed given (None: fresh entropy)
     scenario : scenario name ("" when run directly)
@@ -81,5 +81,5 @@ class SimulationResult:
         return replace(self, **{s: getattr(self, s)[k] for s in _SIGNALS})
 
     def signals(self) -> dict[str, np.ndarray]:
-        """``{signal: array}`` for the DESIGN §1 signal names (plus ``v`` and ``a``)."""
+        """``{signal: array}`` for the signal names of docs/formats.md#signals-and-topics (plus ``v`` and ``a``)."""
         return {s: getattr(self, s) for s in _SIGNALS}

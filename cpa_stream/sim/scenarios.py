@@ -96,7 +96,7 @@ _COMMON = {"noise_variance": None, "setpoint_dither_variance": None, "input_dith
 
 # --------------------------------------------------------------------------- builders
 def _harris(p) -> _Spec:
-    """SPEC §1 worked example (thesis Eq 2.22–2.24), discrete, Ts = 1."""
+    """The worked example (thesis Eq 2.22–2.24; docs/methods.md#worked-example), discrete, Ts = 1."""
     g = DiscreteTF(np.r_[0, 0, 0, 0, 0.33], np.r_[1, -0.67], 1.0)
     gd = DiscreteTF(np.r_[1, -0.4], np.r_[1, -0.67], 1.0)
     c = DiscreteTF(np.r_[0.7, -0.47], np.r_[0.33, -0.1, 0, 0, -0.23], 1.0)
@@ -172,7 +172,7 @@ def _mimo3(p) -> _Spec:
 _DMC_DEFAULTS = {"prediction_horizon": 50, "control_horizon": 3, "move_suppression": 1.01, "disturbance_tau_s": 20.0}
 
 SCENARIOS: dict[str, tuple[Callable[[dict], _Spec], dict, str]] = {
-    "harris-example": (_harris, {}, "SPEC §1 worked example: 0.33z⁻⁴/(1−0.67z⁻¹), G_d=(1−0.4z⁻¹)/(1−0.67z⁻¹), a~N(0,0.36); ξ=1.516"),
+    "harris-example": (_harris, {}, "thesis worked example: 0.33z⁻⁴/(1−0.67z⁻¹), G_d=(1−0.4z⁻¹)/(1−0.67z⁻¹), a~N(0,0.36); ξ=1.516"),
     "fopdt-imc": (_fopdt_imc, {"gain": 2.0, "tau_s": 10.0, "dead_time_s": 5.0, "lambda_s": 5.0, "ts_s": 1.0,
                                "disturbance_tau_s": 5.0},
                   "FOPDT 2e^{-5s}/(10s+1), Ts=1 s, IMC λ=5 s (thesis Eq 3.13); rd var 0.5, v=1/(5s+1) on var 0.1"),

@@ -2,9 +2,9 @@
 
 Discrete transfer functions are stored in *ascending powers of z⁻¹* (``num[k]``
 multiplies ``z⁻ᵏ``), the form :func:`scipy.signal.lfilter` takes; leading zeros
-of ``num`` are the delay. SPEC §0's ``b`` (whole samples from a change in ``u``
-to the first response in ``y``, ZOH sample included) is
-:attr:`DiscreteTF.delay_samples`.
+of ``num`` are the delay. The Harris horizon ``b`` (whole samples from a change
+in ``u`` to the first response in ``y``, ZOH sample included;
+docs/methods.md#harris-horizon-b) is :attr:`DiscreteTF.delay_samples`.
 
 :func:`discretise` is the zero-order-hold equivalent with *exact* dead time:
 ``θ = (d + f)·Ts`` with ``0 ≤ f < 1``; the whole part is ``z^{-d}``, the

@@ -1,4 +1,4 @@
-"""Monte Carlo validation of the interval methods (SPEC §4): pure numerical core, no I/O.
+"""Monte Carlo validation of the interval methods (docs/methods.md#monte-carlo-validation): pure numerical core, no I/O.
 
 * :mod:`.truth` — exact ξ, τ_s of a scenario and the AR(p) pseudo-true values;
 * :mod:`.aggregate` — sampling distribution and per-method coverage summaries;

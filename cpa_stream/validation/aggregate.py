@@ -1,7 +1,7 @@
 """Monte Carlo summaries: the true sampling distribution and per-method coverage.
 
 Pure functions on arrays of per-window results; no simulation, no I/O. The
-shapes follow DESIGN §5 ("validate coverage"): a :class:`SamplingDistribution`
+shapes follow the coverage document (docs/formats.md#coverage-document): a :class:`SamplingDistribution`
 is the ``truth`` block of one ``N``, a :class:`MethodCoverage` one entry of
 ``methods``.
 
@@ -34,7 +34,7 @@ from ..errors import InsufficientDataError, InvalidParameterError
 
 __all__ = ["SamplingDistribution", "MethodCoverage", "sampling_distribution", "method_coverage", "QUANTILES"]
 
-#: quantiles of the true sampling distribution (DESIGN §5 keys)
+#: quantiles of the true sampling distribution (keys of docs/formats.md#coverage-document)
 QUANTILES: tuple[float, ...] = (0.025, 0.5, 0.975)
 
 

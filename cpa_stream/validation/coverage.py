@@ -1,4 +1,4 @@
-"""The Monte Carlo coverage study (SPEC §4; thesis Tables 2-1..2-3, Figure 2-7).
+"""The Monte Carlo coverage study (thesis Tables 2-1..2-3, Figure 2-7; docs/methods.md#monte-carlo-validation).
 
 For every window length ``N`` the scenario is simulated ``mc`` times in one
 vectorised call, each window is assessed by :func:`.windows.assess_mc_window`
@@ -7,7 +7,7 @@ the *true* sampling distribution of ``ξ̂`` and ``τ̂_s`` over the windows, an
 every interval method its actual coverage of the true value (with the Monte
 Carlo error), mean width, and mean bias / se estimates against the truth.
 
-The AR route is biased on the Harris example (SPEC §1): AR(p) intervals are
+The AR route is biased on the Harris example (docs/methods.md#worked-example): AR(p) intervals are
 centred on the AR(p) *projection*, not on the truth. Each AR-route method
 therefore also reports ``coverage_pseudo_true``: coverage of the pseudo-true
 ξ of the order each window selected (:mod:`.truth`).
@@ -168,7 +168,7 @@ class CoverageAtN:
 
 @dataclass(frozen=True)
 class CoverageStudyResult:
-    """A whole study; ``to_dict()`` is the DESIGN §5 "validate coverage" document."""
+    """A whole study; ``to_dict()`` is the coverage document (docs/formats.md#coverage-document)."""
 
     config: CoverageStudyConfig
     truth: ScenarioTruth

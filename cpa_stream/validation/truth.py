@@ -11,7 +11,7 @@ so ``ψ`` and hence ``ξ`` and ``τ_s`` follow exactly from
 *projection* of that process; as ``N → ∞`` least squares converges to the
 Yule–Walker solution at the true autocovariance (statsmodels ``arma_acovf``),
 whose indices are the *pseudo-true* values the AR-based intervals really
-estimate (SPEC §1: AR(10) 1.299, AR(20) 1.387 against ξ = 1.516 on the example).
+estimate (docs/methods.md#worked-example: AR(10) 1.299, AR(20) 1.387 against ξ = 1.516 on the example).
 
 Examples
 --------
@@ -48,7 +48,7 @@ class ScenarioTruth:
     xi, eta : float
         True Harris index ``ξ`` and ``η = 1/ξ``.
     settling_time : int
-        True ``τ_s`` (0-based lag, SPEC §1).
+        True ``τ_s`` (0-based lag, docs/methods.md#settling-time).
     delay_samples : int
         Harris horizon ``b`` (the plant's delay, ZOH sample included).
     threshold : float

@@ -31,7 +31,7 @@ from ..intervals import summarise
 __all__ = ["WindowRecord", "assess_mc_window", "ANALYTIC_METHODS", "BOOTSTRAP_METHODS"]
 
 BOOTSTRAP_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
-#: analytic comparators (SPEC §3); only the normal method exists for the ARMA route
+#: analytic comparators (docs/methods.md#analytic-comparators); only the normal method exists for the ARMA route
 ANALYTIC_METHODS: tuple[str, ...] = ("normal_method", "delta", "profile_likelihood")
 _NAN2 = (math.nan, math.nan)
 _BOUNDS = {"xi": (1.0, None), "settling_time": (0.0, None)}

@@ -1,4 +1,4 @@
-"""The model-plant mismatch workflow (SPEC §9): find → name → add → show the gap shrink.
+"""The model-plant mismatch workflow (docs/methods.md#mismatch-workflow): find → name → add → show the gap shrink.
 
 Pure numerical core (arrays and model files in, frozen results out). Modules:
 

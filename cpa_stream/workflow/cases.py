@@ -1,7 +1,7 @@
 """Hidden-effect cases: a seeded plant that differs from a model by zero, one or two effects, and its data.
 
 The workflow is handed only ``case.model`` and ``case.data``; ``case.truth``
-is for the checker. Kinds drawn: every entry of the SPEC §9 vocabulary on any
+is for the checker. Kinds drawn: every entry of the effect vocabulary (docs/methods.md#effect-vocabulary) on any
 pair, SISO (IMC) and 2×2 MIMO (DMC), "no mismatch" and "disturbance model
 changed only". Unstable draws are redrawn from the same generator.
 

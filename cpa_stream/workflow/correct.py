@@ -1,4 +1,4 @@
-"""*Add*: put the named effects into the model, and express several rounds against the original (SPEC §9.3).
+"""*Add*: put the named effects into the model, and express several rounds against the original (docs/methods.md#add-step).
 
 A round's effects are estimated against *that round's* model. Over rounds they
 compose: gain and time-constant ratios multiply, dead-time shifts add, an

@@ -1,6 +1,6 @@
 """Measured closed-loop data for the workflow, and the model's prediction error on it.
 
-Conventions (SPEC §0, §5 and the simulator's documented ``yhat = Ĝ u``): ``u`` is
+Conventions (docs/methods.md#mismatch-structure and the simulator's documented ``yhat = Ĝ u``): ``u`` is
 the *total* manipulated variable, dither included, and the prediction error is
 ``eps = y − Ĝ u``. With that ``u`` the identity ``eps = θ u + v`` holds exactly,
 so ``eps`` can be recomputed offline for any candidate model without re-running

@@ -1,4 +1,4 @@
-"""*Find*: where model and measurement disagree, per ``(output, input)`` pair, with the evidence (SPEC §9.1).
+"""*Find*: where model and measurement disagree, per ``(output, input)`` pair, with the evidence (docs/methods.md#find-step).
 
 Two tests, each with a stated family-wise level ``1 − level``:
 
@@ -15,7 +15,7 @@ Two tests, each with a stated family-wise level ``1 − level``:
    ``eps = θ u + v`` gives ``Π = θ Ω`` exactly as for set-point dither.
 
 A candidate whose ``θ̂`` band excludes zero is *mismatched*. Candidates the
-bands cannot separate are *ambiguous*: the hold-experiment planner (SPEC §7,
+bands cannot separate are *ambiguous*: the hold-experiment planner (docs/methods.md#hold-experiments,
 Results 3–4) is asked for the fewest experiments that would settle them, given
 what ``θ̂`` already confirmed. Nothing is guessed.
 """
@@ -62,7 +62,7 @@ def _attribute(candidates: frozenset, confirmed: frozenset, ny: int, nu: int, ki
         # no pair-wise excitation: a flagged row without a confirmed pair stays open
         open_rows = rows - {i for i, _ in confirmed}
         amb = frozenset(p for p in candidates if p[0] in open_rows)
-        exps = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (SPEC §7 Result 4)"
+        exps = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (Result 4)"
                      for j in sorted({j for _, j in amb}))
         return confirmed, amb, exps
     state = initial_state(candidates, ny, nu)

@@ -1,4 +1,4 @@
-"""*Name*: which effect of the fixed vocabulary explains a mismatched pair, with estimate and interval (SPEC §9.2).
+"""*Name*: which effect of the fixed vocabulary explains a mismatched pair, with estimate and interval (docs/methods.md#name-step).
 
 For a mismatched pair the plant's impulse response is estimated directly,
 ``g̃ = ĝ + θ̂`` (and ``g̃* = ĝ + θ̂*`` for every sieve-bootstrap replicate), and

@@ -1,4 +1,4 @@
-"""Frozen results of the mismatch workflow (SPEC §9) and their DESIGN §5 JSON form."""
+"""Frozen results of the mismatch workflow and their JSON form (docs/formats.md#mismatch-document)."""
 from __future__ import annotations
 
 import math
@@ -90,7 +90,7 @@ class FindResult:
     ambiguous : frozenset of (i, j)
         Flagged candidates the data cannot attribute; see ``experiments``.
     experiments : tuple of str
-        Hold-input experiments (planner, SPEC §7) that would resolve ``ambiguous``.
+        Hold-input experiments (planner, docs/methods.md#hold-experiments) that would resolve ``ambiguous``.
     """
 
     xcorr: Any

@@ -1,4 +1,4 @@
-"""The whole SPEC §9 loop: find → name → add on the estimation data, repeated; then shrink on held-out data."""
+"""The whole mismatch workflow (docs/methods.md#mismatch-workflow): find → name → add on the estimation data, repeated; then shrink on held-out data."""
 from __future__ import annotations
 
 import math
@@ -109,7 +109,7 @@ def run_workflow(
     max_lag: int | None = None, n_boot: int = 200, n_boot_gap: int = 100, level: float = 0.95, seed=None,
     progress: Callable[[str], None] | None = None,
 ) -> WorkflowResult:
-    """Find, name and correct model-plant mismatch; show the gap on held-out data (SPEC §9).
+    """Find, name and correct model-plant mismatch; show the gap on held-out data (docs/methods.md#mismatch-workflow).
 
     Parameters
     ----------

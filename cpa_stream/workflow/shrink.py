@@ -1,4 +1,4 @@
-"""*Show the gap shrink*: the original and the corrected model on held-out data (SPEC §9.4).
+"""*Show the gap shrink*: the original and the corrected model on held-out data (docs/methods.md#shrink-step).
 
 Both models predict the *same* measured ``u`` from the first sample of the
 record (so the held-out segment starts with settled model states), and are

@@ -4,9 +4,8 @@ Why not the joint ``[v¹; v²]`` sieve of :func:`~cpa_stream.mismatch.closed_loo
 in closed loop ``v² = u − Ω r`` and ``v¹ = eps − Π r`` are two filtered copies of
 the same disturbance (``v² ≈ −Q v¹`` under IMC), and the error of ``θ̂`` is the
 small difference ``v¹ − θ v²``; a VAR that is slightly off on either channel
-misstates it. Measured on the SISO IMC case of :mod:`.cases` (30 data sets,
-N = 2000): the joint sieve gave a gain-ratio s.e. 0.014 against a Monte Carlo
-s.d. of 0.020 (coverage 83 % at nominal 95 %).
+misstates it: its bands were too narrow on the SISO IMC case of :mod:`.cases`
+(docs/performance-notes.md#interval-calibration).
 
 Here the error is used in its exact linear form. With ``eps = θ u + v`` and the
 dither ``d`` independent of ``v``, ``Π̂ = θ Ω̂ + ĉ(d, v) R⁻¹`` (Toeplitz solve), so

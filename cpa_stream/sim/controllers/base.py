@@ -6,8 +6,8 @@ and a set of held inputs, into :class:`ControllerSS`
     s⁺ = A s + B w,   u_c = C s + D w,   w = [r; y; eps]   (3·n_outputs inputs)
 
 where ``u_c`` is the controller's own output (the dither is added after it,
-SPEC §0). The engine (:mod:`cpa_stream.sim.loop`) knows nothing else about
-controllers. Held inputs (SPEC §7) get zero rows in ``C`` and ``D``: the input is
+docs/methods.md#harris-horizon-b). The engine (:mod:`cpa_stream.sim.loop`) knows nothing else about
+controllers. Held inputs (docs/methods.md#hold-experiments) get zero rows in ``C`` and ``D``: the input is
 frozen at its operating point and the controller must not count on moving it.
 """
 from __future__ import annotations

@@ -10,10 +10,10 @@ first of ``M`` moves minimising ``‖r − ŷ‖²`` with the diagonal of ``Aᵀ
     Δu = K_1 (r − free − eps),   K = (AᵀA ∘ diag-scaling)⁻¹ Aᵀ,  A the dynamic matrix.
 
 Because ``eps`` uses the *total* input ``u`` while the free response uses ``u_c``,
-the loop has exactly the IMC structure of SPEC §5 with respect to the dither:
+the loop has exactly the IMC structure (docs/methods.md#mismatch-structure) with respect to the dither:
 with a perfect model ``eps = v`` and the controller does not react to ``u_d``.
 The free response is computed exactly from the model state (no truncated step
-model). Held inputs (SPEC §7) are removed from the dynamic matrix.
+model). Held inputs (docs/methods.md#hold-experiments) are removed from the dynamic matrix.
 
 Examples
 --------
@@ -94,7 +94,7 @@ class DMCController:
             raise InvalidParameterError("model: DMC needs the controller's process model Ĝ, got None")
         ss = model.to_ss()
         if np.any(ss.d):
-            raise InvalidParameterError("model: DMC needs a strictly proper model (every b_ij >= 1, SPEC §0)")
+            raise InvalidParameterError("model: DMC needs a strictly proper model (every b_ij >= 1, the ZOH sample counted)")
         ny, nu = model.shape
         held = _check_hold(hold, nu)
         free = np.array([j for j in range(nu) if j not in held], dtype=int)

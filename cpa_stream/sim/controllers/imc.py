@@ -1,7 +1,7 @@
-"""Internal model control: ``u_c = Q (r − eps)``, ``eps = y − Ĝ u`` (SPEC §5).
+"""Internal model control: ``u_c = Q (r − eps)``, ``eps = y − Ĝ u`` (docs/methods.md#mismatch-structure).
 
 Two designs, both made in continuous time and ZOH-discretised (step-invariant,
-so the steady-state gain ``K_Q = 1/K_Ĝ`` is kept exactly, which SPEC §6's gain
+so the steady-state gain ``K_Q = 1/K_Ĝ`` is kept exactly, which the gain result of docs/methods.md#siso-mismatch
 result relies on):
 
 * :func:`imc_fopdt` — thesis Eq 3.13: ``Q = (τ̂s + 1)/(K̂(λs + 1))``.
