@@ -259,8 +259,8 @@ class _Profile:
 
         In ``φ`` the line search steps past the unit circle, where ξ is infinite
         and its gradient meaningless; SLSQP then stops ("Rank-deficient equality
-        constraint subproblem"): at N = 200 every one of 40 AR(10) windows of the
-        worked example failed so for the upper limit. Over ``u`` the constraint is
+        constraint subproblem"), which is the usual case for the upper limit of
+        short windows (docs/performance-notes.md#profile-likelihood-fallback). Over ``u`` the constraint is
         finite and smooth everywhere; gradients are central differences in ``u``
         (2p models per evaluation, batched). ``None`` if this fails too.
         """

@@ -272,7 +272,7 @@ def _draw(rng: np.random.Generator, resid: np.ndarray, sigma2: np.ndarray, shape
         scale = np.sqrt(sigma2).reshape((-1,) + (1,) * (len(shape) - 1))
         return rng.standard_normal(shape) * scale
     centred = resid - resid.mean(axis=1, keepdims=True)
-    idx = rng.integers(0, centred.shape[1], size=shape, dtype=np.int32)  # int32: ~25 % faster draw + gather
+    idx = rng.integers(0, centred.shape[1], size=shape, dtype=np.int32)  # int32: faster draw + gather (docs/performance-notes.md#bootstrap-innovation-draws)
     if centred.shape[0] == 1:
         return centred[0][idx]
     rows = np.arange(centred.shape[0]).reshape((-1,) + (1,) * (len(shape) - 1))

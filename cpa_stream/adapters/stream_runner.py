@@ -346,7 +346,7 @@ def add_loop_config_arg(parser, *, required: bool = False) -> None:
     """``--config LOOPS.toml`` (docs/formats.md#loop-configuration). Call after ``add_zenoh_args`` on a parser made with
     ``conflict_handler="resolve"``: Zenoh's own JSON5 file then stays on ``-c`` / ``--zenoh-config``."""
     parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
-                        help="loop configuration (TOML, docs/formats.md#loop-configuration)")
+                        help="loop configuration (TOML, docs/formats.md)")
     if any(a.dest == "zenoh_config" for a in parser._actions):
         parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
                             help="Zenoh JSON5 configuration file (also -c)")

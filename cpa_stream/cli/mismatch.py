@@ -28,9 +28,9 @@ __all__ = ["add_parser", "run", "load_data"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("mismatch", help="find / name / add / shrink model-plant mismatch (docs/methods.md#mismatch-workflow)",
+    p = subparsers.add_parser("mismatch", help="find / name / add / shrink model-plant mismatch (docs/methods.md)",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--model", required=True, metavar="MODEL.toml", help="process model file (docs/formats.md#process-model-file)")
+    p.add_argument("--model", required=True, metavar="MODEL.toml", help="process model file (TOML, docs/formats.md)")
     p.add_argument("--data", required=True, metavar="LOG.mcap|FILE", help="measured closed-loop data with dither")
     p.add_argument("--holdout", type=float, default=0.3, metavar="FRACTION", help="fraction kept for the before/after check (default 0.3)")
     p.add_argument("--report", metavar="OUT.md", default=None, help="write a markdown report with PNG plots (needs matplotlib)")
@@ -41,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--level", type=float, default=0.95, help="family-wise level / interval level (default 0.95)")
     p.add_argument("--n-coef", type=int, default=None, help="coefficients of θ̂ (default: from the model's settling time)")
     p.add_argument("--prefix", default=None, help="only MCAP topics under this key prefix")
-    p.add_argument("--save", metavar="OUT.rrd", default=None, help="write a Rerun recording (mismatch/..., docs/formats.md#rerun-recording)")
+    p.add_argument("--save", metavar="OUT.rrd", default=None, help="write a Rerun recording (mismatch/... entities, docs/formats.md)")
     add_json_arg(p)
     return p
 

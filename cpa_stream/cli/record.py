@@ -1,4 +1,4 @@
-"""cpa-stream record: historian recorder, Zenoh key expression -> MCAP (docs/formats.md#mcap-logs).
+"""cpa-stream record: historian recorder, Zenoh key expression -> MCAP (format: docs/formats.md).
 
 Example::
 

@@ -1,4 +1,4 @@
-"""cpa-stream replay: an MCAP log (docs/formats.md#mcap-logs) into the pipeline (as fast as possible) or onto Zenoh.
+"""cpa-stream replay: an MCAP log into the pipeline (as fast as possible) or onto Zenoh (format: docs/formats.md).
 
 Examples::
 
@@ -31,7 +31,7 @@ __all__ = ["add_parser", "run"]
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("replay", help="replay an MCAP log into the pipeline or onto Zenoh",
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
-    p.add_argument("log", metavar="LOG.mcap", help="MCAP log (docs/formats.md#mcap-logs)")
+    p.add_argument("log", metavar="LOG.mcap", help="MCAP log (docs/formats.md)")
     add_zenoh_args(p)
     from ..adapters.stream_runner import add_loop_config_arg
     from recorders.rerun_sink import add_rerun_args

@@ -43,7 +43,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0], epilog="scenarios: " + ", ".join(list_scenarios()))
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
                    help="one of: " + ", ".join(list_scenarios()) + " (or give --model)")
-    p.add_argument("--model", default=None, metavar="FILE", help="process model file (docs/formats.md#process-model-file) instead of a scenario")
+    p.add_argument("--model", default=None, metavar="FILE", help="process model file (TOML, docs/formats.md) instead of a scenario")
     p.add_argument("--plant", default=None, metavar="FILE", help="with --model: the true plant's model file (default: the model)")
     p.add_argument("--noise-variance", type=float, default=0.1, help="with --model: white-noise variance per output (default 0.1)")
     p.add_argument("--disturbance-tau", type=float, default=5.0, metavar="SECONDS",
@@ -56,7 +56,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mismatch", default=None, metavar="SPEC",
                    help="preset (shell-example-1, shell-example-2, ...) or 'G21:gain=1.2,dead_time_s=3;y1/u2:tau=1.5'")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="scenario parameter, repeatable")
-    p.add_argument("--hold", action="append", default=[], metavar="INPUT", help="hold this input at its operating point (docs/methods.md#hold-experiments)")
+    p.add_argument("--hold", action="append", default=[], metavar="INPUT", help="hold this input at its operating point (a partial-control experiment, docs/methods.md)")
     p.add_argument("--mcap", default=None, metavar="OUT", help="write the signals to this MCAP log")
     p.add_argument("--publish", action="store_true", help="publish the signals on Zenoh at plant pace x --speed")
     p.add_argument("--speed", type=float, default=1.0, help="plant seconds per wall second when publishing (0/inf: as fast as possible)")

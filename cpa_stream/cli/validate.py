@@ -1,4 +1,4 @@
-"""cpa-stream validate: Monte Carlo coverage and model-order studies (docs/methods.md#monte-carlo-validation, docs/formats.md#coverage-document).
+"""cpa-stream validate: Monte Carlo coverage and model-order studies (docs/methods.md, docs/formats.md).
 
 Examples::
 
@@ -49,7 +49,7 @@ def _order(text: str):
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("validate", help="Monte Carlo coverage / model-order study (docs/methods.md#monte-carlo-validation)",
+    p = subparsers.add_parser("validate", help="Monte Carlo coverage / model-order study (docs/methods.md)",
                               description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="study", required=True, metavar="STUDY")
     c = sub.add_parser("coverage", help="actual coverage of every interval method against the true ξ and τ_s")
