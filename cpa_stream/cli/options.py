@@ -73,10 +73,10 @@ def recording_target(args: argparse.Namespace) -> RecordingTarget:
 
 
 def add_loop_config_arg(parser, *, required: bool = False) -> None:
-    """``--config LOOPS.toml`` (DESIGN §2). Call after ``add_zenoh_args`` on a parser made with
+    """``--config LOOPS.toml`` (docs/formats.md#loop-configuration). Call after ``add_zenoh_args`` on a parser made with
     ``conflict_handler="resolve"``: Zenoh's own JSON5 file then stays on ``-c`` / ``--zenoh-config``."""
     parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
-                        help="loop configuration (DESIGN §2 TOML)")
+                        help="loop configuration (TOML, docs/formats.md)")
     if any(a.dest == "zenoh_config" for a in parser._actions):
         parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
                             help="Zenoh JSON5 configuration file (also -c)")

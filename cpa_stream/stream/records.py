@@ -57,7 +57,7 @@ def _num(x):
 
 @dataclass(frozen=True)
 class PipelineEvent:
-    """Something the user should see (DESIGN §4 ``events``): a skip, a flag, an error.
+    """Something the user should see (the ``events`` log, docs/formats.md#rerun-recording): a skip, a flag, an error.
 
     Attributes
     ----------

@@ -4,7 +4,7 @@
 what it hands out:
 
 * each :class:`~cpa_stream.stream.WindowResult` becomes one *window record*
-  (:func:`window_record`: the DESIGN §5 window dict of its assessment, plus
+  (:func:`window_record`: the window record of its assessment, docs/formats.md#pipeline-additions, plus
   ``window``, ``complete``, ``seed``, ``point``, ``error`` and the pipeline's
   flags merged into ``flags``), logged to the Rerun sink (``log_window``, with the
   ε–dither correlation as ``log_xcorr``), published on the results bus, and kept
