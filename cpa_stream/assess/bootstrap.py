@@ -33,7 +33,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.signal import lfilter
 
-from cpa_stream.assess.indices import closed_loop_indices
+from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
 from cpa_stream.assess.intervals import ALL_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
 from cpa_stream.checks import check_choice, check_int
@@ -462,7 +462,7 @@ def residual_bootstrap(
 def _flags(est: dict[str, float], n_invalid: dict[str, int], reps: int) -> tuple[str, ...]:
     flags: list[str] = []
     if not np.isfinite(est["settling_time"]):
-        flags.append("settling_time rejected: tau_s > 300 samples or not provable")
+        flags.append(SETTLING_REJECTED)
     if n_invalid["xi"]:
         flags.append(f"{n_invalid['xi']} of {reps} replicate fits unstable; left out of the xi/eta intervals")
     if n_invalid["settling_time"] > n_invalid["xi"]:

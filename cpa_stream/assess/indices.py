@@ -37,10 +37,13 @@ __all__ = [
     "closed_loop_indices",
     "ClosedLoopIndices",
     "SETTLING_REJECT_SAMPLES",
+    "SETTLING_REJECTED",
 ]
 
 #: A settling time beyond this many samples is flagged, not reported (docs/methods.md#settling-time).
 SETTLING_REJECT_SAMPLES = 300
+#: the flag a window carries when its settling time is beyond the limit or cannot be proved
+SETTLING_REJECTED = f"settling_time rejected: tau_s > {SETTLING_REJECT_SAMPLES} samples or not provable"
 
 
 def _pair(ar, ma) -> tuple[np.ndarray, np.ndarray, bool]:

@@ -6,7 +6,8 @@ What a control engineer expects from a traffic light, judged on the *interval* o
 * ``"poor"`` — the whole interval lies above the alarm level ``xi_alarm``;
 * ``"marginal"`` — the interval straddles it;
 * ``"ok"`` — the whole interval lies below it;
-* ``"slow"`` — ``"ok"`` on ξ, but the settling time exceeds :data:`SETTLING_LIMIT_SAMPLES`;
+* ``"slow"`` — ``"ok"`` on ξ, but the settling time exceeds :data:`SETTLING_LIMIT_SAMPLES`
+  (a rejected settling time, null in the record, flags the window and counts as slow);
 * ``"not assessed"`` — the window has no ξ (gaps, refused data: the reason is in its flags);
 * ``"error"`` — the assessment failed;
 * ``"no data"`` — the loop has no window at all.
@@ -18,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Literal
 
-from cpa_stream.assess.indices import SETTLING_REJECT_SAMPLES
+from cpa_stream.assess.indices import SETTLING_REJECT_SAMPLES, SETTLING_REJECTED
 
 __all__ = ["Verdict", "VERDICTS", "XI_ALARM", "BAND_METHOD", "SETTLING_LIMIT_SAMPLES", "verdict", "band"]
 
@@ -50,6 +51,8 @@ def verdict(rec: Mapping[str, Any] | None, *, xi_alarm: float = XI_ALARM, band_m
     'poor'
     >>> verdict({"harris": {"xi": 1.4, "ci": {"bc_percentile": [1.2, 1.7]}}, "settling_time": {"value": 420}})
     'slow'
+    >>> verdict({"harris": {"xi": 1.4, "ci": {}}, "settling_time": {"value": None}, "flags": [SETTLING_REJECTED]})
+    'slow'
     >>> verdict({"harris": None, "flags": ["constant signal (dead tag?)"]}), verdict(None)
     ('not assessed', 'no data')
     """
@@ -68,5 +71,6 @@ def verdict(rec: Mapping[str, Any] | None, *, xi_alarm: float = XI_ALARM, band_m
         return "poor"
     if hi < xi_alarm:
         tau = (rec.get("settling_time") or {}).get("value")
-        return "slow" if tau is not None and tau > SETTLING_LIMIT_SAMPLES else "ok"
+        rejected = any(str(f).startswith(SETTLING_REJECTED.split(":")[0]) for f in rec.get("flags") or ())
+        return "slow" if rejected or (tau is not None and tau > SETTLING_LIMIT_SAMPLES) else "ok"
     return "marginal"
