@@ -263,3 +263,19 @@ def test_eps_dither_xcorr_per_window(gain, flagged):
         assert int(np.argmax(np.abs(by["L"].xcorr.r[0, 0]))) == 2
     d = by["L"].to_dict()
     assert d["xcorr"]["inputs"] == ["ud"] and len(d["xcorr"]["r"][0][0]) == 6
+
+
+def test_online_point_fit_is_the_bootstraps_point_fit_with_aic_order():
+    """One point estimate per window: the incremental AR (AIC on the common hold-back) equals the assessment's ξ."""
+    t, y, u = _data(500, seed=5)
+    res = []
+    with Pipeline(_cfg(extra='reps = 49\nlevel = 0.9\norder = "aic"\nmax_order = 8\n', backlog="keep_all"),
+                  on_result=res.append) as p:
+        _feed(p, t, y, u, 37)
+    assert res and all(r.assessment is not None for r in res)
+    for r in res:
+        assert r.point["order"] == r.assessment.order
+        assert r.point["xi"] == pytest.approx(r.assessment.harris["xi"].value, rel=1e-9)
+    from cpa_stream.stream.records import window_record
+    rec = window_record(res[0])
+    assert "xi" not in rec["point"] and rec["point"]["order"] == rec["order"]       # the record carries one ξ

@@ -167,6 +167,8 @@ def window_record(result: WindowResult) -> dict[str, Any]:
     with the pipeline's facts: ``window``, ``start_index``, ``start_s``, ``end_s``,
     ``n``, ``complete``, ``seed``, ``stationary``, the online ``point`` estimate, ``error``,
     and the pipeline's flags before the assessment's (a failure adds ``not assessed: …``).
+    A record carries one ξ: the assessment's; the online point estimate's ξ and η
+    appear only in a window that has no assessment.
 
     Examples
     --------
@@ -190,7 +192,8 @@ def window_record(result: WindowResult) -> dict[str, Any]:
     if result.error:
         flags.append(f"not assessed: {result.error}")
     point = None if result.point is None else {
-        k: (int(v) if k == "order" and v is not None else v) for k, v in result.point.items()}
+        k: (int(v) if k == "order" and v is not None else v) for k, v in result.point.items()
+        if assessed is None or k not in ("xi", "eta")}   # one ξ per record: the assessment's, when there is one
     rec.update(flags=flags, window=result.window, start_index=result.start_index, complete=result.complete,
                seed=result.seed, point=point, error=result.error)
     return json_safe(rec)

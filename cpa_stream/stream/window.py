@@ -176,7 +176,8 @@ class SlidingWindows:
         if self._ar is not None:
             self._feed_ar(start + self.window)
             try:
-                point = self._ar.get(self.ar_order)
+                # AIC on the common hold-back, coefficients kept from it: the bootstrap's own point fit
+                point = self._ar.get(self.ar_order, hold_back=self._ar.max_order if self.ar_order == "aic" else None)
             except CpaError as exc:
                 note = str(exc)
         self.emitted += 1
