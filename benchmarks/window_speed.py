@@ -20,7 +20,8 @@ from scipy.signal import lfilter
 
 from cpa_stream.models.ar import fit_ar
 from cpa_stream.config import load_config
-from cpa_stream.stream import IncrementalAR, Pipeline
+from cpa_stream.models.incremental_ar import IncrementalAR
+from cpa_stream.stream import Pipeline
 
 
 def _ar_costs(y: np.ndarray, window: int, hop: int, order: int) -> tuple[float, float]:

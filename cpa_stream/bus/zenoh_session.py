@@ -43,13 +43,11 @@ from typing import Literal
 
 import zenoh
 
+from cpa_stream.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, MODES, Mode
 from cpa_stream.errors import ConfigError, InvalidParameterError
 
 __all__ = ["Mode", "MODES", "DEFAULT_ROUTER_ENDPOINT", "make_config", "open_session"]
 
-Mode = Literal["peer", "client", "router"]
-MODES: tuple[str, ...] = ("peer", "client", "router")
-DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
 _DEFAULT_LISTEN: dict[str, list[str]] = {"peer": ["tcp/127.0.0.1:0"], "client": [], "router": [DEFAULT_ROUTER_ENDPOINT]}
 _DEFAULT_CONNECT: dict[str, list[str]] = {"peer": [DEFAULT_ROUTER_ENDPOINT], "client": [DEFAULT_ROUTER_ENDPOINT], "router": []}

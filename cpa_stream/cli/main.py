@@ -18,47 +18,57 @@ from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 __all__ = ["main", "COMMANDS"]
 
-#: subcommand name -> module under cpa_stream.cli (the README's table order)
-COMMANDS: dict[str, str] = {
-    "demo": "demo",
-    "watch": "watch",
-    "replay": "replay",
-    "record": "record",
-    "simulate": "simulate",
-    "assess": "assess",
-    "mismatch": "mismatch",
-    "validate": "validate",
-    "inspect": "inspect",
-    "status": "status",
+#: subcommand -> (module under cpa_stream.cli, one line for the top-level help), in the README's table order
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "simulated plant -> embedded loopback Zenoh -> pipeline -> demo.rrd, with a summary"),
+    "watch": ("watch", "attach to a live Zenoh bus and assess the configured loops"),
+    "record": ("record", "historian recorder: every sample on a Zenoh key expression into MCAP"),
+    "replay": ("replay", "an MCAP log through the same pipeline (or back onto Zenoh)"),
+    "assess": ("assess", "batch assessment of a data file (CSV, whitespace, Parquet, MCAP)"),
+    "simulate": ("simulate", "closed-loop scenarios to MCAP and/or Zenoh"),
+    "mismatch": ("mismatch", "find, name, add and shrink model-plant mismatch on held-out data"),
+    "validate": ("validate", "Monte Carlo coverage of the interval methods against the known truth"),
+    "inspect": ("inspect", "read .rrd recordings back: windows x indices with intervals"),
+    "status": ("status", "every configured loop on the bus, its worker, last window and state"),
 }
+
+DESCRIPTION = """cpa-stream: control-loop performance assessment with honest intervals.
+
+Harris index and settling time with bootstrap bias, standard error and confidence
+intervals, per sliding window, on a live Zenoh bus or recorded MCAP logs, with
+model-plant mismatch diagnosis; results go to Rerun recordings and JSON.
+Run 'cpa-stream COMMAND --help' for a command's options."""
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def _available() -> dict[str, object]:
-    mods = {}
-    for name, mod in COMMANDS.items():
-        try:
-            mods[name] = importlib.import_module(f"{__package__}.{mod}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{mod}":
-                raise
-    return mods
+def _command_in(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), or None."""
+    return next((a for a in argv if a in COMMANDS), None)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cpa-stream", description=__doc__.splitlines()[0])
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s module is imported (all of them when None), so that
+    ``cpa-stream --help`` and argument errors load no numerical stack."""
+    parser = argparse.ArgumentParser(prog="cpa-stream", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, mod in _available().items():
-        p = mod.add_parser(sub)
-        p.set_defaults(_run=mod.run)
+    for name, (module, summary) in COMMANDS.items():
+        if command is None or name == command:
+            mod = importlib.import_module(f"{__package__}.{module}")
+            p = mod.add_parser(sub)
+            p.set_defaults(_run=mod.run)
+        else:
+            sub.add_parser(name, help=summary, add_help=False)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     sigterm_as_interrupt()  # commands that need their own SIGTERM handling install it later
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = _command_in(argv)
+    parser = build_parser(command or "")
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],

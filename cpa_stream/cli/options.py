@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
-import zenoh
-
-from cpa_stream.bus.zenoh_session import DEFAULT_ROUTER_ENDPOINT, MODES, make_config
+from cpa_stream.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, MODES
 from cpa_stream.cli.common import write_json
-from cpa_stream.config import PipelineConfig
-from cpa_stream.assess.verdict import XI_ALARM
-from cpa_stream.stream.runner import RunResult, summary_table
-from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
+
+if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsing and --help load no numerical stack
+    import zenoh
+
+    from cpa_stream.config import PipelineConfig
+    from cpa_stream.stream.runner import RunResult
+    from recorders.rerun_sink import RecordingTarget, RerunSink
 
 __all__ = ["add_zenoh_args", "zenoh_config_from_args", "add_rerun_args", "recording_target", "add_loop_config_arg",
            "open_sink", "print_report"]
@@ -44,7 +46,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def zenoh_config_from_args(args: argparse.Namespace) -> zenoh.Config:
-    """The :func:`make_config` of parsed :func:`add_zenoh_args` options."""
+    """The :func:`~cpa_stream.bus.zenoh_session.make_config` of parsed :func:`add_zenoh_args` options."""
+    from cpa_stream.bus.zenoh_session import make_config
+
     return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config)
 
 
@@ -68,6 +72,8 @@ def add_rerun_args(parser: argparse.ArgumentParser, *, zenoh_connect: bool = Fal
 
 def recording_target(args: argparse.Namespace) -> RecordingTarget:
     """The :class:`RecordingTarget` of parsed :func:`add_rerun_args` options (a verb may define only ``--save``)."""
+    from recorders.rerun_sink import RecordingTarget
+
     return RecordingTarget(save=getattr(args, "save", None), connect=bool(getattr(args, "rerun_connect", False)),
                            url=getattr(args, "rerun_url", None), serve=bool(getattr(args, "rerun_serve", False)))
 
@@ -85,6 +91,9 @@ def add_loop_config_arg(parser, *, required: bool = False) -> None:
 def open_sink(args: argparse.Namespace, application_id: str, config: PipelineConfig, *, default_save: str | None,
               recording_id: str | None = None):
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
+    from cpa_stream.assess.verdict import XI_ALARM
+    from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
+
     blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
     rec = open_recording(recording_target(args), application_id, recording_id=recording_id, blueprint=blueprint,
                          default_save=default_save)
@@ -93,6 +102,8 @@ def open_sink(args: argparse.Namespace, application_id: str, config: PipelineCon
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
     """The summary table and the counts (stdout, or stderr when ``--json -`` owns stdout); then ``--json``."""
+    from cpa_stream.stream.runner import summary_table
+
     out = file or (sys.stderr if getattr(args, "json", None) == "-" else sys.stdout)
     print(summary_table(res.summary), file=out)
     s = res.stats

@@ -1,20 +1,31 @@
 """Streaming pipeline: alignment → windows (+ incremental AR) → stationarity → scheduled assessment.
 
 Pure (no zenoh / mcap / rerun); adapters feed :class:`Pipeline` with ``(topic, samples)``.
+The names below are loaded on first use, so that importing a light module of this
+package (:mod:`.shutdown`, :mod:`.sharding`) does not load the numerical stack.
 """
 from __future__ import annotations
 
-from cpa_stream.stream.alignment import AlignedBlock, LoopAligner
-from cpa_stream.stream.engine import Pipeline
-from cpa_stream.models.incremental_ar import IncrementalAR, IncrementalARFit
-from cpa_stream.stream.jobs import default_assess, window_seed
-from cpa_stream.stream.records import PipelineEvent, WindowResult
-from cpa_stream.stream.scheduler import AssessmentScheduler
-from cpa_stream.assess.stationarity import StationarityResult, check_stationarity
-from cpa_stream.stream.window import SlidingWindows, WindowSnapshot
+import importlib
 
-__all__ = [
-    "Pipeline", "LoopAligner", "AlignedBlock", "SlidingWindows", "WindowSnapshot", "IncrementalAR",
-    "IncrementalARFit", "AssessmentScheduler", "StationarityResult", "check_stationarity", "WindowResult",
-    "PipelineEvent", "default_assess", "window_seed",
-]
+#: exported name -> the module that defines it
+_EXPORTS = {
+    "Pipeline": "cpa_stream.stream.engine",
+    "LoopAligner": "cpa_stream.stream.alignment",
+    "AlignedBlock": "cpa_stream.stream.alignment",
+    "SlidingWindows": "cpa_stream.stream.window",
+    "WindowSnapshot": "cpa_stream.stream.window",
+    "AssessmentScheduler": "cpa_stream.stream.scheduler",
+    "WindowResult": "cpa_stream.stream.records",
+    "PipelineEvent": "cpa_stream.stream.records",
+    "default_assess": "cpa_stream.stream.jobs",
+    "window_seed": "cpa_stream.stream.jobs",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
