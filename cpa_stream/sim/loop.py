@@ -29,6 +29,12 @@ then either
 Both start from rest (deviation variables: the operating point is 0) and the
 first ``burn_in`` samples are discarded.
 
+A nonlinear ``valve`` (e.g. :class:`~cpa_stream.sim.stiction.ChoudhuryValve`) may sit
+between the controller output ``u`` and the plant: the plant is then driven by the
+valve position ``mv = valve(u)`` while ``u`` (the OP) is what is recorded and what
+the model ``Ĝ`` sees; the engine steps plant, model and controller states
+separately (``run_signals`` also returns ``"mv"``). Without a valve nothing changes.
+
 Examples
 --------
 >>> from cpa_stream.sim.scenarios import get_scenario
@@ -51,7 +57,7 @@ from .dither import DitherSpec
 from .plant import DisturbanceModel, TFMatrix
 from .results import SimulationResult
 
-__all__ = ["ClosedLoop", "Controller", "simulate", "run_signals", "closed_loop_radius"]
+__all__ = ["ClosedLoop", "Controller", "Valve", "simulate", "run_signals", "closed_loop_radius"]
 
 Method = Literal["auto", "step", "filter"]
 
@@ -60,6 +66,13 @@ class Controller(Protocol):
     name: str
 
     def realise(self, model: TFMatrix, hold=()) -> ControllerSS: ...
+
+
+class Valve(Protocol):
+    """Between controller output and plant input: ``start(reps, n_inputs)`` returns a
+    per-sample map from ``u`` of shape ``(reps, n_inputs)`` to the valve positions."""
+
+    def start(self, reps: int, n_inputs: int): ...
 
 
 @dataclass(frozen=True)
@@ -194,11 +207,36 @@ def _filter_siso(loop: ClosedLoop, r, v, ud):
     return y, yhat, u
 
 
-def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, hold=(), method: Method = "auto") -> dict:
+def _step_valve(loop: ClosedLoop, hold: tuple[int, ...], r, v, ud, valve: Valve):
+    """Step plant, model and controller states apart, the plant fed through ``valve``."""
+    p, m = loop.plant.to_ss(), loop.model.to_ss()
+    k = loop.controller.realise(loop.model, hold)
+    reps, ny, n = v.shape
+    nu = ud.shape[1]
+    xp, xm, s = np.zeros((reps, p.n_states)), np.zeros((reps, m.n_states)), np.zeros((reps, k.n_states))
+    step = valve.start(reps, nu)
+    y, yhat = np.empty((reps, ny, n)), np.empty((reps, ny, n))
+    u, mv = np.empty((reps, nu, n)), np.empty((reps, nu, n))
+    for t in range(n):   # plant and model strictly proper: no direct feed-through to resolve
+        y[:, :, t] = xp @ p.c.T + v[:, :, t]
+        yhat[:, :, t] = xm @ m.c.T
+        w = np.concatenate([r[:, :, t], y[:, :, t], y[:, :, t] - yhat[:, :, t]], axis=1)
+        u[:, :, t] = s @ k.c.T + w @ k.d.T + ud[:, :, t]
+        mv[:, :, t] = step(u[:, :, t])
+        xp = xp @ p.a.T + mv[:, :, t] @ p.b.T
+        xm = xm @ m.a.T + u[:, :, t] @ m.b.T
+        s = s @ k.a.T + w @ k.b.T
+    return {"y": y, "yhat": yhat, "eps": y - yhat, "u": u, "mv": mv}
+
+
+def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, hold=(), method: Method = "auto",
+                valve: Valve | None = None) -> dict:
     """Deterministic core: given ``v (reps, ny, N)``, ``r (reps, ny, N)``, ``ud (reps, nu, N)``.
 
     Returns ``{"y", "yhat", "eps", "u"}`` over all ``N`` samples (nothing discarded).
-    ``ud`` of held inputs must already be zero.
+    ``ud`` of held inputs must already be zero. With a ``valve`` (see :class:`Valve`)
+    the states are stepped whatever ``method`` says and ``"mv"``, the valve
+    positions that drove the plant, is returned too.
     """
     ny, nu = loop.plant.shape
     v, r, ud = (np.asarray(x, dtype=float) for x in (v, r, ud))
@@ -218,6 +256,8 @@ def run_signals(loop: ClosedLoop, v: np.ndarray, r: np.ndarray, ud: np.ndarray, 
         raise InvalidParameterError(f"method: expected 'auto', 'step' or 'filter', got {method!r}")
     if method == "filter" and not siso_tf:
         raise InvalidParameterError("method: 'filter' needs a SISO loop with a transfer-function controller and no held inputs")
+    if valve is not None:
+        return _step_valve(loop, hold, r, v, ud, valve)
     filtered = None
     if method == "filter" or (method == "auto" and siso_tf and loop.controller.feedback == "y"):
         filtered = _filter_siso(loop, r, v, ud)   # None: polynomial form ill-conditioned, step instead
@@ -261,6 +301,7 @@ def simulate(
     hold=(),
     method: Method = "auto",
     scenario: str = "",
+    valve: Valve | None = None,
 ) -> SimulationResult:
     """Simulate ``loop`` for ``n_samples`` kept samples.
 
@@ -284,6 +325,10 @@ def simulate(
     method : {"auto", "step", "filter"}
     scenario : str
         Recorded in the result.
+    valve : Valve, optional
+        A nonlinear valve between controller output and plant input (e.g.
+        :class:`~cpa_stream.sim.stiction.ChoudhuryValve`); ``u`` in the result is
+        the controller output (OP). The burn-in is the linear loop's.
 
     Returns
     -------
@@ -307,7 +352,8 @@ def simulate(
     ud = loop.input_dither.generate(rng, zero_u.shape) if loop.input_dither else zero_u
     ud[:, list(held), :] = 0.0
     r = _setpoint_block(setpoint, ny, int(n_samples), burn) + rd
-    out = run_signals(loop, v, r, ud, held, method)
+    out = run_signals(loop, v, r, ud, held, method, valve=valve)
+    out.pop("mv", None)
     keep = slice(burn, None)
     sig = {"r": r, "rd": rd, "ud": ud, "v": v, "a": a, **out}
     sig = {k: (x[..., keep] if reps is not None else x[0, ..., keep]).copy() for k, x in sig.items()}

@@ -1,0 +1,155 @@
+"""Choudhury's two-parameter data-driven valve stiction model (S, J).
+
+Choudhury, Thornhill & Shah, "Modelling valve stiction", Control Engineering
+Practice 13 (2005) 641–658. ``S`` is the dead band plus stick band and ``J`` the
+slip jump, both in the units of the controller output (% of valve travel for a
+valve). The valve sticks when its input stops or reverses; it moves again once
+the input has travelled ``S`` from the sticking point after a reversal, or ``J``
+when it keeps the direction it had before it stopped. A moving valve follows its
+input ``x`` as ``x − d (S − J)/2`` with ``d`` the direction of travel, so every
+slip is a jump of ``J`` and ``S = J = 0`` is a linear valve.
+
+:class:`ChoudhuryValve` plugs into the closed-loop simulator
+(``simulate(..., valve=ChoudhuryValve(s, j))``, see :mod:`cpa_stream.sim.loop`);
+:func:`apply_stiction` runs a recorded controller output through it open loop.
+
+Examples
+--------
+>>> import numpy as np
+>>> op = 10 * np.sin(2 * np.pi * np.arange(400) / 100)
+>>> mv = apply_stiction(op, s=4.0, j=1.0)
+>>> float(mv[100:].max()), float(mv[100:].min())     # ±(10 − (S − J)/2)
+(8.5, -8.5)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InvalidParameterError
+
+__all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop"]
+
+
+class ValveState:
+    """Per-sample state of a batch of sticky valves (one per element of ``u``).
+
+    Call it with the controller output of one sample, shape ``(reps, n_inputs)``
+    (or any fixed shape); it returns the valve positions of that sample.
+    """
+
+    def __init__(self, s: float, j: float):
+        self.s, self.j = float(s), float(j)
+        self._x_prev = None
+
+    def _start(self, x: np.ndarray) -> None:
+        self._x_prev = x.copy()
+        self.position = x.copy()
+        self._stuck = np.ones(x.shape, dtype=bool)
+        self._x_ss = x.copy()
+        self._d_stop = np.zeros(x.shape)
+        self._d_move = np.zeros(x.shape)
+
+    def __call__(self, u) -> np.ndarray:
+        x = np.asarray(u, dtype=float)
+        if self._x_prev is None:
+            self._start(x)
+            return self.position.copy()
+        d = np.sign(x - self._x_prev)
+        # a moving valve that stops or reverses sticks where its input was
+        stop = ~self._stuck & ((d == 0) | (d != self._d_move))
+        self._x_ss = np.where(stop, self._x_prev, self._x_ss)
+        self._d_stop = np.where(stop, self._d_move, self._d_stop)
+        stuck = self._stuck | stop
+        delta = x - self._x_ss
+        ddir = np.sign(delta)
+        same = (ddir == self._d_stop) & (self._d_stop != 0)
+        slip = stuck & (np.abs(delta) > np.where(same, self.j, self.s))
+        go = ~stuck | slip
+        direction = np.where(slip, ddir, d)
+        self.position = np.where(go, x - direction * (self.s - self.j) / 2.0, self.position)
+        self._d_move = np.where(go, direction, self._d_move)
+        self._stuck = stuck & ~slip
+        self._x_prev = x.copy()
+        return self.position.copy()
+
+
+@dataclass(frozen=True)
+class ChoudhuryValve:
+    """A sticky valve for :func:`cpa_stream.sim.loop.simulate` (``valve=`` argument).
+
+    Attributes
+    ----------
+    s : float
+        Dead band plus stick band (controller-output units, >= 0).
+    j : float
+        Slip jump (>= 0).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> step = ChoudhuryValve(s=2.0, j=0.5).start(1, 1)
+    >>> [float(step(np.array([[x]]))[0, 0]) for x in (0.0, 1.0, 2.5, 3.0)]
+    [0.0, 0.0, 1.75, 2.25]
+    """
+
+    s: float
+    j: float
+
+    def __post_init__(self):
+        for name in ("s", "j"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidParameterError(f"{name}: expected a finite value >= 0, got {v!r}")
+
+    def start(self, reps: int, n_inputs: int) -> ValveState:
+        """A fresh per-sample valve state for ``(reps, n_inputs)`` controller outputs."""
+        return ValveState(self.s, self.j)
+
+
+def apply_stiction(op, s: float, j: float, axis: int = -1) -> np.ndarray:
+    """Run controller outputs through the (S, J) valve model, batched over other axes.
+
+    Parameters
+    ----------
+    op : array_like
+        Controller output; time along ``axis``.
+    s, j : float
+        See :class:`ChoudhuryValve`.
+
+    Returns
+    -------
+    ndarray, like ``op``: the valve positions (the valve starts at ``op[0]``, stuck).
+    """
+    valve = ChoudhuryValve(s, j).start(1, 1)
+    x = np.moveaxis(np.asarray(op, dtype=float), axis, 0)
+    out = np.empty_like(x)
+    for t in range(x.shape[0]):
+        out[t] = valve(x[t])
+    return np.moveaxis(out, 0, axis)
+
+
+def pi_fopdt_loop(gain: float = 1.0, tau_s: float = 10.0, dead_time_s: float = 2.0, *, kc: float = 0.6,
+                  ti_s: float = 10.0, ts_s: float = 1.0, noise_variance: float = 0.01,
+                  disturbance_tau_s: float = 5.0):
+    """A SISO PI loop on a FOPDT plant ``K e^{−θs}/(τs+1)`` with a first-order noise disturbance.
+
+    The test bed for the diagnostics: add ``valve=ChoudhuryValve(s, j)`` to
+    :func:`~cpa_stream.sim.loop.simulate` for a sticky valve with known S and J.
+
+    Examples
+    --------
+    >>> from cpa_stream.sim.loop import simulate
+    >>> res = simulate(pi_fopdt_loop(), 500, seed=0, valve=ChoudhuryValve(3.0, 1.0))
+    >>> res.u.shape, res.y.shape
+    ((1, 500), (1, 500))
+    """
+    from .controllers import pi_controller
+    from .loop import ClosedLoop
+    from .plant import DisturbanceModel, TFMatrix
+    from .transfer import fopdt
+
+    plant = TFMatrix.from_continuous([[fopdt(gain, tau_s, dead_time_s)]], ts_s, ("y",), ("u",))
+    dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
+    return ClosedLoop(plant, plant, pi_controller(kc, ti_s, ts_s), dist)
