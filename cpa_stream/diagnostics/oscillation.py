@@ -143,7 +143,8 @@ def _significant_crossings(acf: np.ndarray, z: np.ndarray, bound: float) -> np.n
     return z[: min(keep, z.size)]
 
 
-def _one(acf: np.ndarray, n: int, ts_s: float, threshold: float, max_crossings: int, min_periods: int) -> OscillationResult:
+def _one(acf: np.ndarray, n: int, ts_s: float, threshold: float, max_crossings: int, min_periods: int,
+         min_period_samples: float) -> OscillationResult:
     nan = float("nan")
     z0 = zero_crossings(acf)
     if z0.size == 0:
@@ -159,14 +160,16 @@ def _one(acf: np.ndarray, n: int, ts_s: float, threshold: float, max_crossings: 
     mean, sd = float(periods.mean()), float(periods.std(ddof=1))
     r = math.inf if sd == 0 else mean / (3 * sd)
     swing = float(np.max(np.abs(acf[int(np.ceil(z[0])) : int(z[-1]) + 1])))
-    ok = r > threshold
-    reason = "" if ok else f"irregular: r = {r:.2f} <= {threshold}"
+    fast = mean < min_period_samples
+    ok = r > threshold and not fast
+    reason = ("" if ok else f"irregular: r = {r:.2f} <= {threshold}" if r <= threshold
+              else f"period {mean:.2f} samples, below {min_period_samples:g}: at the Nyquist limit (aliasing or noise); sample faster")
     return OscillationResult(bool(ok), mean, mean * ts_s, r, int(periods.size), swing, reason)
 
 
 def detect_oscillations(y, *, ts_s: float = 1.0, threshold: float = 1.0, max_crossings: int = 11,
                         min_periods: int = 3, band: tuple[float, float] | None = None,
-                        max_lag_fraction: float = 0.6) -> tuple[OscillationResult, ...]:
+                        max_lag_fraction: float = 0.6, min_period_samples: float = 3.0) -> tuple[OscillationResult, ...]:
     """:func:`detect_oscillation` on every row of ``y`` (shape ``(B, N)``); one ACF FFT for all."""
     x = _as_rows(y)
     if band is not None:
@@ -179,13 +182,13 @@ def detect_oscillations(y, *, ts_s: float = 1.0, threshold: float = 1.0, max_cro
             nan = float("nan")
             out.append(OscillationResult(False, nan, nan, nan, 0, nan, "constant signal"))
         else:
-            out.append(_one(row, n, float(ts_s), threshold, max_crossings, min_periods))
+            out.append(_one(row, n, float(ts_s), threshold, max_crossings, min_periods, min_period_samples))
     return tuple(out)
 
 
 def detect_oscillation(y, *, ts_s: float = 1.0, threshold: float = 1.0, max_crossings: int = 11,
                        min_periods: int = 3, band: tuple[float, float] | None = None,
-                       max_lag_fraction: float = 0.6) -> OscillationResult:
+                       max_lag_fraction: float = 0.6, min_period_samples: float = 3.0) -> OscillationResult:
     """Regular oscillation in one window by the ACF zero-crossing test (Thornhill et al. 2003).
 
     Parameters
@@ -204,6 +207,9 @@ def detect_oscillation(y, *, ts_s: float = 1.0, threshold: float = 1.0, max_cros
         Band-pass (cycles/sample) to isolate one of several oscillations.
     max_lag_fraction : float
         ACF lags searched, as a fraction of N.
+    min_period_samples : float
+        Shorter periods are reported (``period_samples``, ``regularity``) but not
+        called oscillating: a cycle of 2–3 samples is aliasing or noise.
 
     Returns
     -------
@@ -213,7 +219,8 @@ def detect_oscillation(y, *, ts_s: float = 1.0, threshold: float = 1.0, max_cros
     if arr.ndim != 1:
         raise InvalidParameterError(f"y: expected shape (N,), got {arr.shape}; use detect_oscillations for a batch")
     return detect_oscillations(arr, ts_s=ts_s, threshold=threshold, max_crossings=max_crossings,
-                               min_periods=min_periods, band=band, max_lag_fraction=max_lag_fraction)[0]
+                               min_periods=min_periods, band=band, max_lag_fraction=max_lag_fraction,
+                               min_period_samples=min_period_samples)[0]
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InvalidParameterError
 
-__all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop"]
+__all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "simulate_valve_loop"]
 
 
 class ValveState:
@@ -153,3 +153,48 @@ def pi_fopdt_loop(gain: float = 1.0, tau_s: float = 10.0, dead_time_s: float = 2
     plant = TFMatrix.from_continuous([[fopdt(gain, tau_s, dead_time_s)]], ts_s, ("y",), ("u",))
     dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
     return ClosedLoop(plant, plant, pi_controller(kc, ti_s, ts_s), dist)
+
+
+def simulate_valve_loop(s: float = 0.0, j: float = 0.0, n_samples: int = 2000, *, reps: int = 1, seed=None,
+                        loop=None, noise_std: float = 0.05, walk_std: float = 0.02, sine_amplitude: float = 0.0,
+                        sine_period_samples: float = 100.0, setpoint: float = 1.0,
+                        burn_in: int = 500) -> dict[str, np.ndarray]:
+    """A PI loop with a (S, J) valve, coloured noise, a random-walk load and an optional sinusoidal load.
+
+    The disturbance at the output is ``AR(1, 0.8)`` noise of standard deviation
+    ``noise_std`` plus a random walk with steps of ``walk_std`` (a drifting load
+    keeps the integrator, hence a sticky valve, moving) plus
+    ``sine_amplitude · sin(2πt/sine_period_samples + φ)`` with a random phase (the
+    classic external oscillation). The set-point is 0 for 50 samples, then
+    ``setpoint``; ``burn_in`` samples are dropped.
+
+    Returns
+    -------
+    dict with ``"pv"``, ``"op"``, ``"mv"`` (valve position), ``"sp"``, each
+    ``(reps, n_samples)``.
+
+    Examples
+    --------
+    >>> out = simulate_valve_loop(3.0, 1.0, 1000, reps=2, seed=0)
+    >>> out["pv"].shape, bool((np.diff(out["mv"], axis=1) == 0).mean() > 0.5)
+    ((2, 1000), True)
+    """
+    from scipy import signal as _signal
+
+    from .loop import run_signals
+
+    loop = pi_fopdt_loop() if loop is None else loop
+    rng = np.random.default_rng(seed)
+    n = int(n_samples) + int(burn_in)
+    e = rng.standard_normal((reps, 1, n))
+    v = _signal.lfilter([1.0], [1.0, -0.8], e, axis=-1) * noise_std * np.sqrt(1 - 0.64)
+    v += np.cumsum(rng.standard_normal((reps, 1, n)), axis=-1) * walk_std
+    if sine_amplitude:
+        phase = rng.uniform(0, 2 * np.pi, (reps, 1, 1))
+        v += sine_amplitude * np.sin(2 * np.pi * np.arange(n) / sine_period_samples + phase)
+    r = np.zeros_like(v)
+    r[..., 50:] = setpoint
+    out = run_signals(loop, v, r, np.zeros_like(v), valve=ChoudhuryValve(s, j))
+    keep = slice(int(burn_in), None)
+    return {"pv": out["y"][:, 0, keep], "op": out["u"][:, 0, keep], "mv": out["mv"][:, 0, keep],
+            "sp": r[:, 0, keep]}

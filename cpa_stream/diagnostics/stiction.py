@@ -1,0 +1,284 @@
+"""Valve stiction from routine OP/PV data, by independent methods.
+
+* :func:`horch_test` — Horch, "A simple method for detection of stiction in
+  control valves", Control Eng. Practice 7 (1999) 1221–1231. In an oscillating
+  loop on a self-regulating process the OP–PV cross-correlation is *odd* (zero at
+  lag 0) when a sticky valve causes the cycle and *even* (extremum at lag 0) when
+  the cycle is linear. With ``τ_l < 0 ≤ τ_r`` the CCF zero crossings nearest to
+  lag 0 (after removing a known dead time), the oddness
+  ``|τ_r + τ_l| / (τ_r − τ_l)`` is 0 for an even and 1 for an odd CCF (for a
+  sinusoidal CCF it is the phase away from even, over 90°). Not for integrating
+  processes (levels), and a slow external oscillation (below the integral
+  corner) is odd too: the classic false alarm.
+* :func:`curve_fit_test` — He, Wang, Pottmann & Qin, "A curve fitting method for
+  detecting valve stiction in oscillating control loops", Ind. Eng. Chem. Res.
+  46 (2007) 4549–4560. Each half cycle of the OP (self-regulating) or PV
+  (integrating) is fitted with a half sine and with a triangle; the stiction
+  index ``SI = MSE_sine / (MSE_sine + MSE_triangle)``, averaged over half cycles,
+  is > 0.6 for stiction and < 0.4 for none.
+* :func:`bicoherence_test` — Choudhury, Shah & Thornhill (2004) NGI/NLI on the
+  control error, then the ellipse fitted to the band-limited PV–OP plot gives the
+  apparent stiction (Choudhury et al. 2006), see :mod:`.bicoherence`.
+
+:func:`detect_stiction` runs the three and returns one :class:`StictionResult`.
+
+Examples
+--------
+>>> import numpy as np
+>>> t = np.arange(3000)
+>>> pv = np.sign(np.sin(2 * np.pi * t / 100))          # square PV ...
+>>> op = -np.cumsum(pv) / 25; op -= op.mean()          # ... triangular OP: a stick-slip cycle
+>>> horch_test(op, pv).verdict, curve_fit_test(op).verdict
+('stiction', 'stiction')
+>>> horch_test(np.sin(2 * np.pi * t / 100), -np.sin(2 * np.pi * t / 100)).verdict   # linear: even CCF
+'no stiction'
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from ..errors import InvalidParameterError
+from .bicoherence import apparent_stiction, nonlinearity_test
+from .oscillation import band_filter, detect_oscillation, zero_crossings
+
+__all__ = ["Verdict", "MethodResult", "StictionResult", "cross_correlation", "horch_test", "curve_fit_test",
+           "bicoherence_test", "detect_stiction"]
+
+Verdict = Literal["stiction", "no stiction", "undetermined"]
+
+
+@dataclass(frozen=True)
+class MethodResult:
+    """One method's answer.
+
+    Attributes
+    ----------
+    method : str
+        "horch1999", "he2007" or "choudhury2004".
+    verdict : {"stiction", "no stiction", "undetermined"}
+    score : float
+        The method's statistic (oddness, stiction index, NLI), larger = more stiction-like.
+    apparent_stiction : float
+        Dead band + stick band estimate in OP units (NaN where the method gives none).
+    reason : str
+        Why the verdict is undetermined, or the numbers behind it.
+    """
+
+    method: str
+    verdict: Verdict
+    score: float
+    apparent_stiction: float = float("nan")
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass(frozen=True)
+class StictionResult:
+    """All methods on one loop window.
+
+    Attributes
+    ----------
+    methods : tuple of MethodResult
+    likely : bool
+        At least ``votes_needed`` methods say "stiction" and none of the others "no stiction" twice.
+    n_stiction, n_no_stiction : int
+        Votes.
+    apparent_stiction : float
+        Chord along OP through the centre of the ellipse fitted to the band-limited
+        PV–OP plot (Choudhury et al. 2006), OP units; computed whenever the loop
+        oscillates regularly (NaN otherwise). Close to the dead band for flow
+        loops, where PV follows the valve position; an upper bound elsewhere.
+    period_samples : float
+        The oscillation period the methods worked with (NaN: no regular oscillation).
+    """
+
+    methods: tuple[MethodResult, ...]
+    likely: bool
+    n_stiction: int
+    n_no_stiction: int
+    apparent_stiction: float
+    period_samples: float
+
+    def method(self, name: str) -> MethodResult:
+        """The result of one method by name."""
+        for m in self.methods:
+            if m.method == name:
+                return m
+        raise KeyError(name)
+
+    def to_dict(self) -> dict:
+        out = {k: v for k, v in self.__dict__.items() if k != "methods"}
+        out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+        out["methods"] = [m.to_dict() for m in self.methods]
+        return out
+
+
+def _pair(op, pv) -> tuple[np.ndarray, np.ndarray]:
+    u, y = np.asarray(op, dtype=float), np.asarray(pv, dtype=float)
+    if u.ndim != 1 or u.shape != y.shape:
+        raise InvalidParameterError(f"op, pv: expected two 1-D arrays of one length, got shapes {u.shape}, {y.shape}")
+    if u.size < 64 or not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        raise InvalidParameterError(f"op, pv: expected >= 64 finite samples each, got {u.size} (check validity first)")
+    return u - u.mean(), y - y.mean()
+
+
+def cross_correlation(op, pv, max_lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(lags, ρ)`` with ``ρ(τ) = corr(op_t, pv_{t+τ})`` for ``τ = −max_lag..max_lag`` (biased, by FFT).
+
+    >>> lags, r = cross_correlation(np.r_[1.0, 0, 0, -1, 0, 0] * 10, np.r_[0, 1.0, 0, 0, -1, 0] * 10, 2)
+    >>> int(lags[np.argmax(r)])
+    1
+    """
+    u, y = (np.asarray(a, dtype=float) - np.mean(a) for a in (op, pv))
+    n = u.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    c = np.fft.irfft(np.conj(np.fft.rfft(u, nfft)) * np.fft.rfft(y, nfft), nfft)
+    lags = np.arange(-max_lag, max_lag + 1)
+    denom = np.sqrt(np.sum(u * u) * np.sum(y * y))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return lags, c[lags % nfft] / denom
+
+
+def horch_test(op, pv, *, delay_samples: int = 0, max_lag: int | None = None,
+               threshold: float = 0.5) -> MethodResult:
+    """Horch (1999) odd/even cross-correlation test (see module docstring).
+
+    ``threshold``: the oddness above which the verdict is stiction (0.5: halfway
+    between even and odd, a 45° phase).
+    """
+    u, y = _pair(op, pv)
+    max_lag = u.size // 4 if max_lag is None else int(max_lag)
+    lags, r = cross_correlation(u, y, max_lag)
+    r = np.interp(lags + delay_samples, lags, r)          # remove the known dead time
+    z = zero_crossings(r) - max_lag                       # crossings in lag units
+    left, right = z[z < 0], z[z >= 0]
+    if left.size == 0 or right.size == 0:
+        return MethodResult("horch1999", "undetermined", float("nan"),
+                            reason="the cross-correlation has no zero crossing on both sides of lag 0")
+    tl, tr = float(left[-1]), float(right[0])
+    odd = abs(tr + tl) / (tr - tl)
+    verdict: Verdict = "stiction" if odd > threshold else "no stiction"
+    return MethodResult("horch1999", verdict, float(odd), reason=f"oddness {odd:.2f} (zeros at {tl:.1f}, {tr:.1f})")
+
+
+def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
+    out = []
+    for a, b in zip(z[:-1], z[1:]):
+        k = np.arange(int(np.ceil(a)), int(np.floor(b)) + 1)
+        if k.size < 4:
+            continue
+        seg, s = x[k], (k - a) / (b - a)                 # s in [0, 1] across the half cycle
+        sine = np.sin(np.pi * s)
+        peak = s[np.argmax(np.abs(seg))]
+        tri = np.where(s <= peak, s / max(peak, 1e-9), (1 - s) / max(1 - peak, 1e-9))
+        mse = []
+        for shape in (sine, tri):
+            amp = (shape @ seg) / (shape @ shape)
+            mse.append(float(np.mean((seg - amp * shape) ** 2)))
+        out.append((mse[0], mse[1]))
+    return out
+
+
+def curve_fit_test(x, *, period_samples: float | None = None, low: float = 0.4, high: float = 0.6) -> MethodResult:
+    """He et al. (2007) sine-versus-triangle fit of each half cycle of ``x``.
+
+    ``x`` is the OP of a self-regulating loop, the PV of an integrating one. When
+    ``period_samples`` is given the signal is band-limited to ``[f₀/2, 5f₀]`` first
+    (keeps the triangle's harmonics, drops the noise).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size < 64 or not np.all(np.isfinite(x)):
+        raise InvalidParameterError(f"x: expected >= 64 finite samples in a 1-D array, got shape {x.shape}")
+    x = x - x.mean()
+    if period_samples is not None and np.isfinite(period_samples):
+        f0 = 1.0 / period_samples
+        x = band_filter(x, (0.5 * f0, min(5 * f0, 0.5)))
+    z = zero_crossings(x)
+    fits = _half_cycle_fits(x, z)
+    if len(fits) < 4:
+        return MethodResult("he2007", "undetermined", float("nan"),
+                            reason=f"{len(fits)} half cycles of >= 4 samples, 4 needed")
+    ms, mt = np.array(fits).T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        si = float(np.nanmean(np.where(ms + mt > 0, ms / (ms + mt), 0.5)))
+    verdict: Verdict = "stiction" if si > high else "no stiction" if si < low else "undetermined"
+    return MethodResult("he2007", verdict, si, reason=f"stiction index {si:.2f} over {len(fits)} half cycles")
+
+
+def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) -> MethodResult:
+    """Choudhury et al. (2004, 2006): NGI/NLI of the control error, then the PV–OP ellipse.
+
+    The error is ``sp − pv`` (``−pv`` without a set-point). When the error is
+    non-Gaussian and nonlinear and an oscillation period is known, the band-limited
+    (``[f₀/2, 2f₀]``) OP and PV are fitted with an ellipse whose chord along OP
+    is the apparent stiction.
+    """
+    u, y = _pair(op, pv)
+    e = -y if sp is None else np.asarray(sp, dtype=float) - np.asarray(pv, dtype=float)
+    try:
+        nl = nonlinearity_test(e, period_samples=period_samples)
+    except InvalidParameterError as exc:            # too short after decimation
+        return MethodResult("choudhury2004", "undetermined", float("nan"), reason=str(exc))
+    if not nl.nonlinear:
+        why = "Gaussian" if not nl.nongaussian else "non-Gaussian but linear"
+        return MethodResult("choudhury2004", "no stiction", nl.nli,
+                            reason=f"{why}: NGI {nl.ngi:.3g}, NLI {nl.nli:.3g}")
+    width = float("nan")
+    if period_samples is not None and np.isfinite(period_samples):
+        f0 = 1.0 / period_samples
+        band = (0.5 * f0, min(2 * f0, 0.5))
+        width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
+    return MethodResult("choudhury2004", "stiction", nl.nli, width,
+                        reason=f"nonlinear: NGI {nl.ngi:.3g}, NLI {nl.nli:.3g}")
+
+
+def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: bool = False,
+                    votes_needed: int = 2) -> StictionResult:
+    """Horch, He and Choudhury on one window of a loop with OP and PV.
+
+    Parameters
+    ----------
+    op, pv : array_like, shape (N,)
+        Controller output and process variable (N >= 64, finite).
+    sp : array_like, optional
+        Set-point (for the control error).
+    delay_samples : int
+        Known dead time, removed from the cross-correlation.
+    integrating : bool
+        Integrating process (level): Horch's CCF test does not apply and the
+        curve fit uses the PV.
+    votes_needed : int
+        "stiction" votes for ``likely``.
+
+    Returns
+    -------
+    StictionResult
+    """
+    u, y = _pair(op, pv)
+    e = -y if sp is None else np.asarray(sp, dtype=float) - np.asarray(pv, dtype=float)
+    osc = detect_oscillation(e)
+    period = osc.period_samples if osc.oscillating else float("nan")
+    methods = []
+    if not osc.oscillating:
+        reason = f"no regular oscillation ({osc.reason})"
+        methods.append(MethodResult("horch1999", "undetermined", float("nan"), reason=reason))
+        methods.append(MethodResult("he2007", "undetermined", float("nan"), reason=reason))
+    else:
+        methods.append(MethodResult("horch1999", "undetermined", float("nan"), reason="integrating process")
+                       if integrating else horch_test(u, y, delay_samples=delay_samples,
+                                                      max_lag=int(min(u.size // 4, 2 * period))))
+        methods.append(curve_fit_test(y if integrating else u, period_samples=period))
+    methods.append(bicoherence_test(u, y, sp, period_samples=period if osc.oscillating else None))
+    n_s = sum(m.verdict == "stiction" for m in methods)
+    n_n = sum(m.verdict == "no stiction" for m in methods)
+    width = float("nan")
+    if osc.oscillating:
+        band = (0.5 / period, min(2.0 / period, 0.5))
+        width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
+    return StictionResult(tuple(methods), bool(n_s >= votes_needed), int(n_s), int(n_n), width, period)
