@@ -120,15 +120,44 @@ def autocorrelation(y, max_lag: int | None = None) -> np.ndarray:
         return c / c[:, :1]
 
 
-def zero_crossings(x: np.ndarray) -> np.ndarray:
+def zero_crossings(x: np.ndarray, hysteresis: float = 0.0) -> np.ndarray:
     """Linearly interpolated positions where a 1-D sequence changes sign.
+
+    With ``hysteresis > 0`` a sign change counts only once the sequence has gone
+    beyond ``±hysteresis`` on the other side; the wiggles of a noisy sequence
+    around zero in between collapse to the midpoint of their first and last
+    crossing.
 
     >>> zero_crossings(np.array([1.0, 0.5, -0.5, -1.0, 1.0])).tolist()
     [1.5, 3.5]
+    >>> np.round(zero_crossings(np.array([1.0, -0.01, 0.01, -1.0]), hysteresis=0.1), 6).tolist()
+    [1.5]
     """
     s = np.signbit(x)
     k = np.flatnonzero(s[:-1] != s[1:])
-    return k + x[k] / (x[k] - x[k + 1])
+    raw = k + x[k] / (x[k] - x[k + 1])
+    if hysteresis <= 0 or raw.size == 0:
+        return raw
+    out, state, first = [], None, None
+    big = np.flatnonzero(np.abs(x) > hysteresis)
+    ri = 0
+    for b in big:
+        sign = x[b] > 0
+        if state is None:
+            state = sign
+        elif sign != state:
+            lo = ri
+            while ri < raw.size and raw[ri] < b:
+                ri += 1
+            seg = raw[lo:ri]
+            seg = seg[seg > first] if first is not None else seg
+            if seg.size:
+                out.append(0.5 * (seg[0] + seg[-1]))
+            state = sign
+        first = b
+        while ri < raw.size and raw[ri] < b:
+            ri += 1
+    return np.asarray(out, dtype=float)
 
 
 def _significant_crossings(acf: np.ndarray, z: np.ndarray, bound: float) -> np.ndarray:
@@ -151,7 +180,11 @@ def _one(acf: np.ndarray, n: int, ts_s: float, threshold: float, max_crossings: 
         return OscillationResult(False, nan, nan, nan, 0, nan, "the ACF never crosses zero")
     # Bartlett: var ρ_k ≈ (1 + 2 Σ_{j<k} ρ_j²)/N, summed over the lags before the first crossing
     head = acf[1 : int(z0[0]) + 1]
-    bound = 3.0 * math.sqrt((1.0 + 2.0 * float(np.sum(head ** 2))) / n)
+    se = math.sqrt((1.0 + 2.0 * float(np.sum(head ** 2))) / n)
+    bound = 3.0 * se
+    z0 = zero_crossings(acf, hysteresis=se)        # noise wiggles around zero are one crossing
+    if z0.size == 0:
+        return OscillationResult(False, nan, nan, nan, 0, nan, "the ACF never crosses zero beyond its noise")
     z = _significant_crossings(acf, z0, bound)[:max_crossings]
     if z.size < min_periods + 2:
         return OscillationResult(False, nan, nan, nan, max(z.size - 2, 0), nan,
