@@ -212,7 +212,7 @@ def _print(st: dict, osc: dict, te: dict) -> None:
     for k, m in st["methods"].items():
         print(f"{k:16s} {m['auc']:.3f} ± {m['auc_se']:.3f}   {100 * m['det_at_5fa']:5.1f} ± {100 * m['det_se']:.1f} %")
     d, f = st["likely_detection"], st["likely_false_alarm"]
-    print(f"verdict 'likely' (>= 2 methods): detection {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, "
+    print(f"verdict 'likely' (He stiction, Horch not against): detection {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, "
           f"false alarms {100 * f[0]:.1f} ± {100 * f[1]:.1f} %; J = 0 detection {100 * st['likely_detection_j0'][0]:.1f} %")
     for k, c in st["cells"].items():
         w = c["width_over_s_median"]

@@ -190,12 +190,13 @@ def _one(acf: np.ndarray, n: int, ts_s: float, threshold: float, max_crossings: 
         return OscillationResult(False, nan, nan, nan, max(z.size - 2, 0), nan,
                                  f"{z.size} significant ACF zero crossings, {min_periods + 2} needed for {min_periods} periods")
     periods = z[2:] - z[:-2]
-    mean, sd = float(periods.mean()), float(periods.std(ddof=1))
+    mean = float(periods.mean())
+    sd = float(periods.std(ddof=1)) if periods.size > 1 else nan
     r = math.inf if sd == 0 else mean / (3 * sd)
     swing = float(np.max(np.abs(acf[int(np.ceil(z[0])) : int(z[-1]) + 1])))
     fast = mean < min_period_samples
-    ok = r > threshold and not fast
-    reason = ("" if ok else f"irregular: r = {r:.2f} <= {threshold}" if r <= threshold
+    ok = bool(r > threshold) and not fast
+    reason = ("" if ok else f"irregular: r = {r:.2f} <= {threshold}" if not r > threshold
               else f"period {mean:.2f} samples, below {min_period_samples:g}: at the Nyquist limit (aliasing or noise); sample faster")
     return OscillationResult(bool(ok), mean, mean * ts_s, r, int(periods.size), swing, reason)
 

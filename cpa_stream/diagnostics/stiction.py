@@ -86,16 +86,20 @@ class StictionResult:
     ----------
     methods : tuple of MethodResult
     likely : bool
-        At least ``votes_needed`` methods say "stiction" and none of the others "no stiction" twice.
+        The curve fit (He) says "stiction" and the cross-correlation (Horch) does
+        not say "no stiction" (or ``votes_needed`` methods say "stiction"). The
+        bicoherence verdict is reported but not voted: a symmetric stick-slip
+        cycle has no even harmonics, hence no bispectrum, and the test misses it
+        (``docs/diagnostics.md``).
     n_stiction, n_no_stiction : int
         Votes.
     apparent_stiction : float
         Chord along OP through the centre of the ellipse fitted to the band-limited
-        PV–OP plot (Choudhury et al. 2006), OP units; computed whenever the loop
-        oscillates regularly (NaN otherwise). Close to the dead band for flow
+        PV–OP plot (Choudhury et al. 2006), OP units; computed when the loop
+        oscillates regularly or stiction is likely (NaN otherwise). Close to the dead band for flow
         loops, where PV follows the valve position; an upper bound elsewhere.
     period_samples : float
-        The oscillation period the methods worked with (NaN: no regular oscillation).
+        The regular oscillation period of the control error (NaN: none regular).
     """
 
     methods: tuple[MethodResult, ...]
@@ -239,7 +243,7 @@ def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) ->
 
 
 def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: bool = False,
-                    votes_needed: int = 2) -> StictionResult:
+                    votes_needed: int = 2, irregular_high: float = 0.65) -> StictionResult:
     """Horch, He and Choudhury on one window of a loop with OP and PV.
 
     Parameters
@@ -254,7 +258,11 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
         Integrating process (level): Horch's CCF test does not apply and the
         curve fit uses the PV.
     votes_needed : int
-        "stiction" votes for ``likely``.
+        "stiction" votes that make ``likely`` whatever the curve fit says.
+    irregular_high : float
+        He's stiction-index threshold when the error has no *regular* oscillation
+        (a random-walk load makes stick-slip cycles irregular; the methods then
+        work with any ACF period and ask a clearer triangle of the OP).
 
     Returns
     -------
@@ -263,22 +271,25 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     u, y = _pair(op, pv)
     e = -y if sp is None else np.asarray(sp, dtype=float) - np.asarray(pv, dtype=float)
     osc = detect_oscillation(e)
+    if osc.oscillating:
+        period, high = osc.period_samples, 0.6
+    else:   # a drifting load makes stick-slip cycles irregular: use any ACF period, ask more of the fit
+        loose = detect_oscillation(e, threshold=0.0, min_periods=1)
+        period, high = loose.period_samples, irregular_high
+    lag = int(min(u.size // 4, 2 * period)) if np.isfinite(period) else None
+    methods = [MethodResult("horch1999", "undetermined", float("nan"), reason="integrating process")
+               if integrating else horch_test(u, y, delay_samples=delay_samples, max_lag=lag),
+               curve_fit_test(y if integrating else u, period_samples=period if np.isfinite(period) else None,
+                              high=high),
+               bicoherence_test(u, y, sp, period_samples=period if np.isfinite(period) else None)]
+    work = period
     period = osc.period_samples if osc.oscillating else float("nan")
-    methods = []
-    if not osc.oscillating:
-        reason = f"no regular oscillation ({osc.reason})"
-        methods.append(MethodResult("horch1999", "undetermined", float("nan"), reason=reason))
-        methods.append(MethodResult("he2007", "undetermined", float("nan"), reason=reason))
-    else:
-        methods.append(MethodResult("horch1999", "undetermined", float("nan"), reason="integrating process")
-                       if integrating else horch_test(u, y, delay_samples=delay_samples,
-                                                      max_lag=int(min(u.size // 4, 2 * period))))
-        methods.append(curve_fit_test(y if integrating else u, period_samples=period))
-    methods.append(bicoherence_test(u, y, sp, period_samples=period if osc.oscillating else None))
     n_s = sum(m.verdict == "stiction" for m in methods)
     n_n = sum(m.verdict == "no stiction" for m in methods)
+    likely = bool(n_s >= votes_needed
+                  or (methods[1].verdict == "stiction" and methods[0].verdict != "no stiction"))
     width = float("nan")
-    if osc.oscillating:
-        band = (0.5 / period, min(2.0 / period, 0.5))
+    if np.isfinite(work) and (osc.oscillating or likely):
+        band = (0.5 / work, min(2.0 / work, 0.5))
         width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
-    return StictionResult(tuple(methods), bool(n_s >= votes_needed), int(n_s), int(n_n), width, period)
+    return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period)
