@@ -8,7 +8,7 @@ import pytest
 
 from cpa_stream.diagnostics.deadtime import estimate_dead_time, harris_sensitivity
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.indices import harris_index
+from cpa_stream.assess.indices import harris_index
 from cpa_stream.sim.dither import DitherSpec
 from cpa_stream.sim.loop import simulate
 from cpa_stream.sim.stiction import pi_fopdt_loop
@@ -50,7 +50,7 @@ def test_harris_sensitivity_matches_indices():
     from scipy.signal import lfilter
     y = lfilter([1, -0.4], [1, -0.67], np.random.default_rng(3).standard_normal(4000))
     s = harris_sensitivity(y, 3, order=6)
-    from cpa_stream.ar import fit_ar
+    from cpa_stream.models.ar import fit_ar
     ar = fit_ar(y, order=6, residuals=False).ar[0]
     assert s.delays == (2, 3, 4)
     np.testing.assert_allclose(s.xi, [harris_index(ar, delay_samples=d) for d in (2, 3, 4)])

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from ..errors import InsufficientDataError, InvalidParameterError
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 
 __all__ = ["Bicoherence", "NonlinearityResult", "bicoherence", "nonlinearity_test", "fit_ellipse",
            "apparent_stiction"]

@@ -1,7 +1,7 @@
 """The Harris horizon from data: dead time by prewhitened OP→PV cross-correlation, and ξ's sensitivity to it.
 
 :func:`estimate_dead_time` fits an AR model to the OP (AIC order,
-:func:`cpa_stream.ar.select_ar_order`), filters OP and PV with the same
+:func:`cpa_stream.models.ar_select.select_ar_order`), filters OP and PV with the same
 ``A(z⁻¹)`` (prewhitening, Box & Jenkins §11.2), and takes the Harris horizon
 ``b`` as the first lag ``k ≥ 1`` whose cross-correlation ``ρ(α_t, β_{t+k})``
 exceeds ``z_{1−α/(2L)}/√N`` (Bonferroni over the ``L`` lags searched, so that
@@ -13,7 +13,7 @@ a lag-0 correlation larger than every forward lag means the OP moves are the
 controller's reaction to noise, and the result says so instead of giving a ``b``.
 
 :func:`harris_sensitivity` reports ξ at ``b − 1, b, b + 1`` (thesis Eq 2.22–2.24
-via :func:`cpa_stream.indices.harris_index`) and flags a large spread.
+via :func:`cpa_stream.assess.indices.harris_index`) and flags a large spread.
 
 Examples
 --------
@@ -33,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from ..ar import select_ar_order
-from ..errors import InvalidParameterError
-from ..indices import harris_index
+from cpa_stream.models.ar_select import select_ar_order
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.assess.indices import harris_index
 
 __all__ = ["DeadTimeResult", "HarrisSensitivity", "estimate_dead_time", "harris_sensitivity"]
 
@@ -208,7 +208,7 @@ def harris_sensitivity(y, delay_samples: int, *, max_order: int = 20, order: int
     if order is None:
         fit = select_ar_order(y, max_order=max_order, residuals=False)
     else:
-        from ..ar import fit_ar
+        from cpa_stream.models.ar import fit_ar
         fit = fit_ar(y, order=order, residuals=False)
     delays = tuple(d for d in (b - 1, b, b + 1) if d >= 1)
     xi = tuple(float(harris_index(fit.ar[0], delay_samples=d)) for d in delays)

@@ -33,10 +33,10 @@ from typing import Literal
 
 import numpy as np
 
-from .deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
-from .oscillation import OscillationResult, detect_oscillation, group_by_period
-from .stiction import StictionResult, detect_stiction
-from .validity import ValidityResult, check_validity
+from cpa_stream.diagnostics.deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
+from cpa_stream.diagnostics.oscillation import OscillationResult, detect_oscillation, group_by_period
+from cpa_stream.diagnostics.stiction import StictionResult, detect_stiction
+from cpa_stream.diagnostics.validity import ValidityResult, check_validity
 
 __all__ = ["DiagnosisItem", "LoopDiagnosis", "diagnose_loop", "diagnose_window", "diagnose_plant", "format_period"]
 
@@ -150,7 +150,7 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
     """Assemble one ordered diagnosis from results already computed (see module docstring).
 
     ``xi`` and ``settling_time_s`` are the Harris index and closed-loop settling
-    time of the window (numbers from :mod:`cpa_stream.indices`); ``shared_with``
+    time of the window (numbers from :mod:`cpa_stream.assess.indices`); ``shared_with``
     the other loops oscillating with the same period (:func:`group_by_period`).
     """
     items: list[DiagnosisItem] = []

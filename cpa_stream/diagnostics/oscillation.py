@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft as sfft
 
-from ..errors import InsufficientDataError, InvalidParameterError
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 
 __all__ = ["OscillationResult", "HagglundResult", "PeriodGroup", "autocorrelation", "zero_crossings",
            "detect_oscillation", "detect_oscillations", "hagglund_oscillation", "group_by_period"]

@@ -41,9 +41,9 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from .bicoherence import apparent_stiction, nonlinearity_test
-from .oscillation import band_filter, detect_oscillation, zero_crossings
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.diagnostics.bicoherence import apparent_stiction, nonlinearity_test
+from cpa_stream.diagnostics.oscillation import band_filter, detect_oscillation, zero_crossings
 
 __all__ = ["Verdict", "MethodResult", "StictionResult", "cross_correlation", "horch_test", "curve_fit_test",
            "bicoherence_test", "detect_stiction"]

@@ -38,7 +38,7 @@ from typing import Literal
 import numpy as np
 from scipy import ndimage
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["Severity", "Finding", "ValidityResult", "check_validity", "FLOAT32_TINY"]
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "simulate_valve_loop"]
 
@@ -145,10 +145,10 @@ def pi_fopdt_loop(gain: float = 1.0, tau_s: float = 10.0, dead_time_s: float = 2
     >>> res.u.shape, res.y.shape
     ((1, 500), (1, 500))
     """
-    from .controllers import pi_controller
-    from .loop import ClosedLoop
-    from .plant import DisturbanceModel, TFMatrix
-    from .transfer import fopdt
+    from cpa_stream.sim.controllers import pi_controller
+    from cpa_stream.sim.loop import ClosedLoop
+    from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
+    from cpa_stream.sim.transfer import fopdt
 
     plant = TFMatrix.from_continuous([[fopdt(gain, tau_s, dead_time_s)]], ts_s, ("y",), ("u",))
     dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
@@ -181,7 +181,7 @@ def simulate_valve_loop(s: float = 0.0, j: float = 0.0, n_samples: int = 2000, *
     """
     from scipy import signal as _signal
 
-    from .loop import run_signals
+    from cpa_stream.sim.loop import run_signals
 
     loop = pi_fopdt_loop() if loop is None else loop
     rng = np.random.default_rng(seed)
