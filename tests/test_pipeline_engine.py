@@ -215,7 +215,7 @@ def test_difference_auto_differences_unit_root_windows():
     assert len(res) == 3 and sum(r.stationarity.verdict == "unit_root" for r in res) >= 2
     for r in res:
         assert r.differenced == r.assessment[4] == int(r.stationarity.verdict == "unit_root")
-        assert ("differenced once before assessment" in r.flags) == bool(r.differenced)
+        assert any(f.startswith("differenced once before assessment") for f in r.flags) == bool(r.differenced)
 
 
 XC = '''

@@ -440,7 +440,9 @@ def residual_bootstrap(
     if not bool(is_stable(point.ar[0])):
         raise UnstableModelError(
             f"y: the window's fitted {_model_name(config, int(point.order[0]))} model has a root on or outside "
-            "the unit circle; difference the window (config.difference) or use another window"
+            "the unit circle (a drift, a set-point move or an integrating response): not assessable as it stands; "
+            "assess the control error (give the loop its set-point 'r'), or a window without the drift. "
+            "Differencing makes it assessable but then judges the changes of the signal, not its variance"
         )
     est = {k: float(v[0]) for k, v in _statistics(point, delay_samples, config.threshold).items()}
     n, burn = arr.size, _burn_in(point.ar[0], point.ma[0], config)

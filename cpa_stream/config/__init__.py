@@ -14,7 +14,10 @@ from cpa_stream.config.loops import (
     config_from_dict,
     config_from_prefix,
     LOOP_SIGNALS,
+    MODE_MANUAL,
+    MODE_AUTO,
+    MODE_CASCADE,
     INTERVAL_METHODS,
 )
 
-__all__ = ['Defaults', 'LoopConfig', 'GroupConfig', 'PipelineConfig', 'load_config', 'config_from_dict', 'config_from_prefix', 'LOOP_SIGNALS', 'INTERVAL_METHODS']
+__all__ = ['Defaults', 'LoopConfig', 'GroupConfig', 'PipelineConfig', 'load_config', 'config_from_dict', 'config_from_prefix', 'LOOP_SIGNALS', 'MODE_MANUAL', 'MODE_AUTO', 'MODE_CASCADE', 'INTERVAL_METHODS']

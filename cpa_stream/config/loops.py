@@ -53,6 +53,9 @@ __all__ = [
     "config_from_dict",
     "config_from_prefix",
     "LOOP_SIGNALS",
+    "MODE_MANUAL",
+    "MODE_AUTO",
+    "MODE_CASCADE",
     "INTERVAL_METHODS",
 ]
 
@@ -63,6 +66,9 @@ Model = Literal["ar", "arma"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
 Backlog = Literal["coalesce", "keep_all"]
+AssessOn = Literal["auto", "pv", "error"]
+#: mode codes of a ``mode`` signal (docs/formats.md#signals-and-topics): 0 manual, 1 automatic, 2 cascade
+MODE_MANUAL, MODE_AUTO, MODE_CASCADE = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,17 @@ class Defaults:
         Pending windows per loop before the scheduler coalesces to the newest.
     backlog : {"coalesce", "keep_all"}
         ``keep_all`` never skips a window (replay); ``coalesce`` keeps live output current.
+    assess_on : {"auto", "pv", "error"}
+        Signal the indices are computed on: ``error`` the control error ``r − y`` (needs
+        an ``r`` signal), ``pv`` the measurement ``y``; ``auto`` the error when the loop has
+        a set-point, else the PV (docs/methods.md#set-point-and-mode).
+    auto_modes : tuple of int
+        Codes of a ``mode`` signal in which the loop is controlling (default automatic
+        and cascade); a window with any other sample is not assessed.
+    diagnostics : bool
+        Compute the per-window diagnosis (data validity is always checked).
+    op_limits : (float, float) or None
+        OP limits for the saturation check; None: the OP's own extremes when it rests there.
     """
 
     window: int = 1000
@@ -120,6 +137,10 @@ class Defaults:
     max_skew_samples: int = 5000
     max_backlog: int = 4
     backlog: Backlog = "coalesce"
+    assess_on: AssessOn = "auto"
+    auto_modes: tuple[int, ...] = (MODE_AUTO, MODE_CASCADE)
+    diagnostics: bool = True
+    op_limits: tuple[float, float] | None = None
 
 
 _DEFAULT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Defaults))
@@ -216,8 +237,23 @@ def _check_value(key: str, v: Any, where: str) -> Any:
         if not isinstance(v, list | tuple) or not v or any(m not in INTERVAL_METHODS for m in v):
             raise bad(f"a non-empty list of {', '.join(map(repr, INTERVAL_METHODS))}")
         v = tuple(v)
+    elif key == "auto_modes":
+        if not isinstance(v, list | tuple) or not v or any(isinstance(m, bool) or not isinstance(m, int) for m in v):
+            raise bad(f"a non-empty list of integer mode codes (manual {MODE_MANUAL}, automatic {MODE_AUTO}, "
+                      f"cascade {MODE_CASCADE})")
+        v = tuple(v)
+    elif key == "diagnostics":
+        if not isinstance(v, bool):
+            raise bad("true or false")
+    elif key == "op_limits":
+        if (not isinstance(v, list | tuple) or len(v) != 2
+                or any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in v)
+                or not v[0] < v[1]):
+            raise bad("a pair [low, high] of finite numbers with low < high")
+        v = (float(v[0]), float(v[1]))
     else:
         choices = {"model": ("ar", "arma"), "difference": ("never", "auto", "always"),
+                   "assess_on": ("auto", "pv", "error"),
                    "stationarity": ("adf_kpss", "off"), "backlog": ("coalesce", "keep_all")}[key]
         if v not in choices:
             raise bad("one of " + ", ".join(map(repr, choices)))
@@ -274,7 +310,7 @@ def _common(table: Mapping[str, Any], where: str) -> tuple[str, float, float | N
 
 # ---------------------------------------------------------------- tables
 
-_LOOP_OWN = ("name", "ts_s", "delay_samples", "t0_s", *LOOP_SIGNALS)
+_LOOP_OWN = ("name", "ts_s", "delay_samples", "dead_time_s", "t0_s", *LOOP_SIGNALS)
 _GROUP_OWN = ("name", "ts_s", "outputs", "inputs", "dither", "eps", "t0_s")
 
 
@@ -292,7 +328,7 @@ def _entry(table: Any, index: int, kind: str, own: tuple[str, ...]) -> str:
 def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     where = _entry(table, index, "loop", _LOOP_OWN)
     name, ts, t0 = _common(table, where)
-    delay = _req(table, "delay_samples", where)
+    delay = _delay_samples(table, ts, where)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
         raise ConfigError(f"{where}: 'delay_samples' must be an integer >= 1 (b counts the ZOH sample), "
                           f"got {_type_name(delay)}")
@@ -303,6 +339,18 @@ def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
     return replace(LoopConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, delay_samples=delay,
                    signals=signals, t0_s=t0)
+
+
+def _delay_samples(table: Mapping[str, Any], ts_s: float, where: str) -> Any:
+    """``delay_samples``, or the Harris horizon of a dead time in seconds: b = floor(dead_time_s / ts_s) + 1."""
+    if "dead_time_s" not in table:
+        return _req(table, "delay_samples", where)
+    if "delay_samples" in table:
+        raise ConfigError(f"{where}: give 'delay_samples' or 'dead_time_s', not both")
+    dead = table["dead_time_s"]
+    if isinstance(dead, bool) or not isinstance(dead, int | float) or not (math.isfinite(dead) and dead >= 0):
+        raise ConfigError(f"{where}: 'dead_time_s' must be a number of seconds >= 0, got {_type_name(dead)}")
+    return int(math.floor(dead / ts_s + 1e-9)) + 1
 
 
 def _topic_list(table: Mapping[str, Any], key: str, where: str, required: bool) -> tuple[str, ...]:

@@ -243,7 +243,11 @@ def check_validity(y, *, op=None, t=None, ts_s: float | None = None, op_limits: 
             findings.append(Finding("nonfinite", sev, f"{name}: {100 * bad:.1f} % of samples are NaN or inf", bad))
         if ok.sum() < 2:
             continue
-        findings += _signal_checks(x[ok], name, p)
+        checks = _signal_checks(x[ok], name, p)
         if name == "op":
-            findings += _saturation(x[ok], op_limits, p["saturation_share"])
+            saturated = _saturation(x[ok], op_limits, p["saturation_share"])
+            if saturated:   # an OP resting at its limit is saturated, not a frozen sensor
+                checks = [f for f in checks if f.code not in ("frozen", "frozen_span", "compressed", "quantised")]
+            checks += saturated
+        findings += checks
     return ValidityResult(tuple(findings), int(y.size))

@@ -29,7 +29,12 @@ import numpy as np
 from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.config import GroupConfig, LoopConfig
 from cpa_stream.errors import CpaError
-from cpa_stream.assess.indices import harris_index
+from cpa_stream.assess.indices import SETTLING_REJECT_SAMPLES, harris_index
+from cpa_stream.diagnostics.deadtime import harris_sensitivity
+from cpa_stream.diagnostics.diagnosis import diagnose_loop
+from cpa_stream.diagnostics.oscillation import detect_oscillation
+from cpa_stream.diagnostics.stiction import detect_stiction
+from cpa_stream.diagnostics.validity import check_validity
 from cpa_stream.stream.records import WindowResult
 from cpa_stream.assess.stationarity import check_stationarity
 from cpa_stream.stream.window import WindowSnapshot
@@ -112,6 +117,63 @@ def _xcorr(snap: WindowSnapshot, eps_roles, dither_roles, unit) -> tuple[Any, tu
     return res, tuple(dither_roles), flags
 
 
+def _mode_gate(unit: LoopConfig, snap: WindowSnapshot) -> tuple[float | None, str | None]:
+    """(service factor, refusal) of a loop with a ``mode`` signal: only controlling spans are assessed."""
+    mode = snap.values.get("mode")
+    if mode is None:
+        return None, None
+    controlling = np.isin(np.rint(mode), unit.auto_modes)
+    share = float(controlling.mean())
+    if controlling.all():
+        return share, None
+    return share, (f"not assessed: loop not in automatic/cascade for {int((~controlling).sum())} of {mode.size} "
+                   f"samples (service factor {share:.0%})")
+
+
+def _setpoint_moves(r: np.ndarray) -> int:
+    """Set-point changes in a window: steps larger than 1e-9 of the set-point's scale."""
+    scale = max(float(np.max(np.abs(r))), 1.0)
+    return int(np.count_nonzero(np.abs(np.diff(r)) > 1e-9 * scale))
+
+
+def _assessed_signal(unit: LoopConfig, snap: WindowSnapshot) -> tuple[np.ndarray, str, list[str]]:
+    """The series the indices are computed on, its name and the flags it raises (docs/methods.md#set-point-and-mode)."""
+    y, r = snap.values["y"], snap.values.get("r")
+    flags: list[str] = []
+    if r is not None:
+        moves = _setpoint_moves(r)
+        if moves:
+            flags.append(f"set-point moved {moves} time(s) in this window")
+    if unit.assess_on == "error" and r is None:
+        flags.append("assess_on = 'error' but the loop has no set-point 'r': assessed on the PV")
+    if r is not None and unit.assess_on in ("auto", "error"):
+        return r - y, "error", flags
+    return y, "pv", flags
+
+
+def _diagnosis(unit: LoopConfig, snap: WindowSnapshot, validity, assessment) -> dict[str, Any] | None:
+    """The window's ordered findings (validity, oscillation, stiction, b sensitivity, tuning)."""
+    if not unit.diagnostics and validity.assessable:
+        return None
+    y, u, r = snap.values["y"], snap.values.get("u"), snap.values.get("r")
+    e = y - np.mean(y) if r is None else r - y
+    xi = tau_s = None
+    if assessment is not None and hasattr(assessment, "harris"):
+        xi = float(assessment.harris["xi"].value)
+        tau = float(assessment.settling_time.value)
+        tau_s = tau * unit.ts_s if np.isfinite(tau) else None
+    if not validity.assessable or not unit.diagnostics:
+        return diagnose_loop(unit.name, validity=validity).to_dict()
+    try:
+        osc = detect_oscillation(e, ts_s=unit.ts_s)
+        sti = None if u is None else detect_stiction(u, y, r, delay_samples=max(unit.delay_samples - 1, 0))
+        sens = harris_sensitivity(e, unit.delay_samples)
+    except CpaError as exc:
+        return {"items": [], "primary": None, "error": f"{type(exc).__name__}: {exc}"}
+    return diagnose_loop(unit.name, validity=validity, oscillation=osc, stiction=sti, sensitivity=sens, xi=xi,
+                         settling_time_s=tau_s, settling_limit_s=SETTLING_REJECT_SAMPLES * unit.ts_s).to_dict()
+
+
 def run_window(job: WindowJob, assess: Assess) -> WindowResult:
     """Everything computed for one window (runs on the worker thread)."""
     unit, snap = job.unit, job.snapshot
@@ -126,15 +188,22 @@ def run_window(job: WindowJob, assess: Assess) -> WindowResult:
         ud_roles = [r for r in unit.signals if r.startswith("ud:")]
         xc, inputs, flags = _xcorr(snap, eps_roles, ud_roles, unit)
         return WindowResult(**base, complete=True, xcorr=xc, xcorr_inputs=inputs, flags=tuple(flags))
-    y = snap.values["y"]
-    flags: list[str] = []
+    service, refusal = _mode_gate(unit, snap)
+    if refusal:
+        return WindowResult(**base, complete=True, service_factor=service, flags=(refusal,))
+    validity = check_validity(snap.values["y"], op=snap.values.get("u"), op_limits=unit.op_limits)
+    if not validity.assessable:
+        return WindowResult(**base, complete=True, service_factor=service, flags=(f"not assessed: {validity.reason}",),
+                            diagnosis=_diagnosis(unit, snap, validity, None))
+    y, assessed_on, flags = _assessed_signal(unit, snap)
     stat = check_stationarity(y) if unit.stationarity == "adf_kpss" else None
     if stat is not None and not stat.stationary:
         flags.append(f"non-stationary window (ADF p={stat.adf_pvalue:.3g}, KPSS p={stat.kpss_pvalue:.3g}: "
                      f"{stat.verdict})")
     d = 1 if unit.difference == "always" or (unit.difference == "auto" and stat is not None and stat.difference) else 0
     if d:
-        flags.append("differenced once before assessment")
+        flags.append("differenced once before assessment: the index then judges the changes of the signal, "
+                     "not its drift")
     eps_roles = ["eps"] if "eps" in unit.signals else []
     xc, inputs, xflags = _xcorr(snap, eps_roles, [r for r in ("ud", "rd") if r in unit.signals], unit)
     flags += xflags
@@ -145,4 +214,6 @@ def run_window(job: WindowJob, assess: Assess) -> WindowResult:
     except CpaError as exc:  # a window the method cannot handle is a marked result, not a crash
         error = f"{type(exc).__name__}: {exc}"
     return WindowResult(**base, complete=True, stationarity=stat, differenced=d, point=_point(snap, unit),
-                        assessment=assessment, xcorr=xc, xcorr_inputs=inputs, flags=tuple(flags), error=error)
+                        assessment=assessment, xcorr=xc, xcorr_inputs=inputs, flags=tuple(flags), error=error,
+                        assessed_on=assessed_on, service_factor=service,
+                        diagnosis=_diagnosis(unit, snap, validity, assessment))

@@ -113,6 +113,12 @@ class WindowResult:
     flags : tuple of str
     error : str or None
         Why the assessment failed, when it did.
+    assessed_on : {"pv", "error"} or None
+        The signal the indices were computed on (the PV ``y`` or the control error ``r − y``).
+    service_factor : float or None
+        Share of the window's samples in a controlling mode (when the loop has a ``mode`` signal).
+    diagnosis : dict or None
+        The window's diagnosis (:meth:`cpa_stream.diagnostics.diagnosis.LoopDiagnosis.to_dict`).
     """
 
     loop: str
@@ -133,6 +139,9 @@ class WindowResult:
     xcorr_inputs: tuple[str, ...] = ()
     flags: tuple[str, ...] = ()
     error: str | None = None
+    assessed_on: str | None = None
+    service_factor: float | None = None
+    diagnosis: dict[str, Any] | None = None
 
     @property
     def stationary(self) -> bool | None:
@@ -150,7 +159,8 @@ class WindowResult:
             "point": None if self.point is None else {k: _num(v) if k != "order" else v
                                                        for k, v in self.point.items()},
             "assessment": self.assessment.to_dict() if assessment and hasattr(self.assessment, "to_dict") else None,
-            "flags": list(self.flags), "error": self.error,
+            "flags": list(self.flags), "error": self.error, "assessed_on": self.assessed_on,
+            "service_factor": self.service_factor, "diagnosis": self.diagnosis,
         }
         if self.xcorr is not None:
             x = self.xcorr
@@ -195,7 +205,8 @@ def window_record(result: WindowResult) -> dict[str, Any]:
         k: (int(v) if k == "order" and v is not None else v) for k, v in result.point.items()
         if assessed is None or k not in ("xi", "eta")}   # one ξ per record: the assessment's, when there is one
     rec.update(flags=flags, window=result.window, start_index=result.start_index, complete=result.complete,
-               seed=result.seed, point=point, error=result.error)
+               seed=result.seed, point=point, error=result.error, assessed_on=result.assessed_on,
+               service_factor=result.service_factor, diagnosis=result.diagnosis)
     return json_safe(rec)
 
 
