@@ -110,3 +110,31 @@ def test_a_sticky_valve_is_named_in_the_pipeline_diagnosis():
     recs = _run({"y": sim["pv"][0], "u": sim["op"][0], "r": sim["sp"][0]}, window=1000)
     codes = [it["code"] for w in recs for it in w["diagnosis"]["items"]]
     assert "stiction" in codes, [w["diagnosis"] for w in recs]
+
+
+def test_loops_oscillating_with_one_period_are_grouped_in_the_summary():
+    from cpa_stream.payload import encode_samples
+    from cpa_stream.stream.runner import StreamRunner, summary_table
+
+    text = BASE.format(extra="", horizon="delay_samples = 2", signals="", window=1000)
+    text += "".join(f'''
+[[loop]]
+name = "{name}"
+ts_s = 1.0
+t0_s = 0.0
+delay_samples = 2
+y = "plant/a/{name}/y"
+''' for name in ("LIC2", "TIC3"))
+    cfg = load_config(text)
+    rng = np.random.default_rng(3)
+    t = np.arange(1000.0)
+    waves = {"FIC1": np.sin(2 * np.pi * t / 50), "LIC2": np.sin(2 * np.pi * t / 51 + 1), "TIC3": _noise(1000)}
+    runner = StreamRunner(cfg, mode="inline")
+    for name, y in waves.items():
+        runner.feed(f"plant/a/{name}/y", encode_samples(t, y + 0.2 * rng.standard_normal(1000)))
+    res = runner.close()
+    by = {s.loop: s for s in res.summary}
+    assert by["FIC1"].diagnosis["shared_with"] == ["LIC2"] and by["LIC2"].diagnosis["shared_with"] == ["FIC1"]
+    assert "shared_with" not in (by["TIC3"].diagnosis or {})
+    table = summary_table(res.summary)
+    assert "diagnosis" in table.splitlines()[0] and "common root cause" in table

@@ -38,7 +38,8 @@ from cpa_stream.diagnostics.oscillation import OscillationResult, detect_oscilla
 from cpa_stream.diagnostics.stiction import StictionResult, detect_stiction
 from cpa_stream.diagnostics.validity import ValidityResult, check_validity
 
-__all__ = ["DiagnosisItem", "LoopDiagnosis", "diagnose_loop", "diagnose_window", "diagnose_plant", "format_period"]
+__all__ = ["DiagnosisItem", "LoopDiagnosis", "diagnose_loop", "diagnose_window", "diagnose_plant", "format_period",
+           "share_oscillations"]
 
 Severity = Literal["info", "warning", "error"]
 
@@ -261,4 +262,37 @@ def diagnose_plant(loops: Mapping[str, Mapping], *, rel_tol: float = 0.1) -> dic
         out[name] = diagnose_loop(name, validity=c.validity, oscillation=c.oscillation, stiction=c.stiction,
                                   sensitivity=c.sensitivity, xi=kw.get("xi"), settling_time_s=kw.get("settling_time_s"),
                                   settling_limit_s=kw.get("settling_limit_s"), shared_with=shared.get(name, ()))
+    return out
+
+
+def share_oscillations(diagnoses: Mapping[str, Mapping | None], *, rel_tol: float = 0.1) -> dict[str, dict]:
+    """Plant-wide: loops whose latest diagnoses oscillate with one period name each other (one root cause?).
+
+    ``diagnoses`` maps each loop to its latest :meth:`LoopDiagnosis.to_dict` (or None). Returns
+    the same dicts, the ``oscillation`` item of each loop in a group of two or more reworded
+    "oscillation at P shared with A, B" and ``shared_with`` added; others unchanged.
+
+    >>> osc = lambda p: {"loop": "x", "assessable": True, "primary": "r", "items": [
+    ...     {"code": "oscillation", "severity": "warning", "message": "m", "recommendation": "r", "value": p}]}
+    >>> out = share_oscillations({"FIC101": osc(720.0), "LIC204": osc(700.0), "TIC3": osc(95.0), "PIC9": None})
+    >>> out["FIC101"]["items"][0]["message"], out["FIC101"]["shared_with"], "shared_with" in out["TIC3"]
+    ('oscillation at 11.8 min shared with LIC204', ['LIC204'], False)
+    """
+    periods = {}
+    for loop, d in diagnoses.items():
+        item = next((i for i in (d or {}).get("items", ()) if i.get("code") == "oscillation"), None)
+        if item is not None and item.get("value"):
+            periods[loop] = float(item["value"])
+    out = {k: (None if d is None else dict(d)) for k, d in diagnoses.items()}
+    for group in group_by_period(periods, rel_tol=rel_tol):
+        for loop in group.names:
+            others = [m for m in group.names if m != loop]
+            d = out[loop]
+            items = [dict(i) for i in d["items"]]
+            for i in items:
+                if i["code"] == "oscillation":
+                    i["message"] = f"oscillation at {format_period(group.period_s)} shared with {', '.join(others)}"
+                    if i["recommendation"].startswith("linear oscillation"):
+                        i["recommendation"] = "find the common root cause of the shared oscillation"
+            d.update(items=items, shared_with=others, primary=items[0]["recommendation"])
     return out

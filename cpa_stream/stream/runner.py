@@ -39,6 +39,7 @@ from cpa_stream.errors import PayloadError
 from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream import Pipeline, PipelineEvent, WindowResult
 from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, verdict
+from cpa_stream.diagnostics.diagnosis import share_oscillations
 from cpa_stream.stream.records import json_safe, window_record
 
 __all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table"]
@@ -62,11 +63,14 @@ class LoopSummary:
     settling_time: float | None
     settling_ci: tuple[float | None, float | None]
     verdict: str
+    service_factor: float | None = None
+    diagnosis: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return json_safe({"loop": self.loop, "windows": self.windows, "assessed": self.assessed, "xi": self.xi,
-                      "xi_ci": list(self.xi_ci), "settling_time": self.settling_time,
-                      "settling_ci": list(self.settling_ci), "verdict": self.verdict})
+                          "xi_ci": list(self.xi_ci), "settling_time": self.settling_time,
+                          "settling_ci": list(self.settling_ci), "verdict": self.verdict,
+                          "service_factor": self.service_factor, "diagnosis": self.diagnosis})
 
 
 @dataclass(frozen=True)
@@ -110,11 +114,19 @@ def _fmt(x, spec=".3f") -> str:
 
 
 def summary_table(rows: Sequence[LoopSummary], band_method: str = BAND_METHOD) -> str:
-    """Fixed-width table: loop, windows, last ξ with interval, τ_s with interval, verdict."""
-    head = ["loop", "windows", "ξ (last)", f"ξ {band_method}", "τ_s", "τ_s interval", "verdict"]
-    body = [[r.loop, f"{r.assessed}/{r.windows}", _fmt(r.xi), f"[{_fmt(r.xi_ci[0])}, {_fmt(r.xi_ci[1])}]",
-             _fmt(r.settling_time, ".0f"), f"[{_fmt(r.settling_ci[0], '.0f')}, {_fmt(r.settling_ci[1], '.0f')}]",
-             r.verdict] for r in rows]
+    """Fixed-width table: loop, windows, last ξ with interval, τ_s with interval, verdict, service factor, diagnosis."""
+    head = ["loop", "windows", "ξ (last)", f"ξ {band_method}", "τ_s [samples]", "τ_s interval", "verdict"]
+    service = any(r.service_factor is not None for r in rows)
+    diagnosed = any(r.diagnosis for r in rows)
+    head += ["service"] * service + ["diagnosis"] * diagnosed
+    body = []
+    for r in rows:
+        row = [r.loop, f"{r.assessed}/{r.windows}", _fmt(r.xi), f"[{_fmt(r.xi_ci[0])}, {_fmt(r.xi_ci[1])}]",
+               _fmt(r.settling_time, ".0f"), f"[{_fmt(r.settling_ci[0], '.0f')}, {_fmt(r.settling_ci[1], '.0f')}]",
+               r.verdict]
+        row += [_fmt(None if r.service_factor is None else 100 * r.service_factor, ".0f") + "%"] * service
+        row += [(r.diagnosis or {}).get("primary") or "—"] * diagnosed
+        body.append(row)
     widths = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip() for line in [head, *body])
 
@@ -251,6 +263,9 @@ class StreamRunner:
     def summary(self) -> tuple[LoopSummary, ...]:
         rows = []
         with self._lock:
+            latest = {u.name: next((r["diagnosis"] for r in reversed(self.windows.get(u.name, []))
+                                    if r.get("diagnosis")), None) for u in self.config.loops}
+            shared = share_oscillations(latest)
             for u in self.config.loops:
                 recs = self.windows.get(u.name, [])
                 assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
@@ -258,8 +273,11 @@ class StreamRunner:
                 h = (last or {}).get("harris") or {}
                 st = (last or {}).get("settling_time") or {}
                 ci = lambda d: tuple((d.get("ci") or {}).get(self.band_method) or (None, None))  # noqa: E731
+                factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
                 rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
-                                        verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method)))
+                                        verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method),
+                                        service_factor=sum(factors) / len(factors) if factors else None,
+                                        diagnosis=shared.get(u.name)))
         return tuple(rows)
 
     def close(self, extra: dict[str, Any] | None = None) -> RunResult:
