@@ -81,7 +81,8 @@ def test_rows_wait_for_all_signals_then_skew_bound_releases_them():
     assert al.pending_rows == 40
     blocks = al.add("u", np.arange(10.0), np.arange(10.0))
     assert _collect(blocks)[2].shape[1] == 10                  # rows final once both passed them
-    blocks = al.add("y", np.arange(40.0, 100.0), np.arange(40.0, 100.0))
+    blocks = al.add("y", np.arange(40.0, 70.0), np.arange(40.0, 70.0))
+    blocks += al.add("y", np.arange(70.0, 100.0), np.arange(70.0, 100.0))
     start, vals, stat = _collect(blocks)                       # u stalled: the skew bound releases rows
     assert start == 10 and start + vals.shape[1] - 1 == 99 - 50
     assert (stat[1] == MISSING).all() and (stat[0] == GOOD).all()

@@ -20,7 +20,8 @@ Decisions
 * **Finality**: row ``k`` is final once *every* signal has been seen at least
   ``reorder_samples`` slots past ``k``, or once *any* signal is
   ``max_skew_samples`` past it (the memory bound: a stalled or absent signal
-  cannot hold the loop; its missing rows become gaps).
+  cannot hold the loop; its missing rows become gaps). The skew is counted from
+  before the current batch: one long batch never makes the other signals late.
 * **Out of order** samples for a row that is not yet final are put in place.
   **Late** samples (row already final) are counted and dropped — never re-written
   into emitted data.
@@ -30,8 +31,9 @@ Decisions
 * **Gaps** (no sample for a slot), **bad quality** (``q != 0``) and **non-finite**
   values are marked in :attr:`AlignedBlock.status` and their value is NaN: never
   interpolated.
-* **Resync**: a sample more than ``resync_samples`` slots beyond everything seen
-  (a clock jump, a long outage) finalises all pending rows and restarts the grid
+* **Resync**: a sample more than ``resync_samples`` slots beyond the slot before
+  it (everything seen, then the batch's own samples in grid order: a clock
+  jump, a long outage) finalises all pending rows and restarts the grid
   at that slot; the skipped slots are counted as gaps of every signal and the
   next block carries ``resync=True``, so no gigantic block of NaN is built.
   A sample more than ``resync_samples`` slots *before* the first non-final row
@@ -200,19 +202,40 @@ class LoopAligner:
         if self._start_open:
             self._open_grid(k)
         out: list[AlignedBlock] = []
+        r = self._row[role]
         while k.size:
             ref = max(int(self._seen.max()), self._next - 1)
-            ahead, behind = k > ref + self.resync_samples, k < self._next - self.resync_samples
+            ahead, behind = self._leaves_grid(k, ref), k < self._next - self.resync_samples
             jump = ahead | behind
-            self._place(self._row[role], k[~jump], v[~jump], status[~jump])
+            before = int(self._seen[r])
+            self._place(r, k[~jump], v[~jump], status[~jump])
             if not jump.any():
                 break
             start = int(k[ahead].min()) if ahead.any() else int(k[behind].min())
             k, v, status = k[jump], v[jump], status[jump]
             out.extend(self._emit(int(self._seen.max())))
             self._resync(start)
-        out.extend(self._emit(self._final_upto()))
+        out.extend(self._emit(self._final_upto(grace=int(self._seen[r]) - before)))
         return out
+
+    def _leaves_grid(self, k: np.ndarray, ref: int) -> np.ndarray:
+        """Samples of a batch that leave the grid: past a hole of more than ``resync_samples`` slots.
+
+        Walking the batch's slots in order from ``ref`` (everything seen), a slot
+        more than ``resync_samples`` past the previous one is a clock jump; the
+        slots of a contiguous batch, however long, are never one. The gap rows one
+        batch may open are also capped at ``resync_samples + len(batch)``, so a
+        sparse hostile batch cannot build a giant block of NaN.
+        """
+        ks = np.unique(k[k > ref])
+        if not ks.size:
+            return np.zeros(k.shape, bool)
+        steps = np.diff(ks, prepend=ref)
+        holes = ks - ref - 1 - np.arange(ks.size)          # empty slots opened up to each sample
+        broken = (steps > self.resync_samples) | (holes > self.resync_samples + k.size)
+        if not broken.any():
+            return np.zeros(k.shape, bool)
+        return k >= ks[int(np.argmax(broken))]
 
     def _grid_index(self, t: np.ndarray) -> np.ndarray:
         """Grid slots of ``t``; the anchor is set only from a batch that passes this check."""
@@ -291,9 +314,15 @@ class LoopAligner:
         self._stat = np.concatenate([self._stat, np.full((R, cap - have), MISSING, np.int8)], axis=1)
 
     # ------------------------------------------------------------ finality
-    def _final_upto(self) -> int:
+    def _final_upto(self, grace: int = 0) -> int:
+        """Last final row; ``grace``: slots the current batch advanced its own signal.
+
+        A batch never ages rows by its own length: a signal that arrives as one
+        long message (a file, a 10**6-sample message) does not make the other
+        signals' rows late before they had a chance to arrive.
+        """
         by_all = int(self._seen.min()) - self.reorder_samples
-        by_skew = int(self._seen.max()) - self.max_skew_samples
+        by_skew = int(self._seen.max()) - max(self.max_skew_samples, grace)
         return max(by_all, by_skew)
 
     def _emit(self, upto: int) -> list[AlignedBlock]:
