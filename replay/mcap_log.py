@@ -1,11 +1,14 @@
-"""Read DESIGN §1 MCAP logs, surviving truncated or corrupt files and malformed payloads.
+"""Read DESIGN §1 MCAP logs, surviving truncated, corrupt or damaged files and malformed payloads.
 
-The reader walks the file record by record (mcap's ``StreamReader``), so a log
-whose recorder was killed still yields every complete chunk before the cut,
-and the :class:`ReadReport` says where reading stopped and why. Messages come
-in file order, which for logs written by the recorder is receive order.
-Malformed payloads are skipped *and counted* (first few reasons kept), never
-dropped silently.
+The reader walks the file record by record (:class:`replay.mcap_scan.RecordScan`,
+built on mcap's public record parsers), so a log whose recorder was killed still
+yields every complete chunk before the cut, and a chunk whose CRC or
+decompression fails is skipped and counted, reading resumes at the next record
+(as ``mcap recover`` does). The :class:`ReadReport` says what was skipped (bytes,
+messages, log-time range), where reading stopped and why. Messages come in file
+order, which for logs written by the recorder is receive order. Malformed
+payloads, and payloads in a message encoding other than :data:`ACCEPTED_ENCODINGS`,
+are skipped *and counted* (first few reasons kept), never dropped silently.
 
 Topic filters are exact topics or Zenoh-style patterns (``*`` one level, ``**``
 any number of levels): ``topics=["plant/area1/**"]``.
@@ -17,53 +20,31 @@ Examples
 >>> buf = io.BytesIO()
 >>> _ = write_signals(buf, {"plant/a/L1/y": ([0.0, 1.0, 2.0], [5.0, 6.0, 7.0])}, batch_size=2)
 >>> signals, report = load_signals(io.BytesIO(buf.getvalue()))
->>> signals["plant/a/L1/y"].v.tolist(), report.messages, report.stopped_early
-([5.0, 6.0, 7.0], 2, False)
+>>> signals["plant/a/L1/y"].v.tolist(), report.messages, report.stopped_early, report.damaged
+([5.0, 6.0, 7.0], 2, False, False)
 """
 from __future__ import annotations
 
-import os
+import mmap
 import re
-import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, NamedTuple
 
-import zstandard
-from mcap.exceptions import EndOfFile, McapError
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Message
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message
 
 from cpa_stream.errors import DataFileError, PayloadError
 from cpa_stream.payload import Samples, decode_samples
 
-__all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_raw", "load_signals", "topic_matcher"]
+from .mcap_scan import RecordScan, SkippedRange
+
+__all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_raw", "load_signals", "topic_matcher",
+           "ACCEPTED_ENCODINGS", "SkippedRange"]
 
 MAX_REASONS = 5
-_UNKNOWN_SIZE = 4 << 30  # record size limit for a source we cannot measure (a pipe)
-# What a cut or damaged file raises inside mcap / zstandard / struct.
-_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
-
-
-class _StrictStreamReader(StreamReader):
-    """mcap's reader, but an unknown record type is damage, not something to skip.
-
-    The MCAP spec lets readers skip unknown records for forward compatibility;
-    a log written by this project has none, and a flipped opcode byte would
-    otherwise drop a whole chunk silently and carry on with the next one (found
-    by the damaged-file fuzz test), so a reader would yield a message sequence
-    with a hole in it. Reading stops there and the report says why.
-    """
-
-    def _read_record(self, opcode: int, length: int):
-        if opcode not in _KNOWN_OPCODES:
-            raise McapError(f"unknown record type 0x{opcode:02x} ({length} bytes): damaged file")
-        return super()._read_record(opcode, length)
-
-
-_READ_ERRORS = (McapError, zstandard.ZstdError, EOFError, struct.error, ValueError, OSError, MemoryError)
+#: Message encodings whose payloads ``replay`` and ``assess`` both decode (DESIGN §1 JSON samples).
+ACCEPTED_ENCODINGS = frozenset({"json"})
 
 
 class RawMessage(NamedTuple):
@@ -98,6 +79,12 @@ class ReadReport:
         Byte offset after the last record read intact (where a damaged file stopped).
     per_topic : dict
         Messages per topic.
+    skipped : tuple of SkippedRange
+        Damaged chunks / records skipped (reading resumed after each).
+    lost_messages : int or None
+        Messages the writer recorded (summary statistics) that were not read, when known.
+    trailing_bytes : int
+        Bytes after the closing magic (ignored).
     """
 
     path: str
@@ -108,13 +95,42 @@ class ReadReport:
     error: str | None = None
     offset: int = 0
     per_topic: dict[str, int] = field(default_factory=dict)
+    skipped: tuple[SkippedRange, ...] = ()
+    lost_messages: int | None = None
+    trailing_bytes: int = 0
+
+    @property
+    def damaged(self) -> bool:
+        """Anything short of a whole, well-formed log (exit status 3 territory)."""
+        return bool(self.stopped_early or self.skipped or self.malformed or self.trailing_bytes)
+
+    def skipped_time_range(self) -> str | None:
+        """``"a–b s"`` of the skipped log times, when the file told them."""
+        starts = [s.start_ns for s in self.skipped if s.start_ns is not None]
+        ends = [s.end_ns for s in self.skipped if s.end_ns is not None]
+        if not starts or not ends:
+            return None
+        return f"{min(starts) / 1e9:.9g}–{max(ends) / 1e9:.9g} s"
 
     def summary(self) -> str:
         """One line for stderr."""
         s = f"{self.path}: {self.messages} messages, {self.malformed} malformed"
+        if self.skipped:
+            when = self.skipped_time_range()
+            lost = "" if self.lost_messages is None else f", {self.lost_messages} messages"
+            s += (f"; {len(self.skipped)} damaged chunk(s) skipped ({sum(x.bytes for x in self.skipped)} bytes{lost}"
+                  + (f", log time {when}" if when else "") + f"; first: {self.skipped[0].reason})")
         if self.stopped_early:
             s += f"; stopped early at byte {self.offset}: {self.error}"
+        if self.trailing_bytes:
+            s += f"; {self.trailing_bytes} trailing byte(s) after the footer ignored"
         return s
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "messages": self.messages, "malformed": self.malformed,
+                "stopped_early": self.stopped_early, "error": self.error, "offset": self.offset,
+                "per_topic": dict(self.per_topic), "skipped": [x.to_dict() for x in self.skipped],
+                "lost_messages": self.lost_messages, "trailing_bytes": self.trailing_bytes}
 
 
 def topic_matcher(topics: Iterable[str] | str | None):
@@ -153,61 +169,54 @@ class McapLogReader:
         self._reasons: list[str] = []
         self._per_topic: dict[str, int] = {}
         self._stopped: tuple[bool, str | None] = (False, None)
-        self._offset = 0
+        self._scan: RecordScan | None = None
+        self._n_all = 0                   # messages on every topic (for the lost count)
+        self._unknown_channel = 0
+        self._match_all = topics is None
 
     @property
     def report(self) -> ReadReport:
         """A snapshot of what was read so far."""
+        scan = self._scan
+        skipped = tuple(scan.skipped) if scan else ()
+        lost = None
+        if scan is not None and (skipped or self._stopped[0]) and scan.summary_message_count is not None \
+                and self._match_all:
+            lost = max(0, scan.summary_message_count - self._n_all)
         return ReadReport(self.path, self._n, self._malformed, tuple(self._reasons), self._stopped[0],
-                          self._stopped[1], self._offset, dict(self._per_topic))
-
-    def _records(self, f: IO[bytes], size: int) -> Iterator:
-        reader = _StrictStreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True,
-                                     record_size_limit=max(size, 1))
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                yield from breakup_chunk(record, validate_crc=True)
-            else:
-                yield record
-            self._offset = f.tell()
-        # The loop ends after the footer *and* the closing magic: resuming the reader past the footer
-        # is what checks that magic, so a damaged file end is reported instead of passing as complete.
+                          self._stopped[1], scan.offset if scan else 0, dict(self._per_topic), skipped, lost,
+                          scan.trailing_bytes if scan else 0)
 
     def raw(self) -> Iterator[RawMessage]:
-        """Yield the selected messages in file order."""
-        f = open(self._source, "rb") if isinstance(self._source, (str, Path)) else self._source  # noqa: SIM115
+        """Yield the selected messages in file order (damaged chunks skipped and reported)."""
+        buf, closer = _open_bytes(self._source)
         try:
-            size = _stream_size(f)
-            end = f.tell() + size if size != _UNKNOWN_SIZE else -1
+            self._scan = scan = RecordScan(buf)
+            _ = scan.summary                  # read now: the report outlives the mapping
             channels: dict[int, Channel] = {}
-            footer = False
-            try:
-                for rec in self._records(f, size):
-                    if isinstance(rec, Message):
-                        ch = channels.get(rec.channel_id)
-                        if ch is None:
-                            raise McapError(f"message on unknown channel id {rec.channel_id}")
-                        if not self._match(ch.topic):
-                            continue
-                        self._n += 1
-                        self._per_topic[ch.topic] = self._per_topic.get(ch.topic, 0) + 1
-                        yield RawMessage(ch.topic, rec.log_time, rec.publish_time, rec.data, ch.message_encoding)
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = rec
-                    elif isinstance(rec, Footer):
-                        footer = True
-            except EndOfFile:
-                where = "between records" if self._offset == end else "inside a record"
-                self._stopped = (True, f"file ends {where} without a footer (writer killed, or still writing?)")
-                return
-            except _READ_ERRORS as exc:
-                self._stopped = (True, f"{type(exc).__name__}: {exc}")
-                return
-            if not footer:
-                self._stopped = (True, "file ends without a footer (writer killed, or still writing?)")
+            for rec in scan.records():
+                if isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id) or scan.summary["channels"].get(rec.channel_id)
+                    self._n_all += 1
+                    if ch is None:
+                        self._unknown_channel += 1
+                        continue
+                    if not self._match(ch.topic):
+                        continue
+                    self._n += 1
+                    self._per_topic[ch.topic] = self._per_topic.get(ch.topic, 0) + 1
+                    yield RawMessage(ch.topic, rec.log_time, rec.publish_time, rec.data, ch.message_encoding)
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+            if scan.stopped:
+                self._stopped = (True, scan.stopped)
+            if self._unknown_channel:
+                self._malformed += self._unknown_channel
+                self._reasons.append(f"{self._unknown_channel} message(s) on a channel whose definition was in a "
+                                     "damaged chunk")
         finally:
-            if f is not self._source:
-                f.close()
+            self._scan_done = True
+            closer()
 
     def _bad(self, msg: RawMessage, why: str) -> None:
         self._malformed += 1
@@ -217,8 +226,8 @@ class McapLogReader:
     def samples(self) -> Iterator[tuple[str, int, Samples]]:
         """Yield ``(topic, log_time_ns, Samples)``; malformed payloads are counted and skipped."""
         for msg in self.raw():
-            if msg.encoding != "json":
-                self._bad(msg, f"message encoding {msg.encoding!r}, expected 'json'")
+            if msg.encoding not in ACCEPTED_ENCODINGS:
+                self._bad(msg, f"message encoding {msg.encoding!r} is not one of {sorted(ACCEPTED_ENCODINGS)}")
                 continue
             try:
                 s = decode_samples(msg.data)
@@ -228,15 +237,17 @@ class McapLogReader:
             yield msg.topic, msg.log_time_ns, s
 
 
-def _stream_size(f) -> int:
-    """Bytes left in a seekable source (the largest record it can hold); 4 GiB for a pipe."""
-    try:
-        pos = f.tell()
-        end = f.seek(0, os.SEEK_END)
-        f.seek(pos)
-    except (OSError, AttributeError):
-        return _UNKNOWN_SIZE
-    return end - pos
+def _open_bytes(source) -> tuple[object, object]:
+    """The bytes of a path (memory-mapped) or of a binary file object from its position; and a closer."""
+    if isinstance(source, (str, Path)):
+        f = open(source, "rb")  # noqa: SIM115
+        try:
+            m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except ValueError:                    # an empty file cannot be mapped
+            f.close()
+            return b"", lambda: None
+        return m, lambda: (m.close(), f.close())
+    return source.read(), lambda: None
 
 
 class _ReportingIterator:
@@ -287,7 +298,7 @@ def load_signals(
     for topic, _ns, s in it:
         parts.setdefault(topic, []).append(s)
     report = it.report
-    if strict and (report.stopped_early or report.malformed):
-        raise DataFileError(f"path: expected a complete, well-formed log, got {report.summary()}"
+    if strict and report.damaged:
+        raise DataFileError(f"{report.path}: expected a complete, well-formed log, got {report.summary()}"
                             + (f"; first: {report.reasons[0]}" if report.reasons else ""))
     return {t: Samples.concatenate(p) for t, p in parts.items()}, report

@@ -48,42 +48,102 @@ GOOD_ZSTD, PAYLOADS = _log("zstd")
 GOOD_RAW, _ = _log("none")
 
 
-def read_prefix(data: bytes):
-    """Read damaged bytes; assert what came out is an intact prefix of the original messages."""
+def read_intact(data: bytes):
+    """Read damaged bytes; assert what came out is the original messages, in order, each unaltered, some skipped."""
     it = iter_raw(io.BytesIO(data))
     got = [m.data for m in it]                      # must not raise, whatever the damage
-    assert got == PAYLOADS[: len(got)], "a damaged file yielded a message that was not written"
+    pos = 0
+    for m in got:                                   # an in-order subsequence of what was written
+        while pos < N_MSG and PAYLOADS[pos] != m:
+            pos += 1
+        assert pos < N_MSG, "a damaged file yielded a message that was not written"
+        pos += 1
     return got, it.report
+
+
+read_prefix = read_intact
 
 
 @settings(max_examples=120 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(["zstd", "none"]), st.floats(0, 1), st.integers(0, 255), st.booleans())
-def test_any_single_byte_flip_or_cut_yields_an_intact_prefix_and_a_report(kind, where, value, cut):
+def test_any_single_byte_flip_or_cut_yields_intact_messages_and_reports_what_is_missing(kind, where, value, cut):
     data = GOOD_ZSTD if kind == "zstd" else GOOD_RAW
     pos = min(int(where * len(data)), len(data) - 1)
     damaged = data[:pos] if cut else data[:pos] + bytes([value]) + data[pos + 1:]
-    got, report = read_prefix(damaged)
-    if cut or damaged != data:
-        if len(got) < N_MSG:
-            assert report.stopped_early and report.error and 0 <= report.offset <= len(damaged)
+    got, report = read_intact(damaged)
+    if len(got) < N_MSG:
+        assert report.damaged and (report.skipped or report.stopped_early)
+        assert report.stopped_early or report.error is None
+        assert 0 <= report.offset <= len(damaged)
+    if cut and pos < len(data) - 8:
+        assert report.stopped_early and report.error
     assert report.messages == len(got)
 
 
+def _chunk_offsets(data: bytes) -> list[int]:
+    from replay.mcap_scan import RecordScan
+
+    scan = RecordScan(data)
+    list(scan.records())
+    return sorted(c.chunk_start_offset for c in scan.summary["chunks"])
+
+
 @pytest.mark.parametrize("kind", ["zstd", "none"])
-def test_bad_crc_inside_a_chunk_stops_there_with_the_reason(kind):
+def test_a_bad_chunk_is_skipped_counted_and_reading_goes_on(kind):
     data = bytearray(GOOD_ZSTD if kind == "zstd" else GOOD_RAW)
     target = PAYLOADS[N_MSG // 2]
     if kind == "none":                      # flip one digit inside a stored payload: only the CRC can tell
         at = bytes(data).index(target) + 10
         data[at] = ord("7") if data[at] != ord("7") else ord("8")
     else:
-        at = len(data) // 2
+        starts = _chunk_offsets(bytes(data))
+        at = (starts[len(starts) // 2] + starts[len(starts) // 2 + 1]) // 2     # inside a middle chunk's data
         data[at] ^= 0x55
-    got, report = read_prefix(bytes(data))
-    assert len(got) < N_MSG and report.stopped_early
-    assert report.offset < at
+    got, report = read_intact(bytes(data))
+    assert len(got) < N_MSG and not report.stopped_early and report.damaged
+    assert got[-1] == PAYLOADS[-1]                           # the chunks after the damage were read
+    (skip,) = report.skipped
+    assert skip.offset < at < skip.offset + skip.bytes
+    assert report.lost_messages == N_MSG - len(got)
+    assert skip.start_ns is not None and skip.start_ns <= skip.end_ns
     if kind == "none":
-        assert "crc" in report.error.lower()
+        assert "crc" in skip.reason.lower()
+    assert "damaged chunk(s) skipped" in report.summary()
+
+
+def test_one_flipped_byte_in_chunk_3_of_19_loses_one_chunk_not_the_rest():
+    rng = np.random.default_rng(5)
+    payloads = [encode_samples(np.arange(i * 60, (i + 1) * 60, dtype=float), rng.standard_normal(60))
+                for i in range(190)]
+    buf = io.BytesIO()
+    with McapLogWriter(buf, chunk_size=16_000, compression="zstd") as w:
+        for i, p in enumerate(payloads):
+            w.write(Y, p, log_time_ns=(i + 1) * 10**9)
+    data = bytearray(buf.getvalue())
+    starts = _chunk_offsets(bytes(data))
+    assert len(starts) >= 10
+    data[(starts[2] + starts[3]) // 2] ^= 0xFF
+    it = iter_raw(io.BytesIO(bytes(data)))
+    got = [m.data for m in it]
+    rep = it.report
+    per_chunk = len(payloads) / len(starts)
+    assert len(payloads) - len(got) <= 2 * per_chunk                # was: 88 % lost
+    assert len(rep.skipped) == 1 and rep.lost_messages == len(payloads) - len(got)
+
+
+def test_a_damaged_chunk_length_resynchronises_on_the_next_chunk():
+    data = bytearray(GOOD_ZSTD)
+    starts = _chunk_offsets(bytes(data))
+    data[starts[3] + 8] ^= 0x40                  # the top byte of chunk 3's record length: framing lost
+    got, report = read_intact(bytes(data))
+    assert got[-1] == PAYLOADS[-1] and report.skipped
+    assert "resynchronised" in report.skipped[0].reason
+
+
+def test_trailing_bytes_after_the_footer_are_reported():
+    got, report = read_intact(GOOD_ZSTD + b"garbage after the end")
+    assert len(got) == N_MSG and report.trailing_bytes == 21 and report.damaged
+    assert "trailing byte(s) after the footer" in report.summary()
 
 
 @pytest.mark.parametrize("data, match", [

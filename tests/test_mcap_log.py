@@ -111,7 +111,7 @@ def test_truncated_file_reports_what_it_read_and_where_it_stopped(fraction):
     assert 0 < len(got) < len(payloads) and got == payloads[: len(got)]  # a prefix, intact
     assert 0 < r.offset <= len(cut) and r.messages == len(got)
     assert "stopped early at byte" in r.summary()
-    with pytest.raises(DataFileError, match=r"path: expected a complete, well-formed log, got .*stopped early at byte"):
+    with pytest.raises(DataFileError, match=r"<stream>: expected a complete, well-formed log, got .*stopped early at byte"):
         load_signals(io.BytesIO(cut), strict=True)
 
 
@@ -134,14 +134,16 @@ def test_unfinished_file_is_readable_up_to_the_last_flush():
     w.close()
 
 
-def test_corrupt_chunk_stops_with_a_reason():
+def test_corrupt_chunk_is_skipped_with_a_reason_and_reading_goes_on():
     data, payloads = _log_with_chunks()
     bad = bytearray(data)
     mid = len(bad) // 2
     bad[mid : mid + 64] = bytes(64)
     it = iter_raw(io.BytesIO(bytes(bad)))
     got = [m.data for m in it]
-    assert it.report.stopped_early and got == payloads[: len(got)] and len(got) < len(payloads)
+    rep = it.report
+    assert not rep.stopped_early and rep.skipped and len(got) < len(payloads) and got[-1] == payloads[-1]
+    assert all(g in payloads for g in got) and rep.lost_messages == len(payloads) - len(got)
 
 
 def test_not_an_mcap_file_reports_at_offset_zero(tmp_path):
@@ -197,8 +199,8 @@ def test_size_estimate_tracks_the_file_and_negative_times_clamp():
     assert seconds_to_ns(-3.0) == 0 and seconds_to_ns(1.5) == 1_500_000_000
 
 
-def test_unknown_record_type_stops_reading_instead_of_skipping_a_chunk(tmp_path):
-    """A flipped opcode byte must not silently drop a chunk and carry on (the reader would yield a hole)."""
+def test_unknown_record_type_skips_a_chunk_and_reports_the_hole(tmp_path):
+    """A flipped opcode byte drops that chunk, never silently: the hole is reported with its size and times."""
     import struct
 
     import numpy as np
@@ -227,5 +229,10 @@ def test_unknown_record_type_stops_reading_instead_of_skipping_a_chunk(tmp_path)
 
     assert 0 < len(got) < 40
     times = np.concatenate([decode_samples(m.data).t for m in got])
-    np.testing.assert_array_equal(times, np.arange(times.size))  # an intact prefix, no hole
-    assert it.report.stopped_early and "unknown record type 0x7e" in it.report.error
+    rep = it.report
+    (skip,) = rep.skipped
+    assert not rep.stopped_early and "opcode 0x7e" in skip.reason and skip.offset == chunks[1]
+    assert skip.bytes == chunks[2] - chunks[1] and rep.lost_messages == 40 - len(got)
+    hole = np.setdiff1d(t, times)                                   # exactly the samples of that chunk
+    assert hole.size == 10 * rep.lost_messages and np.all(np.diff(hole) == 1)
+    assert skip.start_ns is not None

@@ -4,7 +4,8 @@ Each subcommand lives in ``cpa_stream/cli/<name>.py`` and exposes
 ``add_parser(subparsers) -> argparse.ArgumentParser`` and ``run(args) -> int``.
 Modules are imported only when their command runs, so ``cpa-stream --help``
 stays fast and a broken adapter cannot take down unrelated commands.
-Exit status (DESIGN §5): 0 success, 2 bad input (reason on stderr), 1 internal error.
+Exit status: see :mod:`cpa_stream.cli.contract` (0 whole input, 2 unusable input or
+usage, 3 partial result with a one-line summary, 1 internal error).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import sys
 
 from ..errors import CpaError
 from ..shutdown import sigterm_as_interrupt
+from .contract import EPILOG, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, check_output_paths
 
 __all__ = ["main", "COMMANDS"]
 
@@ -32,7 +34,7 @@ COMMANDS: dict[str, str] = {
     "status": "status",
 }
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+__all__ += ["EXIT_OK", "EXIT_INTERNAL", "EXIT_BAD_INPUT"]
 
 
 def _available() -> dict[str, object]:
@@ -47,11 +49,12 @@ def _available() -> dict[str, object]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cpa-stream", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="cpa-stream", description=__doc__.splitlines()[0], epilog=EPILOG)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, mod in _available().items():
         p = mod.add_parser(sub)
+        p.epilog = EPILOG if not p.epilog else f"{p.epilog}\n\n{EPILOG}"
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -65,15 +68,21 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args._run(args) or 0)
+        check_output_paths(args)
+        return int(args._run(args) or EXIT_OK)
     except CpaError as exc:
         print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130
+    except Exception:  # anything else is a bug: say so, keep the traceback for the report
+        logging.getLogger(__name__).exception("internal error")
+        print(f"cpa-stream {args.command}: internal error (a bug, exit {EXIT_INTERNAL}); the traceback is above",
+              file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover
