@@ -25,8 +25,9 @@ from .results import IndexEstimate, WindowAssessment
 
 __all__ = ["assess_window", "AssessmentConfig", "summarise_bootstrap"]
 
-#: SPEC §2: ξ lower limits truncate at 1, η upper limits at 1; τ_s ≥ 0.
-_BOUNDS = {"xi": (1.0, None), "eta": (None, 1.0), "settling_time": (0.0, None)}
+#: ξ limits truncate below at 1; η = 1/ξ lies in (0, 1], so its limits are clamped to [0, 1]
+#: (the normal interval, η ± z·se, otherwise goes below 0 on poorly performing loops); τ_s ≥ 0.
+_BOUNDS = {"xi": (1.0, None), "eta": (0.0, 1.0), "settling_time": (0.0, None)}
 
 
 def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig) -> IndexEstimate:

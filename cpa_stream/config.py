@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .limits import check_bounds
 
 __all__ = [
     "Defaults",
@@ -235,6 +236,7 @@ def _check_defaults(values: Mapping[str, Any], where: str, base: Defaults) -> di
         )
     if merged["order"] != "aic" and merged["order"] > merged["max_order"]:
         raise ConfigError(f"{where}: 'order' ({merged['order']}) must be <= 'max_order' ({merged['max_order']})")
+    check_bounds(merged, where)
     return out
 
 
@@ -300,6 +302,7 @@ def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     if "eps" in signals and not ({"ud", "rd"} & set(signals)):
         raise ConfigError(f"{where}: 'eps' needs a dither to correlate with: add 'ud' or 'rd'")
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
+    check_bounds({**_base_dict(base), **over, "delay_samples": delay}, where)
     return replace(LoopConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, delay_samples=delay,
                    signals=signals, t0_s=t0)
 

@@ -53,7 +53,7 @@ from typing import IO
 from cpa_stream.config import PipelineConfig
 from cpa_stream.errors import InvalidParameterError
 
-from .mcap_log import ReadReport, iter_raw
+from .mcap_log import ACCEPTED_ENCODINGS, ReadReport, iter_raw
 
 __all__ = ["PipelineReplayReport", "replay_to_pipeline", "replay_config"]
 
@@ -72,7 +72,10 @@ class PipelineReplayReport:
     stopped : bool
         ``stop_event`` ended it early.
     read : ReadReport
-        The reader's report (truncation, per-topic counts).
+        The reader's report (truncation, skipped chunks, per-topic counts).
+    refused_encoding : int
+        Messages not fed because their encoding is not one of
+        :data:`~replay.mcap_log.ACCEPTED_ENCODINGS` (``assess`` skips the same ones).
     """
 
     messages: int
@@ -81,13 +84,12 @@ class PipelineReplayReport:
     waits: int
     stopped: bool
     read: ReadReport
+    refused_encoding: int = 0
 
     def to_dict(self) -> dict:
-        r = self.read
         return {"messages": self.messages, "payload_bytes": self.payload_bytes, "elapsed_s": self.elapsed_s,
-                "waits": self.waits, "stopped": self.stopped,
-                "read": {"path": r.path, "messages": r.messages, "stopped_early": r.stopped_early, "error": r.error,
-                         "offset": r.offset, "per_topic": dict(r.per_topic)}}
+                "waits": self.waits, "stopped": self.stopped, "refused_encoding": self.refused_encoding,
+                "read": self.read.to_dict()}
 
 
 def replay_config(config: PipelineConfig) -> PipelineConfig:
@@ -127,11 +129,14 @@ def replay_to_pipeline(
         raise InvalidParameterError(f"max_pending: expected a positive number of windows, got {max_pending}")
     stop = stop_event or threading.Event()
     it = iter_raw(path, topics)
-    n = nbytes = waits = 0
+    n = nbytes = waits = refused = 0
     start = time.monotonic()
     for msg in it:
         if stop.is_set():
             break
+        if msg.encoding not in ACCEPTED_ENCODINGS:
+            refused += 1
+            continue
         feed(msg.topic, msg.data, msg.log_time_ns)
         n, nbytes = n + 1, nbytes + len(msg.data)
         if n % 64 == 0 and pending is not None:
@@ -140,4 +145,4 @@ def replay_to_pipeline(
                 time.sleep(0.002)
         if progress is not None and n % 1000 == 0:
             progress(n, nbytes)
-    return PipelineReplayReport(n, nbytes, time.monotonic() - start, waits, stop.is_set(), it.report)
+    return PipelineReplayReport(n, nbytes, time.monotonic() - start, waits, stop.is_set(), it.report, refused)

@@ -15,9 +15,9 @@ DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", 
 DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile"}
 
 
-def _assess(tmp_path, *argv) -> dict:
+def _assess(tmp_path, *argv, rc: int = 0) -> dict:
     out = tmp_path / "out.json"
-    assert main(["assess", *map(str, argv), "--json", str(out), "--quiet"]) == 0
+    assert main(["assess", *map(str, argv), "--json", str(out), "--quiet"]) == rc
     return json.loads(out.read_text())
 
 
@@ -75,7 +75,8 @@ def test_nan_window_is_marked_not_faked(tmp_path):
     y[450] = np.nan
     p = tmp_path / "n.csv"
     p.write_text("y\n" + "\n".join("nan" if np.isnan(v) else repr(float(v)) for v in y))
-    wins = _assess(tmp_path, p, "--column", "y", "--delay", 1, "--window", 300, "--hop", 300, "--reps", 60)["windows"]
+    wins = _assess(tmp_path, p, "--column", "y", "--delay", 1, "--window", 300, "--hop", 300, "--reps", 60,
+                   rc=3)["windows"]                      # results written, one window refused: exit 3
     assert wins[0]["harris"] is not None
     assert wins[1]["harris"] is None and any("not assessed" in f for f in wins[1]["flags"])
 
@@ -118,7 +119,7 @@ def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
 
     rrd = tmp_path / "u.rrd"
     rep = _assess(tmp_path, TE / "d14_te.dat", "--column", 9, "--ts", 180, "--delay", 2, "--window", 200,
-                  "--hop", 100, "--reps", 60, "--save", rrd)
+                  "--hop", 100, "--reps", 60, "--save", rrd, rc=3)   # one window refused (unstable fit): exit 3
     assert read_recording(rrd)[rep["loop"]] == rep["windows"]
     _, assessed = read_scalars(rrd, "summary/loops_assessed")
     assert assessed.tolist() == [1.0]

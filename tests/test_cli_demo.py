@@ -64,7 +64,7 @@ def test_xcorr_view_has_content_for_the_dithered_loop(demo):
 
 
 def test_demo_config_and_signals_agree():
-    cfg = demo_config(reps=20, seed=3)
+    cfg = demo_config(reps=40, seed=3)
     sig = demo_signals(600.0, seed=3)
     assert sorted(t for u in cfg.loops for t in u.signals.values()) == sorted(sig)
     assert all(len(t) == 600 for t, _ in sig.values())

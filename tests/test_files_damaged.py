@@ -2,7 +2,8 @@
 
 Readers must never raise on damage, never yield a message that was not in the
 file, and say what they read and where they stopped; commands report the same
-on stderr (exit 0 with what was readable, 2 when nothing was).
+on stderr (exit 3 with what was readable and a one-line summary of what was lost,
+2 when nothing was).
 """
 from __future__ import annotations
 
@@ -175,10 +176,10 @@ def cut_log(tmp_path):
 
 def test_assess_on_a_truncated_log_assesses_what_it_read_and_says_where_it_stopped(cut_log, tmp_path, capsys):
     out = tmp_path / "r.json"
-    rc = main(["assess", str(cut_log), "--delay", "2", "--window", "200", "--reps", "20", "--order", "2",
+    rc = main(["assess", str(cut_log), "--delay", "2", "--window", "200", "--reps", "40", "--order", "2",
                "--max-order", "2", "--stationarity", "off", "--json", str(out), "--quiet"])
     err = capsys.readouterr().err
-    assert rc == 0, err
+    assert rc == 3, err                                  # results written, input damaged
     got, report = read_prefix(cut_log.read_bytes())
     assert f"stopped early at byte {report.offset}" in err and f"{len(got)} messages" in err
     windows = json.loads(out.read_text())["windows"]
@@ -270,7 +271,7 @@ def test_replay_of_a_truncated_log_assesses_the_readable_part_and_reports_the_cu
     rc = main(["replay", str(cut_log), "--config", str(tmp_path / "loops.toml"), "--json", str(tmp_path / "r.json"),
                "--save", str(tmp_path / "r.rrd")])
     err = capsys.readouterr().err
-    assert rc == 0, err
+    assert rc == 3, err                                  # results written, input damaged
     got, report = read_prefix(cut_log.read_bytes())
     doc = json.loads((tmp_path / "r.json").read_text())
     read = doc["replay"]["read"]

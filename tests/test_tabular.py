@@ -49,7 +49,7 @@ def test_parquet_round_trip(tmp_path):
         ("y\n1\nabc\n", r"row 3, column 'y': 'abc' is not a number"),
         ("y,u\n1,2\n3\n", "row 3 has 1 fields, expected 2"),
         ("", "no data rows"),
-        ("t,y\n1,1\n0,2\n", "strictly increasing"),
+        ("t,y\n1,1\n0,2\n", r"goes back at data row 2 \(1 -> 0\)"),
         ("y,y\n1,2\n", "duplicate column names"),
     ],
     ids=["not-a-number", "ragged", "empty", "time-backwards", "duplicate-names"],
@@ -71,3 +71,20 @@ def test_missing_column_lists_available(tmp_path):
 def test_missing_file():
     with pytest.raises(FileNotFoundError, match="no such data file"):
         read_table("/nonexistent/file.csv")
+
+
+def test_a_byte_order_mark_does_not_rename_the_time_column(tmp_path):
+    p = tmp_path / "bom.csv"
+    p.write_text("t,y\n0,1.5\n2,2.5\n", encoding="utf-8-sig")
+    table = read_table(p)
+    assert table.t.tolist() == [0.0, 2.0] and list(table.columns) == ["y"]
+
+
+def test_repeated_time_stamps_keep_the_first_row_and_are_counted(tmp_path):
+    p = tmp_path / "dup.csv"
+    p.write_text("t,y\n0,1\n1,2\n1,99\n2,3\n2,98\n2,97\n3,4\n")
+    table = read_table(p)
+    assert table.t.tolist() == [0, 1, 2, 3] and table.column("y").tolist() == [1, 2, 3, 4]
+    assert table.duplicates == 3 and table.first_duplicate_t == 1.0
+    assert "3 duplicated time stamp(s) in 't' (first at t = 1 s); the first row of each was kept" in \
+        table.duplicates_message()

@@ -7,7 +7,10 @@ header take column names from ``columns=`` or are addressed by 1-based index
 
 Bad cells never vanish silently: a non-numeric cell is an error naming the row
 and column; empty cells and ``nan`` become NaN and are reported by the caller's
-window marking.
+window marking. A UTF-8 byte-order mark (spreadsheet exports) is not part of the
+first column's name. Repeated time stamps (a historian export that writes a row
+twice) keep their first row and are counted in :attr:`Table.duplicates`; time
+that goes backwards is an error naming the row.
 """
 from __future__ import annotations
 
@@ -34,6 +37,15 @@ class Table:
     t: np.ndarray | None
     path: str
     format: str
+    duplicates: int = 0
+    first_duplicate_t: float | None = None
+
+    def duplicates_message(self) -> str:
+        """One sentence on the repeated time stamps (empty when there were none)."""
+        if not self.duplicates:
+            return ""
+        return (f"{self.path}: {self.duplicates} duplicated time stamp(s) in 't' (first at t = "
+                f"{self.first_duplicate_t:g} s); the first row of each was kept")
 
     @property
     def n_rows(self) -> int:
@@ -91,7 +103,7 @@ def _split_rows(text: str, fmt: Format) -> list[list[str]]:
 
 def _read_text(path: str, fmt: Format, columns: list[str] | None) -> dict[str, np.ndarray]:
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")   # a byte-order mark must not rename column 1
     except UnicodeDecodeError as exc:
         raise DataFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     rows = _split_rows(text, fmt)
@@ -159,6 +171,24 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
         raise DataFileError(f"unknown format {fmt!r}; valid: csv, whitespace, parquet")
     cols = _read_parquet(path) if fmt == "parquet" else _read_text(path, fmt, columns)
     t = cols.pop("t", None)
-    if t is not None and not np.all(np.diff(t) > 0):
-        raise DataFileError(f"{path}: the time column 't' must be strictly increasing")
-    return Table(columns=cols, t=t, path=path, format=fmt)
+    dups, first = 0, None
+    if t is not None:
+        t, cols, dups, first = _drop_repeated_times(t, cols, path)
+    return Table(columns=cols, t=t, path=path, format=fmt, duplicates=dups, first_duplicate_t=first)
+
+
+def _drop_repeated_times(t: np.ndarray, cols: dict[str, np.ndarray], path: str):
+    """Keep the first row of each repeated time stamp; refuse time that goes back or is not finite."""
+    if not np.isfinite(t).all():
+        row = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise DataFileError(f"{path}: the time column 't' has a missing or non-finite value in data row {row + 1}")
+    step = np.diff(t)
+    if (step < 0).any():
+        i = int(np.flatnonzero(step < 0)[0])
+        raise DataFileError(f"{path}: the time column 't' goes back at data row {i + 2} ({t[i]:g} -> {t[i + 1]:g}); "
+                            "expected increasing time stamps")
+    repeat = np.r_[False, step == 0]
+    if not repeat.any():
+        return t, cols, 0, None
+    first = float(t[int(np.flatnonzero(repeat)[0])])
+    return t[~repeat], {k: v[~repeat] for k, v in cols.items()}, int(repeat.sum()), first

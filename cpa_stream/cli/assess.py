@@ -22,7 +22,10 @@ import numpy as np
 
 from ..config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
 from ..errors import ConfigError, DataFileError
+from ..limits import check_bounds
 from .common import add_json_arg, format_windows, write_json
+from .contract import EXIT_BAD_INPUT, finish
+from .losses import pipeline_losses, read_losses, topic_losses
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +39,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     src.add_argument("--columns", help="comma-separated names for a header-less whitespace file")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
-    src.add_argument("--ts", type=float, default=None, help="sample time [s] when the file has no 't' column")
+    src.add_argument("--ts", type=float, default=None,
+                     help="sample time [s] when the file has no 't' column (a 't' column wins; a different --ts is an error)")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
     m = p.add_argument_group("method (defaults as DESIGN §2)")
     m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (SPEC §0); required without --config")
@@ -82,24 +86,27 @@ def _int(text: str, name: str) -> int:
         raise ConfigError(f"{name}: expected an integer or 'aic', got {text!r}") from None
 
 
-def _read_series(args: argparse.Namespace) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """``(default loop name, {topic: (t, v)})`` from the input file."""
+def _read_series(args: argparse.Namespace, losses: list[str]) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """``(default loop name, {topic: (t, v)})`` from the input file; what the reading lost goes to ``losses``."""
     path = args.file
     if not Path(path).is_file():
         raise FileNotFoundError(f"no such data file: {path}")
     if path.lower().endswith(".mcap"):
-        return _read_mcap(path, args)
-    return _read_tabular(path, args)
+        return _read_mcap(path, args, losses)
+    return _read_tabular(path, args, losses)
 
 
-def _read_mcap(path: str, args) -> tuple[str, dict]:
+def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict]:
     from replay.mcap_log import load_signals
 
+    if args.ts is not None:
+        raise ConfigError("--ts: an MCAP log carries its own time stamps; give the sample time in --config (ts_s)")
     signals, report = load_signals(path)
-    if report.malformed or report.stopped_early:
+    if report.damaged:
         print(f"cpa-stream assess: warning: {report.summary()}", file=sys.stderr)
     if not signals:
         raise DataFileError(f"{path}: no readable samples ({report.summary()})")
+    losses += read_losses(report)
     series = {topic: (np.asarray(s.t), np.where(np.asarray(s.q if s.q is not None else 0) == 0, s.v, np.nan))
               for topic, s in signals.items()}
     if args.config:
@@ -132,14 +139,18 @@ def _row_range(text: str | None, n: int) -> slice:
     return slice(a - 1, b)
 
 
-def _read_tabular(path: str, args) -> tuple[str, dict]:
+def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict]:
     from ..adapters.tabular import read_table
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
     table = read_table(path, columns=cols)
+    if table.duplicates:
+        losses.append(table.duplicates_message())
+        print(f"cpa-stream assess: warning: {table.duplicates_message()}", file=sys.stderr)
     rows = _row_range(args.rows, table.n_rows)
     if table.t is not None:
         t = table.t[rows]
+        _check_ts_against_t(args.ts, t, path)
     else:
         t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or 1.0)
     if args.config:
@@ -150,10 +161,33 @@ def _read_tabular(path: str, args) -> tuple[str, dict]:
     return args.loop or name, {name: (t, table.column(name)[rows])}
 
 
+def _spacing(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+
+
+def _check_ts_against_t(ts: float | None, t: np.ndarray, path: str) -> None:
+    """A 't' column is the time base; a ``--ts`` that disagrees with its spacing would turn samples into gaps."""
+    if ts is None or len(t) < 2:
+        return
+    spacing = _spacing(t)
+    if not np.isclose(ts, spacing, rtol=1e-6, atol=0.0):
+        raise ConfigError(f"--ts {ts:g} s conflicts with the 't' column of {path} (spacing {spacing:g} s): "
+                          "the 't' column is the time base; drop --ts")
+
+
 def _single_loop_config(loop: str, topic: str, t: np.ndarray, args, n: int) -> PipelineConfig:
     if args.delay is None:
-        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1, SPEC §0) is required")
-    ts = args.ts if args.ts is not None else (float(np.median(np.diff(t))) if len(t) > 1 else 1.0)
+        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1, docs/methods.md#harris-index) "
+                          "is required")
+    ts = _spacing(t) if args.ts is None else args.ts
+    max_order = args.max_order or 20
+    need = 2 * max_order + 2
+    if n < need:
+        raise DataFileError(f"{args.file}: {n} sample(s) of {loop!r}; one window needs at least {need} "
+                            f"(2·max_order + 2 with max_order {max_order}): nothing assessed")
+    if args.window and args.window > n:
+        raise DataFileError(f"{args.file}: --window {args.window} is longer than the data ({n} samples of {loop!r}): "
+                            f"no window fits; use --window {n} or less")
     window = args.window or n
     doc = {"defaults": {"window": window, "hop": args.hop or window, "backlog": "keep_all", **_overrides(args)},
            "loop": [{"name": loop, "ts_s": ts, "delay_samples": args.delay, "y": topic, "t0_s": float(t[0])}]}
@@ -174,16 +208,44 @@ def _file_config(args) -> PipelineConfig:
     units = [replace(u, backlog="keep_all", **{k: v for k, v in over.items()}) for u in cfg.loops]
     groups = [replace(g, backlog="keep_all", **{k: v for k, v in over.items() if k != "delay_samples"})
               for g in cfg.groups]
+    for u in [*units, *groups]:       # the command-line overrides pass the same bounds as the file
+        check_bounds({"window": u.window, "reps": u.reps, "level": u.level,
+                      "delay_samples": getattr(u, "delay_samples", None)}, f"{u.kind} {u.name!r} (with overrides)")
     return PipelineConfig(defaults=base, loops=units, groups=groups)
+
+
+def _windowless(cfg: PipelineConfig, series: dict, results: list, losses: list[str]) -> int:
+    """Loops that got no window although their data is there (shorter than the window); how many loops got one."""
+    with_windows = 0
+    for u in cfg.units:
+        if any(r.loop == u.name for r in results):
+            with_windows += 1
+            continue
+        key = u.signals.get("y") if u.kind == "loop" else next(iter(u.signals.values()))
+        if key in series:
+            n = len(series[key][0])
+            losses.append(f"{u.name}: no window: the window ({u.window} samples) is longer than the data ({n} samples)")
+    return with_windows
+
+
+def _refused(results: list) -> dict[str, tuple[int, str]]:
+    out: dict[str, tuple[int, str]] = {}
+    for r in results:
+        if r.error:
+            n, why = out.get(r.loop, (0, r.error))
+            out[r.loop] = (n + 1, why)
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
     from ..pipeline.engine import Pipeline
     from ..report import loop_report
 
-    loop, series = _read_series(args)
+    losses: list[str] = []
+    loop, series = _read_series(args, losses)
     if args.config:
         cfg = _file_config(args)
+        losses += topic_losses(cfg, series, args.file)
     else:
         (topic, (t, v)), = series.items()
         cfg = _single_loop_config(loop, topic, t, args, len(v))
@@ -196,13 +258,17 @@ def run(args: argparse.Namespace) -> int:
     for ev in events:
         if ev.kind not in ("unknown_topic",):
             print(f"cpa-stream assess: {ev.kind}: {ev.message}", file=sys.stderr)
+    if not _windowless(cfg, series, results, losses):
+        print(f"cpa-stream assess: error: no window assessed: {'; '.join(losses)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    losses += pipeline_losses(pipe.stats(), refused=_refused(results))
     if not args.quiet and args.json != "-":
         for rep in reports:
             print(format_windows(rep["loop"], rep["windows"]))
     if args.save:
         _save(args.save, reports, cfg, series, args.alarm_xi)
     write_json(reports[0] if len(reports) == 1 else reports, args.json)
-    return 0
+    return finish("assess", losses)
 
 
 def _save(path: str, reports: list[dict], cfg: PipelineConfig, series: dict, alarm_xi: float | None) -> None:

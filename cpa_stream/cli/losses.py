@@ -15,10 +15,12 @@ Examples
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["pipeline_losses", "read_losses"]
+from ..errors import DataFileError
+
+__all__ = ["pipeline_losses", "read_losses", "topic_losses"]
 
 _ROW_COUNTERS = (("gaps", "gap rows"), ("late", "late samples dropped"), ("duplicates", "duplicate samples dropped"),
                  ("bad_quality", "bad-quality rows"), ("non_finite", "non-finite rows"))
@@ -29,8 +31,17 @@ def _per_role(counts: Mapping[str, int] | None) -> tuple[int, str]:
     return sum(counts.values()), " ".join(f"{r} {n}" for r, n in sorted(counts.items()))
 
 
-def pipeline_losses(stats: Mapping[str, Any], *, refused: Mapping[str, int] | None = None) -> list[str]:
-    """Phrases for everything the pipeline counted as lost or unusable."""
+def _refusal(value) -> str:
+    n, why = value if isinstance(value, tuple) else (value, None)
+    return f"{n} window(s) refused" + (f" ({why})" if why else "")
+
+
+def pipeline_losses(stats: Mapping[str, Any], *, refused: Mapping[str, Any] | None = None) -> list[str]:
+    """Phrases for everything the pipeline counted as lost or unusable.
+
+    ``refused``: per loop, the number of windows whose assessment was refused, or
+    ``(number, first reason)``.
+    """
     out = []
     refused = dict(refused or {})
     for loop, st in (stats.get("loops") or {}).items():
@@ -46,10 +57,10 @@ def pipeline_losses(stats: Mapping[str, Any], *, refused: Mapping[str, int] | No
         if st.get("windows_incomplete"):
             parts.append(f"{st['windows_incomplete']} incomplete window(s) not assessed")
         if refused.get(loop):
-            parts.append(f"{refused.pop(loop)} window(s) refused")
+            parts.append(_refusal(refused.pop(loop)))
         if parts:
             out.append(f"{loop}: " + ", ".join(parts))
-    out += [f"{loop}: {n} window(s) refused" for loop, n in refused.items() if n]
+    out += [f"{loop}: {_refusal(v)}" for loop, v in refused.items() if v]
     if stats.get("bad_messages"):
         out.append(f"{stats['bad_messages']} malformed message(s) skipped")
     failed = (stats.get("windows") or {}).get("failed")
@@ -73,4 +84,26 @@ def read_losses(report) -> list[str]:
         out.append(f"{report.trailing_bytes} byte(s) after the footer ignored")
     if report.malformed:
         out.append(f"{report.malformed} malformed payload(s) skipped")
+    return out
+
+
+def topic_losses(config, found: Iterable[str], path: str) -> list[str]:
+    """Phrases for configured topics the input lacks; :class:`DataFileError` (listing what it has) when no loop
+    or group has its required data."""
+    found = set(found)
+    out, usable = [], 0
+    for u in config.units:
+        required = {"y"} if u.kind == "loop" else set(u.signals)
+        absent = {r: tp for r, tp in u.signals.items() if tp not in found}
+        if absent:
+            what = ", ".join(f"{r} {tp!r}" for r, tp in absent.items())
+            out.append(f"{u.name}: {'no data' if required & set(absent) else 'partly without data'} "
+                       f"(not in the input: {what})")
+        if not required & set(absent):
+            usable += 1
+    if not usable:
+        wanted = sorted({tp for u in config.units for tp in u.signals.values()})
+        raise DataFileError(f"{path}: none of the configured loops has its data in the input (wanted "
+                            f"{', '.join(wanted)}); found {len(found)} topic(s)/column(s): "
+                            f"{', '.join(sorted(found)) or 'none'}")
     return out

@@ -24,6 +24,8 @@ import time
 from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
 from ..errors import InvalidParameterError
 from .common import add_json_arg, write_json
+from .contract import EXIT_BAD_INPUT, finish
+from .losses import pipeline_losses, read_losses, topic_losses
 
 __all__ = ["add_parser", "run"]
 
@@ -61,8 +63,11 @@ def _publish(args) -> int:
           f"{rep.read.summary()}", file=sys.stderr)
     write_json({"messages": rep.messages, "payload_bytes": rep.payload_bytes, "undecodable": rep.undecodable,
                 "elapsed_s": rep.elapsed_s, "stopped_early": rep.read.stopped_early, "error": rep.read.error,
-                "per_topic": rep.read.per_topic}, args.json)
-    return 0
+                "per_topic": rep.read.per_topic, "read": rep.read.to_dict()}, args.json)
+    if not rep.read.messages:
+        print(f"cpa-stream replay: error: no readable message ({rep.read.summary()})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return finish("replay", read_losses(rep.read))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         return _publish(args)
     if args.loops_config is None:
         raise InvalidParameterError("--config: replay into the pipeline needs a loop configuration (or use --publish)")
+    from replay.mcap_log import ACCEPTED_ENCODINGS
     from replay.to_pipeline import replay_config, replay_to_pipeline
 
     from ..adapters.stream_runner import StreamRunner, open_sink, print_report
@@ -100,7 +106,20 @@ def run(args: argparse.Namespace) -> int:
     print(f"cpa-stream replay: {rep.read.summary()}; {res.stats['samples_in']} samples assessed in {wall:.2f} s "
           f"({rate:.3g} samples/s)", file=sys.stderr)
     print_report(res, args)
-    return 0
+    if not rep.read.messages:
+        print(f"cpa-stream replay: error: no readable message ({rep.read.summary()})", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    topics = topic_losses(config, rep.read.per_topic, args.log)      # none there: an error naming what was found
+    refused = {loop: sum(1 for w in recs if w.get("error")) for loop, recs in res.windows.items()}
+    losses = read_losses(rep.read) + topics + pipeline_losses(res.stats, refused=refused)
+    if rep.refused_encoding:
+        losses.append(f"{rep.refused_encoding} message(s) in an encoding other than "
+                      f"{', '.join(sorted(ACCEPTED_ENCODINGS))} skipped")
+    short = [u.name for u in config.units if not res.windows.get(u.name)
+             and all(tp in rep.read.per_topic for r, tp in u.signals.items() if r == "y" or u.kind == "group")]
+    if short:
+        losses.append(f"no window for {', '.join(short)} (less data than one window)")
+    return finish("replay", losses)
 
 
 if __name__ == "__main__":  # pragma: no cover

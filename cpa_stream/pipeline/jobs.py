@@ -28,6 +28,7 @@ import numpy as np
 from ..config import GroupConfig, LoopConfig
 from ..errors import CpaError
 from ..indices import harris_index
+from .dead_tag import frozen_reason
 from .records import WindowResult
 from .stationarity import check_stationarity
 from .window import WindowSnapshot
@@ -118,6 +119,9 @@ def run_window(job: WindowJob, assess: Assess) -> WindowResult:
         xc, inputs, flags = _xcorr(snap, eps_roles, ud_roles, unit)
         return WindowResult(**base, complete=True, xcorr=xc, xcorr_inputs=inputs, flags=tuple(flags))
     y = snap.values["y"]
+    dead = frozen_reason(y)
+    if dead:                         # before ADF/KPSS and the fit, which fail on it without saying why
+        return WindowResult(**base, complete=True, point=_point(snap, unit), flags=(dead,), error=dead)
     flags: list[str] = []
     stat = check_stationarity(y) if unit.stationarity == "adf_kpss" else None
     if stat is not None and not stat.stationary:

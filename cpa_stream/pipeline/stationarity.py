@@ -48,7 +48,8 @@ import numpy as np
 from statsmodels.tools.sm_exceptions import InterpolationWarning
 from statsmodels.tsa.stattools import adfuller, kpss
 
-from ..errors import InvalidParameterError
+from ..errors import ConstantDataError, InvalidParameterError
+from .dead_tag import frozen_reason
 
 __all__ = ["StationarityResult", "check_stationarity", "Verdict"]
 
@@ -108,6 +109,9 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     if x.ndim != 1 or x.size < 20 or not np.isfinite(x).all():
         raise InvalidParameterError(f"y: expected >= 20 finite samples in 1-D, got shape {x.shape}"
                                     f"{'' if np.isfinite(x).all() else ' with non-finite values'}")
+    dead = frozen_reason(x)
+    if dead:                         # statsmodels raises "x is constant" (or worse) on these
+        raise ConstantDataError(f"y: {dead}")
     adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag=None, result_object=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision
