@@ -115,6 +115,8 @@ class ReadReport:
     def summary(self) -> str:
         """One line for stderr."""
         s = f"{self.path}: {self.messages} messages, {self.malformed} malformed"
+        if self.reasons:
+            s += f" (first: {self.reasons[0]})"
         if self.skipped:
             when = self.skipped_time_range()
             lost = "" if self.lost_messages is None else f", {self.lost_messages} messages"
@@ -299,6 +301,5 @@ def load_signals(
         parts.setdefault(topic, []).append(s)
     report = it.report
     if strict and report.damaged:
-        raise DataFileError(f"{report.path}: expected a complete, well-formed log, got {report.summary()}"
-                            + (f"; first: {report.reasons[0]}" if report.reasons else ""))
+        raise DataFileError(f"{report.path}: expected a complete, well-formed log, got {report.summary()}")
     return {t: Samples.concatenate(p) for t, p in parts.items()}, report

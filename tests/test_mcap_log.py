@@ -166,7 +166,7 @@ def test_malformed_payloads_are_counted_with_reasons_not_lost():
     assert (report.messages, report.malformed, report.stopped_early) == (4, 2, False)
     assert report.reasons[0].startswith(f"{Y} #2: 'v': expected numbers")
     assert "invalid JSON" in report.reasons[1]
-    with pytest.raises(DataFileError, match=r"2 malformed; first: plant/area1/FIC101/y #2"):
+    with pytest.raises(DataFileError, match=r"2 malformed \(first: plant/area1/FIC101/y #2"):
         load_signals(io.BytesIO(buf.getvalue()), strict=True)
 
 

@@ -75,9 +75,11 @@ def read_losses(report) -> list[str]:
     skipped = getattr(report, "skipped", ())
     if skipped:
         nbytes = sum(s.bytes for s in skipped)
-        msgs = sum(s.messages or 0 for s in skipped)
-        out.append(f"{len(skipped)} damaged chunk(s) skipped ({nbytes} bytes, {msgs} messages"
-                   + (f", log time {report.skipped_time_range()}" if report.skipped_time_range() else "") + ")")
+        lost = getattr(report, "lost_messages", None)
+        when = report.skipped_time_range()
+        out.append(f"{len(skipped)} damaged chunk(s) skipped ({nbytes} bytes"
+                   + (f", {lost} messages" if lost is not None else ", messages uncounted")
+                   + (f", log time {when}" if when else "") + ")")
     if report.stopped_early:
         out.append(f"log read stopped early at byte {report.offset}: {report.error}")
     if getattr(report, "trailing_bytes", 0):

@@ -50,7 +50,7 @@ def _mcap_columns(path: str, pm: ProcessModel, prefix: str | None) -> tuple[dict
     from replay.mcap_log import load_signals
 
     sig, report = load_signals(path, f"{prefix}/**" if prefix else None)
-    if report.stopped_early or report.malformed:
+    if report.damaged:             # a skipped chunk is a hole the identification cannot see
         raise DataFileError(f"{path}: {report.summary()}; the workflow needs a complete log")
     siso = pm.shape == (1, 1)
 
