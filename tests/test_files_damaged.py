@@ -79,6 +79,8 @@ def test_any_single_byte_flip_or_cut_yields_intact_messages_and_reports_what_is_
     if cut and pos < len(data) - 8:
         assert report.stopped_early and report.error
     assert report.messages == len(got)
+    words = " ".join([report.error or "", *(x.reason for x in report.skipped)])
+    assert "unpack requires" not in words and "buffer of" not in words      # sentences, not struct's words
 
 
 def _chunk_offsets(data: bytes) -> list[int]:
