@@ -159,3 +159,18 @@ def test_config_from_prefix_groups_by_loop_and_reports_ignored():
 def test_config_from_prefix_without_y_is_an_error():
     with pytest.raises(ConfigError, match=r"topics: no 'plant/<area...>/<loop>/y' among 2 topic\(s\)"):
         config_from_prefix(["plant/a/L/u", "plant/a/L/r"], ts_s=1.0, delay_samples=1)
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ("window = 100\nhop = 50\nmax_order = 5\ndelay_samples = 100\n",
+     r"loop 'L1': 'delay_samples' \(100\) must be < 'window' \(100\): with b >= N"),
+    ("window = 20000000\nhop = 100\n", r"'window' \(20000000\) must be <= 10_000_000 samples"),
+    ("reps = 5000000\n", r"'reps' x 'window' = 5000000 x 1000 float64 = 37.3 GiB .* the limit is 4 GiB"),
+    ("reps = 50\nlevel = 0.99\n", r"'reps' \(50\) is too small for 'level' 0.99: .* needs reps >= 199"),
+], ids=["delay>=window", "window-too-long", "bootstrap-block", "reps-for-level"])
+def test_bounds_are_checked_at_load_with_the_limit_and_the_reason(extra, match):
+    text = '[[loop]]\nname = "L1"\nts_s = 1.0\ny = "plant/a/L1/y"\n' + extra
+    if "delay_samples" not in extra:
+        text += "delay_samples = 2\n"
+    with pytest.raises(ConfigError, match=match):
+        load_config(text)

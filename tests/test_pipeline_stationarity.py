@@ -60,3 +60,14 @@ def test_errors(kw, match):
     y = kw.pop("y")
     with pytest.raises(InvalidParameterError, match=match):
         check_stationarity(y, **kw)
+
+
+@pytest.mark.parametrize("y, match", [
+    (np.full(500, 7.0), r"constant signal \(dead tag\?\): all 500 samples equal 7"),
+    (np.repeat(np.random.default_rng(0).standard_normal(10), 50), r"constant signal \(dead tag\?\): frozen, 98.2%"),
+], ids=["constant", "frozen"])
+def test_a_dead_tag_is_named_before_statsmodels_sees_it(y, match):
+    from cpa_stream.errors import ConstantDataError
+
+    with pytest.raises(ConstantDataError, match=match):
+        check_stationarity(y)
