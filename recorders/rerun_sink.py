@@ -33,6 +33,7 @@ import rerun.blueprint as rrb
 
 from cpa_stream.assess.results import WindowAssessment
 from cpa_stream.assess.verdict import BAND_METHOD
+from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 from recorders.blueprints import log_summary, log_xcorr_envelope
@@ -154,7 +155,11 @@ def _typed(window: Mapping[str, Any]) -> WindowAssessment | None:
     """The typed assessment of a window record, or None for a window that was not assessed."""
     if not window.get("harris") or window["harris"].get("xi") is None:
         return None
-    return WindowAssessment.from_dict(dict(window))
+    try:
+        return WindowAssessment.from_dict(dict(window))
+    except (CpaError, KeyError, TypeError, ValueError) as exc:   # a live sink must outlive one odd record
+        log.warning("window record not drawn (%s): keys %s", exc, sorted(window))
+        return None
 
 
 @functools.lru_cache(maxsize=256)

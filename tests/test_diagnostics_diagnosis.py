@@ -8,7 +8,7 @@ import pytest
 
 from cpa_stream.diagnostics.diagnosis import diagnose_loop, diagnose_plant, diagnose_window
 from cpa_stream.diagnostics.oscillation import detect_oscillation
-from cpa_stream.diagnostics.validity import check_validity
+from cpa_stream.assess.validity import check_validity
 from cpa_stream.sim.stiction import pi_fopdt_loop, simulate_valve_loop
 
 RNG = np.random.default_rng(5)

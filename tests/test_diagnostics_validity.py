@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from cpa_stream.diagnostics.validity import check_validity
+from cpa_stream.assess.validity import check_validity
 from cpa_stream.errors import InvalidParameterError
 
 RNG = np.random.default_rng(7)

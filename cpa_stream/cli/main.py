@@ -4,7 +4,8 @@ Each subcommand lives in ``cpa_stream/cli/<name>.py`` and exposes
 ``add_parser(subparsers) -> argparse.ArgumentParser`` and ``run(args) -> int``.
 Modules are imported only when their command runs, so ``cpa-stream --help``
 stays fast and a broken adapter cannot take down unrelated commands.
-Exit status (docs/formats.md#exit-statuses): 0 success, 2 bad input (reason on stderr), 1 internal error.
+Exit status: see :mod:`cpa_stream.cli.contract` (0 whole input, 2 unusable input or
+usage, 3 partial result with a one-line summary, 1 internal error).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import importlib
 import logging
 import sys
 
+from cpa_stream.cli.contract import EPILOG, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_OK, check_output_paths
 from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
@@ -39,7 +41,7 @@ intervals, per sliding window, on a live Zenoh bus or recorded MCAP logs, with
 model-plant mismatch diagnosis; results go to Rerun recordings and JSON.
 Run 'cpa-stream COMMAND --help' for a command's options."""
 
-EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+__all__ += ["EXIT_OK", "EXIT_INTERNAL", "EXIT_BAD_INPUT"]
 
 
 def _command_in(argv: list[str]) -> str | None:
@@ -50,7 +52,7 @@ def _command_in(argv: list[str]) -> str | None:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only ``command``'s module is imported (all of them when None), so that
     ``cpa-stream --help`` and argument errors load no numerical stack."""
-    parser = argparse.ArgumentParser(prog="cpa-stream", description=DESCRIPTION,
+    parser = argparse.ArgumentParser(prog="cpa-stream", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -58,6 +60,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if command is None or name == command:
             mod = importlib.import_module(f"{__package__}.{module}")
             p = mod.add_parser(sub)
+            p.epilog = EPILOG if not p.epilog else f"{p.epilog}\n\n{EPILOG}"
             p.set_defaults(_run=mod.run)
         else:
             sub.add_parser(name, help=summary, add_help=False)
@@ -75,15 +78,21 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     try:
-        return int(args._run(args) or 0)
+        check_output_paths(args)
+        return int(args._run(args) or EXIT_OK)
     except CpaError as exc:
         print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"cpa-stream {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130
+    except Exception:  # anything else is a bug: say so, keep the traceback for the report
+        logging.getLogger(__name__).exception("internal error")
+        print(f"cpa-stream {args.command}: internal error (a bug, exit {EXIT_INTERNAL}); the traceback is above",
+              file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -43,6 +43,7 @@ from typing import Any, Literal
 
 from cpa_stream.errors import ConfigError, PayloadError
 from cpa_stream.payload import parse_topic
+from cpa_stream.config.limits import check_bounds
 
 __all__ = [
     "Defaults",
@@ -272,6 +273,7 @@ def _check_defaults(values: Mapping[str, Any], where: str, base: Defaults) -> di
         )
     if merged["order"] != "aic" and merged["order"] > merged["max_order"]:
         raise ConfigError(f"{where}: 'order' ({merged['order']}) must be <= 'max_order' ({merged['max_order']})")
+    check_bounds(merged, where)
     return out
 
 
@@ -337,6 +339,7 @@ def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     if "eps" in signals and not ({"ud", "rd"} & set(signals)):
         raise ConfigError(f"{where}: 'eps' needs a dither to correlate with: add 'ud' or 'rd'")
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
+    check_bounds({**_base_dict(base), **over, "delay_samples": delay}, where)
     return replace(LoopConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, delay_samples=delay,
                    signals=signals, t0_s=t0)
 

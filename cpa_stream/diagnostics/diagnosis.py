@@ -36,7 +36,7 @@ import numpy as np
 from cpa_stream.diagnostics.deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
 from cpa_stream.diagnostics.oscillation import OscillationResult, detect_oscillation, group_by_period
 from cpa_stream.diagnostics.stiction import StictionResult, detect_stiction
-from cpa_stream.diagnostics.validity import ValidityResult, check_validity
+from cpa_stream.assess.validity import ValidityResult, check_validity
 
 __all__ = ["DiagnosisItem", "LoopDiagnosis", "diagnose_loop", "diagnose_window", "diagnose_plant", "format_period",
            "share_oscillations"]

@@ -34,7 +34,7 @@ from cpa_stream.diagnostics.deadtime import harris_sensitivity
 from cpa_stream.diagnostics.diagnosis import diagnose_loop
 from cpa_stream.diagnostics.oscillation import detect_oscillation
 from cpa_stream.diagnostics.stiction import detect_stiction
-from cpa_stream.diagnostics.validity import check_validity
+from cpa_stream.assess.validity import check_validity
 from cpa_stream.stream.records import WindowResult
 from cpa_stream.assess.stationarity import check_stationarity
 from cpa_stream.stream.window import WindowSnapshot

@@ -19,7 +19,7 @@ import numpy as np
 
 from cpa_stream.assess.stationarity import StationarityResult
 
-__all__ = ["WindowResult", "PipelineEvent", "EventKind", "window_record", "loop_record", "json_safe"]
+__all__ = ["WindowResult", "PipelineEvent", "EventKind", "window_record", "loop_record", "refusal", "json_safe"]
 
 EventKind = Literal[
     "unknown_topic", "bad_message", "late", "duplicate", "gap", "bad_samples", "resync",
@@ -144,6 +144,12 @@ class WindowResult:
     diagnosis: dict[str, Any] | None = None
 
     @property
+    def refusal(self) -> str | None:
+        """Why a complete window has no assessment (a failed fit, a dead tag, manual mode …), or None."""
+        return refusal({"complete": self.complete, "error": self.error, "flags": list(self.flags),
+                        "harris": None if self.assessment is None else True})
+
+    @property
     def stationary(self) -> bool | None:
         return None if self.stationarity is None else self.stationarity.stationary
 
@@ -214,3 +220,18 @@ def loop_record(loop: str, results: Iterable[WindowResult]) -> dict[str, Any]:
     """``{"loop": loop, "windows": [window record, …]}`` in window order."""
     return {"loop": loop, "windows": [window_record(r) for r in sorted(results, key=lambda r: r.window)]}
 
+
+
+def refusal(rec: Mapping[str, Any]) -> str | None:
+    """Why a complete window record has no assessment: its error, or its ``not assessed: …`` flag; else None.
+
+    >>> refusal({"complete": True, "harris": None, "error": None, "flags": ["not assessed: constant signal (dead tag?)"]})
+    'not assessed: constant signal (dead tag?)'
+    >>> refusal({"complete": False, "harris": None, "flags": ["incomplete window (y: 2 gap): not assessed"]}) is None
+    True
+    """
+    if not rec.get("complete", True) or rec.get("harris"):
+        return None
+    if rec.get("error"):
+        return str(rec["error"])
+    return next((f for f in rec.get("flags") or () if str(f).startswith("not assessed:")), None)

@@ -5,7 +5,9 @@ Checks (each a :class:`Finding` with a stable ``code``):
 * ``nonfinite`` — NaN/inf samples (error above ``max_nonfinite_share``).
 * ``dead_value`` — every value below the smallest normal float32 (a dead tag
   written as a denormal, e.g. 3.5e-44) — error.
-* ``frozen`` — the window is constant to ``frozen_rtol`` of its level — error.
+* ``frozen`` — the window is constant to ``frozen_rtol`` of its level, or a held value
+  with rare steps (``frozen_hold_share`` of consecutive samples unchanged) — error
+  ("constant signal (dead tag?)": ADF, KPSS and the AR fit fail on it without saying why).
 * ``frozen_span`` — the longest run of one repeated value covers more than
   ``frozen_share`` of the window — warning.
 * ``compressed`` — the share of samples equal to their predecessor exceeds
@@ -40,7 +42,7 @@ from scipy import ndimage
 
 from cpa_stream.errors import InvalidParameterError
 
-__all__ = ["Severity", "Finding", "ValidityResult", "check_validity", "FLOAT32_TINY"]
+__all__ = ["Severity", "Finding", "ValidityResult", "check_validity", "frozen_reason", "FLOAT32_TINY"]
 
 Severity = Literal["info", "warning", "error"]
 #: Smallest normal float32; a PV entirely below it is a dead tag, not a measurement.
@@ -123,7 +125,13 @@ def _signal_checks(y: np.ndarray, name: str, p: dict) -> list[Finding]:
                         f"dead tag: every value below {FLOAT32_TINY:.2g} (max |{name}| = {np.max(ay):.2g})", float(np.max(ay)))]
     spread = float(np.ptp(y))
     if spread <= p["frozen_rtol"] * float(np.median(ay)):
-        return [Finding("frozen", "error", f"frozen {name}: constant at {y[0]:.6g} over {n} samples", float(y[0]))]
+        return [Finding("frozen", "error", f"constant signal (dead tag?): all {n} samples equal {y[0]:.6g}"
+                        + ("" if name == "y" else f" ({name})"), float(y[0]))]
+    held = float(np.mean(np.diff(y) == 0))
+    if held >= p["frozen_hold_share"]:
+        return [Finding("frozen", "error", f"constant signal (dead tag?): frozen, {held:.1%} of consecutive "
+                        f"samples unchanged (limit {p['frozen_hold_share']:.0%})" + ("" if name == "y" else f" ({name})"),
+                        held)]
     run = _longest_run(y)
     if run > p["frozen_share"] * n:
         out.append(Finding("frozen_span", "warning", f"{name} frozen for {run} of {n} samples", run / n))
@@ -193,7 +201,8 @@ def _stamps(t: np.ndarray, ts_s: float | None) -> list[Finding]:
     return out
 
 
-DEFAULTS = {"max_nonfinite_share": 0.0, "frozen_rtol": 1e-9, "frozen_share": 0.5, "repeat_share": 0.3,
+DEFAULTS = {"max_nonfinite_share": 0.0, "frozen_rtol": 1e-9, "frozen_hold_share": 0.95, "frozen_share": 0.5,
+            "repeat_share": 0.3,
             "min_levels": 10, "quant_step_share": 0.5, "saturation_share": 0.05, "spike_z": 8.0, "spike_window": 7}
 
 
@@ -251,3 +260,18 @@ def check_validity(y, *, op=None, t=None, ts_s: float | None = None, op_limits: 
             checks += saturated
         findings += checks
     return ValidityResult(tuple(findings), int(y.size))
+
+
+def frozen_reason(y) -> str | None:
+    """Why ``y`` is no live signal (a dead or frozen tag: the ``dead_value`` / ``frozen`` errors), or None.
+
+    >>> frozen_reason(np.full(500, 3.2))
+    'constant signal (dead tag?): all 500 samples equal 3.2'
+    >>> frozen_reason(np.random.default_rng(0).standard_normal(500)) is None
+    True
+    """
+    x = np.asarray(y, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 2:
+        return None
+    return next((f.message for f in _signal_checks(x, "y", DEFAULTS) if f.code in ("dead_value", "frozen")), None)
