@@ -11,7 +11,7 @@ Fixed seeds. Test sets (built here, nothing stored):
   tunings, aggressive tunings that oscillate, and external sinusoidal loads of
   period 40, 80 and 200 samples (the classic false alarm);
 * oscillation: sinusoids and square waves (period 10–200 samples, amplitude
-  0.7–2× the noise) and sticky loops against white noise, AR(1), random walks,
+  0.5–2× the noise) and sticky loops against white noise, AR(1), random walks,
   damped AR(2) (ζ = 0.5) and well-tuned linear loops; a detection counts when
   the period is within 10 % (sinusoids/squares) of the truth;
 * Tennessee Eastman: XMEAS(9) with XMV(10), IDV(14) against normal operation
@@ -135,7 +135,7 @@ def _osc_sets(reps: int, rng: np.random.Generator):
     t = np.arange(2000)
     pos, neg = [], []
     for period in (10, 25, 50, 100, 200):
-        for amp in (0.7, 1.0, 2.0):                     # signal std / noise std
+        for amp in (0.5, 0.7, 1.0, 2.0):                # signal std / noise std
             for shape in ("sine", "square"):
                 for _ in range(reps):
                     ph = rng.uniform(0, 2 * np.pi)

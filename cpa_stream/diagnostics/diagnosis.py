@@ -4,7 +4,8 @@ Order (most fundamental first, because each invalidates what follows):
 
 1. data validity errors ("sensor frozen", "dead tag", "not controlling: OP saturated", …);
 2. valve stiction ("check valve: stiction likely");
-3. oscillation ("oscillation at 12 min shared with FIC101, LIC204", or on its own);
+3. oscillation ("oscillation at 12 min shared with FIC101, LIC204", or on its own;
+   a strong cycle of under 3 samples is "sample faster", not a diagnosis);
 4. an assumed horizon that ξ depends on ("check dead time: ξ 1.04–14.8 for b ± 1");
 5. tuning from the numbers passed in: ξ above ``xi_limit`` without oscillation is
    "retune: sluggish"; with a linear oscillation "retune: aggressive or external
@@ -160,6 +161,8 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
     if assessable:
         osc = oscillation is not None and oscillation.oscillating
         sticky = stiction is not None and stiction.likely
+        fast = (oscillation is not None and not osc and oscillation.regularity > 1
+                and oscillation.period_samples < 3 and oscillation.acf_swing > 0.5)
         if sticky:
             votes = ", ".join(m.method for m in stiction.methods if m.verdict == "stiction")
             width = stiction.apparent_stiction
@@ -175,12 +178,19 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
                       else "the valve is the likely cause" if sticky
                       else "linear oscillation: retune (aggressive) or find the oscillating disturbance")
             items.append(DiagnosisItem("oscillation", "warning", msg, advice, oscillation.period_s))
+        if fast:
+            items.append(DiagnosisItem(
+                "fast_cycle", "warning",
+                f"strong cycle of {oscillation.period_samples:.2g} samples ({format_period(oscillation.period_s)}) "
+                "at the sampling limit",
+                "sample faster: a cycle at the Nyquist limit cannot be told apart (valve or tuning)",
+                oscillation.period_s))
         if sensitivity is not None and sensitivity.warn:
             rec = "check dead time: ξ depends strongly on b"
             if dead_time is not None and dead_time.estimable:
                 rec += f" (data suggest b = {dead_time.delay_samples}, interval {dead_time.interval})"
             items.append(DiagnosisItem("dead_time_sensitive", "warning", sensitivity.message, rec, sensitivity.ratio))
-        if xi is not None and math.isfinite(xi) and xi > xi_limit and not osc and not sticky:
+        if xi is not None and math.isfinite(xi) and xi > xi_limit and not (osc or sticky or fast):
             items.append(DiagnosisItem("sluggish", "warning", f"ξ = {xi:.3g} > {xi_limit:g} without oscillation",
                                        "retune: sluggish", float(xi)))
         if (settling_time_s is not None and settling_limit_s is not None and math.isfinite(settling_time_s)
