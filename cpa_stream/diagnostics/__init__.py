@@ -10,3 +10,19 @@
 Methods and papers: ``docs/diagnostics.md``.
 """
 from __future__ import annotations
+
+from .deadtime import DeadTimeResult, HarrisSensitivity, estimate_dead_time, harris_sensitivity
+from .diagnosis import DiagnosisItem, LoopDiagnosis, diagnose_loop, diagnose_plant, diagnose_window
+from .oscillation import (HagglundResult, OscillationResult, PeriodGroup, detect_oscillation, detect_oscillations,
+                          group_by_period, hagglund_oscillation)
+from .stiction import MethodResult, StictionResult, detect_stiction
+from .validity import Finding, ValidityResult, check_validity
+
+__all__ = [
+    "check_validity", "ValidityResult", "Finding",
+    "detect_oscillation", "detect_oscillations", "group_by_period", "hagglund_oscillation",
+    "OscillationResult", "HagglundResult", "PeriodGroup",
+    "detect_stiction", "StictionResult", "MethodResult",
+    "estimate_dead_time", "harris_sensitivity", "DeadTimeResult", "HarrisSensitivity",
+    "diagnose_loop", "diagnose_window", "diagnose_plant", "LoopDiagnosis", "DiagnosisItem",
+]

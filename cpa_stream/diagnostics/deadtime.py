@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from ..ar import select_ar_order
+from ..ar import fit_ar, select_ar_order
 from ..errors import InvalidParameterError
 from ..indices import harris_index
 
@@ -208,7 +208,6 @@ def harris_sensitivity(y, delay_samples: int, *, max_order: int = 20, order: int
     if order is None:
         fit = select_ar_order(y, max_order=max_order, residuals=False)
     else:
-        from ..ar import fit_ar
         fit = fit_ar(y, order=order, residuals=False)
     delays = tuple(d for d in (b - 1, b, b + 1) if d >= 1)
     xi = tuple(float(harris_index(fit.ar[0], delay_samples=d)) for d in delays)

@@ -38,7 +38,7 @@ import scipy.fft as sfft
 
 from ..errors import InsufficientDataError, InvalidParameterError
 
-__all__ = ["OscillationResult", "HagglundResult", "PeriodGroup", "autocorrelation", "zero_crossings",
+__all__ = ["OscillationResult", "HagglundResult", "PeriodGroup", "autocorrelation", "zero_crossings", "band_filter",
            "detect_oscillation", "detect_oscillations", "hagglund_oscillation", "group_by_period"]
 
 #: Fewest samples a window needs for the ACF test.

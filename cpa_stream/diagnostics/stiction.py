@@ -243,7 +243,7 @@ def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) ->
 
 
 def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: bool = False,
-                    votes_needed: int = 2, irregular_high: float = 0.65) -> StictionResult:
+                    votes_needed: int = 2, irregular_high: float = 0.6) -> StictionResult:
     """Horch, He and Choudhury on one window of a loop with OP and PV.
 
     Parameters
@@ -262,7 +262,8 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     irregular_high : float
         He's stiction-index threshold when the error has no *regular* oscillation
         (a random-walk load makes stick-slip cycles irregular; the methods then
-        work with any ACF period and ask a clearer triangle of the OP).
+        work with any ACF period). Default the paper's 0.6; 0.62–0.65 trades
+        detection for fewer false alarms on noisy linear loops (docs/diagnostics.md).
 
     Returns
     -------
@@ -273,7 +274,7 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     osc = detect_oscillation(e)
     if osc.oscillating:
         period, high = osc.period_samples, 0.6
-    else:   # a drifting load makes stick-slip cycles irregular: use any ACF period, ask more of the fit
+    else:   # a drifting load makes stick-slip cycles irregular: use any ACF period
         loose = detect_oscillation(e, threshold=0.0, min_periods=1)
         period, high = loose.period_samples, irregular_high
     lag = int(min(u.size // 4, 2 * period)) if np.isfinite(period) else None

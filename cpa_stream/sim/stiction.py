@@ -26,8 +26,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 from ..errors import InvalidParameterError
+from .controllers import pi_controller
+from .loop import ClosedLoop, run_signals
+from .plant import DisturbanceModel, TFMatrix
+from .transfer import fopdt
 
 __all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "simulate_valve_loop"]
 
@@ -145,11 +150,6 @@ def pi_fopdt_loop(gain: float = 1.0, tau_s: float = 10.0, dead_time_s: float = 2
     >>> res.u.shape, res.y.shape
     ((1, 500), (1, 500))
     """
-    from .controllers import pi_controller
-    from .loop import ClosedLoop
-    from .plant import DisturbanceModel, TFMatrix
-    from .transfer import fopdt
-
     plant = TFMatrix.from_continuous([[fopdt(gain, tau_s, dead_time_s)]], ts_s, ("y",), ("u",))
     dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
     return ClosedLoop(plant, plant, pi_controller(kc, ti_s, ts_s), dist)
@@ -179,15 +179,11 @@ def simulate_valve_loop(s: float = 0.0, j: float = 0.0, n_samples: int = 2000, *
     >>> out["pv"].shape, bool((np.diff(out["mv"], axis=1) == 0).mean() > 0.5)
     ((2, 1000), True)
     """
-    from scipy import signal as _signal
-
-    from .loop import run_signals
-
     loop = pi_fopdt_loop() if loop is None else loop
     rng = np.random.default_rng(seed)
     n = int(n_samples) + int(burn_in)
     e = rng.standard_normal((reps, 1, n))
-    v = _signal.lfilter([1.0], [1.0, -0.8], e, axis=-1) * noise_std * np.sqrt(1 - 0.64)
+    v = signal.lfilter([1.0], [1.0, -0.8], e, axis=-1) * noise_std * np.sqrt(1 - 0.64)
     v += np.cumsum(rng.standard_normal((reps, 1, n)), axis=-1) * walk_std
     if sine_amplitude:
         phase = rng.uniform(0, 2 * np.pi, (reps, 1, 1))
