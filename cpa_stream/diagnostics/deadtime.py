@@ -12,8 +12,8 @@ estimate is not identifiable: the plant cannot answer at lag 0 (``b ≥ 1``), so
 a lag-0 correlation larger than every forward lag means the OP moves are the
 controller's reaction to noise, and the result says so instead of giving a ``b``.
 
-:func:`harris_sensitivity` reports ξ at ``b − 1, b, b + 1`` (thesis Eq 2.22–2.24
-via :func:`cpa_stream.indices.harris_index`) and flags a large spread.
+:func:`harris_sensitivity` reports ξ = Σψ²/Σ_{i<b}ψ² (thesis T2.4–T2.5, via
+:func:`cpa_stream.indices.harris_index`) at ``b − 1, b, b + 1`` and flags a large spread.
 
 Examples
 --------

@@ -234,7 +234,9 @@ def diagnose_window(pv, op=None, sp=None, t=None, *, name: str = "loop", ts_s: f
     """Validity, oscillation, stiction (with OP) and horizon sensitivity (with ``delay_samples``) of one window.
 
     The oscillation and the ξ sensitivity are computed on the control error
-    ``sp − pv`` when a set-point is given, else on the mean-removed PV.
+    ``sp − pv`` when a set-point is given, else on the mean-removed PV. ``t``
+    (time stamps) must be in seconds, like ``ts_s``. ``delay_samples`` is the
+    Harris horizon ``b``; the stiction cross-correlation removes ``b − 1`` samples.
     """
     c = _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating)
     return diagnose_loop(name, validity=c.validity, oscillation=c.oscillation, stiction=c.stiction,
