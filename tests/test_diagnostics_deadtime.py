@@ -68,3 +68,10 @@ def test_errors():
         harris_sensitivity(np.zeros(100), 0)
     with pytest.raises(InvalidParameterError, match="4·max_lag"):
         estimate_dead_time(np.zeros(100), np.zeros(100))
+
+
+def test_unfittable_op_gives_a_reason():
+    t = np.arange(600)
+    est = estimate_dead_time(np.full(600, 5.0), np.sin(t / 9.0))
+    assert not est.estimable and est.reason.startswith("OP cannot be prewhitened")
+    assert est.to_dict()["dead_time_s"] is None

@@ -68,3 +68,14 @@ def test_plant_wide_shared_oscillation_message():
     assert out["FIC101"].items[0].message == "oscillation at 12 min shared with LIC204, XIC9"
     assert "shared" not in out["TIC3"].items[0].message
     assert out["TIC3"].items[0].value == pytest.approx(90.0, rel=0.05)
+
+
+@pytest.mark.parametrize("n", [64, 97, 200])
+@pytest.mark.parametrize("kind", ["constant", "pure sine", "step", "noise"])
+def test_awkward_windows_always_diagnosed(kind, n):
+    t = np.arange(n)
+    op = {"constant": np.full(n, 5.0), "pure sine": np.sin(t / 15.0), "step": (t >= n // 2) * 1.0,
+          "noise": RNG.standard_normal(n)}[kind]
+    d = diagnose_window(-op if kind != "constant" else np.full(n, 1.0), op=op, delay_samples=2, xi=3.0)
+    assert d.items and d.primary
+    _json_round_trip(d)

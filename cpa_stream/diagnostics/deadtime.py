@@ -34,7 +34,7 @@ import numpy as np
 from scipy import signal, stats
 
 from ..ar import fit_ar, select_ar_order
-from ..errors import InvalidParameterError
+from ..errors import CpaError, InvalidParameterError
 from ..indices import harris_index
 
 __all__ = ["DeadTimeResult", "HarrisSensitivity", "estimate_dead_time", "harris_sensitivity"]
@@ -123,7 +123,11 @@ def estimate_dead_time(op, pv, *, ts_s: float = 1.0, max_lag: int = 50, max_orde
         raise InvalidParameterError(f"op, pv: expected two finite 1-D arrays of one length, got shapes {u.shape}, {y.shape}")
     if u.size < 4 * max_lag:
         raise InvalidParameterError(f"op: {u.size} samples, at least 4·max_lag = {4 * max_lag} needed")
-    fit = select_ar_order(u, max_order=max_order, residuals=False)
+    try:
+        fit = select_ar_order(u, max_order=max_order, residuals=False)
+    except CpaError as exc:      # constant or exactly recursive OP (a pure sinusoid): no prewhitening filter
+        return DeadTimeResult(False, None, float("nan"), None, None, (), float("nan"), 0,
+                              f"OP cannot be prewhitened: {exc}")
     order = int(fit.order[0])
     a_poly = fit.ar[0, : order + 1]
     alpha_t = signal.lfilter(a_poly, [1.0], u - u.mean())[order:]

@@ -34,6 +34,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..errors import CpaError
 from .deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
 from .oscillation import OscillationResult, detect_oscillation, group_by_period
 from .stiction import StictionResult, detect_stiction
@@ -223,7 +224,12 @@ def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating) -> _Com
     osc = detect_oscillation(e, ts_s=ts_s)
     sti = None if op is None else detect_stiction(op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0),
                                                   integrating=integrating)
-    sens = None if delay_samples is None else harris_sensitivity(e, int(delay_samples))
+    sens = None
+    if delay_samples is not None:
+        try:
+            sens = harris_sensitivity(e, int(delay_samples))
+        except CpaError:         # no AR model fits (e.g. an exact sinusoid): nothing to say about b
+            sens = None
     return _Computed(validity, osc, sti, sens)
 
 
