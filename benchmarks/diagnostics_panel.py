@@ -93,7 +93,7 @@ def _stiction_cell(label, rng_seed, reps, s=0.0, j=0.0, loop_kw=None, **kw):
         for k in range(n_here):
             r = detect_stiction(d["op"][k], d["pv"][k], d["sp"][k])
             rows.append({"cell": label, "s": s, "j": j, "likely": r.likely, "width": r.apparent_stiction,
-                         **stiction_scores(r)})
+                         "dead_band": r.dead_band, **stiction_scores(r)})
     return rows
 
 
@@ -121,12 +121,16 @@ def stiction_panel(reps: int) -> dict:
     out["likely_detection_j0"] = rate([r["likely"] for r in j0])
     cells = {}
     for r in pos + j0 + neg:
-        c = cells.setdefault(r["cell"], {"likely": [], "width_rel": []})
+        c = cells.setdefault(r["cell"], {"likely": [], "width_rel": [], "band_rel": []})
         c["likely"].append(r["likely"])
         if r["s"] > 0 and np.isfinite(r["width"]):
             c["width_rel"].append(r["width"] / r["s"])
+        if r["s"] > 0 and np.isfinite(r["dead_band"]):
+            c["band_rel"].append(r["dead_band"] / r["s"])
     out["cells"] = {k: {"n": len(v["likely"]), "likely": float(np.mean(v["likely"])),
-                        "width_over_s_median": float(np.median(v["width_rel"])) if v["width_rel"] else None}
+                        "width_over_s_median": float(np.median(v["width_rel"])) if v["width_rel"] else None,
+                        "dead_band_over_s": (np.quantile(v["band_rel"], [0.1, 0.5, 0.9]).round(2).tolist()
+                                             if v["band_rel"] else None)}
                     for k, v in cells.items()}
     return out
 
@@ -215,8 +219,9 @@ def _print(st: dict, osc: dict, te: dict) -> None:
     print(f"verdict 'likely' (He stiction, Horch not against): detection {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, "
           f"false alarms {100 * f[0]:.1f} ± {100 * f[1]:.1f} %; J = 0 detection {100 * st['likely_detection_j0'][0]:.1f} %")
     for k, c in st["cells"].items():
-        w = c["width_over_s_median"]
-        print(f"   {k:28s} n={c['n']:3d} likely {100 * c['likely']:5.1f} %" + (f"  apparent/S {w:.2f}" if w else ""))
+        w, b = c["width_over_s_median"], c["dead_band_over_s"]
+        print(f"   {k:28s} n={c['n']:3d} likely {100 * c['likely']:5.1f} %" + (f"  ellipse/S {w:.2f}" if w else "")
+              + (f"  span/S {b[1]:.2f} [{b[0]:.2f}, {b[2]:.2f}]" if b else ""))
     print(f"\nOSCILLATION  {osc['n_pos']} oscillating vs {osc['n_neg']} non-oscillating windows of 2000 samples")
     d, f, a = osc["detection_period_within_10pct"], osc["false_alarm"], osc["auc_regularity"]
     print(f"detection (period within 10 %) {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, false alarms {100 * f[0]:.1f} ± "

@@ -112,3 +112,15 @@ def test_input_checks():
         detect_stiction(np.zeros(100), np.zeros(90))
     with pytest.raises(InvalidParameterError, match=">= 64 finite"):
         horch_test(np.r_[np.zeros(99), np.nan], np.zeros(100))
+
+
+def test_op_cycle_span_estimates_s(loops):
+    """The OP travels S between a reversal and the slip: the span of a S = 3 valve's cycle is ≈ 3."""
+    spans = [_run(loops["sticky"], k).dead_band for k in range(4)]
+    assert np.all(np.abs(np.array(spans) / 3.0 - 1) < 0.15), spans
+    assert np.isnan(_run(loops["quiet"], 0).dead_band)
+
+
+def test_triangle_span_hand_checked():
+    op, _ = _square_triangle(100)             # triangle of slope ±1 over 50-sample half cycles: span 50
+    assert curve_fit_test(op).apparent_stiction == pytest.approx(50, rel=0.03)

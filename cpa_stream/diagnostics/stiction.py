@@ -15,7 +15,12 @@
   46 (2007) 4549–4560. Each half cycle of the OP (self-regulating) or PV
   (integrating) is fitted with a half sine and with a triangle; the stiction
   index ``SI = MSE_sine / (MSE_sine + MSE_triangle)``, averaged over half cycles,
-  is > 0.6 for stiction and < 0.4 for none.
+  is > 0.6 for stiction and < 0.4 for none. Where it finds stiction it also
+  gives the *OP cycle span*, twice the median half-cycle amplitude of the
+  band-limited OP: in a stick-slip cycle the OP travels the dead band plus stick
+  band ``S`` between a reversal and the slip (the (S, J) model of
+  :mod:`cpa_stream.sim.stiction`), so the span estimates ``S`` (self-regulating
+  loops).
 * :func:`bicoherence_test` — Choudhury, Shah & Thornhill (2004) NGI/NLI on the
   control error, then the ellipse fitted to the band-limited PV–OP plot gives the
   apparent stiction (Choudhury et al. 2006), see :mod:`.bicoherence`.
@@ -93,6 +98,9 @@ class StictionResult:
         (``docs/diagnostics.md``).
     n_stiction, n_no_stiction : int
         Votes.
+    dead_band : float
+        The OP cycle span of the curve fit (He) when stiction is likely: an
+        estimate of ``S``, dead band plus stick band, in OP units (NaN otherwise).
     apparent_stiction : float
         Chord along OP through the centre of the ellipse fitted to the band-limited
         PV–OP plot (Choudhury et al. 2006), OP units; computed when the loop
@@ -108,6 +116,7 @@ class StictionResult:
     n_no_stiction: int
     apparent_stiction: float
     period_samples: float
+    dead_band: float = float("nan")
 
     def method(self, name: str) -> MethodResult:
         """The result of one method by name."""
@@ -171,7 +180,8 @@ def horch_test(op, pv, *, delay_samples: int = 0, max_lag: int | None = None,
     return MethodResult("horch1999", verdict, float(odd), reason=f"oddness {odd:.2f} (zeros at {tl:.1f}, {tr:.1f})")
 
 
-def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
+def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> list[tuple[float, float, float]]:
+    """``(MSE sine, MSE triangle, amplitude)`` of every half cycle of >= 4 samples."""
     out = []
     for a, b in zip(z[:-1], z[1:]):
         k = np.arange(int(np.ceil(a)), int(np.floor(b)) + 1)
@@ -185,7 +195,7 @@ def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
         for shape in (sine, tri):
             amp = (shape @ seg) / (shape @ shape)
             mse.append(float(np.mean((seg - amp * shape) ** 2)))
-        out.append((mse[0], mse[1]))
+        out.append((mse[0], mse[1], float(np.max(np.abs(seg)))))
     return out
 
 
@@ -208,11 +218,12 @@ def curve_fit_test(x, *, period_samples: float | None = None, low: float = 0.4, 
     if len(fits) < 4:
         return MethodResult("he2007", "undetermined", float("nan"),
                             reason=f"{len(fits)} half cycles of >= 4 samples, 4 needed")
-    ms, mt = np.array(fits).T
+    ms, mt, amp = np.array(fits).T
     with np.errstate(invalid="ignore", divide="ignore"):
         si = float(np.nanmean(np.where(ms + mt > 0, ms / (ms + mt), 0.5)))
     verdict: Verdict = "stiction" if si > high else "no stiction" if si < low else "undetermined"
-    return MethodResult("he2007", verdict, si, reason=f"stiction index {si:.2f} over {len(fits)} half cycles")
+    span = 2.0 * float(np.median(amp)) if verdict == "stiction" else float("nan")
+    return MethodResult("he2007", verdict, si, span, reason=f"stiction index {si:.2f} over {len(fits)} half cycles")
 
 
 def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) -> MethodResult:
@@ -293,4 +304,5 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     if np.isfinite(work) and (osc.oscillating or likely):
         band = (0.5 / work, min(2.0 / work, 0.5))
         width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
-    return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period)
+    dead_band = methods[1].apparent_stiction if likely else float("nan")
+    return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period, dead_band)
