@@ -41,6 +41,7 @@ def test_sticky_loop_diagnosis_orders_valve_then_oscillation():
                         delay_samples=3, xi=6.0)
     assert d.codes()[:2] == ("stiction", "oscillation")
     assert d.primary == "check valve: stiction likely"
+    assert d.items[0].value == pytest.approx(3.0, rel=0.15)           # the dead band S of the valve
     assert "sluggish" not in d.codes()
     _json_round_trip(d)
 

@@ -166,8 +166,8 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
                 and oscillation.period_samples < 3 and oscillation.acf_swing > 0.5)
         if sticky:
             votes = ", ".join(m.method for m in stiction.methods if m.verdict == "stiction")
-            width = stiction.apparent_stiction
-            extra = f"; apparent stiction {width:.3g} (OP units)" if math.isfinite(width) else ""
+            width = stiction.dead_band if math.isfinite(stiction.dead_band) else stiction.apparent_stiction
+            extra = f"; dead band ≈ {width:.3g} (OP units)" if math.isfinite(width) else ""
             items.append(DiagnosisItem("stiction", "warning", f"valve stiction likely ({votes}){extra}",
                                        "check valve: stiction likely", width))
         if osc:
