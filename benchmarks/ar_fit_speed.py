@@ -1,7 +1,7 @@
 """Batched AR fits and per-row AIC order selection vs statsmodels and the naive lag tensor.
 
 The residual bootstrap's hot path: B replicates of N samples, order re-selected
-by AIC over 1..20 on every replicate (SPEC §2). Three things are timed in this
+by AIC over 1..20 on every replicate (docs/methods.md#order-selection). Three things are timed in this
 process on one BLAS thread, so every ratio compares runs on the same machine in
 the same run:
 
@@ -42,9 +42,14 @@ import numpy as np  # noqa: E402
 from scipy.signal import lfilter  # noqa: E402
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order  # noqa: E402
 
-from cpa_stream import ar as ar_mod  # noqa: E402
-from cpa_stream.ar import fit_ar  # noqa: E402
-from cpa_stream.ar_select import information_criterion, nested_coefficients, nested_ls, select_ar_order  # noqa: E402
+from cpa_stream.models import ar as ar_mod  # noqa: E402
+from cpa_stream.models.ar import fit_ar  # noqa: E402
+from cpa_stream.models.ar_select import (
+    information_criterion,
+    nested_coefficients,
+    nested_ls,
+    select_ar_order,
+)  # noqa: E402
 
 
 def simulate(reps: int, n: int, seed: int) -> np.ndarray:

@@ -2,13 +2,13 @@
 
 A batch is put when its *last* sample has happened in plant time: at wall time
 ``start + (t_last − t_min) / speed``. ``speed`` is ``inf`` (or 0) for "as fast as
-possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP lost
-1.8–12 % of a burst, STACK-NOTES) and ``application/json``; batches of all
+possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP loses
+part of a burst, docs/performance-notes.md#zenoh-publishing-and-subscribing) and ``application/json``; batches of all
 topics are interleaved by plant time.
 
 Examples
 --------
->>> from cpa_stream.adapters.zenoh_session import make_config, open_session
+>>> from cpa_stream.bus.zenoh_session import make_config, open_session
 >>> with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as session:
 ...     r = publish_signals(session, {"plant/a/L1/y": ([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])},
 ...                         speed=float("inf"), batch_size=2)
@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 
 from cpa_stream.errors import InvalidParameterError
-from .mcap_log import signal_batches
+from recorders.mcap_log import signal_batches
 
 __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
 
@@ -85,7 +85,7 @@ def publish_signals(
     ----------
     session : zenoh.Session
     signals : mapping
-        Topic → ``(t, v)`` or ``(t, v, q)`` arrays; topics are Zenoh keys (DESIGN §1).
+        Topic → ``(t, v)`` or ``(t, v, q)`` arrays; topics are Zenoh keys (docs/formats.md#signals-and-topics).
     speed : float
         Plant seconds per wall second; ``inf`` or 0 publishes as fast as possible.
     batch_size : int

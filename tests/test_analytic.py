@@ -1,4 +1,4 @@
-"""Analytic comparators (SPEC §3) against closed forms and the worked example."""
+"""Analytic comparators (docs/methods.md#analytic-comparators) against closed forms and the worked example."""
 from __future__ import annotations
 
 import math
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cpa_stream.analytic import (
+from cpa_stream.assess.analytic import (
     delta_method_interval,
     normal_method_interval,
     normal_method_variance,
     profile_likelihood_interval,
     profile_quantile,
 )
-from cpa_stream.assessment import AssessmentConfig, assess_window
+from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
 
 Z975 = 1.959963984540054
@@ -41,7 +41,7 @@ def test_normal_method_worked_example_true_parameters():
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
     var = normal_method_variance(den / den[0], num / num[0], delay_samples=4, nobs=1000)
-    assert var * 1000 == pytest.approx(2.354, abs=5e-4)  # reference/examples.md A
+    assert var * 1000 == pytest.approx(2.354, abs=5e-4)  # tests/data/validation_reference.json
 
 
 @pytest.mark.parametrize("phi", [0.3, 0.8, -0.5])
@@ -97,7 +97,7 @@ def test_profile_lower_limit_truncates_at_one():
 
 
 def _worked_example_window(n: int, seed: int) -> np.ndarray:
-    """One window of the SPEC §1 closed loop (the simulator's ``harris-example``), delay b = 4."""
+    """One window of the worked-example closed loop (the simulator's ``harris-example``), delay b = 4."""
     from cpa_stream.sim import get_scenario
 
     return get_scenario("harris-example").simulate(n, seed=seed).y[0]
@@ -107,7 +107,7 @@ def _worked_example_window(n: int, seed: int) -> np.ndarray:
 def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, monkeypatch):
     """Short AR(10) windows: the upper limit needs constrained fits near the unit circle, where the φ-space
     SLSQP failed on every one of 40 windows; the reflection-coefficient fallback keeps every iterate stationary."""
-    from cpa_stream import analytic as an
+    from cpa_stream.assess import analytic as an
 
     y = _worked_example_window(200, seed)
     calls = []
@@ -126,7 +126,7 @@ def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, m
 
 
 def test_stationary_fallback_equals_the_direct_constrained_fit_where_both_converge():
-    from cpa_stream import analytic as an
+    from cpa_stream.assess import analytic as an
 
     fit = an._ls_fit(_worked_example_window(200, 1000), 10)
     prof = an._Profile(fit, 4)

@@ -1,4 +1,4 @@
-"""Batched ARMA fitting (SPEC §1, ARMA route) and model comparison across classes.
+"""Batched ARMA fitting (docs/methods.md#arma-estimators) and model comparison across classes.
 
 Reference: statsmodels ``ARIMA(order=(p, 0, q), trend="n").fit()`` (exact Gaussian
 ML) on demeaned data. The default estimator is conditional least squares (CSS), so
@@ -16,20 +16,25 @@ import pytest
 from scipy.signal import lfilter
 from statsmodels.tsa.arima.model import ARIMA
 
-from cpa_stream.ar import fit_ar
-from cpa_stream.arma import AR_KAPPA_LIMIT, ARMAFit, arma_min_length, fit_arma
-from cpa_stream.arma_ml import exact_loglike
+from cpa_stream.models.ar import fit_ar
+from cpa_stream.models.arma import (
+    AR_KAPPA_LIMIT,
+    ARMAFit,
+    arma_min_length,
+    fit_arma,
+)
+from cpa_stream.models.arma_ml import exact_loglike
 from cpa_stream.errors import ConstantDataError, InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from cpa_stream.indices import harris_index
-from cpa_stream.model_select import select_model
+from cpa_stream.assess.indices import harris_index
+from cpa_stream.models.model_select import select_model
 
-XI_TRUE = 1.516078  # reference/examples.md A
+XI_TRUE = 1.516078  # tests/data/validation_reference.json
 XI_AR10_PSEUDO_TRUE = 1.299
 
 
 @pytest.fixture(scope="module")
 def worked_example():
-    """Closed loop ψ = C/A of SPEC §1 (same construction as tests/test_indices.py)."""
+    """Closed loop ψ = C/A of the worked example (docs/methods.md#worked-example) (same construction as tests/test_indices.py)."""
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
@@ -49,7 +54,7 @@ def statsmodels_result(x, p, q):
 
 
 def statsmodels_fit(x, p, q):
-    """Exact-ML reference; polynomials converted to the SPEC sign convention."""
+    """Exact-ML reference; polynomials converted to the sign convention of docs/methods.md#conventions-and-signals."""
     res = statsmodels_result(x, p, q)
     return np.r_[1.0, -res.arparams], np.r_[1.0, res.maparams]
 
@@ -144,7 +149,7 @@ def test_ml_arma55_reaches_the_statsmodels_optimum(worked_example):
 
 
 def test_long_realisation_arma_recovers_xi_where_ar10_is_biased(worked_example):
-    """SPEC §1: with an MA zero on the unit circle AR(10) converges to ≈1.30, ARMA(5,5) to 1.516.
+    """With an MA zero on the unit circle AR(10) converges to ≈1.30, ARMA(5,5) to 1.516.
 
     se(ξ̂) at N = 20000 is ≈ 0.011 (T2.7: Var ≈ 2.354/N), so 0.05 is > 4 se.
     """
@@ -285,7 +290,7 @@ def test_ar_and_arma_q0_candidates_score_identically_on_the_common_sample():
 
 
 def test_ar_candidates_reproduce_select_ar_order_table():
-    ar_select = pytest.importorskip("cpa_stream.ar_select", reason="cpa_stream.ar_select not available")
+    ar_select = pytest.importorskip("cpa_stream.models.ar_select", reason="cpa_stream.models.ar_select not available")
     y = simulate([1, -0.6, 0.3], [1, 0.5], 1000, seeds=[23, 24], sigma=1.0)
     sel = select_model(y, [("ar", p) for p in range(1, 7)])
     ref = ar_select.select_ar_order(y, max_order=6, ic="aic")
@@ -297,7 +302,7 @@ def test_ar_candidates_reproduce_select_ar_order_table():
 
 @pytest.mark.parametrize("p, q", [(-1, 1), (1, -2), (2.5, 1), (True, 1), (1, "2")])
 def test_bad_orders_are_rejected(p, q):
-    with pytest.raises(InvalidParameterError, match=r"(p|q) must be an integer >= 0, got"):
+    with pytest.raises(InvalidParameterError, match=r"(p|q): expected an integer >= 0, got"):
         fit_arma(np.random.default_rng(0).standard_normal(200), p, q)
 
 
@@ -356,5 +361,5 @@ def test_bad_candidates_are_rejected(candidates, match):
 
 
 def test_bad_criterion_is_rejected():
-    with pytest.raises(InvalidParameterError, match="ic must be one of 'aic', 'bic', got 'hqic'"):
+    with pytest.raises(InvalidParameterError, match=r"ic: expected one of \['aic', 'bic'\], got 'hqic'"):
         select_model(np.random.default_rng(0).standard_normal(200), [("ar", 1)], ic="hqic")

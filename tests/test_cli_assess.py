@@ -1,4 +1,4 @@
-"""`cpa-stream assess`: real data, every input format, DESIGN §5 JSON, exit codes."""
+"""`cpa-stream assess`: real data, every input format, the JSON of docs/formats.md#loop-record, exit codes."""
 from __future__ import annotations
 
 import json
@@ -11,14 +11,16 @@ from scipy.signal import lfilter
 from cpa_stream.cli.main import main
 
 TE = Path(__file__).parent / "data" / "tennessee-eastman"
-DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
-DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile"}
+WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
+CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile"}
 
 
 def _assess(tmp_path, *argv) -> dict:
     out = tmp_path / "out.json"
     assert main(["assess", *map(str, argv), "--json", str(out), "--quiet"]) == 0
-    return json.loads(out.read_text())
+    doc = json.loads(out.read_text())
+    assert list(doc) == ["loops"], "assess writes the same {'loops': [...]} document as replay and inspect"
+    return doc["loops"][0] if len(doc["loops"]) == 1 else doc["loops"]
 
 
 def _te(tmp_path, name):
@@ -48,9 +50,9 @@ def test_design_json_shape_and_windows(tmp_path):
     wins = rep["windows"]
     assert [w["start_s"] for w in wins] == [0.0, 400.0, 800.0, 1200.0]
     for w in wins:
-        assert DESIGN_WINDOW_KEYS <= set(w)
-        assert {"xi", "eta", "bias", "se", "ci"} <= set(w["harris"]) and set(w["harris"]["ci"]) == DESIGN_CI
-        assert set(w["settling_time"]["ci"]) == DESIGN_CI
+        assert WINDOW_KEYS <= set(w)
+        assert {"xi", "eta", "bias", "se", "ci"} <= set(w["harris"]) and set(w["harris"]["ci"]) == CI_KEYS
+        assert set(w["settling_time"]["ci"]) == CI_KEYS
         assert w["n"] == 400 and w["harris"]["xi"] >= 1.0
 
 
@@ -103,7 +105,7 @@ def test_missing_file_and_column_exit_2(capsys, tmp_path):
 
 
 def test_assess_writes_recording_that_inspect_reads(tmp_path):
-    from cpa_stream.adapters.rrd_reader import read_recording
+    from replay.rrd import read_recording
 
     rrd = tmp_path / "a.rrd"
     rep = _assess(tmp_path, TE / "d00_te.dat", "--column", 9, "--delay", 2, "--reps", 60, "--window", 480,
@@ -114,7 +116,7 @@ def test_assess_writes_recording_that_inspect_reads(tmp_path):
 
 def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
     """Short windows of the faulty TE data fit unstable point models (ξ = inf): null, never inf, in JSON and .rrd."""
-    from cpa_stream.adapters.rrd_reader import read_recording, read_scalars
+    from replay.rrd import read_recording, read_scalars
 
     rrd = tmp_path / "u.rrd"
     rep = _assess(tmp_path, TE / "d14_te.dat", "--column", 9, "--ts", 180, "--delay", 2, "--window", 200,

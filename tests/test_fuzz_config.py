@@ -1,4 +1,4 @@
-"""Fuzzing the loop configuration (DESIGN §2): every document is a valid config or a ``ConfigError``.
+"""Fuzzing the loop configuration (docs/formats.md#loop-configuration): every document is a valid config or a ``ConfigError``.
 
 Also: every unknown key, wherever it sits, is named; wrong types are named with the
 key; files that are not UTF-8, nested too deeply or not files at all are
@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 SCALE = int(os.environ.get("CPA_FUZZ_SCALE", "1"))
 
 from cpa_stream.config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
-from cpa_stream.config import _DEFAULT_KEYS as DEFAULT_KEYS
+from cpa_stream.config.loops import _DEFAULT_KEYS as DEFAULT_KEYS
 from cpa_stream.errors import ConfigError
 
 FUZZ = settings(max_examples=200 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -142,7 +142,7 @@ def test_cli_reports_a_bad_config_with_exit_2(tmp_path, capsys):
     assert rc == 2 and "nested too deeply" in capsys.readouterr().err
 
 
-# ---------------------------------------------------------------- the process model file (DESIGN §6)
+# ---------------------------------------------------------------- the process model file (docs/formats.md#process-model-file)
 
 MODEL_BASE = 'ts_s = 10.0\noutputs = ["y1", "y2"]\ninputs = ["u1"]\n[[model]]\noutput = "y1"\ninput = "u1"\n'
 model_values = st.sampled_from(['1', '-3', '0', '2.5', 'nan', 'inf', '"x"', 'true', '[]', '[1.0, 2.0]', '[0.0]',
@@ -158,7 +158,7 @@ model_lines = st.tuples(model_keys, model_values).map(lambda kv: f"{kv[0]} = {kv
 @given(st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=4), st.lists(model_lines, max_size=3),
        st.booleans())
 def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, element, controller, with_ctrl):
-    from cpa_stream.model_file import dumps_model, loads_model
+    from cpa_stream.config.model_file import dumps_model, loads_model
 
     text = "\n".join([*top, MODEL_BASE, *element, *(["[controller]", *controller] if with_ctrl else [])]) + "\n"
     try:
@@ -176,14 +176,14 @@ def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, elem
     ("ts_s = 1" + "0" * 5000 + "\n", r"<string>: not valid TOML \(Exceeds the limit \(4300 digits\)"),
 ])
 def test_pathological_model_files_are_config_errors(text, match):
-    from cpa_stream.model_file import loads_model
+    from cpa_stream.config.model_file import loads_model
 
     with pytest.raises(ConfigError, match=match):
         loads_model(text)
 
 
 def test_a_model_file_that_is_not_utf8_is_a_config_error(tmp_path):
-    from cpa_stream.model_file import load_model
+    from cpa_stream.config.model_file import load_model
 
     f = tmp_path / "m.toml"
     f.write_bytes(b"ts_s = 1.0\n# caf\xe9\n")

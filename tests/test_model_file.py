@@ -1,11 +1,17 @@
-"""Process model files (DESIGN §6): parse, validate, round-trip, build the simulator objects."""
+"""Process model files (docs/formats.md#process-model-file): parse, validate, round-trip, build the simulator objects."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from cpa_stream.errors import ConfigError
-from cpa_stream.model_file import ElementSpec, dumps_model, load_model, loads_model, write_model
+from cpa_stream.config.model_file import (
+    ElementSpec,
+    dumps_model,
+    load_model,
+    loads_model,
+    write_model,
+)
 from cpa_stream.sim.transfer import discretise, fopdt
 
 BASE = """

@@ -10,7 +10,7 @@ from scipy.signal import lfilter
 
 from cpa_stream.config import load_config
 from cpa_stream.payload import encode_samples
-from cpa_stream.pipeline import Pipeline, window_seed
+from cpa_stream.stream import Pipeline, window_seed
 
 LOOP = '''
 [defaults]
@@ -102,7 +102,7 @@ def test_a_stream_joined_late_cuts_the_same_windows_without_placeholders(late):
 
 
 def test_real_assessment_is_identical_across_batchings():
-    pytest.importorskip("cpa_stream.assessment")
+    pytest.importorskip("cpa_stream.assess.assessment")
     t, y, u = _data(500, seed=3)
     out = []
     for by in (500, 17):
@@ -215,7 +215,7 @@ def test_difference_auto_differences_unit_root_windows():
     assert len(res) == 3 and sum(r.stationarity.verdict == "unit_root" for r in res) >= 2
     for r in res:
         assert r.differenced == r.assessment[4] == int(r.stationarity.verdict == "unit_root")
-        assert ("differenced once before assessment" in r.flags) == bool(r.differenced)
+        assert any(f.startswith("differenced once before assessment") for f in r.flags) == bool(r.differenced)
 
 
 XC = '''
@@ -263,3 +263,19 @@ def test_eps_dither_xcorr_per_window(gain, flagged):
         assert int(np.argmax(np.abs(by["L"].xcorr.r[0, 0]))) == 2
     d = by["L"].to_dict()
     assert d["xcorr"]["inputs"] == ["ud"] and len(d["xcorr"]["r"][0][0]) == 6
+
+
+def test_online_point_fit_is_the_bootstraps_point_fit_with_aic_order():
+    """One point estimate per window: the incremental AR (AIC on the common hold-back) equals the assessment's ξ."""
+    t, y, u = _data(500, seed=5)
+    res = []
+    with Pipeline(_cfg(extra='reps = 49\nlevel = 0.9\norder = "aic"\nmax_order = 8\n', backlog="keep_all"),
+                  on_result=res.append) as p:
+        _feed(p, t, y, u, 37)
+    assert res and all(r.assessment is not None for r in res)
+    for r in res:
+        assert r.point["order"] == r.assessment.order
+        assert r.point["xi"] == pytest.approx(r.assessment.harris["xi"].value, rel=1e-9)
+    from cpa_stream.stream.records import window_record
+    rec = window_record(res[0])
+    assert "xi" not in rec["point"] and rec["point"]["order"] == rec["order"]       # the record carries one ξ

@@ -1,7 +1,7 @@
 """End to end over real Zenoh: publisher process → ``watch`` process and ``record`` process.
 
 One scripted run (module fixture) carries a clean loop and a loop with every
-kind of flaw DESIGN §1 names (a gap, NaN marked bad, a bad-quality value, an
+kind of flaw docs/formats.md#alignment-and-gaps names (a gap, NaN marked bad, a bad-quality value, an
 out-of-order batch, a late sample, a duplicated batch), plus a foreign key and
 a malformed payload. The tests then check that
 
@@ -24,8 +24,8 @@ import pytest
 from helpers_zenoh import REPO, free_port, peer_code, spawn
 from scipy.signal import lfilter
 
-from cpa_stream.adapters.rrd_reader import read_recording
-from cpa_stream.adapters.stream_runner import StreamRunner
+from replay.rrd import read_recording
+from cpa_stream.stream.runner import StreamRunner
 from cpa_stream.config import load_config
 from cpa_stream.payload import encode_samples
 from replay.to_pipeline import replay_config, replay_to_pipeline

@@ -1,6 +1,6 @@
 """``cpa-stream assess FILE``: batch assessment of CSV / whitespace / Parquet / MCAP data.
 
-The file's samples go through the same :class:`~cpa_stream.pipeline.engine.Pipeline`
+The file's samples go through the same :class:`~cpa_stream.stream.engine.Pipeline`
 as ``watch`` and ``replay`` (inline, no window ever skipped), so a batch run and a
 live run on the same samples with the same seed give the same windows, indices
 and intervals.
@@ -20,9 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
-from ..errors import ConfigError, DataFileError
-from .common import add_json_arg, format_windows, write_json
+from cpa_stream.config import (
+    INTERVAL_METHODS,
+    PipelineConfig,
+    config_from_dict,
+    load_config,
+)
+from cpa_stream.errors import ConfigError, DataFileError
+from cpa_stream.cli.common import add_json_arg, format_windows, write_json
 
 log = logging.getLogger(__name__)
 
@@ -31,15 +36,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("assess", help="batch assessment of a data file (CSV, whitespace, Parquet, MCAP)")
     p.add_argument("file", help="data file: .csv, .parquet, .mcap, or whitespace-separated text")
     src = p.add_argument_group("what to assess")
-    src.add_argument("--config", help="DESIGN §2 loop configuration (TOML); otherwise one loop from --column/--topic")
+    src.add_argument("--config", help="loop configuration (TOML, keys in docs/formats.md); otherwise one loop from --column/--topic")
     src.add_argument("--column", help="output (PV) column: a name, or a 1-based number for header-less files")
     src.add_argument("--columns", help="comma-separated names for a header-less whitespace file")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
     src.add_argument("--ts", type=float, default=None, help="sample time [s] when the file has no 't' column")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
-    m = p.add_argument_group("method (defaults as DESIGN §2)")
-    m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (SPEC §0); required without --config")
+    m = p.add_argument_group("method (defaults as in a loop configuration's [defaults], docs/formats.md)")
+    m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (docs/methods.md); required without --config")
     m.add_argument("--window", type=int, help="samples per window (default: the whole series)")
     m.add_argument("--hop", type=int, help="samples between window starts (default: the window)")
     m.add_argument("--reps", type=int, help="bootstrap replicates (default 1000)")
@@ -133,7 +138,7 @@ def _row_range(text: str | None, n: int) -> slice:
 
 
 def _read_tabular(path: str, args) -> tuple[str, dict]:
-    from ..adapters.tabular import read_table
+    from replay.tabular import read_table
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
     table = read_table(path, columns=cols)
@@ -152,7 +157,7 @@ def _read_tabular(path: str, args) -> tuple[str, dict]:
 
 def _single_loop_config(loop: str, topic: str, t: np.ndarray, args, n: int) -> PipelineConfig:
     if args.delay is None:
-        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1, SPEC §0) is required")
+        raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1) is required")
     ts = args.ts if args.ts is not None else (float(np.median(np.diff(t))) if len(t) > 1 else 1.0)
     window = args.window or n
     doc = {"defaults": {"window": window, "hop": args.hop or window, "backlog": "keep_all", **_overrides(args)},
@@ -178,8 +183,8 @@ def _file_config(args) -> PipelineConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..pipeline.engine import Pipeline
-    from ..report import loop_report
+    from cpa_stream.stream.engine import Pipeline
+    from cpa_stream.stream.records import loop_record
 
     loop, series = _read_series(args)
     if args.config:
@@ -192,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
         for topic, (t, v) in series.items():
             pipe.feed(topic, (t, v))
     by_loop = {u.name: [r for r in results if r.loop == u.name] for u in cfg.loops}
-    reports = [loop_report(name, res) for name, res in by_loop.items()]
+    reports = [loop_record(name, res) for name, res in by_loop.items()]
     for ev in events:
         if ev.kind not in ("unknown_topic",):
             print(f"cpa-stream assess: {ev.kind}: {ev.message}", file=sys.stderr)
@@ -201,17 +206,16 @@ def run(args: argparse.Namespace) -> int:
             print(format_windows(rep["loop"], rep["windows"]))
     if args.save:
         _save(args.save, reports, cfg, series, args.alarm_xi)
-    write_json(reports[0] if len(reports) == 1 else reports, args.json)
+    write_json({"loops": reports}, args.json)
     return 0
 
 
 def _save(path: str, reports: list[dict], cfg: PipelineConfig, series: dict, alarm_xi: float | None) -> None:
     """Recording of a batch run: window history, the loops' signals, flags as events, the plant ranking."""
-    from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
+    from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
 
-    ns = argparse.Namespace(save=path)
     loops = [r["loop"] for r in reports]
-    rec = open_recording(ns, "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
+    rec = open_recording(RecordingTarget(save=path), "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
     sink = RerunSink(rec, alarm_xi=alarm_xi)
     for unit in cfg.loops:
         for signal, topic in unit.signals.items():

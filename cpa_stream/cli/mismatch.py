@@ -4,7 +4,7 @@ Example::
 
     cpa-stream mismatch --model examples/siso_imc_model.toml --data run.mcap --json - --report out.md --out-model fixed.toml
 
-Data (DESIGN §1, §5): an MCAP log (topics ``…/<tag>/<signal>``: ``<output>/y``,
+Data (docs/formats.md#mcap-logs, docs/formats.md#tabular-inputs): an MCAP log (topics ``…/<tag>/<signal>``: ``<output>/y``,
 ``<output>/rd``, ``<output>/eps``, ``<input>/u``, ``<input>/ud``; a SISO log with a
 single ``…/loop/`` tag is accepted too) or a table (CSV / whitespace / Parquet)
 with columns ``<output>``, ``<input>``, ``ud:<input>``, ``rd:<output>``,
@@ -19,18 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError, InvalidParameterError
-from ..model_file import ProcessModel, load_model, write_model
-from ..workflow import WorkflowData, prediction_error, run_workflow
-from .common import add_json_arg, write_json
+from cpa_stream.errors import DataFileError, InvalidParameterError
+from cpa_stream.config.model_file import ProcessModel, load_model, write_model
+from cpa_stream.mismatch.workflow import WorkflowData, prediction_error, run_workflow
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run", "load_data"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("mismatch", help="find / name / add / shrink model-plant mismatch (SPEC §9)",
+    p = subparsers.add_parser("mismatch", help="find / name / add / shrink model-plant mismatch (docs/methods.md)",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--model", required=True, metavar="MODEL.toml", help="process model file (DESIGN §6)")
+    p.add_argument("--model", required=True, metavar="MODEL.toml", help="process model file (TOML, docs/formats.md)")
     p.add_argument("--data", required=True, metavar="LOG.mcap|FILE", help="measured closed-loop data with dither")
     p.add_argument("--holdout", type=float, default=0.3, metavar="FRACTION", help="fraction kept for the before/after check (default 0.3)")
     p.add_argument("--report", metavar="OUT.md", default=None, help="write a markdown report with PNG plots (needs matplotlib)")
@@ -41,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--level", type=float, default=0.95, help="family-wise level / interval level (default 0.95)")
     p.add_argument("--n-coef", type=int, default=None, help="coefficients of θ̂ (default: from the model's settling time)")
     p.add_argument("--prefix", default=None, help="only MCAP topics under this key prefix")
-    p.add_argument("--save", metavar="OUT.rrd", default=None, help="write a Rerun recording (DESIGN §4 mismatch/...)")
+    p.add_argument("--save", metavar="OUT.rrd", default=None, help="write a Rerun recording (mismatch/... entities, docs/formats.md)")
     add_json_arg(p)
     return p
 
@@ -85,7 +85,7 @@ def _mcap_columns(path: str, pm: ProcessModel, prefix: str | None) -> tuple[dict
 
 
 def _table_columns(path: str, pm: ProcessModel) -> tuple[dict, np.ndarray | None]:
-    from ..adapters.tabular import read_table
+    from replay.tabular import read_table
 
     tab = read_table(path)
     cols = {}
@@ -168,10 +168,10 @@ def run(args: argparse.Namespace) -> int:
         write_report(result, args.report, eps_before=eps_b, eps_after=eps_a, t_s=t_h)
     if args.save:
         from recorders.mismatch_sink import MismatchSink
-        from recorders.rerun_sink import make_blueprint, open_recording
+        from recorders.rerun_sink import RecordingTarget, make_blueprint, open_recording
 
         pairs = [(pm.outputs[i], pm.inputs[j]) for i in range(len(pm.outputs)) for j in range(len(pm.inputs))]
-        rec = open_recording(argparse.Namespace(save=args.save), "cpa-stream-mismatch",
+        rec = open_recording(RecordingTarget(save=args.save), "cpa-stream-mismatch",
                              blueprint=make_blueprint([], mismatch_pairs=pairs))
         sink = MismatchSink(rec)
         sink.log_workflow(result, eps_before=eps_b, eps_after=eps_a, t_s=t_h)
@@ -181,6 +181,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["mismatch", *sys.argv[1:]]))

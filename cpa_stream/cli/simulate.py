@@ -1,4 +1,4 @@
-"""cpa-stream simulate: run a closed-loop scenario to MCAP and/or Zenoh (DESIGN §5).
+"""cpa-stream simulate: run a closed-loop scenario to MCAP and/or Zenoh.
 
 Example::
 
@@ -6,14 +6,14 @@ Example::
     cpa-stream simulate harris-example --duration 600 --publish -e tcp/127.0.0.1:7447 --speed 10
     cpa-stream simulate --model examples/siso_imc_model.toml --plant examples/siso_imc_plant.toml --duration 3000 --mcap run.mcap
 
-With ``--model FILE`` (DESIGN §6) instead of a scenario, the controller and its
+With ``--model FILE`` (docs/formats.md#process-model-file) instead of a scenario, the controller and its
 model ``Ĝ`` come from the model file and the true plant from ``--plant FILE``
 (default: the model itself); the disturbance is ``1/(τ_d s + 1)`` on white noise
 (``--noise-variance``, ``--disturbance-tau``) and the dithers are white
 (``--input-dither``, ``--setpoint-dither`` variances). The area defaults to the
 model file's stem.
 
-Topics follow DESIGN §1, ``<prefix>/<area>/<loop>/<signal>`` with ``area`` the
+Topics follow docs/formats.md#signals-and-topics, ``<prefix>/<area>/<loop>/<signal>`` with ``area`` the
 scenario name (``--area`` to change it). A SISO scenario is one loop named
 ``loop`` carrying every signal (``r rd y yhat eps u ud``). In a MIMO scenario
 each output and each input is its own tag: ``<prefix>/<area>/<output>/{r,rd,y,yhat,eps}``
@@ -27,10 +27,11 @@ import sys
 
 import numpy as np
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
-from ..errors import InvalidParameterError
-from ..sim.scenarios import get_scenario, list_scenarios
-from .common import add_json_arg, write_json
+from cpa_stream.bus.zenoh_session import open_session
+from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.scenarios import get_scenario, list_scenarios
+from cpa_stream.cli.common import add_json_arg, write_json
 
 __all__ = ["add_parser", "run", "topics_for", "parse_params"]
 
@@ -43,7 +44,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0], epilog="scenarios: " + ", ".join(list_scenarios()))
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", default=None,
                    help="one of: " + ", ".join(list_scenarios()) + " (or give --model)")
-    p.add_argument("--model", default=None, metavar="FILE", help="process model file (DESIGN §6) instead of a scenario")
+    p.add_argument("--model", default=None, metavar="FILE", help="process model file (TOML, docs/formats.md) instead of a scenario")
     p.add_argument("--plant", default=None, metavar="FILE", help="with --model: the true plant's model file (default: the model)")
     p.add_argument("--noise-variance", type=float, default=0.1, help="with --model: white-noise variance per output (default 0.1)")
     p.add_argument("--disturbance-tau", type=float, default=5.0, metavar="SECONDS",
@@ -56,7 +57,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mismatch", default=None, metavar="SPEC",
                    help="preset (shell-example-1, shell-example-2, ...) or 'G21:gain=1.2,dead_time_s=3;y1/u2:tau=1.5'")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="scenario parameter, repeatable")
-    p.add_argument("--hold", action="append", default=[], metavar="INPUT", help="hold this input at its operating point (SPEC §7)")
+    p.add_argument("--hold", action="append", default=[], metavar="INPUT", help="hold this input at its operating point (a partial-control experiment, docs/methods.md)")
     p.add_argument("--mcap", default=None, metavar="OUT", help="write the signals to this MCAP log")
     p.add_argument("--publish", action="store_true", help="publish the signals on Zenoh at plant pace x --speed")
     p.add_argument("--speed", type=float, default=1.0, help="plant seconds per wall second when publishing (0/inf: as fast as possible)")
@@ -123,9 +124,9 @@ def _model_scenario(args):
     """A :class:`~cpa_stream.sim.scenarios.Scenario` from ``--model`` / ``--plant`` files."""
     from pathlib import Path
 
-    from ..model_file import load_model
-    from ..sim.scenarios import Scenario
-    from ..workflow.loop import build_loop
+    from cpa_stream.config.model_file import load_model
+    from cpa_stream.sim.scenarios import Scenario
+    from cpa_stream.mismatch.workflow.loop import build_loop
 
     model = load_model(args.model)
     plant = load_model(args.plant) if args.plant else model
@@ -157,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     if args.publish:
         from recorders.publisher import publish_signals
 
-        with open_session(config_from_args(args)) as session:
+        with open_session(zenoh_config_from_args(args)) as session:
             pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch,
                                   wait_subscribers_s=args.wait_subscribers)
         summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s}
@@ -169,6 +170,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from .main import main
+    from cpa_stream.cli.main import main
 
     sys.exit(main(["simulate", *sys.argv[1:]]))

@@ -1,4 +1,4 @@
-"""cpa-stream validate: Monte Carlo coverage and model-order studies (SPEC §4, DESIGN §5).
+"""cpa-stream validate: Monte Carlo coverage and model-order studies (docs/methods.md, docs/formats.md).
 
 Examples::
 
@@ -21,11 +21,17 @@ import os
 import sys
 from pathlib import Path
 
-from ..bootstrap import AssessmentConfig
-from ..errors import InvalidParameterError
-from ..intervals import ALL_METHODS
-from ..validation import ANALYTIC_METHODS, CoverageStudyConfig, WindowRecord, coverage_study, order_study
-from .common import add_json_arg, progress, write_json
+from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.assess.intervals import ALL_METHODS
+from cpa_stream.validation import (
+    ANALYTIC_METHODS,
+    CoverageStudyConfig,
+    WindowRecord,
+    coverage_study,
+    order_study,
+)
+from cpa_stream.cli.common import add_json_arg, progress, write_json
 
 __all__ = ["add_parser", "run", "DirectoryStore", "parse_int_list", "format_coverage", "format_order"]
 
@@ -49,7 +55,7 @@ def _order(text: str):
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("validate", help="Monte Carlo coverage / model-order study (SPEC §4)",
+    p = subparsers.add_parser("validate", help="Monte Carlo coverage / model-order study (docs/methods.md)",
                               description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="study", required=True, metavar="STUDY")
     c = sub.add_parser("coverage", help="actual coverage of every interval method against the true ξ and τ_s")

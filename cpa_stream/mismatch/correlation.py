@@ -1,4 +1,4 @@
-"""FIR models by correlation analysis (SPEC §8, T4.1–T4.9, MIMO T4.20–T4.25).
+"""FIR models by correlation analysis (T4.1–T4.9, MIMO T4.20–T4.25; docs/methods.md#correlation-analysis).
 
 Signals are channels × samples: ``y`` of shape (N,) or (n_out, N), ``u`` of
 shape (N,) or (n_in, N). Means are removed first (deviation variables). The
@@ -19,8 +19,8 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import linalg, signal
 
-from ..errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
-from ._var import fit_var
+from cpa_stream.errors import InsufficientDataError, InvalidParameterError, NonFiniteDataError
+from cpa_stream.mismatch._var import fit_var
 
 __all__ = ["FIRFit", "FIREstimator", "estimate_fir", "fir_response", "fir_covariance", "cross_covariance"]
 
@@ -173,7 +173,7 @@ def fir_response(g: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def estimate_fir(y, u, n_coef: int, *, method: Method = "toeplitz", max_order: int = 20) -> FIRFit:
-    """Estimate FIR models ``y ← u`` by correlation analysis (SPEC §8).
+    """Estimate FIR models ``y ← u`` by correlation analysis (docs/methods.md#correlation-analysis).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Partial-control hold experiments that resolve ambiguous mismatch candidates (SPEC §7, Results 3–4).
+"""Partial-control hold experiments that resolve ambiguous mismatch candidates (Results 3–4; docs/methods.md#hold-experiments).
 
 Indices are 0-based: pair ``(i, j)`` is output ``i`` and input ``j``
 (thesis ``G21`` = ``(1, 0)``).
@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from itertools import chain, combinations
 
-from ..errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError
 
 __all__ = ["HoldExperiment", "CandidateState", "initial_state", "predict", "plan_experiments", "apply_result"]
 

@@ -1,6 +1,6 @@
 """The closed-loop engine: plant ``G``, model ``Ĝ``, controller, disturbance, dither.
 
-Signal flow (SPEC §0, §5)::
+Signal flow (docs/methods.md#conventions-and-signals, docs/methods.md#mismatch-structure)::
 
     y    = G u + v,          v = G_d a
     yhat = Ĝ u               (total input, dither included)
@@ -51,11 +51,11 @@ from typing import Literal, Protocol
 import numpy as np
 from scipy import linalg, signal
 
-from ..errors import InvalidParameterError, UnstableModelError
-from .controllers.base import ControllerSS, TransferController
-from .dither import DitherSpec
-from .plant import DisturbanceModel, TFMatrix
-from .results import SimulationResult
+from cpa_stream.errors import InvalidParameterError, UnstableModelError
+from cpa_stream.sim.controllers.base import ControllerSS, TransferController
+from cpa_stream.sim.dither import DitherSpec
+from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
+from cpa_stream.sim.results import SimulationResult
 
 __all__ = ["ClosedLoop", "Controller", "Valve", "simulate", "run_signals", "closed_loop_radius"]
 
@@ -106,7 +106,7 @@ class ClosedLoop:
             )
         for what, g in (("plant", self.plant), ("model", self.model)):
             if not g.is_strictly_proper():
-                raise InvalidParameterError(f"{what}: every element must be strictly proper (b >= 1 samples, SPEC §0), got delays {g.delay_samples().tolist()}")
+                raise InvalidParameterError(f"{what}: every element must be strictly proper (b >= 1 samples, the ZOH sample counted), got delays {g.delay_samples().tolist()}")
 
     @property
     def ts_s(self) -> float:
@@ -321,7 +321,7 @@ def simulate(
     setpoint : array_like, optional
         Base set-point, broadcastable to ``(n_outputs, n_samples)`` (0 in burn-in).
     hold : sequence of str or int
-        Inputs held at their operating point for the whole run, dither zeroed (SPEC §7).
+        Inputs held at their operating point for the whole run, dither zeroed (docs/methods.md#hold-experiments).
     method : {"auto", "step", "filter"}
     scenario : str
         Recorded in the result.

@@ -2,7 +2,7 @@
 
 A scenario is defined by its *model*; a :class:`Mismatch` changes one plant
 element ``G_ij`` (or, for a missing interaction, zeroes ``Ĝ_ij`` in the model),
-using the vocabulary of SPEC §9: gain ratio, dead-time change, time-constant
+using the vocabulary of docs/methods.md#effect-vocabulary: gain ratio, dead-time change, time-constant
 ratio, missing interaction, extra (unmodelled) dynamics, or an outright
 replacement of the element.
 
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InvalidParameterError
-from .transfer import ContinuousTF, DiscreteTF, fopdt
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, fopdt
 
 __all__ = ["Mismatch", "parse_mismatch", "MISMATCH_PRESETS", "apply_mismatch"]
 

@@ -1,6 +1,6 @@
 """MIMO discrete LTI systems as matrices of SISO transfer functions, and disturbances.
 
-``G[i][j]`` maps input ``j`` to output ``i`` (SPEC §0); ``None`` is a zero element.
+``G[i][j]`` maps input ``j`` to output ``i`` (docs/methods.md#conventions-and-signals); ``None`` is a zero element.
 Signals are arrays whose last two axes are ``(channel, time)``: ``(n, N)`` or
 ``(reps, n, N)``.
 
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg
 
-from ..errors import InvalidParameterError
-from .transfer import ContinuousTF, DiscreteTF, discretise
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.transfer import ContinuousTF, DiscreteTF, discretise
 
 __all__ = ["TFMatrix", "DisturbanceModel", "StateSpace"]
 

@@ -28,11 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from ..errors import InvalidParameterError
-from .controllers import pi_controller
-from .loop import ClosedLoop, run_signals
-from .plant import DisturbanceModel, TFMatrix
-from .transfer import fopdt
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.controllers import pi_controller
+from cpa_stream.sim.loop import ClosedLoop, run_signals
+from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
+from cpa_stream.sim.transfer import fopdt
 
 __all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "simulate_valve_loop"]
 

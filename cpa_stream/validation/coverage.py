@@ -1,4 +1,4 @@
-"""The Monte Carlo coverage study (SPEC §4; thesis Tables 2-1..2-3, Figure 2-7).
+"""The Monte Carlo coverage study (thesis Tables 2-1..2-3, Figure 2-7; docs/methods.md#monte-carlo-validation).
 
 For every window length ``N`` the scenario is simulated ``mc`` times in one
 vectorised call, each window is assessed by :func:`.windows.assess_mc_window`
@@ -7,7 +7,7 @@ the *true* sampling distribution of ``ξ̂`` and ``τ̂_s`` over the windows, an
 every interval method its actual coverage of the true value (with the Monte
 Carlo error), mean width, and mean bias / se estimates against the truth.
 
-The AR route is biased on the Harris example (SPEC §1): AR(p) intervals are
+The AR route is biased on the Harris example (docs/methods.md#worked-example): AR(p) intervals are
 centred on the AR(p) *projection*, not on the truth. Each AR-route method
 therefore also reports ``coverage_pseudo_true``: coverage of the pseudo-true
 ξ of the order each window selected (:mod:`.truth`).
@@ -22,7 +22,7 @@ finished chunks and a rerun continues where a previous one stopped.
 
 Examples
 --------
->>> from cpa_stream.bootstrap import AssessmentConfig
+>>> from cpa_stream.assess.bootstrap import AssessmentConfig
 >>> cfg = CoverageStudyConfig(n_values=(200,), mc=4, assessment=AssessmentConfig(reps=39, order=4), seed=1)
 >>> res = coverage_study(cfg)
 >>> res.by_n[200].truth.n, sorted(res.by_n[200].methods)[:2]
@@ -38,12 +38,17 @@ from typing import Protocol
 
 import numpy as np
 
-from ..bootstrap import AssessmentConfig
-from ..errors import InvalidParameterError
-from ..sim import get_scenario
-from .aggregate import MethodCoverage, SamplingDistribution, method_coverage, sampling_distribution
-from .truth import ScenarioTruth, scenario_truth
-from .windows import ANALYTIC_METHODS, WindowRecord, assess_mc_window
+from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim import get_scenario
+from cpa_stream.validation.aggregate import (
+    MethodCoverage,
+    SamplingDistribution,
+    method_coverage,
+    sampling_distribution,
+)
+from cpa_stream.validation.truth import ScenarioTruth, scenario_truth
+from cpa_stream.validation.windows import ANALYTIC_METHODS, WindowRecord, assess_mc_window
 
 __all__ = ["CoverageStudyConfig", "CoverageAtN", "CoverageStudyResult", "ChunkStore", "coverage_study",
            "simulate_windows", "summarise_windows"]
@@ -168,7 +173,7 @@ class CoverageAtN:
 
 @dataclass(frozen=True)
 class CoverageStudyResult:
-    """A whole study; ``to_dict()`` is the DESIGN §5 "validate coverage" document."""
+    """A whole study; ``to_dict()`` is the coverage document (docs/formats.md#coverage-document)."""
 
     config: CoverageStudyConfig
     truth: ScenarioTruth

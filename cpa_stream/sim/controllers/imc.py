@@ -1,7 +1,7 @@
-"""Internal model control: ``u_c = Q (r − eps)``, ``eps = y − Ĝ u`` (SPEC §5).
+"""Internal model control: ``u_c = Q (r − eps)``, ``eps = y − Ĝ u`` (docs/methods.md#mismatch-structure).
 
 Two designs, both made in continuous time and ZOH-discretised (step-invariant,
-so the steady-state gain ``K_Q = 1/K_Ĝ`` is kept exactly, which SPEC §6's gain
+so the steady-state gain ``K_Q = 1/K_Ĝ`` is kept exactly, which the gain result of docs/methods.md#siso-mismatch
 result relies on):
 
 * :func:`imc_fopdt` — thesis Eq 3.13: ``Q = (τ̂s + 1)/(K̂(λs + 1))``.
@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...errors import InvalidParameterError
-from ..plant import TFMatrix
-from ..transfer import ContinuousTF, discretise
-from .base import TransferController
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.plant import TFMatrix
+from cpa_stream.sim.transfer import ContinuousTF, discretise
+from cpa_stream.sim.controllers.base import TransferController
 
 __all__ = ["imc_fopdt", "imc_invert", "imc_q"]
 

@@ -1,0 +1,48 @@
+"""Where assessments run: the ``executor`` choice of :class:`~cpa_stream.stream.scheduler.AssessmentScheduler`.
+
+``Pipeline(config, workers=P, executor="process")`` (``watch --workers P``)
+assesses ``P`` windows at a time on spawned worker processes; the default,
+``workers=1, executor="thread"``, is one assessment thread in this process.
+
+Why worker *processes* for more than one core: much of an assessment holds the
+GIL (order search, interval methods, stationarity tests), so threads gain little
+and starve the ingest path, which is pure GIL work; processes put ingest and
+assessments on separate interpreters, at the cost of one small pickle per window
+(docs/performance-notes.md#worker-processes). The ``assess`` callable must
+then be picklable (a module-level function;
+:func:`~cpa_stream.stream.jobs.default_assess` is).
+``executor="thread"`` keeps everything in-process (tests with closures; one
+thread, where the big ``(B, N)`` numpy calls release the GIL while ingest runs).
+
+Examples
+--------
+>>> default_workers() >= 1
+True
+"""
+from __future__ import annotations
+
+import os
+from typing import Literal
+
+__all__ = ["Executor", "default_workers", "warm_worker"]
+
+Executor = Literal["thread", "process"]
+
+
+def default_workers() -> int:
+    """Cores this process may use (``os.sched_getaffinity``), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return max(1, os.cpu_count() or 1)
+
+
+def warm_worker(_: int = 0) -> int:
+    """Start-up work of a worker process: import the assessment code and load the compiled
+    replicate kernel (numba's on-disk cache; seconds when it must compile) before the first window."""
+    from cpa_stream.assess import assessment  # noqa: F401
+    from cpa_stream.assess.replicates import warm_up
+
+    warm_up()
+
+    return os.getpid()
