@@ -10,3 +10,19 @@
 Methods and papers: ``docs/diagnostics.md``.
 """
 from __future__ import annotations
+
+from cpa_stream.diagnostics.deadtime import DeadTimeResult, HarrisSensitivity, estimate_dead_time, harris_sensitivity
+from cpa_stream.diagnostics.diagnosis import DiagnosisItem, LoopDiagnosis, diagnose_loop, diagnose_plant, diagnose_window
+from cpa_stream.diagnostics.oscillation import (HagglundResult, OscillationResult, PeriodGroup, detect_oscillation, detect_oscillations,
+                          group_by_period, hagglund_oscillation)
+from cpa_stream.diagnostics.stiction import MethodResult, StictionResult, detect_stiction
+from cpa_stream.diagnostics.validity import Finding, ValidityResult, check_validity
+
+__all__ = [
+    "check_validity", "ValidityResult", "Finding",
+    "detect_oscillation", "detect_oscillations", "group_by_period", "hagglund_oscillation",
+    "OscillationResult", "HagglundResult", "PeriodGroup",
+    "detect_stiction", "StictionResult", "MethodResult",
+    "estimate_dead_time", "harris_sensitivity", "DeadTimeResult", "HarrisSensitivity",
+    "diagnose_loop", "diagnose_window", "diagnose_plant", "LoopDiagnosis", "DiagnosisItem",
+]

@@ -12,8 +12,8 @@ estimate is not identifiable: the plant cannot answer at lag 0 (``b ≥ 1``), so
 a lag-0 correlation larger than every forward lag means the OP moves are the
 controller's reaction to noise, and the result says so instead of giving a ``b``.
 
-:func:`harris_sensitivity` reports ξ at ``b − 1, b, b + 1`` (thesis Eq 2.22–2.24
-via :func:`cpa_stream.assess.indices.harris_index`) and flags a large spread.
+:func:`harris_sensitivity` reports ξ = Σψ²/Σ_{i<b}ψ² (thesis T2.4–T2.5, via
+:func:`cpa_stream.assess.indices.harris_index`) at ``b − 1, b, b + 1`` and flags a large spread.
 
 Examples
 --------
@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal, stats
 
-from cpa_stream.models.ar_select import select_ar_order
-from cpa_stream.errors import InvalidParameterError
 from cpa_stream.assess.indices import harris_index
+from cpa_stream.errors import CpaError, InvalidParameterError
+from cpa_stream.models.ar import fit_ar
+from cpa_stream.models.ar_select import select_ar_order
 
 __all__ = ["DeadTimeResult", "HarrisSensitivity", "estimate_dead_time", "harris_sensitivity"]
 
@@ -123,7 +124,11 @@ def estimate_dead_time(op, pv, *, ts_s: float = 1.0, max_lag: int = 50, max_orde
         raise InvalidParameterError(f"op, pv: expected two finite 1-D arrays of one length, got shapes {u.shape}, {y.shape}")
     if u.size < 4 * max_lag:
         raise InvalidParameterError(f"op: {u.size} samples, at least 4·max_lag = {4 * max_lag} needed")
-    fit = select_ar_order(u, max_order=max_order, residuals=False)
+    try:
+        fit = select_ar_order(u, max_order=max_order, residuals=False)
+    except CpaError as exc:      # constant or exactly recursive OP (a pure sinusoid): no prewhitening filter
+        return DeadTimeResult(False, None, float("nan"), None, None, (), float("nan"), 0,
+                              f"OP cannot be prewhitened: {exc}")
     order = int(fit.order[0])
     a_poly = fit.ar[0, : order + 1]
     alpha_t = signal.lfilter(a_poly, [1.0], u - u.mean())[order:]
@@ -208,7 +213,6 @@ def harris_sensitivity(y, delay_samples: int, *, max_order: int = 20, order: int
     if order is None:
         fit = select_ar_order(y, max_order=max_order, residuals=False)
     else:
-        from cpa_stream.models.ar import fit_ar
         fit = fit_ar(y, order=order, residuals=False)
     delays = tuple(d for d in (b - 1, b, b + 1) if d >= 1)
     xi = tuple(float(harris_index(fit.ar[0], delay_samples=d)) for d in delays)

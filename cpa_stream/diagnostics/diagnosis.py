@@ -4,7 +4,8 @@ Order (most fundamental first, because each invalidates what follows):
 
 1. data validity errors ("sensor frozen", "dead tag", "not controlling: OP saturated", …);
 2. valve stiction ("check valve: stiction likely");
-3. oscillation ("oscillation at 12 min shared with FIC101, LIC204", or on its own);
+3. oscillation ("oscillation at 12 min shared with FIC101, LIC204", or on its own;
+   a strong cycle of under 3 samples is "sample faster", not a diagnosis);
 4. an assumed horizon that ξ depends on ("check dead time: ξ 1.04–14.8 for b ± 1");
 5. tuning from the numbers passed in: ξ above ``xi_limit`` without oscillation is
    "retune: sluggish"; with a linear oscillation "retune: aggressive or external
@@ -33,6 +34,7 @@ from typing import Literal
 
 import numpy as np
 
+from cpa_stream.errors import CpaError
 from cpa_stream.diagnostics.deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
 from cpa_stream.diagnostics.oscillation import OscillationResult, detect_oscillation, group_by_period
 from cpa_stream.diagnostics.stiction import StictionResult, detect_stiction
@@ -161,10 +163,12 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
     if assessable:
         osc = oscillation is not None and oscillation.oscillating
         sticky = stiction is not None and stiction.likely
+        fast = (oscillation is not None and not osc and oscillation.regularity > 1
+                and oscillation.period_samples < 3 and oscillation.acf_swing > 0.5)
         if sticky:
             votes = ", ".join(m.method for m in stiction.methods if m.verdict == "stiction")
-            width = stiction.apparent_stiction
-            extra = f"; apparent stiction {width:.3g} (OP units)" if math.isfinite(width) else ""
+            width = stiction.dead_band if math.isfinite(stiction.dead_band) else stiction.apparent_stiction
+            extra = f"; dead band ≈ {width:.3g} (OP units)" if math.isfinite(width) else ""
             items.append(DiagnosisItem("stiction", "warning", f"valve stiction likely ({votes}){extra}",
                                        "check valve: stiction likely", width))
         if osc:
@@ -176,12 +180,19 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
                       else "the valve is the likely cause" if sticky
                       else "linear oscillation: retune (aggressive) or find the oscillating disturbance")
             items.append(DiagnosisItem("oscillation", "warning", msg, advice, oscillation.period_s))
+        if fast:
+            items.append(DiagnosisItem(
+                "fast_cycle", "warning",
+                f"strong cycle of {oscillation.period_samples:.2g} samples ({format_period(oscillation.period_s)}) "
+                "at the sampling limit",
+                "sample faster: a cycle at the Nyquist limit cannot be told apart (valve or tuning)",
+                oscillation.period_s))
         if sensitivity is not None and sensitivity.warn:
             rec = "check dead time: ξ depends strongly on b"
             if dead_time is not None and dead_time.estimable:
                 rec += f" (data suggest b = {dead_time.delay_samples}, interval {dead_time.interval})"
             items.append(DiagnosisItem("dead_time_sensitive", "warning", sensitivity.message, rec, sensitivity.ratio))
-        if xi is not None and math.isfinite(xi) and xi > xi_limit and not osc and not sticky:
+        if xi is not None and math.isfinite(xi) and xi > xi_limit and not (osc or sticky or fast):
             items.append(DiagnosisItem("sluggish", "warning", f"ξ = {xi:.3g} > {xi_limit:g} without oscillation",
                                        "retune: sluggish", float(xi)))
         if (settling_time_s is not None and settling_limit_s is not None and math.isfinite(settling_time_s)
@@ -214,7 +225,12 @@ def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating) -> _Com
     osc = detect_oscillation(e, ts_s=ts_s)
     sti = None if op is None else detect_stiction(op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0),
                                                   integrating=integrating)
-    sens = None if delay_samples is None else harris_sensitivity(e, int(delay_samples))
+    sens = None
+    if delay_samples is not None:
+        try:
+            sens = harris_sensitivity(e, int(delay_samples))
+        except CpaError:         # no AR model fits (e.g. an exact sinusoid): nothing to say about b
+            sens = None
     return _Computed(validity, osc, sti, sens)
 
 
@@ -225,7 +241,9 @@ def diagnose_window(pv, op=None, sp=None, t=None, *, name: str = "loop", ts_s: f
     """Validity, oscillation, stiction (with OP) and horizon sensitivity (with ``delay_samples``) of one window.
 
     The oscillation and the ξ sensitivity are computed on the control error
-    ``sp − pv`` when a set-point is given, else on the mean-removed PV.
+    ``sp − pv`` when a set-point is given, else on the mean-removed PV. ``t``
+    (time stamps) must be in seconds, like ``ts_s``. ``delay_samples`` is the
+    Harris horizon ``b``; the stiction cross-correlation removes ``b − 1`` samples.
     """
     c = _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating)
     return diagnose_loop(name, validity=c.validity, oscillation=c.oscillation, stiction=c.stiction,
