@@ -14,7 +14,7 @@ import pytest
 
 from cpa_stream.diagnostics.diagnosis import diagnose_window
 from cpa_stream.diagnostics.oscillation import detect_oscillation
-from cpa_stream.diagnostics.validity import check_validity
+from cpa_stream.assess.validity import check_validity
 
 DATA = Path(__file__).parent / "data" / "tennessee-eastman"
 

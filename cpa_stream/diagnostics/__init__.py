@@ -16,7 +16,7 @@ from cpa_stream.diagnostics.diagnosis import DiagnosisItem, LoopDiagnosis, diagn
 from cpa_stream.diagnostics.oscillation import (HagglundResult, OscillationResult, PeriodGroup, detect_oscillation, detect_oscillations,
                           group_by_period, hagglund_oscillation)
 from cpa_stream.diagnostics.stiction import MethodResult, StictionResult, detect_stiction
-from cpa_stream.diagnostics.validity import Finding, ValidityResult, check_validity
+from cpa_stream.assess.validity import Finding, ValidityResult, check_validity
 
 __all__ = [
     "check_validity", "ValidityResult", "Finding",
