@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .names import MAX_NAME_LENGTH, name_problem
 
 __all__ = [
     "Defaults",
@@ -260,8 +261,11 @@ def _topic(v: Any, key: str, where: str) -> str:
 
 def _common(table: Mapping[str, Any], where: str) -> tuple[str, float, float | None]:
     name = _req(table, "name", where)
-    if not isinstance(name, str) or not name or "/" in name:
-        raise ConfigError(f"{where}: 'name' must be a non-empty string without '/', got {_type_name(name)}")
+    if not isinstance(name, str):
+        raise ConfigError(f"{where}: 'name' must be a string, got {_type_name(name)}")
+    problem = name_problem(name)
+    if problem is not None:  # the name is one Zenoh key chunk (cpa/<name>/...) and one resume-log field
+        raise ConfigError(f"{where}: 'name' {name[:MAX_NAME_LENGTH]!r}: {problem}")
     ts = _req(table, "ts_s", where)
     if isinstance(ts, bool) or not isinstance(ts, int | float) or not (math.isfinite(ts) and ts > 0):
         raise ConfigError(f"{where}: 'ts_s' must be a positive number of seconds, got {_type_name(ts)}")
@@ -450,6 +454,9 @@ def config_from_prefix(
             ignored.extend(sig.values())
             continue
         name = loop if names.count(loop) == 1 else f"{area}/{loop}".replace("/", ".")
+        if name_problem(name) is not None:  # a tag whose loop level cannot name a loop: not assessed, reported
+            ignored.extend(sig.values())
+            continue
         doc = {"name": name, "ts_s": ts_s, "delay_samples": delay_samples, **sig}
         if "eps" in sig and not ({"ud", "rd"} & set(sig)):
             doc.pop("eps")

@@ -25,6 +25,7 @@ Decisions:
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import zenoh
 
+from cpa_stream.adapters.matching import DEFAULT_GRACE_S, recorder_alone_message
 from cpa_stream.errors import InvalidParameterError, PayloadError
 from cpa_stream.payload import decode_samples
 
@@ -40,6 +42,7 @@ from .mcap_log import DEFAULT_CHUNK_SIZE, McapLogWriter, seconds_to_ns
 
 __all__ = ["RecordResult", "Historian", "record", "FIFO_CAPACITY", "MAX_REASONS"]
 
+log = logging.getLogger(__name__)
 FIFO_CAPACITY = 100_000
 MAX_REASONS = 5
 _IDLE_SLEEP_S = (0.001, 0.02)
@@ -178,12 +181,15 @@ def record(
     flush_s: float = 1.0,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     on_ready: Callable[[], None] | None = None,
+    match_grace_s: float = DEFAULT_GRACE_S,
 ) -> RecordResult:
     """Subscribe ``key_expr`` on ``session`` and record until stopped.
 
     Stops when ``stop_event`` is set, after ``max_messages`` messages, or after
     ``duration_s`` seconds, whichever comes first. ``on_ready`` is called once
-    the subscriber is declared (the CLI prints a line tests wait for).
+    the subscriber is declared (the CLI prints a line tests wait for). When no
+    message arrived within ``match_grace_s`` seconds (``<= 0``: never), it warns
+    once, saying whether any peer is connected at all.
 
     Returns
     -------
@@ -196,6 +202,7 @@ def record(
     deadline = None if duration_s is None else start + duration_s
     last_flush = last_duty = start
     idle = _IDLE_SLEEP_S[0]
+    warned = False
     if on_ready is not None:
         on_ready()
     try:
@@ -212,6 +219,9 @@ def record(
             if now - last_duty >= _DUTY_S:
                 hist.tick()
                 last_duty = now
+                if not warned and 0 < match_grace_s <= now - start and hist.messages == 0 and hist.deletes == 0:
+                    warned = True
+                    log.warning("%s", recorder_alone_message(session, key_expr, match_grace_s))
                 if now - last_flush >= flush_s:
                     hist.flush()
                     last_flush = now

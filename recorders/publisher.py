@@ -26,7 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from cpa_stream.adapters.matching import DEFAULT_GRACE_S, MatchTracker
 from cpa_stream.errors import InvalidParameterError
+
 from .mcap_log import signal_batches
 
 __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
@@ -34,12 +36,14 @@ __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_match
 
 @dataclass(frozen=True)
 class PublishResult:
-    """What :func:`publish_signals` sent: messages, samples, wall seconds, and whether it was stopped."""
+    """What :func:`publish_signals` sent: messages, samples, wall seconds, whether it was stopped, and the
+    topics no subscriber ever matched (their messages went nowhere)."""
 
     messages: int
     samples: int
     elapsed_s: float
     stopped: bool
+    unmatched: tuple[str, ...] = ()
 
 
 def declare_publishers(session: zenoh.Session, topics) -> dict[str, zenoh.Publisher]:
@@ -78,6 +82,8 @@ def publish_signals(
     batch_size: int = 10,
     stop_event: threading.Event | None = None,
     wait_subscribers_s: float = 0.0,
+    match_grace_s: float = DEFAULT_GRACE_S,
+    what: str = "publisher",
 ) -> PublishResult:
     """Publish ``{topic: (t, v)}`` (or ``(t, v, q)``) at plant pace × ``speed``.
 
@@ -94,6 +100,9 @@ def publish_signals(
         Set it to stop early (checked between batches and while waiting).
     wait_subscribers_s : float
         Before the first put, wait up to this long for every key to have a subscriber.
+    match_grace_s, what : float, str
+        Warn (as ``what``) when no subscriber matched any key after this many seconds
+        (:class:`cpa_stream.adapters.matching.MatchTracker`).
 
     Returns
     -------
@@ -107,6 +116,9 @@ def publish_signals(
     batches = _schedule(signals, batch_size)
     pubs = declare_publishers(session, signals.keys())
     stop = stop_event or threading.Event()
+    tracker = MatchTracker(match_grace_s, what).__enter__()
+    for topic, pub in pubs.items():
+        tracker.add(topic, pub)
     try:
         if wait_subscribers_s > 0:
             wait_matching(pubs.values(), wait_subscribers_s)
@@ -122,8 +134,10 @@ def publish_signals(
                     break
             pubs[topic].put(payload, timestamp=session.new_timestamp())
             n, samples = n + 1, samples + k
-        return PublishResult(n, samples, time.monotonic() - start, stop.is_set())
+        elapsed = time.monotonic() - start
+        return PublishResult(n, samples, elapsed, stop.is_set(), tracker.close())
     finally:
+        tracker.close()
         for p in pubs.values():
             p.undeclare()
 

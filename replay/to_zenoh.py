@@ -33,6 +33,7 @@ from typing import IO
 
 import zenoh
 
+from cpa_stream.adapters.matching import DEFAULT_GRACE_S, MatchTracker
 from cpa_stream.errors import InvalidParameterError
 
 from recorders.publisher import declare_publishers, wait_matching
@@ -57,6 +58,8 @@ class ReplayReport:
         True if ``stop_event`` ended it early.
     read : ReadReport
         The log reader's report (truncation, per-topic counts).
+    unmatched : tuple of str
+        Topics no subscriber ever matched: their messages went nowhere.
     """
 
     messages: int
@@ -65,6 +68,7 @@ class ReplayReport:
     elapsed_s: float
     stopped: bool
     read: ReadReport
+    unmatched: tuple[str, ...] = ()
 
 
 def _last_t(data: bytes, publish_time_ns: int) -> tuple[float, bool]:
@@ -87,6 +91,7 @@ def replay_to_zenoh(
     topics: Iterable[str] | str | None = None,
     stop_event: threading.Event | None = None,
     wait_subscribers_s: float = 0.0,
+    match_grace_s: float = DEFAULT_GRACE_S,
 ) -> ReplayReport:
     """Put every (selected) message of a log on ``session``, paced by plant time × ``speed``.
 
@@ -101,6 +106,8 @@ def replay_to_zenoh(
     stop_event : threading.Event, optional
     wait_subscribers_s : float
         Wait up to this long for a subscriber on each topic before its first put.
+    match_grace_s : float
+        Warn when no subscriber matched any topic after this many seconds.
     """
     if not (speed >= 0):
         raise InvalidParameterError(f"speed: expected a non-negative number (0 or inf: as fast as possible), got {speed}")
@@ -111,6 +118,7 @@ def replay_to_zenoh(
     n = nbytes = undecodable = 0
     start = time.monotonic()
     t_first: float | None = None
+    tracker = MatchTracker(match_grace_s, "cpa-stream replay --publish").__enter__()
     try:
         for msg in it:
             if stop.is_set():
@@ -118,6 +126,7 @@ def replay_to_zenoh(
             pub = pubs.get(msg.topic)
             if pub is None:
                 pub = pubs[msg.topic] = declare_publishers(session, [msg.topic])[msg.topic]
+                tracker.add(msg.topic, pub)
                 if wait_subscribers_s > 0:
                     wait_matching([pub], wait_subscribers_s)
             t_last, ok = _last_t(msg.data, msg.publish_time_ns)
@@ -130,6 +139,7 @@ def replay_to_zenoh(
             pub.put(msg.data, timestamp=session.new_timestamp())
             n, nbytes = n + 1, nbytes + len(msg.data)
     finally:
+        unmatched = tracker.close()
         for p in pubs.values():
             p.undeclare()
-    return ReplayReport(n, nbytes, undecodable, time.monotonic() - start, stop.is_set(), it.report)
+    return ReplayReport(n, nbytes, undecodable, time.monotonic() - start, stop.is_set(), it.report, unmatched)

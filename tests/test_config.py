@@ -83,7 +83,7 @@ eps = ["p/f/e1", "p/f/e2"]
          r"'delay_samples' must be an integer >= 1 \(b counts the ZOH sample\), got int 0"),
         (LOOP.replace('name = "FIC101"', ""), r"loop #1: missing required key 'name'"),
         (LOOP.replace('y = "plant/area1/FIC101/y"', ""), r"loop 'FIC101': missing required key 'y'"),
-        (LOOP.replace('name = "FIC101"', 'name = "a/b"'), r"'name' must be a non-empty string without '/', got str 'a/b'"),
+        (LOOP.replace('name = "FIC101"', 'name = "a/b"'), r"'name' 'a/b': character '/' at position 1 is not allowed \(loop names use A-Z a-z 0-9 _ \. : -\)"),
         (LOOP + 'u = "plant/*/u"\n', r"'u' must be a concrete key expression \(non-empty string, no wildcards\)"),
         (LOOP + 'eps = "plant/e"\n', r"loop 'FIC101': 'eps' needs a dither to correlate with: add 'ud' or 'rd'"),
         (LOOP + "window = 0\n", r"loop 'FIC101': 'window' must be an integer >= 1, got int 0"),

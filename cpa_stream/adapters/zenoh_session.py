@@ -2,28 +2,38 @@
 
 Zenoh's built-in default listens on every interface and scouts by UDP multicast
 (STACK-NOTES). Nothing here ever relies on it: every configuration built by
-:func:`make_config` sets ``scouting/multicast/enabled`` to false and lists
-explicit endpoints. With no ``--connect`` / ``--listen`` the defaults are
-loopback-only:
+:func:`make_config` sets ``scouting/multicast/enabled`` to false (unless a
+``--config`` file sets it) and lists explicit endpoints. With no ``--connect`` /
+``--listen`` the defaults are loopback-only and depend on the command's *role*,
+so that the README's lines meet on one machine without any endpoint given:
 
-========  ===============================  ===============================
-mode      listen                           connect
-========  ===============================  ===============================
-peer      ``tcp/127.0.0.1:0`` (any port)    ``tcp/127.0.0.1:7447``
-client    (none)                           ``tcp/127.0.0.1:7447``
-router    ``tcp/127.0.0.1:7447``           (none)
-========  ===============================  ===============================
+=========================  ===============================  ===============================
+mode / role                listen                           connect
+=========================  ===============================  ===============================
+peer, ``station``          ``tcp/127.0.0.1:7447``           (none)
+peer, ``dialer``           ``tcp/127.0.0.1:0`` (any port)    ``tcp/127.0.0.1:7447``
+client                     (none)                           ``tcp/127.0.0.1:7447``
+router                     ``tcp/127.0.0.1:7447``           (none)
+=========================  ===============================  ===============================
+
+Stations are the commands that receive (``record``, ``watch``); dialers the
+ones that send or ask (``simulate --publish``, ``replay --publish``,
+``status``). When a station's default port is already taken (a second station
+on the same host, or a ``zenohd``), :func:`open_from_args` opens it as a dialer
+instead: it joins the session on ``:7447`` and gossip (over TCP; multicast
+stays off) connects the peers to each other. ``7447`` is Zenoh's conventional
+router port, so a ``zenohd`` on the same host is found too.
 
 The connect default applies only when ``listen`` is not given either, on the
-command line or in the file (a session told where to listen dials nobody unless told). ``7447`` is Zenoh's
-conventional router port, so ``cpa-stream record`` with no
-options finds a ``zenohd`` (or a ``--mode router`` cpa-stream) on the same host.
-A peer whose connect endpoint is absent keeps retrying in the background.
+command line or in the file (a session told where to listen dials nobody unless
+told). A peer whose connect endpoint is absent keeps retrying in the background.
 
-A ``--config FILE`` is loaded with :meth:`zenoh.Config.from_file` and is the
-user's word: multicast scouting and listen endpoints are left as the file sets
-them. Keys the file does not mention at all (checked on its text) still get the
-safe defaults above, so a file that only sets, say, ``mode`` stays loopback-only.
+A ``--config FILE`` is parsed by Zenoh (:meth:`zenoh.Config.from_file`, JSON5) and
+is the user's word: what it sets stays. The safe defaults above are applied to
+the keys the parsed file leaves unset (``mode``, ``scouting/multicast/enabled``,
+``listen/endpoints``, ``connect/endpoints``); words in comments or strings do not
+count. Zenoh's parser reports an absent ``connect/endpoints`` as ``[]``, the same
+as an explicit empty list: both get the connect default (loopback only).
 ``--mode`` / ``--connect`` / ``--listen`` given on the command line override the
 file, as in Zenoh's own tools.
 
@@ -37,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -46,15 +57,25 @@ import zenoh
 
 from ..errors import ConfigError, InvalidParameterError
 
-__all__ = ["Mode", "MODES", "DEFAULT_ROUTER_ENDPOINT", "make_config", "add_zenoh_args", "config_from_args", "open_session"]
+__all__ = ["Mode", "MODES", "Role", "DEFAULT_ROUTER_ENDPOINT", "make_config", "add_zenoh_args", "config_from_args",
+           "open_session", "open_from_args"]
+
+log = logging.getLogger(__name__)
 
 Mode = Literal["peer", "client", "router"]
+Role = Literal["station", "dialer"]
 MODES: tuple[str, ...] = ("peer", "client", "router")
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 
-_DEFAULT_LISTEN: dict[str, list[str]] = {"peer": ["tcp/127.0.0.1:0"], "client": [], "router": [DEFAULT_ROUTER_ENDPOINT]}
-_DEFAULT_CONNECT: dict[str, list[str]] = {"peer": [DEFAULT_ROUTER_ENDPOINT], "client": [DEFAULT_ROUTER_ENDPOINT], "router": []}
+_DEFAULT_LISTEN: dict[tuple[str, str], list[str]] = {
+    ("peer", "station"): [DEFAULT_ROUTER_ENDPOINT], ("peer", "dialer"): ["tcp/127.0.0.1:0"],
+    ("client", "station"): [], ("client", "dialer"): [],
+    ("router", "station"): [DEFAULT_ROUTER_ENDPOINT], ("router", "dialer"): [DEFAULT_ROUTER_ENDPOINT]}
+_DEFAULT_CONNECT: dict[str, list[str]] = {"peer": [DEFAULT_ROUTER_ENDPOINT], "client": [DEFAULT_ROUTER_ENDPOINT],
+                                          "router": []}
 _ENDPOINT = re.compile(r"^[a-z0-9]+/\S+$")
+# What Zenoh's parser reports for a listen/endpoints the file does not set (its per-mode default).
+_UNSET_LISTEN = json.loads(zenoh.Config().get_json("listen/endpoints"))
 
 
 def _check_endpoints(name: str, endpoints: Sequence[str]) -> list[str]:
@@ -67,8 +88,56 @@ def _check_endpoints(name: str, endpoints: Sequence[str]) -> list[str]:
     return out
 
 
-def _mentions(text: str, key: str) -> bool:
-    return re.search(rf"\b{key}\b", text) is not None
+def _file_sets(conf: zenoh.Config, key: str) -> bool:
+    """Whether the parsed file gives ``key`` a value (Zenoh's parser leaves unset keys null)."""
+    value = json.loads(conf.get_json(key))
+    if key == "listen/endpoints":
+        return value != _UNSET_LISTEN
+    if key == "connect/endpoints":
+        return value not in ([], {})
+    return value is not None
+
+
+def _load_file(config_file: str | Path) -> zenoh.Config:
+    path = Path(config_file)
+    try:
+        if not path.is_file():
+            raise OSError(f"not a readable file: {path}")
+        return zenoh.Config.from_file(str(path))
+    except (OSError, zenoh.ZError) as exc:
+        raise ConfigError(f"config_file: expected a readable Zenoh JSON5 config, {path} gave: {exc}") from exc
+
+
+def _build(mode: Mode | None, connect: Sequence[str], listen: Sequence[str], config_file: str | Path | None,
+           role: Role) -> tuple[zenoh.Config, bool]:
+    """The configuration, and whether it listens on the station default (no endpoint from the user)."""
+    if mode is not None and mode not in MODES:
+        raise InvalidParameterError(f"mode: expected one of {MODES}, got {mode!r}")
+    if role not in ("station", "dialer"):
+        raise InvalidParameterError(f"role: expected 'station' or 'dialer', got {role!r}")
+    connect = _check_endpoints("connect", connect)
+    listen = _check_endpoints("listen", listen)
+    conf = _load_file(config_file) if config_file is not None else zenoh.Config()
+    sets = {k: config_file is not None and _file_sets(conf, k)
+            for k in ("mode", "scouting/multicast/enabled", "listen/endpoints", "connect/endpoints")}
+    if mode is None and sets["mode"]:
+        mode = json.loads(conf.get_json("mode"))
+    else:
+        mode = mode or "peer"
+        conf.insert_json5("mode", json.dumps(mode))
+    if not sets["scouting/multicast/enabled"]:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect or sets["connect/endpoints"]:
+        role = "dialer"  # told where to connect: it does not also take the station's port
+    station_default = role == "station" and mode == "peer" and not listen and not sets["listen/endpoints"]
+    if listen or not sets["listen/endpoints"]:
+        conf.insert_json5("listen/endpoints", json.dumps(listen or _DEFAULT_LISTEN[(mode, role)]))
+    if connect or not sets["connect/endpoints"]:
+        # A listener (from --listen or from the file) waits to be connected to, it dials nobody: otherwise a
+        # TLS-only file would silently gain a plain-TCP link to 127.0.0.1:7447. A station listens by default.
+        listens = bool(listen) or sets["listen/endpoints"] or (role == "station" and mode == "peer")
+        conf.insert_json5("connect/endpoints", json.dumps(connect or ([] if listens else _DEFAULT_CONNECT[mode])))
+    return conf, station_default
 
 
 def make_config(
@@ -76,6 +145,8 @@ def make_config(
     connect: Sequence[str] = (),
     listen: Sequence[str] = (),
     config_file: str | Path | None = None,
+    *,
+    role: Role = "dialer",
 ) -> zenoh.Config:
     """Build a loopback-safe :class:`zenoh.Config` (see the module docstring for the defaults).
 
@@ -85,9 +156,12 @@ def make_config(
         Zenoh session mode; ``None`` takes the file's mode, else ``"peer"``.
     connect, listen : sequence of str
         Endpoints such as ``"tcp/127.0.0.1:7447"``. Empty means "the safe default
-        for ``mode``", unless ``config_file`` sets that key.
+        for ``mode`` and ``role``", unless ``config_file`` sets that key.
     config_file : path, optional
         A Zenoh JSON5 configuration file, loaded first; explicit arguments win.
+    role : {"dialer", "station"}
+        A station (``record``, ``watch``) listens on ``tcp/127.0.0.1:7447`` by default,
+        a dialer connects there.
 
     Returns
     -------
@@ -96,43 +170,17 @@ def make_config(
     Raises
     ------
     InvalidParameterError
-        Unknown ``mode`` or a malformed endpoint.
+        Unknown ``mode`` or ``role``, or a malformed endpoint.
     ConfigError
         ``config_file`` cannot be read or Zenoh rejects it.
     """
-    if mode is not None and mode not in MODES:
-        raise InvalidParameterError(f"mode: expected one of {MODES}, got {mode!r}")
-    connect = _check_endpoints("connect", connect)
-    listen = _check_endpoints("listen", listen)
-    text = ""
-    if config_file is not None:
-        path = Path(config_file)
-        try:
-            text = path.read_text()
-            conf = zenoh.Config.from_file(str(path))
-        except (OSError, zenoh.ZError) as exc:
-            raise ConfigError(f"config_file: expected a readable Zenoh JSON5 config, {path} gave: {exc}") from exc
-    else:
-        conf = zenoh.Config()
-    if mode is None and _mentions(text, "mode"):
-        mode = json.loads(conf.get_json("mode"))
-    else:
-        mode = mode or "peer"
-        conf.insert_json5("mode", json.dumps(mode))
-    if not _mentions(text, "multicast"):
-        conf.insert_json5("scouting/multicast/enabled", "false")
-    if listen or not _mentions(text, "listen"):
-        conf.insert_json5("listen/endpoints", json.dumps(listen or _DEFAULT_LISTEN[mode]))
-    if connect or not _mentions(text, "connect"):
-        # A listener (from --listen or from the file) waits to be connected to, it dials nobody: otherwise a
-        # TLS-only file would silently gain a plain-TCP link to 127.0.0.1:7447.
-        listens = bool(listen) or _mentions(text, "listen")
-        conf.insert_json5("connect/endpoints", json.dumps(connect or ([] if listens else _DEFAULT_CONNECT[mode])))
-    return conf
+    return _build(mode, connect, listen, config_file, role)[0]
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+def add_zenoh_args(parser: argparse.ArgumentParser, role: Role = "dialer") -> argparse.ArgumentParser:
     """Add ``--mode``, ``--connect``, ``--listen``, ``--config`` (Zenoh tools' spelling).
+
+    ``role`` only changes the help text: the defaults it describes are :func:`make_config`'s.
 
     Examples
     --------
@@ -143,18 +191,22 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     g = parser.add_argument_group("zenoh", "session options (loopback-only, multicast scouting off by default)")
     g.add_argument("-m", "--mode", choices=MODES, default=None,
                    help="session mode (default: the --config file's, else peer)")
-    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER_ENDPOINT} for peer/client)")
-    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)")
+    if role == "station":
+        connect_help = "endpoint to connect to, repeatable (default: none; listen on 7447, or join it when taken)"
+        listen_help = f"endpoint to listen on, repeatable (default: {DEFAULT_ROUTER_ENDPOINT}, where publishers connect)"
+    else:
+        connect_help = f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER_ENDPOINT}, where record/watch listen)"
+        listen_help = "endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)"
+    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT", help=connect_help)
+    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT", help=listen_help)
     g.add_argument("-c", "--config", dest="zenoh_config", default=None, metavar="FILE",
                    help="Zenoh JSON5 configuration file; command-line options override it")
     return parser
 
 
-def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+def config_from_args(args: argparse.Namespace, role: Role = "dialer") -> zenoh.Config:
     """The :func:`make_config` of parsed :func:`add_zenoh_args` options."""
-    return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config)
+    return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config, role=role)
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:
@@ -168,3 +220,20 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
         raise ConfigError(f"zenoh session: could not open with the given endpoints: {exc}") from exc
+
+
+def open_from_args(args: argparse.Namespace, role: Role = "dialer") -> zenoh.Session:
+    """Open the session of a command's :func:`add_zenoh_args` options.
+
+    A station on its default endpoint whose port is taken joins whoever holds it
+    instead (opened as a dialer): a second station on the same host, or a router.
+    """
+    conf, station_default = _build(args.mode, args.connect, args.listen, args.zenoh_config, role)
+    try:
+        return open_session(conf)
+    except ConfigError as exc:
+        if not (station_default and "in use" in str(exc)):
+            raise
+    log.warning("%s is taken (another record / watch, or a router): joining the session there as a peer",
+                DEFAULT_ROUTER_ENDPOINT)
+    return open_session(_build(args.mode, args.connect, args.listen, args.zenoh_config, "dialer")[0])

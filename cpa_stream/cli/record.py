@@ -2,7 +2,11 @@
 
 Example::
 
-    cpa-stream record --key 'plant/**' --out plant.mcap --rotate-mb 64 -l tcp/127.0.0.1:7447
+    cpa-stream record --key 'plant/**' --out plant.mcap --rotate-mb 64
+
+With no endpoint it listens on ``tcp/127.0.0.1:7447``, where ``simulate --publish``
+and ``replay --publish`` connect by default (if the port is taken, it joins the
+session there). It warns when no message arrived after ``--match-grace`` seconds.
 
 SIGINT / SIGTERM stop it cleanly: queued samples are written and the file is
 finished with its index. On exit it prints the counts to stderr and, with
@@ -18,7 +22,8 @@ import signal
 import sys
 import threading
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..adapters.matching import add_grace_arg
+from ..adapters.zenoh_session import add_zenoh_args, open_from_args
 from ..errors import InvalidParameterError
 
 __all__ = ["add_parser", "run", "READY_LINE"]
@@ -37,7 +42,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--chunk-kb", type=int, default=1024, metavar="KB", help="MCAP chunk size (default 1024 kB)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the counts as JSON ('-' for stdout)")
-    add_zenoh_args(p)
+    add_zenoh_args(p, "station")
+    add_grace_arg(p)
     return p
 
 
@@ -51,12 +57,12 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with open_session(config_from_args(args)) as session:
+        with open_from_args(args, "station") as session:
             result = record(
                 session, args.key, args.out,
                 rotate_bytes=None if args.rotate_mb is None else args.rotate_mb * 1e6,
                 rotate_s=args.rotate_s, stop_event=stop, max_messages=args.max_messages,
-                duration_s=args.duration, chunk_size=args.chunk_kb * 1024,
+                duration_s=args.duration, chunk_size=args.chunk_kb * 1024, match_grace_s=args.match_grace,
                 on_ready=lambda: print(f"{READY_LINE} {args.key} -> {args.out}", file=sys.stderr, flush=True),
             )
     finally:

@@ -21,7 +21,8 @@ import math
 import sys
 import time
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..adapters.matching import add_grace_arg
+from ..adapters.zenoh_session import add_zenoh_args, open_from_args
 from ..errors import InvalidParameterError
 from .common import add_json_arg, write_json
 
@@ -33,6 +34,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
     p.add_argument("log", metavar="LOG.mcap", help="DESIGN §1 MCAP log")
     add_zenoh_args(p)
+    add_grace_arg(p)
     from ..adapters.stream_runner import add_loop_config_arg
     from recorders.rerun_sink import add_rerun_args
 
@@ -54,14 +56,17 @@ def _publish(args) -> int:
 
     if not args.speed >= 0:
         raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
-    with open_session(config_from_args(args)) as session:
+    with open_from_args(args) as session:
         rep = replay_to_zenoh(args.log, session, speed=args.speed, topics=args.topics,
-                              wait_subscribers_s=args.wait_subscribers)
+                              wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace)
     print(f"cpa-stream replay: {rep.messages} messages ({rep.payload_bytes} bytes) published in {rep.elapsed_s:.2f} s; "
           f"{rep.read.summary()}", file=sys.stderr)
+    if rep.unmatched:
+        print(f"cpa-stream replay: warning: no subscriber matched {len(rep.unmatched)} topic(s) (e.g. "
+              f"{rep.unmatched[0]}): their messages went nowhere", file=sys.stderr)
     write_json({"messages": rep.messages, "payload_bytes": rep.payload_bytes, "undecodable": rep.undecodable,
                 "elapsed_s": rep.elapsed_s, "stopped_early": rep.read.stopped_early, "error": rep.read.error,
-                "per_topic": rep.read.per_topic}, args.json)
+                "per_topic": rep.read.per_topic, "unmatched_topics": list(rep.unmatched)}, args.json)
     return 0
 
 

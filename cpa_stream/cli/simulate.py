@@ -27,7 +27,8 @@ import sys
 
 import numpy as np
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..adapters.matching import add_grace_arg
+from ..adapters.zenoh_session import add_zenoh_args, open_from_args
 from ..errors import InvalidParameterError
 from ..sim.scenarios import get_scenario, list_scenarios
 from .common import add_json_arg, write_json
@@ -68,6 +69,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--t0", type=float, default=0.0, metavar="SECONDS", help="time of the first sample (default 0)")
     add_json_arg(p)
     add_zenoh_args(p)
+    add_grace_arg(p)
     return p
 
 
@@ -157,10 +159,15 @@ def run(args: argparse.Namespace) -> int:
     if args.publish:
         from recorders.publisher import publish_signals
 
-        with open_session(config_from_args(args)) as session:
+        with open_from_args(args) as session:
             pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch,
-                                  wait_subscribers_s=args.wait_subscribers)
-        summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s}
+                                  wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace,
+                                  what="cpa-stream simulate")
+        summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s,
+                                "unmatched_topics": list(pub.unmatched)}
+        if pub.unmatched:
+            print(f"cpa-stream simulate: warning: no subscriber matched {len(pub.unmatched)} of {len(signals)} "
+                  f"topic(s) (e.g. {pub.unmatched[0]}): their messages went nowhere", file=sys.stderr)
     print(f"cpa-stream simulate: {sc.name}, {res.n_samples} samples x {len(signals)} topics"
           + (f", {summary['mcap']['messages']} messages -> {args.mcap}" if args.mcap else "")
           + (f", {summary['published']['messages']} messages published" if args.publish else ""), file=sys.stderr)

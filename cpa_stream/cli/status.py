@@ -17,21 +17,28 @@ of plant time), ``error`` / ``not assessed`` (the last window failed or was
 incomplete), ``unassessed`` (no live worker owns the loop), ``duplicated`` (two
 or more workers own it: overlapping shards), and ``silent`` for a worker whose
 liveliness token is up but whose document did not arrive in ``--timeout``.
+A document that is not a worker's (wrong types, nested too deeply, too large)
+is left out and named on stderr and under ``malformed`` in ``--json``.
+
+With no peer or router reachable within ``--timeout`` (default endpoint
+``tcp/127.0.0.1:7447``, where ``watch`` and ``record`` listen) it says so and
+exits 2.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..adapters.zenoh_session import DEFAULT_ROUTER_ENDPOINT, add_zenoh_args, open_from_args
 from ..errors import InvalidParameterError
 from .common import add_json_arg, write_json
 
-__all__ = ["add_parser", "run", "loop_states", "collect"]
+__all__ = ["add_parser", "run", "loop_states", "collect", "wait_for_peers", "EXIT_NO_PEER"]
+
+EXIT_NO_PEER = 2  #: nothing reachable: unusable input, nothing reported
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -49,9 +56,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def collect(session, prefix: str = "cpa", timeout_s: float = 3.0) -> tuple[dict[str, dict], list[str]]:
-    """``({worker_id: document}, [live worker ids])`` from the bus."""
+def collect(session, prefix: str = "cpa", timeout_s: float = 3.0,
+            malformed: dict[str, str] | None = None) -> tuple[dict[str, dict], list[str]]:
+    """``({worker_id: document}, [live worker ids])`` from the bus.
+
+    Every document is checked (:func:`~cpa_stream.adapters.worker_document.parse_worker_document`);
+    one that is not a worker's is left out, its key and reason put in ``malformed`` and on stderr.
+    """
     from ..adapters.worker import WORKERS_CHUNK, workers_key
+    from ..adapters.worker_document import WorkerDocumentError, parse_worker_document
 
     alive = []
     for reply in session.liveliness().get(workers_key(prefix), timeout=timeout_s):
@@ -61,12 +74,32 @@ def collect(session, prefix: str = "cpa", timeout_s: float = 3.0) -> tuple[dict[
     for reply in session.get(workers_key(prefix), timeout=timeout_s):
         if reply.ok is None:
             continue
+        key = str(reply.ok.key_expr)
         try:
-            doc = json.loads(reply.ok.payload.to_bytes())
-            docs[str(doc["worker"])] = doc
-        except (ValueError, KeyError, TypeError):
-            print(f"cpa-stream status: ignoring a malformed worker document on {reply.ok.key_expr}", file=sys.stderr)
+            doc = parse_worker_document(reply.ok.payload.to_bytes())
+        except WorkerDocumentError as exc:
+            print(f"cpa-stream status: ignoring a malformed worker document on {key}: {exc}", file=sys.stderr)
+            if malformed is not None:
+                malformed[key] = str(exc)
+            continue
+        docs[doc["worker"]] = doc
     return docs, sorted(set(alive))
+
+
+def wait_for_peers(session, timeout_s: float, quiet_s: float = 0.3) -> int:
+    """Peers and routers connected once no new one came for ``quiet_s`` (gossip settles); 0 if none in ``timeout_s``."""
+    from ..adapters.matching import connected_peers
+
+    deadline = time.monotonic() + timeout_s
+    seen, changed = 0, time.monotonic()
+    while (now := time.monotonic()) < deadline:
+        n = connected_peers(session)
+        if n != seen:
+            seen, changed = n, now
+        elif seen and now - changed >= quiet_s:
+            break
+        time.sleep(0.02)
+    return seen
 
 
 def _loop_state(entry: Mapping[str, Any], now_s: float, stale_hops: float) -> str:
@@ -131,8 +164,14 @@ def run(args: argparse.Namespace) -> int:
     if not args.stale_hops > 0:
         raise InvalidParameterError(f"--stale-hops: expected a number of hops > 0, got {args.stale_hops}")
     configured = [u.name for u in load_config(args.loops_config).units] if args.loops_config else []
-    with open_session(config_from_args(args)) as session:
-        docs, alive = collect(session, args.results_prefix, args.timeout)
+    malformed: dict[str, str] = {}
+    with open_from_args(args) as session:
+        if not wait_for_peers(session, args.timeout):
+            where = ", ".join(args.connect) or DEFAULT_ROUTER_ENDPOINT
+            print(f"cpa-stream status: error: no Zenoh peer or router reachable ({where}) within {args.timeout:g} s: "
+                  "is a watch / record running? (give -e ENDPOINT)", file=sys.stderr)
+            return EXIT_NO_PEER
+        docs, alive = collect(session, args.results_prefix, args.timeout, malformed)
     rows = loop_states(docs, configured, stale_hops=args.stale_hops)
     workers = [{"worker": wid, "shard": d.get("shard"), "host": d.get("host"), "pid": d.get("pid"),
                 "loops": len(d.get("loops") or {}), "queue_depth": (d.get("stats") or {}).get("queue_depth"),
@@ -147,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
     print("loops: " + ", ".join(f"{k} {n}" for k, n in sorted(counts.items())), file=out)
-    write_json({"workers": workers, "loops": rows, "counts": counts}, args.json)
+    write_json({"workers": workers, "loops": rows, "counts": counts, "malformed": malformed}, args.json)
     return 0
 
 

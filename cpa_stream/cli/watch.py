@@ -2,7 +2,7 @@
 
 Examples::
 
-    cpa-stream watch --config loops.toml -e tcp/127.0.0.1:7447 --save plant.rrd
+    cpa-stream watch --config loops.toml --save plant.rrd
     cpa-stream watch --key 'plant/**' --ts 1 --delay 4 --discover 10 --json -
 
 With ``--config`` the configured topics are subscribed (plus ``--key``, if given,
@@ -22,7 +22,10 @@ says so). SIGINT / SIGTERM (or ``--duration``) stop it: pending rows are assesse
 recording is closed validly, and the summary table plus the counts (gaps, bad
 samples, late, duplicates, unknown topics, malformed messages, skipped windows)
 go to stdout, with ``--json`` (``-`` for stdout) the same as JSON. Once
-subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr.
+subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr. With no
+endpoint it listens on ``tcp/127.0.0.1:7447`` (where publishers connect by
+default; if the port is taken it joins the session there) and warns when no
+message arrived after ``--match-grace`` seconds.
 
 Many workers on one bus (docs/scaling.md): ``--shard K/N`` keeps the loops whose
 name hashes to shard K (:mod:`cpa_stream.sharding`), so N workers started with
@@ -41,8 +44,10 @@ import sys
 import threading
 import time
 
-from ..adapters.zenoh_session import add_zenoh_args, config_from_args, open_session
+from ..adapters.matching import add_grace_arg
+from ..adapters.zenoh_session import add_zenoh_args, open_from_args
 from ..errors import ConfigError, InvalidParameterError
+from ..names import name_problem
 from .common import add_json_arg
 
 __all__ = ["add_parser", "run", "READY_LINE"]
@@ -53,7 +58,8 @@ READY_LINE = "cpa-stream watch: watching"
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("watch", help="attach to a live Zenoh bus and assess the loops",
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
-    add_zenoh_args(p)
+    add_zenoh_args(p, "station")
+    add_grace_arg(p)
     from ..adapters.stream_runner import add_loop_config_arg
     from recorders.rerun_sink import add_rerun_args
 
@@ -95,9 +101,8 @@ def _check(args) -> None:
         raise InvalidParameterError(f"--discover: expected seconds > 0, got {args.discover}")
     if args.workers < 1:
         raise InvalidParameterError(f"--workers: expected an integer >= 1, got {args.workers}")
-    if args.worker_id is not None and (not args.worker_id or any(c in args.worker_id for c in "/*$?#@ ")):
-        raise InvalidParameterError(f"--worker-id: expected one key chunk without / * $ ? # @ or spaces, "
-                                    f"got {args.worker_id!r}")
+    if args.worker_id is not None and (problem := name_problem(args.worker_id)) is not None:
+        raise InvalidParameterError(f"--worker-id: expected one key chunk, {args.worker_id!r}: {problem}")
 
 
 def _discover(session, args, stop: threading.Event):
@@ -134,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     try:
-        with open_session(config_from_args(args)) as session:
+        with open_from_args(args, "station") as session:
             res = _watch(session, args, config, shard, stop, start)
     finally:
         for s, h in previous.items():
@@ -147,6 +152,7 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     from ..adapters.results_bus import ResultsBus
     from ..adapters.stream_runner import StreamRunner, open_sink
     from ..adapters.worker import ShardWorker, covering_keys, default_worker_id
+    from ..adapters.matching import recorder_alone_message
     from ..adapters.zenoh_source import ZenohSource, keys_for_config
     from ..sharding import select_config
 
@@ -174,7 +180,8 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
         print(f"{READY_LINE} {' '.join(keys)} (shard {shard}, {len(config.units)} loops, worker "
               f"{worker.presence.worker_id})", file=sys.stderr, flush=True)
     worker.catch_up(runner, source, backlog, accept)
-    _wait(stop, source, runner, args.duration, start)
+    _wait(stop, source, runner, args.duration, start, alone=lambda: recorder_alone_message(
+        session, " ".join(source.keys), args.match_grace), grace_s=args.match_grace)
     stats = source.stop()
     res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
                               "worker": {"id": worker.presence.worker_id, "shard": str(shard),
@@ -189,11 +196,17 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     return res
 
 
-def _wait(stop: threading.Event, source, runner, duration: float | None, start: float) -> None:
-    """Until stopped (signal or ``--duration``); a status line on stderr every 10 s."""
+def _wait(stop: threading.Event, source, runner, duration: float | None, start: float, *,
+          alone=None, grace_s: float = 0.0) -> None:
+    """Until stopped (signal or ``--duration``); a status line on stderr every 10 s; ``alone()`` warned once when
+    no message arrived within ``grace_s``."""
     last = start
+    warned = alone is None or not grace_s > 0
     while not stop.is_set():
         now = time.monotonic()
+        if not warned and now - start >= grace_s and source.stats.messages == 0:
+            warned = True
+            print(f"cpa-stream watch: warning: {alone()}", file=sys.stderr, flush=True)
         left = None if duration is None else start + duration - now
         if left is not None and left <= 0:
             return
