@@ -7,8 +7,8 @@ in file order, which for logs written by the recorder is receive order.
 Malformed payloads are skipped *and counted* (first few reasons kept), never
 dropped silently.
 
-Topic filters are exact topics or Zenoh-style patterns (``*`` one level, ``**``
-any number of levels): ``topics=["plant/area1/**"]``.
+Topic filters are exact topics or Zenoh key expressions, matched with Zenoh's own
+``KeyExpr.includes`` (:mod:`replay.topic_filter`): ``topics=["plant/area1/**"]``.
 
 Examples
 --------
@@ -23,7 +23,6 @@ Examples
 from __future__ import annotations
 
 import os
-import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -38,6 +37,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from cpa_stream.errors import DataFileError, PayloadError
 from cpa_stream.payload import Samples, decode_samples
+
+from .topic_filter import topic_matcher  # Zenoh key-expression semantics, the same as watch
 
 __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_raw", "load_signals", "topic_matcher"]
 
@@ -115,23 +116,6 @@ class ReadReport:
         if self.stopped_early:
             s += f"; stopped early at byte {self.offset}: {self.error}"
         return s
-
-
-def topic_matcher(topics: Iterable[str] | str | None):
-    """A predicate for exact topics or ``*`` / ``**`` key-expression patterns (None: everything)."""
-    if topics is None:
-        return lambda _t: True
-    topics = [topics] if isinstance(topics, str) else list(topics)
-    exact = {t for t in topics if "*" not in t}
-    pats = [re.compile("".join(_chunk_rx(c) for c in t.split("/")) + r"\Z") for t in topics if "*" in t]
-    return lambda topic: topic in exact or any(p.match("/" + topic) for p in pats)
-
-
-def _chunk_rx(chunk: str) -> str:
-    # Matched against "/" + topic: every level is "/<chunk>"; "**" is zero or more levels.
-    if chunk == "**":
-        return "(?:/[^/]+)*"
-    return "/" + "[^/]*".join(re.escape(p) for p in chunk.split("*"))
 
 
 class McapLogReader:

@@ -94,6 +94,7 @@ def _read_series(args: argparse.Namespace) -> tuple[str, dict[str, tuple[np.ndar
 
 def _read_mcap(path: str, args) -> tuple[str, dict]:
     from replay.mcap_log import load_signals
+    from replay.topic_filter import resolve_topic
 
     signals, report = load_signals(path)
     if report.malformed or report.stopped_early:
@@ -104,9 +105,7 @@ def _read_mcap(path: str, args) -> tuple[str, dict]:
               for topic, s in signals.items()}
     if args.config:
         return "", series
-    topic = args.topic or _only_y_topic(series, path)
-    if topic not in series:
-        raise DataFileError(f"{path}: no topic {topic!r}; topics: {', '.join(sorted(series))}")
+    topic = resolve_topic(args.topic, series, path) if args.topic else _only_y_topic(series, path)
     name = topic.split("/")[-2] if topic.count("/") >= 1 else topic
     return args.loop or name, {topic: series[topic]}
 
