@@ -15,20 +15,26 @@ Key space (results prefix ``cpa``, DESIGN §3):
 
 Resume (a worker killed and restarted, possibly elsewhere):
 
-1. the last window published per owned loop is the larger of the worker's
+1. the last window published per owned loop is read from the worker's own
    **resume log** (``--state FILE``: one ``loop<TAB>window`` line appended after
    each window's documents have reached the router, :func:`delivery_barrier`;
-   a torn last line from a kill is ignored) and what
-   live results buses still answer on ``cpa/*/window`` (a handover, where the old
-   worker is still up);
+   a torn last line from a kill is ignored). Only with ``resume_from_bus``
+   (``watch --resume-from-bus``) is a later window that live results buses
+   answer on ``cpa/*/window`` taken too (a handover, where the old worker is
+   still up), and only once the data agrees: the claimed window must have ended
+   by the latest sample this worker received for the loop
+   (:func:`cpa_stream.adapters.resume_check.check_claims`); other claims are
+   ignored and reported (``ignored_claims``);
 2. live samples are buffered from the moment of subscription; the samples of
    each such loop from the start of its next window on are fetched from the
    historian (:mod:`cpa_stream.adapters.history`), fed first, then the buffer,
    trimmed of what history already gave: no gap, no duplicate sample;
 3. windows at or before the resume point are never published again
-   (:class:`ResumeGuard`), and a window that can no longer be recomputed (no
-   history that far back) is counted in ``lost_windows`` and reported, never
-   hidden.
+   (:class:`ResumeGuard`, its count ``suppressed``), and a window that can no
+   longer be recomputed (no history that far back) is counted in
+   ``lost_windows`` and reported, never hidden: as soon as the first live
+   sample of a loop without history arrives, not only when its next window is
+   published.
 
 Windows are cut on the grid ``t0_s + k·ts_s`` and seeded from (seed, loop, start):
 a recomputed window is identical to the one the dead worker would have sent.
@@ -57,10 +63,11 @@ from ..config import PipelineConfig
 from ..errors import PayloadError
 from ..payload import Samples, decode_samples
 from ..sharding import Shard
+from .resume_check import check_claims, latest_times, unreachable_windows
 
 __all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
-           "WorkerPresence", "ResumeGuard", "TrimmingSink", "TopicFilter", "covering_keys", "default_worker_id",
-           "ShardWorker"]
+           "WorkerPresence", "ResumeGuard", "TrimmingSink", "TopicFilter", "FirstSampleProbe", "covering_keys",
+           "default_worker_id", "ShardWorker"]
 
 log = logging.getLogger(__name__)
 WORKERS_CHUNK = "@workers"
@@ -244,6 +251,26 @@ class TopicFilter:
             self.foreign += 1
 
 
+class FirstSampleProbe:
+    """Forward to ``sink``; call ``on_first(loop, t)`` with the first sample time of each watched loop."""
+
+    def __init__(self, sink: Callable[..., None], watch: Mapping[str, str], on_first: Callable[[str, float], None]):
+        self.sink, self.watch, self.on_first = sink, dict(watch), on_first
+
+    def __call__(self, topic: str, data, receive_time_ns: int | None = None) -> None:
+        loop = self.watch.get(topic)
+        if loop is not None:
+            try:
+                s = data if isinstance(data, Samples) else decode_samples(bytes(data))
+                t = float(s.t.min()) if len(s) else None
+            except PayloadError:  # the pipeline counts it; the next good message is the first
+                t = None
+            if t is not None:
+                self.watch = {k: v for k, v in self.watch.items() if v != loop}
+                self.on_first(loop, t)
+        self.sink(topic, data, receive_time_ns)
+
+
 class ResumeGuard:
     """A results-bus wrapper that never republishes a window at or before the resume point."""
 
@@ -300,11 +327,19 @@ class WorkerPresence:
         with self._lock:
             entry = self._loops.setdefault(loop, {"hop_s": None, "window_s": None})
             prev = entry.get("window")
-            if prev is None and loop in self.resumed and w > self.resumed[loop] + 1:
+            if prev is None and loop in self.resumed and w > self.resumed[loop] + 1 + self.lost_windows.get(loop, 0):
                 self.lost_windows[loop] = w - self.resumed[loop] - 1
                 log.warning("%s: windows %d..%d could not be recomputed after the restart (no history)", loop,
                             self.resumed[loop] + 1, w - 1)
             entry.update(window=w, end_s=record.get("end_s"), published_s=time.time(), state=state)
+
+    def note_lost(self, loop: str, count: int) -> None:
+        """``count`` windows after the resume point of ``loop`` can no longer be computed (no history)."""
+        with self._lock:
+            if count > self.lost_windows.get(loop, 0):
+                self.lost_windows[loop] = count
+                log.warning("%s: windows %d..%d cannot be computed after the restart (no history; the first live "
+                            "sample comes later)", loop, self.resumed[loop] + 1, self.resumed[loop] + count)
 
     def document(self) -> dict[str, Any]:
         with self._lock:
@@ -356,10 +391,15 @@ class ShardWorker:
     state_path : path, optional
         The :class:`ResumeLog`.
     history_timeout_s : float
+    resume_from_bus : bool
+        Also take later windows live results buses answer on ``cpa/*/window``, once
+        the data agrees (module docstring); off by default: a fresh worker trusts
+        only its own resume log.
     """
 
     def __init__(self, session: zenoh.Session, config: PipelineConfig, *, shard: Shard, worker_id: str,
-                 prefix: str = "cpa", state_path: str | Path | None = None, history_timeout_s: float = 10.0):
+                 prefix: str = "cpa", state_path: str | Path | None = None, history_timeout_s: float = 10.0,
+                 resume_from_bus: bool = False):
         from .stream_runner import verdict
 
         self.session, self.config, self.prefix = session, config, prefix
@@ -367,25 +407,64 @@ class ShardWorker:
         self.barrier_timeout_s = 5.0
         self._verdict = verdict
         self.state = ResumeLog(state_path) if state_path is not None else None
-        names = [u.name for u in config.units]
-        done = self.state.load() if self.state is not None else {}
-        for loop, w in last_published(session, names, prefix=prefix).items():
-            done[loop] = max(done.get(loop, -1), w)
-        self.done = {k: v for k, v in done.items() if k in set(names)}
-        self.starts, no_anchor = resume_starts(config, self.done)
+        names = {u.name for u in config.units}
+        logged = self.state.load() if self.state is not None else {}
+        self.logged = {k: v for k, v in logged.items() if k in names}
+        claims = last_published(session, names, prefix=prefix) if resume_from_bus else {}
+        self.bus_claims = {k: w for k, w in claims.items() if k in names and w > self.logged.get(k, -1)}
+        self.ignored_claims: dict[str, dict[str, Any]] = {}
+        _, no_anchor = resume_starts(config, {**self.logged, **self.bus_claims})
         for loop in no_anchor:
             log.warning("%s: no t0_s configured, window numbers restart with the data: not resumable", loop)
+        # Without t0_s window numbers restart with the data: suppressing "old" numbers would drop new windows.
+        self.done = {k: v for k, v in self.logged.items() if k not in no_anchor}
+        self.bus_claims = {k: v for k, v in self.bus_claims.items() if k not in no_anchor}
+        self.starts, _ = resume_starts(config, self.done)
         self.runner = None
         self.presence = WorkerPresence(session, worker_id, shard, config, prefix=prefix, stats=self._stats,
-                                       resumed={k: v for k, v in self.done.items() if k not in no_anchor},
-                                       not_resumable=no_anchor)
+                                       resumed=dict(self.done), not_resumable=no_anchor)
         self.history_samples = 0
         self.trimmed = 0
         self._sink: TrimmingSink | None = None
         self.filter: TopicFilter | None = None
+        self._guard: ResumeGuard | None = None
 
     def guard(self, bus):
-        return None if bus is None else ResumeGuard(bus, self.done)
+        if bus is None:
+            return None
+        self._guard = ResumeGuard(bus, self.done)
+        return self._guard
+
+    @property
+    def suppressed(self) -> int:
+        """Windows at or before the resume point that were computed again but not republished."""
+        return 0 if self._guard is None else self._guard.suppressed
+
+    def _check_bus_claims(self, backlog: list) -> None:
+        """Believe a bus claim only when its window ended by the loop's latest received sample (wait for one)."""
+        units = {u.name: u for u in self.config.units}
+        topics = {t for loop in self.bus_claims for t in units[loop].signals.values()}
+        latest: dict[str, float] = {}
+        seen, deadline = 0, time.monotonic() + self.history_timeout_s
+        while True:
+            new = backlog[seen:]
+            seen += len(new)
+            for t, x in latest_times(new, topics).items():
+                latest[t] = max(latest.get(t, x), x)
+            have = all(any(t in latest for t in units[loop].signals.values()) for loop in self.bus_claims)
+            if have or time.monotonic() >= deadline:
+                break
+            time.sleep(0.05)  # the subscriber's pump threads fill the backlog
+        believed, self.ignored_claims = check_claims(self.config, self.bus_claims, latest)
+        for loop, why in self.ignored_claims.items():
+            log.warning("%s: ignoring the bus's resume point window %d (ends at t=%s, latest sample t=%s): %s; "
+                        "resuming from the state log (%s)", loop, why["window"], why["end_s"], why["data_s"],
+                        why["reason"], self.logged.get(loop, "none"))
+        self.done.update(believed)
+        if self._guard is not None:
+            self._guard.done.update(believed)
+        self.presence.resumed.update(believed)
+        self.starts, _ = resume_starts(self.config, self.done)
 
     def on_record(self, loop: str, record: dict) -> None:
         if record["window"] <= self.done.get(loop, -1):
@@ -417,6 +496,8 @@ class ShardWorker:
         from .history import fetch_history
 
         self.runner = runner
+        if self.bus_claims:
+            self._check_bus_claims(backlog)
         history = fetch_history(self.session, self.starts, timeout_s=self.history_timeout_s) if self.starts else {}
         cut = {}
         for topic, s in history.items():
@@ -428,9 +509,20 @@ class ShardWorker:
             log.warning("no history for %d topic(s) (e.g. %s): windows since the restart point are lost and "
                         "reported", len(missing), missing[0])
         self._sink = TrimmingSink(runner.feed, cut)
-        self.filter = TopicFilter(self._sink, accept)
+        # Loops resumed with no history at all: their first live sample says which windows are out of reach.
+        units = {u.name: u for u in self.config.units}
+        bare = {t: loop for loop in self.done if loop in units and units[loop].t0_s is not None
+                for t in units[loop].signals.values() if not any(x in history for x in units[loop].signals.values())}
+        probe = FirstSampleProbe(self._sink, bare, self._on_first_live) if bare else self._sink
+        self.filter = TopicFilter(probe, accept)
         source.switch(self.filter, backlog)
         backlog.clear()
+
+    def _on_first_live(self, loop: str, t: float) -> None:
+        unit = next(u for u in self.config.units if u.name == loop)
+        n = unreachable_windows(unit, self.done[loop], t)
+        if n:
+            self.presence.note_lost(loop, n)
 
     def close(self) -> None:
         self.presence.close()

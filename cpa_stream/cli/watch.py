@@ -34,7 +34,12 @@ each other. Each worker announces itself on ``cpa/@workers/<--worker-id>``
 (liveliness token + a queryable with its loops and their last window; read by
 ``cpa-stream status``) and, with ``--state FILE``, resumes after a restart
 without a duplicated or lost window (:mod:`cpa_stream.adapters.worker`).
-``--workers P`` assesses P windows at a time on worker processes.
+``--workers P`` assesses P windows at a time on worker processes. A fresh
+worker resumes only from its own ``--state`` log; ``--resume-from-bus`` also
+takes the last window that live results buses answer (a handover), but never
+one that ends after the latest sample it has received itself; what it skipped
+goes to stderr and ``--json`` (``worker``: ``ignored_claims``,
+``suppressed_windows``, ``lost_windows``).
 """
 from __future__ import annotations
 
@@ -80,6 +85,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="assessments in parallel on worker processes (default 1: one thread)")
     w.add_argument("--state", default=None, metavar="FILE",
                    help="resume log: after a restart, continue after the last window published")
+    w.add_argument("--resume-from-bus", action="store_true",
+                   help="also resume after the last window live results buses answer on cpa/*/window (a handover), "
+                        "once the received data shows that window has ended; default: only the --state log")
     w.add_argument("--max-subscriptions", type=int, default=256, metavar="K",
                    help="past K configured tags, subscribe each area's <area>/** and filter (default 256)")
     w.add_argument("--history-timeout", type=float, default=10.0, metavar="S",
@@ -163,7 +171,8 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     if not config.units:
         print(f"cpa-stream watch: shard {shard} owns none of the configured loops", file=sys.stderr)
     worker = ShardWorker(session, config, shard=shard, worker_id=args.worker_id or default_worker_id(shard),
-                         prefix=args.results_prefix, state_path=args.state, history_timeout_s=args.history_timeout)
+                         prefix=args.results_prefix, state_path=args.state, history_timeout_s=args.history_timeout,
+                         resume_from_bus=args.resume_from_bus)
     bus = None if args.no_results else ResultsBus(session, args.results_prefix)
     runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
                           bus=worker.guard(bus), tap_signals=args.signals, workers=args.workers,
@@ -188,7 +197,16 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
                                          "resumed": worker.presence.resumed,
                                          "lost_windows": worker.presence.lost_windows,
                                          "history_samples": worker.history_samples,
-                                         "foreign_messages": worker.filter.foreign}})
+                                         "foreign_messages": worker.filter.foreign,
+                                         "bus_claims": {k: v for k, v in worker.done.items()
+                                                        if k in worker.bus_claims and k not in worker.ignored_claims},
+                                         "ignored_claims": worker.ignored_claims,
+                                         "suppressed_windows": worker.suppressed}})
+    if worker.presence.resumed or worker.ignored_claims:
+        print(f"cpa-stream watch: resumed after {worker.presence.resumed or 'nothing'}; "
+              f"{worker.suppressed} window(s) at or before the resume point not republished; lost "
+              f"{worker.presence.lost_windows or 'none'}; ignored bus claims {sorted(worker.ignored_claims) or 'none'}",
+              file=sys.stderr)
     worker.close()
     if bus is not None:
         res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
