@@ -200,8 +200,8 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
                                          "foreign_messages": worker.filter.foreign,
                                          "bus_claims": {k: v for k, v in worker.done.items()
                                                         if k in worker.bus_claims and k not in worker.ignored_claims},
-                                         "ignored_claims": worker.ignored_claims,
-                                         "suppressed_windows": worker.suppressed}})
+                                         "ignored_claims": worker.ignored_claims}})
+    res.extra["worker"]["suppressed_windows"] = worker.suppressed  # after close: the flushed windows count too
     if worker.presence.resumed or worker.ignored_claims:
         print(f"cpa-stream watch: resumed after {worker.presence.resumed or 'nothing'}; "
               f"{worker.suppressed} window(s) at or before the resume point not republished; lost "
