@@ -147,10 +147,12 @@ def last_published(session: zenoh.Session, loops: Iterable[str], *, prefix: str 
     for reply in session.get(f"{prefix}/*/window", timeout=timeout_s, handler=zenoh.handlers.FifoChannel(1 << 20)):
         if reply.ok is None:
             continue
-        try:
+        try:  # anyone can answer: deep nesting, huge numbers, wrong types are all possible
             doc = json.loads(reply.ok.payload.to_bytes())
-            loop, w = doc["loop"], int(doc["window"])
-        except (ValueError, KeyError, TypeError):
+            loop, w = doc["loop"], doc["window"]
+            if not isinstance(loop, str) or not isinstance(w, int) or isinstance(w, bool) or w < 0:
+                raise TypeError
+        except (ValueError, KeyError, TypeError, RecursionError):
             log.warning("ignoring a malformed result on %s", reply.ok.key_expr)
             continue
         if loop in wanted:
