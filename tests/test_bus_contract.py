@@ -392,3 +392,22 @@ def test_assess_topic_may_be_a_key_expression_that_selects_one_topic(tmp_path, c
                  "--json", "-"]) == 0
     assert main(["assess", str(log), "--topic", "plant/*/*/y", "--delay", "2"]) == 2
     assert "matches 2 topics" in capsys.readouterr().err
+
+
+def test_last_published_ignores_hostile_replies_instead_of_raising():
+    from cpa_stream.adapters.worker import last_published
+
+    replies = {"cpa/A/window": b'{"loop": "A", "window": 1e400}', "cpa/B/window": b"[" * 100_000,
+               "cpa/C/window": b'{"loop": "C", "window": true}', "cpa/D/window": b'{"loop": ["D"], "window": 1}',
+               "cpa/E/window": b'{"loop": "E", "window": -5}', "cpa/F/window": b'{"loop": "F", "window": 7}'}
+
+    def answer(q):
+        for key, data in replies.items():
+            q.reply(key, data)
+
+    with zenoh.open(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as s:
+        qa = s.declare_queryable("cpa/**", answer)
+        try:
+            assert last_published(s, "ABCDEF", timeout_s=3) == {"F": 7}
+        finally:
+            qa.undeclare()
