@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 import zenoh
 
 from .zenoh_session import DEFAULT_ROUTER_ENDPOINT
 
-__all__ = ["DEFAULT_GRACE_S", "MatchTracker", "connected_peers", "recorder_alone_message", "add_grace_arg"]
+__all__ = ["DEFAULT_GRACE_S", "MatchTracker", "connected_peers", "wait_for_peers", "recorder_alone_message",
+           "add_grace_arg"]
 
 log = logging.getLogger(__name__)
 DEFAULT_GRACE_S = 5.0
@@ -50,6 +52,24 @@ def connected_peers(session: zenoh.Session) -> int:
     """Peers plus routers this session has a transport to right now."""
     info = session.info
     return len(list(info.peers_zid())) + len(list(info.routers_zid()))
+
+
+def wait_for_peers(session: zenoh.Session, timeout_s: float, quiet_s: float = 0.3) -> int:
+    """Peers and routers connected once no new one came for ``quiet_s`` (gossip settled); 0 if none in ``timeout_s``.
+
+    A ``get`` sent right after ``zenoh.open`` may leave before the peers' queryables are known and come
+    back empty; commands whose answer depends on who is out there (``status``, a bus resume) wait here first.
+    """
+    deadline = time.monotonic() + timeout_s
+    seen, changed = 0, time.monotonic()
+    while (now := time.monotonic()) < deadline:
+        n = connected_peers(session)
+        if n != seen:
+            seen, changed = n, now
+        elif seen and now - changed >= quiet_s:
+            break
+        time.sleep(0.02)
+    return seen
 
 
 def recorder_alone_message(session: zenoh.Session, key_expr: str, grace_s: float) -> str:

@@ -63,6 +63,7 @@ from ..config import PipelineConfig
 from ..errors import PayloadError
 from ..payload import Samples, decode_samples
 from ..sharding import Shard
+from .matching import wait_for_peers
 from .resume_check import check_claims, latest_times, unreachable_windows
 
 __all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
@@ -412,7 +413,10 @@ class ShardWorker:
         names = {u.name for u in config.units}
         logged = self.state.load() if self.state is not None else {}
         self.logged = {k: v for k, v in logged.items() if k in names}
-        claims = last_published(session, names, prefix=prefix) if resume_from_bus else {}
+        claims = {}
+        if resume_from_bus:
+            wait_for_peers(session, timeout_s=3.0)      # a get sent before the mesh is known answers nothing
+            claims = last_published(session, names, prefix=prefix)
         self.bus_claims = {k: w for k, w in claims.items() if k in names and w > self.logged.get(k, -1)}
         self.ignored_claims: dict[str, dict[str, Any]] = {}
         _, no_anchor = resume_starts(config, {**self.logged, **self.bus_claims})

@@ -32,11 +32,12 @@ import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from ..adapters.matching import wait_for_peers
 from ..adapters.zenoh_session import DEFAULT_ROUTER_ENDPOINT, add_zenoh_args, open_from_args
 from ..errors import InvalidParameterError
 from .common import add_json_arg, write_json
 
-__all__ = ["add_parser", "run", "loop_states", "collect", "wait_for_peers", "EXIT_NO_PEER"]
+__all__ = ["add_parser", "run", "loop_states", "collect", "EXIT_NO_PEER"]
 
 EXIT_NO_PEER = 2  #: nothing reachable: unusable input, nothing reported
 
@@ -84,22 +85,6 @@ def collect(session, prefix: str = "cpa", timeout_s: float = 3.0,
             continue
         docs[doc["worker"]] = doc
     return docs, sorted(set(alive))
-
-
-def wait_for_peers(session, timeout_s: float, quiet_s: float = 0.3) -> int:
-    """Peers and routers connected once no new one came for ``quiet_s`` (gossip settles); 0 if none in ``timeout_s``."""
-    from ..adapters.matching import connected_peers
-
-    deadline = time.monotonic() + timeout_s
-    seen, changed = 0, time.monotonic()
-    while (now := time.monotonic()) < deadline:
-        n = connected_peers(session)
-        if n != seen:
-            seen, changed = n, now
-        elif seen and now - changed >= quiet_s:
-            break
-        time.sleep(0.02)
-    return seen
 
 
 def _loop_state(entry: Mapping[str, Any], now_s: float, stale_hops: float) -> str:
@@ -166,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     configured = [u.name for u in load_config(args.loops_config).units] if args.loops_config else []
     malformed: dict[str, str] = {}
     with open_from_args(args) as session:
-        if not wait_for_peers(session, args.timeout):
+        if not wait_for_peers(session, args.timeout):  # gossip settled on at least one peer, or none in time
             where = ", ".join(args.connect) or DEFAULT_ROUTER_ENDPOINT
             print(f"cpa-stream status: error: no Zenoh peer or router reachable ({where}) within {args.timeout:g} s: "
                   "is a watch / record running? (give -e ENDPOINT)", file=sys.stderr)
