@@ -10,8 +10,8 @@ order, which for logs written by the recorder is receive order. Malformed
 payloads, and payloads in a message encoding other than :data:`ACCEPTED_ENCODINGS`,
 are skipped *and counted* (first few reasons kept), never dropped silently.
 
-Topic filters are exact topics or Zenoh-style patterns (``*`` one level, ``**``
-any number of levels): ``topics=["plant/area1/**"]``.
+Topic filters are exact topics or Zenoh key expressions, matched with Zenoh's own
+``KeyExpr.includes`` (:mod:`replay.topic_filter`): ``topics=["plant/area1/**"]``.
 
 Examples
 --------
@@ -38,6 +38,7 @@ from cpa_stream.errors import DataFileError, PayloadError
 from cpa_stream.payload import Samples, decode_samples
 
 from replay.mcap_scan import RecordScan, SkippedRange
+from replay.topic_filter import topic_matcher  # Zenoh key-expression semantics, the same as watch
 
 __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_raw", "load_signals", "topic_matcher",
            "ACCEPTED_ENCODINGS", "SkippedRange"]
@@ -133,23 +134,6 @@ class ReadReport:
                 "stopped_early": self.stopped_early, "error": self.error, "offset": self.offset,
                 "per_topic": dict(self.per_topic), "skipped": [x.to_dict() for x in self.skipped],
                 "lost_messages": self.lost_messages, "trailing_bytes": self.trailing_bytes}
-
-
-def topic_matcher(topics: Iterable[str] | str | None):
-    """A predicate for exact topics or ``*`` / ``**`` key-expression patterns (None: everything)."""
-    if topics is None:
-        return lambda _t: True
-    topics = [topics] if isinstance(topics, str) else list(topics)
-    exact = {t for t in topics if "*" not in t}
-    pats = [re.compile("".join(_chunk_rx(c) for c in t.split("/")) + r"\Z") for t in topics if "*" in t]
-    return lambda topic: topic in exact or any(p.match("/" + topic) for p in pats)
-
-
-def _chunk_rx(chunk: str) -> str:
-    # Matched against "/" + topic: every level is "/<chunk>"; "**" is zero or more levels.
-    if chunk == "**":
-        return "(?:/[^/]+)*"
-    return "/" + "[^/]*".join(re.escape(p) for p in chunk.split("*"))
 
 
 class McapLogReader:

@@ -42,8 +42,8 @@ ALLOWED: dict[str, set[str]] = {
     "validation": FOUNDATION | {"models", "assess", "sim", "config", "diagnostics", "mismatch"},
     "stream": CORE,
     "bus": CORE | {"cpa_stream", "stream"},
-    "recorders": CORE | {"cpa_stream", "stream"},
-    "replay": CORE | {"cpa_stream", "stream", "recorders"},
+    "recorders": CORE | {"cpa_stream", "stream", "bus"},   # the historian and the publishers ride on Zenoh
+    "replay": CORE | {"cpa_stream", "stream", "bus", "recorders"},
     "cli": CORE | {"cpa_stream", "stream", "bus", "recorders", "replay"},
 }
 #: areas that may import each I/O library

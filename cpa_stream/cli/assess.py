@@ -98,6 +98,7 @@ def _read_series(args: argparse.Namespace, losses: list[str]) -> tuple[str, dict
 
 def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict]:
     from replay.mcap_log import load_signals
+    from replay.topic_filter import resolve_topic
 
     if args.ts is not None:
         raise ConfigError("--ts: an MCAP log carries its own time stamps; give the sample time in --config (ts_s)")
@@ -111,9 +112,7 @@ def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict]:
               for topic, s in signals.items()}
     if args.config:
         return "", series
-    topic = args.topic or _only_y_topic(series, path)
-    if topic not in series:
-        raise DataFileError(f"{path}: no topic {topic!r}; topics: {', '.join(sorted(series))}")
+    topic = resolve_topic(args.topic, series, path) if args.topic else _only_y_topic(series, path)
     name = topic.split("/")[-2] if topic.count("/") >= 1 else topic
     return args.loop or name, {topic: series[topic]}
 

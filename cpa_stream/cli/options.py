@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from cpa_stream.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, MODES
+from cpa_stream.bus.endpoints import DEFAULT_GRACE_S, DEFAULT_ROUTER_ENDPOINT, MODES, Role
 from cpa_stream.cli.common import write_json
 
 if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsing and --help load no numerical stack
@@ -20,12 +20,15 @@ if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsi
     from cpa_stream.stream.runner import RunResult
     from recorders.rerun_sink import RecordingTarget, RerunSink
 
-__all__ = ["add_zenoh_args", "zenoh_config_from_args", "add_rerun_args", "recording_target", "add_loop_config_arg",
+__all__ = ["add_zenoh_args", "zenoh_config_from_args", "open_from_args", "add_grace_arg", "add_rerun_args", "recording_target", "add_loop_config_arg",
            "open_sink", "print_report"]
 
 
-def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+def add_zenoh_args(parser: argparse.ArgumentParser, role: Role = "dialer") -> argparse.ArgumentParser:
     """Add ``--mode``, ``--connect``, ``--listen``, ``--config`` (Zenoh tools' spelling).
+
+    ``role`` only changes the help text: the defaults it describes are
+    :func:`~cpa_stream.bus.zenoh_session.make_config`'s (a station listens where dialers connect).
 
     Examples
     --------
@@ -36,20 +39,37 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     g = parser.add_argument_group("zenoh", "session options (loopback-only, multicast scouting off by default)")
     g.add_argument("-m", "--mode", choices=MODES, default=None,
                    help="session mode (default: the --config file's, else peer)")
-    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT",
-                   help=f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER_ENDPOINT} for peer/client)")
-    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)")
+    if role == "station":
+        connect_help = "endpoint to connect to, repeatable (default: none; listen on 7447, or join it when taken)"
+        listen_help = f"endpoint to listen on, repeatable (default: {DEFAULT_ROUTER_ENDPOINT}, where publishers connect)"
+    else:
+        connect_help = f"endpoint to connect to, repeatable (default: {DEFAULT_ROUTER_ENDPOINT}, where record/watch listen)"
+        listen_help = "endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)"
+    g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT", help=connect_help)
+    g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT", help=listen_help)
     g.add_argument("-c", "--config", dest="zenoh_config", default=None, metavar="FILE",
                    help="Zenoh JSON5 configuration file; command-line options override it")
     return parser
 
 
-def zenoh_config_from_args(args: argparse.Namespace) -> zenoh.Config:
+def zenoh_config_from_args(args: argparse.Namespace, role: Role = "dialer") -> zenoh.Config:
     """The :func:`~cpa_stream.bus.zenoh_session.make_config` of parsed :func:`add_zenoh_args` options."""
     from cpa_stream.bus.zenoh_session import make_config
 
-    return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config)
+    return make_config(args.mode, connect=args.connect, listen=args.listen, config_file=args.zenoh_config, role=role)
+
+
+def open_from_args(args: argparse.Namespace, role: Role = "dialer") -> zenoh.Session:
+    """Open the session of a command's :func:`add_zenoh_args` options (a station whose port is taken joins it)."""
+    from cpa_stream.bus.zenoh_session import open_station
+
+    return open_station(args.mode, args.connect, args.listen, args.zenoh_config, role)
+
+
+def add_grace_arg(parser: argparse.ArgumentParser) -> None:
+    """``--match-grace S``: seconds before a publisher / recorder warns that nothing is matched."""
+    parser.add_argument("--match-grace", type=float, default=DEFAULT_GRACE_S, metavar="S",
+                        help=f"warn when no peer/subscriber is matched after S seconds (default {DEFAULT_GRACE_S:g})")
 
 
 def add_rerun_args(parser: argparse.ArgumentParser, *, zenoh_connect: bool = False) -> None:

@@ -21,13 +21,10 @@ import math
 import sys
 import time
 
-from cpa_stream.bus.zenoh_session import open_session
-from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.cli.options import add_grace_arg
+from cpa_stream.cli.options import add_zenoh_args, open_from_args
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.cli.common import add_json_arg, write_json
-from cpa_stream.cli.contract import EXIT_BAD_INPUT, finish
-from cpa_stream.cli.losses import pipeline_losses, read_losses, topic_losses
-from cpa_stream.stream.records import refusal
 
 __all__ = ["add_parser", "run"]
 
@@ -37,6 +34,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
     p.add_argument("log", metavar="LOG.mcap", help="MCAP log (docs/formats.md)")
     add_zenoh_args(p)
+    add_grace_arg(p)
     from cpa_stream.cli.options import add_loop_config_arg
     from cpa_stream.cli.options import add_rerun_args
 
@@ -58,14 +56,18 @@ def _publish(args) -> int:
 
     if not args.speed >= 0:
         raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
-    with open_session(zenoh_config_from_args(args)) as session:
+    with open_from_args(args) as session:
         rep = replay_to_zenoh(args.log, session, speed=args.speed, topics=args.topics,
-                              wait_subscribers_s=args.wait_subscribers)
+                              wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace)
     print(f"cpa-stream replay: {rep.messages} messages ({rep.payload_bytes} bytes) published in {rep.elapsed_s:.2f} s; "
           f"{rep.read.summary()}", file=sys.stderr)
+    if rep.unmatched:
+        print(f"cpa-stream replay: warning: no subscriber matched {len(rep.unmatched)} topic(s) (e.g. "
+              f"{rep.unmatched[0]}): their messages went nowhere", file=sys.stderr)
     write_json({"messages": rep.messages, "payload_bytes": rep.payload_bytes, "undecodable": rep.undecodable,
                 "elapsed_s": rep.elapsed_s, "stopped_early": rep.read.stopped_early, "error": rep.read.error,
-                "per_topic": rep.read.per_topic, "read": rep.read.to_dict()}, args.json)
+                "per_topic": rep.read.per_topic, "read": rep.read.to_dict(), "unmatched_topics": list(rep.unmatched)},
+               args.json)
     if not rep.read.messages:
         print(f"cpa-stream replay: error: no readable message ({rep.read.summary()})", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -17,22 +17,30 @@ of plant time), ``error`` / ``not assessed`` (the last window failed or was
 incomplete), ``unassessed`` (no live worker owns the loop), ``duplicated`` (two
 or more workers own it: overlapping shards), and ``silent`` for a worker whose
 liveliness token is up but whose document did not arrive in ``--timeout``.
+A document that is not a worker's (wrong types, nested too deeply, too large)
+is left out and named on stderr and under ``malformed`` in ``--json``.
+
+With no peer or router reachable within ``--timeout`` (default endpoint
+``tcp/127.0.0.1:7447``, where ``watch`` and ``record`` listen) it says so and
+exits 2.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from cpa_stream.bus.zenoh_session import open_session
-from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.bus.matching import wait_for_peers
+from cpa_stream.bus.endpoints import DEFAULT_ROUTER_ENDPOINT
+from cpa_stream.cli.options import add_zenoh_args, open_from_args
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.cli.common import add_json_arg, write_json
 
-__all__ = ["add_parser", "run", "loop_states", "collect"]
+__all__ = ["add_parser", "run", "loop_states", "collect", "EXIT_NO_PEER"]
+
+EXIT_NO_PEER = 2  #: nothing reachable: unusable input, nothing reported
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -50,9 +58,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def collect(session, prefix: str = "cpa", timeout_s: float = 3.0) -> tuple[dict[str, dict], list[str]]:
-    """``({worker_id: document}, [live worker ids])`` from the bus."""
+def collect(session, prefix: str = "cpa", timeout_s: float = 3.0,
+            malformed: dict[str, str] | None = None) -> tuple[dict[str, dict], list[str]]:
+    """``({worker_id: document}, [live worker ids])`` from the bus.
+
+    Every document is checked (:func:`~cpa_stream.bus.worker_document.parse_worker_document`);
+    one that is not a worker's is left out, its key and reason put in ``malformed`` and on stderr.
+    """
     from cpa_stream.bus.worker import WORKERS_CHUNK, workers_key
+    from cpa_stream.bus.worker_document import WorkerDocumentError, parse_worker_document
 
     alive = []
     for reply in session.liveliness().get(workers_key(prefix), timeout=timeout_s):
@@ -62,11 +76,15 @@ def collect(session, prefix: str = "cpa", timeout_s: float = 3.0) -> tuple[dict[
     for reply in session.get(workers_key(prefix), timeout=timeout_s):
         if reply.ok is None:
             continue
+        key = str(reply.ok.key_expr)
         try:
-            doc = json.loads(reply.ok.payload.to_bytes())
-            docs[str(doc["worker"])] = doc
-        except (ValueError, KeyError, TypeError):
-            print(f"cpa-stream status: ignoring a malformed worker document on {reply.ok.key_expr}", file=sys.stderr)
+            doc = parse_worker_document(reply.ok.payload.to_bytes())
+        except WorkerDocumentError as exc:
+            print(f"cpa-stream status: ignoring a malformed worker document on {key}: {exc}", file=sys.stderr)
+            if malformed is not None:
+                malformed[key] = str(exc)
+            continue
+        docs[doc["worker"]] = doc
     return docs, sorted(set(alive))
 
 
@@ -132,8 +150,14 @@ def run(args: argparse.Namespace) -> int:
     if not args.stale_hops > 0:
         raise InvalidParameterError(f"--stale-hops: expected a number of hops > 0, got {args.stale_hops}")
     configured = [u.name for u in load_config(args.loops_config).units] if args.loops_config else []
-    with open_session(zenoh_config_from_args(args)) as session:
-        docs, alive = collect(session, args.results_prefix, args.timeout)
+    malformed: dict[str, str] = {}
+    with open_from_args(args) as session:
+        if not wait_for_peers(session, args.timeout):  # gossip settled on at least one peer, or none in time
+            where = ", ".join(args.connect) or DEFAULT_ROUTER_ENDPOINT
+            print(f"cpa-stream status: error: no Zenoh peer or router reachable ({where}) within {args.timeout:g} s: "
+                  "is a watch / record running? (give -e ENDPOINT)", file=sys.stderr)
+            return EXIT_NO_PEER
+        docs, alive = collect(session, args.results_prefix, args.timeout, malformed)
     rows = loop_states(docs, configured, stale_hops=args.stale_hops)
     workers = [{"worker": wid, "shard": d.get("shard"), "host": d.get("host"), "pid": d.get("pid"),
                 "loops": len(d.get("loops") or {}), "queue_depth": (d.get("stats") or {}).get("queue_depth"),
@@ -148,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
     print("loops: " + ", ".join(f"{k} {n}" for k, n in sorted(counts.items())), file=out)
-    write_json({"workers": workers, "loops": rows, "counts": counts}, args.json)
+    write_json({"workers": workers, "loops": rows, "counts": counts, "malformed": malformed}, args.json)
     return 0
 
 

@@ -2,7 +2,7 @@
 
 Examples::
 
-    cpa-stream watch --config loops.toml -e tcp/127.0.0.1:7447 --save plant.rrd
+    cpa-stream watch --config loops.toml --save plant.rrd
     cpa-stream watch --key 'plant/**' --ts 1 --delay 4 --discover 10 --json -
 
 With ``--config`` the configured topics are subscribed (plus ``--key``, if given,
@@ -22,7 +22,10 @@ says so). SIGINT / SIGTERM (or ``--duration``) stop it: pending rows are assesse
 recording is closed validly, and the summary table plus the counts (gaps, bad
 samples, late, duplicates, unknown topics, malformed messages, skipped windows)
 go to stdout, with ``--json`` (``-`` for stdout) the same as JSON. Once
-subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr.
+subscribed it prints ``cpa-stream watch: watching <keys>`` on stderr. With no
+endpoint it listens on ``tcp/127.0.0.1:7447`` (where publishers connect by
+default; if the port is taken it joins the session there) and warns when no
+message arrived after ``--match-grace`` seconds.
 
 Many workers on one bus (docs/scaling.md): ``--shard K/N`` keeps the loops whose
 name hashes to shard K (:mod:`cpa_stream.stream.sharding`), so N workers started with
@@ -31,7 +34,12 @@ each other. Each worker announces itself on ``cpa/@workers/<--worker-id>``
 (liveliness token + a queryable with its loops and their last window; read by
 ``cpa-stream status``) and, with ``--state FILE``, resumes after a restart
 without a duplicated or lost window (:mod:`cpa_stream.bus.worker`).
-``--workers P`` assesses P windows at a time on worker processes.
+``--workers P`` assesses P windows at a time on worker processes. A fresh
+worker resumes only from its own ``--state`` log; ``--resume-from-bus`` also
+takes the last window that live results buses answer (a handover), but never
+one that ends after the latest sample it has received itself; what it skipped
+goes to stderr and ``--json`` (``worker``: ``ignored_claims``,
+``suppressed_windows``, ``lost_windows``).
 """
 from __future__ import annotations
 
@@ -41,9 +49,10 @@ import sys
 import threading
 import time
 
-from cpa_stream.bus.zenoh_session import open_session
-from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
+from cpa_stream.cli.options import add_grace_arg
+from cpa_stream.cli.options import add_zenoh_args, open_from_args
 from cpa_stream.errors import ConfigError, InvalidParameterError
+from cpa_stream.config.names import name_problem
 from cpa_stream.cli.common import add_json_arg
 
 __all__ = ["add_parser", "run", "READY_LINE"]
@@ -54,7 +63,8 @@ READY_LINE = "cpa-stream watch: watching"
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("watch", help="attach to a live Zenoh bus and assess the loops",
                               description=__doc__.splitlines()[0], conflict_handler="resolve")
-    add_zenoh_args(p)
+    add_zenoh_args(p, "station")
+    add_grace_arg(p)
     from cpa_stream.cli.options import add_loop_config_arg
     from cpa_stream.cli.options import add_rerun_args
 
@@ -75,6 +85,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="assessments in parallel on worker processes (default 1: one thread)")
     w.add_argument("--state", default=None, metavar="FILE",
                    help="resume log: after a restart, continue after the last window published")
+    w.add_argument("--resume-from-bus", action="store_true",
+                   help="also resume after the last window live results buses answer on cpa/*/window (a handover), "
+                        "once the received data shows that window has ended; default: only the --state log")
     w.add_argument("--max-subscriptions", type=int, default=256, metavar="K",
                    help="past K configured tags, subscribe each area's <area>/** and filter (default 256)")
     w.add_argument("--history-timeout", type=float, default=10.0, metavar="S",
@@ -96,9 +109,8 @@ def _check(args) -> None:
         raise InvalidParameterError(f"--discover: expected seconds > 0, got {args.discover}")
     if args.workers < 1:
         raise InvalidParameterError(f"--workers: expected an integer >= 1, got {args.workers}")
-    if args.worker_id is not None and (not args.worker_id or any(c in args.worker_id for c in "/*$?#@ ")):
-        raise InvalidParameterError(f"--worker-id: expected one key chunk without / * $ ? # @ or spaces, "
-                                    f"got {args.worker_id!r}")
+    if args.worker_id is not None and (problem := name_problem(args.worker_id)) is not None:
+        raise InvalidParameterError(f"--worker-id: expected one key chunk, {args.worker_id!r}: {problem}")
 
 
 def _discover(session, args, stop: threading.Event):
@@ -135,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
     try:
-        with open_session(zenoh_config_from_args(args)) as session:
+        with open_from_args(args, "station") as session:
             res = _watch(session, args, config, shard, stop, start)
     finally:
         for s, h in previous.items():
@@ -149,6 +161,7 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     from cpa_stream.cli.options import open_sink
     from cpa_stream.stream.runner import StreamRunner
     from cpa_stream.bus.worker import ShardWorker, covering_keys, default_worker_id
+    from cpa_stream.bus.matching import recorder_alone_message
     from cpa_stream.bus.zenoh_source import ZenohSource, keys_for_config
     from cpa_stream.stream.sharding import select_config
 
@@ -159,7 +172,8 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     if not config.units:
         print(f"cpa-stream watch: shard {shard} owns none of the configured loops", file=sys.stderr)
     worker = ShardWorker(session, config, shard=shard, worker_id=args.worker_id or default_worker_id(shard),
-                         prefix=args.results_prefix, state_path=args.state, history_timeout_s=args.history_timeout)
+                         prefix=args.results_prefix, state_path=args.state, history_timeout_s=args.history_timeout,
+                         resume_from_bus=args.resume_from_bus)
     bus = None if args.no_results else ResultsBus(session, args.results_prefix)
     runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
                           bus=worker.guard(bus), tap_signals=args.signals, workers=args.workers,
@@ -176,14 +190,24 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
         print(f"{READY_LINE} {' '.join(keys)} (shard {shard}, {len(config.units)} loops, worker "
               f"{worker.presence.worker_id})", file=sys.stderr, flush=True)
     worker.catch_up(runner, source, backlog, accept)
-    _wait(stop, source, runner, args.duration, start)
+    _wait(stop, source, runner, args.duration, start, alone=lambda: recorder_alone_message(
+        session, " ".join(source.keys), args.match_grace), grace_s=args.match_grace)
     stats = source.stop()
     res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
                               "worker": {"id": worker.presence.worker_id, "shard": str(shard),
                                          "resumed": worker.presence.resumed,
                                          "lost_windows": worker.presence.lost_windows,
                                          "history_samples": worker.history_samples,
-                                         "foreign_messages": worker.filter.foreign}})
+                                         "foreign_messages": worker.filter.foreign,
+                                         "bus_claims": {k: v for k, v in worker.done.items()
+                                                        if k in worker.bus_claims and k not in worker.ignored_claims},
+                                         "ignored_claims": worker.ignored_claims}})
+    res.extra["worker"]["suppressed_windows"] = worker.suppressed  # after close: the flushed windows count too
+    if worker.presence.resumed or worker.ignored_claims:
+        print(f"cpa-stream watch: resumed after {worker.presence.resumed or 'nothing'}; "
+              f"{worker.suppressed} window(s) at or before the resume point not republished; lost "
+              f"{worker.presence.lost_windows or 'none'}; ignored bus claims {sorted(worker.ignored_claims) or 'none'}",
+              file=sys.stderr)
     worker.close()
     if bus is not None:
         res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
@@ -191,11 +215,17 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
     return res
 
 
-def _wait(stop: threading.Event, source, runner, duration: float | None, start: float) -> None:
-    """Until stopped (signal or ``--duration``); a status line on stderr every 10 s."""
+def _wait(stop: threading.Event, source, runner, duration: float | None, start: float, *,
+          alone=None, grace_s: float = 0.0) -> None:
+    """Until stopped (signal or ``--duration``); a status line on stderr every 10 s; ``alone()`` warned once when
+    no message arrived within ``grace_s``."""
     last = start
+    warned = alone is None or not grace_s > 0
     while not stop.is_set():
         now = time.monotonic()
+        if not warned and now - start >= grace_s and source.stats.messages == 0:
+            warned = True
+            print(f"cpa-stream watch: warning: {alone()}", file=sys.stderr, flush=True)
         left = None if duration is None else start + duration - now
         if left is not None and left <= 0:
             return
