@@ -39,7 +39,7 @@ from cpa_stream.stream.shutdown import sigterm_as_interrupt
 from recorders.blueprints import log_summary, log_xcorr_envelope
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 
-__all__ = ["RerunSink", "RecordingTarget", "open_recording", "serve_loopback", "make_blueprint"]
+__all__ = ["RerunSink", "RecordingTarget", "describe_target", "open_recording", "serve_loopback", "make_blueprint"]
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +63,16 @@ class RecordingTarget:
     @property
     def wants_viewer(self) -> bool:
         return self.connect or self.serve
+
+
+def describe_target(target: RecordingTarget, default_save: str | None = None) -> str:
+    """Where :func:`open_recording` sends a recording, in words ("demo.rrd", "a viewer at URL", …)."""
+    save = target.save or (None if target.wants_viewer else default_save)
+    if save:
+        return str(save)
+    if target.serve:
+        return "a loopback gRPC server for viewers"
+    return f"the viewer at {target.url}" if target.url else "the local Rerun viewer"
 
 
 def open_recording(
@@ -186,8 +196,10 @@ class RerunSink:
         Draws a constant reference line at this Harris index.
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None):
+    def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None,
+                 destination: str | None = None):
         self.rec = rec
+        self.destination = destination   #: where the recording goes (a file, a viewer), for the user to be told
         self.band_method = band_method
         self.alarm_xi = alarm_xi
         self._styled: set[str] = set()

@@ -26,7 +26,6 @@ Examples
 from __future__ import annotations
 
 import mmap
-import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -172,7 +172,7 @@ def _tls_recorder(tmp_path, certs, mtls: bool, n: int):
     f = _server_file(certs, port, mtls)
     conf = make_config(None, config_file=f)
     assert _get(conf, "connect/endpoints") == [], "a TLS listener must not also dial plain TCP :7447"
-    rec = spawn(["cpa_stream.cli.main", "record", "--out", str(tmp_path / "tls.mcap"), "--config", str(f),
+    rec = spawn(["cpa_stream.cli.main", "record", "--out", str(tmp_path / "tls.mcap"), "--zenoh-config", str(f),
                  "--max-messages", str(n), "--duration", "30", "--json", "-"])
     rec.wait_for("cpa-stream record: recording", timeout=20)
     return port, rec

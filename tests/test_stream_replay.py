@@ -98,3 +98,15 @@ def test_replay_publish_puts_every_message_on_zenoh(log, tmp_path):
     rrc, rout, rerr = rec.finish(timeout=40)
     assert (prc, rrc) == (0, 0), perr + rerr
     assert json.loads(pout)["messages"] == 28 == json.loads(rout)["messages"]
+
+
+def test_replay_says_what_it_wrote_and_counts_unknown_topics_apart_from_messages(log, tmp_path, capsys, monkeypatch):
+    path, cfg = log
+    monkeypatch.chdir(tmp_path)
+    text = TOML.replace(f'u = "{U}"\n', "")                     # the u topic is now unknown to the config
+    (tmp_path / "y_only.toml").write_text(text)
+    assert main(["replay", str(path), "--config", str(tmp_path / "y_only.toml")]) == 0
+    out = capsys.readouterr()
+    said = out.out + out.err
+    assert "recording written to replay.rrd" in said and (tmp_path / "replay.rrd").exists()
+    assert "unknown topics 1 (14 messages)" in said

@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.signal import lfilter
 
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
 from cpa_stream.assess.intervals import ALL_METHODS, check_level, check_methods

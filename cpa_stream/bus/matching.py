@@ -34,8 +34,7 @@ import zenoh
 
 from cpa_stream.bus.endpoints import DEFAULT_GRACE_S, DEFAULT_ROUTER_ENDPOINT
 
-__all__ = ["DEFAULT_GRACE_S", "MatchTracker", "connected_peers", "wait_for_peers", "recorder_alone_message",
-           "add_grace_arg"]
+__all__ = ["DEFAULT_GRACE_S", "MatchTracker", "connected_peers", "wait_for_peers", "recorder_alone_message"]
 
 log = logging.getLogger(__name__)
 _POLL_S = 0.25

@@ -50,7 +50,6 @@ import logging
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
 
 import zenoh
 

@@ -38,7 +38,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser, role: Role = "dialer") -> ar
     """
     g = parser.add_argument_group("zenoh", "session options (loopback-only, multicast scouting off by default)")
     g.add_argument("-m", "--mode", choices=MODES, default=None,
-                   help="session mode (default: the --config file's, else peer)")
+                   help="session mode (default: the --zenoh-config file's, else peer)")
     if role == "station":
         connect_help = "endpoint to connect to, repeatable (default: none; listen on 7447, or join it when taken)"
         listen_help = f"endpoint to listen on, repeatable (default: {DEFAULT_ROUTER_ENDPOINT}, where publishers connect)"
@@ -47,8 +47,9 @@ def add_zenoh_args(parser: argparse.ArgumentParser, role: Role = "dialer") -> ar
         listen_help = "endpoint to listen on, repeatable (default: tcp/127.0.0.1:0 peer, :7447 router)"
     g.add_argument("-e", "--connect", action="append", default=[], metavar="ENDPOINT", help=connect_help)
     g.add_argument("-l", "--listen", action="append", default=[], metavar="ENDPOINT", help=listen_help)
-    g.add_argument("-c", "--config", dest="zenoh_config", default=None, metavar="FILE",
-                   help="Zenoh JSON5 configuration file; command-line options override it")
+    g.add_argument("-c", "--zenoh-config", dest="zenoh_config", default=None, metavar="FILE",
+                   help="Zenoh JSON5 configuration file; command-line options override it "
+                        "(--config is always a loop configuration)")
     return parser
 
 
@@ -98,26 +99,24 @@ def recording_target(args: argparse.Namespace) -> RecordingTarget:
                            url=getattr(args, "rerun_url", None), serve=bool(getattr(args, "rerun_serve", False)))
 
 
-def add_loop_config_arg(parser, *, required: bool = False) -> None:
-    """``--config LOOPS.toml`` (docs/formats.md#loop-configuration). Call after ``add_zenoh_args`` on a parser made with
-    ``conflict_handler="resolve"``: Zenoh's own JSON5 file then stays on ``-c`` / ``--zenoh-config``."""
+def add_loop_config_arg(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
+    """``--config LOOPS.toml`` (docs/formats.md#loop-configuration): on every verb ``--config`` is the loop
+    configuration, and Zenoh's JSON5 file is ``-c`` / ``--zenoh-config``."""
     parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
                         help="loop configuration (TOML, docs/formats.md)")
-    if any(a.dest == "zenoh_config" for a in parser._actions):
-        parser.add_argument("--zenoh-config", dest="zenoh_config", metavar="FILE",
-                            help="Zenoh JSON5 configuration file (also -c)")
 
 
 def open_sink(args: argparse.Namespace, application_id: str, config: PipelineConfig, *, default_save: str | None,
               recording_id: str | None = None):
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
     from cpa_stream.assess.verdict import XI_ALARM
-    from recorders.rerun_sink import RerunSink, make_blueprint, open_recording
+    from recorders.rerun_sink import RerunSink, describe_target, make_blueprint, open_recording
 
     blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
-    rec = open_recording(recording_target(args), application_id, recording_id=recording_id, blueprint=blueprint,
+    target = recording_target(args)
+    rec = open_recording(target, application_id, recording_id=recording_id, blueprint=blueprint,
                          default_save=default_save)
-    return RerunSink(rec, alarm_xi=XI_ALARM)
+    return RerunSink(rec, alarm_xi=XI_ALARM, destination=describe_target(target, default_save))
 
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
@@ -130,11 +129,16 @@ def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None
     counts = {k: sum(sum(v[k].values()) for v in s["loops"].values())
               for k in ("gaps", "bad_quality", "non_finite", "late", "duplicates")}
     w = s["windows"]
+    unknown = s["unknown_topics"]
     print(f"samples {s['samples_in']}, gaps {counts['gaps']}, bad quality {counts['bad_quality']}, "
           f"non-finite {counts['non_finite']}, late {counts['late']}, duplicates {counts['duplicates']}, "
-          f"unknown topics {sum(s['unknown_topics'].values())}, malformed messages {s['bad_messages']}; "
+          f"unknown topics {len(unknown)} ({sum(unknown.values())} messages), malformed messages {s['bad_messages']}; "
           f"windows {w['submitted']} ({w['assessed']} assessed, {w['incomplete']} incomplete, "
           f"{w['skipped']} skipped, {w['failed']} failed)", file=out)
     if res.events:
         print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(res.events.items())), file=out)
+    if res.extra.get("recording"):
+        print(f"recording written to {res.extra['recording']} (open it with: rerun {res.extra['recording']})"
+              if str(res.extra["recording"]).endswith(".rrd") else f"recording sent to {res.extra['recording']}",
+              file=out)
     write_json(res.to_json(), getattr(args, "json", None))

@@ -21,17 +21,19 @@ import math
 import sys
 import time
 
-from cpa_stream.cli.options import add_grace_arg
-from cpa_stream.cli.options import add_zenoh_args, open_from_args
-from cpa_stream.errors import InvalidParameterError
 from cpa_stream.cli.common import add_json_arg, write_json
+from cpa_stream.cli.contract import EXIT_BAD_INPUT, finish
+from cpa_stream.cli.losses import pipeline_losses, read_losses, topic_losses
+from cpa_stream.cli.options import add_grace_arg, add_zenoh_args, open_from_args
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.stream.records import refusal
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("replay", help="replay an MCAP log into the pipeline or onto Zenoh",
-                              description=__doc__.splitlines()[0], conflict_handler="resolve")
+                              description=__doc__.splitlines()[0])
     p.add_argument("log", metavar="LOG.mcap", help="MCAP log (docs/formats.md)")
     add_zenoh_args(p)
     add_grace_arg(p)

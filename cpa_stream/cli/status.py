@@ -45,7 +45,7 @@ EXIT_NO_PEER = 2  #: nothing reachable: unusable input, nothing reported
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("status", help="list workers and loops on the bus (a loop nobody assesses shows)",
-                              description=__doc__.splitlines()[0], conflict_handler="resolve")
+                              description=__doc__.splitlines()[0])
     add_zenoh_args(p)
     from cpa_stream.cli.options import add_loop_config_arg
 

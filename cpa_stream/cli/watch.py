@@ -62,7 +62,7 @@ READY_LINE = "cpa-stream watch: watching"
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("watch", help="attach to a live Zenoh bus and assess the loops",
-                              description=__doc__.splitlines()[0], conflict_handler="resolve")
+                              description=__doc__.splitlines()[0])
     add_zenoh_args(p, "station")
     add_grace_arg(p)
     from cpa_stream.cli.options import add_loop_config_arg

@@ -43,7 +43,6 @@ from cpa_stream.models.ar import (
     prepare_blocks,
 )
 from cpa_stream.checks import check_choice, check_int
-from cpa_stream.errors import ConstantDataError
 from cpa_stream.models.ar_kernels import burg_recursion, nested_coefficients, nested_ls
 
 __all__ = ["select_ar_order", "select_ar_order_products", "information_criterion", "CRITERIA"]

@@ -51,7 +51,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cpa_stream.config import GroupConfig, LoopConfig, PipelineConfig
-from cpa_stream.errors import CpaError, PayloadError
+from cpa_stream.errors import PayloadError
 from cpa_stream.stream.alignment import (
     BAD_QUALITY,
     MISSING,

@@ -24,11 +24,10 @@ assessed* window, the vocabulary the viewer's ranking uses too.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -293,7 +292,9 @@ class StreamRunner:
                     self.sink.close()
         stats = self.pipeline.stats()
         return RunResult(self.summary(), {k: list(v) for k, v in self.windows.items()}, stats,
-                         dict(self.event_counts), list(self.first_events), dict(extra or {}))
+                         dict(self.event_counts), list(self.first_events),
+                         {**({"recording": self.sink.destination} if getattr(self.sink, "destination", None) else {}),
+                          **(extra or {})})
 
     def _log_tap(self) -> None:
         for topic, parts in (self._tap or {}).items():
