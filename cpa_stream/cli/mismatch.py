@@ -36,7 +36,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="OUT.md", default=None, help="write a markdown report with PNG plots (needs matplotlib)")
     p.add_argument("--out-model", metavar="CORRECTED.toml", default=None, help="write the corrected model file")
     p.add_argument("--max-iter", type=int, default=3, metavar="K", help="rounds of find → name → add (default 3)")
-    p.add_argument("--seed", type=int, default=None, help="bootstrap seed")
+    p.add_argument("--seed", type=int, default=0,
+                   help="bootstrap seed (default 0: the same data give the same intervals on every run; printed)")
     p.add_argument("--reps", type=int, default=200, help="bootstrap replicates (default 200)")
     p.add_argument("--level", type=float, default=0.95, help="family-wise level / interval level (default 0.95)")
     p.add_argument("--n-coef", type=int, default=None, help="coefficients of θ̂ (default: from the model's settling time)")
@@ -151,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
     pm = load_model(args.model)
     data = load_data(args.data, pm, prefix=args.prefix)
     say = lambda m: print(f"cpa-stream mismatch: {m}", file=sys.stderr)  # noqa: E731
+    say(f"bootstrap seed {args.seed} (--seed to change it)")
     result = run_workflow(pm, data, holdout=args.holdout, max_iter=args.max_iter, n_coef=args.n_coef, n_boot=args.reps,
                           level=args.level, seed=args.seed, progress=say)
     _print_summary(result)
