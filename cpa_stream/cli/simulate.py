@@ -171,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"cpa-stream simulate: {sc.name}, {res.n_samples} samples x {len(signals)} topics"
           + (f", {summary['mcap']['messages']} messages -> {args.mcap}" if args.mcap else "")
           + (f", {summary['published']['messages']} messages published" if args.publish else ""), file=sys.stderr)
+    print("cpa-stream simulate: topics " + ", ".join(sorted(signals)), file=sys.stderr)
     write_json(summary, args.json)
     return 0
 
