@@ -138,3 +138,26 @@ y = "plant/a/{name}/y"
     assert "shared_with" not in (by["TIC3"].diagnosis or {})
     table = summary_table(res.summary)
     assert "diagnosis" in table.splitlines()[0] and "common root cause" in table
+
+
+def test_assess_takes_op_sp_and_mode_columns_of_a_historian_export(tmp_path, capsys):
+    from cpa_stream.cli.main import main
+
+    n = 1200
+    rng = np.random.default_rng(4)
+    sp = np.r_[np.full(600, 2.0), np.full(600, 3.0)]
+    pv = sp + _noise(n, seed=4)
+    op = 50 + rng.standard_normal(n)
+    mode = np.r_[np.ones(1000), np.zeros(200)]
+    rows = "\n".join(f"{k},{pv[k]:.6f},{op[k]:.6f},{sp[k]:.6f},{int(mode[k])}" for k in range(n))
+    (tmp_path / "h.csv").write_text("t,FIC1.PV,FIC1.OP,FIC1.SP,FIC1.MODE\n" + rows + "\n")
+    rc = main(["assess", str(tmp_path / "h.csv"), "--column", "FIC1.PV", "--op-column", "FIC1.OP", "--sp-column",
+               "FIC1.SP", "--mode-column", "FIC1.MODE", "--delay", "2", "--window", "400", "--reps", "49", "--quiet",
+               "--json", str(tmp_path / "h.json")])
+    assert rc == 3                                     # the manual span is refused: a partial result, said on stderr
+    (loop,) = json.loads((tmp_path / "h.json").read_text())["loops"]
+    wins = loop["windows"]
+    assert [w["assessed_on"] for w in wins] == ["error", "error", None]
+    assert any(f.startswith("set-point moved") for f in wins[1]["flags"])
+    assert wins[2]["flags"][0].startswith("not assessed: loop not in automatic/cascade")
+    assert "window(s) refused" in capsys.readouterr().err

@@ -37,6 +37,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
     src.add_argument("--config", help="loop configuration (TOML, keys in docs/formats.md); otherwise one loop from --column/--topic")
     src.add_argument("--column", help="output (PV) column: a name, or a 1-based number for header-less files")
     src.add_argument("--columns", help="comma-separated names for a header-less whitespace file")
+    src.add_argument("--op-column", metavar="NAME", help="controller output (OP) column: validity and stiction checks")
+    src.add_argument("--sp-column", metavar="NAME",
+                     help="set-point (SP) column: the control error is assessed (docs/methods.md#set-point-and-mode)")
+    src.add_argument("--mode-column", metavar="NAME",
+                     help="mode column (0 manual, 1 automatic, 2 cascade): only controlling spans are assessed")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
     src.add_argument("--ts", type=float, default=None,
@@ -86,8 +91,9 @@ def _int(text: str, name: str) -> int:
         raise ConfigError(f"{name}: expected an integer or 'aic', got {text!r}") from None
 
 
-def _read_series(args: argparse.Namespace, losses: list[str]) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """``(default loop name, {topic: (t, v)})`` from the input file; what the reading lost goes to ``losses``."""
+def _read_series(args: argparse.Namespace, losses: list[str]) -> tuple[str, dict, dict[str, str]]:
+    """``(default loop name, {topic: (t, v)}, {signal: topic})`` from the input file (the roles only for a single
+    loop from the command line); what the reading lost goes to ``losses``."""
     path = args.file
     if not Path(path).is_file():
         raise FileNotFoundError(f"no such data file: {path}")
@@ -96,7 +102,7 @@ def _read_series(args: argparse.Namespace, losses: list[str]) -> tuple[str, dict
     return _read_tabular(path, args, losses)
 
 
-def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict]:
+def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict, dict[str, str]]:
     from replay.mcap_log import load_signals
     from replay.topic_filter import resolve_topic
 
@@ -111,10 +117,13 @@ def _read_mcap(path: str, args, losses: list[str]) -> tuple[str, dict]:
     series = {topic: (np.asarray(s.t), np.where(np.asarray(s.q if s.q is not None else 0) == 0, s.v, np.nan))
               for topic, s in signals.items()}
     if args.config:
-        return "", series
+        return "", series, {}
     topic = resolve_topic(args.topic, series, path) if args.topic else _only_y_topic(series, path)
     name = topic.split("/")[-2] if topic.count("/") >= 1 else topic
-    return args.loop or name, {topic: series[topic]}
+    roles = {"y": topic}
+    if topic.endswith("/y"):                 # the loop's OP, SP and mode beside its PV, when the log has them
+        roles.update({sig: topic[:-1] + sig for sig in ("u", "r", "mode") if topic[:-1] + sig in series})
+    return args.loop or name, {key: series[key] for key in roles.values()}, roles
 
 
 def _only_y_topic(series: dict, path: str) -> str:
@@ -138,7 +147,7 @@ def _row_range(text: str | None, n: int) -> slice:
     return slice(a - 1, b)
 
 
-def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict]:
+def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[str, str]]:
     from replay.tabular import read_table
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
@@ -153,11 +162,21 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict]:
     else:
         t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or 1.0)
     if args.config:
-        return "", {name: (t, col[rows]) for name, col in table.columns.items()}
+        return "", {name: (t, col[rows]) for name, col in table.columns.items()}, {}
     if not args.column:
         raise ConfigError("--column: name the output (PV) column to assess, or give --config")
     name = f"col{args.column}" if args.column.isdigit() and f"col{args.column}" in table.columns else args.column
-    return args.loop or name, {name: (t, table.column(name)[rows])}
+    series, roles = {name: (t, table.column(name)[rows])}, {"y": name}
+    for signal, column in _extra_columns(args).items():
+        key = f"col{column}" if column.isdigit() and f"col{column}" in table.columns else column
+        series[key], roles[signal] = (t, table.column(key)[rows]), key
+    return args.loop or name, series, roles
+
+
+def _extra_columns(args) -> dict[str, str]:
+    """``{signal: column}`` of the OP, SP and mode columns named on the command line."""
+    given = {"u": args.op_column, "r": args.sp_column, "mode": args.mode_column}
+    return {k: str(v) for k, v in given.items() if v}
 
 
 def _spacing(t: np.ndarray) -> float:
@@ -174,7 +193,7 @@ def _check_ts_against_t(ts: float | None, t: np.ndarray, path: str) -> None:
                           "the 't' column is the time base; drop --ts")
 
 
-def _single_loop_config(loop: str, topic: str, t: np.ndarray, args, n: int) -> PipelineConfig:
+def _single_loop_config(loop: str, roles: dict[str, str], t: np.ndarray, args, n: int) -> PipelineConfig:
     if args.delay is None:
         raise ConfigError("--delay: the Harris horizon b (samples of dead time + 1, docs/methods.md#harris-index) "
                           "is required")
@@ -189,7 +208,7 @@ def _single_loop_config(loop: str, topic: str, t: np.ndarray, args, n: int) -> P
                             f"no window fits; use --window {n} or less")
     window = args.window or n
     doc = {"defaults": {"window": window, "hop": args.hop or window, "backlog": "keep_all", **_overrides(args)},
-           "loop": [{"name": loop, "ts_s": ts, "delay_samples": args.delay, "y": topic, "t0_s": float(t[0])}]}
+           "loop": [{"name": loop, "ts_s": ts, "delay_samples": args.delay, "t0_s": float(t[0]), **roles}]}
     return config_from_dict(doc)
 
 
@@ -242,13 +261,13 @@ def run(args: argparse.Namespace) -> int:
     from cpa_stream.stream.records import loop_record
 
     losses: list[str] = []
-    loop, series = _read_series(args, losses)
+    loop, series, roles = _read_series(args, losses)
     if args.config:
         cfg = _file_config(args)
         losses += topic_losses(cfg, series, args.file)
     else:
-        (topic, (t, v)), = series.items()
-        cfg = _single_loop_config(loop, topic, t, args, len(v))
+        t, v = series[roles["y"]]
+        cfg = _single_loop_config(loop, roles, t, args, len(v))
     results, events = [], []
     with Pipeline(cfg, on_result=results.append, on_event=events.append, mode="inline") as pipe:
         for topic, (t, v) in series.items():
