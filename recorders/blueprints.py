@@ -8,12 +8,18 @@ with 1000 loops stays navigable; then one tab per loop with
 * the closed-loop settling time τ_s [samples] with its band, the selected model
   order and the stationarity verdict per window;
 * the raw signals (PV/SP/prediction, OP/dither) and the ε–dither cross-correlation
-  bars r(k) with their ±1.96/√N band;
+  bars r(k) with their ±1.96/√N band — on a loop without dither the correlation view
+  is left out and the OP view says "no dither on this loop";
 
-one tab per mismatch pair (θ̂ impulse response with bands, SPEC §8) and the
-before/after prediction-error panel (SPEC §9), a validation tab (SPEC §4), and the
-event log along the bottom. Names, colours and units are set here, as view
-overrides, so every writer gets the same picture.
+every index drawn as a line *and* a point per window (one window still shows), its
+interval as a shaded band; one tab per mismatch pair (θ̂ by lag as bars with their
+band, ``docs/methods.md#mismatch``) and the before/after prediction-error tab, a
+validation tab, and the event log along the bottom. Everything a mismatch
+recording shows outside the before/after signals is timeline-free (bars, Markdown),
+because a Rerun view always uses the one timeline the time panel has selected.
+Names, colours and units are set here, as view overrides, so every writer gets the
+same picture; where a view has one series plus its band, the title names the
+colours and the legend is off, so no legend covers the first windows.
 
 The ranking and the correlation envelope are data, not layout: :func:`log_summary`
 writes ``summary/…`` (the ranking table, ranked ξ bars, loop counts) and
@@ -41,10 +47,12 @@ import rerun.blueprint as rrb
 from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, verdict
 from cpa_stream.errors import ConfigError
 
+from recorders.timelines import PLANT_TIME, set_times
+
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
-    "log_summary", "log_xcorr_envelope", "rank_loops", "ranking_markdown", "LoopRankResult",
-    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY",
+    "log_summary", "log_xcorr_envelope", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
+    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS",
 ]
 
 #: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
@@ -70,11 +78,30 @@ SIGNAL_NAMES: dict[str, tuple[str, str]] = {
 #: entity paths the summary writer uses
 SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
            "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}
+#: bar colour of a loop in the ranked bars, by its verdict (``cpa_stream.assess.verdict``)
+VERDICT_COLOURS: dict[str, tuple[int, int, int]] = {
+    "poor": PALETTE["alarm"], "marginal": (255, 127, 14), "slow": PALETTE["settling"], "ok": PALETTE["eta"]}
+#: dither roles: a loop with none of them has no OP/dither or ε–dither correlation data
+DITHER_ROLES = frozenset({"ud", "rd"})
 
 
 
 def _lines(name: str, color: str, width: float = 2.0) -> rr.SeriesLines:
     return rr.SeriesLines(names=name, colors=[PALETTE[color]], widths=width)
+
+
+def _points(name: str, color: str, size: float = 3.0) -> rr.SeriesPoints:
+    return rr.SeriesPoints(names=name, colors=[PALETTE[color]], marker_sizes=size)
+
+
+def _line_and_points(name: str, color: str, width: float = 2.0, size: float = 3.0) -> list:
+    """A line through the windows and a point on each: one window still shows."""
+    return [_lines(name, color, width), _points(name, color, size)]
+
+
+def _band(name: str, color: str) -> rr.Measurements:
+    """Style of a ``…/band`` entity: the ±σ band of a ``Measurements`` drawn shaded, its centre line hidden."""
+    return rr.Measurements.from_fields(names=name, colors=[PALETTE[color]], widths=[0.0])
 
 
 def _whole_history() -> rrb.TimeAxis:
@@ -83,9 +110,9 @@ def _whole_history() -> rrb.TimeAxis:
     return rrb.TimeAxis(view_range=rrb.TimeRange(start=everything, end=everything))
 
 
-def _ts_view(name: str, series: Mapping[str, rr.SeriesLines | rr.SeriesPoints], *, y_range: tuple[float, float] | None = None,
-             legend: bool = True, corner: str = "LeftTop") -> rrb.TimeSeriesView:
-    """A time-series view over exactly ``series`` (path → style), legend top-left."""
+def _ts_view(name: str, series: Mapping[str, Any], *, y_range: tuple[float, float] | None = None,
+             legend: bool = False, corner: str = "RightTop") -> rrb.TimeSeriesView:
+    """A time-series view over exactly ``series`` (path → style or styles); legend off unless asked for."""
     return rrb.TimeSeriesView(
         name=name, origin="/", contents=[f"+ {p}" for p in series], overrides=dict(series), axis_x=_whole_history(),
         axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=False) if y_range else None,
@@ -93,72 +120,97 @@ def _ts_view(name: str, series: Mapping[str, rr.SeriesLines | rr.SeriesPoints], 
     )
 
 
+def _with_band(base: str, label: str, color: str, band_color: str, band: str) -> dict[str, Any]:
+    """An index (line + points), its interval shaded, and the interval's edges thin (they set the y range)."""
+    return {f"{base}/band": _band(f"{label} 95% interval ({band})", band_color),
+            f"{base}/ci_low": _line_and_points(f"{label} 95% low", band_color, 1.0, 2.0),
+            f"{base}/ci_high": _line_and_points(f"{label} 95% high", band_color, 1.0, 2.0),
+            base: _line_and_points(label, color, 2.5, 3.5)}
+
+
 # --------------------------------------------------------------------------- per loop
 def _index_views(base: str, alarm_xi: float | None, band: str) -> list[rrb.View]:
-    xi = {f"{base}/harris/xi": _lines("ξ (Harris index)", "index", 2.5),
-          f"{base}/harris/xi/ci_low": _lines(f"ξ 95% low ({band})", "band", 1.0),
-          f"{base}/harris/xi/ci_high": _lines(f"ξ 95% high ({band})", "band", 1.0)}
+    xi = _with_band(f"{base}/harris/xi", "ξ (Harris index)", "index", "band", band)
+    alarm = ""
     if alarm_xi is not None:
         xi[f"{base}/harris/xi/alarm"] = _lines(f"alarm ξ = {alarm_xi:g}", "alarm", 2.5)
-    eta = {f"{base}/harris/eta": _lines("η = 1/ξ (1 = minimum variance)", "eta", 2.5),
-           f"{base}/harris/eta/ci_low": _lines("η 95% low", "band", 1.0),
-           f"{base}/harris/eta/ci_high": _lines("η 95% high", "band", 1.0)}
-    return [_ts_view("Harris index ξ  (1 = minimum variance; higher = worse)", xi),
-            _ts_view("η = 1/ξ  (0–1, higher = better)", eta, y_range=(0.0, 1.05))]
+        alarm = f", red line: alarm ξ = {alarm_xi:g}"
+    eta = _with_band(f"{base}/harris/eta", "η = 1/ξ", "eta", "band", band)
+    return [_ts_view(f"Harris index ξ (blue; 1 = minimum variance, higher = worse), shaded: 95% {band}{alarm}", xi),
+            _ts_view("η = 1/ξ (green; 0–1, higher = better), shaded: 95% interval", eta, y_range=(0.0, 1.05))]
 
 
 def _model_views(base: str, band: str) -> list[rrb.View]:
-    st = {f"{base}/settling_time": _lines("τ_s", "settling", 2.5),
-          f"{base}/settling_time/ci_low": _lines(f"τ_s 95% low ({band})", "settling_band", 1.0),
-          f"{base}/settling_time/ci_high": _lines(f"τ_s 95% high ({band})", "settling_band", 1.0)}
-    return [_ts_view("closed-loop settling time τ_s [samples]", st),
-            _ts_view("model order p (AIC)", {f"{base}/order": _lines("order p", "order")}, legend=False),
-            _ts_view("stationary window? (1 = yes, 0 = no)", {f"{base}/stationary": _lines("stationary", "stationary")},
-                     y_range=(-0.1, 1.1), legend=False)]
+    st = _with_band(f"{base}/settling_time", "τ_s", "settling", "settling_band", band)
+    return [_ts_view(f"closed-loop settling time τ_s [samples] (purple), shaded: 95% {band}", st),
+            _ts_view("model order p (AIC)", {f"{base}/order": _line_and_points("order p", "order")}),
+            _ts_view("stationary window? (1 = yes, 0 = no)",
+                     {f"{base}/stationary": _line_and_points("stationary", "stationary", 1.0, 4.0)},
+                     y_range=(-0.1, 1.1))]
 
 
-def _signal_views(base: str) -> list[rrb.View]:
+def _signal_views(base: str, dither: bool | None) -> list[rrb.View]:
     def group(roles: Sequence[str]) -> dict[str, rr.SeriesLines]:
         return {f"{base}/signals/{s}": _lines(SIGNAL_NAMES[s][0], SIGNAL_NAMES[s][1], 1.2) for s in roles}
 
-    return [_ts_view("process: PV, SP, prediction", group(["y", "r", "yhat"])),
-            _ts_view("controller: OP and dither", group(["u", "ud", "rd"])),
+    process = _ts_view("process: PV (blue), SP (grey), prediction ŷ (green)", group(["y", "r", "yhat"]))
+    if dither is False:
+        return [process, _ts_view("controller: OP (orange) — no dither on this loop", group(["u"]))]
+    return [process, _ts_view("controller: OP (orange), dither (olive)", group(["u", "ud", "rd"])),
             rrb.BarChartView(origin=f"{base}/xcorr", name="ε–dither cross-correlation r(k) by lag k "
                              "(blue past the grey ±1.96/√N band = significant)", plot_legend=rrb.PlotLegend(visible=False))]
 
 
-def loop_tab(loop: str, *, alarm_xi: float | None = None, band_method: str = BAND_METHOD) -> rrb.Vertical:
-    """The tab of one loop: indices with bands (top), model (middle), signals and correlations (bottom)."""
+def loop_tab(loop: str, *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
+             dither: bool | None = None) -> rrb.Vertical:
+    """The tab of one loop: indices with bands (top), model (middle), signals and correlations (bottom).
+
+    ``dither=False`` (the loop has no dither signal) leaves out the views that cannot have
+    data and says so; ``None`` (not known) draws them all.
+    """
     base = f"loops/{loop}"
+    signals = _signal_views(base, dither)
     return rrb.Vertical(
         rrb.Horizontal(*_index_views(base, alarm_xi, band_method), column_shares=[2, 1]),
         rrb.Horizontal(*_model_views(base, band_method), column_shares=[2, 1, 1]),
-        rrb.Horizontal(*_signal_views(base), column_shares=[2, 2, 2]),
+        rrb.Horizontal(*signals, column_shares=[2] * len(signals)),
         row_shares=[3, 2, 2], name=loop,
     )
 
 
+def has_dither(signals: Mapping[str, Any] | Sequence[str] | None) -> bool | None:
+    """Whether a loop's signal roles include a dither (``None`` when they are not known)."""
+    return None if signals is None else bool(DITHER_ROLES & set(signals))
+
+
 def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
-              max_tabs: int = 50) -> list[rrb.Vertical]:
-    """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest)."""
-    return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method) for lp in list(loops)[:max_tabs]]
+              max_tabs: int = 50, signals: Mapping[str, Any] | None = None) -> list[rrb.Vertical]:
+    """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest);
+    ``signals`` maps a loop to its signal roles (see :func:`loop_tab`)."""
+    return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method,
+                     dither=None if signals is None else has_dither(signals.get(lp, ())))
+            for lp in list(loops)[:max_tabs]]
 
 
 # --------------------------------------------------------------------------- plant summary
 def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20) -> rrb.Horizontal:
-    """The plant overview: the ranking table (worst ξ first), ranked bars, and counts over time."""
+    """The plant overview: the ranking table (worst ξ first), ranked bars by loop name, and counts over time."""
     # points, not lines: a batch run writes one count, which a line would not show
     counts = {SUMMARY["assessed"]: rr.SeriesPoints(names="loops assessed", colors=[PALETTE["sp"]], marker_sizes=4.0)}
     if alarm_xi is not None:
         counts[SUMMARY["above_alarm"]] = rr.SeriesPoints(names=f"loops with ξ > {alarm_xi:g}",
                                                          colors=[PALETTE["alarm"]], marker_sizes=5.0)
-    trend = {f"loops/{lp}/harris/xi": rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5)
+    trend = {f"loops/{lp}/harris/xi": [rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5),
+                                       rr.SeriesPoints(names=lp, colors=[CYCLE[k % len(CYCLE)]], marker_sizes=2.5)]
              for k, lp in enumerate(list(loops)[:max_series])}
-    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name="latest ξ per loop, worst first (bar k = rank k)",
-                              plot_legend=rrb.PlotLegend(visible=False)),
-             _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts)]
+    alarm = f"; pink: up to the alarm ξ = {alarm_xi:g}, a bar above it is above alarm" if alarm_xi is not None else ""
+    # the legend names the bars (worst at the left, so the legend sits over the short bars on the right)
+    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ per loop, worst first, coloured by verdict{alarm}",
+                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+             _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts,
+                      legend=True)]
     if trend:
-        right.insert(1, _ts_view(f"ξ of {len(trend)} loop(s) over time", trend))
+        right.insert(1, _ts_view(f"ξ of {len(trend)} loop(s) over time", trend, legend=True))
     return rrb.Horizontal(
         rrb.TextDocumentView(origin=SUMMARY["ranking"], name="loop ranking: worst Harris index first"),
         rrb.Vertical(*right), column_shares=[3, 2], name="plant summary",
@@ -167,32 +219,31 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
 
 # --------------------------------------------------------------------------- mismatch, validation
 def mismatch_tab(output: str, input_: str) -> rrb.Vertical:
-    """θ̂_ij = G_ij − Ĝ_ij as impulse response (timeline ``lag``) with its band; a band that excludes 0 = mismatch."""
+    """θ̂_ij = G_ij − Ĝ_ij by lag as bars over their band (timeline-free: drawn on any timeline)."""
     base = f"mismatch/{output}__{input_}"
-    theta = {f"{base}/theta": _lines(f"θ̂ {output}←{input_} (first round)", "theta", 2.5),
-             f"{base}/theta/ci_low": _lines("95% band low", "band", 1.2),
-             f"{base}/theta/ci_high": _lines("95% band high", "band", 1.2)}
-    later = rrb.TimeSeriesView(origin=base, name=f"θ̂ {output}←{input_}, every round (later rounds shrink toward 0)",
-                               axis_x=_whole_history(), plot_legend=rrb.PlotLegend(corner="RightTop"))
     return rrb.Vertical(
-        _ts_view(f"model error θ̂ = G − Ĝ, {output} ← {input_}, by lag [samples]: band excluding 0 ⇒ mismatch", theta,
-                 corner="RightTop"),
-        later, row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
+        rrb.BarChartView(origin=f"{base}/bars", name=f"model error θ̂ = G − Ĝ, {output} ← {input_}, by lag [samples], "
+                         "first round: red bar = its band excludes 0 (mismatch), blue = not significant, grey = band",
+                         plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.BarChartView(origin=f"{base}/rounds", name=f"θ̂ {output}←{input_}, every round side by side "
+                         "(later rounds shrink toward 0)", plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+        row_shares=[3, 2], name=f"θ̂ {output}←{input_}",
     )
 
 
 def _gap_tab() -> rrb.Horizontal:
-    """SPEC §9 step 4 on held-out data: ε before (red) and after (green) the correction, per round, the result."""
+    """Held-out data: ε before (red) and after (green) the correction, ε variance per round, the findings."""
     return rrb.Horizontal(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="mismatch/gap", name="held-out prediction error ε before (red) / after (green) "
-                               "the model correction — timeline plant_time", axis_x=_whole_history()),
-            rrb.TimeSeriesView(origin="mismatch/iterations", name="ε variance per round — timeline iteration",
-                               axis_x=_whole_history()),
-            row_shares=[3, 1],
+                               "the model correction", axis_x=_whole_history(),
+                               plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+            rrb.BarChartView(origin="mismatch/iterations", name="ε variance per round (estimation data), by round",
+                             plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+            row_shares=[3, 2],
         ),
-        rrb.TextDocumentView(origin="mismatch/result", name="findings, corrected model, gap (DESIGN §5 JSON)"),
-        column_shares=[3, 1], name="gap: before / after",
+        rrb.TextDocumentView(origin="mismatch/findings", name="findings, corrected model, gap"),
+        column_shares=[3, 2], name="gap: before / after",
     )
 
 
@@ -227,6 +278,7 @@ def make_blueprint(
     validation_methods: Sequence[str] = (),
     timeline: str | None = None,
     active_tab: str | None = None,
+    signals: Mapping[str, Any] | None = None,
 ) -> rrb.Blueprint:
     """The whole viewport: plant summary, loop tabs, mismatch and validation tabs, events along the bottom.
 
@@ -242,9 +294,12 @@ def make_blueprint(
         Interval methods of a coverage study (``validation/…``); adds the coverage tab.
     timeline : str, optional
         The timeline the viewer opens on; default ``plant_time`` (signals and indices on one
-        axis), or ``lag`` for a mismatch-only recording (θ̂ is an impulse response by lag).
+        axis; the mismatch tabs draw on any timeline), ``n`` for a validation-only recording.
     active_tab : str, optional
         The tab shown first (a loop name, ``"plant summary"``, ``"θ̂ y1←u2"`` …); default the summary.
+    signals : mapping, optional
+        ``{loop: signal roles}`` (``y``, ``u``, ``ud`` …): a loop without a dither gets no
+        OP/dither correlation view (the OP view says so); not given, every view is drawn.
 
     Examples
     --------
@@ -255,7 +310,7 @@ def make_blueprint(
     tabs: list[rrb.Container | rrb.View] = []
     if loops:
         tabs.append(summary_tab(loops, alarm_xi=alarm_xi))
-    tabs += loop_tabs(loops, alarm_xi=alarm_xi, band_method=band_method, max_tabs=max_loop_tabs)
+    tabs += loop_tabs(loops, alarm_xi=alarm_xi, band_method=band_method, max_tabs=max_loop_tabs, signals=signals)
     tabs += [mismatch_tab(o, i) for o, i in mismatch_pairs]
     if mismatch_pairs:
         tabs.append(_gap_tab())
@@ -264,7 +319,7 @@ def make_blueprint(
     events = rrb.TextLogView(origin="events", name="event log (flags, skipped windows, errors)")
     main = rrb.Vertical(rrb.Tabs(*tabs, active_tab=_tab_index(tabs, active_tab)), events, row_shares=[5, 1]) if tabs else events
     if timeline is None:
-        timeline = "lag" if mismatch_pairs and not loops else "n" if validation_methods and not loops else "plant_time"
+        timeline = "n" if validation_methods and not loops and not mismatch_pairs else PLANT_TIME
     return rrb.Blueprint(
         main, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline=timeline), auto_views=False,
@@ -351,23 +406,31 @@ def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None
 
 def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] | None], *,
                 alarm_xi: float | None = None, band_method: str = BAND_METHOD, window: int | None = None,
-                plant_time_s: float | None = None, max_rows: int = 1000) -> list[LoopRankResult]:
+                plant_time_s: float | None = None, wall_time_ns: int | None = None, max_rows: int = 1000,
+                max_bars: int = 20) -> list[LoopRankResult]:
     """Write the plant summary (``summary/…``) for the latest window of every loop; returns the ranking.
 
     Call it after each round of windows (live) or once at the end (batch); with
-    ``window``/``plant_time_s`` the ranking is scrubbable on those timelines.
+    ``window``/``plant_time_s`` the ranking is scrubbable on those timelines. The
+    ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank
+    (the legend names it), coloured by verdict, over a pink bar up to the alarm level.
     """
-    if window is not None:
-        rec.set_time("window", sequence=int(window))
-    if plant_time_s is not None:
-        rec.set_time("plant_time", timestamp=float(plant_time_s))
+    set_times(rec, window=window, plant_time_s=plant_time_s, wall_time_ns=wall_time_ns)
     ranked = rank_loops(latest, alarm_xi=alarm_xi, band_method=band_method)
     rec.log(SUMMARY["ranking"], rr.TextDocument(ranking_markdown(ranked, alarm_xi=alarm_xi, band_method=band_method,
                                                                  max_rows=max_rows), media_type="text/markdown"))
-    xis = np.array([r.xi for r in ranked if not math.isnan(r.xi)], dtype=float)
-    if xis.size:
-        rec.log(SUMMARY["xi_ranked"], rr.BarChart(xis, abscissa=np.arange(1, xis.size + 1, dtype=float),
-                                                  color=PALETTE["index"]))
+    assessed = [r for r in ranked if not math.isnan(r.xi)]
+    xis = np.array([r.xi for r in assessed], dtype=float)
+    rec.log(SUMMARY["xi_ranked"], rr.Clear(recursive=True))   # a loop that left the top bars loses its bar
+    top = assessed[:max_bars]
+    if top and alarm_xi is not None:
+        ranks = np.arange(1, len(top) + 1, dtype=float)
+        rec.log(f"{SUMMARY['xi_ranked']}/alarm", rr.BarChart(np.full(len(top), float(alarm_xi)), abscissa=ranks,
+                                                            color=(*PALETTE["alarm"], 70), widths=np.ones(len(top))))
+    for r in top:
+        rec.log(f"{SUMMARY['xi_ranked']}/{rr.escape_entity_path_part(r.loop)}",
+                rr.BarChart([r.xi], abscissa=[float(r.rank)], color=VERDICT_COLOURS.get(r.status, PALETTE["sp"]),
+                            widths=[0.6]))
     rec.log(SUMMARY["assessed"], rr.Scalars([float(xis.size)]))
     if alarm_xi is not None:
         rec.log(SUMMARY["above_alarm"], rr.Scalars([float(np.count_nonzero(xis > alarm_xi))]))
@@ -375,17 +438,15 @@ def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] 
 
 
 def log_xcorr_envelope(rec: rr.RecordingStream, loop: str, eps: str, dither: str, r: np.ndarray, band: float,
-                       *, index: int | None = None, plant_time_s: float | None = None) -> None:
+                       *, index: int | None = None, plant_time_s: float | None = None,
+                       wall_time_ns: int | None = None) -> None:
     """ε–dither correlations r(k) drawn over their ±band as grey bars: a blue bar past the grey is significant.
 
     Writes ``loops/<loop>/xcorr/<eps>__<dither>/band_high`` and ``…/band_low``
     (BarCharts of ±band on the same lags) next to the sink's correlation bars,
     and re-logs the correlation with lag abscissa and a narrower bar.
     """
-    if index is not None:
-        rec.set_time("window", sequence=int(index))
-    if plant_time_s is not None:
-        rec.set_time("plant_time", timestamp=float(plant_time_s))
+    set_times(rec, window=index, plant_time_s=plant_time_s, wall_time_ns=wall_time_ns)
     r = np.asarray(r, dtype=float)
     lags = np.arange(r.size, dtype=float)
     path = f"loops/{loop}/xcorr/{eps}__{dither}"

@@ -2,9 +2,12 @@
 
 Entity paths and timelines are the DESIGN §4 contract:
 
-* timelines ``window`` (sequence) and ``plant_time`` (timestamp, window end);
-* ``loops/<loop>/harris/xi`` (+ ``/ci_low``, ``/ci_high``), ``…/harris/eta``,
-  ``loops/<loop>/settling_time`` (+ band), ``loops/<loop>/order``,
+* timelines ``window`` (sequence), ``plant_time`` (duration: plant seconds, window end)
+  and, where the caller passes it, ``wall_time`` (timestamp: real wall-clock time, e.g. the
+  MCAP log time); see :mod:`recorders.timelines`;
+* ``loops/<loop>/harris/xi`` (+ ``/ci_low``, ``/ci_high``, and ``/band``: the same interval as a
+  shaded ``Measurements`` band), ``…/harris/eta``, ``loops/<loop>/settling_time`` (+ band),
+  ``loops/<loop>/order``,
   ``loops/<loop>/stationary``, ``loops/<loop>/signals/<signal>``,
   ``loops/<loop>/xcorr/<eps>__<dither>`` (+ ``/band``), ``mismatch/...``, ``events``;
 * ``loops/<loop>/assessment``: the whole DESIGN §5 window record as JSON text, so
@@ -12,8 +15,10 @@ Entity paths and timelines are the DESIGN §4 contract:
   the band drawn in the plot.
 
 History goes through :meth:`RerunSink.log_windows` (``send_columns``), live ticks
-through :meth:`RerunSink.log_window` (``log``). Wall-clock ``log_time`` is switched
-off so the same data give the same recording.
+through :meth:`RerunSink.log_window` (``log``). Rerun's own wall-clock ``log_time`` is
+switched off so the same data give the same recording; real time of the plant comes
+only from the source (``wall_time_ns`` arguments). Window flags and pipeline events go
+to ``events`` at their plant time, so the event log shows them on the timeline the views use.
 """
 from __future__ import annotations
 
@@ -37,8 +42,9 @@ from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 from recorders.blueprints import log_summary, log_xcorr_envelope
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
+from recorders.timelines import PLANT_TIME, set_times, time_columns
 
-__all__ = ["RerunSink", "RecordingTarget", "open_recording", "serve_loopback", "make_blueprint"]
+__all__ = ["RerunSink", "RecordingTarget", "open_recording", "open_loop_sink", "serve_loopback", "make_blueprint"]
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +91,22 @@ def open_recording(
     elif target.connect:
         rec.connect_grpc(target.url, default_blueprint=blueprint)
     return rec
+
+
+def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence[str], *,
+                   alarm_xi: float | None = None, signals: Mapping[str, Any] | None = None,
+                   recording_id: str | None = None, default_save: str | None = None) -> RerunSink:
+    """A :class:`RerunSink` on a new recording of ``loops`` laid out by :func:`make_blueprint`.
+
+    ``signals`` (``{loop: signal roles}``) hides the dither views of loops without dither;
+    the sink keeps the layout so its final :meth:`RerunSink.log_summary` (``reopen=True``)
+    opens the recording on the worst loop's tab.
+    """
+    layout = {"loops": list(loops), "alarm_xi": alarm_xi,
+              "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
+    rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
+                         default_save=default_save)
+    return RerunSink(rec, alarm_xi=alarm_xi, layout=layout)
 
 
 def serve_loopback(rec: rr.RecordingStream, *, blueprint: rrb.Blueprint | None = None, port: int | None = None,
@@ -180,12 +202,27 @@ class RerunSink:
         Which interval draws the band around ξ and τ_s.
     alarm_xi : float, optional
         Draws a constant reference line at this Harris index.
+    layout : dict, optional
+        The :func:`~recorders.blueprints.make_blueprint` arguments of this recording; with them
+        :meth:`log_summary` re-sends the blueprint so the recording opens on the worst loop's tab.
+    log_window_flags : bool
+        Write each window's flags to ``events`` (default); a caller that logs them itself turns it off.
+
+    Attributes
+    ----------
+    plant_now_s : float or None
+        The latest plant time logged: events that carry none are placed there.
     """
 
-    def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None):
+    def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None,
+                 layout: Mapping[str, Any] | None = None, log_window_flags: bool = True):
         self.rec = rec
         self.band_method = band_method
         self.alarm_xi = alarm_xi
+        self.layout = None if layout is None else dict(layout)
+        self.log_window_flags = log_window_flags
+        self.plant_now_s: float | None = None
+        self._opened_on: str | None = None
         self._styled: set[str] = set()
 
     # -- styling, once per entity --------------------------------------------------
@@ -228,67 +265,143 @@ class RerunSink:
                 put("harris/xi/alarm", float(self.alarm_xi))
         return {k: np.asarray(v, dtype=float) for k, v in cols.items()}
 
-    def log_windows(self, loop: str, windows: Sequence[Mapping[str, Any]], *, first_index: int = 0) -> None:
-        """Send a loop's window history in bulk (``send_columns``)."""
+    @staticmethod
+    def _bands(cols: Mapping[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``key/band`` → (centre, variance) of a ``Measurements`` whose ±σ band is exactly [low, high]."""
+        out = {}
+        for key in ("harris/xi", "harris/eta", "settling_time"):
+            lo, hi = cols[f"{key}/ci_low"], cols[f"{key}/ci_high"]
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            mid = np.where(ok, (lo + hi) / 2, np.nan)
+            out[f"{key}/band"] = (mid, np.where(ok, ((hi - lo) / 2) ** 2, 0.0))
+        return out
+
+    def _seen(self, end_s: np.ndarray) -> None:
+        finite = end_s[np.isfinite(end_s)]
+        if finite.size:
+            self.plant_now_s = max(self.plant_now_s or -math.inf, float(finite.max()))
+
+    def log_windows(self, loop: str, windows: Sequence[Mapping[str, Any]], *, first_index: int = 0,
+                    wall_times_ns: Sequence[int] | None = None) -> None:
+        """Send a loop's window history in bulk (``send_columns``), flags as events at each window's end.
+
+        ``wall_times_ns`` (one per window, optional) puts the windows on the ``wall_time``
+        timeline too. A single window is drawn as a point with its interval band spanning
+        the window's data, ``[start_s, end_s]`` (a line through one point draws nothing).
+        """
         if not windows:
             return
         self._style_loop(loop)
         seq = np.arange(first_index, first_index + len(windows))
         stamps = np.array([_num(w.get("end_s")) for w in windows])
-        indexes = [rr.TimeColumn("window", sequence=seq), rr.TimeColumn("plant_time", timestamp=stamps)]
-        for key, vals in self._window_columns(windows).items():
+        self._seen(stamps)
+        wall = None if wall_times_ns is None else np.asarray(wall_times_ns, dtype=np.int64)
+        indexes = time_columns(window=seq, plant_time_s=stamps, wall_time_ns=wall)
+        cols = self._window_columns(windows)
+        for key, vals in cols.items():
             self.rec.send_columns(f"loops/{loop}/{key}", indexes=indexes, columns=rr.Scalars.columns(scalars=vals))
+        band_idx, span = indexes, len(windows) == 1 and math.isfinite(_num(windows[0].get("start_s")))
+        if span:   # one window: the band covers the data it was assessed on
+            band_idx = time_columns(window=[seq[0]] * 2, plant_time_s=[_num(windows[0]["start_s"]), stamps[0]],
+                                    wall_time_ns=None if wall is None else [wall[0]] * 2)
+        for key, (mid, var) in self._bands(cols).items():
+            if span:
+                mid, var = np.repeat(mid, 2), np.repeat(var, 2)
+            self.rec.send_columns(f"loops/{loop}/{key}", indexes=band_idx,
+                                  columns=rr.Measurements.columns(values=mid, variances=var))
         docs = [json.dumps(w, allow_nan=False) for w in windows]
         self.rec.send_columns(
             f"loops/{loop}/assessment",
             indexes=indexes,
             columns=rr.TextDocument.columns(text=docs, media_type=["application/json"] * len(docs)),
         )
+        for k, w in enumerate(windows):
+            self.log_flags(loop, w, int(seq[k]), wall_time_ns=None if wall is None else int(wall[k]))
 
-    def log_window(self, loop: str, window: Mapping[str, Any], index: int) -> None:
-        """Log one live window result (``log``)."""
+    def log_window(self, loop: str, window: Mapping[str, Any], index: int, *, wall_time_ns: int | None = None) -> None:
+        """Log one live window result (``log``), its flags as events at the window's end."""
         self._style_loop(loop)
-        self.rec.set_time("window", sequence=int(index))
-        self.rec.set_time("plant_time", timestamp=_num(window.get("end_s")))
-        for key, vals in self._window_columns([window]).items():
+        end_s = _num(window.get("end_s"))
+        self._seen(np.array([end_s]))
+        set_times(self.rec, window=index, plant_time_s=end_s, wall_time_ns=wall_time_ns)
+        cols = self._window_columns([window])
+        for key, vals in cols.items():
             self.rec.log(f"loops/{loop}/{key}", rr.Scalars(vals))
+        for key, (mid, var) in self._bands(cols).items():
+            self.rec.log(f"loops/{loop}/{key}", rr.Measurements(mid, variances=var))
         self.rec.log(
             f"loops/{loop}/assessment",
             rr.TextDocument(json.dumps(window, allow_nan=False), media_type="application/json"),
         )
+        self.log_flags(loop, window, index, wall_time_ns=wall_time_ns)
+
+    def log_flags(self, loop: str, window: Mapping[str, Any], index: int, *, wall_time_ns: int | None = None,
+                  skip: Sequence[str] = ()) -> int:
+        """Each flag of a window record (non-stationary, rejected replicates, not assessed …) as one
+        ``events`` line at the window's end; flags starting with one of ``skip`` are left out.
+        Returns how many were logged."""
+        if not self.log_window_flags:
+            return 0
+        flags = [f for f in (window.get("flags") or []) if not any(str(f).startswith(p) for p in skip)]
+        for flag in flags:
+            self.log_event(f"[{loop}] window {index}: {flag}", level="warning", window=index,
+                           plant_time_s=_num(window.get("end_s")), wall_time_ns=wall_time_ns)
+        return len(flags)
 
     # -- signals, correlations, events ---------------------------------------------
-    def log_signal(self, loop: str, signal: str, t_s: np.ndarray, values: np.ndarray, *, max_points: int = 20_000) -> None:
-        """Raw signal history, decimated by striding to at most ``max_points`` points."""
+    def log_signal(self, loop: str, signal: str, t_s: np.ndarray, values: np.ndarray, *, max_points: int = 20_000,
+                   wall_time_ns: np.ndarray | None = None) -> None:
+        """Raw signal history, decimated by striding to at most ``max_points`` points
+        (``wall_time_ns``, one per sample, optional: the source's wall-clock stamps)."""
         t_s, values = np.asarray(t_s, float), np.asarray(values, float)
         step = max(1, int(math.ceil(len(values) / max_points)))
         path = f"loops/{loop}/signals/{signal}"
         self._style(path, signal, (100, 100, 100), 1.0)
+        wall = None if wall_time_ns is None else np.asarray(wall_time_ns, dtype=np.int64)[::step]
         self.rec.send_columns(
             path,
-            indexes=[rr.TimeColumn("plant_time", timestamp=t_s[::step])],
+            indexes=time_columns(plant_time_s=t_s[::step], wall_time_ns=wall),
             columns=rr.Scalars.columns(scalars=values[::step]),
         )
 
     def log_xcorr(self, loop: str, eps: str, dither: str, r: np.ndarray, band: float, index: int | None = None,
-                  *, plant_time_s: float | None = None) -> None:
+                  *, plant_time_s: float | None = None, wall_time_ns: int | None = None) -> None:
         """ε–dither cross-correlation by lag, drawn over its ±band (a bar past the band is significant)."""
-        log_xcorr_envelope(self.rec, loop, eps, dither, r, band, index=index, plant_time_s=plant_time_s)
+        log_xcorr_envelope(self.rec, loop, eps, dither, r, band, index=index,
+                           plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
+                           wall_time_ns=wall_time_ns)
 
     def log_event(self, text: str, *, level: str = "info", window: int | None = None,
-                  plant_time_s: float | None = None) -> None:
-        """One line of the ``events`` TextLog, on the window and plant-time timelines when given."""
-        if window is not None:
-            self.rec.set_time("window", sequence=int(window))
-        if plant_time_s is not None:
-            self.rec.set_time("plant_time", timestamp=float(plant_time_s))
-        self.rec.log("events", rr.TextLog(text, level=LEVELS.get(level.lower(), "INFO")))
+                  plant_time_s: float | None = None, wall_time_ns: int | None = None) -> None:
+        """One line of the ``events`` TextLog at its plant time (without one: the latest plant time
+        logged, else 0), on the window and wall-clock timelines when given. Its own time columns,
+        so it never takes a stale window index from an earlier call."""
+        t = plant_time_s if plant_time_s is not None and math.isfinite(plant_time_s) else self.plant_now_s
+        self.rec.send_columns(
+            "events",
+            indexes=time_columns(window=None if window is None else [int(window)], plant_time_s=[t or 0.0],
+                                 wall_time_ns=None if wall_time_ns is None else [int(wall_time_ns)]),
+            columns=rr.TextLog.columns(text=[text], level=[LEVELS.get(level.lower(), "INFO")]),
+        )
 
     def log_summary(self, latest: Mapping[str, Mapping[str, Any] | None], *, window: int | None = None,
-                    plant_time_s: float | None = None):
-        """The plant-summary ranking (worst ξ first) of the latest window of every loop."""
-        return log_summary(self.rec, latest, alarm_xi=self.alarm_xi, band_method=self.band_method,
-                           window=window, plant_time_s=plant_time_s)
+                    plant_time_s: float | None = None, wall_time_ns: int | None = None, reopen: bool = False):
+        """The plant-summary ranking (worst ξ first) of the latest window of every loop.
+
+        With ``reopen`` and ``layout`` set, the blueprint is re-sent with the worst loop's tab
+        active, so the recording opens on it (call it so once, at the end: a live viewer is not
+        pulled from tab to tab while someone reads it).
+        """
+        ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi, band_method=self.band_method,
+                             window=window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
+                             wall_time_ns=wall_time_ns)
+        worst = next((r.loop for r in ranked if not math.isnan(r.xi)), None)
+        if reopen and self.layout is not None and worst is not None and worst != self._opened_on:
+            tabs = list(self.layout.get("loops", ()))[: self.layout.get("max_loop_tabs", 50)]
+            if worst in tabs:
+                self.rec.send_blueprint(make_blueprint(**{**self.layout, "active_tab": worst}))
+                self._opened_on = worst
+        return ranked
 
     def close(self) -> None:
         self.rec.flush()

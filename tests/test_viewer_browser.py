@@ -55,8 +55,7 @@ def write_recording(path, *, active_tab: str | None = "TIC205") -> dict[str, lis
         sink.log_signal(loop, "u", t, 20 - 3 * y)
     r = np.array([0.02, -0.05, 0.45, 0.30, 0.12, -0.04, 0.03, 0.01, -0.02, 0.02, 0.0])
     log_xcorr_envelope(rec, "TIC205", "eps", "rd", r, band=0.09, index=7, plant_time_s=2699.0)
-    rec.set_time("plant_time", timestamp=1499.0)   # the live runner's events carry both timelines
-    sink.log_event("TIC205 window 3: not stationary (ADF/KPSS)", level="warning", window=3)
+    sink.log_event("TIC205 window 3: not stationary (ADF/KPSS)", level="warning", window=3, plant_time_s=1499.0)
     log_summary(rec, {lp: ws[-1] for lp, ws in wins.items()}, alarm_xi=ALARM, window=7, plant_time_s=2699.0)
     sink.close()
     return wins
@@ -154,8 +153,8 @@ def test_ranking_is_worst_first_with_unassessed_last():
     ranked = rank_loops(latest, alarm_xi=ALARM)
     assert [r.loop for r in ranked] == ["B", "D", "A", "C"]
     assert [r.rank for r in ranked] == [1, 2, 3, 4]
-    assert ranked[0].status == "ALARM (whole interval above)"     # [4.6, 5.5] > 2
-    assert ranked[1].status == "above alarm"                      # 2.2 > 2 but the interval reaches 1.8
+    assert ranked[0].status == "poor"         # [4.6, 5.5] > 2: the verdict vocabulary of cpa_stream.assess.verdict
+    assert ranked[1].status == "marginal"     # 2.2 > 2 but the interval reaches 1.8
     assert ranked[2].status == "ok" and ranked[3].status.startswith("not assessed")
     md = ranking_markdown(ranked, alarm_xi=ALARM)
     rows = [ln for ln in md.splitlines() if ln.startswith("| ") and ln[2].isdigit()]

@@ -212,23 +212,19 @@ def run(args: argparse.Namespace) -> int:
 
 def _save(path: str, reports: list[dict], cfg: PipelineConfig, series: dict, alarm_xi: float | None) -> None:
     """Recording of a batch run: window history, the loops' signals, flags as events, the plant ranking."""
-    from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
+    from recorders.rerun_sink import RecordingTarget, open_loop_sink
 
-    loops = [r["loop"] for r in reports]
-    rec = open_recording(RecordingTarget(save=path), "cpa-stream-assess", blueprint=make_blueprint(loops, alarm_xi=alarm_xi))
-    sink = RerunSink(rec, alarm_xi=alarm_xi)
+    sink = open_loop_sink(RecordingTarget(save=path), "cpa-stream-assess", [r["loop"] for r in reports],
+                          alarm_xi=alarm_xi, signals={u.name: set(u.signals) for u in cfg.loops})
     for unit in cfg.loops:
         for signal, topic in unit.signals.items():
             if topic in series:
                 sink.log_signal(unit.name, signal, *series[topic])
     latest = {}
     for rep in reports:
-        sink.log_windows(rep["loop"], rep["windows"])
+        sink.log_windows(rep["loop"], rep["windows"])   # flags become events at each window's end
         assessed = [w for w in rep["windows"] if w.get("harris")]
         latest[rep["loop"]] = assessed[-1] if assessed else None
-        for k, w in enumerate(rep["windows"]):
-            for flag in w.get("flags") or []:
-                sink.log_event(f"{rep['loop']} window {k}: {flag}", level="warning", window=k, plant_time_s=w["end_s"])
     last = max((w["end_s"] for rep in reports for w in rep["windows"]), default=None)
-    sink.log_summary(latest, plant_time_s=last)
+    sink.log_summary(latest, plant_time_s=last, reopen=True)
     sink.close()

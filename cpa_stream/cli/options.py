@@ -16,7 +16,7 @@ from cpa_stream.cli.common import write_json
 from cpa_stream.config import PipelineConfig
 from cpa_stream.assess.verdict import XI_ALARM
 from cpa_stream.stream.runner import RunResult, summary_table
-from recorders.rerun_sink import RecordingTarget, RerunSink, make_blueprint, open_recording
+from recorders.rerun_sink import RecordingTarget, open_loop_sink
 
 __all__ = ["add_zenoh_args", "zenoh_config_from_args", "add_rerun_args", "recording_target", "add_loop_config_arg",
            "open_sink", "print_report"]
@@ -85,10 +85,9 @@ def add_loop_config_arg(parser, *, required: bool = False) -> None:
 def open_sink(args: argparse.Namespace, application_id: str, config: PipelineConfig, *, default_save: str | None,
               recording_id: str | None = None):
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
-    blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
-    rec = open_recording(recording_target(args), application_id, recording_id=recording_id, blueprint=blueprint,
-                         default_save=default_save)
-    return RerunSink(rec, alarm_xi=XI_ALARM)
+    return open_loop_sink(recording_target(args), application_id, [u.name for u in config.loops], alarm_xi=XI_ALARM,
+                          signals={u.name: set(u.signals) for u in config.loops}, recording_id=recording_id,
+                          default_save=default_save)
 
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:

@@ -10,10 +10,10 @@ what it hands out:
   ε–dither correlation as ``log_xcorr``), published on the results bus, and kept
   for ``--json`` and the summary;
 * each :class:`~cpa_stream.stream.PipelineEvent` is counted by kind and written
-  to the ``events`` TextLog (the first ``max_event_logs``; past that, one line
-  says how many more were counted but not logged), so gaps, bad samples, late /
-  duplicate samples, unknown topics, malformed payloads and skipped windows
-  reach the user;
+  to the ``events`` TextLog at its plant time (the first ``max_event_logs``; past
+  that, one line says how many more were counted but not logged), so gaps, bad
+  samples, late / duplicate samples, unknown topics, malformed payloads and
+  skipped windows reach the user; a window's flags go there too, at its end (the sink);
 * :meth:`StreamRunner.close` flushes the pipeline, logs the tapped raw signals
   (``loops/<loop>/signals/<signal>``, decimated), closes the recording, and
   returns a :class:`RunResult` (summary, counts, records).
@@ -162,6 +162,7 @@ class StreamRunner:
         self._logged_events = 0
         self._latest: dict[str, dict | None] = {u.name: None for u in config.loops}
         self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
+        self._grid: dict[str, tuple[float, float, int, int]] = {}  # loop -> (t0_s, ts_s, hop, window) once known
         self._tap: dict[str, list[Samples]] | None = None
         if tap_signals:
             self._tap = {}
@@ -190,6 +191,8 @@ class StreamRunner:
         rec = window_record(result)
         with self._lock:
             self.windows.setdefault(result.loop, []).append(rec)
+            if result.n and result.window is not None:
+                self._learn_grid(result)
             if self.sink is not None:
                 if result.kind == "loop":
                     self.sink.log_window(result.loop, rec, result.window)
@@ -207,14 +210,43 @@ class StreamRunner:
         if self._on_record is not None:
             self._on_record(result.loop, rec)
 
+    def _learn_grid(self, result: WindowResult) -> None:
+        """The loop's sample grid, from its first window: then an event's window or row index has a plant time."""
+        if result.loop in self._grid:
+            return
+        unit = next((u for u in self.config.units if u.name == result.loop), None)
+        if unit is None or not result.n or result.n < 2:
+            return
+        ts = (result.end_s - result.start_s) / (result.n - 1)
+        if math.isfinite(ts) and ts > 0:
+            hop = int(getattr(unit, "hop", 0) or 0)
+            self._grid[result.loop] = (result.start_s - result.start_index * ts, ts, hop, int(result.n))
+
+    def _event_time(self, ev: PipelineEvent) -> float | None:
+        """Plant time of an event: its window's end, its first row, else None (the sink places it at the latest)."""
+        grid = self._grid.get(ev.loop or "")
+        window, start = ev.data.get("window"), ev.data.get("start_index")
+        if isinstance(window, int) and ev.loop:
+            for rec in reversed(self.windows.get(ev.loop, [])[-64:]):
+                if rec.get("window") == window and rec.get("end_s") is not None:
+                    return float(rec["end_s"])
+            if grid is not None and grid[2]:
+                t0, ts, hop, n = grid
+                return t0 + (window * hop + n - 1) * ts
+        if isinstance(start, int) and grid is not None:
+            return grid[0] + start * grid[1]
+        return None
+
     def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False) -> None:
-        """The worst-first plant ranking, refreshed at most every SUMMARY_EVERY_S (O(loops) each time)."""
+        """The worst-first plant ranking, refreshed at most every SUMMARY_EVERY_S (O(loops) each time);
+        the final one (``force``) re-opens the recording on the worst loop."""
         now = time.monotonic()
         if not force and now < self._summary_due:
             return
         self._summary_due = now + SUMMARY_EVERY_S
         try:
-            self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"))
+            self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"),
+                                  reopen=force)
         except Exception:  # the recording must not stop the assessment
             log.exception("logging the plant summary failed")
 
@@ -241,7 +273,8 @@ class StreamRunner:
                 where = f"[{ev.loop}] " if ev.loop else ""
                 window = ev.data.get("window")
                 self.sink.log_event(f"{ev.kind}: {where}{ev.message}", level=level,
-                                    window=window if isinstance(window, int) else None)
+                                    window=window if isinstance(window, int) else None,
+                                    plant_time_s=self._event_time(ev))
             elif self._logged_events == self.max_event_logs:
                 self.sink.log_event(f"more than {self.max_event_logs} events: the rest are counted in the summary "
                                     "only", level="warning")
