@@ -162,7 +162,7 @@ class StreamRunner:
         self._logged_events = 0
         self._latest: dict[str, dict | None] = {u.name: None for u in config.loops}
         self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
-        self._grid: dict[str, tuple[float, float, int, int]] = {}  # loop -> (t0_s, ts_s, hop, window) once known
+        self._grid: dict[str, tuple[float, float, int, float]] = {}  # loop -> (t0_s, ts_s, hop, span_s) once known
         self._tap: dict[str, list[Samples]] | None = None
         if tap_signals:
             self._tap = {}
@@ -191,7 +191,7 @@ class StreamRunner:
         rec = window_record(result)
         with self._lock:
             self.windows.setdefault(result.loop, []).append(rec)
-            if result.n and result.window is not None:
+            if result.window is not None:
                 self._learn_grid(result)
             if self.sink is not None:
                 if result.kind == "loop":
@@ -215,12 +215,11 @@ class StreamRunner:
         if result.loop in self._grid:
             return
         unit = next((u for u in self.config.units if u.name == result.loop), None)
-        if unit is None or not result.n or result.n < 2:
-            return
-        ts = (result.end_s - result.start_s) / (result.n - 1)
-        if math.isfinite(ts) and ts > 0:
-            hop = int(getattr(unit, "hop", 0) or 0)
-            self._grid[result.loop] = (result.start_s - result.start_index * ts, ts, hop, int(result.n))
+        ts = float(getattr(unit, "ts_s", 0.0) or 0.0)
+        if unit is not None and ts > 0 and math.isfinite(result.start_s) and math.isfinite(result.end_s):
+            span = result.end_s - result.start_s       # the records' own convention for a window's end
+            self._grid[result.loop] = (result.start_s - result.start_index * ts, ts, int(getattr(unit, "hop", 0) or 0),
+                                       span)
 
     def _event_time(self, ev: PipelineEvent) -> float | None:
         """Plant time of an event: its window's end, its first row, else None (the sink places it at the latest)."""
@@ -231,8 +230,8 @@ class StreamRunner:
                 if rec.get("window") == window and rec.get("end_s") is not None:
                     return float(rec["end_s"])
             if grid is not None and grid[2]:
-                t0, ts, hop, n = grid
-                return t0 + (window * hop + n - 1) * ts
+                t0, ts, hop, span = grid
+                return t0 + window * hop * ts + span
         if isinstance(start, int) and grid is not None:
             return grid[0] + start * grid[1]
         return None
