@@ -51,7 +51,7 @@ from recorders.timelines import PLANT_TIME, set_times
 
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
-    "log_summary", "log_xcorr_envelope", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
+    "log_summary", "log_xcorr_envelope", "bars", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
     "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS",
 ]
 
@@ -425,12 +425,11 @@ def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] 
     top = assessed[:max_bars]
     if top and alarm_xi is not None:
         ranks = np.arange(1, len(top) + 1, dtype=float)
-        rec.log(f"{SUMMARY['xi_ranked']}/alarm", rr.BarChart(np.full(len(top), float(alarm_xi)), abscissa=ranks,
-                                                            color=(*PALETTE["alarm"], 70), widths=np.ones(len(top))))
+        rec.log(f"{SUMMARY['xi_ranked']}/alarm", bars(np.full(len(top), float(alarm_xi)), ranks,
+                                                      (*PALETTE["alarm"], 70), 1.0))
     for r in top:
         rec.log(f"{SUMMARY['xi_ranked']}/{rr.escape_entity_path_part(r.loop)}",
-                rr.BarChart([r.xi], abscissa=[float(r.rank)], color=VERDICT_COLOURS.get(r.status, PALETTE["sp"]),
-                            widths=[0.6]))
+                bars([r.xi], [float(r.rank)], VERDICT_COLOURS.get(r.status, PALETTE["sp"]), 0.6))
     rec.log(SUMMARY["assessed"], rr.Scalars([float(xis.size)]))
     if alarm_xi is not None:
         rec.log(SUMMARY["above_alarm"], rr.Scalars([float(np.count_nonzero(xis > alarm_xi))]))
@@ -451,6 +450,12 @@ def log_xcorr_envelope(rec: rr.RecordingStream, loop: str, eps: str, dither: str
     lags = np.arange(r.size, dtype=float)
     path = f"loops/{loop}/xcorr/{eps}__{dither}"
     for name, sign in (("band_high", 1.0), ("band_low", -1.0)):
-        rec.log(f"{path}/{name}", rr.BarChart(np.full(r.size, sign * float(band)), abscissa=lags,
-                                              color=PALETTE["xcorr_band"], widths=np.full(r.size, 0.9)))
-    rec.log(path, rr.BarChart(r, abscissa=lags, color=PALETTE["xcorr"], widths=np.full(r.size, 0.5)))
+        rec.log(f"{path}/{name}", bars(np.full(r.size, sign * float(band)), lags, PALETTE["xcorr_band"], 0.9))
+    rec.log(path, bars(r, lags, PALETTE["xcorr"], 0.5))
+
+
+def bars(values, centres, color, width: float) -> rr.BarChart:
+    """Bars of ``width`` centred on ``centres`` (Rerun draws a bar from its abscissa to abscissa + width)."""
+    centres = np.asarray(centres, dtype=float)
+    return rr.BarChart(np.asarray(values, dtype=float), abscissa=centres - width / 2, color=color,
+                       widths=np.full(centres.size, float(width)))

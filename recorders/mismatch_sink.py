@@ -24,7 +24,7 @@ import json
 import numpy as np
 import rerun as rr
 
-from recorders.blueprints import CYCLE, PALETTE
+from recorders.blueprints import CYCLE, PALETTE, bars
 from recorders.report import report_markdown
 from recorders.rerun_sink import BAND_COLOR, INDEX_COLOR, RerunSink
 from recorders.timelines import time_columns
@@ -58,18 +58,16 @@ class MismatchSink(RerunSink):
                                          ("band_low", lo, PALETTE["xcorr_band"], 0.9),
                                          ("theta", np.where(sig, 0.0, theta), PALETTE["index"], 0.45),
                                          ("theta_significant", np.where(sig, theta, 0.0), PALETTE["alarm"], 0.45)):
-            self.rec.log(f"{base}/{name}", rr.BarChart(vals, abscissa=lags, color=color, widths=np.full(lags.size, width)),
-                         static=True)
+            self.rec.log(f"{base}/{name}", bars(vals, lags, color, width), static=True)
 
     def log_rounds(self, output: str, inp: str, thetas: dict[int, np.ndarray]) -> None:
         """Every round's θ̂ of one pair as bars side by side at each lag (static)."""
         n = max(len(thetas), 1)
         width = 0.8 / n
         for k, (rnd, th) in enumerate(sorted(thetas.items())):
-            lags = np.arange(np.asarray(th).size, dtype=float) - 0.4 + width * (k + 0.5)
+            centres = np.arange(np.asarray(th).size, dtype=float) - 0.4 + width * (k + 0.5)
             self.rec.log(f"mismatch/{output}__{inp}/rounds/round_{rnd}",
-                         rr.BarChart(np.nan_to_num(np.asarray(th, float)), abscissa=lags, color=CYCLE[k % len(CYCLE)],
-                                     widths=np.full(lags.size, width)), static=True)
+                         bars(np.nan_to_num(np.asarray(th, float)), centres, CYCLE[k % len(CYCLE)], width), static=True)
 
     def log_gap_signals(self, output: str, t_s: np.ndarray, before: np.ndarray, after: np.ndarray) -> None:
         for name, vals, color in (("eps_before", before, BEFORE_COLOR), ("eps_after", after, AFTER_COLOR)):
@@ -84,8 +82,7 @@ class MismatchSink(RerunSink):
         for i, o in enumerate(outs):
             var = np.array([float(it.eps_var[i]) for it in result.iterations])
             if var.size:
-                self.rec.log(f"mismatch/iterations/{o}", rr.BarChart(var, abscissa=rounds, color=CYCLE[i % len(CYCLE)],
-                                                                     widths=np.full(var.size, 0.6)), static=True)
+                self.rec.log(f"mismatch/iterations/{o}", bars(var, rounds, CYCLE[i % len(CYCLE)], 0.6), static=True)
 
     def log_workflow(self, result, *, eps_before=None, eps_after=None, t_s=None) -> None:
         """Everything of a :class:`~cpa_stream.mismatch.workflow.results.WorkflowResult`."""

@@ -212,6 +212,8 @@ class RerunSink:
     ----------
     plant_now_s : float or None
         The latest plant time logged: events that carry none are placed there.
+    window_now : int or None
+        The highest window index logged: a summary that names none is placed there.
     """
 
     def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None,
@@ -222,6 +224,7 @@ class RerunSink:
         self.layout = None if layout is None else dict(layout)
         self.log_window_flags = log_window_flags
         self.plant_now_s: float | None = None
+        self.window_now: int | None = None
         self._opened_on: str | None = None
         self._styled: set[str] = set()
 
@@ -286,13 +289,16 @@ class RerunSink:
         """Send a loop's window history in bulk (``send_columns``), flags as events at each window's end.
 
         ``wall_times_ns`` (one per window, optional) puts the windows on the ``wall_time``
-        timeline too. A single window is drawn as a point with its interval band spanning
-        the window's data, ``[start_s, end_s]`` (a line through one point draws nothing).
+        timeline too. A single window is drawn as a point at its end with its value and
+        interval band spanning the window's data, ``[start_s, end_s]`` (a line through one
+        point draws nothing); the extra row at ``start_s`` has no ``window`` time, so
+        readers by window index still see one window.
         """
         if not windows:
             return
         self._style_loop(loop)
         seq = np.arange(first_index, first_index + len(windows))
+        self.window_now = max(self.window_now if self.window_now is not None else -1, int(seq[-1]))
         stamps = np.array([_num(w.get("end_s")) for w in windows])
         self._seen(stamps)
         wall = None if wall_times_ns is None else np.asarray(wall_times_ns, dtype=np.int64)
@@ -301,8 +307,12 @@ class RerunSink:
         for key, vals in cols.items():
             self.rec.send_columns(f"loops/{loop}/{key}", indexes=indexes, columns=rr.Scalars.columns(scalars=vals))
         band_idx, span = indexes, len(windows) == 1 and math.isfinite(_num(windows[0].get("start_s")))
-        if span:   # one window: the band covers the data it was assessed on
-            band_idx = time_columns(window=[seq[0]] * 2, plant_time_s=[_num(windows[0]["start_s"]), stamps[0]],
+        if span:   # one window: its values and band are drawn across the data it was assessed on
+            start = [_num(windows[0]["start_s"])]
+            for key, vals in cols.items():   # plant time only: readers by window index see the one window
+                self.rec.send_columns(f"loops/{loop}/{key}", indexes=time_columns(plant_time_s=start),
+                                      columns=rr.Scalars.columns(scalars=vals))
+            band_idx = time_columns(window=[seq[0]] * 2, plant_time_s=[start[0], stamps[0]],
                                     wall_time_ns=None if wall is None else [wall[0]] * 2)
         for key, (mid, var) in self._bands(cols).items():
             if span:
@@ -323,6 +333,7 @@ class RerunSink:
         self._style_loop(loop)
         end_s = _num(window.get("end_s"))
         self._seen(np.array([end_s]))
+        self.window_now = max(self.window_now if self.window_now is not None else -1, int(index))
         set_times(self.rec, window=index, plant_time_s=end_s, wall_time_ns=wall_time_ns)
         cols = self._window_columns([window])
         for key, vals in cols.items():
@@ -393,7 +404,7 @@ class RerunSink:
         pulled from tab to tab while someone reads it).
         """
         ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi, band_method=self.band_method,
-                             window=window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
+                             window=self.window_now if window is None else window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
                              wall_time_ns=wall_time_ns)
         worst = next((r.loop for r in ranked if not math.isnan(r.xi)), None)
         if reopen and self.layout is not None and worst is not None and worst != self._opened_on:

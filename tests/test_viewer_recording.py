@@ -143,7 +143,11 @@ def test_one_window_is_a_point_with_its_interval_spanning_the_window(tmp_path):
     for r in band:   # centre ± σ is exactly the interval [2.7, 3.5]
         mid, var = r["Measurements:values"][0], r["Measurements:variances"][0]
         np.testing.assert_allclose([mid - var ** 0.5, mid + var ** 0.5], [2.7, 3.5])
-    assert len(rows(path, "loops/L/harris/xi")) == 1
+    xi = rows(path, "loops/L/harris/xi")     # the point at the end, and the value across the window from its start
+    assert sorted((_seconds(r[PLANT_TIME]), r.get("window")) for r in xi) == [(0.0, None), (599.0, 0)]
+    from replay.rrd import read_scalars
+
+    assert read_scalars(path, "loops/L/harris/xi")[1].tolist() == [3.0]   # by window index: one window
     # every index has a point visualiser besides its line (one window still shows), its band a shaded Measurements
     kinds = {p: [type(x).__name__ for x in (v if isinstance(v, list) else [v])]
              for view in _views(loop_tab("L")) for p, v in (getattr(view, "visualizer_overrides", None) or {}).items()}
