@@ -6,8 +6,10 @@ summary). The browser test asserts that each view of the loop tab is *drawn*: th
 colours of its series sit where the blueprint puts that view, with the shape they
 must have (the alarm threshold is a horizontal line across the index plot, the
 correlation bars stand over their grey band), and that it is neither blank nor the
-loading/welcome screen. The browser is installed by the session fixture when missing;
-the test skips, with the reason, only where it cannot be installed.
+loading/welcome screen. A second test photographs what issue 18 asked of the viewer (one window,
+no dither, the event log, the summary bars, the mismatch tabs). The browser is
+installed by the session fixture when missing; the tests skip, with the reason,
+only where it cannot be installed. Both are ``slow``.
 """
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ import pytest
 import viewer_helpers as vh
 from cpa_stream.errors import ConfigError
 from recorders.blueprints import (
-    PALETTE, SUMMARY, log_summary, log_xcorr_envelope, make_blueprint, rank_loops, ranking_markdown,
+    CYCLE, PALETTE, SUMMARY, VERDICT_COLOURS, log_summary, log_xcorr_envelope, make_blueprint, rank_loops,
+    ranking_markdown,
 )
 from recorders.rerun_sink import RerunSink
 
@@ -95,6 +98,7 @@ def _loop_tab_drawn(rgb: np.ndarray) -> bool:
     return vh.colour_mask(vh.region(rgb, 0, 0.66, 0.05, 0.45), PALETTE["alarm"], 20).sum() > 100
 
 
+@pytest.mark.slow
 def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     rrd = tmp_path / "viewer.rrd"
     write_recording(rrd)
@@ -133,6 +137,94 @@ def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     bar_rows = np.nonzero(bars.sum(axis=1) > 5)[0]
     assert band_height > 10 and bar_rows.size, f"envelope {band_height} rows high, bars in {bar_rows.size} rows"
     assert bar_rows.min() < band_top - 5, "significant lags should rise above the ±band"
+
+
+def _top(mask: np.ndarray, min_px: int = 20) -> int:
+    """First row where ``mask`` has at least ``min_px`` pixels (a bar's top; a legend dot is narrower)."""
+    rows = np.nonzero(mask.sum(axis=1) >= min_px)[0]
+    assert rows.size, "nothing of that colour wide enough to be a bar"
+    return int(rows[0])
+
+
+def _shade(colour, alpha: float = 0.2) -> tuple[int, int, int]:
+    """``colour`` at ``alpha`` over the white background: how Rerun fills a ``Measurements`` band."""
+    return tuple(int(round(255 + alpha * (c - 255))) for c in colour)
+
+
+def _photograph(page, tmp_path, rrd, png: str, *, app_id: str | None = None, blueprint=None, ready=None):
+    """Serve ``rrd`` (with ``blueprint`` as an .rbl when given, else the recording's own) and take a still frame."""
+    paths = [rrd]
+    if blueprint is not None:
+        rbl = tmp_path / f"{png}.rbl"
+        blueprint.save(app_id, str(rbl))
+        paths.append(rbl)
+    with vh.ServedRecording(*paths, log_path=tmp_path / f"{png}.log") as srv:
+        page.goto(srv.viewer_url)
+        shot = page.shot_until(tmp_path / png, ready or (lambda rgb: vh.distinct_colours(rgb) > 200), timeout_s=180)
+    assert shot.stable, f"{png}: the page never showed two identical consecutive frames"
+    return vh.load_rgb(shot.png)
+
+
+@pytest.mark.slow
+def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
+    """Issue 18's viewer items, in Rerun's web viewer: one recording each, as the commands write them.
+
+    * ``assess FILE --save`` on one TE window: opens on the (worst) loop's tab, ξ drawn across the
+      window with its shaded interval, no correlation view on a loop without dither, the window's
+      flags in the event log;
+    * the plant summary: ranked bars coloured by verdict over the pink alarm shade;
+    * ``mismatch --save``: the before/after tab draws on the timeline the recording opens on
+      (ε before and after, ε variance per round as bars) and the findings as a Markdown table.
+    """
+    from pathlib import Path
+
+    from cpa_stream.cli.main import main
+
+    root = Path(__file__).resolve().parents[1]
+    te = tmp_path / "te1.rrd"
+    assert main(["assess", str(root / "tests/data/tennessee-eastman/d14_te.dat"), "--column", "9", "--ts", "180",
+                 "--delay", "2", "--rows", "161:960", "--reps", "99", "--seed", "1", "--loop", "TI-reactor-T",
+                 "--save", str(te), "--quiet"]) == 0
+    two = tmp_path / "two.rrd"
+    write_recording(two, active_tab=None)
+    ex, mcap, mm = root / "examples", tmp_path / "siso.mcap", tmp_path / "mismatch.rrd"
+    assert main(["simulate", "--model", str(ex / "siso_imc_model.toml"), "--plant", str(ex / "siso_imc_plant.toml"),
+                 "--duration", "3000", "--seed", "4", "--mcap", str(mcap)]) == 0
+    assert main(["mismatch", "--model", str(ex / "siso_imc_model.toml"), "--data", str(mcap), "--seed", "1",
+                 "--reps", "99", "--save", str(mm)]) == 0
+    shade = _shade(PALETTE["band"])
+    with vh.ViewerPage(browser, width=1400, height=900) as page:
+        # 1. one window, no dither: the recording's own blueprint, re-sent to open on the worst loop
+        rgb = _photograph(page, tmp_path, te, "one-window.png",
+                          ready=lambda im: vh.colour_mask(vh.region(im, 0, 0.66, 0.1, 0.37), shade, 8).sum() > 5000)
+        xi_box = (0.0, 0.66, 0.1, 0.37)
+        band = vh.colour_mask(vh.region(rgb, *xi_box), shade, 8)
+        assert band.sum() > 0.2 * band.size, f"the interval is no shaded band: {band.sum()} of {band.size} px"
+        line = vh.colour_mask(vh.region(rgb, *xi_box), PALETTE["index"], 55).sum(axis=1)   # lines are drawn translucent
+        assert line.max() > 0.5 * band.shape[1], f"ξ is not drawn across its window: longest row {line.max()} px"
+        corr = vh.tint_mask(vh.region(rgb, 0.5, 1.0, 0.62, 0.8), PALETTE["xcorr_band"]).sum()
+        assert corr < 500, f"a correlation band is drawn on a loop without dither ({corr} px)"
+        warn = vh.region(rgb, 0.0, 0.6, 0.85, 0.96).reshape(-1, 3).astype(int)
+        n_warn = int(((warn[:, 0] > 200) & (warn[:, 1] > 90) & (warn[:, 1] < 175) & (warn[:, 2] < 100)).sum())
+        assert n_warn > 120, f"the window's two flags are not in the event log ({n_warn} WARN px)"
+        # 2. the plant summary: bars by verdict over the alarm shade
+        rgb = _photograph(page, tmp_path, two, "summary.png", app_id="cpa-viewer-test",
+                          blueprint=make_blueprint(LOOPS, alarm_xi=ALARM, active_tab="plant summary"))
+        bars = vh.region(rgb, 0.6, 1.0, 0.08, 0.32)
+        poor, ok = vh.tint_mask(bars, VERDICT_COLOURS["poor"]), vh.tint_mask(bars, VERDICT_COLOURS["ok"])
+        pink = vh.colour_mask(bars, (246, 210, 210), 8)
+        assert poor.sum() > 2000 and ok.sum() > 1000 and pink.sum() > 2000, (poor.sum(), ok.sum(), pink.sum())
+        assert _top(poor) < _top(pink) < _top(ok), "the poor bar should rise above the alarm shade, the ok bar stay in it"
+        # 3. mismatch: the before/after tab on the recording's timeline, findings as a table
+        rgb = _photograph(page, tmp_path, mm, "gap.png", app_id="cpa-stream-mismatch",
+                          blueprint=make_blueprint([], mismatch_pairs=[("y", "u")], active_tab="gap: before / after"))
+        eps = vh.region(rgb, 0.0, 0.6, 0.08, 0.5)
+        before, after = vh.colour_mask(eps, PALETTE["before"], 30).sum(), vh.colour_mask(eps, PALETTE["after"], 30).sum()
+        assert before > 1000 and after > 300, f"ε before {before} px, after {after} px"
+        var = vh.tint_mask(vh.region(rgb, 0.0, 0.6, 0.52, 0.8), CYCLE[0]).sum()
+        assert var > 3000, f"ε variance per round is empty ({var} px)"
+        stripes = vh.colour_mask(vh.region(rgb, 0.6, 1.0, 0.08, 0.8), (238, 238, 237), 2).sum()
+        assert stripes > 3000, f"the findings are not drawn as a table ({stripes} px of table rows)"
 
 
 # --------------------------------------------------------------------------- no browser needed
