@@ -117,10 +117,9 @@ def main(argv: list[str] | None = None) -> int:
                            make_blueprint(loops, alarm_xi=TE_ALARM, active_tab=tab), args.out / png)
         if "mismatch" in groups:
             rrd = mismatch_recording(work)
-            for tab, png, timeline in (("θ̂ y←u", "mismatch-theta.png", "lag"),
-                                       ("gap: before / after", "mismatch-gap.png", "plant_time")):
+            for tab, png in (("θ̂ y←u", "mismatch-theta.png"), ("gap: before / after", "mismatch-gap.png")):
                 photograph(setup, page, rrd, "cpa-stream-mismatch", make_blueprint(
-                    [], mismatch_pairs=[("y", "u")], active_tab=tab, timeline=timeline), args.out / png)
+                    [], mismatch_pairs=[("y", "u")], active_tab=tab), args.out / png)
     return 0
 
 

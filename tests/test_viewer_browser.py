@@ -117,7 +117,7 @@ def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     per_row = alarm.sum(axis=1)          # the legend's red dot aside, one long horizontal run
     line_y = int(per_row.argmax())
     assert per_row[line_y - 2:line_y + 3].sum() > 0.3 * w, f"alarm is no horizontal line: {per_row.max()} px"
-    xi = _present(rgb, PALETTE["index"], xi_box, min_px=150)
+    xi = _present(rgb, PALETTE["index"], xi_box, tol=55, min_px=150)   # lines are drawn translucent
     xi_rows = np.nonzero(xi.sum(axis=1) > 20)[0]   # rows where the ξ line runs (not the legend's dot)
     assert xi_rows.size and np.median(xi_rows) < line_y, "ξ of the bad loop (3.4) should be drawn above alarm 2"
     _present(rgb, PALETTE["band"], xi_box, min_px=100)
