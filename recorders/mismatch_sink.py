@@ -1,4 +1,4 @@
-"""Rerun output of the mismatch workflow (DESIGN §4 ``mismatch/...``) on a :class:`~recorders.rerun_sink.RerunSink`.
+"""Rerun output of the mismatch workflow (``mismatch/...``, docs/formats.md#rerun-recording) on a :class:`~recorders.rerun_sink.RerunSink`.
 
 A Rerun view always draws on the one timeline the time panel has selected, so all
 that is not a signal over plant time is written timeline-free (static bars and
@@ -14,7 +14,7 @@ Markdown), and every tab of a mismatch recording draws on ``plant_time``:
 * ``mismatch/gap/<output>/var_before`` / ``var_after`` and ``mismatch/gap/<output>/q_before`` / ``q_after``;
 * ``mismatch/iterations/<output>``: estimation-segment ε variance per round, as bars by round;
 * ``mismatch/findings``: the findings, rounds and held-out check as Markdown tables;
-  ``mismatch/result``: the whole DESIGN §5 JSON (for programs);
+  ``mismatch/result``: the whole mismatch document (docs/formats.md#mismatch-document), for programs;
 * ``events``: one line per named effect, ambiguity and the stop reason, at the held-out data's start.
 """
 from __future__ import annotations

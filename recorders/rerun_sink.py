@@ -1,6 +1,6 @@
-"""Rerun sink: window results, signals, correlations and events into a recording (DESIGN §4).
+"""Rerun sink: window results, signals, correlations and events into a recording (docs/formats.md#rerun-recording).
 
-Entity paths and timelines are the DESIGN §4 contract:
+Entity paths and timelines are that section's contract:
 
 * timelines ``window`` (sequence), ``plant_time`` (duration: plant seconds, window end)
   and, where the caller passes it, ``wall_time`` (timestamp: real wall-clock time, e.g. the
@@ -10,7 +10,7 @@ Entity paths and timelines are the DESIGN §4 contract:
   ``loops/<loop>/order``,
   ``loops/<loop>/stationary``, ``loops/<loop>/signals/<signal>``,
   ``loops/<loop>/xcorr/<eps>__<dither>`` (+ ``/band``), ``mismatch/...``, ``events``;
-* ``loops/<loop>/assessment``: the whole DESIGN §5 window record as JSON text, so
+* ``loops/<loop>/assessment``: the whole window record as JSON text, so
   that ``cpa-stream inspect`` reads back *every* interval method exactly, not only
   the band drawn in the plot.
 
@@ -38,6 +38,7 @@ import rerun.blueprint as rrb
 
 from cpa_stream.assess.results import WindowAssessment
 from cpa_stream.assess.verdict import BAND_METHOD
+from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 from recorders.blueprints import log_summary, log_xcorr_envelope
@@ -176,7 +177,11 @@ def _typed(window: Mapping[str, Any]) -> WindowAssessment | None:
     """The typed assessment of a window record, or None for a window that was not assessed."""
     if not window.get("harris") or window["harris"].get("xi") is None:
         return None
-    return WindowAssessment.from_dict(dict(window))
+    try:
+        return WindowAssessment.from_dict(dict(window))
+    except (CpaError, KeyError, TypeError, ValueError) as exc:   # a live sink must outlive one odd record
+        log.warning("window record not drawn (%s): keys %s", exc, sorted(window))
+        return None
 
 
 @functools.lru_cache(maxsize=256)
@@ -184,9 +189,8 @@ def _series_style(name: str, color: tuple, width: float) -> rr.SeriesLines:
     """One ``SeriesLines`` per distinct style, shared by every loop's entities.
 
     Building the archetype (attrs validation, Arrow conversion of the colour)
-    was most of the cost: 123–345 µs per static log with a fresh object against
-    29–78 µs reusing one (``benchmarks/hot_paths.py``, quiet and loaded), and a
-    10 000-loop worker styles 13 entities per loop.
+    was most of the cost of a static log, and a 10 000-loop worker styles 13
+    entities per loop (docs/performance-notes.md#rerun-styling).
     """
     return rr.SeriesLines(names=name, colors=[color], widths=width)
 

@@ -1,11 +1,11 @@
-"""Analytic comparators of the Harris-index interval (SPEC §3, T2.7–T2.12).
+"""Analytic comparators of the Harris-index interval (T2.7–T2.12; docs/methods.md#analytic-comparators).
 
 They exist so that users and the validation can compare the bootstrap intervals
 with the classical ones on the same window; the thesis found the normal and
 linearisation methods under-estimate the variance tenfold at ``N = 50``. Each
 returns an :class:`AnalyticIntervalResult` whose ``ci`` is ``(lo, hi)``, the
 shape of :attr:`cpa_stream.assess.results.IndexEstimate.ci` entries, with ξ's lower
-limit truncated at 1 as for the bootstrap (SPEC §2).
+limit truncated at 1 as for the bootstrap (docs/methods.md#truncation).
 
 All three work on a least-squares AR(p) fit of the window (the AR route):
 ``S(θ) = Σ (y_t − ŷ_{t|t−1})²`` is the conditional sum of squares over
@@ -260,8 +260,8 @@ class _Profile:
 
         In ``φ`` the line search steps past the unit circle, where ξ is infinite
         and its gradient meaningless; SLSQP then stops ("Rank-deficient equality
-        constraint subproblem"): at N = 200 every one of 40 AR(10) windows of the
-        worked example failed so for the upper limit. Over ``u`` the constraint is
+        constraint subproblem"), which is the usual case for the upper limit of
+        short windows (docs/performance-notes.md#profile-likelihood-fallback). Over ``u`` the constraint is
         finite and smooth everywhere; gradients are central differences in ``u``
         (2p models per evaluation, batched). ``None`` if this fails too.
         """

@@ -23,11 +23,10 @@ does not reject               does not reject           ``inconclusive``  False 
 * Only ``unit_root``, where both tests agree, is differenced (``difference =
   "auto"``).
 
-Cost (N = 1000, one BLAS thread, machine shared with other jobs, so noisy):
-``adfuller`` with ``autolag="AIC"`` took ≈ 11 ms, with the lag fixed at
-statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert; 22 at N = 1000) ≈ 1.1 ms, KPSS ≈ 0.05 ms. The
-fixed lag is used: the decision needs a consistent test, not the lag that
-minimises AIC, and 10 ms per window per loop adds up on a busy historian.
+ADF's lag is fixed at statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert):
+the decision needs a consistent test, not the lag that minimises AIC, and the
+AIC search costs ten times the test on every window of every loop
+(docs/performance-notes.md#stationarity-test-cost).
 
 Examples
 --------
@@ -48,7 +47,8 @@ import numpy as np
 from statsmodels.tools.sm_exceptions import InterpolationWarning
 from statsmodels.tsa.stattools import adfuller, kpss
 
-from cpa_stream.errors import InvalidParameterError
+from cpa_stream.errors import ConstantDataError, InvalidParameterError
+from cpa_stream.assess.validity import frozen_reason
 
 __all__ = ["StationarityResult", "check_stationarity", "Verdict"]
 
@@ -108,6 +108,9 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     if x.ndim != 1 or x.size < 20 or not np.isfinite(x).all():
         raise InvalidParameterError(f"y: expected >= 20 finite samples in 1-D, got shape {x.shape}"
                                     f"{'' if np.isfinite(x).all() else ' with non-finite values'}")
+    dead = frozen_reason(x)
+    if dead:                         # statsmodels raises "x is constant" (or worse) on these
+        raise ConstantDataError(f"y: {dead}")
     adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag=None, result_object=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision

@@ -1,11 +1,11 @@
-"""Loop configuration (DESIGN §2): a TOML file of ``[defaults]``, ``[[loop]]`` and ``[[group]]``.
+"""Loop configuration (docs/formats.md#loop-configuration): a TOML file of ``[defaults]``, ``[[loop]]`` and ``[[group]]``.
 
 Every table is checked strictly: an unknown key is an error naming the key, the
 table it sits in and the valid keys; every value is type-checked; a loop may
 override any key of ``[defaults]``.
 
 ``[[loop]]`` (SISO; Harris index and settling time of ``y``)
-    ``name``, ``ts_s``, ``delay_samples`` (Harris horizon ``b``, SPEC §0) and the
+    ``name``, ``ts_s``, ``delay_samples`` (Harris horizon ``b``, docs/methods.md#harris-horizon-b) and the
     topic of ``y`` are required; ``u``, ``r``, ``yhat``, ``eps``, ``ud``, ``rd``,
     ``mode`` are optional topics. When ``eps`` and a dither (``ud`` and/or
     ``rd``) are named, every window also carries the ε–dither cross-correlation.
@@ -43,6 +43,7 @@ from typing import Any, Literal
 
 from cpa_stream.errors import ConfigError, PayloadError
 from cpa_stream.payload import parse_topic
+from cpa_stream.config.limits import check_bounds
 
 __all__ = [
     "Defaults",
@@ -53,21 +54,27 @@ __all__ = [
     "config_from_dict",
     "config_from_prefix",
     "LOOP_SIGNALS",
+    "MODE_MANUAL",
+    "MODE_AUTO",
+    "MODE_CASCADE",
     "INTERVAL_METHODS",
 ]
 
-#: Optional per-loop signal keys (topics), DESIGN §1 signal names.
+#: Optional per-loop signal keys (topics), the signal names of docs/formats.md#signals-and-topics.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
 INTERVAL_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
 Model = Literal["ar", "arma"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
 Backlog = Literal["coalesce", "keep_all"]
+AssessOn = Literal["auto", "pv", "error"]
+#: mode codes of a ``mode`` signal (docs/formats.md#signals-and-topics): 0 manual, 1 automatic, 2 cascade
+MODE_MANUAL, MODE_AUTO, MODE_CASCADE = 0, 1, 2
 
 
 @dataclass(frozen=True)
 class Defaults:
-    """Settings every loop inherits (DESIGN §2 ``[defaults]``) unless it overrides them.
+    """Settings every loop inherits (``[defaults]``, docs/formats.md#defaults-table) unless it overrides them.
 
     Attributes
     ----------
@@ -87,7 +94,7 @@ class Defaults:
     seed : int
         Base seed; each window's seed derives from it, the loop name and the window start.
     threshold : float
-        Settling threshold ``ε_s`` (SPEC §1).
+        Settling threshold ``ε_s`` (docs/methods.md#settling-time).
     difference : {"never", "auto", "always"}
         ``auto`` differences windows the stationarity rule calls ``unit_root``.
     stationarity : {"adf_kpss", "off"}
@@ -101,6 +108,17 @@ class Defaults:
         Pending windows per loop before the scheduler coalesces to the newest.
     backlog : {"coalesce", "keep_all"}
         ``keep_all`` never skips a window (replay); ``coalesce`` keeps live output current.
+    assess_on : {"auto", "pv", "error"}
+        Signal the indices are computed on: ``error`` the control error ``r − y`` (needs
+        an ``r`` signal), ``pv`` the measurement ``y``; ``auto`` the error when the loop has
+        a set-point, else the PV (docs/methods.md#set-point-and-mode).
+    auto_modes : tuple of int
+        Codes of a ``mode`` signal in which the loop is controlling (default automatic
+        and cascade); a window with any other sample is not assessed.
+    diagnostics : bool
+        Compute the per-window diagnosis (data validity is always checked).
+    op_limits : (float, float) or None
+        OP limits for the saturation check; None: the OP's own extremes when it rests there.
     """
 
     window: int = 1000
@@ -120,6 +138,10 @@ class Defaults:
     max_skew_samples: int = 5000
     max_backlog: int = 4
     backlog: Backlog = "coalesce"
+    assess_on: AssessOn = "auto"
+    auto_modes: tuple[int, ...] = (MODE_AUTO, MODE_CASCADE)
+    diagnostics: bool = True
+    op_limits: tuple[float, float] | None = None
 
 
 _DEFAULT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Defaults))
@@ -216,8 +238,23 @@ def _check_value(key: str, v: Any, where: str) -> Any:
         if not isinstance(v, list | tuple) or not v or any(m not in INTERVAL_METHODS for m in v):
             raise bad(f"a non-empty list of {', '.join(map(repr, INTERVAL_METHODS))}")
         v = tuple(v)
+    elif key == "auto_modes":
+        if not isinstance(v, list | tuple) or not v or any(isinstance(m, bool) or not isinstance(m, int) for m in v):
+            raise bad(f"a non-empty list of integer mode codes (manual {MODE_MANUAL}, automatic {MODE_AUTO}, "
+                      f"cascade {MODE_CASCADE})")
+        v = tuple(v)
+    elif key == "diagnostics":
+        if not isinstance(v, bool):
+            raise bad("true or false")
+    elif key == "op_limits":
+        if (not isinstance(v, list | tuple) or len(v) != 2
+                or any(isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in v)
+                or not v[0] < v[1]):
+            raise bad("a pair [low, high] of finite numbers with low < high")
+        v = (float(v[0]), float(v[1]))
     else:
         choices = {"model": ("ar", "arma"), "difference": ("never", "auto", "always"),
+                   "assess_on": ("auto", "pv", "error"),
                    "stationarity": ("adf_kpss", "off"), "backlog": ("coalesce", "keep_all")}[key]
         if v not in choices:
             raise bad("one of " + ", ".join(map(repr, choices)))
@@ -236,6 +273,7 @@ def _check_defaults(values: Mapping[str, Any], where: str, base: Defaults) -> di
         )
     if merged["order"] != "aic" and merged["order"] > merged["max_order"]:
         raise ConfigError(f"{where}: 'order' ({merged['order']}) must be <= 'max_order' ({merged['max_order']})")
+    check_bounds(merged, where)
     return out
 
 
@@ -274,7 +312,7 @@ def _common(table: Mapping[str, Any], where: str) -> tuple[str, float, float | N
 
 # ---------------------------------------------------------------- tables
 
-_LOOP_OWN = ("name", "ts_s", "delay_samples", "t0_s", *LOOP_SIGNALS)
+_LOOP_OWN = ("name", "ts_s", "delay_samples", "dead_time_s", "t0_s", *LOOP_SIGNALS)
 _GROUP_OWN = ("name", "ts_s", "outputs", "inputs", "dither", "eps", "t0_s")
 
 
@@ -292,7 +330,7 @@ def _entry(table: Any, index: int, kind: str, own: tuple[str, ...]) -> str:
 def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     where = _entry(table, index, "loop", _LOOP_OWN)
     name, ts, t0 = _common(table, where)
-    delay = _req(table, "delay_samples", where)
+    delay = _delay_samples(table, ts, where)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
         raise ConfigError(f"{where}: 'delay_samples' must be an integer >= 1 (b counts the ZOH sample), "
                           f"got {_type_name(delay)}")
@@ -301,8 +339,21 @@ def _parse_loop(table: Any, index: int, base: Defaults) -> LoopConfig:
     if "eps" in signals and not ({"ud", "rd"} & set(signals)):
         raise ConfigError(f"{where}: 'eps' needs a dither to correlate with: add 'ud' or 'rd'")
     over = _check_defaults({k: table[k] for k in _DEFAULT_KEYS if k in table}, where, base)
+    check_bounds({**_base_dict(base), **over, "delay_samples": delay}, where)
     return replace(LoopConfig(), **{**_base_dict(base), **over}, name=name, ts_s=ts, delay_samples=delay,
                    signals=signals, t0_s=t0)
+
+
+def _delay_samples(table: Mapping[str, Any], ts_s: float, where: str) -> Any:
+    """``delay_samples``, or the Harris horizon of a dead time in seconds: b = floor(dead_time_s / ts_s) + 1."""
+    if "dead_time_s" not in table:
+        return _req(table, "delay_samples", where)
+    if "delay_samples" in table:
+        raise ConfigError(f"{where}: give 'delay_samples' or 'dead_time_s', not both")
+    dead = table["dead_time_s"]
+    if isinstance(dead, bool) or not isinstance(dead, int | float) or not (math.isfinite(dead) and dead >= 0):
+        raise ConfigError(f"{where}: 'dead_time_s' must be a number of seconds >= 0, got {_type_name(dead)}")
+    return int(math.floor(dead / ts_s + 1e-9)) + 1
 
 
 def _topic_list(table: Mapping[str, Any], key: str, where: str, required: bool) -> tuple[str, ...]:
@@ -357,7 +408,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> PipelineConfig:
 
 
 def load_config(path_or_text: str | Path) -> PipelineConfig:
-    """Read and validate a DESIGN §2 loop configuration.
+    """Read and validate a loop configuration (docs/formats.md#loop-configuration).
 
     Parameters
     ----------

@@ -75,8 +75,8 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
     ``z`` zeroed beyond each row's ``m``: that forces ``φ_i = 0`` for ``i >= m``
     and leaves the leading block's solution, so one pass serves every order.
     Vectorised over rows in a loop over the ``p`` coefficients: numpy has no
-    batched triangular solve, ``np.linalg.solve`` (LU) took 6 ms and scipy's
-    batched ``solve_triangular`` (a Python loop) 27 ms at B = 2000, p = 20.
+    batched triangular solve, and the alternatives are slower
+    (docs/performance-notes.md#ar-fitting-kernels).
     """
     bsz, p = chol.shape[0], chol.shape[1] - 1
     z = np.where(np.arange(p)[None, :] < order[:, None], chol[:, p, :p], 0.0)

@@ -1,4 +1,4 @@
-"""AR order selection by information criterion, every order in one pass (SPEC §1).
+"""AR order selection by information criterion, every order in one pass (docs/methods.md#order-selection).
 
 Every row of a ``(B, N)`` batch gets its own order from ``1..max_order``. All
 candidate orders share one **common hold-back of ``max_order``** samples, so
@@ -16,7 +16,7 @@ demeaned data:
   ``AIC = -2 llf + 2 (m + 1)``, ``BIC = -2 llf + ln(nobs) (m + 1)`` with
   ``llf = -nobs/2 (ln(2π σ²_m) + 1)``, ``σ²_m = RSS_m / nobs``: our
   ``ic_table[:, m-1]`` equals its ``aic[tuple(range(1, m+1))]``;
-* it also considers order 0; we select from ``1..max_order`` (SPEC §1);
+* it also considers order 0; we select from ``1..max_order`` (an order-0 model has no dynamics to assess);
 * ``sel.model.fit()`` refits the chosen order with its *own* hold-back
   (``m``); our coefficients, ``sigma2`` and residuals are those of the
   common-hold-back fit, i.e. ``AutoReg(x, m, trend="n", hold_back=max_order)``.

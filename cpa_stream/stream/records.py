@@ -19,7 +19,7 @@ import numpy as np
 
 from cpa_stream.assess.stationarity import StationarityResult
 
-__all__ = ["WindowResult", "PipelineEvent", "EventKind", "window_record", "loop_record", "json_safe"]
+__all__ = ["WindowResult", "PipelineEvent", "EventKind", "window_record", "loop_record", "refusal", "json_safe"]
 
 EventKind = Literal[
     "unknown_topic", "bad_message", "late", "duplicate", "gap", "bad_samples", "resync",
@@ -57,7 +57,7 @@ def _num(x):
 
 @dataclass(frozen=True)
 class PipelineEvent:
-    """Something the user should see (DESIGN §4 ``events``): a skip, a flag, an error.
+    """Something the user should see (the ``events`` log, docs/formats.md#rerun-recording): a skip, a flag, an error.
 
     Attributes
     ----------
@@ -113,6 +113,12 @@ class WindowResult:
     flags : tuple of str
     error : str or None
         Why the assessment failed, when it did.
+    assessed_on : {"pv", "error"} or None
+        The signal the indices were computed on (the PV ``y`` or the control error ``r − y``).
+    service_factor : float or None
+        Share of the window's samples in a controlling mode (when the loop has a ``mode`` signal).
+    diagnosis : dict or None
+        The window's diagnosis (:meth:`cpa_stream.diagnostics.diagnosis.LoopDiagnosis.to_dict`).
     """
 
     loop: str
@@ -133,6 +139,15 @@ class WindowResult:
     xcorr_inputs: tuple[str, ...] = ()
     flags: tuple[str, ...] = ()
     error: str | None = None
+    assessed_on: str | None = None
+    service_factor: float | None = None
+    diagnosis: dict[str, Any] | None = None
+
+    @property
+    def refusal(self) -> str | None:
+        """Why a complete window has no assessment (a failed fit, a dead tag, manual mode …), or None."""
+        return refusal({"complete": self.complete, "error": self.error, "flags": list(self.flags),
+                        "harris": None if self.assessment is None else True})
 
     @property
     def stationary(self) -> bool | None:
@@ -150,7 +165,8 @@ class WindowResult:
             "point": None if self.point is None else {k: _num(v) if k != "order" else v
                                                        for k, v in self.point.items()},
             "assessment": self.assessment.to_dict() if assessment and hasattr(self.assessment, "to_dict") else None,
-            "flags": list(self.flags), "error": self.error,
+            "flags": list(self.flags), "error": self.error, "assessed_on": self.assessed_on,
+            "service_factor": self.service_factor, "diagnosis": self.diagnosis,
         }
         if self.xcorr is not None:
             x = self.xcorr
@@ -167,6 +183,8 @@ def window_record(result: WindowResult) -> dict[str, Any]:
     with the pipeline's facts: ``window``, ``start_index``, ``start_s``, ``end_s``,
     ``n``, ``complete``, ``seed``, ``stationary``, the online ``point`` estimate, ``error``,
     and the pipeline's flags before the assessment's (a failure adds ``not assessed: …``).
+    A record carries one ξ: the assessment's; the online point estimate's ξ and η
+    appear only in a window that has no assessment.
 
     Examples
     --------
@@ -190,9 +208,11 @@ def window_record(result: WindowResult) -> dict[str, Any]:
     if result.error:
         flags.append(f"not assessed: {result.error}")
     point = None if result.point is None else {
-        k: (int(v) if k == "order" and v is not None else v) for k, v in result.point.items()}
+        k: (int(v) if k == "order" and v is not None else v) for k, v in result.point.items()
+        if assessed is None or k not in ("xi", "eta")}   # one ξ per record: the assessment's, when there is one
     rec.update(flags=flags, window=result.window, start_index=result.start_index, complete=result.complete,
-               seed=result.seed, point=point, error=result.error)
+               seed=result.seed, point=point, error=result.error, assessed_on=result.assessed_on,
+               service_factor=result.service_factor, diagnosis=result.diagnosis)
     return json_safe(rec)
 
 
@@ -200,3 +220,18 @@ def loop_record(loop: str, results: Iterable[WindowResult]) -> dict[str, Any]:
     """``{"loop": loop, "windows": [window record, …]}`` in window order."""
     return {"loop": loop, "windows": [window_record(r) for r in sorted(results, key=lambda r: r.window)]}
 
+
+
+def refusal(rec: Mapping[str, Any]) -> str | None:
+    """Why a complete window record has no assessment: its error, or its ``not assessed: …`` flag; else None.
+
+    >>> refusal({"complete": True, "harris": None, "error": None, "flags": ["not assessed: constant signal (dead tag?)"]})
+    'not assessed: constant signal (dead tag?)'
+    >>> refusal({"complete": False, "harris": None, "flags": ["incomplete window (y: 2 gap): not assessed"]}) is None
+    True
+    """
+    if not rec.get("complete", True) or rec.get("harris"):
+        return None
+    if rec.get("error"):
+        return str(rec["error"])
+    return next((f for f in rec.get("flags") or () if str(f).startswith("not assessed:")), None)
