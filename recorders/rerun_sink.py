@@ -211,6 +211,9 @@ class RerunSink:
         :meth:`log_summary` re-sends the blueprint so the recording opens on the worst loop's tab.
     log_window_flags : bool
         Write each window's flags to ``events`` (default); a caller that logs them itself turns it off.
+    max_flag_events : int
+        Flag lines written before the rest are left to the window records (one line says so), so a
+        long live run's event log stays bounded.
 
     Attributes
     ----------
@@ -221,12 +224,14 @@ class RerunSink:
     """
 
     def __init__(self, rec: rr.RecordingStream, *, band_method: str = BAND_METHOD, alarm_xi: float | None = None,
-                 layout: Mapping[str, Any] | None = None, log_window_flags: bool = True):
+                 layout: Mapping[str, Any] | None = None, log_window_flags: bool = True,
+                 max_flag_events: int = 100_000):
         self.rec = rec
         self.band_method = band_method
         self.alarm_xi = alarm_xi
         self.layout = None if layout is None else dict(layout)
         self.log_window_flags = log_window_flags
+        self.max_flag_events, self._flag_events = int(max_flag_events), 0
         self.plant_now_s: float | None = None
         self.window_now: int | None = None
         self._opened_on: str | None = None
@@ -359,8 +364,14 @@ class RerunSink:
             return 0
         flags = [f for f in (window.get("flags") or []) if not any(str(f).startswith(p) for p in skip)]
         for flag in flags:
-            self.log_event(f"[{loop}] window {index}: {flag}", level="warning", window=index,
-                           plant_time_s=_num(window.get("end_s")), wall_time_ns=wall_time_ns)
+            if self._flag_events == self.max_flag_events:
+                self.log_event(f"more than {self.max_flag_events} window flags: the rest are only in the window "
+                               "records (`cpa-stream inspect`)", level="warning", window=index,
+                               plant_time_s=_num(window.get("end_s")), wall_time_ns=wall_time_ns)
+            if self._flag_events < self.max_flag_events:
+                self.log_event(f"[{loop}] window {index}: {flag}", level="warning", window=index,
+                               plant_time_s=_num(window.get("end_s")), wall_time_ns=wall_time_ns)
+            self._flag_events += 1
         return len(flags)
 
     # -- signals, correlations, events ---------------------------------------------

@@ -83,6 +83,15 @@ def test_window_flags_are_events_at_the_window_end(tmp_path):
     assert ev[1]["TextLog:level"] == ["WARN"]
 
 
+def test_flag_lines_are_capped_with_one_line_saying_so(tmp_path):
+    path = tmp_path / "cap.rrd"
+    sink = RerunSink(open_recording(RecordingTarget(save=str(path)), "t"), max_flag_events=3)
+    sink.log_windows("L", [_window(k, 1.5, flags=["differenced once before assessment"]) for k in range(5)])
+    sink.close()
+    texts = [r["TextLog:text"][0] for r in rows(path, "events")]
+    assert len(texts) == 4 and texts[-1].startswith("more than 3 window flags")
+
+
 CFG = load_config(textwrap.dedent("""\
     [defaults]
     window = 100
