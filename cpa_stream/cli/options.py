@@ -110,13 +110,11 @@ def open_sink(args: argparse.Namespace, application_id: str, config: PipelineCon
               recording_id: str | None = None):
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
     from cpa_stream.assess.verdict import XI_ALARM
-    from recorders.rerun_sink import RerunSink, describe_target, make_blueprint, open_recording
+    from recorders.rerun_sink import open_loop_sink
 
-    blueprint = make_blueprint([u.name for u in config.loops], alarm_xi=XI_ALARM)
-    target = recording_target(args)
-    rec = open_recording(target, application_id, recording_id=recording_id, blueprint=blueprint,
-                         default_save=default_save)
-    return RerunSink(rec, alarm_xi=XI_ALARM, destination=describe_target(target, default_save))
+    return open_loop_sink(recording_target(args), application_id, [u.name for u in config.loops], alarm_xi=XI_ALARM,
+                          signals={u.name: set(u.signals) for u in config.loops}, recording_id=recording_id,
+                          default_save=default_save)
 
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
