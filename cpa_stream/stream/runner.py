@@ -24,6 +24,7 @@ assessed* window, the vocabulary the viewer's ranking uses too.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import Counter
