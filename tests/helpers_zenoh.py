@@ -2,17 +2,25 @@
 
 * :func:`free_port` — a TCP port free on 127.0.0.1 right now.
 * :func:`loopback_config` — a safe :class:`zenoh.Config` (multicast off, loopback endpoints).
-* :func:`spawn` — start ``python -c CODE`` or ``python -m MODULE ARGS`` with the repo
-  on ``sys.path`` and one BLAS thread; returns a :class:`Proc` whose stderr lines
+* :func:`spawn` — start ``python -m MODULE ARGS`` (a list) with the repo on
+  ``sys.path`` and one BLAS thread; returns a :class:`Proc` whose stderr lines
   can be awaited with :meth:`Proc.wait_for`.
-* :func:`peer_code` — the preamble a spawned script needs to open a session.
+* :func:`spawn_program` — start ``python tests/programs/NAME.py ARGS``: the child
+  programs the system tests run are files there, taking their parameters on the
+  command line (see ``tests/programs/_common.py`` for the shared session options,
+  the readiness lines and :meth:`Proc.release`).
+* :func:`wait_until` — poll a condition with a deadline; the failure names what was awaited.
+* :func:`peer_code` — the old ``python -c`` preamble (kept for tests not yet moved to programs).
+
+Deadlines are generous (:data:`START_S` for a child to import and open its session):
+a run on a machine with load 6–10 must not fail because a child is still importing.
 
 Typical use::
 
     port = free_port()
     rec = spawn(["cpa_stream.cli.main", "record", "--out", str(out), "-l", f"tcp/127.0.0.1:{port}"])
-    rec.wait_for("recording", timeout=10)
-    pub = spawn(peer_code(connect_ports=[port]) + "...")
+    rec.wait_for("recording", timeout=START_S)
+    pub = spawn_program("recorder_publisher", "--connect", port, "--n", 60)
 """
 from __future__ import annotations
 
@@ -27,9 +35,29 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+PROGRAMS = REPO / "tests" / "programs"
 PY = sys.executable
+#: seconds a child gets to import numpy/zenoh/rerun and open its session (a loaded machine took > 15 s)
+START_S = 180.0
 
-__all__ = ["REPO", "free_port", "loopback_config", "peer_code", "spawn", "Proc"]
+__all__ = ["REPO", "PROGRAMS", "START_S", "free_port", "loopback_config", "peer_code", "spawn", "spawn_program",
+           "wait_until", "Proc"]
+
+
+def wait_until(pred, timeout: float, what: str, *, poll_s: float = 0.02, detail=None):
+    """Poll ``pred()`` until it is truthy (returned); AssertionError naming ``what`` after ``timeout`` s.
+
+    ``detail``: a callable whose text is appended to the failure (e.g. a child's stderr).
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        got = pred()
+        if got:
+            return got
+        if time.monotonic() >= deadline:
+            extra = f"\n{detail()}" if detail is not None else ""
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}{extra}")
+        time.sleep(poll_s)
 
 
 def free_port() -> int:
@@ -78,7 +106,7 @@ class Proc:
             self._q.put(line)
         self._q.put(None)
 
-    def wait_for(self, pattern: str, timeout: float = 10.0) -> str:
+    def wait_for(self, pattern: str, timeout: float = START_S) -> str:
         """Block until a stderr line matches ``pattern``; AssertionError with the output on timeout/exit."""
         rx = re.compile(pattern)
         for line in self.lines:
@@ -97,7 +125,7 @@ class Proc:
                 return line
         raise AssertionError(f"no stderr line matching {pattern!r} within {timeout} s; stderr:\n{self.stderr()}")
 
-    def finish(self, timeout: float = 15.0) -> tuple[int, str, str]:
+    def finish(self, timeout: float = 60.0) -> tuple[int, str, str]:
         """Wait for exit (kill after ``timeout``); return (returncode, stdout, stderr)."""
         try:
             self.popen.wait(timeout)
@@ -123,11 +151,35 @@ class Proc:
             self.popen.kill()
             self.popen.wait()
 
+    def release(self) -> None:
+        """Close the child's stdin: a program holding its session open (``_common.hold``) closes it and exits."""
+        if self.popen.stdin is not None and not self.popen.stdin.closed:
+            try:
+                self.popen.stdin.close()
+            except OSError:
+                pass
+
+
+def _start(argv: list[str], cwd, stdin) -> Proc:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1",
+               PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests"), os.environ.get("PYTHONPATH", "")]))
+    return Proc(subprocess.Popen(argv, cwd=cwd or REPO, env=env, stdin=stdin,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+
 
 def spawn(code_or_args: str | list[str], *, cwd: str | Path | None = None) -> Proc:
-    """Start ``python -c CODE`` (a str) or ``python -m ARGS[0] ARGS[1:]`` (a list)."""
+    """Start ``python -m ARGS[0] ARGS[1:]`` (a list) or ``python -c CODE`` (a str, the old way)."""
     argv = [PY, "-c", code_or_args] if isinstance(code_or_args, str) else [PY, "-m", *code_or_args]
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1",
-               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-    return Proc(subprocess.Popen(argv, cwd=cwd or REPO, env=env, stdin=subprocess.DEVNULL,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    return _start(argv, cwd, subprocess.DEVNULL)
+
+
+def spawn_program(name: str, *args, cwd: str | Path | None = None) -> Proc:
+    """Start ``tests/programs/<name>.py`` with ``args`` (str() of each) under this interpreter.
+
+    Its stdin is a pipe the program may block on (``_common.hold``) until :meth:`Proc.release`
+    closes it, or until this test process dies.
+    """
+    path = PROGRAMS / f"{name}.py"
+    if not path.is_file():
+        raise FileNotFoundError(f"no test program {path}")
+    return _start([PY, str(path), *map(str, args)], cwd, subprocess.PIPE)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from helpers_zenoh import spawn
+from helpers_zenoh import START_S, spawn
 
 from replay.rrd import read_recording, read_scalars
 from cpa_stream.cli.demo import DEMO_LOOPS, demo_config, demo_signals
@@ -16,7 +16,7 @@ def demo(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("demo")
     proc = spawn(["cpa_stream.cli.main", "demo", "--duration", "1000", "--reps", "49", "--out", str(tmp / "d.rrd"),
                   "--json", str(tmp / "d.json")], cwd=tmp)
-    rc, out, err = proc.finish(timeout=120)
+    rc, out, err = proc.finish(timeout=START_S + 240)
     assert rc == 0, err
     return tmp, out, err, json.loads((tmp / "d.json").read_text())
 

@@ -25,9 +25,10 @@ import time
 
 import numpy as np
 import pytest
-from helpers_zenoh import free_port, peer_code, spawn
+from helpers_zenoh import START_S, free_port, spawn, spawn_program, wait_until
 
 from cpa_stream.config import load_config
+from cpa_stream.payload import decode_samples
 from cpa_stream.stream import Pipeline
 from replay.mcap_log import iter_raw, load_signals
 
@@ -51,41 +52,37 @@ y = "plant/a/L/y"
 """
 
 
-def router_code(port: int) -> str:
-    return peer_code(listen_port=port, mode="router") + "print('router up', file=sys.stderr, flush=True)\ntime.sleep(300)\n"
+def router(port: int):
+    proc = spawn_program("zenoh_router", "--listen", port)
+    proc.wait_for("router up", START_S)
+    return proc
 
 
-def publisher_code(port: int, start: int, n: int) -> str:
-    """Client: wait for a subscriber, put t = start..start+n-1 at ~300 msg/s, then linger a moment."""
-    return peer_code(connect_ports=[port], mode="client") + f"""
-import numpy as np
-from recorders.publisher import declare_publishers, wait_matching
-from cpa_stream.payload import encode_samples
-pub = declare_publishers(session, [{TOPIC!r}])[{TOPIC!r}]
-assert wait_matching([pub], 20), "nobody subscribed"
-rng = np.random.default_rng({start})
-for i in range({start}, {start + n}):
-    pub.put(encode_samples([float(i)], [float(rng.standard_normal())]))
-    if i % 50 == 0:
-        print("sent", i, pub.matching_status.matching, file=sys.stderr, flush=True)
-    time.sleep(0.003)
-print("done", file=sys.stderr, flush=True)
-time.sleep(1.0)
-session.close()
-"""
+def publisher(port: int, start: int, n: int):
+    """Client: waits for a subscriber, puts t = start..start+n-1 at ~300 msg/s, barrier, ``done``."""
+    return spawn_program("paced_publisher", "--mode", "client", "--connect", port, "--topic", TOPIC,
+                         "--start", start, "--n", n)
 
 
 def wait_new_line(proc, pattern: str, *, after: int, timeout: float) -> str:
     """The first stderr line matching ``pattern`` among those after line ``after``."""
     import re
 
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        for line in proc.stderr().splitlines()[after:]:
-            if re.search(pattern, line):
-                return line
-        time.sleep(0.05)
-    raise AssertionError(f"no new line matching {pattern!r}; stderr:\n{proc.stderr()[-2000:]}")
+    def hit():
+        return next((ln for ln in proc.stderr().splitlines()[after:] if re.search(pattern, ln)), None)
+
+    return wait_until(hit, timeout, f"a new stderr line matching {pattern!r}", poll_s=0.05,
+                      detail=lambda: proc.stderr()[-2000:])
+
+
+def logged_times(path) -> np.ndarray:
+    """Plant times in the recorder's log so far (it flushes its open chunk every second; no footer yet)."""
+    if not path.exists():
+        return np.zeros(0)
+    try:
+        return np.array([t for msg in iter_raw(path) for t in decode_samples(msg.data).t])
+    except Exception:                                  # the writer is mid-chunk: read again on the next poll
+        return np.zeros(0)
 
 
 def runs(t: np.ndarray) -> list[tuple[int, int]]:
@@ -102,38 +99,40 @@ def outage_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("faults")
     (tmp / "loops.toml").write_text(LOOPS)
     port = free_port()
-    router = spawn(router_code(port))
-    router.wait_for("router up", 20)
+    first_router = router(port)
     client = ["-m", "client", "-e", f"tcp/127.0.0.1:{port}"]
     rec = spawn(["cpa_stream.cli.main", "record", "--out", str(tmp / "log.mcap"), *client, "--json", "-",
-                 "--duration", "90"])
+                 "--duration", "600"])
     watch = spawn(["cpa_stream.cli.main", "watch", "--config", str(tmp / "loops.toml"), *client, "--no-results",
-                   "--save", str(tmp / "w.rrd"), "--json", str(tmp / "w.json"), "--duration", "90"])
-    procs = [router, rec, watch]
+                   "--save", str(tmp / "w.rrd"), "--json", str(tmp / "w.json"), "--duration", "600"])
+    procs = [first_router, rec, watch]
     try:
-        rec.wait_for("cpa-stream record: recording", 30)
-        watch.wait_for("cpa-stream watch: watching", 30)
-        first = spawn(publisher_code(port, 0, 100_000))
+        rec.wait_for("cpa-stream record: recording", START_S)
+        watch.wait_for("cpa-stream watch: watching", START_S)
+        first = publisher(port, 0, 100_000)
         procs.append(first)
-        first.wait_for("sent 400 ", 30)
-        router.kill()                                   # fault 1: the router dies
-        time.sleep(2.0)
-        router = spawn(router_code(port))
-        procs.append(router)
-        router.wait_for("router up", 20)
-        back = wait_new_line(first, r"^sent \d+ True", after=len(first.stderr().splitlines()), timeout=30)
-        first.wait_for(f"sent {int(back.split()[1]) + 600} ", 40)   # flowing again for a while
-        first.kill()                                    # fault 2: the publisher dies
-        time.sleep(1.0)
-        second = spawn(publisher_code(port, 100_000, 600))
+        first.wait_for("sent 400 ", START_S)
+        seen = len(first.stderr().splitlines())
+        first_router.kill()                             # fault 1: the router dies
+        # the outage is real once the publisher has lost its subscribers (matching status False)
+        wait_new_line(first, r"^sent \d+ False", after=seen, timeout=60)
+        procs.append(router(port))
+        back = wait_new_line(first, r"^sent \d+ True", after=len(first.stderr().splitlines()), timeout=120)
+        first.wait_for(f"sent {int(back.split()[1]) + 600} ", 120)   # flowing again for a while
+        first.kill()                                    # fault 2: the publisher dies (kill() waits for it)
+        second = publisher(port, 100_000, 600)
         procs.append(second)
-        second.wait_for("done", 40)
-        assert second.finish(20)[0] == 0
-        time.sleep(0.5)
+        second.wait_for("done", START_S)
+        assert second.finish(60)[0] == 0
+        # every put of the new publisher reached the router (its barrier); wait until the recorder has
+        # written the last one, so SIGINT cuts nothing the router had already forwarded
+        wait_until(lambda: 100_599 in logged_times(tmp / "log.mcap"), 120,
+                   "the recorder's log to hold the second publisher's last sample (t = 100599)", poll_s=0.2,
+                   detail=rec.stderr)
         for p in (rec, watch):
             p.popen.send_signal(signal.SIGINT)
-        rec_out = rec.finish(30)
-        watch_out = watch.finish(60)
+        rec_out = rec.finish(120)
+        watch_out = watch.finish(180)
     finally:
         for p in procs:
             p.kill()

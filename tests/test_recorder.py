@@ -12,7 +12,7 @@ import time
 
 import pytest
 import zenoh
-from helpers_zenoh import free_port, loopback_config, peer_code, spawn
+from helpers_zenoh import START_S, free_port, loopback_config, spawn, spawn_program, wait_until
 from mcap.reader import make_reader
 
 from cpa_stream.bus.zenoh_session import make_config
@@ -26,6 +26,7 @@ from replay.mcap_log import iter_raw
 
 READY = "cpa-stream record: recording"
 TOPICS = ("plant/area1/FIC101/y", "plant/area1/FIC101/u")
+FLOOD_CAP = 2_000_000   # messages: seconds of flood at loopback rates, so the stop comes while it still flows
 
 
 def payload(i: int) -> bytes:
@@ -37,39 +38,32 @@ def expected(n: int, start: int = 0) -> list[tuple[str, bytes]]:
     return [(TOPICS[i % 2], payload(i)) for i in range(start, start + n)]
 
 
-def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, wait_unmatched: bool = True,
-              delete_first: bool = False) -> str:
-    """Script: wait for the recorder, put messages start.. (n=None: until killed), then linger."""
-    return peer_code(connect_ports=[port]) + f"""
-from test_recorder import TOPICS, payload
-from recorders.publisher import declare_publishers, wait_matching
-from replay.mcap_log import iter_raw
-pubs = declare_publishers(session, TOPICS)
-assert wait_matching(pubs.values(), 15), "recorder never matched"
-print("publishing", file=sys.stderr, flush=True)
-if {delete_first}:
-    session.delete(TOPICS[0])
-i = {start}
-while {n} is None or i < {start} + {n!r}:
-    data = b"garbage, not JSON" if i == {malformed_at} else payload(i)
-    pubs[TOPICS[i % 2]].put(data)
-    i += 1
-    if {n} is None:
-        time.sleep(0.002)
-print("sent", i - {start}, file=sys.stderr, flush=True)
-# Linger until the recorder leaves (max-messages reached) so nothing is cut in flight.
-deadline = time.monotonic() + (10 if {wait_unmatched} else 1.0)
-while time.monotonic() < deadline and any(p.matching_status.matching for p in pubs.values()):
-    time.sleep(0.02)
-session.close()
-"""
+def publisher(port: int, start: int, n: int | None, *, malformed_at: int = -1, hold: bool = False,
+              delete_first: bool = False):
+    """``tests/programs/recorder_publisher.py``: messages start.. (n=None: until killed), then linger or hold."""
+    args = ["--connect", port, "--start", start, *(["--forever"] if n is None else ["--n", n]),
+            "--malformed-at", malformed_at, *(["--hold"] if hold else []), *(["--delete-first"] if delete_first else [])]
+    return spawn_program("recorder_publisher", *args)
 
 
 def recorder(tmp_path, port: int, *extra: str, out: str = "log.mcap"):
+    # --duration is only a safety stop: every test ends the recorder by --max-messages or a signal
     proc = spawn(["cpa_stream.cli.main", "record", "--key", "plant/**", "--out", str(tmp_path / out),
-                  "-l", f"tcp/127.0.0.1:{port}", "--json", "-", "--duration", "30", *extra])
-    proc.wait_for(READY, timeout=15)
+                  "-l", f"tcp/127.0.0.1:{port}", "--json", "-", "--duration", "600", *extra])
+    proc.wait_for(READY, timeout=START_S)   # a loaded machine took more than 15 s to import and subscribe
     return proc
+
+
+def logged(path) -> int:
+    """Messages in a log being written (flushed every second, no footer yet); 0 while it is unreadable."""
+    try:
+        return sum(1 for _ in iter_raw(path)) if path.exists() else 0
+    except Exception:                     # caught mid-write: read again on the next poll
+        return 0
+
+
+def wait_logged(path, n: int, proc) -> None:
+    wait_until(lambda: logged(path) >= n, 120, f"{path.name} to hold {n} messages", poll_s=0.1, detail=proc.stderr)
 
 
 def read_log(path) -> list[tuple[str, bytes, int, int]]:
@@ -78,7 +72,7 @@ def read_log(path) -> list[tuple[str, bytes, int, int]]:
 
 
 def finish(proc) -> dict:
-    rc, out, err = proc.finish(timeout=20)
+    rc, out, err = proc.finish(timeout=120)
     assert rc == 0, err
     return json.loads(out)
 
@@ -87,9 +81,9 @@ def test_n_messages_sent_n_recorded_with_equal_bytes(tmp_path):
     port, n = free_port(), 60
     rec = recorder(tmp_path, port, "--max-messages", str(n))
     t_before = time.time_ns()
-    pub = spawn(publisher(port, 0, n))
+    pub = publisher(port, 0, n)
     stats = finish(rec)
-    assert pub.finish()[0] == 0
+    assert pub.finish(120)[0] == 0
     got = read_log(tmp_path / "log.mcap")
     assert [(t, d) for t, d, _, _ in got] == expected(n)
     assert stats["messages"] == n and stats["malformed"] == 0
@@ -103,9 +97,9 @@ def test_n_messages_sent_n_recorded_with_equal_bytes(tmp_path):
 def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
     port = free_port()
     rec = recorder(tmp_path, port)
-    pub = spawn(publisher(port, 0, None))
-    pub.wait_for("publishing", timeout=15)
-    time.sleep(1.0)
+    pub = publisher(port, 0, None)
+    pub.wait_for("publishing", timeout=START_S)
+    wait_logged(tmp_path / "log.mcap", 11, rec)         # mid-run: the stream is going and reaching the file
     rec.popen.send_signal(signal.SIGINT)
     stats = finish(rec)
     pub.kill()
@@ -117,12 +111,13 @@ def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
 def test_hard_kill_loses_at_most_the_last_flush_interval(tmp_path):
     port, n = free_port(), 40
     rec = recorder(tmp_path, port)  # flushes the open chunk every second
-    pub = spawn(publisher(port, 0, n, wait_unmatched=False))
-    pub.wait_for(f"sent {n}", timeout=15)
-    time.sleep(2.0)
+    pub = publisher(port, 0, n, hold=True)
+    pub.wait_for(f"sent {n}", timeout=START_S)
+    wait_logged(tmp_path / "log.mcap", n, rec)          # a flush has put all n on disk
     rec.popen.kill()
     rec.popen.wait()
-    pub.finish()
+    pub.release()
+    pub.finish(120)
     it = iter_raw(tmp_path / "log.mcap")
     assert [(m.topic, m.data) for m in it] == expected(n)
     assert it.report.stopped_early and "without a footer" in it.report.error
@@ -139,11 +134,14 @@ def test_sigterm_also_finishes_the_file(tmp_path):
 def test_recording_continues_across_a_publisher_restart(tmp_path):
     port, n = free_port(), 20
     rec = recorder(tmp_path, port, "--max-messages", str(2 * n))
-    first = spawn(publisher(port, 0, n, wait_unmatched=False))
-    assert first.finish()[0] == 0  # gone: its session is closed
-    second = spawn(publisher(port, n, n))
+    first = publisher(port, 0, n, hold=True)
+    first.wait_for(f"sent {n}", timeout=START_S)
+    wait_logged(tmp_path / "log.mcap", n, rec)          # the recorder has them all: now the publisher may go
+    first.release()
+    assert first.finish(120)[0] == 0  # gone: its session is closed
+    second = publisher(port, n, n)
     stats = finish(rec)
-    assert second.finish()[0] == 0
+    assert second.finish(120)[0] == 0
     assert [(t, d) for t, d, *_ in read_log(tmp_path / "log.mcap")] == expected(2 * n)
     assert stats["messages"] == 2 * n
 
@@ -151,9 +149,9 @@ def test_recording_continues_across_a_publisher_restart(tmp_path):
 def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
     port, n = free_port(), 300
     rec = recorder(tmp_path, port, "--max-messages", str(n), "--rotate-mb", "0.004", "--chunk-kb", "1")
-    pub = spawn(publisher(port, 0, n))
+    pub = publisher(port, 0, n)
     stats = finish(rec)
-    assert pub.finish()[0] == 0
+    assert pub.finish(120)[0] == 0
     files = stats["files"]
     assert len(files) >= 3
     assert [f.rsplit("/", 1)[1] for f in files[:2]] == ["log-0001.mcap", "log-0002.mcap"]
@@ -165,9 +163,9 @@ def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
 def test_malformed_payload_is_recorded_raw_and_counted(tmp_path):
     port, n = free_port(), 6
     rec = recorder(tmp_path, port, "--max-messages", str(n))
-    pub = spawn(publisher(port, 0, n, malformed_at=3, delete_first=True))
+    pub = publisher(port, 0, n, malformed_at=3, delete_first=True)
     stats = finish(rec)
-    pub.finish()
+    assert pub.finish(120)[0] == 0
     got = read_log(tmp_path / "log.mcap")
     assert got[3][1] == b"garbage, not JSON" and len(got) == n
     assert got[3][3] == got[3][2]  # publish_time falls back to receive time
@@ -185,21 +183,33 @@ def test_stop_and_rotation_by_age_work_under_a_stream_that_never_pauses(tmp_path
         sent = [0]
 
         def flood():
-            assert wait_matching(pubs.values(), 10)
-            while not done.is_set() and sent[0] < 400_000:  # until the recorder has returned
+            assert wait_matching(pubs.values(), START_S)
+            while not done.is_set() and sent[0] < FLOOD_CAP:  # until the recorder has returned
                 pubs[TOPICS[0]].put(payload(sent[0]))
                 sent[0] += 1
 
-        threading.Timer(1.0, stop.set).start()
+        stopped_at = []
+
+        def stop_after_two_rotations():
+            # rotate_s = 0.3: once two more files are open than when the flood was going, two rotations by
+            # age happened under the flood
+            wait_until(lambda: done.is_set() or sent[0] >= 1000, START_S, "the flood to start", poll_s=0.01)
+            before = len(list(tmp_path.glob("f-*.mcap")))
+            wait_until(lambda: done.is_set() or len(list(tmp_path.glob("f-*.mcap"))) >= before + 2, 120,
+                       "the recorder to rotate twice by age under the flood", poll_s=0.01)
+            stopped_at.append(time.monotonic())
+            stop.set()
+
         thread = threading.Thread(target=flood)
+        stopper = threading.Thread(target=stop_after_two_rotations, daemon=True)
         thread.start()
-        t0 = time.monotonic()
+        stopper.start()
         try:
             result = record(rx, "plant/**", tmp_path / "f.mcap", rotate_s=0.3, stop_event=stop)
         finally:
             done.set()
             thread.join()
-    assert time.monotonic() - t0 < 8.0 and sent[0] < 400_000
+    assert stopped_at and time.monotonic() - stopped_at[0] < 8.0 and sent[0] < FLOOD_CAP  # stop did not wait for a lull
     assert len(result.files) >= 2 and result.messages > 0
     union = [d for f in result.files for _, d, *_ in read_log(f)]
     assert union == [payload(i) for i in range(len(union))]  # a gap-free prefix
@@ -291,8 +301,6 @@ def test_a_router_session_routes_between_two_clients():
          zenoh.open(make_config("client", connect=[f"tcp/127.0.0.1:{port}"])) as b:
         sub = b.declare_subscriber("plant/**", zenoh.handlers.FifoChannel(16))
         pub = a.declare_publisher("plant/a/L1/y")
-        deadline = time.monotonic() + 10
-        while not pub.matching_status.matching and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: pub.matching_status.matching, 60, "the publisher of client a to match client b's subscriber")
         pub.put(payload(1))
         assert sub.recv().payload.to_bytes() == payload(1)

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from helpers_zenoh import free_port, loopback_config, spawn
+from helpers_zenoh import START_S, free_port, loopback_config, spawn
 from mcap.reader import make_reader
 
 from cpa_stream.errors import InvalidParameterError
@@ -35,7 +35,7 @@ def pair():
         yield tx, rx
 
 
-def _drain(sub, n, timeout=10.0):
+def _drain(sub, n, timeout=60.0):
     out, deadline = [], time.monotonic() + timeout
     while len(out) < n and time.monotonic() < deadline:
         s = sub.try_recv()
@@ -53,11 +53,11 @@ def test_replay_into_a_recorder_process_reproduces_the_log_bytes(tmp_path):
         original = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages()]
     port = free_port()
     rec = spawn(["cpa_stream.cli.main", "record", "--out", str(tmp_path / "copy.mcap"), "-l", f"tcp/127.0.0.1:{port}",
-                 "--max-messages", str(len(original)), "--json", "-", "--duration", "30"])
-    rec.wait_for("cpa-stream record: recording", timeout=15)
+                 "--max-messages", str(len(original)), "--json", "-", "--duration", "600"])
+    rec.wait_for("cpa-stream record: recording", timeout=START_S)
     with zenoh.open(loopback_config(connect_ports=[port])) as session:
-        report = replay_to_zenoh(src, session, speed=float("inf"), wait_subscribers_s=15)
-        rc, out, err = rec.finish(timeout=20)
+        report = replay_to_zenoh(src, session, speed=float("inf"), wait_subscribers_s=60)
+        rc, out, err = rec.finish(timeout=120)
     assert rc == 0, err
     with open(tmp_path / "copy.mcap", "rb") as f:
         copied = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages()]
@@ -72,7 +72,7 @@ def test_replay_is_paced_by_plant_time_times_speed(pair):
     write_signals(buf, {Y: (np.arange(21) * 0.1, np.zeros(21))}, batch_size=5)  # last samples at 0.4 .. 2.0 s
     sub = rx.declare_subscriber(Y, zenoh.handlers.FifoChannel(1000))
     buf.seek(0)
-    report = replay_to_zenoh(buf, tx, speed=4.0, wait_subscribers_s=10)
+    report = replay_to_zenoh(buf, tx, speed=4.0, wait_subscribers_s=60)
     got = _drain(sub, 5)
     assert len(got) == 5 and all(enc == "application/json" for *_, enc in got)
     assert report.elapsed_s >= (2.0 - 0.4) / 4.0 * 0.95  # slept at least the plant span / speed
@@ -102,7 +102,7 @@ def test_replay_puts_undecodable_payloads_unchanged_and_counts_them(pair):
         w.write(Y, encode_samples([1.0], [2.0]), 6)
     sub = rx.declare_subscriber(Y, zenoh.handlers.FifoChannel(100))
     buf.seek(0)
-    r = replay_to_zenoh(buf, tx, speed=float("inf"), wait_subscribers_s=10)
+    r = replay_to_zenoh(buf, tx, speed=float("inf"), wait_subscribers_s=60)
     assert [d for _, d, _ in _drain(sub, 2)] == [b"\x00binary junk", encode_samples([1.0], [2.0])]
     assert (r.messages, r.undecodable) == (2, 1)
 
@@ -111,7 +111,7 @@ def test_publish_signals_sends_every_sample_interleaved_in_plant_time(pair):
     tx, rx = pair
     sig = _signals(95)
     sub = rx.declare_subscriber("plant/**", zenoh.handlers.FifoChannel(1000))
-    r = publish_signals(tx, sig, speed=float("inf"), batch_size=10, wait_subscribers_s=10)
+    r = publish_signals(tx, sig, speed=float("inf"), batch_size=10, wait_subscribers_s=60)
     assert (r.messages, r.samples, r.stopped) == (20, 190, False)
     got = _drain(sub, 20)
     parts: dict[str, list[Samples]] = {}

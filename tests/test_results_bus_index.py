@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 import zenoh
@@ -10,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cpa_stream.bus.results_bus import ResultsBus
-from helpers_zenoh import free_port, loopback_config, peer_code, spawn
+from helpers_zenoh import START_S, free_port, loopback_config, spawn_program
 
 LOOPS = ["L0", "L1", "L2", "L10"]
 INDICES = ["harris", "settling_time", "window"]
@@ -81,56 +80,19 @@ def test_random_selectors_answer_as_the_brute_force_scan(bus, chunks):
     assert sorted(bus.matching(selector)) == sorted(_brute(bus, selector))
 
 
-SERVER = """
-import json, pathlib
-from cpa_stream.bus.results_bus import ResultsBus
-stop = pathlib.Path({stop!r})
-with ResultsBus(session) as bus:
-    for i in range({n}):
-        rec = {{"loop": f"L{{i}}", "window": 7, "complete": i % 5 != 0, "seed": i,
-               "assessment": None if i % 5 == 0 else {{"start_s": 0.0, "end_s": 99.0, "n": 100, "stationary": True,
-               "order": 2, "harris": {{"xi": 1.0 + i / 1000}}, "settling_time": {{"value": i % 9}}}}}}
-        bus.publish_record(rec)
-    bus.publish("@verb", "window", {{"odd": True}})
-    print("ready", len(bus.latest), file=sys.stderr, flush=True)
-    deadline = time.monotonic() + 60
-    while not stop.exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    print(json.dumps({{"latest": {{k: v.decode() for k, v in bus.latest.items()}}, "queries": bus.queries,
-                      "replies": bus.replies}}))
-session.close()
-"""
-
-
-CLIENT = """
-import json
-deadline = time.monotonic() + 15  # until this session has met the bus's queryable
-while not [r for r in session.get("cpa/L0/window", timeout=2) if r.ok is not None]:
-    if time.monotonic() > deadline:
-        raise SystemExit("the results bus never answered")
-# A reply channel deeper than the replies: with Zenoh's default FIFO (256) a get of 300 replies hung past its
-# timeout in ~1 run in 10 on this machine (0 in 90 with this one), whichever bus answered.
-deep = lambda: zenoh.handlers.FifoChannel(1 << 16)  # noqa: E731
-got = {{sel: sorted((str(r.ok.key_expr), r.ok.payload.to_bytes().decode())
-                   for r in session.get(sel, timeout=5, handler=deep()) if r.ok is not None) for sel in {selectors!r}}}
-print(json.dumps(got))
-session.close()
-"""
-
-
 def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
     """Bus and querier in two other processes over tcp/127.0.0.1; every reply set equals the brute force."""
     port, n, stop = free_port(), 300, tmp_path / "stop"
     selectors = ["cpa/L7/harris", "cpa/L7/**", "cpa/L5/*", "cpa/*/window", "cpa/*/harris", "cpa/**",
                  "cpa/L1$*/window", "cpa/@verb/window", "cpa/nobody/*"]
-    server = spawn(peer_code(listen_port=port) + SERVER.format(stop=str(stop), n=n))
+    server = spawn_program("results_bus_server", "--listen", port, "--n", n, "--stop", stop)
     client = None
     try:
-        server.wait_for("ready", timeout=30)
-        client = spawn(peer_code(connect_ports=[port]) + CLIENT.format(selectors=selectors))
-        crc, cout, cerr = client.finish(timeout=60)
+        server.wait_for("ready", timeout=START_S)
+        client = spawn_program("results_bus_client", "--connect", port, "--", *selectors)
+        crc, cout, cerr = client.finish(timeout=START_S + 120)
         stop.touch()
-        rc, out, err = server.finish(timeout=30)
+        rc, out, err = server.finish(timeout=60)
     finally:
         server.kill()
         if client is not None:
@@ -151,46 +113,14 @@ def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
     assert state["queries"] >= len(selectors) and state["replies"] >= sum(len(v) for v in got.values())
 
 
-SUBSCRIBER = """
-import json
-got = {{}}
-sub = session.declare_subscriber("cpa/**", lambda s: got.__setitem__(str(s.key_expr), (s.payload.to_bytes().decode(),
-                                                                                       str(s.encoding))))
-token = session.liveliness().declare_token("test/results-subscriber")
-print("subscribed", file=sys.stderr, flush=True)
-deadline = time.monotonic() + 30
-while len(got) < {n} and time.monotonic() < deadline:
-    time.sleep(0.05)
-print(json.dumps(got))
-token.undeclare(); sub.undeclare(); session.close()
-"""
-
-
-PUBLISHER = """
-import json
-from cpa_stream.bus.results_bus import ResultsBus
-deadline = time.monotonic() + 15  # the subscriber's declarations travel ahead of its liveliness token
-while not [r for r in session.liveliness().get("test/results-subscriber", timeout=1) if r.ok is not None]:
-    if time.monotonic() > deadline:
-        raise SystemExit("no subscriber showed up")
-with ResultsBus(session) as bus:
-    for i in range({n}):
-        for index in ("harris", "settling_time", "window"):
-            bus.publish(f"L{{i}}", index, {{"i": i, "index": index}})
-    print(json.dumps({{k: v.decode() for k, v in bus.latest.items()}}))
-    time.sleep(0.5)
-session.close()
-"""
-
-
 def test_subscriber_in_another_process_receives_every_document():
     """Every published document reaches a live subscriber in another process, as JSON (BLOCK, reliable)."""
     port, n = free_port(), 600
-    pub = spawn(peer_code(listen_port=port) + PUBLISHER.format(n=n))
-    sub = spawn(peer_code(connect_ports=[port]) + SUBSCRIBER.format(n=n * 3))
+    pub = spawn_program("results_publisher", "--listen", port, "--n", n)
+    sub = spawn_program("results_subscriber", "--connect", port, "--n", n * 3)
     try:
-        src, sout, serr = sub.finish(timeout=60)
-        prc, pout, perr = pub.finish(timeout=30)
+        src, sout, serr = sub.finish(timeout=START_S + 300)
+        prc, pout, perr = pub.finish(timeout=60)
     finally:
         sub.kill()
         pub.kill()

@@ -29,13 +29,14 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from helpers_zenoh import free_port, loopback_config, peer_code, spawn
+from helpers_zenoh import START_S, free_port, loopback_config, spawn, spawn_program, wait_until
 from scipy.signal import lfilter
 
 from cpa_stream.stream.records import window_record
 from cpa_stream.config import load_config
 from cpa_stream.stream import Pipeline
 from cpa_stream.stream.sharding import parse_shard
+from cpa_stream.bus.worker import workers_key
 
 LOOPS = [f"L{i}" for i in range(9)]
 N, BATCH, PAUSE_S = 1200, 20, 0.12
@@ -58,33 +59,6 @@ CONFIG = textwrap.dedent(f"""\
 
 def _signal(i: int) -> np.ndarray:
     return lfilter([1.0], [1.0, -0.5], np.random.default_rng(100 + i).standard_normal(N))
-
-
-PUBLISHER = """
-import os
-import numpy as np
-from scipy.signal import lfilter
-from cpa_stream.bus.history import HistoryServer
-from cpa_stream.payload import encode_samples
-hist = HistoryServer(session, "plant/**")
-loops = {loops!r}
-ys = {{k: lfilter([1.0], [1.0, -0.5], np.random.default_rng(100 + i).standard_normal({n})) for i, k in enumerate(loops)}}
-pubs = {{k: session.declare_publisher(f"plant/s/{{k}}/y", congestion_control=zenoh.CongestionControl.BLOCK)
-        for k in loops}}
-while not os.path.exists({flag!r}):
-    time.sleep(0.05)
-time.sleep(0.5)
-print("publishing", file=sys.stderr, flush=True)
-for s in range(0, {n}, {batch}):
-    t = np.arange(s, s + {batch}, dtype=float)
-    for k in loops:
-        hist.add(f"plant/s/{{k}}/y", t, ys[k][s:s + {batch}])
-        pubs[k].put(encode_samples(t, ys[k][s:s + {batch}]))
-    time.sleep({pause})
-print("published", file=sys.stderr, flush=True)
-while True:          # keep answering history queries until the test ends
-    time.sleep(1)
-"""
 
 
 def _worker(tmp, port: int, k: int, run: int):
@@ -120,6 +94,16 @@ class Collector:
         return pred()
 
 
+def subscribed(router, worker_id: str) -> bool:
+    """A round trip router → worker → router on the worker's presence queryable.
+
+    The worker declares its presence, then its subscribers, then prints its ready line; a reply
+    that comes back after that line travels behind those declarations, so the router (this process)
+    then knows every subscriber of the worker and routes the first batch to it.
+    """
+    return any(r.ok is not None for r in router.get(workers_key("cpa", worker_id), timeout=5))
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("scale")
@@ -130,34 +114,38 @@ def run(tmp_path_factory):
     with zenoh.open(loopback_config(port, mode="router")) as router:
         col = Collector(router)
         try:
-            pub = spawn(peer_code(connect_ports=[port], mode="client") + PUBLISHER.format(
-                loops=LOOPS, n=N, batch=BATCH, pause=PAUSE_S, flag=str(tmp / "go")))
+            pub = spawn_program("history_publisher", "--mode", "client", "--connect", port, "--loops", *LOOPS,
+                                "--n", N, "--batch", BATCH, "--pause", PAUSE_S, "--go", tmp / "go")
             workers = {k: _worker(tmp, port, k, 1) for k in (1, 2, 3)}
             procs += [pub, *workers.values()]
-            for w in workers.values():
-                w.wait_for("cpa-stream watch: watching", timeout=60)
+            for k, w in workers.items():
+                w.wait_for("cpa-stream watch: watching", timeout=START_S)
+                wait_until(lambda k=k: subscribed(router, f"w{k}"), 60, f"worker w{k}'s presence to answer the router",
+                           poll_s=0.05)
             (tmp / "go").touch()
-            assert col.wait(lambda: col.count(victim) >= 6 * len(victim), 60), "worker 2/3 published nothing"
+            pub.wait_for("publishing", timeout=START_S)
+            assert col.wait(lambda: col.count(victim) >= 6 * len(victim), 120), "worker 2/3 published nothing"
             workers[2].popen.send_signal(signal.SIGKILL)
             workers[2].popen.wait(10)
             killed_at = {k: len(col.got[k]) for k in victim}
             status = spawn(["cpa_stream.cli.main", "status", "-m", "client", "-e", f"tcp/127.0.0.1:{port}",
                             "--config", str(tmp / "loops.toml"), "--timeout", "2", "--json", "-"])
             procs.append(status)
-            rc, sout, serr = status.finish(timeout=60)
+            rc, sout, serr = status.finish(timeout=START_S)
             assert rc == 0, serr
             restarted = _worker(tmp, port, 2, 2)
             procs.append(restarted)
-            restarted.wait_for("cpa-stream watch: watching", timeout=60)
-            pub.wait_for("published", timeout=120)
-            done = col.wait(lambda: all(len(col.got[k]) >= WINDOWS for k in LOOPS), 90)
-            time.sleep(0.5)                    # a duplicate would arrive now
+            restarted.wait_for("cpa-stream watch: watching", timeout=START_S)
+            pub.wait_for("published", timeout=300)
+            done = col.wait(lambda: all(len(col.got[k]) >= WINDOWS for k in LOOPS), 180)
             for w in (workers[1], workers[3], restarted):
                 w.popen.send_signal(signal.SIGTERM)
-            outs = {}
+            # A duplicate put would be on its way now: once the workers have exited their puts have all
+            # reached this router (a session's data goes before its close), so col.got is complete.
             for name, w in (("w1", workers[1]), ("w3", workers[3]), ("w2b", restarted)):
-                wrc, _, werr = w.finish(timeout=60)
+                wrc, _, werr = w.finish(timeout=120)
                 assert wrc == 0, werr
+            pub.release()
             outs = {name: json.loads((tmp / f"{name[:2]}-{1 if name != 'w2b' else 2}.json").read_text())
                     for name in ("w1", "w3", "w2b")}
         finally:

@@ -192,14 +192,14 @@ def test_cli_simulate_publishes_on_zenoh_to_a_separate_process():
         sub = session.declare_subscriber("plant/**", take)
         cmd = [sys.executable, "-m", "cpa_stream.cli.main", "simulate", "harris-example", "--duration", "40",
                "--seed", "5", "--publish", "-e", endpoint, "-l", "tcp/127.0.0.1:0", "--speed", "0",
-               "--batch", "10", "--wait-subscribers", "20"]
+               "--batch", "10", "--wait-subscribers", "120"]
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env,
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=env,
                               cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         assert proc.returncode == 0, proc.stderr
         import time
 
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline and sum(len(m) for m in got.values()) < 28:
             time.sleep(0.05)
         sub.undeclare()

@@ -6,7 +6,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from helpers_zenoh import free_port, spawn
+from helpers_zenoh import START_S, free_port, spawn
 from scipy.signal import lfilter
 
 from replay.rrd import read_recording
@@ -90,11 +90,12 @@ def test_replay_publish_puts_every_message_on_zenoh(log, tmp_path):
     path, _ = log
     port = free_port()
     rec = spawn(["cpa_stream.cli.main", "record", "--out", str(tmp_path / "copy.mcap"), "-l", f"tcp/127.0.0.1:{port}",
-                 "--max-messages", "28", "--duration", "30", "--json", "-"])
-    rec.wait_for("cpa-stream record: recording", timeout=20)
-    pub = spawn(["cpa_stream.cli.main", "replay", str(path), "--publish", "--speed", "0", "--wait-subscribers", "15",
+                 "--max-messages", "28", "--duration", "600", "--json", "-"])
+    rec.wait_for("cpa-stream record: recording", timeout=START_S)
+    # replay waits (on the publishers' matching status) for the recorder's subscriber: its own start is the slow part
+    pub = spawn(["cpa_stream.cli.main", "replay", str(path), "--publish", "--speed", "0", "--wait-subscribers", "120",
                  "-e", f"tcp/127.0.0.1:{port}", "-l", "tcp/127.0.0.1:0", "--json", "-"])
-    prc, pout, perr = pub.finish(timeout=40)
-    rrc, rout, rerr = rec.finish(timeout=40)
+    prc, pout, perr = pub.finish(timeout=START_S + 120)
+    rrc, rout, rerr = rec.finish(timeout=120)
     assert (prc, rrc) == (0, 0), perr + rerr
     assert json.loads(pout)["messages"] == 28 == json.loads(rout)["messages"]

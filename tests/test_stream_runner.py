@@ -7,7 +7,7 @@ import textwrap
 import numpy as np
 import pytest
 import zenoh
-from helpers_zenoh import free_port, loopback_config, peer_code, spawn
+from helpers_zenoh import START_S, free_port, loopback_config, spawn_program
 
 from cpa_stream.bus.results_bus import ResultsBus, result_documents
 from cpa_stream.assess.verdict import verdict
@@ -114,31 +114,22 @@ def test_result_documents_split_the_record_by_index():
     assert docs["settling_time"]["value"] == 3.0 and docs["window"] is rec
 
 
-SENDER = """
-pub = session.declare_publisher("plant/a/L1/y", congestion_control=zenoh.CongestionControl.BLOCK)
-deadline = time.monotonic() + 20
-while not pub.matching_status.matching and time.monotonic() < deadline:
-    time.sleep(0.01)
-time.sleep(0.3)
-for k in range(200):
-    pub.put(('{"t":%d,"v":1}' % k).encode())
-session.delete("plant/a/L1/y")
-session.put("plant/b/OTHER/u", b'{"t":0,"v":0}')
-time.sleep(0.5)
-"""
-
-
 @pytest.mark.parametrize("handler", ["fifo", "callback"])
 def test_source_over_overlapping_keys_takes_each_sample_once(handler):
     port = free_port()
     got = []
     with zenoh.open(loopback_config(port)) as session:
         src = ZenohSource(session, lambda *m: got.append(m), ["plant/a/L1/y", "plant/**"], handler=handler).start()
-        proc = spawn(peer_code(connect_ports=[port]) + SENDER)
-        rc, _, err = proc.finish(timeout=40)
+        proc = spawn_program("overlap_sender", "--connect", port)
+        try:
+            proc.wait_for("sent", timeout=START_S)
+            assert src.wait_for(201, timeout_s=120), f"201 messages awaited, got {len(got)}"
+            stats = src.stop()
+            proc.release()
+            rc, _, err = proc.finish(timeout=60)
+        finally:
+            proc.kill()
         assert rc == 0, err
-        assert src.wait_for(201, timeout_s=10)
-        stats = src.stop()
     assert stats.messages == 201 and stats.deletes == 1 and stats.per_topic == {"plant/a/L1/y": 200, "plant/b/OTHER/u": 1}
     assert [json.loads(d)["t"] for topic, d, _ in got if topic == "plant/a/L1/y"] == list(range(200))
     assert all(isinstance(ns, int) and ns > 0 for *_, ns in got)
