@@ -26,3 +26,32 @@ def _disable_rerun_analytics() -> None:
 
 
 _disable_rerun_analytics()
+
+
+# System tests in modules that carry no marker of their own yet: each starts CLI processes
+# (record / watch / a Rerun server) and waits for them. A module listed with None is slow as a whole.
+# Move a name into its file (``@pytest.mark.slow`` / ``pytestmark``) when that file is next edited.
+_SYSTEM_TESTS: dict[str, set[str] | None] = {
+    "test_stream_watch.py": None,
+    "test_security.py": {
+        "test_a_running_recorder_with_defaults_only_binds_loopback_and_no_multicast_socket",
+        "test_tls_endpoint_from_a_zenoh_config_file_records_everything",
+        "test_mutual_tls_lets_in_only_clients_with_a_certificate_from_the_ca",
+        "test_puts_and_query_payloads_on_cpa_change_no_result",
+        "test_rerun_serve_binds_loopback_only",
+    },
+    "test_files_damaged.py": {
+        "test_a_live_recording_interrupted_by_sigint_is_closed_validly",
+        "test_a_live_recording_terminated_by_sigterm_is_closed_validly",
+        "test_watch_writing_a_recording_closes_it_validly_on_sigterm",
+    },
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+
+    for item in items:
+        names = _SYSTEM_TESTS.get(item.path.name, ())
+        if names is None or getattr(item, "originalname", item.name) in names:
+            item.add_marker(pytest.mark.slow)

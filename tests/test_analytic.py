@@ -75,6 +75,7 @@ def test_delta_method_ar1_hand_gradient(ar1_window):
     assert res.ci == pytest.approx((xi - Z975 * se, xi + Z975 * se), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_profile_likelihood_ar1_closed_form(ar1_window):
     # S(φ) = SSR + G (φ − φ̂)², ξ(φ) = 1/(1 − φ⁴) is monotone for φ > 0, so the end-points solve
     # nobs · ln(1 + G δ²/SSR) = q  →  φ = φ̂ ± δ, δ = sqrt(SSR (e^{q/nobs} − 1)/G)
@@ -104,6 +105,7 @@ def _worked_example_window(n: int, seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", [1000, 1003])
+@pytest.mark.slow
 def test_profile_at_n200_ar10_converges_and_its_limits_sit_on_the_cutoff(seed, monkeypatch):
     """Short AR(10) windows: the upper limit needs constrained fits near the unit circle, where the φ-space
     SLSQP failed on every one of 40 windows; the reflection-coefficient fallback keeps every iterate stationary."""
@@ -145,6 +147,7 @@ def test_profile_quantile_choices():
     assert profile_quantile(0.90) == pytest.approx(2.7055, abs=1e-4)
 
 
+@pytest.mark.slow
 def test_same_shape_as_bootstrap(ar1_window):
     w = assess_window(ar1_window, delay_samples=2, config=AssessmentConfig(reps=199, order=1), seed=0)
     boot = w.harris["xi"].ci["percentile"]

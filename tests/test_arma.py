@@ -88,6 +88,7 @@ def test_well_identified_models_match_statsmodels_ml(ar_true, ma_true, coef_atol
         assert xi == pytest.approx(xi_ref, rel=0.01)
 
 
+@pytest.mark.slow
 def test_arma55_worked_example_xi_matches_statsmodels_ml(worked_example):
     """ARMA(5,5) is over-parameterised (coefficients not identified), so compare ξ: within 2 %."""
     ar, ma = worked_example
@@ -132,6 +133,7 @@ def test_ml_equals_statsmodels_ml(ar_true, ma_true):
         assert fit.sigma2[b] == pytest.approx(res.params[-1], rel=1e-3)
 
 
+@pytest.mark.slow
 def test_ml_arma55_reaches_the_statsmodels_optimum(worked_example):
     """At N = 300 our optimum is at least as good as statsmodels' (ARMA(5,5) is multimodal and
     its optimum here sits near the MA unit root of the truth: seed 28 has MA root 0.99995)."""

@@ -21,6 +21,7 @@ def demo(tmp_path_factory):
     return tmp, out, err, json.loads((tmp / "d.json").read_text())
 
 
+@pytest.mark.slow
 def test_demo_writes_a_readable_recording_with_every_loop(demo):
     tmp, out, _, js = demo
     rec = read_recording(tmp / "d.rrd")
@@ -32,6 +33,7 @@ def test_demo_writes_a_readable_recording_with_every_loop(demo):
     assert idx.tolist() == [0, 1, 2] and xi.tolist() == [w["harris"]["xi"] for w in rec["oscillating"]]
 
 
+@pytest.mark.slow
 def test_every_sample_crossed_zenoh(demo):
     _, _, err, js = demo
     z = js["zenoh"]
@@ -41,6 +43,7 @@ def test_every_sample_crossed_zenoh(demo):
     assert f"{z['published']} messages published on {z['endpoint']}, {z['received']} received over Zenoh" in err
 
 
+@pytest.mark.slow
 def test_summary_table_separates_the_detuned_loop(demo):
     _, out, _, js = demo
     rows = {r["loop"]: r for r in js["summary"]}
@@ -53,6 +56,7 @@ def test_summary_table_separates_the_detuned_loop(demo):
         assert f"{r['xi']:.3f}" in line and r["verdict"] in line
 
 
+@pytest.mark.slow
 def test_xcorr_view_has_content_for_the_dithered_loop(demo):
     tmp, *_ = demo
     from rerun.chunk import RrdReader
@@ -86,6 +90,7 @@ def test_bad_options_are_refused_with_the_reason(argv, match, capsys):
     assert main(["demo", *argv]) == 2 and "error: --" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_demo_recording_ranks_the_loops_and_draws_the_alarm_line(demo):
     """The blueprint opens on the plant summary: the runner must write it, and the alarm line per loop."""
     tmp, *_ = demo

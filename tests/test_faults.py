@@ -139,6 +139,7 @@ def outage_run(tmp_path_factory):
     return tmp, rec_out, watch_out
 
 
+@pytest.mark.slow
 def test_the_recorder_reconnects_and_loses_nothing_delivered_while_connected(outage_run):
     tmp, (rc, out, err), _ = outage_run
     assert rc == 0, err
@@ -157,6 +158,7 @@ def test_the_recorder_reconnects_and_loses_nothing_delivered_while_connected(out
     assert segs[-2][1] - segs[-2][0] >= 500                                 # the first publisher came back through the new router
 
 
+@pytest.mark.slow
 def test_replaying_the_log_shows_each_outage_as_a_gap_event_of_exactly_the_missing_samples(outage_run):
     tmp, _, _ = outage_run
     t = load_signals(tmp / "log.mcap")[0][TOPIC].t
@@ -174,6 +176,7 @@ def test_replaying_the_log_shows_each_outage_as_a_gap_event_of_exactly_the_missi
     assert stats["samples_in"]["y"] == len(t) and stats["late"] == {} and stats["duplicates"] == {}
 
 
+@pytest.mark.slow
 def test_watch_reconnects_counts_the_outages_and_closes_a_valid_recording(outage_run):
     tmp, _, (rc, out, err) = outage_run
     assert rc == 0, err

@@ -43,6 +43,7 @@ batches = st.tuples(st.sampled_from(["y", "u"]),
 
 @FUZZ
 @given(st.lists(batches, max_size=25), st.sampled_from([None, 0.0, 7.5]))
+@pytest.mark.slow
 def test_every_accepted_sample_is_emitted_or_counted_and_rejections_change_nothing(feed, t0_s):
     al = LoopAligner("L", 1.0, ("y", "u"), t0_s=t0_s, reorder_samples=3, max_skew_samples=40, resync_samples=100)
     rows = {"y": 0, "u": 0}
@@ -128,6 +129,7 @@ CLEAN_RUN, CLEAN_STATS = run()
 
 @settings(max_examples=25 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(garbage_item, min_size=1, max_size=8), st.integers(3, 15))
+@pytest.mark.slow
 def test_after_a_garbage_burst_the_clean_stream_gives_the_same_windows(garbage, at_batch):
     g = at_batch * BATCH
     got, stats = run(g, garbage)

@@ -55,6 +55,7 @@ def accept_or_config_error(doc) -> None:
 @FUZZ
 @given(st.dictionaries(keys, values, max_size=5), st.dictionaries(keys, values, max_size=5),
        st.sampled_from(["loop", "group"]))
+@pytest.mark.slow
 def test_random_overrides_give_a_valid_config_or_a_config_error(defaults, override, kind):
     accept_or_config_error({"defaults": defaults, kind: [{**(LOOP if kind == "loop" else GROUP), **override}]})
 
@@ -74,6 +75,7 @@ toml_lines = st.tuples(keys, toml_values).map(lambda kv: f"{kv[0]} = {kv[1]}")
 @FUZZ
 @given(st.lists(toml_lines, max_size=4), st.lists(toml_lines, max_size=4),
        st.text(alphabet=st.characters(codec="utf-8"), max_size=12))
+@pytest.mark.slow
 def test_random_toml_text_is_a_valid_config_or_a_config_error(defaults, loop, junk):
     text = "\n".join(["[defaults]", *defaults, "[[loop]]", 'name = "L"', "ts_s = 1.0", "delay_samples = 2",
                       'y = "plant/a/L/y"', *loop, junk]) + "\n"

@@ -58,6 +58,7 @@ def test_arbitrary_bytes_decode_or_raise_payload_error(raw):
 
 @FUZZ
 @given(json_values)
+@pytest.mark.slow
 def test_arbitrary_json_documents_decode_or_raise_payload_error(doc):
     decode_or_error(json.dumps(doc).encode())
 

@@ -8,6 +8,8 @@ from cpa_stream.mismatch.planner import apply_result, initial_state, plan_experi
 from cpa_stream.mismatch.siso import dead_time_from_data, estimate_gain_mismatch
 from cpa_stream.mismatch.xcorr import dither_xcorr
 
+pytestmark = pytest.mark.slow   # system test: closed-loop simulations and identification experiments
+
 sim = pytest.importorskip("cpa_stream.sim.scenarios")
 
 

@@ -23,6 +23,7 @@ def _false_alarm_rate(prewhiten, seed=5):
     return np.mean([dither_xcorr(*_no_mismatch(rng), 50, prewhiten=prewhiten).flagged.any() for _ in range(N_SEEDS)])
 
 
+@pytest.mark.slow
 def test_family_wise_false_alarm_rate_at_or_below_nominal_with_coloured_disturbance():
     """100 seeded windows, 9 pairs each, L = 50, FWER 5% (Holm). Tolerance: binomial 3σ above 5% is 0.115."""
     assert _false_alarm_rate("both") <= 0.10

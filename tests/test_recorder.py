@@ -77,6 +77,7 @@ def finish(proc) -> dict:
     return json.loads(out)
 
 
+@pytest.mark.slow
 def test_n_messages_sent_n_recorded_with_equal_bytes(tmp_path):
     port, n = free_port(), 60
     rec = recorder(tmp_path, port, "--max-messages", str(n))
@@ -94,6 +95,7 @@ def test_n_messages_sent_n_recorded_with_equal_bytes(tmp_path):
     assert [pt for *_, pt in got][:3] == [0, 100_000_000, 200_000_000]  # first sample's t, in ns
 
 
+@pytest.mark.slow
 def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
     port = free_port()
     rec = recorder(tmp_path, port)
@@ -108,6 +110,7 @@ def test_sigint_mid_run_leaves_a_complete_readable_file(tmp_path):
     assert [(t, d) for t, d, *_ in got] == expected(len(got))  # no gap: nothing dropped
 
 
+@pytest.mark.slow
 def test_hard_kill_loses_at_most_the_last_flush_interval(tmp_path):
     port, n = free_port(), 40
     rec = recorder(tmp_path, port)  # flushes the open chunk every second
@@ -123,6 +126,7 @@ def test_hard_kill_loses_at_most_the_last_flush_interval(tmp_path):
     assert it.report.stopped_early and "without a footer" in it.report.error
 
 
+@pytest.mark.slow
 def test_sigterm_also_finishes_the_file(tmp_path):
     port = free_port()
     rec = recorder(tmp_path, port)
@@ -131,6 +135,7 @@ def test_sigterm_also_finishes_the_file(tmp_path):
     assert stats["messages"] == 0 and read_log(tmp_path / "log.mcap") == []
 
 
+@pytest.mark.slow
 def test_recording_continues_across_a_publisher_restart(tmp_path):
     port, n = free_port(), 20
     rec = recorder(tmp_path, port, "--max-messages", str(2 * n))
@@ -146,6 +151,7 @@ def test_recording_continues_across_a_publisher_restart(tmp_path):
     assert stats["messages"] == 2 * n
 
 
+@pytest.mark.slow
 def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
     port, n = free_port(), 300
     rec = recorder(tmp_path, port, "--max-messages", str(n), "--rotate-mb", "0.004", "--chunk-kb", "1")
@@ -160,6 +166,7 @@ def test_rotation_makes_several_valid_files_whose_union_is_everything(tmp_path):
     assert not (tmp_path / "log.mcap").exists()
 
 
+@pytest.mark.slow
 def test_malformed_payload_is_recorded_raw_and_counted(tmp_path):
     port, n = free_port(), 6
     rec = recorder(tmp_path, port, "--max-messages", str(n))
@@ -174,6 +181,7 @@ def test_malformed_payload_is_recorded_raw_and_counted(tmp_path):
     assert "1 malformed, 1 deletes ignored" in rec.stderr()
 
 
+@pytest.mark.slow
 def test_stop_and_rotation_by_age_work_under_a_stream_that_never_pauses(tmp_path):
     """A flood keeps the subscriber queue non-empty: stop and time duties must not wait for a lull."""
     port = free_port()

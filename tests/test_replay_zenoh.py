@@ -46,6 +46,7 @@ def _drain(sub, n, timeout=60.0):
     return out
 
 
+@pytest.mark.slow
 def test_replay_into_a_recorder_process_reproduces_the_log_bytes(tmp_path):
     src = tmp_path / "src.mcap"
     write_signals(src, _signals(), batch_size=25)

@@ -72,6 +72,7 @@ CHUNKS = st.sampled_from(["cpa", "*", "**", "L1", "L10", "harris", "window", "@v
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(CHUNKS, min_size=1, max_size=5))
+@pytest.mark.slow
 def test_random_selectors_answer_as_the_brute_force_scan(bus, chunks):
     try:
         selector = str(zenoh.KeyExpr.autocanonize("/".join(chunks)))
@@ -80,6 +81,7 @@ def test_random_selectors_answer_as_the_brute_force_scan(bus, chunks):
     assert sorted(bus.matching(selector)) == sorted(_brute(bus, selector))
 
 
+@pytest.mark.slow
 def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
     """Bus and querier in two other processes over tcp/127.0.0.1; every reply set equals the brute force."""
     port, n, stop = free_port(), 300, tmp_path / "stop"
@@ -113,6 +115,7 @@ def test_end_to_end_gets_over_loopback_match_the_brute_force(tmp_path):
     assert state["queries"] >= len(selectors) and state["replies"] >= sum(len(v) for v in got.values())
 
 
+@pytest.mark.slow
 def test_subscriber_in_another_process_receives_every_document():
     """Every published document reaches a live subscriber in another process, as JSON (BLOCK, reliable)."""
     port, n = free_port(), 600

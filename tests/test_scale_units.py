@@ -182,6 +182,7 @@ def test_three_assessment_threads_give_the_inline_results_in_each_loops_window_o
         assert per_loop["threads"] == per_loop["inline"] and [w for w, _ in per_loop["inline"]] == list(range(8))
 
 
+@pytest.mark.slow
 def test_process_pool_gives_the_same_windows_as_the_single_thread():
     y = {i: np.random.default_rng(i).standard_normal(200) for i in range(3)}
     out = {}
@@ -196,6 +197,7 @@ def test_process_pool_gives_the_same_windows_as_the_single_thread():
     assert len(out["one"]) == 3 * 8 and out["one"] == out["pool"]
 
 
+@pytest.mark.slow
 def test_a_killed_worker_process_is_replaced_once_and_later_windows_are_still_assessed():
     events, done = [], []
     sch = AssessmentScheduler(slow_identity, done.append, on_event=events.append, workers=2, executor="process",

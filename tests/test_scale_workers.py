@@ -38,6 +38,8 @@ from cpa_stream.stream import Pipeline
 from cpa_stream.stream.sharding import parse_shard
 from cpa_stream.bus.worker import workers_key
 
+pytestmark = pytest.mark.slow   # system test: three watch workers, a publisher and status in their own processes
+
 LOOPS = [f"L{i}" for i in range(9)]
 N, BATCH, PAUSE_S = 1200, 20, 0.12
 WINDOW, HOP = 40, 20

@@ -171,6 +171,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_cli_simulate_publishes_on_zenoh_to_a_separate_process():
     """Real sessions over loopback: this process subscribes, a child process runs the CLI."""
     import os

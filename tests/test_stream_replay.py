@@ -86,6 +86,7 @@ def test_replay_config_never_skips_a_window():
     assert cfg.defaults.backlog == "keep_all" and {u.backlog for u in cfg.units} == {"keep_all"}
 
 
+@pytest.mark.slow
 def test_replay_publish_puts_every_message_on_zenoh(log, tmp_path):
     path, _ = log
     port = free_port()

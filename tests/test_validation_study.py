@@ -57,6 +57,7 @@ def arma_ci():
     return coverage_study(cfg)
 
 
+@pytest.mark.slow
 def test_ci_coverage_of_the_arma_route_is_near_nominal(arma_ci):
     res = arma_ci.by_n[200]
     for m in ("normal", "bc_normal", "percentile", "bc_percentile"):
@@ -70,6 +71,7 @@ def test_ci_coverage_of_the_arma_route_is_near_nominal(arma_ci):
     assert res.methods["normal"].coverage_pseudo_true is None  # ARMA(5,5) contains the true model: no pseudo-truth
 
 
+@pytest.mark.slow
 def test_ci_truth_distribution_matches_the_reference(arma_ci):
     ref = REF["arma55_ml_400reps"]["200"]
     t = arma_ci.by_n[200].truth
@@ -161,6 +163,7 @@ def test_ci_coverage_of_the_ar_aic_route_matches_the_full_study():
         assert abs(c.coverage - c_full) <= tol, (m, c.coverage, c_full, tol)
 
 
+@pytest.mark.slow
 def test_bootstrap_t_and_profile_likelihood_paths_count_every_window():
     """Tiny run through the nested bootstrap and the (fragile, costly) profile likelihood on the first windows."""
     cfg = CoverageStudyConfig(n_values=(200,), mc=3, seed=22, profile_windows=1,

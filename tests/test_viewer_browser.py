@@ -96,6 +96,7 @@ def _loop_tab_drawn(rgb: np.ndarray) -> bool:
     return vh.colour_mask(vh.region(rgb, 0, 0.66, 0.05, 0.45), PALETTE["alarm"], 20).sum() > 100
 
 
+@pytest.mark.slow   # a Rerun server and a headless browser
 def test_loop_tab_is_drawn_in_a_real_browser(tmp_path, browser):
     rrd = tmp_path / "viewer.rrd"
     write_recording(rrd)
