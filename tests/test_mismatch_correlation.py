@@ -72,6 +72,7 @@ def _mc_gain_sd(n, method, reps=200, seed=10):
     return gains.std(ddof=1)
 
 
+@pytest.mark.slow
 def test_toeplitz_variance_below_white_shortcut_monte_carlo():
     """Reference B at N = 500, 200 repetitions: Toeplitz s.d. ≈ 0.237 < shortcut ≈ 0.403."""
     sd_t, sd_w = _mc_gain_sd(500, "toeplitz"), _mc_gain_sd(500, "white")

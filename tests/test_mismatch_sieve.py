@@ -13,6 +13,7 @@ from cpa_stream.mismatch.sieve import sieve_bootstrap_fir, solve_resampled_input
 from test_mismatch_correlation import G_DEN, G_NUM, MC_TOEPLITZ_SD, reference_b
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [500, 1000])
 def test_gain_se_within_factor_1_5_of_monte_carlo_truth(n):
     """Reference B (MC truth 0.237 / 0.146, 4000 reps); three independent windows each."""

@@ -23,6 +23,7 @@ def _assert_same(inc, batch, tol=1e-9):
     assert inc.nobs == batch.nobs
 
 
+@pytest.mark.slow
 def test_every_prefix_equals_batch():
     y = _series(140, seed=1)
     est = IncrementalAR(max_order=4)
@@ -34,7 +35,9 @@ def test_every_prefix_equals_batch():
                 _assert_same(est.get(p), fit_ar(y[:n], p))
 
 
-@pytest.mark.parametrize("block, length", [(1, 900), (7, 3000), (250, 3000)], ids=["scalar", "block7", "block250"])
+@pytest.mark.parametrize("block, length", [pytest.param(1, 900, id="scalar", marks=pytest.mark.slow),
+                                           pytest.param(7, 3000, id="block7", marks=pytest.mark.slow),
+                                           pytest.param(250, 3000, id="block250")])
 def test_every_window_equals_batch(block, length):
     y = _series(length, seed=2, offset=500.0)     # an offset: the shift keeps the sums well conditioned
     n_win = 400
@@ -75,6 +78,7 @@ def test_aic_selects_same_order_as_statsmodels():
     assert est.get("aic", hold_back=10).hold_back == 10
 
 
+@pytest.mark.slow
 def test_long_stream_does_not_drift():
     # 10^6 samples in hops of 250 with an offset; after periodic recompute the fit still equals batch
     rng = np.random.default_rng(5)

@@ -70,6 +70,7 @@ def test_bad_input_exits_2_with_the_reason(capsys):
     assert rc == 2 and "the ARMA route has only the normal method" in err
 
 
+@pytest.mark.slow
 def test_order_study_table_recording_and_plots(tmp_path, capsys):
     rrd, plots = tmp_path / "o.rrd", tmp_path / "plots"
     rc, out, _ = _run(["validate", "order", "--n", "200", "--mc", "20", "--fixed", "10", "--seed", "1",

@@ -79,6 +79,7 @@ def test_ci_truth_distribution_matches_the_reference(arma_ci):
     assert 0.4 < t.var / ref["var"] < 2.5
 
 
+@pytest.mark.slow
 def test_ar_route_misses_the_truth_but_covers_its_pseudo_truth():
     """SPEC §1 honesty check: AR(10) intervals at N = 1000 sit below ξ = 1.516, around the AR(10) projection."""
     cfg = CoverageStudyConfig(n_values=(1000,), mc=30, seed=12, assessment=AssessmentConfig(reps=99, order=10))
@@ -148,6 +149,7 @@ def test_order_study_ar10_matches_the_reference_at_n1000():
     assert sum(res.order_histogram.values()) == 300 and min(res.order_histogram) >= 1
 
 
+@pytest.mark.slow
 def test_ci_coverage_of_the_ar_aic_route_matches_the_full_study():
     """CI version of the default route (M = 60, B = 99, N = 200) against the full study's B' = 99 row.
 

@@ -46,7 +46,13 @@ def runs():
     return get
 
 
-@pytest.mark.parametrize("kind, seed, dither", CASES, ids=[f"{k}-{s}-{d}" for k, s, d in CASES])
+#: one seed of most kinds in the developer loop (``pytest -m "not slow"``); the rest of the study is marked slow
+FAST = {("none", 12, "input"), ("disturbance", 12, "input"), ("gain", 12, "input"), ("dead_time", 12, "input"),
+        ("missing_interaction", 12, "input"), ("two", 12, "input")}
+
+
+@pytest.mark.parametrize("kind, seed, dither", [
+    pytest.param(*c, id=f"{c[0]}-{c[1]}-{c[2]}", marks=() if c in FAST else pytest.mark.slow) for c in CASES])
 def test_hidden_effects_are_found_named_corrected_and_the_gap_closes(runs, kind, seed, dither):
     case, res = runs(kind, seed, dither)
     assert res.dithers[0].startswith("ud:" if dither == "input" else "rd:")
