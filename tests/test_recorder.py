@@ -14,24 +14,18 @@ import pytest
 import zenoh
 from helpers_zenoh import START_S, free_port, loopback_config, spawn, spawn_program, wait_until
 from mcap.reader import make_reader
+from programs.recorder_messages import TOPICS, payload
 
 from cpa_stream.bus.zenoh_session import make_config
 from cpa_stream.cli.options import add_zenoh_args, zenoh_config_from_args
 from cpa_stream.cli.main import main
 from cpa_stream.errors import ConfigError, InvalidParameterError
-from cpa_stream.payload import encode_samples
 from recorders.historian import record
 from recorders.publisher import declare_publishers, wait_matching
 from replay.mcap_log import iter_raw
 
 READY = "cpa-stream record: recording"
-TOPICS = ("plant/area1/FIC101/y", "plant/area1/FIC101/u")
 FLOOD_CAP = 2_000_000   # messages: seconds of flood at loopback rates, so the stop comes while it still flows
-
-
-def payload(i: int) -> bytes:
-    """The i-th test message: unique bytes, plant time i/10 s."""
-    return encode_samples([i / 10, i / 10 + 0.05], [i * 1.5, -i * 0.25])
 
 
 def expected(n: int, start: int = 0) -> list[tuple[str, bytes]]:

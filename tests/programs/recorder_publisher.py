@@ -1,4 +1,4 @@
-"""Publish the recorder tests' messages (``test_recorder.payload``) on ``test_recorder.TOPICS``, alternating.
+"""Publish the recorder tests' messages (``recorder_messages.payload``) on its ``TOPICS``, alternating.
 
 Waits until the recorder's subscriber matches every publisher, prints ``publishing``, puts messages
 ``start, start+1, ...`` (``--n`` of them, or with ``--forever`` until killed, paced by ``--period``
@@ -28,7 +28,7 @@ def main() -> None:
     if args.forever == (args.n is not None):
         p.error("give exactly one of --n and --forever")
 
-    from test_recorder import TOPICS, payload
+    from recorder_messages import TOPICS, payload
 
     from recorders.publisher import declare_publishers
 
