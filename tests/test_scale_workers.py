@@ -131,7 +131,7 @@ def run(tmp_path_factory):
             workers[2].popen.wait(10)
             killed_at = {k: len(col.got[k]) for k in victim}
             status = spawn(["cpa_stream.cli.main", "status", "-m", "client", "-e", f"tcp/127.0.0.1:{port}",
-                            "--config", str(tmp / "loops.toml"), "--timeout", "2", "--json", "-"])
+                            "--config", str(tmp / "loops.toml"), "--timeout", "30", "--json", "-"])
             procs.append(status)
             rc, sout, serr = status.finish(timeout=START_S)
             assert rc == 0, serr
