@@ -114,6 +114,7 @@ def test_result_documents_split_the_record_by_index():
     assert docs["settling_time"]["value"] == 3.0 and docs["window"] is rec
 
 
+@pytest.mark.slow   # the sender is another process
 @pytest.mark.parametrize("handler", ["fifo", "callback"])
 def test_source_over_overlapping_keys_takes_each_sample_once(handler):
     port = free_port()
