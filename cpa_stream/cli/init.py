@@ -18,6 +18,8 @@ import argparse
 import re
 import sys
 
+import numpy as np
+
 __all__ = ["add_parser", "run", "group_signals"]
 
 #: table-column suffix -> signal name of docs/formats.md#loop-table
@@ -80,7 +82,13 @@ def run(args: argparse.Namespace) -> int:
 
     inv = inventory(args.file)
     by_name = {s.name: s for s in inv.signals}
-    loops = group_signals(by_name, inv.format == "mcap")
+    # a signal that never moves (an unused dither, a fixed set-point column) carries nothing: left out, said so
+    still = {name for name, info in by_name.items() if info.values.size and np.ptp(info.values) == 0}
+    loops = {loop: {k: v for k, v in sig.items() if k == "y" or v not in still}
+             for loop, sig in group_signals(by_name, inv.format == "mcap").items()}
+    for sig in loops.values():
+        if "eps" in sig and not {"ud", "rd"} & set(sig):
+            del sig["eps"]                  # a prediction error is correlated with a dither, and there is none
     if not loops:
         print(f"cpa-stream init: error: {args.file}: no loop found (no topic <prefix>/<area>/<loop>/y and no column); "
               f"signals: {', '.join(by_name) or 'none'}", file=sys.stderr)
@@ -98,5 +106,7 @@ def run(args: argparse.Namespace) -> int:
             out.append(f"t0_s = {t0:g}")
         out += [f'{k} = "{v}"' for k, v in sorted(sig.items())] + [""]
     print("\n".join(out))
+    if still:
+        print(f"cpa-stream init: left out {len(still)} constant signal(s): {', '.join(sorted(still))}", file=sys.stderr)
     print(f"cpa-stream init: {len(loops)} loop(s) from {len(by_name)} signal(s) of {args.file}", file=sys.stderr)
     return 0

@@ -166,7 +166,8 @@ def _diagnosis(unit: LoopConfig, snap: WindowSnapshot, validity, assessment) -> 
         return diagnose_loop(unit.name, validity=validity).to_dict()
     try:
         osc = detect_oscillation(e, ts_s=unit.ts_s)
-        sti = None if u is None else detect_stiction(u, y, r, delay_samples=max(unit.delay_samples - 1, 0))
+        dithered = bool({"ud", "rd"} & set(unit.signals))   # a deliberate excitation looks like a stick-slip cycle
+        sti = None if u is None or dithered else detect_stiction(u, y, r, delay_samples=max(unit.delay_samples - 1, 0))
         sens = harris_sensitivity(e, unit.delay_samples)
     except CpaError as exc:
         return {"items": [], "primary": None, "error": f"{type(exc).__name__}: {exc}"}
