@@ -388,7 +388,7 @@ def test_assess_topic_may_be_a_key_expression_that_selects_one_topic(tmp_path, c
     rng = np.random.default_rng(2)
     write_signals(log, {"plant/a/L/y": (np.arange(600.0), rng.standard_normal(600)),
                         "plant/a/M/y": (np.arange(600.0), rng.standard_normal(600))})
-    assert main(["assess", str(log), "--topic", "plant/*/L/y", "--delay", "2", "--window", "300", "--reps", "19",
+    assert main(["assess", str(log), "--topic", "plant/*/L/y", "--delay", "2", "--window", "300", "--reps", "39",
                  "--json", "-"]) == 0
     assert main(["assess", str(log), "--topic", "plant/*/*/y", "--delay", "2"]) == 2
     assert "matches 2 topics" in capsys.readouterr().err
