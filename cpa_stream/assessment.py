@@ -18,18 +18,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from .acceleration import lag_product_acceleration
 from .bootstrap import AssessmentConfig, BootstrapResult, residual_bootstrap, result_diagnostics
 from .errors import InvalidParameterError
-from .intervals import summarise
+from .intervals import NESTED_METHODS, summarise
 from .results import IndexEstimate, WindowAssessment
 
-__all__ = ["assess_window", "AssessmentConfig", "summarise_bootstrap"]
+__all__ = ["assess_window", "AssessmentConfig", "summarise_bootstrap", "window_acceleration"]
 
 #: SPEC §2: ξ lower limits truncate at 1, η upper limits at 1; τ_s ≥ 0.
 _BOUNDS = {"xi": (1.0, None), "eta": (None, 1.0), "settling_time": (0.0, None)}
 
 
-def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig) -> IndexEstimate:
+def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig, acceleration: float | None = None) -> IndexEstimate:
     """Summarise one statistic; an index with no usable point value or replicates is all-NaN."""
     value = res.estimate[name]
     reps = res.replicates[name]
@@ -41,21 +42,40 @@ def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig) -> Inde
     se_inner = None if res.se_inner is None else res.se_inner[name]
     lo, hi = _BOUNDS[name]
     try:
-        return summarise(value, reps, level=config.level, methods=methods, se_inner=se_inner, lower_bound=lo, upper_bound=hi)
+        return summarise(value, reps, level=config.level, methods=methods, se_inner=se_inner, lower_bound=lo,
+                         upper_bound=hi, statistic=name, acceleration=acceleration)
     except ValueError:
-        # bootstrap_t without enough positive inner se (a discrete τ_s can have se* = 0 everywhere)
-        others = tuple(m for m in methods if m != "bootstrap_t") or ("normal",)
-        est = summarise(value, reps, level=config.level, methods=others, lower_bound=lo, upper_bound=hi)
+        # a nested method without enough positive inner se (a discrete τ_s can have se* = 0 everywhere)
+        others = tuple(m for m in methods if m not in NESTED_METHODS) or ("normal",)
+        est = summarise(value, reps, level=config.level, methods=others, lower_bound=lo, upper_bound=hi,
+                        statistic=name, acceleration=acceleration)
         ci = dict(est.ci)
-        if "bootstrap_t" in methods:
-            ci["bootstrap_t"] = (float("nan"), float("nan"))
+        for m in NESTED_METHODS:
+            if m in methods:
+                ci[m] = (float("nan"), float("nan"))
         ci = {m: ci[m] for m in methods}
         return IndexEstimate(est.value, est.bias, est.se, est.bias_negligible, est.bias_corrected, ci, est.level)
 
 
-def summarise_bootstrap(res: BootstrapResult, config: AssessmentConfig) -> dict[str, IndexEstimate]:
-    """:class:`IndexEstimate` for ``"xi"``, ``"eta"`` and ``"settling_time"`` of a bootstrap run."""
-    return {name: _estimate(res, name, config) for name in ("xi", "eta", "settling_time")}
+def window_acceleration(y, res: BootstrapResult, config: AssessmentConfig, delay_samples: int) -> dict[str, float]:
+    """BCa accelerations per statistic (ξ from the window's lag products, η = −a_ξ, τ_s: 0), or {} without BCa."""
+    if "bca" not in config.methods:
+        return {}
+    arr = np.asarray(y, dtype=float)
+    if config.difference:
+        arr = np.diff(arr, n=config.difference)
+    a = lag_product_acceleration(arr, order=max(1, res.ar.size - 1), delay_samples=delay_samples)
+    return {"xi": a, "eta": -a, "settling_time": 0.0}
+
+
+def summarise_bootstrap(res: BootstrapResult, config: AssessmentConfig,
+                        acceleration: dict[str, float] | None = None) -> dict[str, IndexEstimate]:
+    """:class:`IndexEstimate` for ``"xi"``, ``"eta"`` and ``"settling_time"`` of a bootstrap run.
+
+    ``acceleration`` holds BCa's ``a`` per statistic (:func:`window_acceleration`).
+    """
+    acc = acceleration or {}
+    return {name: _estimate(res, name, config, acc.get(name)) for name in ("xi", "eta", "settling_time")}
 
 
 def assess_window(
@@ -100,7 +120,7 @@ def assess_window(
         raise InvalidParameterError(f"ts_s: expected a sample time > 0 seconds, got {ts_s!r}")
     n = int(np.size(y))
     res = residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
-    est = summarise_bootstrap(res, config)
+    est = summarise_bootstrap(res, config, window_acceleration(y, res, config, delay_samples))
     return WindowAssessment(
         start_s=float(start_s),
         end_s=float(start_s + n * ts_s if end_s is None else end_s),

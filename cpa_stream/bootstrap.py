@@ -35,7 +35,7 @@ from scipy.signal import lfilter
 
 from .errors import InvalidParameterError, UnstableModelError
 from .indices import closed_loop_indices, is_stable
-from .intervals import ALL_METHODS, check_level, check_methods
+from .intervals import NESTED_METHODS, check_level, check_methods
 
 __all__ = [
     "AssessmentConfig",
@@ -44,13 +44,14 @@ __all__ = [
     "filter_rows",
     "filter_shared",
     "result_diagnostics",
+    "needs_nested",
     "STATISTICS",
 ]
 
 #: names of the replicate statistics, in output order
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
-_DEFAULT_METHODS = tuple(m for m in ALL_METHODS if m != "bootstrap_t")
+_DEFAULT_METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
 _ROWS_PER_CHUNK_BYTES = 16 * 2**20  # bound on one nested (rows, T) block; 16 MB measured faster than 64 MB
 _BURN_IN_MIN, _BURN_IN_MAX = 200, 10_000
 
@@ -98,7 +99,7 @@ class AssessmentConfig:
         Confidence level ``1 − α``.
     methods : tuple of str
         Interval methods (:data:`cpa_stream.intervals.ALL_METHODS`). The nested
-        bootstrap runs only when ``"bootstrap_t"`` is requested.
+        bootstrap runs only when ``"bootstrap_t"`` or ``"studentized_log"`` is requested.
     nested_reps : int
         Inner draws per replicate for the bootstrap-t standard errors.
     threshold : float
@@ -337,6 +338,11 @@ def filter_rows(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
     return y[p:].T.copy()
 
 
+def needs_nested(config: AssessmentConfig) -> bool:
+    """Whether an interval method of ``config`` needs the nested-bootstrap standard errors."""
+    return any(m in NESTED_METHODS for m in config.methods)
+
+
 def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, n: int, burn: int) -> _Fit:
     """Generate the ``reps`` replicate series from the window's model and refit each (SPEC §2 steps 1–2).
 
@@ -347,7 +353,7 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     ARMA refits and bootstrap-t (whose nested draws resample each replicate's
     residuals) filter the series with :func:`filter_shared` and refit them.
     """
-    if config.model == "ar" and "bootstrap_t" not in config.methods:
+    if config.model == "ar" and not needs_nested(config):
         from . import ar as ar_mod
         from .ar_select import select_ar_order_products
         from .replicates import shared_model_products
@@ -360,7 +366,7 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
     ystar = filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
     # replicate residuals are only needed for the nested (bootstrap-t) draws
-    return _fit(ystar, config, fixed_order, start=point, residuals="bootstrap_t" in config.methods)
+    return _fit(ystar, config, fixed_order, start=point, residuals=needs_nested(config))
 
 
 def _nested_se(
@@ -458,7 +464,7 @@ def residual_bootstrap(
     reps_fit = _replicate_fits(point, config, fixed_order, rng, n, burn)
     replicates = _statistics(reps_fit, delay_samples, config.threshold)
     se_inner = None
-    if "bootstrap_t" in config.methods:
+    if needs_nested(config):
         se_inner = _nested_se(reps_fit, config, rng, n, burn, delay_samples, fixed_order)
     n_invalid = {k: int(np.count_nonzero(~np.isfinite(v))) for k, v in replicates.items()}
     flags = _flags(est, n_invalid, config.reps)

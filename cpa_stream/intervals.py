@@ -17,16 +17,29 @@ two ranks are symmetric (``upper = B + 1 − lower``). A rank outside ``1..B``
 sample minimum / maximum. With ``B = 999`` and 95 % the ranks are 25 and 975;
 with ``B = 1000`` they are 25 (from 25.025) and 976 (from 975.975).
 
-Why no BCa
-----------
-BCa needs an acceleration constant ``a``, normally the skewness of the jackknife
-influence values of ``Φ̂``. For this model-based residual bootstrap the data are
-not i.i.d. observations: deleting one sample of a time series does not delete
-one independent unit, and the jackknife over residuals would require refitting
-the model with a residual removed, which has no defined effect on the filtered
-series. There is no accepted, justified ``a`` for the AR/ARMA residual
-bootstrap of a ratio of impulse-response sums, so BCa is not offered; BC
-(``a = 0``, T2.21) and bootstrap-t are the methods the thesis validated.
+Transformation-respecting methods
+---------------------------------
+``basic`` is Hall's interval ``(2Φ̂ − Φ*_{(hi)}, 2Φ̂ − Φ*_{(lo)})``: it reflects the
+replicates about the estimate, which corrects the bias and skew of the
+replicates *in the direction of* the estimator's own. ``basic_log`` and
+``studentized_log`` do the same on a variance-stabilising scale ``g`` chosen per
+statistic (:data:`TRANSFORMS`): ``g(ξ) = log(ξ − 1)`` for the Harris index (its
+spread grows with ``ξ − 1``, and ``ξ ≥ 1`` always, so the back-transformed limits
+never fall below 1), ``g(η) = log(1/η − 1)`` for ``η = 1/ξ`` (the same scale,
+decreasing, so the limits swap), ``g(τ) = log(1 + τ)`` for the settling time.
+``ξ − 1`` is floored at ``1e-12`` so a replicate at ``ξ = 1`` stays finite.
+
+BCa
+---
+BCa needs an acceleration ``a``. For this model-based bootstrap there are no
+i.i.d. observations to jackknife, but ``ξ̂`` of an AR(p) fit is a smooth function
+of the lag-product means ``γ̂_k = mean(x_t x_{t−k})``, and for a smooth function of
+means Efron's ``a`` is one sixth of the skewness of the linearised influence
+values ``u_t = Σ_k ∂ξ/∂γ_k (x_t x_{t−k} − γ̂_k)`` (Efron 1987, §4; DiCiccio &
+Efron 1996, §4). :func:`cpa_stream.acceleration.lag_product_acceleration`
+computes it; the serial dependence of ``u_t`` is ignored in the third moment,
+so ``a`` is an approximation, and the validation panel (``docs/validation.md``)
+is the judge. ``bca`` with ``a = 0`` is the BC interval.
 
 Examples
 --------
@@ -54,6 +67,13 @@ __all__ = [
     "percentile_interval",
     "bc_percentile_interval",
     "bootstrap_t_interval",
+    "basic_interval",
+    "basic_log_interval",
+    "studentized_log_interval",
+    "bca_interval",
+    "TRANSFORMS",
+    "RECOMMENDED",
+    "recommended_method",
     "order_statistic",
     "check_level",
     "check_methods",
@@ -61,7 +81,8 @@ __all__ = [
     "NEGLIGIBLE_BIAS_SE",
 ]
 
-IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t"]
+IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t",
+                         "basic", "basic_log", "studentized_log", "bca"]
 ALL_METHODS: tuple[str, ...] = get_args(IntervalMethod)
 
 #: SPEC §2: a bias under this many standard errors is reported as negligible.
@@ -182,13 +203,140 @@ def bootstrap_t_interval(
     return (estimate - t_hi * se_b, estimate - t_lo * se_b)
 
 
+_FLOOR = 1e-12
+
+
+def _log_xi(x):
+    return np.log(np.maximum(np.asarray(x, float) - 1.0, _FLOOR))
+
+
+def _log_eta(x):
+    x = np.asarray(x, float)
+    with np.errstate(divide="ignore"):
+        return np.log(np.maximum(1.0 / x - 1.0, _FLOOR))
+
+
+#: variance-stabilising scale ``(g, g⁻¹)`` per statistic (module docstring); others use the identity
+TRANSFORMS: dict[str, tuple[Callable, Callable]] = {
+    "xi": (_log_xi, lambda u: 1.0 + np.exp(u)),
+    "eta": (_log_eta, lambda u: 1.0 / (1.0 + np.exp(u))),
+    "settling_time": (lambda x: np.log1p(np.asarray(x, float)), lambda u: np.expm1(u)),
+}
+_IDENTITY = (lambda x: np.asarray(x, float), lambda u: u)
+
+
+def _back(ginv, lo: float, hi: float) -> tuple[float, float]:
+    a, b = float(ginv(lo)), float(ginv(hi))
+    return (min(a, b), max(a, b))
+
+
+def basic_interval(estimate: float, replicates, level: float, **_) -> tuple[float, float]:
+    """Hall's basic interval ``(2Φ̂ − Φ*_{(hi)}, 2Φ̂ − Φ*_{(lo)})`` (Davison & Hinkley 1997, Eq 5.6).
+
+    >>> basic_interval(20.0, np.arange(1.0, 40.0), 0.95)
+    (1.0, 39.0)
+    """
+    lo, hi = percentile_interval(estimate, replicates, level)
+    return (2.0 * estimate - hi, 2.0 * estimate - lo)
+
+
+def basic_log_interval(estimate: float, replicates, level: float, *, transform=None, **_) -> tuple[float, float]:
+    """Basic interval on the scale ``g`` of ``transform`` (default ``g(ξ) = log(ξ − 1)``), mapped back.
+
+    >>> lo, hi = basic_log_interval(2.0, 1.0 + np.exp(np.linspace(-1, 1, 39)), 0.95)
+    >>> round(lo, 6), round(hi, 6)
+    (1.367879, 3.718282)
+    """
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    u_hat = float(g(estimate))
+    u_lo, u_hi = percentile_interval(u_hat, np.sort(g(_sorted_finite(replicates))), level)
+    return _back(ginv, 2.0 * u_hat - u_hi, 2.0 * u_hat - u_lo)
+
+
+def studentized_log_interval(estimate: float, replicates, level: float, *, se_inner=None, transform=None,
+                             **_) -> tuple[float, float]:
+    """Bootstrap-t on the scale ``g``: ``se`` of ``g(Φ̂*_j)`` by the delta method, ``se*_j |g'(Φ̂*_j)|``.
+
+    ``g'`` is taken by a central difference, so any :data:`TRANSFORMS` entry works.
+    """
+    if se_inner is None:
+        raise InvalidParameterError("se_inner: the studentized_log method needs the nested-bootstrap standard "
+                                    "errors, got None")
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    reps = np.asarray(replicates, dtype=float).ravel()
+    se_in = np.asarray(se_inner, dtype=float).ravel()
+    if se_in.shape != reps.shape:
+        raise InvalidParameterError(f"se_inner: expected shape {reps.shape} (one per replicate), got {se_in.shape}")
+    ok = np.isfinite(reps) & np.isfinite(se_in) & (se_in > 0)
+    h = 1e-6 * np.maximum(np.abs(reps[ok]), 1.0)
+    slope = np.abs(g(reps[ok] + h) - g(reps[ok] - h)) / (2 * h)
+    u = g(reps[ok])
+    u_hat = float(g(estimate))
+    good = np.isfinite(slope) & (slope > 0) & np.isfinite(u)
+    t_star = np.sort((u[good] - u_hat) / (se_in[ok][good] * slope[good]))
+    if t_star.size < 2:
+        raise InsufficientDataError(f"se_inner: at least 2 replicates with a positive inner se are needed, "
+                                    f"got {t_star.size}")
+    se_b = float(np.std(g(_sorted_finite(reps)), ddof=1))
+    alpha = 1.0 - level
+    t_hi = order_statistic(t_star, 1 - alpha / 2, "upper")
+    t_lo = order_statistic(t_star, alpha / 2, "lower")
+    return _back(ginv, u_hat - t_hi * se_b, u_hat - t_lo * se_b)
+
+
+def bca_interval(estimate: float, replicates, level: float, *, acceleration=None, **_) -> tuple[float, float]:
+    """BCa interval (Efron 1987): ``α_i = Γ(z₀ + (z₀ + z_i)/(1 − a(z₀ + z_i)))``, mid-rank ``z₀``.
+
+    ``acceleration`` ``a`` (module docstring); ``None`` or 0 gives the BC interval.
+
+    >>> reps = np.linspace(1.0, 3.0, 199)
+    >>> bca_interval(2.0, reps, 0.95, acceleration=0.0) == bc_percentile_interval(2.0, reps, 0.95)
+    True
+    """
+    a = 0.0 if acceleration is None or not np.isfinite(acceleration) else float(acceleration)
+    reps = _sorted_finite(replicates)
+    frac = (np.count_nonzero(reps < estimate) + 0.5 * np.count_nonzero(reps == estimate)) / reps.size
+    z0 = float(ndtri(frac))
+    out = []
+    for z in (float(ndtri((1.0 - level) / 2)), float(ndtri(1.0 - (1.0 - level) / 2))):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = z0 + z
+            denom = 1.0 - a * w
+            out.append(float(ndtr(z0 + w / denom)) if denom > 0 else (1.0 if z > 0 else 0.0))
+    a1 = 0.0 if np.isnan(out[0]) else out[0]
+    a2 = 1.0 if np.isnan(out[1]) else out[1]
+    return (order_statistic(reps, a1, "lower"), order_statistic(reps, a2, "upper"))
+
+
 INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
     "normal": normal_interval,
     "bc_normal": bc_normal_interval,
     "percentile": percentile_interval,
     "bc_percentile": bc_percentile_interval,
     "bootstrap_t": bootstrap_t_interval,
+    "basic": basic_interval,
+    "basic_log": basic_log_interval,
+    "studentized_log": studentized_log_interval,
+    "bca": bca_interval,
 }
+
+#: methods that need the nested-bootstrap ``se_inner``
+NESTED_METHODS: tuple[str, ...] = ("bootstrap_t", "studentized_log")
+
+#: the interval each record names as its own (``harris.method``), chosen from the
+#: validation panel (docs/validation.md#the-default); the fallback order applies
+#: when a run did not compute it
+RECOMMENDED: dict[str, str] = {"xi": "bc_percentile", "eta": "bc_percentile", "settling_time": "percentile"}
+_FALLBACK = ("bc_percentile", "percentile", "normal")
+
+
+def recommended_method(ci: dict, statistic: str) -> str | None:
+    """The recommended method of ``statistic`` if ``ci`` has it, else the first of a fixed fallback order."""
+    first = RECOMMENDED.get(statistic)
+    for m in (first, *_FALLBACK):
+        if m in ci:
+            return m
+    return next(iter(ci), None)
 
 
 def _truncate(ci: tuple[float, float], lower_bound: float | None, upper_bound: float | None) -> tuple[float, float]:
@@ -209,12 +357,16 @@ def summarise(
     se_inner=None,
     lower_bound: float | None = None,
     upper_bound: float | None = None,
+    statistic: str | None = None,
+    acceleration: float | None = None,
 ):
     """Bias (T2.13), bias-corrected value (T2.14), se (T2.15) and the requested intervals.
 
     Non-finite replicates (unstable refits) are excluded here; the caller counts
     and reports them. ``lower_bound`` / ``upper_bound`` truncate the limits (SPEC
-    §2: ξ ≥ 1, η ≤ 1).
+    §2: ξ ≥ 1, η ≤ 1). ``statistic`` (``"xi"``, ``"eta"``, ``"settling_time"``) picks the
+    scale of the ``*_log`` methods (:data:`TRANSFORMS`; default ``"xi"``);
+    ``acceleration`` is BCa's ``a``.
 
     Returns
     -------
@@ -233,9 +385,11 @@ def summarise(
     mean = float(reps.mean())
     se = float(np.std(reps, ddof=1))
     bias = mean - float(estimate)
+    transform = TRANSFORMS.get("xi" if statistic is None else statistic, _IDENTITY)
     ci = {}
     for name in methods:
-        raw = INTERVAL_METHODS[name](float(estimate), replicates if name == "bootstrap_t" else reps, level, se_inner=se_inner)
+        raw = INTERVAL_METHODS[name](float(estimate), replicates if name in NESTED_METHODS else reps, level,
+                                     se_inner=se_inner, transform=transform, acceleration=acceleration)
         ci[name] = _truncate(raw, lower_bound, upper_bound)
     return IndexEstimate(
         value=float(estimate),

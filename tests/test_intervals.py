@@ -156,8 +156,8 @@ def test_registry_is_keyed_by_the_literal():
 
 
 def test_errors():
-    with pytest.raises(InvalidParameterError, match=r"methods: unknown interval method\(s\) \['bca'\]; valid: \['normal'"):
-        check_methods(("normal", "bca"))
+    with pytest.raises(InvalidParameterError, match=r"methods: unknown interval method\(s\) \['abc'\]; valid: \['normal'"):
+        check_methods(("normal", "abc"))
     with pytest.raises(InvalidParameterError, match="methods: expected at least one of"):
         check_methods(())
     with pytest.raises(InvalidParameterError, match="level: expected a confidence level strictly between 0 and 1, got 95"):

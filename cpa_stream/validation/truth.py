@@ -33,7 +33,7 @@ from statsmodels.tsa.arima_process import arma_acovf
 from ..errors import InvalidParameterError
 from ..indices import closed_loop_indices
 
-__all__ = ["ScenarioTruth", "scenario_truth", "closed_loop_polynomials"]
+__all__ = ["ScenarioTruth", "scenario_truth", "truth_from_polynomials", "closed_loop_polynomials"]
 
 _ACOVF_LAGS = 4096  # the example's slowest pole is 0.93: ρ decays far below 1e-12 by then
 
@@ -118,12 +118,20 @@ def scenario_truth(scenario, *, max_order: int = 20, threshold: float = 0.3) -> 
     if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) or max_order < 1:
         raise InvalidParameterError(f"max_order: expected an integer >= 1, got {max_order!r}")
     ar, ma, b = closed_loop_polynomials(scenario)
+    return truth_from_polynomials(scenario.name, ar, ma, b, max_order=max_order, threshold=threshold)
+
+
+def truth_from_polynomials(name: str, ar: np.ndarray, ma: np.ndarray, b: int, *, max_order: int = 20,
+                           threshold: float = 0.3) -> ScenarioTruth:
+    """Exact ``ξ``, ``τ_s`` of ``ψ = ma/ar`` at horizon ``b``, and the pseudo-true AR(1..max_order) values."""
+    if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) or max_order < 1:
+        raise InvalidParameterError(f"max_order: expected an integer >= 1, got {max_order!r}")
     ind = closed_loop_indices(ar, ma, delay_samples=b, threshold=threshold)
     polys = np.array([np.pad(_ar_projection(ar, ma, p), (0, max_order - p)) for p in range(1, max_order + 1)])
     proj = closed_loop_indices(polys, delay_samples=b, threshold=threshold)
     orders = range(1, max_order + 1)
     return ScenarioTruth(
-        scenario=scenario.name, xi=float(ind.xi), eta=float(ind.eta), settling_time=int(ind.settling_time),
+        scenario=name, xi=float(ind.xi), eta=float(ind.eta), settling_time=int(ind.settling_time),
         delay_samples=b, threshold=float(threshold), ar=ar, ma=ma,
         pseudo_true_xi={p: float(x) for p, x in zip(orders, proj.xi)},
         pseudo_true_settling_time={p: int(t) for p, t in zip(orders, proj.settling_time)},

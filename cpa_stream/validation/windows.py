@@ -23,14 +23,14 @@ import numpy as np
 from scipy.special import ndtri
 
 from ..analytic import delta_method_interval, normal_method_interval, normal_method_variance, profile_likelihood_interval
-from ..assessment import summarise_bootstrap
+from ..assessment import summarise_bootstrap, window_acceleration
 from ..bootstrap import AssessmentConfig, residual_bootstrap
 from ..errors import CpaError
-from ..intervals import summarise
+from ..intervals import ALL_METHODS, summarise
 
 __all__ = ["WindowRecord", "assess_mc_window", "ANALYTIC_METHODS", "BOOTSTRAP_METHODS"]
 
-BOOTSTRAP_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
+BOOTSTRAP_METHODS: tuple[str, ...] = ALL_METHODS
 #: analytic comparators (SPEC §3); only the normal method exists for the ARMA route
 ANALYTIC_METHODS: tuple[str, ...] = ("normal_method", "delta", "profile_likelihood")
 _NAN2 = (math.nan, math.nan)
@@ -191,7 +191,7 @@ def assess_mc_window(
         res = residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
     except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return _failed(index, config, analytic, f"{type(exc).__name__}: {exc}")
-    est = summarise_bootstrap(res, config)
+    est = summarise_bootstrap(res, config, window_acceleration(y, res, config, delay_samples))
     stats = ("xi", "settling_time")
     ci = {s: {m: (float(v[0]), float(v[1])) for m, v in est[s].ci.items()} for s in stats}
     a_se = {}
