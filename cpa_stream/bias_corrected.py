@@ -103,6 +103,7 @@ def kilian_bootstrap(y, *, delay_samples: int, config: AssessmentConfig | None =
     fixed_cfg = replace(config, methods=("percentile",))
     point, _ = _point_fit(arr, fixed_cfg)
     p = int(point.order[0])
+    point = _Fit(point.ar[:, : p + 1], point.ma, point.sigma2, point.resid, point.order)  # AIC fits come padded
     if not bool(is_stable(point.ar[0])):
         raise UnstableModelError(f"y: the window's fitted ar({p}) model has a root on or outside the unit circle")
     n = arr.size

@@ -6,6 +6,11 @@ Examples::
         --order aic --seed 1 --json coverage.json --chunk-dir runs/cov-aic
     cpa-stream validate coverage --n 200 --mc 200 --reps 199 --model arma --methods normal,percentile,bc_percentile
     cpa-stream validate order --n 200,1000 --mc 400 --fixed 10,20 --arma 5,5 --json order.json
+    cpa-stream validate panel --n 200,500,1000,2000 --mc 1000 --reps 499 --seed 1 --chunk-dir runs/panel --json panel.json
+
+``validate panel`` runs every loop of the validation panel (``--loops`` picks some;
+``validate coverage --scenario`` accepts every panel loop too) and prints one
+table per loop; its JSON carries ``"recommended"``.
 
 ``--chunk-dir`` keeps every finished chunk of windows as JSON; rerunning the same
 command continues where an interrupted run stopped (a different configuration in
@@ -27,7 +32,8 @@ from ..intervals import ALL_METHODS
 from ..validation import ANALYTIC_METHODS, CoverageStudyConfig, WindowRecord, coverage_study, order_study
 from .common import add_json_arg, progress, write_json
 
-__all__ = ["add_parser", "run", "DirectoryStore", "parse_int_list", "format_coverage", "format_order"]
+__all__ = ["add_parser", "run", "DirectoryStore", "PanelDirectoryStore", "parse_int_list", "format_coverage",
+           "format_order", "format_panel"]
 
 _DEFAULT_AR = "normal,bc_normal,percentile,bc_percentile,normal_method,delta"
 _DEFAULT_ARMA = "normal,bc_normal,percentile,bc_percentile,normal_method"
@@ -84,7 +90,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     o.add_argument("--arma-method", choices=("css", "ml"), default="css")
     o.add_argument("--seed", type=int, default=0)
     _common(o)
+    _panel_parser(sub)
     return p
+
+
+def _panel_parser(sub) -> None:
+    from ..validation.panel import PANEL_NAMES
+
+    q = sub.add_parser("panel", help="every interval method on every panel loop and N (docs/validation.md)")
+    q.add_argument("--loops", default=",".join(PANEL_NAMES), help="panel loops, comma-separated (default all)")
+    q.add_argument("--n", default="200,500,1000,2000", help="window lengths, comma-separated")
+    q.add_argument("--mc", type=int, default=200, help="Monte Carlo windows per loop and N (default 200)")
+    q.add_argument("--reps", type=int, default=499, help="bootstrap replicates B (default 499)")
+    q.add_argument("--methods", default="percentile,bc_percentile,basic,basic_log,bca",
+                   help="same-replicate interval methods of the default route")
+    q.add_argument("--kilian-methods", default="percentile,basic_log",
+                   help="interval methods from Kilian's bias-corrected bootstrap ('' for none)")
+    q.add_argument("--max-order", type=int, default=20)
+    q.add_argument("--level", type=float, default=0.95)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--chunk-dir", default=None, metavar="DIR", help="save/resume per-chunk JSON here (several "
+                   "processes may share it, each with its own --loops)")
+    q.add_argument("--chunk-size", type=int, default=50, help="windows per chunk (default 50)")
+    add_json_arg(q)
+    q.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -129,6 +158,52 @@ class DirectoryStore:
 
     def save(self, n: int, start: int, stop: int, records) -> None:
         self._write(self._path(n, start, stop), [r.to_dict() for r in records])
+
+
+class PanelDirectoryStore(DirectoryStore):
+    """:class:`cpa_stream.validation.panel_study.PanelStore` on a directory (plain-dict records)."""
+
+    def _panel_path(self, loop: str, n: int, start: int, stop: int) -> Path:
+        return self.root / f"{loop}_n{n}_{start:06d}-{stop:06d}.json"
+
+    def load(self, loop: str, n: int, start: int, stop: int):  # type: ignore[override]
+        path = self._panel_path(loop, n, start, stop)
+        return json.loads(path.read_text(encoding="utf-8")) if path.exists() else None
+
+    def save(self, loop: str, n: int, start: int, stop: int, records) -> None:  # type: ignore[override]
+        self._write(self._panel_path(loop, n, start, stop), records)
+
+
+def format_panel(doc: dict) -> str:
+    """One table per loop and statistic: coverage ± MC, misses below/above, width, cost."""
+    lines = []
+    for loop, t in doc["truth"].items():
+        lines.append(f"\n{loop}: true xi = {t['xi']:.6f}, tau_s = {t['settling_time']}, b = {t['delay_samples']}, "
+                     f"innovations {t['innovations']}")
+        for stat in ("xi", "settling_time"):
+            lines.append(f"  {stat}: {'N':>5} {'method':<20}{'cover%':>7}{'±MC':>6}{'below%':>7}{'above%':>7}"
+                         f"{'width':>10}{'ms/win':>8}{'failed':>7}")
+            for c in doc["cells"]:
+                if c["loop"] != loop or c["statistic"] != stat:
+                    continue
+                lines.append(f"  {'':{len(stat)}}  {c['N']:>5} {c['method']:<20}{_pct(c['coverage']):>7}{_pct(c['mc_se']):>6}"
+                             f"{_pct(c['miss_below']):>7}{_pct(c['miss_above']):>7}{_num(c['mean_width'], '.4g'):>10}"
+                             f"{c['cost_ms']:>8.1f}{c['n_failed']:>7}")
+    rec = doc["recommended"]
+    lines.append("\nrecommended: " + ", ".join(f"{s} {r['method']} ({r['cells_on_target']}/{r['cells']} cells on target)"
+                                             for s, r in rec.items()))
+    return "\n".join(lines)
+
+
+def _run_panel(args) -> dict:
+    from ..validation.panel_study import PanelStudyConfig, panel_study
+
+    names = lambda text: tuple(m.strip() for m in str(text).split(",") if m.strip())  # noqa: E731
+    config = PanelStudyConfig(loops=names(args.loops), n_values=parse_int_list(args.n, "--n"), mc=args.mc,
+                              reps=args.reps, methods=names(args.methods), kilian_methods=names(args.kilian_methods),
+                              max_order=args.max_order, level=args.level, seed=args.seed)
+    store = PanelDirectoryStore(args.chunk_dir, config.identity()) if args.chunk_dir else None
+    return panel_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args))
 
 
 def _pct(x) -> str:
@@ -206,6 +281,12 @@ def _progress(args):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.study == "panel":
+        doc = _run_panel(args)
+        write_json(doc, args.json)
+        if args.json != "-":
+            print(format_panel(doc))
+        return 0
     if args.study == "coverage":
         config = _coverage_config(args)
         store = DirectoryStore(args.chunk_dir, config.to_dict()) if args.chunk_dir else None

@@ -40,8 +40,10 @@ import numpy as np
 
 from ..bootstrap import AssessmentConfig
 from ..errors import InvalidParameterError
+from ..intervals import recommended_method
 from ..sim import get_scenario
 from .aggregate import MethodCoverage, SamplingDistribution, method_coverage, sampling_distribution
+from .panel import get_loop, is_panel_loop, panel_truth, panel_windows
 from .truth import ScenarioTruth, scenario_truth
 from .windows import ANALYTIC_METHODS, WindowRecord, assess_mc_window
 
@@ -183,6 +185,8 @@ class CoverageStudyResult:
                      "pseudo_true_xi": {str(p): v for p, v in t.pseudo_true_xi.items()}},
             "config": self.config.to_dict(),
             "by_n": {str(n): r.to_dict() for n, r in self.by_n.items()},
+            "recommended": {s: recommended_method(dict.fromkeys(self.config.assessment.methods), s)
+                            for s in ("xi", "settling_time")},
             "elapsed_s": self.elapsed_s,
         }
 
@@ -197,6 +201,8 @@ class ChunkStore(Protocol):
 
 def simulate_windows(scenario: str, n: int, mc: int, seed: int) -> np.ndarray:
     """The ``(mc, n)`` block of windows of length ``n`` (one vectorised simulation)."""
+    if is_panel_loop(scenario):
+        return panel_windows(get_loop(scenario), int(n), int(mc), np.random.SeedSequence([seed, int(n), 0]))
     sim = get_scenario(scenario).simulate(int(n), reps=int(mc), seed=np.random.SeedSequence([seed, int(n), 0]))
     return sim.y[:, 0, :]
 
@@ -281,7 +287,10 @@ def coverage_study(config: CoverageStudyConfig, *, chunk_size: int = 50, store: 
     _ints("chunk_size", (chunk_size,), 1)
     a = config.assessment
     order_max = max(a.max_order, a.order if isinstance(a.order, int) else 1)
-    truth = scenario_truth(get_scenario(config.scenario), max_order=order_max, threshold=a.threshold)
+    if is_panel_loop(config.scenario):
+        truth = panel_truth(get_loop(config.scenario), max_order=order_max, threshold=a.threshold)
+    else:
+        truth = scenario_truth(get_scenario(config.scenario), max_order=order_max, threshold=a.threshold)
     t_all = time.perf_counter()
     by_n = {}
     for n in config.n_values:

@@ -1,0 +1,251 @@
+"""The panel coverage study: every interval method on every panel loop and window length.
+
+For each loop of :mod:`.panel` and each ``N``, ``mc`` windows are generated in one
+vectorised call and each is assessed twice from its own data:
+
+* the default route, :func:`cpa_stream.bootstrap.residual_bootstrap` (AR, order by
+  AIC re-selected on every replicate), with every same-replicate interval method
+  of ``methods`` (``bca`` gets its acceleration from the window's lag products);
+* optionally Kilian's bias-corrected bootstrap-after-bootstrap
+  (:func:`cpa_stream.bias_corrected.kilian_bootstrap`), whose intervals are named
+  ``kilian_<method>``.
+
+Per (loop, N, statistic, method) the study reports coverage of the true value
+with its Monte Carlo error, the misses below (interval wholly below the truth)
+and above, mean width, and the cost per window of the route that produced it.
+:func:`recommend` picks the default from the whole table.
+
+Seeds: windows of loop ``L`` and length ``N`` come from
+``SeedSequence([seed, crc32(L), N, 0])``, window ``k``'s bootstrap from
+``[seed, crc32(L), N, 1, k]`` and its Kilian bootstrap from ``[…, 2, k]``, so
+results do not depend on chunking, on which loops a run covers, or on the order.
+
+Examples
+--------
+>>> cfg = PanelStudyConfig(loops=("pi-integrated",), n_values=(200,), mc=3, reps=39, kilian_methods=())
+>>> doc = panel_study(cfg)
+>>> sorted(doc["recommended"]), doc["cells"][0]["loop"]
+(['settling_time', 'xi'], 'pi-integrated')
+"""
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+from ..assessment import summarise_bootstrap, window_acceleration
+from ..bias_corrected import kilian_bootstrap
+from ..bootstrap import AssessmentConfig, residual_bootstrap
+from ..errors import CpaError, InvalidParameterError
+from ..intervals import NESTED_METHODS, check_methods
+from .panel import PANEL_NAMES, get_loop, panel_truth, panel_windows
+
+__all__ = ["PanelStudyConfig", "PanelStore", "panel_study", "assess_panel_window", "summarise_cells", "recommend",
+           "cell_tolerance"]
+
+_STATS = ("xi", "settling_time")
+_NAN2 = [None, None]
+
+
+@dataclass(frozen=True)
+class PanelStudyConfig:
+    """What a panel study runs (``loops`` and ``n_values`` do not change any window's result)."""
+
+    loops: tuple[str, ...] = PANEL_NAMES
+    n_values: tuple[int, ...] = (200, 500, 1000, 2000)
+    mc: int = 200
+    reps: int = 499
+    methods: tuple[str, ...] = ("percentile", "bc_percentile", "basic", "basic_log", "bca")
+    kilian_methods: tuple[str, ...] = ("percentile", "basic_log")
+    max_order: int = 20
+    level: float = 0.95
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in self.loops:
+            get_loop(name)
+        for m in self.methods + self.kilian_methods:
+            if m in NESTED_METHODS:
+                raise InvalidParameterError(f"methods: {m!r} needs a nested bootstrap, which the panel study does "
+                                            "not run; use validate coverage for it")
+        object.__setattr__(self, "methods", check_methods(self.methods))
+        object.__setattr__(self, "kilian_methods", tuple(check_methods(self.kilian_methods)) if self.kilian_methods else ())
+        if self.mc < 2 or any(int(n) < 50 for n in self.n_values):
+            raise InvalidParameterError(f"mc, n_values: expected mc >= 2 and every N >= 50, got mc={self.mc}, "
+                                        f"n_values={list(self.n_values)}")
+        self.assessment()  # validates reps and level
+
+    def assessment(self) -> AssessmentConfig:
+        return AssessmentConfig(reps=self.reps, order="aic", max_order=self.max_order, level=self.level,
+                                methods=self.methods)
+
+    def identity(self) -> dict:
+        """The settings every stored window depends on (a chunk directory is keyed by them)."""
+        return {"study": "panel", "mc": self.mc, "reps": self.reps, "methods": list(self.methods),
+                "kilian_methods": list(self.kilian_methods), "max_order": self.max_order, "level": self.level,
+                "seed": self.seed}
+
+    def to_dict(self) -> dict:
+        return {**self.identity(), "loops": list(self.loops), "n_values": [int(n) for n in self.n_values]}
+
+
+class PanelStore(Protocol):
+    """Finished chunks of window records (plain dicts) between runs."""
+
+    def load(self, loop: str, n: int, start: int, stop: int) -> list[dict] | None: ...
+
+    def save(self, loop: str, n: int, start: int, stop: int, records: list[dict]) -> None: ...
+
+
+def _key(loop: str) -> int:
+    return zlib.crc32(loop.encode("utf-8"))
+
+
+def _pair(ci) -> list:
+    lo, hi = float(ci[0]), float(ci[1])
+    return [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]
+
+
+def assess_panel_window(y: np.ndarray, index: int, *, loop: str, n: int, config: PanelStudyConfig,
+                        delay_samples: int) -> dict:
+    """One window: default-route and (optionally) Kilian intervals of ξ and τ_s, with their costs."""
+    acfg = config.assessment()
+    rec: dict = {"index": int(index), "order": -1, "error": "", "estimate": {s: None for s in _STATS},
+                 "ci": {s: {} for s in _STATS}, "cost_s": {}}
+    t0 = time.perf_counter()
+    try:
+        res = residual_bootstrap(y, delay_samples=delay_samples, config=acfg,
+                                 seed=np.random.SeedSequence([config.seed, _key(loop), int(n), 1, int(index)]))
+        est = summarise_bootstrap(res, acfg, window_acceleration(y, res, acfg, delay_samples))
+        rec["order"] = int(res.order)
+        for s in _STATS:
+            v = est[s].value
+            rec["estimate"][s] = float(v) if math.isfinite(v) else None
+            rec["ci"][s].update({m: _pair(est[s].ci[m]) for m in acfg.methods})
+    except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        rec["error"] = f"{type(exc).__name__}: {exc}"
+        for s in _STATS:
+            rec["ci"][s].update({m: _NAN2 for m in acfg.methods})
+    rec["cost_s"]["default"] = time.perf_counter() - t0
+    if config.kilian_methods:
+        t0 = time.perf_counter()
+        kcfg = replace(acfg, methods=config.kilian_methods)
+        try:
+            kres = kilian_bootstrap(y, delay_samples=delay_samples, config=kcfg,
+                                    seed=np.random.SeedSequence([config.seed, _key(loop), int(n), 2, int(index)]))
+            kest = summarise_bootstrap(kres, kcfg)
+            for s in _STATS:
+                rec["ci"][s].update({f"kilian_{m}": _pair(kest[s].ci[m]) for m in kcfg.methods})
+        except (CpaError, ArithmeticError, np.linalg.LinAlgError):
+            for s in _STATS:
+                rec["ci"][s].update({f"kilian_{m}": _NAN2 for m in kcfg.methods})
+        rec["cost_s"]["kilian"] = time.perf_counter() - t0
+    return rec
+
+
+def cell_tolerance(n: int) -> float:
+    """Allowed |coverage − 95 %| of a cell: 1.5 points at N ≥ 500, 2.5 below (issue 15's target)."""
+    return 0.015 if n >= 500 else 0.025
+
+
+def _cell(records: list[dict], stat: str, method: str, target: float) -> dict:
+    lo = np.array([np.nan if r["ci"][stat][method][0] is None else r["ci"][stat][method][0] for r in records])
+    hi = np.array([np.nan if r["ci"][stat][method][1] is None else r["ci"][stat][method][1] for r in records])
+    ok = np.isfinite(lo) & np.isfinite(hi)
+    m = int(ok.sum())
+    route = "kilian" if method.startswith("kilian_") else "default"
+    cost = float(np.mean([r["cost_s"].get(route, np.nan) for r in records]))
+    if not m:
+        return {"coverage": None, "mc_se": None, "miss_below": None, "miss_above": None, "mean_width": None,
+                "windows": 0, "n_failed": len(records), "cost_ms": 1e3 * cost}
+    below = float(np.mean(hi[ok] < target))
+    above = float(np.mean(lo[ok] > target))
+    cov = 1.0 - below - above
+    return {"coverage": cov, "mc_se": math.sqrt(cov * (1 - cov) / m), "miss_below": below, "miss_above": above,
+            "mean_width": float(np.mean(hi[ok] - lo[ok])), "windows": m, "n_failed": len(records) - m,
+            "cost_ms": 1e3 * cost}
+
+
+def summarise_cells(loop: str, n: int, records: list[dict], truth) -> list[dict]:
+    """One row per (statistic, method): the cell of the panel table."""
+    rows = []
+    targets = {"xi": truth.xi, "settling_time": float(truth.settling_time)}
+    for stat in _STATS:
+        for method in records[0]["ci"][stat]:
+            rows.append({"loop": loop, "N": int(n), "statistic": stat, "method": method,
+                         **_cell(records, stat, method, targets[stat])})
+    return rows
+
+
+def recommend(cells: list[dict], level: float = 0.95) -> dict[str, dict]:
+    """The default interval per statistic, chosen from the whole table.
+
+    ξ: the method with the most cells within :func:`cell_tolerance` of ``level``
+    and both misses within 2.5 ± 1.5 %; ties go to the smaller mean
+    ``|coverage − level|``. τ_s (discrete, so intervals are conservative): the
+    most cells with coverage ≥ ``level − tolerance``, ties to the narrower mean width.
+    """
+    out = {}
+    for stat in _STATS:
+        by_m: dict[str, list[dict]] = {}
+        for c in cells:
+            if c["statistic"] == stat:
+                by_m.setdefault(c["method"], []).append(c)
+        scores = []
+        for m, rows in by_m.items():
+            good = 0
+            dev, width = [], []
+            for r in rows:
+                cov = r["coverage"]
+                if cov is None:
+                    dev.append(1.0)
+                    continue
+                tol = cell_tolerance(r["N"])
+                dev.append(abs(cov - level))
+                width.append(r["mean_width"])
+                half = (1 - level) / 2
+                if stat == "xi":
+                    good += abs(cov - level) <= tol and all(abs(r[k] - half) <= 0.015 for k in ("miss_below", "miss_above"))
+                else:
+                    good += cov >= level - tol
+            key = (-good, float(np.mean(dev))) if stat == "xi" else (-good, float(np.mean(width)) if width else math.inf)
+            scores.append((key, m, good, len(rows)))
+        scores.sort()
+        if scores:
+            key, m, good, total = scores[0]
+            out[stat] = {"method": m, "cells_on_target": int(good), "cells": int(total)}
+    return out
+
+
+def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelStore | None = None,
+                progress=None) -> dict:
+    """Run (or resume) the panel study; returns the ``validate panel`` JSON document."""
+    t_all = time.perf_counter()
+    truths, cells = {}, []
+    for loop_name in config.loops:
+        loop = get_loop(loop_name)
+        truth = panel_truth(loop, max_order=config.max_order)
+        truths[loop_name] = {"xi": truth.xi, "settling_time": truth.settling_time,
+                             "delay_samples": loop.delay_samples, "innovations": loop.innovations}
+        for n in config.n_values:
+            y = panel_windows(loop, int(n), config.mc, np.random.SeedSequence([config.seed, _key(loop_name), int(n), 0]))
+            starts = range(0, config.mc, chunk_size)
+            if progress is not None:
+                starts = progress(starts, len(starts), f"{loop_name} N={n}")
+            records: list[dict] = []
+            for lo in starts:
+                hi = min(config.mc, lo + chunk_size)
+                chunk = store.load(loop_name, int(n), lo, hi) if store is not None else None
+                if chunk is None:
+                    chunk = [assess_panel_window(y[k], k, loop=loop_name, n=int(n), config=config,
+                                                 delay_samples=loop.delay_samples) for k in range(lo, hi)]
+                    if store is not None:
+                        store.save(loop_name, int(n), lo, hi, chunk)
+                records.extend(chunk)
+            cells.extend(summarise_cells(loop_name, int(n), records, truth))
+    return {"config": config.to_dict(), "truth": truths, "cells": cells,
+            "recommended": recommend(cells, config.level), "elapsed_s": time.perf_counter() - t_all}
