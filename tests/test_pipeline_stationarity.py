@@ -15,7 +15,7 @@ def test_white_noise_is_stationary_and_random_walk_is_unit_root():
     rng = np.random.default_rng(0)
     s = check_stationarity(rng.standard_normal(1000))
     assert (s.verdict, s.stationary, s.difference) == ("stationary", True, False)
-    assert s.adf_pvalue < 0.05 and s.kpss_pvalue > 0.05 and s.adf_lags == math.ceil(12 * (1000 / 100) ** 0.25)
+    assert s.adf_pvalue < 0.05 and s.kpss_pvalue > 0.05 and 0 <= s.adf_lags <= math.ceil(12 * (1000 / 100) ** 0.25)
     r = check_stationarity(np.cumsum(rng.standard_normal(1000)))
     assert (r.verdict, r.stationary, r.difference) == ("unit_root", False, True)
 
@@ -60,3 +60,20 @@ def test_errors(kw, match):
     y = kw.pop("y")
     with pytest.raises(InvalidParameterError, match=match):
         check_stationarity(y, **kw)
+
+
+def test_ar1_phi_08_at_n2000_is_not_flagged():
+    # issue 15: the old rule (fixed ADF lag, Bartlett KPSS) flagged 3 of 5 such windows
+    rng = np.random.default_rng(7)
+    flags = [check_stationarity(lfilter([1], [1, -0.8], rng.standard_normal(2200))[200:]).stationary for _ in range(20)]
+    assert sum(not f for f in flags) <= 2
+
+
+def test_prewhitened_kpss_is_near_nominal_on_white_noise_and_rejects_a_step():
+    from cpa_stream.pipeline.stationarity import prewhitened_kpss
+
+    rng = np.random.default_rng(8)
+    stat, p, order = prewhitened_kpss(rng.standard_normal(1000))
+    assert p > 0.05 and 0 <= order <= 20
+    steps = [lfilter([1], [1, -0.5], rng.standard_normal(1000)) + 2.0 * (np.arange(1000) >= 500) for _ in range(20)]
+    assert np.mean([prewhitened_kpss(y)[1] <= 0.025 for y in steps]) >= 0.4   # 0.6 measured: prewhitening costs power

@@ -1,33 +1,36 @@
-"""Per-window stationarity: ADF and KPSS from statsmodels, one documented decision rule.
+"""Per-window stationarity: ADF and two KPSS variants, one documented decision rule.
 
-Rule (both tests at level ``alpha``, default 5 %; ADF with a constant, KPSS for
-level stationarity):
+Rule (calibrated on the validation panel, ``docs/validation.md#stationarity``):
 
-============================  ========================  ================  ===========================
-ADF (H0: unit root)           KPSS (H0: level-stat.)    ``verdict``       ``stationary`` / difference
-============================  ========================  ================  ===========================
-rejects                       does not reject           ``stationary``    True / no
-does not reject               rejects                   ``unit_root``     False / yes under ``auto``
-rejects                       rejects                   ``conflict``      False / no
-does not reject               does not reject           ``inconclusive``  False / no
-============================  ========================  ================  ===========================
+===============================  ===============================  ================  ======================
+ADF (H0: unit root; AIC lag)     KPSS                             ``verdict``       ``stationary`` / diff.
+===============================  ===============================  ================  ======================
+rejects                          AR-prewhitened: does not reject  ``stationary``    True / no
+rejects                          AR-prewhitened: rejects          ``conflict``      False / no
+does not reject                  Bartlett (auto lag): rejects     ``unit_root``     False / yes (``auto``)
+does not reject                  Bartlett (auto lag): no          ``inconclusive``  False / no
+===============================  ===============================  ================  ======================
 
-* ``conflict`` (both reject) is the signature of a level shift, a mild trend or
-  changing variance inside the window, not of a unit root: differencing would
-  not cure it, so the window is flagged and assessed as it is. (A *steep*
-  trend makes ADF-with-constant fail to reject and reads as ``unit_root``;
-  differencing removes it as well.)
-* ``inconclusive`` (neither rejects) means the tests lack power (short window,
-  root near one); over-differencing a stationary series puts a unit root in its
-  MA part, so the window is flagged but not differenced.
-* Only ``unit_root``, where both tests agree, is differenced (``difference =
-  "auto"``).
+* **ADF** with a constant, lag chosen by AIC over ``0..maxlag`` (default
+  ``ceil(12·(N/100)^{1/4})``). The fixed maximal lag used before (22 at N = 1000)
+  cost the test its power on persistent but stationary loops: it failed to reject
+  on 43 % of AR(3) windows at N = 200 and 56 % of a pole-0.97 loop at N = 500.
+* **Once ADF rejects**, the question left is a shift or drift of the level, and
+  KPSS answers it. The Bartlett long-run variance with the automatic bandwidth
+  (Hobijn et al. 1998) is too small for persistent loops and KPSS then
+  over-rejects (AR(1) φ = 0.8: 12.5 % at 5 %, N = 1000; pole 0.97: 44 %). The
+  long-run variance here is the AR-prewhitened one, ``σ̂²/Â(1)²`` of an AIC AR
+  fit (order ≤ 20), capped at ``N·var(y)`` (Sul, Phillips & Choi 2005), and the
+  test is at ``alpha/2`` so that the two steps together keep false flags near
+  ``alpha``.
+* **When ADF does not reject**, the prewhitened KPSS has no power against a unit
+  root (the AR fit absorbs it), so the classic Bartlett KPSS decides between
+  ``unit_root`` (both agree: differenced under ``difference = "auto"``) and
+  ``inconclusive`` (a short window or a root near one; not differenced, since
+  over-differencing puts a unit root in the MA part).
 
-Cost (N = 1000, one BLAS thread, machine shared with other jobs, so noisy):
-``adfuller`` with ``autolag="AIC"`` took ≈ 11 ms, with the lag fixed at
-statsmodels' default ``ceil(12·(N/100)^{1/4})`` (Schwert; 22 at N = 1000) ≈ 1.1 ms, KPSS ≈ 0.05 ms. The
-fixed lag is used: the decision needs a consistent test, not the lag that
-minimises AIC, and 10 ms per window per loop adds up on a busy historian.
+Cost (N = 1000, one BLAS thread): ADF with AIC lag ≈ 10 ms, the prewhitened KPSS
+≈ 2 ms, the Bartlett KPSS ≈ 0.05 ms.
 
 Examples
 --------
@@ -48,9 +51,10 @@ import numpy as np
 from statsmodels.tools.sm_exceptions import InterpolationWarning
 from statsmodels.tsa.stattools import adfuller, kpss
 
+from ..ar import select_ar_order
 from ..errors import InvalidParameterError
 
-__all__ = ["StationarityResult", "check_stationarity", "Verdict"]
+__all__ = ["StationarityResult", "check_stationarity", "prewhitened_kpss", "Verdict"]
 
 Verdict = Literal["stationary", "unit_root", "conflict", "inconclusive"]
 
@@ -68,9 +72,12 @@ class StationarityResult:
         Whether the rule recommends differencing (``verdict == "unit_root"``).
     adf_stat, adf_pvalue : float
     adf_lags : int
+        The lag AIC chose.
     kpss_stat, kpss_pvalue : float
-        KPSS p-values are interpolated in a table and clipped to [0.01, 0.1].
+        Of the KPSS variant the rule used (prewhitened after an ADF rejection,
+        Bartlett otherwise); p-values are interpolated in a table and clipped to [0.01, 0.1].
     kpss_lags : int
+        The prewhitening AR order, or the Bartlett bandwidth.
     alpha : float
     """
 
@@ -89,6 +96,38 @@ class StationarityResult:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+#: KPSS level-stationarity critical values (Kwiatkowski et al. 1992, Table 1), upper tail
+_KPSS_CRIT = ((0.10, 0.347), (0.05, 0.463), (0.025, 0.574), (0.01, 0.739))
+
+
+def _kpss_pvalue(stat: float) -> float:
+    """p-value by linear interpolation in the KPSS table, clipped to [0.01, 0.1] (as statsmodels does)."""
+    ps, cs = zip(*_KPSS_CRIT)
+    return float(np.interp(stat, cs, ps, left=0.1, right=0.01))
+
+
+def _kpss_critical(level: float) -> float:
+    """Critical value at ``level`` in [0.01, 0.1], interpolated in the table."""
+    ps, cs = zip(*_KPSS_CRIT[::-1])
+    return float(np.interp(level, ps, cs))
+
+
+def prewhitened_kpss(y, max_order: int = 20) -> tuple[float, float, int]:
+    """KPSS level statistic with the AR-prewhitened long-run variance; ``(stat, pvalue, ar_order)``.
+
+    ``LRV = σ̂²/Â(1)²`` of an AIC AR fit, capped at ``N·var(y)`` (Sul, Phillips & Choi 2005).
+    """
+    x = np.asarray(y, dtype=float) - float(np.mean(y))
+    n = x.size
+    fit = select_ar_order(x, min(max_order, n // 4), ic="aic", demean=False, residuals=False)
+    p = int(np.ravel(fit.order)[0])
+    a = np.ravel(np.asarray(fit.ar, dtype=float))[: p + 1]
+    lrv = min(float(np.ravel(fit.sigma2)[0]) / float(a.sum()) ** 2, n * float(x.var()))
+    s = np.cumsum(x)
+    stat = float(s @ s) / (n * n * lrv)
+    return stat, _kpss_pvalue(stat), p
+
+
 def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> StationarityResult:
     """ADF + KPSS decision for one window (see the module table).
 
@@ -100,7 +139,7 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
         Level of both tests; KPSS p-values are only known in [0.01, 0.1], so
         ``alpha`` must lie there.
     maxlag : int or None
-        ADF lag (fixed, no autolag); default ``ceil(12·(N/100)^{1/4})`` (statsmodels' maxlag).
+        Largest ADF lag of the AIC search; default ``ceil(12·(N/100)^{1/4})`` (statsmodels' maxlag).
     """
     if not 0.01 <= alpha <= 0.1:
         raise InvalidParameterError(f"alpha: expected a level in [0.01, 0.1] (the KPSS table), got {alpha!r}")
@@ -108,15 +147,15 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     if x.ndim != 1 or x.size < 20 or not np.isfinite(x).all():
         raise InvalidParameterError(f"y: expected >= 20 finite samples in 1-D, got shape {x.shape}"
                                     f"{'' if np.isfinite(x).all() else ' with non-finite values'}")
-    adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag=None, result_object=False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision
-        kpss_stat, kpss_p, kpss_lags, _ = kpss(x, regression="c", nlags="auto", result_object=False)
-    adf_rejects, kpss_rejects = adf_p < alpha, kpss_p < alpha
-    verdict: Verdict = {
-        (True, False): "stationary", (False, True): "unit_root",
-        (True, True): "conflict", (False, False): "inconclusive",
-    }[(bool(adf_rejects), bool(kpss_rejects))]
+    adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag="AIC", result_object=False)
+    if adf_p < alpha:
+        kpss_stat, kpss_p, kpss_lags = prewhitened_kpss(x)
+        verdict: Verdict = "conflict" if kpss_stat > _kpss_critical(max(alpha / 2, 0.01)) else "stationary"
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision
+            kpss_stat, kpss_p, kpss_lags, _ = kpss(x, regression="c", nlags="auto", result_object=False)
+        verdict = "unit_root" if kpss_p < alpha else "inconclusive"
     return StationarityResult(
         verdict=verdict, stationary=verdict == "stationary", difference=verdict == "unit_root",
         adf_stat=float(adf_stat), adf_pvalue=float(adf_p), adf_lags=int(adf_lags),
