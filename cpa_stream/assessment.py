@@ -19,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from .acceleration import lag_product_acceleration
-from .bootstrap import AssessmentConfig, BootstrapResult, residual_bootstrap, result_diagnostics
+from .bias_corrected import bootstrap_replicates
+from .bootstrap import AssessmentConfig, BootstrapResult, result_diagnostics
 from .errors import InvalidParameterError
 from .intervals import NESTED_METHODS, summarise
 from .results import IndexEstimate, WindowAssessment
@@ -119,7 +120,7 @@ def assess_window(
     if not (isinstance(ts_s, (int, float)) and ts_s > 0):
         raise InvalidParameterError(f"ts_s: expected a sample time > 0 seconds, got {ts_s!r}")
     n = int(np.size(y))
-    res = residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
+    res = bootstrap_replicates(y, delay_samples=delay_samples, config=config, seed=seed)
     est = summarise_bootstrap(res, config, window_acceleration(y, res, config, delay_samples))
     return WindowAssessment(
         start_s=float(start_s),

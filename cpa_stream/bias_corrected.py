@@ -36,11 +36,11 @@ from dataclasses import replace
 import numpy as np
 
 from .bootstrap import (AssessmentConfig, BootstrapResult, _burn_in, _Fit, _flags, _point_fit, _replicate_fits,
-                        _statistics)
+                        _statistics, residual_bootstrap)
 from .errors import InvalidParameterError, UnstableModelError
 from .indices import is_stable
 
-__all__ = ["kilian_bootstrap", "stationarity_corrected"]
+__all__ = ["kilian_bootstrap", "stationarity_corrected", "bootstrap_replicates"]
 
 _DELTAS = np.round(np.arange(1.0, -0.005, -0.01), 2)
 
@@ -91,7 +91,7 @@ def kilian_bootstrap(y, *, delay_samples: int, config: AssessmentConfig | None =
     UnstableModelError
         When the window's own fit is unstable.
     """
-    config = AssessmentConfig() if config is None else config
+    config = AssessmentConfig(bias_correction="kilian") if config is None else config
     if config.model != "ar":
         raise InvalidParameterError(f"config.model: the Kilian bootstrap is defined for the AR route, got {config.model!r}")
     arr = np.asarray(y, dtype=float)
@@ -127,3 +127,10 @@ def kilian_bootstrap(y, *, delay_samples: int, config: AssessmentConfig | None =
         replicate_orders=np.full(reps_ar.shape[0], p), ar=corrected[0].copy(), ma=point.ma[0].copy(),
         sigma2=float(point.sigma2[0]), n=n, burn_in=burn, n_invalid=n_invalid, flags=flags,
     )
+
+
+def bootstrap_replicates(y, *, delay_samples: int, config: AssessmentConfig, seed=None) -> BootstrapResult:
+    """The replicates ``config`` asks for: Kilian's (``bias_correction="kilian"``) or the plain residual bootstrap."""
+    if config.bias_correction == "kilian":
+        return kilian_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
+    return residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)

@@ -107,6 +107,10 @@ class AssessmentConfig:
     difference : int
         Difference the window this many times before fitting (non-stationary
         windows); the indices then describe the differenced series.
+    bias_correction : "none" or "kilian"
+        ``"kilian"``: replicates from Kilian's bias-corrected
+        bootstrap-after-bootstrap (:mod:`cpa_stream.bias_corrected`; AR route,
+        order held at the window's), through :func:`cpa_stream.bias_corrected.bootstrap_replicates`.
 
     Examples
     --------
@@ -127,6 +131,7 @@ class AssessmentConfig:
     nested_reps: int = 50
     threshold: float = 0.3
     difference: int = 0
+    bias_correction: Literal["none", "kilian"] = "none"
 
     def __post_init__(self) -> None:
         reps = _int_at_least("reps", self.reps, 2)
@@ -156,6 +161,11 @@ class AssessmentConfig:
         if not (isinstance(self.threshold, (int, float)) and self.threshold > 0):
             raise InvalidParameterError(f"threshold (ε_s): expected a number > 0, got {self.threshold!r}")
         _int_at_least("difference", self.difference, 0)
+        _choice("bias_correction", self.bias_correction, ("none", "kilian"))
+        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self)):
+            raise InvalidParameterError(
+                f"bias_correction: 'kilian' needs the AR route without nested methods, got model={self.model!r}, "
+                f"methods={list(self.methods)}")
 
 
 @dataclass(frozen=True)
@@ -493,7 +503,9 @@ def result_diagnostics(res: BootstrapResult, config: AssessmentConfig) -> dict[s
         "reps": config.reps,
         "draw": config.draw,
         "burn_in": res.burn_in,
-        "reselect_order": bool(config.order == "aic" and config.reselect_order and config.model == "ar"),
+        "reselect_order": bool(config.order == "aic" and config.reselect_order and config.model == "ar"
+                               and config.bias_correction == "none"),
+        "bias_correction": config.bias_correction,
         "nested_reps": config.nested_reps if res.se_inner is not None else 0,
         "n_invalid_xi": res.n_invalid["xi"],
         "n_invalid_settling_time": res.n_invalid["settling_time"],

@@ -56,6 +56,7 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from .errors import InsufficientDataError, InvalidParameterError
+from .recommended import RECOMMENDED, recommended_method
 from .results import IndexEstimate
 
 __all__ = [
@@ -322,22 +323,6 @@ INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
 
 #: methods that need the nested-bootstrap ``se_inner``
 NESTED_METHODS: tuple[str, ...] = ("bootstrap_t", "studentized_log")
-
-#: the interval each record names as its own (``harris.method``), chosen from the
-#: validation panel (docs/validation.md#the-default); the fallback order applies
-#: when a run did not compute it
-RECOMMENDED: dict[str, str] = {"xi": "bc_percentile", "eta": "bc_percentile", "settling_time": "percentile"}
-_FALLBACK = ("bc_percentile", "percentile", "normal")
-
-
-def recommended_method(ci: dict, statistic: str) -> str | None:
-    """The recommended method of ``statistic`` if ``ci`` has it, else the first of a fixed fallback order."""
-    first = RECOMMENDED.get(statistic)
-    for m in (first, *_FALLBACK):
-        if m in ci:
-            return m
-    return next(iter(ci), None)
-
 
 def _truncate(ci: tuple[float, float], lower_bound: float | None, upper_bound: float | None) -> tuple[float, float]:
     lo, hi = ci

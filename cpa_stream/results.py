@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import PayloadError
+from .recommended import recommended_method
 
 __all__ = ["IndexEstimate", "WindowAssessment", "json_number"]
 
@@ -187,6 +188,9 @@ class WindowAssessment:
         harris = {"xi": xd.pop("value"), "eta": json_number(eta.value), "bias": xd.pop("bias"), "se": xd.pop("se"), "ci": xd.pop("ci")}
         harris.update(xd)
         harris["eta_estimate"] = eta.to_dict()
+        harris["method"] = recommended_method(xi.ci, "xi")
+        settling = self.settling_time.to_dict()
+        settling["method"] = recommended_method(self.settling_time.ci, "settling_time")
         return {
             "start_s": json_number(self.start_s),
             "end_s": json_number(self.end_s),
@@ -194,7 +198,7 @@ class WindowAssessment:
             "stationary": bool(self.stationary),
             "order": int(self.order),
             "harris": harris,
-            "settling_time": self.settling_time.to_dict(),
+            "settling_time": settling,
             "model": self.model,
             "flags": list(self.flags),
             "diagnostics": {k: json_number(v) if isinstance(v, float) else v for k, v in self.diagnostics.items()},

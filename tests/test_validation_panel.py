@@ -127,3 +127,16 @@ def test_validate_coverage_accepts_every_panel_loop(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["true"]["xi"] == pytest.approx(panel_truth(get_loop("long-dead-time")).xi)
     assert set(doc["recommended"]) == {"xi", "settling_time"}
+
+
+def test_a_larger_mc_extends_a_study_window_for_window(tmp_path):
+    base = ["validate", "panel", "--loops", "student-t", "--n", "200", "--reps", "39", "--chunk-size", "2",
+            "--seed", "4", "--no-progress", "--kilian-methods", "", "--chunk-dir", str(tmp_path / "c")]
+    assert main(base + ["--mc", "2", "--json", str(tmp_path / "a.json")]) == 0
+    first = json.loads((tmp_path / "c" / "student-t_n200_000000-000002.json").read_text())
+    assert main(base + ["--mc", "4", "--json", str(tmp_path / "b.json")]) == 0
+    direct = panel_study(PanelStudyConfig(loops=("student-t",), n_values=(200,), mc=4, reps=39, seed=4,
+                                          kilian_methods=()))
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert [c["coverage"] for c in b["cells"]] == [c["coverage"] for c in direct["cells"]]
+    assert json.loads((tmp_path / "c" / "student-t_n200_000000-000002.json").read_text()) == first

@@ -84,8 +84,12 @@ def window_record(result: WindowResult) -> dict[str, Any]:
     return _safe(rec)
 
 
-def verdict(rec: Mapping[str, Any] | None, *, xi_alarm: float = XI_ALARM, band_method: str = "bc_percentile") -> str:
-    """Traffic-light verdict of one window record (module docstring)."""
+def verdict(rec: Mapping[str, Any] | None, *, xi_alarm: float = XI_ALARM, band_method: str | None = None) -> str:
+    """Traffic-light verdict of one window record (module docstring).
+
+    ``band_method`` ``None``: the interval the record recommends (``harris.method``),
+    ``bc_percentile`` for records written before it existed.
+    """
     if rec is None:
         return "no data"
     if rec.get("error"):
@@ -93,7 +97,8 @@ def verdict(rec: Mapping[str, Any] | None, *, xi_alarm: float = XI_ALARM, band_m
     harris = rec.get("harris")
     if not rec.get("complete", True) or not harris or harris.get("xi") is None:
         return "not assessed"
-    ci = (harris.get("ci") or {}).get(band_method) or next(iter((harris.get("ci") or {}).values()), None)
+    method = band_method or harris.get("method") or "bc_percentile"
+    ci = (harris.get("ci") or {}).get(method) or next(iter((harris.get("ci") or {}).values()), None)
     lo, hi = (None, None) if not ci else ci
     xi = harris["xi"]
     lo = xi if lo is None else lo
@@ -165,9 +170,9 @@ def _fmt(x, spec=".3f") -> str:
     return "—" if x is None else format(x, spec)
 
 
-def summary_table(rows: Sequence[LoopSummary], band_method: str = "bc_percentile") -> str:
+def summary_table(rows: Sequence[LoopSummary], band_method: str | None = None) -> str:
     """Fixed-width table: loop, windows, last ξ with interval, τ_s with interval, verdict."""
-    head = ["loop", "windows", "ξ (last)", f"ξ {band_method}", "τ_s", "τ_s interval", "verdict"]
+    head = ["loop", "windows", "ξ (last)", f"ξ {band_method or 'interval'}", "τ_s", "τ_s interval", "verdict"]
     body = [[r.loop, f"{r.assessed}/{r.windows}", _fmt(r.xi), f"[{_fmt(r.xi_ci[0])}, {_fmt(r.xi_ci[1])}]",
              _fmt(r.settling_time, ".0f"), f"[{_fmt(r.settling_ci[0], '.0f')}, {_fmt(r.settling_ci[1], '.0f')}]",
              r.verdict] for r in rows]
@@ -204,7 +209,7 @@ class StreamRunner:
     """
 
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
-                 assess=None, tap_signals: bool = False, band_method: str = "bc_percentile",
+                 assess=None, tap_signals: bool = False, band_method: str | None = None,
                  xi_alarm: float = XI_ALARM, max_event_logs: int = 10_000, max_first_events: int = 200,
                  on_record: Callable[[str, dict], None] | None = None, workers: int = 1):
         self.config, self.sink, self.bus = config, sink, bus
@@ -312,7 +317,8 @@ class StreamRunner:
                 last = assessed[-1] if assessed else (recs[-1] if recs else None)
                 h = (last or {}).get("harris") or {}
                 st = (last or {}).get("settling_time") or {}
-                ci = lambda d: tuple((d.get("ci") or {}).get(self.band_method) or (None, None))  # noqa: E731
+                ci = lambda d: tuple((d.get("ci") or {}).get(self.band_method or d.get("method") or "bc_percentile")  # noqa: E731
+                                     or (None, None))
                 rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
                                         verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method)))
         return tuple(rows)

@@ -18,7 +18,8 @@ and above, mean width, and the cost per window of the route that produced it.
 Seeds: windows of loop ``L`` and length ``N`` come from
 ``SeedSequence([seed, crc32(L), N, 0])``, window ``k``'s bootstrap from
 ``[seed, crc32(L), N, 1, k]`` and its Kilian bootstrap from ``[…, 2, k]``, so
-results do not depend on chunking, on which loops a run covers, or on the order.
+results do not depend on chunking, on which loops a run covers, on the order, or on
+``mc`` (window ``k`` is the same in every study with ``mc > k``).
 
 Examples
 --------
@@ -84,8 +85,12 @@ class PanelStudyConfig:
                                 methods=self.methods)
 
     def identity(self) -> dict:
-        """The settings every stored window depends on (a chunk directory is keyed by them)."""
-        return {"study": "panel", "mc": self.mc, "reps": self.reps, "methods": list(self.methods),
+        """The settings every stored window depends on (a chunk directory is keyed by them).
+
+        ``mc`` is not one of them: window ``k`` is row ``k`` of a row-major draw, the
+        same for every ``mc > k``, so a larger ``mc`` extends a finished study.
+        """
+        return {"study": "panel", "reps": self.reps, "methods": list(self.methods),
                 "kilian_methods": list(self.kilian_methods), "max_order": self.max_order, "level": self.level,
                 "seed": self.seed}
 

@@ -24,7 +24,8 @@ from scipy.special import ndtri
 
 from ..analytic import delta_method_interval, normal_method_interval, normal_method_variance, profile_likelihood_interval
 from ..assessment import summarise_bootstrap, window_acceleration
-from ..bootstrap import AssessmentConfig, residual_bootstrap
+from ..bias_corrected import bootstrap_replicates
+from ..bootstrap import AssessmentConfig
 from ..errors import CpaError
 from ..intervals import ALL_METHODS, summarise
 
@@ -188,7 +189,7 @@ def assess_mc_window(
     """
     y = np.asarray(y, dtype=float)
     try:
-        res = residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
+        res = bootstrap_replicates(y, delay_samples=delay_samples, config=config, seed=seed)
     except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return _failed(index, config, analytic, f"{type(exc).__name__}: {exc}")
     est = summarise_bootstrap(res, config, window_acceleration(y, res, config, delay_samples))
