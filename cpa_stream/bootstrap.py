@@ -51,7 +51,8 @@ __all__ = [
 #: names of the replicate statistics, in output order
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
-_DEFAULT_METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
+#: the recommended basic_log (cpa_stream/recommended.py) joins the four the thesis validated
+_DEFAULT_METHODS = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
 _ROWS_PER_CHUNK_BYTES = 16 * 2**20  # bound on one nested (rows, T) block; 16 MB measured faster than 64 MB
 _BURN_IN_MIN, _BURN_IN_MAX = 200, 10_000
 

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .intervals import ALL_METHODS
 
 __all__ = [
     "Defaults",
@@ -57,7 +58,7 @@ __all__ = [
 
 #: Optional per-loop signal keys (topics), DESIGN §1 signal names.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
-INTERVAL_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
+INTERVAL_METHODS: tuple[str, ...] = ALL_METHODS  # one list: cpa_stream.intervals owns it
 Model = Literal["ar", "arma"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
@@ -109,7 +110,7 @@ class Defaults:
     max_order: int = 20
     level: float = 0.95
     model: Model = "ar"
-    methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile")
+    methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
     seed: int = 0
     threshold: float = 0.3
     difference: Difference = "never"

@@ -16,7 +16,7 @@ from __future__ import annotations
 __all__ = ["RECOMMENDED", "recommended_method"]
 
 #: recommended interval method per statistic
-RECOMMENDED: dict[str, str] = {"xi": "bc_percentile", "eta": "bc_percentile", "settling_time": "percentile"}
+RECOMMENDED: dict[str, str] = {"xi": "basic_log", "eta": "basic_log", "settling_time": "bc_percentile"}
 _FALLBACK = ("bc_percentile", "percentile", "normal")
 
 

@@ -12,7 +12,7 @@ from cpa_stream.cli.main import main
 
 TE = Path(__file__).parent / "data" / "tennessee-eastman"
 DESIGN_WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
-DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile"}
+DESIGN_CI = {"normal", "bc_normal", "percentile", "bc_percentile", "basic_log"}
 
 
 def _assess(tmp_path, *argv) -> dict:

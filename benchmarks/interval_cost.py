@@ -1,0 +1,58 @@
+"""Cost per window of the interval routes, against an in-run baseline (the plain AIC-reselected bootstrap).
+
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/interval_cost.py --reps 1000 --n 1000 --repeat 7
+
+Routes, each timed on the same windows of panel loops (median of ``repeat`` runs,
+intervals included, ``assess_window`` end to end):
+
+* ``baseline``: ``AssessmentConfig(reps=B)`` before this change's default
+  (AIC order re-selected on every replicate; normal, bc_normal, percentile, bc_percentile);
+* ``same-replicates``: the baseline plus basic, basic_log and bca (acceleration included);
+* ``kilian``: ``bias_correction="kilian"`` (two fixed-order bootstraps of B).
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from cpa_stream.assessment import assess_window
+from cpa_stream.bootstrap import AssessmentConfig
+from cpa_stream.replicates import warm_up
+from cpa_stream.validation.panel import get_loop, panel_windows
+
+ROUTES = {
+    "baseline": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile")),
+    "same-replicates": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile", "basic", "basic_log", "bca")),
+    "kilian": dict(methods=("percentile", "bc_percentile", "basic_log"), bias_correction="kilian"),
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=1000)
+    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--loops", default="pi-integrated,sluggish,oscillating")
+    args = ap.parse_args()
+    warm_up()
+    for name in args.loops.split(","):
+        loop = get_loop(name)
+        y = panel_windows(loop, args.n, 1, seed=11)[0]
+        line = [f"{name:16s}"]
+        for route, kw in ROUTES.items():
+            cfg = AssessmentConfig(reps=args.reps, **kw)
+            assess_window(y, delay_samples=loop.delay_samples, config=cfg, seed=0)  # warm
+            ts = []
+            for r in range(args.repeat):
+                t0 = time.perf_counter()
+                assess_window(y, delay_samples=loop.delay_samples, config=cfg, seed=r)
+                ts.append(time.perf_counter() - t0)
+            line.append(f"{route} {1e3 * statistics.median(ts):7.1f} ms")
+        print("  ".join(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()

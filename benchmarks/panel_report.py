@@ -1,0 +1,78 @@
+"""Markdown tables of a ``cpa-stream validate panel --json`` document (the tables of docs/validation.md).
+
+    PYTHONPATH=. python benchmarks/panel_report.py panel.json [--statistic xi|settling_time]
+
+One table per interval method: rows are the panel loops, columns the window
+lengths; a cell reads ``coverage ± MC error (miss below / above) width``, all in
+percent but the width. A last table gives the cost per window of each route.
+A cell is marked ✓ when it is on target: within 2.5 points of 95 at N = 200 and
+1.5 points at N ≥ 500, each miss within 2.5 ± 1.5 (ξ only).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+
+from cpa_stream.validation.panel_study import cell_tolerance
+
+
+def _on_target(c: dict, stat: str) -> bool:
+    if c["coverage"] is None:
+        return False
+    if stat != "xi":
+        return c["coverage"] >= 0.95 - cell_tolerance(c["N"])
+    return abs(c["coverage"] - 0.95) <= cell_tolerance(c["N"]) and all(
+        abs(c[k] - 0.025) <= 0.015 for k in ("miss_below", "miss_above"))
+
+
+def tables(doc: dict, stat: str) -> str:
+    cells = [c for c in doc["cells"] if c["statistic"] == stat]
+    ns = sorted({c["N"] for c in cells})
+    loops = list(dict.fromkeys(c["loop"] for c in cells))
+    by = defaultdict(dict)
+    for c in cells:
+        by[c["method"]][(c["loop"], c["N"])] = c
+    out = []
+    for method, d in by.items():
+        hits = sum(_on_target(c, stat) for c in d.values())
+        out.append(f"\n**{method}** ({hits}/{len(d)} cells on target)\n")
+        out.append("| loop | " + " | ".join(f"N = {n}" for n in ns) + " |")
+        out.append("| --- |" + " --- |" * len(ns))
+        for loop in loops:
+            row = []
+            for n in ns:
+                c = d.get((loop, n))
+                if c is None or c["coverage"] is None:
+                    row.append("—")
+                    continue
+                mark = " ✓" if _on_target(c, stat) else ""
+                row.append(f"{100 * c['coverage']:.1f} ± {100 * c['mc_se']:.1f} ({100 * c['miss_below']:.1f}/"
+                           f"{100 * c['miss_above']:.1f}) {c['mean_width']:.3g}{mark} [M={c['windows']}]")
+            out.append(f"| {loop} | " + " | ".join(row) + " |")
+    out.append("\nmean cost per window, ms (route: default = AIC-reselected residual bootstrap with every "
+               "same-replicate method; kilian = the two-stage bootstrap)\n")
+    out.append("| route | " + " | ".join(f"N = {n}" for n in ns) + " |")
+    out.append("| --- |" + " --- |" * len(ns))
+    for route, prefix in (("default", ""), ("kilian", "kilian_")):
+        vals = []
+        for n in ns:
+            cs = [c["cost_ms"] for c in cells if c["N"] == n and c["method"].startswith("kilian_") == (route == "kilian")]
+            vals.append(f"{sum(cs) / len(cs):.0f}" if cs else "—")
+        out.append(f"| {route} | " + " | ".join(vals) + " |")
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("json")
+    ap.add_argument("--statistic", default="xi", choices=("xi", "settling_time"))
+    args = ap.parse_args()
+    with open(args.json, encoding="utf-8") as fh:
+        doc = json.load(fh)
+    print(tables(doc, args.statistic))
+    print("\nrecommended:", json.dumps(doc["recommended"]))
+
+
+if __name__ == "__main__":
+    main()
