@@ -1,6 +1,10 @@
 """Markdown tables of a ``cpa-stream validate panel --json`` document (the tables of docs/validation.md).
 
     PYTHONPATH=. python benchmarks/panel_report.py panel.json [--statistic xi|settling_time]
+    PYTHONPATH=. python benchmarks/panel_report.py --chunk-dir runs/panel --out panel-partial.json
+
+``--chunk-dir`` aggregates whatever chunks a (possibly unfinished) run has left,
+each cell over the windows it has, and writes the same JSON document.
 
 One table per interval method: rows are the panel loops, columns the window
 lengths; a cell reads ``coverage ± MC error (miss below / above) width``, all in
@@ -12,9 +16,36 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from collections import defaultdict
+from pathlib import Path
 
-from cpa_stream.validation.panel_study import cell_tolerance
+from cpa_stream.validation.panel import PANEL, get_loop, panel_truth
+from cpa_stream.validation.panel_study import MODEL_CLASS_GAP, cell_tolerance, model_class_gap, recommend, summarise_cells
+
+_CHUNK = re.compile(r"(?P<loop>.+)_n(?P<n>\d+)_(?P<lo>\d+)-(?P<hi>\d+)\.json$")
+
+
+def from_chunks(directory: str) -> dict:
+    """The ``validate panel`` document of the chunks in ``directory`` (cells over the windows present)."""
+    root = Path(directory)
+    study = json.loads((root / "study.json").read_text(encoding="utf-8"))
+    groups: dict[tuple[str, int], list] = defaultdict(list)
+    for path in sorted(root.glob("*_n*_*.json")):
+        m = _CHUNK.match(path.name)
+        if m and m["loop"] in PANEL:
+            groups[(m["loop"], int(m["n"]))].extend(json.loads(path.read_text(encoding="utf-8")))
+    order = list(PANEL)
+    cells, truths, exclude = [], {}, []
+    for (loop, n), recs in sorted(groups.items(), key=lambda kv: (order.index(kv[0][0]), kv[0][1])):
+        lp = get_loop(loop)
+        t = panel_truth(lp, max_order=study.get("max_order", 20))
+        truths[loop] = {"xi": t.xi, "settling_time": t.settling_time, "delay_samples": lp.delay_samples,
+                        "innovations": lp.innovations, "model_class_gap": model_class_gap(t)}
+        if model_class_gap(t) > MODEL_CLASS_GAP and loop not in exclude:
+            exclude.append(loop)
+        cells.extend(summarise_cells(loop, n, sorted(recs, key=lambda r: r["index"]), t))
+    return {"config": study, "truth": truths, "cells": cells, "recommended": recommend(cells, study.get("level", 0.95), tuple(exclude))}
 
 
 def _on_target(c: dict, stat: str) -> bool:
@@ -65,11 +96,18 @@ def tables(doc: dict, stat: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("json")
+    ap.add_argument("json", nargs="?")
+    ap.add_argument("--chunk-dir", default=None)
+    ap.add_argument("--out", default=None, help="with --chunk-dir: write the document here")
     ap.add_argument("--statistic", default="xi", choices=("xi", "settling_time"))
     args = ap.parse_args()
-    with open(args.json, encoding="utf-8") as fh:
-        doc = json.load(fh)
+    if args.chunk_dir:
+        doc = from_chunks(args.chunk_dir)
+        if args.out:
+            Path(args.out).write_text(json.dumps(doc), encoding="utf-8")
+    else:
+        with open(args.json, encoding="utf-8") as fh:
+            doc = json.load(fh)
     print(tables(doc, args.statistic))
     print("\nrecommended:", json.dumps(doc["recommended"]))
 

@@ -99,12 +99,23 @@ def _cell(method, n, cov, below, above):
             "miss_below": below, "miss_above": above, "mean_width": 1.0, "windows": 1000, "n_failed": 0, "cost_ms": 1.0}
 
 
-def test_recommend_counts_cells_on_target_with_balanced_misses():
+def test_recommend_ranks_by_worst_shortfall_then_spread_and_counts_cells_on_target():
     cells = [_cell("a", 500, 0.95, 0.025, 0.025), _cell("a", 200, 0.93, 0.035, 0.035),
              _cell("b", 500, 0.95, 0.05, 0.0), _cell("b", 200, 0.95, 0.025, 0.025),   # 500: misses one-sided
-             _cell("c", 500, 0.90, 0.05, 0.05), _cell("c", 200, 0.90, 0.05, 0.05)]
+             _cell("c", 500, 0.90, 0.05, 0.05), _cell("c", 200, 0.99, 0.005, 0.005)]
     rec = recommend(cells)["xi"]
-    assert rec == {"method": "a", "cells_on_target": 2, "cells": 2}
+    assert rec["method"] == "b" and rec["cells_on_target"] == 1 and rec["worst_shortfall"] == 0.0
+    assert recommend(cells)["xi"] != recommend([c for c in cells if c["method"] != "b"])["xi"]
+    assert recommend([c for c in cells if c["method"] != "b"])["xi"]["cells_on_target"] == 2
+    other = [dict(c, loop="bad", coverage=0.2, miss_below=0.8, miss_above=0.0) for c in cells if c["method"] == "b"]
+    assert recommend(cells + other, exclude=("bad",))["xi"]["method"] == "b"
+
+
+def test_the_thesis_loop_is_the_only_one_the_ar_route_cannot_reach():
+    from cpa_stream.validation.panel_study import MODEL_CLASS_GAP, model_class_gap
+
+    gaps = {name: model_class_gap(panel_truth(loop)) for name, loop in PANEL.items()}
+    assert [n for n, g in gaps.items() if g > MODEL_CLASS_GAP] == ["thesis-example"]
 
 
 def test_panel_study_resumes_from_chunks_to_the_same_numbers(tmp_path):

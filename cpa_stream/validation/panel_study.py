@@ -46,7 +46,7 @@ from ..intervals import NESTED_METHODS, check_methods
 from .panel import PANEL_NAMES, get_loop, panel_truth, panel_windows
 
 __all__ = ["PanelStudyConfig", "PanelStore", "panel_study", "assess_panel_window", "summarise_cells", "recommend",
-           "cell_tolerance"]
+           "cell_tolerance", "model_class_gap", "MODEL_CLASS_GAP"]
 
 _STATS = ("xi", "settling_time")
 _NAN2 = [None, None]
@@ -186,43 +186,56 @@ def summarise_cells(loop: str, n: int, records: list[dict], truth) -> list[dict]
     return rows
 
 
-def recommend(cells: list[dict], level: float = 0.95) -> dict[str, dict]:
-    """The default interval per statistic, chosen from the whole table.
+#: a loop whose AR(max_order) pseudo-true ξ misses the truth by more than this fraction of ``ξ − 1``
+#: fails on the AR route whatever the interval (the model class): it is reported, not used to choose
+MODEL_CLASS_GAP = 0.10
 
-    ξ: the method with the most cells within :func:`cell_tolerance` of ``level``
-    and both misses within 2.5 ± 1.5 %; ties go to the smaller mean
-    ``|coverage − level|``. τ_s (discrete, so intervals are conservative): the
-    most cells with coverage ≥ ``level − tolerance``, ties to the narrower mean width.
+
+def model_class_gap(truth) -> float:
+    """``|ξ_AR(p_max) − ξ| / (ξ − 1)``: how far the AR route's limit is from the truth."""
+    p_max = max(truth.pseudo_true_xi)
+    return abs(truth.pseudo_true_xi[p_max] - truth.xi) / max(truth.xi - 1.0, 1e-12)
+
+
+def recommend(cells: list[dict], level: float = 0.95, exclude: tuple[str, ...] = ()) -> dict[str, dict]:
+    """The default interval per statistic, chosen from the whole table (loops in ``exclude`` left out).
+
+    ``method`` is the best of the default route's methods (same replicates, no
+    second bootstrap: the default must stay within its cost); ``best_any_route``
+    the best of all, Kilian's included.
+
+    Ranked by, in turn: the worst shortfall of any cell below ``level −``
+    :func:`cell_tolerance` (an interval must not under-cover anywhere); the mean
+    ``|coverage − level|`` (ξ) or mean width (τ_s, whose whole-sample intervals are
+    conservative by construction); the cost per window. Also reported: the cells on
+    target (ξ: within tolerance and both misses within 2.5 ± 1.5 %; τ_s: coverage ≥
+    ``level −`` tolerance).
     """
     out = {}
+    half = (1 - level) / 2
     for stat in _STATS:
         by_m: dict[str, list[dict]] = {}
         for c in cells:
-            if c["statistic"] == stat:
+            if c["statistic"] == stat and c["loop"] not in exclude:
                 by_m.setdefault(c["method"], []).append(c)
         scores = []
         for m, rows in by_m.items():
-            good = 0
-            dev, width = [], []
-            for r in rows:
-                cov = r["coverage"]
-                if cov is None:
-                    dev.append(1.0)
-                    continue
-                tol = cell_tolerance(r["N"])
-                dev.append(abs(cov - level))
-                width.append(r["mean_width"])
-                half = (1 - level) / 2
-                if stat == "xi":
-                    good += abs(cov - level) <= tol and all(abs(r[k] - half) <= 0.015 for k in ("miss_below", "miss_above"))
-                else:
-                    good += cov >= level - tol
-            key = (-good, float(np.mean(dev))) if stat == "xi" else (-good, float(np.mean(width)) if width else math.inf)
-            scores.append((key, m, good, len(rows)))
+            covs = [(r, r["coverage"]) for r in rows]
+            short = max((level - cell_tolerance(r["N"]) - (0.0 if c is None else c) for r, c in covs), default=1.0)
+            good = sum(c is not None and (abs(c - level) <= cell_tolerance(r["N"]) and
+                                          all(abs(r[k] - half) <= 0.015 for k in ("miss_below", "miss_above"))
+                                          if stat == "xi" else c >= level - cell_tolerance(r["N"])) for r, c in covs)
+            spread = (float(np.mean([abs(c - level) for _, c in covs if c is not None])) if stat == "xi"
+                      else float(np.mean([r["mean_width"] for r, c in covs if c is not None])))
+            cost = float(np.mean([r["cost_ms"] for r in rows]))
+            scores.append(((round(max(short, 0.0), 3), round(spread, 4), cost), m, good, len(rows), max(short, 0.0)))
         scores.sort()
-        if scores:
-            key, m, good, total = scores[0]
-            out[stat] = {"method": m, "cells_on_target": int(good), "cells": int(total)}
+        pack = lambda sc: {"method": sc[1], "cells_on_target": int(sc[2]), "cells": int(sc[3]),  # noqa: E731
+                           "worst_shortfall": float(sc[4])}
+        default = [sc for sc in scores if not sc[1].startswith("kilian_")]
+        if default:
+            out[stat] = {**pack(default[0]), "excluded_loops": list(exclude),
+                         "best_any_route": pack(scores[0])}
     return out
 
 
@@ -230,12 +243,15 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
                 progress=None) -> dict:
     """Run (or resume) the panel study; returns the ``validate panel`` JSON document."""
     t_all = time.perf_counter()
-    truths, cells = {}, []
+    truths, cells, exclude = {}, [], []
     for loop_name in config.loops:
         loop = get_loop(loop_name)
         truth = panel_truth(loop, max_order=config.max_order)
-        truths[loop_name] = {"xi": truth.xi, "settling_time": truth.settling_time,
-                             "delay_samples": loop.delay_samples, "innovations": loop.innovations}
+        gap = model_class_gap(truth)
+        truths[loop_name] = {"xi": truth.xi, "settling_time": truth.settling_time, "delay_samples": loop.delay_samples,
+                             "innovations": loop.innovations, "model_class_gap": gap}
+        if gap > MODEL_CLASS_GAP:
+            exclude.append(loop_name)
         for n in config.n_values:
             y = panel_windows(loop, int(n), config.mc, np.random.SeedSequence([config.seed, _key(loop_name), int(n), 0]))
             starts = range(0, config.mc, chunk_size)
@@ -253,4 +269,4 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
                 records.extend(chunk)
             cells.extend(summarise_cells(loop_name, int(n), records, truth))
     return {"config": config.to_dict(), "truth": truths, "cells": cells,
-            "recommended": recommend(cells, config.level), "elapsed_s": time.perf_counter() - t_all}
+            "recommended": recommend(cells, config.level, tuple(exclude)), "elapsed_s": time.perf_counter() - t_all}
