@@ -38,25 +38,21 @@ def main() -> None:
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     ns = [int(v) for v in args.n.split(",")]
-    print("| case | kind | " + " | ".join(f"N = {n}" for n in ns) + " |")
-    print("| --- | --- | " + " | ".join("---" for _ in ns) + " |")
-    rows: dict[str, dict[int, str]] = {}
-    kinds: dict[str, str] = {}
-    for n in ns:
+    print("| N | case | kind | flagged % | of which unit_root % |")
+    print("| --- | --- | --- | --- | --- |")
+    for n in ns:  # one block per N, printed as it finishes
         rng = np.random.default_rng([args.seed, n])
         cases = {name: panel_windows(loop, n, args.mc, rng) for name, loop in PANEL.items()}
         cases[_AR1.name] = panel_windows(_AR1, n, args.mc, rng)
-        kinds.update({k: "stationary: false flags %" for k in cases})
+        kinds = {k: "stationary" for k in cases}
         alts = _alternatives(n, args.mc, rng)
-        kinds.update({k: "non-stationary: power %" for k in alts})
+        kinds.update({k: "non-stationary" for k in alts})
         cases.update(alts)
         for name, y in cases.items():
             verdicts = [check_stationarity(row).verdict for row in y]
             flagged = 100.0 * np.mean([v != "stationary" for v in verdicts])
             ur = 100.0 * np.mean([v == "unit_root" for v in verdicts])
-            rows.setdefault(name, {})[n] = f"{flagged:.1f} (unit root {ur:.1f})"
-    for name, cells in rows.items():
-        print(f"| {name} | {kinds[name]} | " + " | ".join(cells[n] for n in ns) + " |")
+            print(f"| {n} | {name} | {kinds[name]} | {flagged:.1f} | {ur:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
