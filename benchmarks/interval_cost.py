@@ -16,7 +16,6 @@ import argparse
 import statistics
 import time
 
-import numpy as np
 
 from cpa_stream.assessment import assess_window
 from cpa_stream.bootstrap import AssessmentConfig

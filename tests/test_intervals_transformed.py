@@ -9,7 +9,7 @@ from scipy.special import ndtr, ndtri
 from cpa_stream.acceleration import lag_product_acceleration
 from cpa_stream.errors import InsufficientDataError, InvalidParameterError
 from cpa_stream.intervals import (RECOMMENDED, TRANSFORMS, basic_interval, basic_log_interval, bc_percentile_interval,
-                                  bca_interval, order_statistic, percentile_interval, recommended_method,
+                                  bca_interval, order_statistic, recommended_method,
                                   studentized_log_interval, summarise)
 
 REPS = np.arange(1.0, 40.0)  # 39 replicates: ranks 1 and 39 at 95 %
