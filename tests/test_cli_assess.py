@@ -12,7 +12,7 @@ from cpa_stream.cli.main import main
 
 TE = Path(__file__).parent / "data" / "tennessee-eastman"
 WINDOW_KEYS = {"start_s", "end_s", "n", "stationary", "order", "harris", "settling_time"}
-CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile"}
+CI_KEYS = {"normal", "bc_normal", "percentile", "bc_percentile", "basic_log"}
 
 
 def _assess(tmp_path, *argv, rc: int = 0) -> dict:

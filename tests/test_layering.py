@@ -36,7 +36,7 @@ ALLOWED: dict[str, set[str]] = {
     "models": FOUNDATION,
     "assess": FOUNDATION | {"models"},
     "sim": FOUNDATION,
-    "config": FOUNDATION | {"sim"},
+    "config": FOUNDATION | {"sim", "models", "assess"},   # the interval methods a config may name
     "diagnostics": FOUNDATION | {"models", "assess", "sim"},
     "mismatch": FOUNDATION | {"models", "assess", "sim", "config", "diagnostics"},
     "validation": FOUNDATION | {"models", "assess", "sim", "config", "diagnostics", "mismatch"},

@@ -83,7 +83,7 @@ def test_inspect_command_prints_and_writes_json(tmp_path, capsys):
     out_json = tmp_path / "out.json"
     assert main(["inspect", path, "--json", str(out_json)]) == 0
     printed = capsys.readouterr().out
-    assert "loop FIC101" in printed and "bc_percentile" in printed
+    assert "loop 'FIC101'" in printed and "bc_percentile" in printed
     data = json.loads(out_json.read_text())["loops"][0]
     assert data["loop"] == "FIC101" and data["windows"] == json.loads(json.dumps(wins))
 

@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
-from cpa_stream.assess.intervals import ALL_METHODS, check_level, check_methods
+from cpa_stream.assess.intervals import NESTED_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
 from cpa_stream.checks import check_choice, check_int
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
@@ -49,13 +50,15 @@ __all__ = [
     "filter_rows",
     "filter_shared",
     "result_diagnostics",
+    "needs_nested",
     "STATISTICS",
 ]
 
 #: names of the replicate statistics, in output order
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
-_DEFAULT_METHODS = tuple(m for m in ALL_METHODS if m != "bootstrap_t")
+#: the recommended basic_log (cpa_stream/recommended.py) joins the four the thesis validated
+_DEFAULT_METHODS = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
 #: bound on one nested (rows, T) block; 16 MB timed faster than larger blocks
 #: (docs/performance-notes.md#bootstrap-replicate-filtering)
 _ROWS_PER_CHUNK_BYTES = 16 * 2**20
@@ -94,7 +97,7 @@ class AssessmentConfig:
         Confidence level ``1 − α``.
     methods : tuple of str
         Interval methods (:data:`cpa_stream.assess.intervals.ALL_METHODS`). The nested
-        bootstrap runs only when ``"bootstrap_t"`` is requested.
+        bootstrap runs only when ``"bootstrap_t"`` or ``"studentized_log"`` is requested.
     nested_reps : int
         Inner draws per replicate for the bootstrap-t standard errors.
     threshold : float
@@ -102,6 +105,10 @@ class AssessmentConfig:
     difference : int
         Difference the window this many times before fitting (non-stationary
         windows); the indices then describe the differenced series.
+    bias_correction : "none" or "kilian"
+        ``"kilian"``: replicates from Kilian's bias-corrected
+        bootstrap-after-bootstrap (:mod:`cpa_stream.assess.bias_corrected`; AR route,
+        order held at the window's), through :func:`cpa_stream.assess.bias_corrected.bootstrap_replicates`.
 
     Examples
     --------
@@ -122,6 +129,7 @@ class AssessmentConfig:
     nested_reps: int = 50
     threshold: float = 0.3
     difference: int = 0
+    bias_correction: Literal["none", "kilian"] = "none"
 
     def __post_init__(self) -> None:
         reps = check_int(self.reps, "reps", 2)
@@ -151,6 +159,11 @@ class AssessmentConfig:
         if not (isinstance(self.threshold, (int, float)) and self.threshold > 0):
             raise InvalidParameterError(f"threshold (ε_s): expected a number > 0, got {self.threshold!r}")
         check_int(self.difference, "difference", 0)
+        check_choice(self.bias_correction, "bias_correction", ("none", "kilian"))
+        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self)):
+            raise InvalidParameterError(
+                f"bias_correction: 'kilian' needs the AR route without nested methods, got model={self.model!r}, "
+                f"methods={list(self.methods)}")
 
 
 @dataclass(frozen=True)
@@ -329,6 +342,11 @@ def filter_rows(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
     return y[p:].T.copy()
 
 
+def needs_nested(config: AssessmentConfig) -> bool:
+    """Whether an interval method of ``config`` needs the nested-bootstrap standard errors."""
+    return any(m in NESTED_METHODS for m in config.methods)
+
+
 def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, n: int, burn: int) -> _Fit:
     """Generate the ``reps`` replicate series from the window's model and refit each (docs/methods.md#residual-bootstrap).
 
@@ -339,7 +357,7 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     ARMA refits and bootstrap-t (whose nested draws resample each replicate's
     residuals) filter the series with :func:`filter_shared` and refit them.
     """
-    if config.model == "ar" and "bootstrap_t" not in config.methods:
+    if config.model == "ar" and not needs_nested(config):
         e = _draw(rng, point.resid, point.sigma2, (n + burn, config.reps), config.draw)   # time-major
         p = config.max_order if fixed_order is None else fixed_order
         prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
@@ -348,7 +366,7 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
     ystar = filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
     # replicate residuals are only needed for the nested (bootstrap-t) draws
-    return _fit(ystar, config, fixed_order, start=point, residuals="bootstrap_t" in config.methods)
+    return _fit(ystar, config, fixed_order, start=point, residuals=needs_nested(config))
 
 
 def _nested_se(
@@ -448,7 +466,7 @@ def residual_bootstrap(
     reps_fit = _replicate_fits(point, config, fixed_order, rng, n, burn)
     replicates = _statistics(reps_fit, delay_samples, config.threshold)
     se_inner = None
-    if "bootstrap_t" in config.methods:
+    if needs_nested(config):
         se_inner = _nested_se(reps_fit, config, rng, n, burn, delay_samples, fixed_order)
     n_invalid = {k: int(np.count_nonzero(~np.isfinite(v))) for k, v in replicates.items()}
     flags = _flags(est, n_invalid, config.reps)
@@ -477,7 +495,9 @@ def result_diagnostics(res: BootstrapResult, config: AssessmentConfig) -> dict[s
         "reps": config.reps,
         "draw": config.draw,
         "burn_in": res.burn_in,
-        "reselect_order": bool(config.order == "aic" and config.reselect_order and config.model == "ar"),
+        "reselect_order": bool(config.order == "aic" and config.reselect_order and config.model == "ar"
+                               and config.bias_correction == "none"),
+        "bias_correction": config.bias_correction,
         "nested_reps": config.nested_reps if res.se_inner is not None else 0,
         "n_invalid_xi": res.n_invalid["xi"],
         "n_invalid_settling_time": res.n_invalid["settling_time"],

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from cpa_stream.assess.intervals import ALL_METHODS
 from cpa_stream.config.limits import check_bounds
 from cpa_stream.config.names import MAX_NAME_LENGTH, name_problem
 from cpa_stream.errors import ConfigError, PayloadError
@@ -63,7 +64,7 @@ __all__ = [
 
 #: Optional per-loop signal keys (topics), the signal names of docs/formats.md#signals-and-topics.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
-INTERVAL_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
+INTERVAL_METHODS: tuple[str, ...] = ALL_METHODS  # one list: cpa_stream.assess.intervals owns it
 Model = Literal["ar", "arma"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
@@ -129,7 +130,7 @@ class Defaults:
     max_order: int = 20
     level: float = 0.95
     model: Model = "ar"
-    methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile")
+    methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
     seed: int = 0
     threshold: float = 0.3
     difference: Difference = "never"

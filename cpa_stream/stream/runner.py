@@ -38,7 +38,7 @@ from cpa_stream.config import PipelineConfig
 from cpa_stream.errors import PayloadError
 from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream import Pipeline, PipelineEvent, WindowResult
-from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, verdict
+from cpa_stream.assess.verdict import XI_ALARM, band, verdict
 from cpa_stream.diagnostics.diagnosis import share_oscillations
 from cpa_stream.stream.records import json_safe, window_record
 
@@ -113,9 +113,11 @@ def _fmt(x, spec=".3f") -> str:
     return "—" if x is None else format(x, spec)
 
 
-def summary_table(rows: Sequence[LoopSummary], band_method: str = BAND_METHOD) -> str:
-    """Fixed-width table: loop, windows, last ξ with interval, τ_s with interval, verdict, service factor, diagnosis."""
-    head = ["loop", "windows", "ξ (last)", f"ξ {band_method}", "τ_s [samples]", "τ_s interval", "verdict"]
+def summary_table(rows: Sequence[LoopSummary], band_method: str | None = None) -> str:
+    """Fixed-width table: loop, windows, last ξ with interval, τ_s with interval, verdict, service factor, diagnosis.
+
+    The interval is each record's recommended one unless ``band_method`` names another."""
+    head = ["loop", "windows", "ξ (last)", f"ξ {band_method or 'interval'}", "τ_s [samples]", "τ_s interval", "verdict"]
     service = any(r.service_factor is not None for r in rows)
     diagnosed = any(r.diagnosis for r in rows)
     head += ["service"] * service + ["diagnosis"] * diagnosed
@@ -160,7 +162,7 @@ class StreamRunner:
     """
 
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
-                 assess=None, tap_signals: bool = False, band_method: str = BAND_METHOD,
+                 assess=None, tap_signals: bool = False, band_method: str | None = None,
                  xi_alarm: float = XI_ALARM, max_event_logs: int = 10_000, max_first_events: int = 200,
                  on_record: Callable[[str, dict], None] | None = None, workers: int = 1):
         self.config, self.sink, self.bus = config, sink, bus
@@ -304,7 +306,7 @@ class StreamRunner:
                 last = assessed[-1] if assessed else (recs[-1] if recs else None)
                 h = (last or {}).get("harris") or {}
                 st = (last or {}).get("settling_time") or {}
-                ci = lambda d: tuple((d.get("ci") or {}).get(self.band_method) or (None, None))  # noqa: E731
+                ci = lambda d: tuple(band(d, self.band_method))  # noqa: E731
                 factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
                 rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
                                         verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method),

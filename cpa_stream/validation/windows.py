@@ -28,14 +28,15 @@ from cpa_stream.assess.analytic import (
     normal_method_variance,
     profile_likelihood_interval,
 )
-from cpa_stream.assess.assessment import summarise_bootstrap
-from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
+from cpa_stream.assess.assessment import summarise_bootstrap, window_acceleration
+from cpa_stream.assess.bias_corrected import bootstrap_replicates
+from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.assess.intervals import ALL_METHODS, summarise
 from cpa_stream.errors import CpaError
-from cpa_stream.assess.intervals import summarise
 
 __all__ = ["WindowRecord", "assess_mc_window", "ANALYTIC_METHODS", "BOOTSTRAP_METHODS"]
 
-BOOTSTRAP_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
+BOOTSTRAP_METHODS: tuple[str, ...] = ALL_METHODS
 #: analytic comparators (docs/methods.md#analytic-comparators); only the normal method exists for the ARMA route
 ANALYTIC_METHODS: tuple[str, ...] = ("normal_method", "delta", "profile_likelihood")
 _NAN2 = (math.nan, math.nan)
@@ -193,10 +194,10 @@ def assess_mc_window(
     """
     y = np.asarray(y, dtype=float)
     try:
-        res = residual_bootstrap(y, delay_samples=delay_samples, config=config, seed=seed)
+        res = bootstrap_replicates(y, delay_samples=delay_samples, config=config, seed=seed)
     except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
         return _failed(index, config, analytic, f"{type(exc).__name__}: {exc}")
-    est = summarise_bootstrap(res, config)
+    est = summarise_bootstrap(res, config, window_acceleration(y, res, config, delay_samples))
     stats = ("xi", "settling_time")
     ci = {s: {m: (float(v[0]), float(v[1])) for m, v in est[s].ci.items()} for s in stats}
     a_se = {}
