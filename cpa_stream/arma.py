@@ -23,8 +23,9 @@ exact derivatives
 
     ∂a_t/∂α_i = (1/C) [y_{t−i} 1(t ≥ h)],     ∂a_t/∂c_j = −(1/C) a_{t−j},
 
-batched ``(B, k, k)`` normal equations, per-row damping, acceptance and
-convergence. The iteration runs on ``u = artanh κ``, ``κ`` the reflection
+per-row damping, acceptance and convergence, compiled and batched across rows
+(:mod:`cpa_stream.arma_css`; :func:`refine` on :func:`css_objective` is the same
+iteration in numpy, kept as its reference and for the exact likelihood). The iteration runs on ``u = artanh κ``, ``κ`` the reflection
 coefficients of ``A`` and of ``C`` (bounded by :data:`AR_KAPPA_LIMIT`,
 :data:`MA_KAPPA_LIMIT`), so every
 iterate is stationary and invertible and a boundary optimum — the MA unit root
@@ -62,6 +63,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .ar import check_series, fit_ar
+from .arma_css import refine_css
 from .arma_ml import exact_loglike, ml_objective
 from .errors import InvalidParameterError
 
@@ -462,7 +464,7 @@ def fit_arma(
     mean = arr.mean(axis=1) if demean else np.zeros(arr.shape[0])
     x = arr - mean[:, None]
     theta = _start_params(x, p, q, start)
-    theta, resid, converged, n_iter = refine(css_objective(x, h, p), theta, p, int(max_iter), float(tol))
+    theta, resid, converged, n_iter = refine_css(x, h, p, q, theta, int(max_iter), float(tol), _kappa_bound(p, p + q))
     nobs = x.shape[1] - h if method == "css" else x.shape[1]
     if method == "css":
         sigma2 = np.sum(resid**2, axis=1) / nobs
