@@ -401,9 +401,9 @@ def _start_params(x, p, q, start) -> np.ndarray:
                 f"start: expected (ar, ma) of shapes ({bsz} or 1, {p + 1}) and ({bsz} or 1, {q + 1}), "
                 f"got {ar.shape} and {ma.shape}"
             )
-        ar, ma = np.broadcast_to(ar, (bsz, p + 1)), np.broadcast_to(ma, (bsz, q + 1))
-    ar = _reflect_inside(ar, 0.99)
-    ma = _reflect_inside(ma, 0.99)
+    # reflect before broadcasting: one shared start (a bootstrap warm start) needs one root computation
+    ar = np.broadcast_to(_reflect_inside(ar, 0.99), (bsz, p + 1))
+    ma = np.broadcast_to(_reflect_inside(ma, 0.99), (bsz, q + 1))
     return np.concatenate([ar[:, 1:], ma[:, 1:]], axis=1)
 
 

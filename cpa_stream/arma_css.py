@@ -114,14 +114,23 @@ def _to_u(theta, p, bound):  # pragma: no cover
 def _dtheta_du(u, p, theta, dmat, poly_a, poly_c):  # pragma: no cover
     """Forward-difference ``∂θ/∂u`` into ``dmat`` (k, k), as :func:`cpa_stream.arma._dtheta_du`."""
     k = u.size
-    pt = u.copy()
-    col = np.empty(k)
+    kap = np.tanh(u)
     for j in range(k):
-        pt[j] = u[j] + _U_STEP
-        _to_theta(pt, p, col, poly_a, poly_c)
-        pt[j] = u[j]
-        for i in range(k):
-            dmat[i, j] = (col[i] - theta[i]) / _U_STEP
+        keep = kap[j]
+        kap[j] = np.tanh(u[j] + _U_STEP)
+        if j < p:
+            _step_up(kap[:p], poly_a)
+            for i in range(p):
+                dmat[i, j] = (poly_a[i + 1] - theta[i]) / _U_STEP
+            for i in range(p, k):
+                dmat[i, j] = 0.0
+        else:
+            _step_up(kap[p:], poly_c)
+            for i in range(p):
+                dmat[i, j] = 0.0
+            for i in range(p, k):
+                dmat[i, j] = (poly_c[i - p + 1] - theta[i]) / _U_STEP
+        kap[j] = keep
 
 
 _CHUNK = 64  # rows per block pass: the block's recent history stays in L1
@@ -152,8 +161,15 @@ def _block_pass(xt, h, p, q, rows, theta, ssr, gram, grad, resid, store, xb, his
             xb[t, b] = xt[t, rows[b]]
     hist[:, :, :m] = 0.0
     coef = np.ascontiguousarray(theta.T)  # (k, m)
-    jac = np.zeros((k, m))  # the Jacobian column of the current sample; AR rows updated in place
-    g = np.zeros((k * (k + 1) // 2, m))
+    jac = np.zeros((max(p, 1), m))  # AR channels d_1..d_p at the current sample, updated in place
+    pz = max(p - 1, 1)
+    y1 = np.zeros((max(p, 1), m))  # Σ d_1 d_c
+    zz = np.zeros((pz, m))  # Σ ψ_s d_{l,s−1}
+    x0 = np.zeros((pz, m))  # Σ d_l w_0 = −Σ d_l v
+    x1 = np.zeros((q + 1, m))  # Σ d_1 w_j
+    uu = np.zeros((q + 1, m))  # Σ ψ w_j
+    m0 = np.zeros((max(q, 1), m))  # Σ v_s v_{s−j}
+    pp = np.zeros(m)  # Σ ψ²
     r = np.zeros((k, m))
     sq = np.zeros(m)
     cur = np.empty((4, m))  # a, ψ, AR channel 1, v at the current sample
@@ -185,36 +201,106 @@ def _block_pass(xt, h, p, q, rows, theta, ssr, gram, grad, resid, store, xb, his
                 hist[z, w, b] = cur[z, b]
         for b in range(m):
             sq[b] += cur[0, b] * cur[0, b]
+        for b in range(m):
+            pp[b] += cur[1, b] * cur[1, b]
         if store:
             for b in range(m):
                 resid[rows[b], s] = cur[0, b]
-        for i in range(p - 1, 0, -1):
+        for i in range(p - 1, 0, -1):  # d_{i+1,s} = d_{i,s−1} + y_{h−i−1} ψ_s; Σ ψ_s d_{i,s−1} on the way
             for b in range(m):
+                zz[i - 1, b] += cur[1, b] * jac[i - 1, b]
                 jac[i, b] = jac[i - 1, b] + xb[h - i - 1, b] * cur[1, b]
         if p:
             for b in range(m):
                 jac[0, b] = cur[2, b]
-        for j in range(1, q + 1):
-            o = (s + q - j) & mask
-            for b in range(m):
-                jac[p + j - 1, b] = -hist[3, o, b]
-        idx = 0
-        for i in range(k):
+        for i in range(p):
             for b in range(m):
                 r[i, b] += jac[i, b] * cur[0, b]
-            for j in range(i + 1):
+            for b in range(m):
+                y1[i, b] += jac[0, b] * jac[i, b]
+        for i in range(p - 1):
+            for b in range(m):
+                x0[i, b] -= jac[i, b] * cur[3, b]
+        for j in range(q):
+            o = (s + q - j) & mask  # v_{s−j}
+            if j:
                 for b in range(m):
-                    g[idx, b] += jac[i, b] * jac[j, b]
-                idx += 1
+                    r[p + j - 1, b] -= hist[3, o, b] * cur[0, b]
+                for b in range(m):
+                    uu[j, b] -= cur[1, b] * hist[3, o, b]
+                if p:
+                    for b in range(m):
+                        x1[j, b] -= jac[0, b] * hist[3, o, b]
+            for b in range(m):
+                m0[j, b] += cur[3, b] * hist[3, o, b]
+        if q:
+            o = s & mask  # v_{s−q}
+            for b in range(m):
+                r[p + q - 1, b] -= hist[3, o, b] * cur[0, b]
+            for b in range(m):
+                uu[q, b] -= cur[1, b] * hist[3, o, b]
+            if p:
+                for b in range(m):
+                    x1[q, b] -= jac[0, b] * hist[3, o, b]
+    wend = np.empty(max(q, 1))
     for b in range(m):
         ssr[b] = sq[b]
-        idx = 0
         for i in range(k):
             grad[b, i] = r[i, b]
-            for j in range(i + 1):
-                gram[b, i, j] = g[idx, b]
-                gram[b, j, i] = g[idx, b]
-                idx += 1
+        for j in range(q):  # w_{j,n−1} = −v_{n−1−j}
+            wend[j] = -hist[3, (n - 1 - j + q) & mask, b]
+        _assemble(p, q, xb[:h, b], jac[:, b], wend, y1[:, b], zz[:, b], pp[b], x0[:, b], x1[:, b], uu[:, b],
+                  m0[:, b], gram[b])
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble(p, q, xh, dend, wend, y1, zz, pp, x0, x1, uu, m0, gram):  # pragma: no cover
+    """``J Jᵀ`` of one row from the base products (1-based channels in the comments).
+
+    With ``S`` the one-sample delay, ``D_i = S D_{i−1} + y_{h−i} Ψ`` and
+    ``W_j = S W_{j−1}``, and ``⟨S A, S B⟩ = ⟨A, B⟩ − A_{n−1} B_{n−1}``:
+
+    * ``⟨D_i, D_j⟩ = ⟨D_{i−1}, D_{j−1}⟩ − d_{i−1,n−1} d_{j−1,n−1} + y_{h−i} Z_{j−1} + y_{h−j} Z_{i−1} + y_{h−i} y_{h−j} P``
+    * ``⟨D_i, W_j⟩ = ⟨D_{i−1}, W_{j−1}⟩ − d_{i−1,n−1} w_{j−1,n−1} + y_{h−i} U_j``
+    * ``⟨W_i, W_j⟩ = ⟨W_{i−1}, W_{j−1}⟩ − w_{i−1,n−1} w_{j−1,n−1}``
+
+    from ``⟨D_1, D_j⟩``, ``Z_l = ⟨Ψ, S D_l⟩``, ``P = ⟨Ψ, Ψ⟩``, ``⟨D_l, W_0⟩``,
+    ``⟨D_1, W_j⟩``, ``U_j = ⟨Ψ, W_j⟩`` and ``⟨W_0, W_m⟩`` (accumulated in the time loop).
+    """
+    hh = xh.size
+    for j in range(p):  # AR–AR, row 1 then the recursion along diagonals
+        gram[0, j] = y1[j]
+    for i in range(1, p):
+        xi = xh[hh - i - 1]
+        for j in range(i, p):
+            xj = xh[hh - j - 1]
+            gram[i, j] = (gram[i - 1, j - 1] - dend[i - 1] * dend[j - 1] + xi * zz[j - 1] + xj * zz[i - 1]
+                          + xi * xj * pp)
+    for i in range(p):
+        for j in range(i):
+            gram[i, j] = gram[j, i]
+    if p and q:  # AR–MA: column j = 0 (⟨D_l, W_0⟩) seeds the recursion; row 1 is direct
+        xam = np.empty((p, q + 1))
+        for i in range(p - 1):
+            xam[i, 0] = x0[i]
+        xam[p - 1, 0] = 0.0  # unused
+        for j in range(1, q + 1):
+            xam[0, j] = x1[j]
+        for i in range(1, p):
+            xi = xh[hh - i - 1]
+            for j in range(1, q + 1):
+                xam[i, j] = xam[i - 1, j - 1] - dend[i - 1] * wend[j - 1] + xi * uu[j]
+        for i in range(p):
+            for j in range(1, q + 1):
+                gram[i, p + j - 1] = xam[i, j]
+                gram[p + j - 1, i] = xam[i, j]
+    for i in range(q):  # MA–MA: ⟨W_{i+1}, W_{j+1}⟩ from ⟨W_0, W_m⟩
+        for j in range(i, q):
+            val = m0[j - i]
+            for l in range(i + 1):  # ⟨W_{i+1}, W_{j+1}⟩ = ⟨W_0, W_{j−i}⟩ − Σ_{l=0..i} w_{l} w_{l+j−i}
+                val -= wend[l] * wend[l + j - i]
+            gram[p + i, p + j] = val
+            gram[p + j, p + i] = val
 
 
 @numba.njit(cache=True, nogil=True)

@@ -27,7 +27,7 @@ one generator in a fixed order, so a seed reproduces the result exactly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -36,6 +36,7 @@ from scipy.signal import lfilter
 from .errors import InvalidParameterError, UnstableModelError
 from .indices import closed_loop_indices, is_stable
 from .intervals import ALL_METHODS, check_level, check_methods
+from .model_class import ModelClassChoice, choose_model_class
 
 __all__ = [
     "AssessmentConfig",
@@ -79,9 +80,12 @@ class AssessmentConfig:
         AR order, or ``"aic"`` to select it over ``1..max_order`` (AR route).
     max_order : int
         Upper bound of the AIC search.
-    model : "ar" or "arma"
+    model : "ar", "arma" or "auto"
         Model class. ``"arma"`` fits ARMA(``arma_order``) (``order``,
-        ``max_order`` and ``reselect_order`` then do not apply).
+        ``max_order`` and ``reselect_order`` then do not apply). ``"auto"``
+        chooses per window between the AR route and ARMA(``arma_order``) by BIC
+        on a common sample (:func:`cpa_stream.model_class.choose_model_class`,
+        ``docs/methods-model-class.md``) and then runs the chosen route.
     arma_order : (int, int)
         ``(p, q)`` of the ARMA route (thesis: (5, 5)).
     draw : "nonparametric" or "parametric"
@@ -116,7 +120,7 @@ class AssessmentConfig:
     reps: int = 1000
     order: int | Literal["aic"] = "aic"
     max_order: int = 20
-    model: Literal["ar", "arma"] = "ar"
+    model: Literal["ar", "arma", "auto"] = "ar"
     arma_order: tuple[int, int] = (5, 5)
     draw: Literal["nonparametric", "parametric"] = "nonparametric"
     reselect_order: bool = True
@@ -139,7 +143,7 @@ class AssessmentConfig:
         if self.order != "aic":
             _int_at_least("order", self.order, 1)
         _int_at_least("max_order", self.max_order, 1)
-        _choice("model", self.model, ("ar", "arma"))
+        _choice("model", self.model, ("ar", "arma", "auto"))
         if not (isinstance(self.arma_order, (tuple, list)) and len(self.arma_order) == 2):
             raise InvalidParameterError(f"arma_order: expected a pair (p, q), got {self.arma_order!r}")
         _int_at_least("arma_order[0] (p)", self.arma_order[0], 0)
@@ -188,6 +192,8 @@ class BootstrapResult:
         Replicates left out of each statistic.
     flags : tuple[str, ...]
         Warnings worth showing a user.
+    model_choice : ModelClassChoice or None
+        With ``model="auto"``: the per-window choice and its criteria.
     """
 
     estimate: dict[str, float]
@@ -203,6 +209,7 @@ class BootstrapResult:
     burn_in: int
     n_invalid: dict[str, int]
     flags: tuple[str, ...] = field(default=())
+    model_choice: ModelClassChoice | None = None
 
 
 @dataclass(frozen=True)
@@ -446,6 +453,10 @@ def residual_bootstrap(
         raise InvalidParameterError(f"y: expected one window of shape (N,), got shape {arr.shape}")
     if config.difference:
         arr = np.diff(arr, n=config.difference)
+    choice = None
+    if config.model == "auto":
+        choice = choose_model_class(arr, max_order=config.max_order, arma_order=config.arma_order, order=config.order)
+        config = replace(config, model=choice.model)
     rng = np.random.default_rng(seed)
     point, fixed_order = _point_fit(arr, config)
     if not bool(is_stable(point.ar[0])):
@@ -466,7 +477,7 @@ def residual_bootstrap(
     return BootstrapResult(
         estimate=est, replicates=replicates, se_inner=se_inner, order=order, model=_model_name(config, order),
         replicate_orders=reps_fit.order.copy(), ar=point.ar[0].copy(), ma=point.ma[0].copy(),
-        sigma2=float(point.sigma2[0]), n=n, burn_in=burn, n_invalid=n_invalid, flags=flags,
+        sigma2=float(point.sigma2[0]), n=n, burn_in=burn, n_invalid=n_invalid, flags=flags, model_choice=choice,
     )
 
 
@@ -483,14 +494,19 @@ def _flags(est: dict[str, float], n_invalid: dict[str, int], reps: int) -> tuple
 
 def result_diagnostics(res: BootstrapResult, config: AssessmentConfig) -> dict[str, Any]:
     """Counts and settings of a bootstrap run, for :class:`~cpa_stream.results.WindowAssessment`."""
-    return {
+    is_ar = res.model.startswith("ar(")  # the class the window ran ("auto" decides per window)
+    out = {
         "reps": config.reps,
         "draw": config.draw,
         "burn_in": res.burn_in,
-        "reselect_order": bool(config.order == "aic" and config.reselect_order and config.model == "ar"),
+        "reselect_order": bool(config.order == "aic" and config.reselect_order and is_ar),
         "nested_reps": config.nested_reps if res.se_inner is not None else 0,
         "n_invalid_xi": res.n_invalid["xi"],
         "n_invalid_settling_time": res.n_invalid["settling_time"],
         "replicate_order_min": int(res.replicate_orders.min()),
         "replicate_order_max": int(res.replicate_orders.max()),
     }
+    if res.model_choice is not None:
+        c = res.model_choice
+        out.update(model_rule="bic", model_ar_order=c.ar_order, bic_ar=c.bic_ar, bic_arma=c.bic_arma)
+    return out
