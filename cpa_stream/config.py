@@ -58,7 +58,7 @@ __all__ = [
 #: Optional per-loop signal keys (topics), DESIGN §1 signal names.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
 INTERVAL_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t")
-Model = Literal["ar", "arma"]
+Model = Literal["ar", "arma", "auto"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
 Backlog = Literal["coalesce", "keep_all"]
@@ -79,8 +79,9 @@ class Defaults:
     max_order : int
     level : float
         Interval level in (0, 1).
-    model : {"ar", "arma"}
-        Model class of the assessment (:class:`cpa_stream.bootstrap.AssessmentConfig`).
+    model : {"auto", "ar", "arma"}
+        Model class of the assessment (:class:`cpa_stream.bootstrap.AssessmentConfig`); ``"auto"``
+        chooses AR or ARMA per window (``docs/methods-model-class.md``).
     methods : tuple of str
         Interval methods to report (subset of :data:`INTERVAL_METHODS`).
     seed : int
@@ -108,7 +109,7 @@ class Defaults:
     order: int | Literal["aic"] = "aic"
     max_order: int = 20
     level: float = 0.95
-    model: Model = "ar"
+    model: Model = "auto"
     methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile")
     seed: int = 0
     threshold: float = 0.3
@@ -216,7 +217,7 @@ def _check_value(key: str, v: Any, where: str) -> Any:
             raise bad(f"a non-empty list of {', '.join(map(repr, INTERVAL_METHODS))}")
         v = tuple(v)
     else:
-        choices = {"model": ("ar", "arma"), "difference": ("never", "auto", "always"),
+        choices = {"model": ("ar", "arma", "auto"), "difference": ("never", "auto", "always"),
                    "stationarity": ("adf_kpss", "off"), "backlog": ("coalesce", "keep_all")}[key]
         if v not in choices:
             raise bad("one of " + ", ".join(map(repr, choices)))

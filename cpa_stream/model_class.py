@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .ar_select import select_ar_order
+from .arma import arma_min_length
 from .errors import InvalidParameterError
 from .model_select import select_model
 
@@ -110,6 +111,8 @@ def choose_model_class(y, *, max_order: int = 20, arma_order: tuple[int, int] = 
     else:
         p_ar = int(order)
     pq = (int(arma_order[0]), int(arma_order[1]))
+    if arr.size < arma_min_length(*pq, hold_back=max(p_ar, pq[0])):  # too short for the ARMA candidate
+        return ModelClassChoice("ar", p_ar, pq, float("nan"), float("nan"), p_ar, arr.size - p_ar)
     sel = select_model(arr, [("ar", p_ar), ("arma", pq)], ic="bic")
     bic_ar, bic_arma = (float(v) for v in sel.criterion[0])
     # a non-finite ARMA criterion (failed fit) leaves the AR route

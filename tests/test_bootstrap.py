@@ -145,7 +145,7 @@ def test_input_errors(window):
         ({"order": 0}, r"order: expected an integer >= 1, got 0"),
         ({"order": "bic"}, r"order: expected an integer >= 1, got 'bic'"),
         ({"max_order": 0}, r"max_order: expected an integer >= 1, got 0"),
-        ({"model": "arx"}, r"model: expected one of \['ar', 'arma'\], got 'arx'"),
+        ({"model": "arx"}, r"model: expected one of \['ar', 'arma', 'auto'\], got 'arx'"),
         ({"arma_order": (5,)}, r"arma_order: expected a pair \(p, q\), got \(5,\)"),
         ({"arma_order": (5, -1)}, r"arma_order\[1\] \(q\): expected an integer >= 0, got -1"),
         ({"draw": "wild"}, r"draw: expected one of \['nonparametric', 'parametric'\], got 'wild'"),

@@ -93,7 +93,7 @@ eps = ["p/f/e1", "p/f/e2"]
         (LOOP + "level = 95\n", r"'level' must be a number in \(0, 1\), got int 95"),
         (LOOP + "threshold = 0\n", r"'threshold' must be a finite number > 0, got int 0"),
         (LOOP + "methods = ['percentil']\n", r"'methods' must be a non-empty list of 'normal', 'bc_normal'"),
-        (LOOP + "model = 'arx'\n", r"'model' must be one of 'ar', 'arma', got str 'arx'"),
+        (LOOP + "model = 'arx'\n", r"'model' must be one of 'ar', 'arma', 'auto', got str 'arx'"),
         (LOOP + "difference = 1\n", r"'difference' must be one of 'never', 'auto', 'always', got int 1"),
         (LOOP + "hop = 2000\n", r"loop 'FIC101': 'hop' \(2000\) must be <= 'window' \(1000\)"),
         (LOOP + "window = 30\nhop = 10\n", r"'window' \(30\) must be >= 2\*max_order \+ 2 = 42 to fit the AR model"),

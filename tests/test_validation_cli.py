@@ -7,7 +7,7 @@ import pytest
 
 from cpa_stream.cli.main import main
 
-SMALL = ["validate", "coverage", "--n", "100,200", "--mc", "4", "--reps", "39", "--order", "4", "--seed", "3",
+SMALL = ["validate", "coverage", "--model", "ar", "--n", "100,200", "--mc", "4", "--reps", "39", "--order", "4", "--seed", "3",
          "--no-progress"]
 
 

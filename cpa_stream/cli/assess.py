@@ -45,7 +45,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     m.add_argument("--reps", type=int, help="bootstrap replicates (default 1000)")
     m.add_argument("--order", help="AR order, or 'aic' (default)")
     m.add_argument("--max-order", type=int, help="largest AIC order (default 20)")
-    m.add_argument("--model", choices=["ar", "arma"], help="time-series model class (default ar)")
+    m.add_argument("--model", choices=["auto", "ar", "arma"],
+                   help="time-series model class; auto chooses AR or ARMA per window by BIC (default auto)")
     m.add_argument("--methods", help=f"comma-separated interval methods from {', '.join(INTERVAL_METHODS)}")
     m.add_argument("--level", type=float, help="interval level (default 0.95)")
     m.add_argument("--seed", type=int, help="base seed (default 0)")

@@ -60,11 +60,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("--order", default="aic", help="AR order: aic or an integer (default aic)")
     c.add_argument("--max-order", type=int, default=20)
     c.add_argument("--no-reselect", action="store_true", help="refit replicates at the window's AIC order")
-    c.add_argument("--model", choices=("ar", "arma"), default="ar")
+    c.add_argument("--model", choices=("auto", "ar", "arma"), default="auto",
+                   help="model class; auto chooses AR or ARMA per window by BIC (default auto)")
     c.add_argument("--arma-order", default="5,5", help="p,q of the ARMA route (default 5,5)")
     c.add_argument("--methods", default=None,
                    help=f"comma-separated: bootstrap {', '.join(ALL_METHODS)}; analytic {', '.join(ANALYTIC_METHODS)} "
-                        f"(default {_DEFAULT_AR}; ARMA: {_DEFAULT_ARMA})")
+                        f"(default {_DEFAULT_ARMA}; with --model ar: {_DEFAULT_AR})")
     c.add_argument("--profile-mc", type=int, default=50, help="windows per N for profile_likelihood (default 50)")
     c.add_argument("--nested-reps", type=int, default=25, help="inner draws for bootstrap_t (default 25)")
     c.add_argument("--b-grid", default=None, help="B' values for coverage vs B, e.g. 49,99,199,499 (each <= --reps)")
@@ -178,7 +179,7 @@ def format_order(doc: dict) -> str:
 
 def _coverage_config(args) -> CoverageStudyConfig:
     model = args.model
-    names = [m.strip() for m in (args.methods or (_DEFAULT_ARMA if model == "arma" else _DEFAULT_AR)).split(",") if m.strip()]
+    names = [m.strip() for m in (args.methods or (_DEFAULT_AR if model == "ar" else _DEFAULT_ARMA)).split(",") if m.strip()]
     bad = [m for m in names if m not in ALL_METHODS and m not in ANALYTIC_METHODS]
     if bad or not names:
         raise InvalidParameterError(f"--methods: unknown method(s) {bad}; valid: {list(ALL_METHODS) + list(ANALYTIC_METHODS)}")

@@ -104,9 +104,10 @@ class CoverageStudyConfig:
             raise InvalidParameterError(f"analytic: expected some of ['normal_method', 'delta'] (the profile likelihood "
                                         f"is set by profile_windows), got {bad}")
         object.__setattr__(self, "analytic", tuple(self.analytic))
-        if self.assessment.model == "arma" and (set(self.analytic) - {"normal_method"} or self.profile_windows):
+        if self.assessment.model != "ar" and (set(self.analytic) - {"normal_method"} or self.profile_windows):
             raise InvalidParameterError(
-                f"analytic: the ARMA route has only the normal method (delta and profile likelihood are AR-only), "
+                f"analytic: the ARMA route has only the normal method (delta and profile likelihood are AR-only, "
+                f"and model='auto' may choose ARMA), "
                 f"got analytic={list(self.analytic)}, profile_windows={self.profile_windows}"
             )
         if self.b_grid:

@@ -121,7 +121,7 @@ def _failed(index: int, config: AssessmentConfig, analytic: tuple[str, ...], err
 def _analytic(y: np.ndarray, method: str, res, delay_samples: int, config: AssessmentConfig, level: float):
     """``((lo, hi), se)`` of one analytic comparator; ``(nan, nan), nan`` when it cannot be formed."""
     try:
-        if config.model == "arma":
+        if res.model.startswith("arma"):  # the class the window ran ("auto" chooses per window)
             if method != "normal_method":
                 return _NAN2, math.nan
             xi = res.estimate["xi"]
