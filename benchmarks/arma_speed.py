@@ -5,6 +5,14 @@ the unit circle), N samples each. statsmodels is timed on a subset of fits and
 extrapolated to B (said so in the output); both run in this process, one BLAS
 thread, so the ratio is measured on the same machine in the same run.
 
+Bootstrap refits (``--refits``): B replicates generated from one window's ARMA(5,5)
+fit exactly as :func:`cpa_stream.bootstrap.residual_bootstrap` does, refitted
+warm-started from that fit, by the compiled kernel (:mod:`cpa_stream.arma_css`,
+what ``fit_arma`` runs) and by the numpy reference of the same iteration
+(:func:`cpa_stream.arma.refine` on :func:`cpa_stream.arma.css_objective`, the
+path before the kernel) in the same run: seconds, ratio, and agreement of the
+objective and ξ.
+
 Also measures the design choice in :func:`cpa_stream.arma._css_pass`: recursive
 filtering with a *different* ``C`` per row, as ``scipy.signal.lfilter`` per row
 vs a Python loop over time vectorised across rows.
@@ -12,6 +20,7 @@ vs a Python loop over time vectorised across rows.
 Usage::
 
     python benchmarks/arma_speed.py [--reps 1000] [--n 1000] [--sm-fits 8] [--ml-reps 50]
+    python benchmarks/arma_speed.py --refits [--reps 1000] [--n 1000] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -33,7 +42,10 @@ import numpy as np  # noqa: E402
 from scipy.signal import lfilter  # noqa: E402
 from statsmodels.tsa.arima.model import ARIMA  # noqa: E402
 
+from cpa_stream import arma as arma_module  # noqa: E402
+from cpa_stream import bootstrap as bs  # noqa: E402
 from cpa_stream.arma import fit_arma  # noqa: E402
+from cpa_stream.arma_css import refine_css  # noqa: E402
 from cpa_stream.indices import harris_index  # noqa: E402
 
 
@@ -131,6 +143,46 @@ def main(reps: int = 1000, n: int = 1000, sm_fits: int = 8, seed: int = 0, ml_re
     print(f"  lfilter per row: {per_row * 1e3:7.1f} ms   time loop vectorised over rows: {time_loop * 1e3:7.1f} ms")
 
 
+def bootstrap_refits(reps: int, n: int, seed: int, repeat: int) -> None:
+    """Warm-started ARMA(5,5) refits of B bootstrap replicates: compiled kernel vs the numpy reference."""
+    y = simulate(1, n, seed)[0]
+    cfg = bs.AssessmentConfig(reps=reps, model="arma", arma_order=(5, 5))
+    point, _ = bs._point_fit(y, cfg)
+    burn = bs._burn_in(point.ar[0], point.ma[0], cfg)
+    e = bs._draw(np.random.default_rng(seed + 1), point.resid, point.sigma2, (reps, n + burn), cfg.draw)
+    ystar = bs.filter_shared(point.ar[0], point.ma[0], e)[:, burn:]
+    x = ystar - ystar.mean(axis=1, keepdims=True)
+    theta0 = arma_module._start_params(x, 5, 5, (point.ar, point.ma))
+    bound = arma_module._kappa_bound(5, 10)
+    refine_css(x[:2], 5, 5, 5, theta0[:2], 50, 1e-8, bound)  # compile / load the kernel outside the timing
+    new_s, old_s, new_cpu, old_cpu = [], [], [], []
+    for _ in range(repeat):  # interleaved, so both sides see the same machine load
+        t0, c0 = time.perf_counter(), time.process_time()
+        th, resid, conv, _ = refine_css(x, 5, 5, 5, theta0, 50, 1e-8, bound)
+        new_s.append(time.perf_counter() - t0)
+        new_cpu.append(time.process_time() - c0)
+        t0, c0 = time.perf_counter(), time.process_time()
+        th0, resid0, conv0, _ = arma_module.refine(arma_module.css_objective(x, 5, 5), theta0.copy(), 5, 50, 1e-8)
+        old_s.append(time.perf_counter() - t0)
+        old_cpu.append(time.process_time() - c0)
+    t0 = time.perf_counter()
+    fit_arma(ystar, 5, 5, start=(point.ar, point.ma))
+    fit_s = time.perf_counter() - t0
+    s, s0 = np.sum(resid**2, axis=1), np.sum(resid0**2, axis=1)
+    xi = harris_index(*arma_module._split(th, 5), 4)
+    xi0 = harris_index(*arma_module._split(th0, 5), 4)
+    ds, dx = np.abs(s / s0 - 1), np.abs(xi / xi0 - 1)
+    new, old = float(np.median(new_s)), float(np.median(old_s))
+    print(f"ARMA(5,5) bootstrap refits, B = {reps}, N = {n}, warm start from the window fit (one BLAS thread)")
+    print(f"  compiled (arma_css.refine_css):   {new:7.3f} s wall, {np.median(new_cpu):7.3f} s CPU, median of "
+          f"{repeat}   [target <= 0.5 s]")
+    print(f"  numpy reference (arma.refine):    {old:7.3f} s wall, {np.median(old_cpu):7.3f} s CPU, median of {repeat}")
+    print(f"  ratio: {old / new:5.1f}x;  fit_arma(..., start=point) end to end: {fit_s:.3f} s")
+    print(f"  agreement: S rel diff median {np.median(ds):.1e}, max {ds.max():.1e}; xi rel diff median "
+          f"{np.median(dx):.1e}, 99 % {np.quantile(dx, 0.99):.1e}, max {dx.max():.1e}; converged "
+          f"{conv.mean():.1%} vs {conv0.mean():.1%}")
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=1000, help="replicates B (default 1000)")
@@ -138,5 +190,10 @@ if __name__ == "__main__":
     parser.add_argument("--sm-fits", type=int, default=8, help="statsmodels fits timed (default 8)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--ml-reps", type=int, default=50, help="rows fitted with method='ml' (0: skip)")
+    parser.add_argument("--refits", action="store_true", help="only the bootstrap-refit comparison (kernel vs numpy)")
+    parser.add_argument("--repeat", type=int, default=3, help="with --refits: timed runs of each side (median)")
     args = parser.parse_args()
-    main(args.reps, args.n, args.sm_fits, args.seed, args.ml_reps)
+    if args.refits:
+        bootstrap_refits(args.reps, args.n, args.seed, args.repeat)
+    else:
+        main(args.reps, args.n, args.sm_fits, args.seed, args.ml_reps)
