@@ -20,12 +20,12 @@ Rule (documented in ``docs/methods-model-class.md``)
    the innovation variance.
 
 BIC rather than AIC for the class: with the over-parameterised ARMA(5, 5) AIC
-prefers it in about half the windows of loops where AR is consistent (its
-spare parameters fit noise), at five to ten times the bootstrap cost; BIC is
+prefers it in about half the windows of a PI loop where AR is consistent (its
+spare parameters fit noise), at some twenty times the bootstrap cost; BIC is
 consistent (Schwarz 1978; Hannan & Quinn 1979) and still picks ARMA in every
-thesis-example window at N = 1000, where AIC had already pushed the AR order
-to its ceiling (the AR order at ``max_order`` costs ``ln n_eff`` per spare
-coefficient, which is what tips BIC to ARMA there).
+thesis-example window at N = 1000 (50 of 50), where AIC pushes the AR order to
+its ceiling and the spare AR coefficients cost ``ln n_eff`` each. Counts and
+costs: ``benchmarks/model_class_speed.py``.
 
 Examples
 --------

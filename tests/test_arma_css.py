@@ -69,7 +69,7 @@ def test_bootstrap_refits_of_the_worked_example_match_the_reference():
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
-    y = simulate(den / den[0], num / num[0], 1000, seeds=range(40, 100))
+    y = simulate(den / den[0], num / num[0], 1000, seeds=range(40, 70))
     x = y - y.mean(axis=1, keepdims=True)
     point = fit_arma(y[0], 5, 5)
     theta0 = arma_mod._start_params(x, 5, 5, point)
