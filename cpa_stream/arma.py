@@ -63,7 +63,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .ar import check_series, fit_ar
-from .arma_css import refine_css
+from .arma_css import _LAMBDA0, _LAMBDA_MAX, _U_STEP, refine_css  # one set of iteration constants
 from .arma_ml import exact_loglike, ml_objective
 from .errors import InvalidParameterError
 
@@ -76,9 +76,6 @@ __all__ = ["ARMAFit", "fit_arma", "arma_min_length", "refine", "css_objective",
 #: and which CSS (no start-up penalty) would otherwise reach on short windows (ξ̂ → ∞).
 MA_KAPPA_LIMIT = 1 - 1e-7
 AR_KAPPA_LIMIT = 0.999
-_U_STEP = 1e-7
-_LAMBDA0 = 1e-3
-_LAMBDA_MAX = 1e10
 
 
 @dataclass(frozen=True)

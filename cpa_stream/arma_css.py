@@ -12,13 +12,17 @@ acceptance and convergence), so the two agree to rounding: tested in
 
 Why it is faster than the numpy version, beyond compilation:
 
+* Rows run in blocks of ``_CHUNK`` with every inner loop over the rows of the
+  block (the contiguous axis), so the recursions in time are vectorised across
+  replicates; the LM bookkeeping (k × k solves, the u-space transform) is per row.
 * ``∂a_t/∂α_i = (1/C)[y_{t−i} 1(t ≥ h)]`` needs ``p`` recursive filters in the
   numpy version. By linearity, channel ``i`` is channel ``i − 1`` delayed one
   sample plus ``y_{h−i}`` times the impulse response ``ψ`` of ``1/C``:
   ``d_{i,s} = d_{i−1,s−1} + y_{h−i} ψ_s`` (``s = t − h``). So one filter of the
   data, one of the impulse and ``p − 1`` shifted axpys give all AR channels.
 * ``∂a_t/∂c_j = −v_{t−j}`` with ``v = (1/C) a``: one filter, ``q`` shifts.
-* The Gram matrix ``J Jᵀ`` and ``J a`` of the ``(p+q, n)`` Jacobian go to BLAS.
+* The same shift structure gives ``J Jᵀ`` from ``3p + 3q`` running products
+  instead of ``(p+q)(p+q+1)/2`` (:func:`_assemble`).
 
 Examples
 --------
@@ -38,9 +42,10 @@ import numpy as np
 
 __all__ = ["refine_css", "warm_up"]
 
-_U_STEP = 1e-7  # as cpa_stream.arma._U_STEP
-_LAMBDA0 = 1e-3
-_LAMBDA_MAX = 1e10
+#: Iteration constants shared with the numpy reference :func:`cpa_stream.arma.refine`.
+_U_STEP = 1e-7  # forward-difference step of ∂θ/∂u
+_LAMBDA0 = 1e-3  # initial Levenberg–Marquardt damping
+_LAMBDA_MAX = 1e10  # a row whose damping passes this has no admissible step left
 
 
 @numba.njit(cache=True, nogil=True)
@@ -260,7 +265,8 @@ def _assemble(p, q, xh, dend, wend, y1, zz, pp, x0, x1, uu, m0, gram):  # pragma
     With ``S`` the one-sample delay, ``D_i = S D_{i−1} + y_{h−i} Ψ`` and
     ``W_j = S W_{j−1}``, and ``⟨S A, S B⟩ = ⟨A, B⟩ − A_{n−1} B_{n−1}``:
 
-    * ``⟨D_i, D_j⟩ = ⟨D_{i−1}, D_{j−1}⟩ − d_{i−1,n−1} d_{j−1,n−1} + y_{h−i} Z_{j−1} + y_{h−j} Z_{i−1} + y_{h−i} y_{h−j} P``
+    * ``⟨D_i, D_j⟩ = ⟨D_{i−1}, D_{j−1}⟩ − d_{i−1,n−1} d_{j−1,n−1}``
+      ``+ y_{h−i} Z_{j−1} + y_{h−j} Z_{i−1} + y_{h−i} y_{h−j} P``
     * ``⟨D_i, W_j⟩ = ⟨D_{i−1}, W_{j−1}⟩ − d_{i−1,n−1} w_{j−1,n−1} + y_{h−i} U_j``
     * ``⟨W_i, W_j⟩ = ⟨W_{i−1}, W_{j−1}⟩ − w_{i−1,n−1} w_{j−1,n−1}``
 
@@ -305,7 +311,7 @@ def _assemble(p, q, xh, dend, wend, y1, zz, pp, x0, x1, uu, m0, gram):  # pragma
 
 @numba.njit(cache=True, nogil=True)
 def _normal_eqs(xt, h, p, q, rows, u, resid, store, ssr, gram, grad):  # pragma: no cover
-    """``S``, u-space ``Dᵀ (J Jᵀ) D`` and ``Dᵀ J a`` of the rows ``rows`` at ``u`` (B, k) (row-indexed outputs)."""
+    """``S``, u-space ``Dᵀ (J Jᵀ) D`` and ``Dᵀ J a`` of the rows ``rows`` at ``u`` (B, k), row-indexed outputs."""
     k = p + q
     poly_a, poly_c = np.empty(p + 1), np.empty(q + 1)
     dmat = np.empty((k, k))
@@ -425,6 +431,8 @@ def refine_css(x: np.ndarray, h: int, p: int, q: int, theta: np.ndarray, max_ite
     bound : ndarray, shape (p+q,)
         Bounds on ``|κ|``, AR part first (:func:`cpa_stream.arma.fit_arma` passes
         :data:`~cpa_stream.arma.AR_KAPPA_LIMIT` and :data:`~cpa_stream.arma.MA_KAPPA_LIMIT`).
+    lambda0 : float
+        Initial damping (as :func:`cpa_stream.arma.refine`).
 
     Returns
     -------

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 from scipy.signal import lfilter
 
 from cpa_stream.assessment import AssessmentConfig, assess_window
@@ -72,8 +71,8 @@ def test_window_record_names_the_chosen_class():
 
 def test_auto_is_the_pipeline_default_and_parses():
     assert Defaults().model == "auto"
-    cfg = config_from_dict({"defaults": {"model": "ar"}, "loop": [{"name": "L", "y": "a/y", "ts_s": 1.0, "delay_samples": 2,
-                                                                     "model": "auto"}]})
+    loop = {"name": "L", "y": "a/y", "ts_s": 1.0, "delay_samples": 2, "model": "auto"}
+    cfg = config_from_dict({"defaults": {"model": "ar"}, "loop": [loop]})
     assert cfg.loops[0].model == "auto"
 
 

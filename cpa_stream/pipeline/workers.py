@@ -46,10 +46,13 @@ def default_workers() -> int:
 
 def warm_worker(_: int = 0) -> int:
     """Start-up work of a worker process: import the assessment code and load the compiled
-    replicate kernel (numba's on-disk cache; seconds when it must compile) before the first window."""
+    replicate and ARMA-refit kernels (numba's on-disk cache; seconds when they must compile) before
+    the first window (``model = "auto"`` runs the ARMA kernel on every window)."""
     from .. import assessment  # noqa: F401
+    from ..arma_css import warm_up as warm_up_arma
     from ..replicates import warm_up
 
     warm_up()
+    warm_up_arma()
 
     return os.getpid()
