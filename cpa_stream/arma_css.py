@@ -331,8 +331,7 @@ def _normal_eqs(xt, h, p, q, rows, u, resid, store, ssr, gram, grad):  # pragma:
             row = sel[b]
             ssr[row] = s_blk[b]
             _dtheta_du(u[row], p, theta[b], dmat, poly_a, poly_c)
-            grad[row] = dmat.T @ r_blk[b]
-            gram[row] = dmat.T @ (g_blk[b] @ dmat)
+            _congruence(dmat, g_blk[b], r_blk[b], gram[row], grad[row])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -343,6 +342,75 @@ def _finite(ssr, gram):  # pragma: no cover
         if not np.isfinite(v):
             return False
     return True
+
+
+# Small dense algebra by hand: numba's np.linalg / BLAS bindings take most of a cold compile (~30 s).
+@numba.njit(cache=True, nogil=True)
+def _dot(a, b):  # pragma: no cover
+    acc = 0.0
+    for i in range(a.size):
+        acc += a[i] * b[i]
+    return acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _quad(mat, v):  # pragma: no cover
+    acc = 0.0
+    for i in range(v.size):
+        for j in range(v.size):
+            acc += v[i] * mat[i, j] * v[j]
+    return acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _congruence(dmat, g_theta, r_theta, gram, grad):  # pragma: no cover
+    """``gram = Dᵀ G D``, ``grad = Dᵀ r``."""
+    k = dmat.shape[0]
+    tmp = np.zeros((k, k))
+    for i in range(k):
+        for m in range(k):
+            gim = g_theta[i, m]
+            for j in range(k):
+                tmp[i, j] += gim * dmat[m, j]
+    for i in range(k):
+        acc = 0.0
+        for m in range(k):
+            acc += dmat[m, i] * r_theta[m]
+        grad[i] = acc
+        for j in range(k):
+            acc = 0.0
+            for m in range(k):
+                acc += dmat[m, i] * tmp[m, j]
+            gram[i, j] = acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve(a, rhs):  # pragma: no cover
+    """``a⁻¹ rhs`` by Gaussian elimination with partial pivoting (``a`` is overwritten)."""
+    k = rhs.size
+    x = rhs.copy()
+    for c in range(k):
+        piv = c
+        for i in range(c + 1, k):
+            if abs(a[i, c]) > abs(a[piv, c]):
+                piv = i
+        if piv != c:
+            for j in range(k):
+                a[c, j], a[piv, j] = a[piv, j], a[c, j]
+            x[c], x[piv] = x[piv], x[c]
+        d = a[c, c]
+        for i in range(c + 1, k):
+            f = a[i, c] / d
+            if f != 0.0:
+                for j in range(c, k):
+                    a[i, j] -= f * a[c, j]
+                x[i] -= f * x[c]
+    for c in range(k - 1, -1, -1):
+        acc = x[c]
+        for j in range(c + 1, k):
+            acc -= a[c, j] * x[j]
+        x[c] = acc / a[c, c]
+    return x
 
 
 @numba.njit(cache=True, nogil=True)
@@ -356,12 +424,16 @@ def _lm_step(gram, grad, lam):  # pragma: no cover
     damped = gram.copy()
     for i in range(k):
         damped[i, i] += lam * max(gram[i, i], floor)
-    return -np.linalg.solve(damped, grad)
+    return _solve(damped, -grad)
 
 
 @numba.njit(cache=True, nogil=True)
 def _refine_rows(xt, h, p, q, theta0, bound, max_iter, tol, lam0):  # pragma: no cover
-    """Levenberg–Marquardt of every row (the loop of :func:`cpa_stream.arma.refine`), passes batched over rows."""
+    """Levenberg–Marquardt of every row (the loop of :func:`cpa_stream.arma.refine`), passes batched over rows.
+
+    One call site of :func:`_normal_eqs` (start, iterations, final residuals): the
+    compiler inlines the large pass once, not three times (a cold compile halves).
+    """
     bsz, k, n = theta0.shape[0], p + q, xt.shape[0] - h
     u = np.empty((bsz, k))
     for b in range(bsz):
@@ -370,23 +442,36 @@ def _refine_rows(xt, h, p, q, theta0, bound, max_iter, tol, lam0):  # pragma: no
     resid = np.empty((bsz, n))
     ssr, gram, grad = np.empty(bsz), np.empty((bsz, k, k)), np.empty((bsz, k))
     s_new, g_new, d_new = np.empty(bsz), np.empty((bsz, k, k)), np.empty((bsz, k))
-    _normal_eqs(xt, h, p, q, np.arange(bsz), u, resid, False, ssr, gram, grad)
     lam, nu = np.full(bsz, lam0), np.full(bsz, 2.0)
     pred = np.empty(bsz)
     cand = u.copy()
     active = np.ones(bsz, dtype=np.bool_)
+    everyone = np.arange(bsz)
     n_iter = 0
-    while n_iter < max_iter:
-        rows = np.flatnonzero(active)
-        if rows.size == 0:
+    stage = 0  # 0: objective at the start, 1: iterations, 2: final residuals
+    while True:
+        rows, pts, store = everyone, u, False
+        o_s, o_g, o_d = ssr, gram, grad
+        if stage == 1:
+            rows = np.flatnonzero(active)
+            if rows.size == 0 or n_iter >= max_iter:
+                stage = 2
+        if stage == 1:
+            n_iter += 1
+            for row in rows:
+                step = _lm_step(gram[row], grad[row], lam[row])
+                pred[row] = -(2.0 * _dot(step, grad[row]) + _quad(gram[row], step))
+                for i in range(k):
+                    cand[row, i] = min(max(u[row, i] + step[i], -u_max[i]), u_max[i])
+            pts, o_s, o_g, o_d = cand, s_new, g_new, d_new
+        elif stage == 2:
+            rows, store, o_s, o_g, o_d = everyone, True, s_new, g_new, d_new
+        _normal_eqs(xt, h, p, q, rows, pts, resid, store, o_s, o_g, o_d)
+        if stage == 0:
+            stage = 1
+            continue
+        if stage == 2:
             break
-        n_iter += 1
-        for row in rows:
-            step = _lm_step(gram[row], grad[row], lam[row])
-            pred[row] = -(2.0 * np.dot(step, grad[row]) + np.dot(step, gram[row] @ step))
-            for i in range(k):
-                cand[row, i] = min(max(u[row, i] + step[i], -u_max[i]), u_max[i])
-        _normal_eqs(xt, h, p, q, rows, cand, resid, False, s_new, g_new, d_new)
         for row in rows:
             gain = ssr[row] - s_new[row] if _finite(s_new[row], g_new[row]) else -np.inf
             better = gain > 0
@@ -405,7 +490,6 @@ def _refine_rows(xt, h, p, q, theta0, bound, max_iter, tol, lam0):  # pragma: no
                 nu[row] *= 2.0
             if (better and rel < tol) or lam[row] > _LAMBDA_MAX:
                 active[row] = False
-    _normal_eqs(xt, h, p, q, np.arange(bsz), u, resid, True, s_new, g_new, d_new)
     theta = np.empty((bsz, k))
     poly_a, poly_c = np.empty(p + 1), np.empty(q + 1)
     for b in range(bsz):
