@@ -64,12 +64,11 @@ def test_well_conditioned_fits_equal_the_reference(ar, ma):
 
 def test_bootstrap_refits_of_the_worked_example_match_the_reference():
     """Warm-started ARMA(5,5) refits of replicates, as the bootstrap runs them: same objective and ξ."""
-    from tests.test_arma import simulate  # the worked-example simulator of the ARMA tests
-
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])
     num = np.convolve([1, -0.4], ctrl_den)
     den = np.convolve([1, -0.67], ctrl_den) + np.r_[0, 0, 0, 0, 0.33 * 0.7, -0.33 * 0.47]
-    y = simulate(den / den[0], num / num[0], 1000, seeds=range(40, 70))
+    a = np.random.default_rng(40).normal(0.0, 0.6, (30, 1500))
+    y = lfilter(num / num[0], den / den[0], a, axis=1)[:, 500:]
     x = y - y.mean(axis=1, keepdims=True)
     point = fit_arma(y[0], 5, 5)
     theta0 = arma_mod._start_params(x, 5, 5, point)
