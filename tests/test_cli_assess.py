@@ -121,7 +121,7 @@ def test_recording_of_unstable_windows_is_valid_json_and_has_summary(tmp_path):
 
     rrd = tmp_path / "u.rrd"
     rep = _assess(tmp_path, TE / "d14_te.dat", "--column", 9, "--ts", 180, "--delay", 2, "--window", 200,
-                  "--hop", 100, "--reps", 60, "--save", rrd, rc=3)   # one window refused (unstable fit): exit 3
+                  "--hop", 100, "--reps", 60, "--model", "ar", "--save", rrd, rc=3)   # one window refused (unstable fit): exit 3
     assert read_recording(rrd)[rep["loop"]] == rep["windows"]
     _, assessed = read_scalars(rrd, "summary/loops_assessed")
     assert assessed.tolist() == [1.0]

@@ -65,7 +65,7 @@ __all__ = [
 #: Optional per-loop signal keys (topics), the signal names of docs/formats.md#signals-and-topics.
 LOOP_SIGNALS: tuple[str, ...] = ("y", "u", "r", "yhat", "eps", "ud", "rd", "mode")
 INTERVAL_METHODS: tuple[str, ...] = ALL_METHODS  # one list: cpa_stream.assess.intervals owns it
-Model = Literal["ar", "arma"]
+Model = Literal["ar", "arma", "auto"]
 Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
 Backlog = Literal["coalesce", "keep_all"]
@@ -89,8 +89,9 @@ class Defaults:
     max_order : int
     level : float
         Interval level in (0, 1).
-    model : {"ar", "arma"}
-        Model class of the assessment (:class:`cpa_stream.assess.bootstrap.AssessmentConfig`).
+    model : {"auto", "ar", "arma"}
+        Model class of the assessment (:class:`cpa_stream.assess.bootstrap.AssessmentConfig`); ``"auto"``
+        chooses AR or ARMA per window (docs/methods-model-class.md).
     methods : tuple of str
         Interval methods to report (subset of :data:`INTERVAL_METHODS`).
     seed : int
@@ -129,7 +130,7 @@ class Defaults:
     order: int | Literal["aic"] = "aic"
     max_order: int = 20
     level: float = 0.95
-    model: Model = "ar"
+    model: Model = "auto"
     methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
     seed: int = 0
     threshold: float = 0.3
@@ -255,7 +256,7 @@ def _check_value(key: str, v: Any, where: str) -> Any:
             raise bad("a pair [low, high] of finite numbers with low < high")
         v = (float(v[0]), float(v[1]))
     else:
-        choices = {"model": ("ar", "arma"), "difference": ("never", "auto", "always"),
+        choices = {"model": ("ar", "arma", "auto"), "difference": ("never", "auto", "always"),
                    "assess_on": ("auto", "pv", "error"),
                    "stationarity": ("adf_kpss", "off"), "backlog": ("coalesce", "keep_all")}[key]
         if v not in choices:

@@ -23,8 +23,9 @@ exact derivatives
 
     ∂a_t/∂α_i = (1/C) [y_{t−i} 1(t ≥ h)],     ∂a_t/∂c_j = −(1/C) a_{t−j},
 
-batched ``(B, k, k)`` normal equations, per-row damping, acceptance and
-convergence. The iteration runs on ``u = artanh κ``, ``κ`` the reflection
+per-row damping, acceptance and convergence, compiled and batched across rows
+(:mod:`cpa_stream.models.arma_css`; :func:`refine` on :func:`css_objective` is the same
+iteration in numpy, kept as its reference and for the exact likelihood). The iteration runs on ``u = artanh κ``, ``κ`` the reflection
 coefficients of ``A`` and of ``C`` (bounded by :data:`AR_KAPPA_LIMIT`,
 :data:`MA_KAPPA_LIMIT`), so every
 iterate is stationary and invertible and a boundary optimum — the MA unit root
@@ -57,6 +58,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from cpa_stream.models.ar import check_series, fit_ar
+from cpa_stream.models.arma_css import _LAMBDA0, _LAMBDA_MAX, _U_STEP, refine_css  # one set of iteration constants
 from cpa_stream.models.arma_ml import exact_loglike, ml_objective
 from cpa_stream.checks import check_int
 from cpa_stream.errors import InvalidParameterError
@@ -71,9 +73,6 @@ __all__ = ["ARMAFit", "fit_arma", "arma_min_length", "refine", "css_objective",
 #: and which CSS (no start-up penalty) would otherwise reach on short windows (ξ̂ → ∞).
 MA_KAPPA_LIMIT = 1 - 1e-7
 AR_KAPPA_LIMIT = 0.999
-_U_STEP = 1e-7
-_LAMBDA0 = 1e-3
-_LAMBDA_MAX = 1e10
 
 
 @dataclass(frozen=True)
@@ -370,9 +369,9 @@ def _start_params(x, p, q, start) -> np.ndarray:
                 f"start: expected (ar, ma) of shapes ({bsz} or 1, {p + 1}) and ({bsz} or 1, {q + 1}), "
                 f"got {ar.shape} and {ma.shape}"
             )
-        ar, ma = np.broadcast_to(ar, (bsz, p + 1)), np.broadcast_to(ma, (bsz, q + 1))
-    ar = _reflect_inside(ar, 0.99)
-    ma = _reflect_inside(ma, 0.99)
+    # reflect before broadcasting: one shared start (a bootstrap warm start) needs one root computation
+    ar = np.broadcast_to(_reflect_inside(ar, 0.99), (bsz, p + 1))
+    ma = np.broadcast_to(_reflect_inside(ma, 0.99), (bsz, q + 1))
     return np.concatenate([ar[:, 1:], ma[:, 1:]], axis=1)
 
 
@@ -433,7 +432,7 @@ def fit_arma(
     mean = arr.mean(axis=1) if demean else np.zeros(arr.shape[0])
     x = arr - mean[:, None]
     theta = _start_params(x, p, q, start)
-    theta, resid, converged, n_iter = refine(css_objective(x, h, p), theta, p, int(max_iter), float(tol))
+    theta, resid, converged, n_iter = refine_css(x, h, p, q, theta, int(max_iter), float(tol), _kappa_bound(p, p + q))
     nobs = x.shape[1] - h if method == "css" else x.shape[1]
     if method == "css":
         sigma2 = np.sum(resid**2, axis=1) / nobs
