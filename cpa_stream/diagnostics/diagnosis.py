@@ -3,7 +3,9 @@
 Order (most fundamental first, because each invalidates what follows):
 
 1. data validity errors ("sensor frozen", "dead tag", "not controlling: OP saturated", …);
-2. valve stiction ("check valve: stiction likely");
+2. valve stiction ("check valve: stiction likely") on an oscillating loop; a stick-slip
+   signature without a regular oscillation is only an information item ("stiction
+   possible": non-oscillating linear loops show it too, 8 % of them on the panel);
 3. oscillation ("oscillation at 12 min shared with FIC101, LIC204", or on its own;
    a strong cycle of under 3 samples is "sample faster", not a diagnosis);
 4. an assumed horizon that ξ depends on ("check dead time: ξ 1.04–14.8 for b ± 1");
@@ -158,6 +160,7 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
     """
     items: list[DiagnosisItem] = []
     assessable = validity is None or validity.assessable
+    possible = None
     if validity is not None:
         items += _validity_items(validity, errors=True)
     if assessable:
@@ -165,12 +168,19 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
         sticky = stiction is not None and stiction.likely
         fast = (oscillation is not None and not osc and oscillation.regularity > 1
                 and oscillation.period_samples < 3 and oscillation.acf_swing > 0.5)
+        possible = None
         if sticky:
             votes = ", ".join(m.method for m in stiction.methods if m.verdict == "stiction")
             width = stiction.dead_band if math.isfinite(stiction.dead_band) else stiction.apparent_stiction
             extra = f"; dead band ≈ {width:.3g} (OP units)" if math.isfinite(width) else ""
-            items.append(DiagnosisItem("stiction", "warning", f"valve stiction likely ({votes}){extra}",
-                                       "check valve: stiction likely", width))
+            if osc:
+                items.append(DiagnosisItem("stiction", "warning", f"valve stiction likely ({votes}){extra}",
+                                           "check valve: stiction likely", width))
+            else:   # a stick-slip shape without a regular cycle: linear loops show it too (docs/diagnostics.md)
+                possible = DiagnosisItem("stiction_possible", "info",
+                                         f"stiction signature ({votes}) without a regular oscillation",
+                                         "watch the valve: stiction possible", width)
+                sticky = False
         if osc:
             where = format_period(oscillation.period_s)
             msg = f"oscillation at {where} (regularity {oscillation.regularity:.3g})"
@@ -202,6 +212,8 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
                                        "retune: sluggish", float(settling_time_s)))
     if validity is not None:
         items += _validity_items(validity, errors=False)
+    if assessable and possible is not None:
+        items.append(possible)
     if not any(i.severity != "info" for i in items):
         items.insert(0, DiagnosisItem("ok", "info", "no problem found" + (f" (ξ = {xi:.3g})" if xi is not None else ""),
                                       "no action", float("nan") if xi is None else float(xi)))
