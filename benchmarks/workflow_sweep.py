@@ -1,19 +1,28 @@
-"""Sweep of the mismatch workflow over seeded hidden-effect cases (SPEC §9): naming accuracy, false alarms, gap.
+"""Hidden-effect panel of the mismatch workflow: pair, effect, coverage, false alarms, and held-out harm.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 200 [--n 3000] [--reps 200]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 20          # the full panel
+    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --quick             # 8 cases x 3 seeds
+    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --legacy --seeds 100  # the old draw_case sweep
 
-Each seed draws a case (:func:`cpa_stream.workflow.cases.draw_case`: kind, pair,
-size of the effect, SISO or 2×2), simulates closed-loop data with input dither
-and runs the workflow on the model and the data only. Printed:
+Each case of :data:`cpa_stream.workflow.panel.PANEL` (SISO FOPDT under IMC and
+under a DMC that sees its dither; the Shell 3×3 at Ts = 10 s under a plain and
+a dither-seeing DMC; gains, integer and fractional dead times, τ changes, a
+missing second lag, a missing interaction, disturbance-only changes, valve
+backlash and stiction) is simulated by the panel's own stepper, and the
+workflow gets only the model and the data. Per case:
 
-* naming accuracy: the named pairs are exactly the hidden ones and every hidden
-  effect is named there with the right direction (extra effects on a right pair
-  are counted separately);
-* false-alarm rate on "none" and "disturbance changed only" cases;
-* coverage: how often the reported interval contains the hidden value
-  (gain / time-constant ratio, dead-time samples, plant gain of a missing interaction);
-* mean held-out prediction-error variance reduction on the mismatched outputs,
-  and how often the held-out dither test no longer rejects.
+* pair: the pairs corrected are exactly the hidden ones (nonlinear cases: the
+  valve's input is reported nonlinear and nothing is corrected; clean cases:
+  nothing is corrected, nothing reported nonlinear);
+* effect: on every hidden pair the named effects are exactly the hidden ones,
+  with the right direction (missing lag: any correction on the pair that
+  lowers the test-record error; nonlinear: the nonlinear finding);
+* coverage: the hidden value inside the reported 95 % interval, over the
+  reported effects with a true value;
+* false alarm: a clean case (no mismatch, or the disturbance changed only) in
+  which anything is corrected, named, refused or reported nonlinear;
+* worse: the written model's prediction-error variance on an independent test
+  record (same plant, other seed, 3000 samples) is above the original's on some output.
 """
 from __future__ import annotations
 
@@ -24,75 +33,121 @@ _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a che
 
 import argparse
 import time
-from collections import Counter, defaultdict
+from collections import defaultdict
 
 import numpy as np
 
 from cpa_stream.workflow import run_workflow
-from cpa_stream.workflow.cases import draw_case
+from cpa_stream.workflow.data import prediction_error
+from cpa_stream.workflow.panel import PANEL, QUICK, panel_case
+
+LINEAR = ("gain", "dead_time", "time_constant", "missing_interaction")
 
 
 def score(case, res) -> dict:
-    named = {(f.i, f.j): f for f in res.findings if f.effects}
-    truth_pairs = {(t.i, t.j) for t in case.truth}
-    out = {"pairs_ok": set(named) == truth_pairs, "effects_ok": True, "extra": 0, "cover": [], "false_alarm": None}
-    for t in case.truth:
-        f = named.get((t.i, t.j))
-        eff = {e.effect: e for e in f.effects} if f else {}
-        e = eff.get(t.effect)
-        if e is None or e.direction != t.direction:
-            out["effects_ok"] = False
-            continue
-        if t.effect != "unmodelled_dynamics":
-            out["cover"].append((t.effect, e.ci[0] - 1e-9 <= t.value <= e.ci[1] + 1e-9))
-    for p, f in named.items():
-        hidden = {t.effect for t in case.truth if (t.i, t.j) == p}
-        out["extra"] += len({e.effect for e in f.effects} - hidden - ({"unmodelled_dynamics"} if not hidden else set()))
-    if case.kind in ("none", "disturbance"):
-        out["false_alarm"] = bool(named) or any(f.status != "none" for f in res.findings)
-    if res.gap is not None and case.truth:
-        rows = sorted({t.i for t in case.truth})
-        out["var_reduction"] = float(np.mean(res.gap.variance_reduction[rows]))
-        out["closed"] = res.gap.closed
+    written = {p for p in res.corrected_model.elements if res.corrected_model.elements[p] != case.model.elements.get(p)}
+    written |= {p for p in case.model.elements if p not in res.corrected_model.elements}
+    named = {(f.i, f.j): f for f in res.findings if f.status == "mismatch" and f.effects}
+    nl_truth = {t.j for t in case.truth if t.effect == "nonlinear"}
+    nl_found = {f.j for f in res.findings if f.status == "nonlinear"}
+    truth_pairs = {(t.i, t.j) for t in case.truth if t.effect != "nonlinear"}
+    e_test0 = prediction_error(case.model.tf_matrix(), case.test.y, case.test.u).var(axis=1)
+    e_test1 = prediction_error(res.corrected_model.tf_matrix(), case.test.y, case.test.u).var(axis=1)
+    out = {"worse": bool(np.any(e_test1 > e_test0 * (1 + 1e-12))), "cover": [], "false_alarm": None,
+           "reduction": float(np.max(1 - e_test1 / e_test0))}
+    if nl_truth:
+        out["pair"] = nl_found == nl_truth and not written
+        out["effect"] = out["pair"]
+    else:
+        out["pair"] = set(named) == truth_pairs and written <= truth_pairs and not nl_found
+        ok = out["pair"]
+        for p in truth_pairs:
+            hidden = {t.effect: t for t in case.truth if (t.i, t.j) == p}
+            f = named.get(p)
+            got = {e.effect: e for e in f.effects} if f else {}
+            if "unmodelled_dynamics" in hidden:
+                ok = ok and bool(got) and e_test1[p[0]] < e_test0[p[0]]
+                continue
+            ok = ok and set(got) == set(hidden) and all(got[k].direction == hidden[k].direction for k in hidden)
+            for k, t in hidden.items():
+                if k in got and k in LINEAR:
+                    e = got[k]
+                    out["cover"].append((k, bool(e.ci[0] - 1e-9 <= t.value <= e.ci[1] + 1e-9)))
+        out["effect"] = ok
+    if not case.truth:
+        out["false_alarm"] = bool(written or nl_found or any(f.status != "none" for f in res.findings))
     return out
+
+
+def run_panel(names, seeds, n: int, reps: int, first: int = 0, progress=None) -> dict:
+    rows = defaultdict(list)
+    for name in names:
+        for seed in range(first, first + seeds):
+            case = panel_case(name, seed, n_samples=n)
+            res = run_workflow(case.model, case.data, n_boot=reps, seed=seed)
+            s = score(case, res)
+            rows[name].append(s)
+            if progress:
+                progress(name, seed, s, res)
+    return rows
+
+
+def _mean(x):
+    return float(np.mean(x)) if len(x) else float("nan")
+
+
+def table(rows: dict) -> str:
+    lines = ["| case | runs | pair right | effect right | coverage (n) | false alarm | test error worse | max test-error reduction |",
+             "|---|---|---|---|---|---|---|---|"]
+    allc = defaultdict(list)
+    for name, rs in rows.items():
+        cov = [ok for r in rs for _, ok in r["cover"]]
+        for r in rs:
+            for k, ok in r["cover"]:
+                allc[k].append(ok)
+        fa = [r["false_alarm"] for r in rs if r["false_alarm"] is not None]
+        lines.append(f"| {name} | {len(rs)} | {_mean([r['pair'] for r in rs]):.2f} | {_mean([r['effect'] for r in rs]):.2f} | "
+                     f"{_mean(cov):.2f} ({len(cov)}) | {(_mean(fa) if fa else float('nan')):.2f} | "
+                     f"{sum(r['worse'] for r in rs)} | {_mean([r['reduction'] for r in rs]):.3f} |")
+    mism = [r for name, rs in rows.items() for r in rs if r["false_alarm"] is None]
+    clean = [r for name, rs in rows.items() for r in rs if r["false_alarm"] is not None]
+    cov = [ok for v in allc.values() for ok in v]
+    lines.append(f"| **all mismatch cases** | {len(mism)} | {_mean([r['pair'] for r in mism]):.3f} | "
+                 f"{_mean([r['effect'] for r in mism]):.3f} | {_mean(cov):.3f} ({len(cov)}) | – | "
+                 f"{sum(r['worse'] for r in mism)} | |")
+    lines.append(f"| **all clean cases** | {len(clean)} | {_mean([r['pair'] for r in clean]):.3f} | – | – | "
+                 f"{_mean([r['false_alarm'] for r in clean]):.3f} | {sum(r['worse'] for r in clean)} | |")
+    lines.append("")
+    lines.append("coverage by parameter: " + ", ".join(f"{k} {_mean(v):.3f} ({len(v)})" for k, v in sorted(allc.items())))
+    return "\n".join(lines)
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=100)
-    ap.add_argument("--first", type=int, default=1000)
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--n", type=int, default=3000)
     ap.add_argument("--reps", type=int, default=200)
+    ap.add_argument("--quick", action="store_true", help="8 cases x 3 seeds (development)")
+    ap.add_argument("--cases", default=None, help="comma-separated case names (default: the whole panel)")
+    ap.add_argument("--verbose", action="store_true", help="one line per run")
     args = ap.parse_args(argv)
-    by_kind: dict = defaultdict(list)
-    cover: dict = defaultdict(list)
+    names = args.cases.split(",") if args.cases else (QUICK if args.quick else PANEL)
+    seeds = 3 if args.quick and not args.cases else args.seeds
+
+    def progress(name, seed, s, res):
+        if args.verbose:
+            txt = "; ".join(f"{res.original_model.label(f.i, f.j)} {f.status}: " + ", ".join(
+                f"{e.effect} {e.estimate:.3g} [{e.ci[0]:.3g}, {e.ci[1]:.3g}]" for e in f.effects)
+                for f in res.findings if f.status != "none")
+            print(f"{name} seed {seed}: pair {s['pair']} effect {s['effect']} worse {s['worse']} | {txt}", flush=True)
+
     t0 = time.perf_counter()
-    for seed in range(args.first, args.first + args.seeds):
-        case = draw_case(seed, n_samples=args.n)
-        res = run_workflow(case.model, case.data, n_boot=args.reps, seed=seed)
-        s = score(case, res)
-        by_kind[case.kind].append(s)
-        for eff, ok in s["cover"]:
-            cover[eff].append(ok)
+    rows = run_panel(names, seeds, args.n, args.reps, args.first, progress)
     elapsed = time.perf_counter() - t0
-    print(f"{args.seeds} cases, N = {args.n}, B = {args.reps}: {elapsed:.0f} s ({elapsed / args.seeds:.2f} s per case; shared CPU, noisy)")
-    print(f"{'kind':<22}{'cases':>6}{'named right':>13}{'extra eff.':>11}{'var red.':>10}{'closed':>8}")
-    for kind, rows in sorted(by_kind.items()):
-        ok = np.mean([r["pairs_ok"] and r["effects_ok"] for r in rows])
-        extra = np.mean([r["extra"] for r in rows])
-        vr = [r["var_reduction"] for r in rows if "var_reduction" in r]
-        cl = [r["closed"] for r in rows if "closed" in r]
-        print(f"{kind:<22}{len(rows):>6}{ok:>13.2f}{extra:>11.2f}{(np.mean(vr) if vr else np.nan):>10.2f}{(np.mean(cl) if cl else np.nan):>8.2f}")
-    mism = [r for k, rows in by_kind.items() if k not in ("none", "disturbance") for r in rows]
-    clean = [r for k, rows in by_kind.items() if k in ("none", "disturbance") for r in rows]
-    print(f"naming accuracy (mismatch cases): {np.mean([r['pairs_ok'] and r['effects_ok'] for r in mism]):.3f} of {len(mism)}")
-    if clean:
-        print(f"false-alarm rate (none + disturbance-only): {np.mean([r['false_alarm'] for r in clean]):.3f} of {len(clean)}")
-    print(f"mean held-out variance reduction (mismatched outputs): {np.mean([r['var_reduction'] for r in mism if 'var_reduction' in r]):.3f}")
-    print(f"held-out dither test no longer rejects: {np.mean([r['closed'] for r in mism if 'closed' in r]):.3f}")
-    for eff, oks in sorted(cover.items()):
-        print(f"interval coverage of the hidden {eff}: {np.mean(oks):.3f} of {len(oks)} (nominal 0.95)")
-    print("kinds drawn:", dict(Counter(k for k, rows in by_kind.items() for _ in rows)))
+    n_runs = sum(len(v) for v in rows.values())
+    print(f"{n_runs} runs, N = {args.n}, B = {args.reps}: {elapsed:.0f} s ({elapsed / n_runs:.2f} s per run; shared CPU)")
+    print(table(rows))
 
 
 if __name__ == "__main__":

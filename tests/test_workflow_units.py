@@ -54,7 +54,7 @@ def test_gain_dead_time_and_time_constant_together():
     fit = fit_element(model, 0, 0, theta, star)
     got = {e.effect: e for e in fit.effects}
     assert set(got) == {"dead_time", "gain", "time_constant"}
-    assert got["dead_time"].estimate == 3 and got["gain"].estimate == pytest.approx(0.7, rel=0.02)
+    assert got["dead_time"].estimate == pytest.approx(3, abs=0.02) and got["gain"].estimate == pytest.approx(0.7, rel=0.02)
     assert got["time_constant"].estimate == pytest.approx(1.75, rel=0.03)
     import re
 
@@ -69,7 +69,7 @@ def test_missing_interaction_recovers_a_first_order_element():
     (e,) = fit.effects
     assert e.effect == "missing_interaction" and e.direction == "missing"
     assert e.estimate == pytest.approx(0.8, rel=0.03)
-    assert fit.spec.dead_time_s == 3.0 and fit.spec.tau_s[0] == pytest.approx(10.0, rel=0.05)
+    assert fit.spec.dead_time_s == pytest.approx(3.0, abs=0.01) and fit.spec.tau_s[0] == pytest.approx(10.0, rel=0.05)
 
 
 def test_dynamics_outside_the_family_get_an_additive_term():

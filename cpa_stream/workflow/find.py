@@ -1,23 +1,26 @@
 """*Find*: where model and measurement disagree, per ``(output, input)`` pair, with the evidence (SPEC §9.1).
 
-Two tests, each with a stated family-wise level ``1 − level``:
+Two tests, each with a stated family-wise level:
 
-1. The decision: dither cross-correlations of ``eps`` with every dither and
-   their portmanteau statistics, Holm-corrected over all pairs
-   (:func:`~cpa_stream.mismatch.xcorr.dither_xcorr`). Only pairs in flagged
-   rows × flagged columns (input dither) or in flagged rows (set-point dither)
-   can be mismatched.
-2. The attribution: ``θ̂ = Π̂ Ω̂⁻¹`` with the dither as the instrument and
-   disturbance-sieve bootstrap bands (:func:`~cpa_stream.workflow.theta.estimate_theta`;
-   same estimator as :func:`~cpa_stream.mismatch.closed_loop.closed_loop_theta`, different bootstrap).
-   With an input dither the instrument is ``u_d`` itself: ``u = Ω u_d + …``
-   with ``Ω₀ = I`` (the controller sees a dither only through the plant), and
-   ``eps = θ u + v`` gives ``Π = θ Ω`` exactly as for set-point dither.
+1. Rows: dither cross-correlations of ``eps`` with every dither and their
+   portmanteau statistics, Holm-corrected over all pairs
+   (:func:`~cpa_stream.mismatch.xcorr.dither_xcorr`). A row without mismatch
+   has ``eps_i = v_i``, uncorrelated with every dither *whatever the
+   controller does*, so the row test is valid for any controller.
+2. Pairs: ``θ̂ = Π̂ Ω̂⁻¹`` with the dither as the instrument
+   (:func:`~cpa_stream.workflow.theta.estimate_theta`, thesis §4). The raw
+   *column* test is not used to attribute: a controller that reacts to its
+   dither (a DMC whose prediction sees it) spreads ``u_dj`` over every input,
+   ``u = Ω u_d + …`` with ``Ω`` not diagonal, so ``eps_i`` correlates with
+   ``u_dj`` through ``θ_ik Ω_kj`` although ``θ_ij = 0``. ``θ̂`` divides ``Ω̂``
+   out; its per-coefficient bands (Bonferroni over lags and pairs, at the
+   level the caller gives) decide.
 
-A candidate whose ``θ̂`` band excludes zero is *mismatched*. Candidates the
-bands cannot separate are *ambiguous*: the hold-experiment planner (SPEC §7,
-Results 3–4) is asked for the fewest experiments that would settle them, given
-what ``θ̂`` already confirmed. Nothing is guessed.
+A pair is *mismatched* only when its own ``θ̂_ij`` is significant and its row
+is flagged; a flagged row in which no pair is significant is *ambiguous*, and
+the hold-experiment planner (thesis §3, Results 3–4) is asked for the fewest
+experiments that would settle its pairs. Nothing is guessed, and a chance
+flag never forces an attribution.
 """
 from __future__ import annotations
 
@@ -54,34 +57,33 @@ def _describe(exp, inputs: tuple) -> str:
 
 
 def _attribute(candidates: frozenset, confirmed: frozenset, ny: int, nu: int, kind: str, inputs: tuple):
-    """``(mismatched, ambiguous, experiments)`` from the flagged candidates and the θ̂-confirmed pairs."""
+    """``(mismatched, ambiguous, experiments)``: confirmed pairs only; flagged rows with none confirmed stay open."""
     if not candidates:
         return frozenset(), frozenset(), ()
-    rows = {i for i, _ in candidates}
-    if kind == "setpoint" or len(candidates) > MAX_CANDIDATES:
-        # no pair-wise excitation: a flagged row without a confirmed pair stays open
-        open_rows = rows - {i for i, _ in confirmed}
-        amb = frozenset(p for p in candidates if p[0] in open_rows)
-        exps = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (SPEC §7 Result 4)"
+    mism = frozenset(confirmed & candidates)
+    open_rows = {i for i, _ in candidates} - {i for i, _ in mism}
+    amb = frozenset(p for p in candidates if p[0] in open_rows)
+    if not amb:
+        return mism, frozenset(), ()
+    if nu == 1:
+        what = "an input dither on u" if kind == "setpoint" else "a longer record or a larger dither"
+        return mism, amb, (f"the row is flagged but θ̂ of {inputs[0]} is not significant: collect {what}",)
+    if kind == "setpoint" or len(amb) > MAX_CANDIDATES:
+        exps = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (thesis Result 4)"
                      for j in sorted({j for _, j in amb}))
-        return confirmed, amb, exps
-    state = initial_state(candidates, ny, nu)
-    hyps = frozenset(h for h in state.hypotheses if confirmed <= h)
-    if not hyps:  # θ̂ confirmed something the flags cannot explain: trust the flags, keep all open
-        hyps = state.hypotheses
-    state = CandidateState(ny, nu, state.candidates, hyps)
-    if state.resolved:
-        return state.mismatched, frozenset(), ()
+        return mism, amb, exps
+    state = initial_state(amb, ny, nu)
     try:
         plan = plan_experiments(state)
     except ValueError:
         plan = ()
-    return state.mismatched, state.ambiguous, tuple(_describe(e, inputs) for e in plan)
+    return mism, amb, tuple(_describe(e, inputs) for e in plan)
 
 
 def find_mismatch(
     eps: np.ndarray, u: np.ndarray, dither: np.ndarray, *, kind: str, n_coef: int, max_lag: int,
     dither_names: tuple, inputs: tuple, n_boot: int = 200, level: float = 0.95, seed=None, max_order: int = 20,
+    theta_alpha: float | None = None, resample: str = "block",
 ) -> FindResult:
     """Localise mismatch on one segment.
 
@@ -97,15 +99,17 @@ def find_mismatch(
         Coefficients of ``θ̂`` and lags of the portmanteau statistic.
     dither_names, inputs : tuple of str
     n_boot, level, seed :
-        Sieve-bootstrap replicates, family-wise level, random seed.
+        Bootstrap replicates, family-wise level of the row test, random seed.
+    theta_alpha : float, optional
+        Per-coefficient level of the ``θ̂`` bands (default: Bonferroni of ``1 − level``).
+    resample : {"block", "disturbance"}
+        Bootstrap of ``θ̂`` (:func:`~cpa_stream.workflow.theta.estimate_theta`).
     """
     ny, nu = eps.shape[0], u.shape[0]
     x = dither_xcorr(eps, dither, max_lag, level=level)
-    th = estimate_theta(eps, u, dither, n_coef, n_boot=n_boot, level=level, seed=seed, max_order=max_order)
-    if kind == "input":
-        candidates = x.candidates
-    else:
-        candidates = frozenset((i, j) for i in x.rows for j in range(nu))
+    th = estimate_theta(eps, u, dither, n_coef, n_boot=n_boot, level=level, seed=seed, max_order=max_order,
+                        alpha=theta_alpha, resample=resample)
+    candidates = frozenset((i, j) for i in x.rows for j in range(nu))
     confirmed = frozenset(p for p in candidates if th.mismatched[p])
     mism, amb, exps = _attribute(candidates, confirmed, ny, nu, kind, inputs)
     return FindResult(xcorr=x, theta=th, evidence=_evidence(x, th, kind, dither_names, inputs),

@@ -138,7 +138,10 @@ class Finding:
     i, j : int
     effects : tuple of Effect
         Empty with ``status="none"`` for a pair the data do not flag.
-    status : {"mismatch", "ambiguous", "none"}
+    status : {"mismatch", "ambiguous", "refused", "nonlinear", "none"}
+        ``refused``: a correction was estimated but not written (``note`` says
+        why); ``nonlinear``: the input's path is nonlinear (valve), no linear
+        correction is attempted.
     evidence : PairEvidence
     note : str
     """
@@ -243,8 +246,15 @@ class WorkflowResult:
     original_model, corrected_model : ProcessModel
     gap : GapResult or None
         None when no data were held out.
-    stopped : {"clean", "max_iter", "ambiguous", "no_change"}
+    stopped : {"clean", "max_iter", "ambiguous", "no_change", "refused"}
     dithers : tuple of str
+    refused : tuple of str
+        Corrections that were estimated but not kept, each with the reason
+        (a round that did not improve the estimation fit and the validation
+        split, a remainder that did not improve the validation split, a
+        held-out error that got worse).
+    nonlinear : tuple of str
+        Nonlinear findings ("nonlinear: valve dead band/stiction likely …") with their test.
     """
 
     findings: tuple[Finding, ...]
@@ -254,6 +264,8 @@ class WorkflowResult:
     gap: GapResult | None
     stopped: str
     dithers: tuple[str, ...]
+    refused: tuple[str, ...] = ()
+    nonlinear: tuple[str, ...] = ()
 
     def named(self) -> dict:
         """``{(i, j): (effect, ...)}`` for the pairs with a named effect."""
@@ -268,7 +280,7 @@ class WorkflowResult:
                                "eps_var": {o: _f(v) for o, v in zip(pm.outputs, it.eps_var)},
                                "ambiguous": [list(p) for p in sorted(it.find.ambiguous)],
                                "experiments": list(it.find.experiments)} for it in self.iterations],
-               "stopped": self.stopped,
+               "stopped": self.stopped, "refused": list(self.refused), "nonlinear": list(self.nonlinear),
                "corrected_model": {"toml": dumps_model(self.corrected_model),
                                    "elements": [_element_json(self.corrected_model, i, j, e)
                                                 for (i, j), e in sorted(self.corrected_model.elements.items())]}}
