@@ -93,16 +93,23 @@ def test_noise_only_theta_names_nothing_and_says_so():
     assert fit.effects == () and fit.ambiguous and "no single parameter is" in fit.note
 
 
-def test_attribution_uses_theta_and_plans_hold_experiments_for_the_rest():
+def test_attribution_needs_each_pairs_own_theta_and_plans_hold_experiments_for_open_rows():
+    # issue 17: a flagged pair is "mismatched" only when its own θ̂ is significant (the old rule let the
+    # flags force an attribution); a flagged row with nothing confirmed stays open, with experiments
     cand = frozenset({(0, 0), (0, 1), (1, 0), (1, 1)})
-    mism, amb, exps = _attribute(cand, frozenset({(0, 0), (1, 1)}), 2, 2, "input", ("u1", "u2"))
-    assert {(0, 0), (1, 1)} <= mism and amb == cand - mism
-    assert exps and all("hold" in e and "excite only ud:" in e for e in exps)
+    mism, amb, exps = _attribute(cand, frozenset({(0, 0)}), 2, 2, "input", ("u1", "u2"))
+    assert mism == {(0, 0)} and amb == {(1, 0), (1, 1)}
+    assert exps and all(e.startswith("hold every input but u") and "excite ud:" in e for e in exps)
+    mism, amb, exps = _attribute(cand, frozenset(), 2, 2, "input", ("u1", "u2"))
+    assert not mism and amb == cand and exps and all("hold" in e and "excite" in e for e in exps)
     mism, amb, exps = _attribute(frozenset({(1, 0)}), frozenset({(1, 0)}), 2, 2, "input", ("u1", "u2"))
     assert mism == {(1, 0)} and not amb and exps == ()
     # set-point dither: a flagged row with nothing confirmed stays open
     mism, amb, exps = _attribute(frozenset({(0, 0), (0, 1)}), frozenset(), 2, 2, "setpoint", ("u1", "u2"))
     assert not mism and amb == {(0, 0), (0, 1)} and len(exps) == 2
+    # SISO: no "hold every input but u" advice (there is nothing else to hold)
+    mism, amb, exps = _attribute(frozenset({(0, 0)}), frozenset(), 1, 1, "setpoint", ("u",))
+    assert amb == {(0, 0)} and len(exps) == 1 and "hold" not in exps[0] and "input dither on u" in exps[0]
 
 
 def _ev(i, j):

@@ -143,6 +143,8 @@ def _print_summary(result) -> None:
         red = ", ".join(f"{o} {v:.1%}" for o, v in zip(result.original_model.outputs, result.gap.variance_reduction))
         print(f"held-out eps variance reduction: {red}; dither test after correction "
               + ("passes" if result.gap.closed else "still rejects"), file=sys.stderr)
+    for why in result.refused:
+        print(f"refused: {why}", file=sys.stderr)
     print(f"stopped: {result.stopped} after {len(result.iterations)} round(s)", file=sys.stderr)
 
 

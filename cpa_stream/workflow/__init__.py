@@ -3,13 +3,16 @@
 Pure numerical core (arrays and model files in, frozen results out). Modules:
 
 * :mod:`.data` — measured signals, ``eps = y − Ĝu``, the estimation / held-out split;
-* :mod:`.theta` — ``θ̂ = Π̂Ω̂⁻¹`` with a disturbance-sieve bootstrap;
-* :mod:`.find` — dither correlations + ``θ̂`` bands → mismatched / ambiguous pairs, hold experiments;
-* :mod:`.name` — the fixed effect vocabulary, estimates with intervals;
+* :mod:`.theta` — ``θ̂ = Π̂Ω̂⁻¹`` (instrumental-variable form) with a block bootstrap of the whole closed loop;
+* :mod:`.find` — dither correlations (rows) + ``θ̂`` bands (pairs) → mismatched / ambiguous pairs, hold experiments;
+* :mod:`.name` — the fixed effect vocabulary, estimates with intervals (:mod:`.element_fit`: continuous
+  gain / time constant / fractional dead time on the exact discretisation);
+* :mod:`.nonlinear` — valve dead band / stiction as a finding of its own;
 * :mod:`.correct` — the corrected model, effects composed over rounds;
 * :mod:`.shrink` — before/after on held-out data;
 * :mod:`.run` — the loop; :mod:`.results` — result types;
-* :mod:`.loop`, :mod:`.cases` — simulating model files, hidden-effect test cases.
+* :mod:`.loop`, :mod:`.cases` — simulating model files, hidden-effect test cases;
+* :mod:`.panel` — the hidden-effect panel on its own sample-by-sample simulator (valves, dither-seeing DMC).
 """
 from __future__ import annotations
 

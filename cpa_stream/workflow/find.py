@@ -68,16 +68,17 @@ def _attribute(candidates: frozenset, confirmed: frozenset, ny: int, nu: int, ki
     if nu == 1:
         what = "an input dither on u" if kind == "setpoint" else "a longer record or a larger dither"
         return mism, amb, (f"the row is flagged but θ̂ of {inputs[0]} is not significant: collect {what}",)
+    result4 = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (thesis Result 4)"
+                    for j in sorted({j for _, j in amb}))
     if kind == "setpoint" or len(amb) > MAX_CANDIDATES:
-        exps = tuple(f"hold every input but {inputs[j]} and excite ud:{inputs[j]} (thesis Result 4)"
-                     for j in sorted({j for _, j in amb}))
-        return mism, amb, exps
+        return mism, amb, result4
     state = initial_state(amb, ny, nu)
     try:
-        plan = plan_experiments(state)
+        plan = () if state.resolved else plan_experiments(state)
     except ValueError:
         plan = ()
-    return mism, amb, tuple(_describe(e, inputs) for e in plan)
+    # the planner trusts the column flags; where they alone "resolve" the row, fall back to Result 4
+    return mism, amb, tuple(_describe(e, inputs) for e in plan) or result4
 
 
 def find_mismatch(

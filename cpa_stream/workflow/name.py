@@ -10,13 +10,15 @@ current model is, the estimates are always those of the plant against the
 original model: rounds fold into one estimate instead of composing rough
 corrections.
 
-Decision. All parameters are fitted jointly; a parameter is named when its
-standardised distance from the null (ratio 1, shift 0) exceeds the normal
-critical value at the per-test level ``alpha`` the caller passes (the
-workflow's family-wise budget split over pairs, parameters and rounds). The
-named parameters are refitted alone (the others fixed at the original's
-values), dropping any that stop being significant; the reported intervals
-are the refit's simultaneous intervals at ``level``.
+Decision. Forward selection: starting from the original element, of the
+parameters whose standardised distance from their null (ratio 1, shift 0),
+fitted together with those already named, exceeds the normal critical value
+at the per-test level ``alpha`` the caller passes (the workflow's family-wise
+budget split over pairs, parameters and rounds), the one leaving the least
+squared error (weighted by ``1/se`` per coefficient) is added; parameters not named keep the original's values. (A
+joint fit of all three first loses a real time-constant change to its
+correlation with the dead time and the gain.) The reported intervals are the
+final fit's simultaneous intervals at ``level``.
 
 Remainder. ``g̃ − fit`` with its replicate band (Bonferroni over the
 coefficients at ``alpha``) says whether the family leaves something
@@ -117,20 +119,40 @@ def _remainder(g, gs, fam: FamilyFit, alpha: float):
 
 
 def _named_fit(base: ElementSpec, g, gs, ts_s, alpha, level, only):
-    """Joint fit, decision, restricted refits until every named parameter is significant."""
+    """Forward selection: add the significant parameter whose fit (with those already named) leaves the least
+    squared error, until none is significant; then drop any that stopped being significant. ``(named, fit)``."""
     z = stats.norm.ppf(1 - alpha / 2)
-    full = fit_family(base, g, gs, ts_s, PARAMS, level=level)
-    named = tuple(p for p in full.free if full.z(p) > z and (only is None or p in only))
-    fam = full
+    allowed = [p for p in PARAMS if only is None or p in only]
+    named: tuple = ()
+    w = _weights(gs)
+    fam = fit_family(base, g, gs, ts_s, (), level=level, weights=w)
+    while True:
+        best = None
+        for p in allowed:
+            if p in named:
+                continue
+            trial = fit_family(base, g, gs, ts_s, named + (p,), level=level, weights=w)
+            sse = float(np.sum((w * (g - trial.fitted)) ** 2))
+            if p in trial.free and trial.z(p) > z and (best is None or sse < best[2]):
+                best = (p, trial, sse)
+        if best is None:
+            break
+        named = tuple(q for q in PARAMS if q in named + (best[0],))
+        fam = best[1]
     while named:
-        fam = fit_family(base, g, gs, ts_s, named, level=level)
         keep = tuple(p for p in named if fam.z(p) > z)
         if keep == named:
             break
         named = keep
-    if not named:
-        fam = fit_family(base, g, gs, ts_s, (), level=level)
+        fam = fit_family(base, g, gs, ts_s, named, level=level, weights=w)
     return named, fam
+
+
+def _weights(gs: np.ndarray) -> np.ndarray:
+    """``1/se`` per coefficient of ``g̃`` (late coefficients of ``θ̂`` are the noisiest), floored at a tenth of the median se."""
+    se = gs.std(axis=0, ddof=1)
+    floor = 0.1 * np.median(se[se > 0]) if np.any(se > 0) else 1.0
+    return 1.0 / np.maximum(se, floor)
 
 
 def _missing_base(g: np.ndarray, ts_s: float) -> ElementSpec:
@@ -164,7 +186,7 @@ def fit_element(pm: ProcessModel, i: int, j: int, theta: np.ndarray, theta_star:
     missing = (current is None) if base_missing is None else base_missing
     if missing:
         start = _missing_base(g, pm.ts_s)
-        fam = fit_family(start, g, gs, pm.ts_s, PARAMS, level=level)
+        fam = fit_family(start, g, gs, pm.ts_s, PARAMS, level=level, weights=_weights(gs))
         new = fam.spec
         effects = [_effect(label, "missing_interaction", fam.value["gain"], fam.interval("gain"), "gain")]
     else:

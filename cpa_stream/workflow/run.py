@@ -9,7 +9,8 @@ written.
 Discipline (issue 17):
 
 * Family-wise error ``1 − level`` over everything the run declares: a fifth
-  goes to the valve-nonlinearity test, the rest is spent over rounds
+  goes to the valve-nonlinearity test (:mod:`.nonlinear`, on the fit and
+  validation segments together, lags 0..20), the rest is spent over rounds
   (round ``r`` gets ``α_r = 0.8 α 2^{-r}``, so ``Σ α_r < 0.8 α`` however many
   rounds run); within a round half of ``α_r`` goes to the pair tests on
   ``θ̂`` (Bonferroni over lags and pairs) and half to the parameters and the
@@ -31,6 +32,7 @@ Discipline (issue 17):
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Callable
 
 import numpy as np
@@ -117,7 +119,6 @@ class _Round:
 
     def keep(self, fits: dict, it: int) -> dict:
         """The fits of the outputs whose fit *and* validation variance both drop."""
-        trial = _apply(self.current, fits)
         kept = dict(fits)
         for seg_name, seg in (("estimation", self.fit_seg), ("validation", self.val_seg)):
             v0, v1 = _var(self.current, self.data, seg), _var(_apply(self.current, kept), self.data, seg)
@@ -127,7 +128,6 @@ class _Round:
                         self.refused.append(f"{self.orig.label(*p)}: round {it} correction refused: {seg_name} variance of "
                                             f"{self.orig.outputs[i]} {v1[i]:.4g} against {v0[i]:.4g} before")
                         del kept[p]
-        del trial
         return kept
 
 
@@ -223,7 +223,10 @@ def run_workflow(
     nonlinear_cols, nl_text = (), {}
     if data.dither_kind == "input":
         e = eps0 if eps0 is not None else prediction_error(pm.tf_matrix(), data.y, data.u)
-        nl = valve_nonlinearity(e[:, fit_seg], data.dither[:, fit_seg], max_lag=lag, level=1 - alpha / 5)
+        # the whole estimation segment and short lags: a valve effect acts within the first samples of
+        # each move (and the χ² reference of the sign feature is closer over few lags)
+        est = slice(start, split)
+        nl = valve_nonlinearity(e[:, est], data.dither[:, est], max_lag=min(lag, 20), level=1 - alpha / 5)
         nonlinear_cols = nl.flagged_inputs
         nl_text = {j: nl.text(j, pm.inputs[j]) for j in nonlinear_cols}
         for j in nonlinear_cols:
@@ -242,9 +245,14 @@ def run_workflow(
                               seed=rng, theta_alpha=a_r / 2 / (nc * ny * nu))
         first_find = first_find or found
         last_find = found
-        pairs = sorted(p for p in found.mismatched if p[1] not in nonlinear_cols)
+        new = {p for p in found.mismatched if p[1] not in nonlinear_cols} - set(fits_final)
+        pairs = sorted(new | set(fits_final))   # earlier corrections are refitted: g̃ now has a smaller θ̂
+        if not pairs:
+            iterations.append(IterationResult(it, found, (), current, eps[:, fit_seg].var(axis=1)))
+            stopped = "clean" if not found.any_significant else "ambiguous"
+            break
         rnd = _Round(pm, current, data, fit_seg, val_seg)
-        fits = rnd.name(pairs, found.theta, a_r / 2 / (4 * max(len(pairs), 1)), level) if pairs else {}
+        fits = rnd.name(pairs, found.theta, a_r / 2 / (4 * len(pairs)), level)
         fits = rnd.remainders(fits)
         kept = rnd.keep(fits, it)
         refused += rnd.refused
@@ -255,17 +263,16 @@ def run_workflow(
         findings = tuple(Finding(pm.outputs[i], pm.inputs[j], i, j, f.effects, "mismatch", found.evidence[(i, j)])
                          for (i, j), f in sorted(kept.items()))
         iterations.append(IterationResult(it, found, findings, nxt, eps[:, fit_seg].var(axis=1)))
-        if not found.any_significant:
-            stopped = "clean"
-            break
-        if not kept:
-            stopped = "refused" if fits else ("ambiguous" if found.ambiguous else "no_change")
-            break
-        say(f"iteration {it}: " + "; ".join(e.text for f in kept.values() for e in f.effects))
+        if kept:
+            say(f"iteration {it}: " + "; ".join(e.text for f in kept.values() for e in f.effects))
         for p in kept:
             refused_pairs.pop(p, None)
         fits_final.update(kept)
         current = nxt
+        if not new or not any(p in kept for p in new):
+            # nothing new was found (or kept): the refit of the earlier corrections was the last step
+            stopped = "clean" if not found.any_significant else ("refused" if new else "ambiguous")
+            break
     current, fits_final, dropped = _final_check(pm, current, data, hold_seg, fits_final)
     refused += [why for _, why in dropped.values()]
     refused_pairs.update(dropped)
@@ -278,6 +285,9 @@ def run_workflow(
                            n_boot=n_boot_gap, level=level, seed=rng)
     findings = _findings(pm, first_find, last_find if stopped != "clean" else None, fits_final, refused_pairs,
                          nonlinear_cols, nl_text)
+    explained = {i for i, _ in fits_final}     # a row with a correction is not left "ambiguous" for its other pairs
+    findings = tuple(replace(f, status="none", note="") if f.status == "ambiguous" and f.i in explained else f
+                     for f in findings)
     return WorkflowResult(findings=findings, iterations=tuple(iterations), original_model=pm, corrected_model=current,
                           gap=gap, stopped=stopped, dithers=dither_names, refused=tuple(refused),
                           nonlinear=tuple(nl_text[j] for j in nonlinear_cols))

@@ -19,16 +19,30 @@ solves ``E*`` for all replicates in one batched solve and sets
 ``θ* = θ̂ + E* Ω̂⁻¹`` — ``d`` and ``Ω̂`` stay fixed (conditional on the dither)
 (``resample="disturbance"``).
 
-That misses two sources of variation: the finite dither realisation (the part
-of ``eps`` the dither drives beyond the ``n_coef`` coefficients, ``θ`` and
-``Ω`` tails, acts as dither-dependent noise) and the closed-loop regressors
-(``Ω̂`` is itself estimated). ``resample="block"`` (the default) resamples the
-*whole* closed loop instead: the estimating equations of ``Π̂`` and ``Ω̂`` are
-sample moments ``Σ_t d_{t−k} eps_t``, ``Σ_t d_{t−k} u_t``, ``Σ_t d_t d_{t−m}``;
-their per-sample products are summed over moving blocks (length ``≥ n_coef``,
-Künsch 1989) drawn with replacement, and every replicate solves
-``Π* = c*_{eps d} R*⁻¹``, ``Ω* = c*_{u d} R*⁻¹``, ``θ* = Π* Ω*⁻¹``. The products
-are formed on the original series, so block junctions never mix lags.
+That misses two sources of variation, and the power-series route adds one:
+the finite dither realisation and the closed-loop regressors. ``Π̂`` contains
+``θ`` convolved with the *sample* cross-covariance of ``u`` and ``d`` at
+negative lags (``u`` against future dither: zero in expectation, ``O(1/√N)``
+in a sample, and multiplied by ``θ`` and by all of ``u``, the controller's
+non-dither moves included), which ``Ω̂`` (causal lags only) does not divide
+out. With a large mismatch this term dominates the error and no
+disturbance bootstrap sees it.
+
+``resample="block"`` (the default) therefore uses the instrumental-variable
+form of the same estimator: with ``Z`` the lagged dither (``d_{t−k}``,
+``k < n_coef``) and ``U`` the lagged input,
+
+    θ̂ = (Zᵀ eps)ᵀ (Zᵀ U)⁻ᵀ,    θ̂ − θ = (Zᵀ v)ᵀ (Zᵀ U)⁻ᵀ
+
+exactly (``Zᵀ U`` holds every sample cross-covariance, anticausal lags
+included; the ``θ`` tail beyond ``n_coef`` is uncorrelated with ``Z`` because
+``u`` does not depend on future dither). Its bootstrap resamples the products
+``v̂_t d_{t−k}`` (``v̂ = eps − θ̂ * u``, filtered on the original series) over
+moving blocks (length ``≥ n_coef``, Künsch 1989) and sets
+``θ* = θ̂ + (Z*ᵀ v̂)ᵀ (Zᵀ U)⁻ᵀ``: the disturbance and the dither realisation
+(the products vary jointly) both enter, the remaining ``Zᵀ U`` variation is of
+second order. The first ``n_coef − 1`` samples, whose lags reach before the
+segment, are left out of every sum.
 """
 from __future__ import annotations
 
@@ -80,63 +94,43 @@ class ThetaFit:
     alpha: float
 
 
-def _products(x: np.ndarray, d: np.ndarray, n_coef: int) -> np.ndarray:
-    """``x_o,t · d_a,t−k`` for k < n_coef: shape (N, n_x, n_d, n_coef) (zero before the window)."""
+def _lagged(x: np.ndarray, n_coef: int) -> np.ndarray:
+    """``X[t, a, k] = x_a,t−k`` for ``t ≥ n_coef − 1`` (rows that need no sample before the segment)."""
     n = x.shape[1]
-    out = np.zeros((n, x.shape[0], d.shape[0], n_coef))
+    out = np.empty((n - n_coef + 1, x.shape[0], n_coef))
     for k in range(n_coef):
-        out[k:, :, :, k] = x[:, k:].T[:, :, None] * d[:, : n - k].T[:, None, :]
+        out[:, :, k] = x[:, n_coef - 1 - k : n - k].T
     return out
 
 
-def _dd_products(d: np.ndarray, n_coef: int) -> np.ndarray:
-    """``d_a,t · d_b,t−m`` for |m| < n_coef: shape (N, n_d, n_d, 2·n_coef − 1), lag ``m`` at index ``m + n_coef − 1``."""
-    n, nd = d.shape[1], d.shape[0]
-    out = np.zeros((n, nd, nd, 2 * n_coef - 1))
-    for m in range(-n_coef + 1, n_coef):
-        if m >= 0:
-            out[m:, :, :, m + n_coef - 1] = d[:, m:].T[:, :, None] * d[:, : n - m].T[:, None, :]
-        else:
-            out[: n + m, :, :, m + n_coef - 1] = d[:, : n + m].T[:, :, None] * d[:, -m:].T[:, None, :]
-    return out
+def iv_theta(e: np.ndarray, uu: np.ndarray, d: np.ndarray, n_coef: int):
+    """``(θ̂, Zᵀ U / N, Z)``: the instrumental-variable estimate (module docstring), shape (n_out, n_in, n_coef)."""
+    z = _lagged(d, n_coef).reshape(-1, d.shape[0] * n_coef)
+    x = _lagged(uu, n_coef).reshape(-1, uu.shape[0] * n_coef)
+    m = z.T @ x / z.shape[0]
+    rhs = z.T @ e[:, n_coef - 1 :].T / z.shape[0]       # (nd·n, n_out)
+    theta = np.linalg.solve(m, rhs).T.reshape(e.shape[0], uu.shape[0], n_coef)
+    return theta, m, z
 
 
-def _toeplitz_normal(cdd: np.ndarray, n_coef: int) -> np.ndarray:
-    """``R[(l,τ),(j,k)] = ĉ_{d_j d_l}(τ − k)`` for cdd (..., n_d, n_d, 2n−1); same layout as ``FIREstimator``."""
-    nd = cdd.shape[-2]
-    diff = np.arange(n_coef)[:, None] - np.arange(n_coef)[None, :] + n_coef - 1
-    blocks = np.swapaxes(cdd, -3, -2)[..., diff]            # (..., l, j, τ, k)
-    blocks = np.swapaxes(blocks, -3, -2)                      # (..., l, τ, j, k)
-    return blocks.reshape(cdd.shape[:-3] + (nd * n_coef, nd * n_coef))
-
-
-def block_replicates(e: np.ndarray, uu: np.ndarray, d: np.ndarray, n_coef: int, n_boot: int, rng,
-                     block: int | None = None) -> np.ndarray:
-    """``θ*`` (B, n_out, n_in, n_coef) from moving-block resampling of the estimating equations (module docstring)."""
-    n = d.shape[1]
-    block = max(int(n_coef), 20) if block is None else int(block)
-    block = min(block, n // 4)
-    n_out, nd = e.shape[0], d.shape[0]
-    dd = d - d.mean(axis=1, keepdims=True)
-    prods = np.concatenate([_products(e, dd, n_coef).reshape(n, -1), _products(uu, dd, n_coef).reshape(n, -1),
-                            _dd_products(dd, n_coef).reshape(n, -1)], axis=1)
+def block_replicates(theta: np.ndarray, e: np.ndarray, uu: np.ndarray, m: np.ndarray, z: np.ndarray, n_coef: int,
+                     n_boot: int, rng, block: int | None = None) -> np.ndarray:
+    """``θ*`` (B, n_out, n_in, n_coef): moving blocks of ``v̂_t d_{t−k}`` through ``(Zᵀ U)⁻¹`` (module docstring)."""
+    v_hat = (e - fir_response(theta, uu))[:, n_coef - 1 :]
+    v_hat = v_hat - v_hat.mean(axis=1, keepdims=True)
+    n, n_out = v_hat.shape[1], v_hat.shape[0]
+    block = min(max(int(n_coef), 20) if block is None else int(block), n // 4)
+    prods = (v_hat.T[:, :, None] * z[:, None, :]).reshape(n, -1)     # (N, n_out·nd·n)
     csum = np.concatenate([np.zeros((1, prods.shape[1])), np.cumsum(prods, axis=0)])
-    sums = csum[block:] - csum[:-block]                     # (N − L + 1, P): every block's sum
+    sums = csum[block:] - csum[:-block]
     nb = int(np.ceil(n / block))
+    m_inv_t = np.linalg.inv(m).T
     out = []
     for start in range(0, n_boot, 100):
         b = min(100, n_boot - start)
         idx = rng.integers(0, sums.shape[0], size=(b, nb))
-        mom = sums[idx].sum(axis=1) / (nb * block)          # (b, P)
-        a1 = n_out * nd * n_coef
-        a2 = a1 + uu.shape[0] * nd * n_coef
-        c_e = mom[:, :a1].reshape(b, n_out, nd * n_coef)
-        c_u = mom[:, a1:a2].reshape(b, uu.shape[0], nd * n_coef)
-        r = _toeplitz_normal(mom[:, a2:].reshape(b, nd, nd, 2 * n_coef - 1), n_coef)
-        sol = np.linalg.solve(r, np.concatenate([c_e, c_u], axis=1).transpose(0, 2, 1)).transpose(0, 2, 1)
-        pi = sol[:, :n_out].reshape(b, n_out, nd, n_coef)
-        om = sol[:, n_out:].reshape(b, uu.shape[0], nd, n_coef)
-        out.append(fir_matrix_product(pi, fir_matrix_inverse(om, n_coef), n_coef))
+        c = sums[idx].sum(axis=1).reshape(b, n_out, -1) / (nb * block)   # (b, n_out, nd·n)
+        out.append(theta[None] + (c @ m_inv_t).reshape(b, n_out, uu.shape[0], n_coef))
     return np.concatenate(out)
 
 
@@ -174,13 +168,14 @@ def estimate_theta(eps: np.ndarray, u: np.ndarray, dither: np.ndarray, n_coef: i
     e = eps - eps.mean(axis=1, keepdims=True)
     uu = u - u.mean(axis=1, keepdims=True)
     n_out, n_in = e.shape[0], uu.shape[0]
-    pi = est.solve(e)                      # (n_out, n_r, n_coef)
-    omega_inv = fir_matrix_inverse(est.solve(uu), n_coef)
-    theta = fir_matrix_product(pi, omega_inv, n_coef)
     if resample == "block":
-        star = block_replicates(e, uu, dither - dither.mean(axis=1, keepdims=True), n_coef, n_boot, rng)
+        theta, m, z = iv_theta(e, uu, dither - dither.mean(axis=1, keepdims=True), n_coef)
+        star = block_replicates(theta, e, uu, m, z, n_coef, n_boot, rng)
         order = 0
     elif resample == "disturbance":
+        pi = est.solve(e)                      # (n_out, n_r, n_coef)
+        omega_inv = fir_matrix_inverse(est.solve(uu), n_coef)
+        theta = fir_matrix_product(pi, omega_inv, n_coef)
         v_hat = e - fir_response(theta, uu)
         var = fit_var(v_hat[:, n_coef:], max_order=max_order)
         blocks = []
