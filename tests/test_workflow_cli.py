@@ -30,12 +30,15 @@ def test_mcap_run_names_dead_time_and_gain_and_writes_the_corrected_model(siso_r
     doc = json.loads((siso_run / "out.json").read_text())
     effects = {r["effect"]: r for r in doc["findings"]}
     assert set(effects) == {"dead_time", "gain"}            # the plant file: gain 1.3x, dead time +2 s
-    assert effects["dead_time"]["estimate"] == 2 and effects["dead_time"]["direction"] == "under"
+    # dead time is fitted continuously (issue 17), so it is 2 samples to within its interval, not the integer 2
+    lo, hi = effects["dead_time"]["ci"]
+    assert lo <= 2 <= hi and effects["dead_time"]["estimate"] == pytest.approx(2, abs=0.05)
+    assert effects["dead_time"]["direction"] == "under"
     lo, hi = effects["gain"]["ci"]
     assert lo <= 1.3 <= hi and effects["gain"]["direction"] == "under"
     fixed = load_model(siso_run / "fixed.toml")
     el = fixed.elements[(0, 0)]
-    assert el.dead_time_s == 4.0 and el.gain == pytest.approx(2.6, rel=0.03)
+    assert el.dead_time_s == pytest.approx(4.0, abs=0.05) and el.gain == pytest.approx(2.6, rel=0.03)
     assert doc["gap"]["variance_reduction"]["y"] > 0.5
 
 

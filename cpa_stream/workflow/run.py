@@ -8,9 +8,10 @@ written.
 
 Discipline (issue 17):
 
-* Family-wise error ``1 − level`` over everything the run declares: a fifth
+* Family-wise error ``1 − level`` over everything the run declares: ``α/50``
   goes to the valve-nonlinearity test (:mod:`.nonlinear`, on the fit and
-  validation segments together, lags 0..20), the rest is spent over rounds
+  validation segments together, lags 0..20: a valve effect is large where it
+  exists, so little of the budget is needed), the rest is spent over rounds
   (round ``r`` gets ``α_r = 0.8 α 2^{-r}``, so ``Σ α_r < 0.8 α`` however many
   rounds run); within a round half of ``α_r`` goes to the pair tests on
   ``θ̂`` (Bonferroni over lags and pairs) and half to the parameters and the
@@ -117,14 +118,20 @@ class _Round:
                                     f"variance {v1:.4g} against {v0:.4g} without it")
         return {p: f for p, f in out.items() if f.effects}
 
-    def keep(self, fits: dict, it: int) -> dict:
-        """The fits of the outputs whose fit *and* validation variance both drop."""
+    def keep(self, fits: dict, it: int, refits=frozenset()) -> dict:
+        """The fits of the outputs whose fit *and* validation variance both drop.
+
+        A refit of an earlier correction that does not improve is simply not taken (the earlier fit stays);
+        only new corrections count as refused."""
         kept = dict(fits)
         for seg_name, seg in (("estimation", self.fit_seg), ("validation", self.val_seg)):
             v0, v1 = _var(self.current, self.data, seg), _var(_apply(self.current, kept), self.data, seg)
             for i in sorted({p[0] for p in kept}):
                 if not v1[i] < v0[i]:
                     for p in [p for p in kept if p[0] == i]:
+                        if p in refits:
+                            del kept[p]
+                            continue
                         self.refused.append(f"{self.orig.label(*p)}: round {it} correction refused: {seg_name} variance of "
                                             f"{self.orig.outputs[i]} {v1[i]:.4g} against {v0[i]:.4g} before")
                         del kept[p]
@@ -226,7 +233,7 @@ def run_workflow(
         # the whole estimation segment and short lags: a valve effect acts within the first samples of
         # each move (and the χ² reference of the sign feature is closer over few lags)
         est = slice(start, split)
-        nl = valve_nonlinearity(e[:, est], data.dither[:, est], max_lag=min(lag, 20), level=1 - alpha / 5)
+        nl = valve_nonlinearity(e[:, est], data.dither[:, est], max_lag=min(lag, 20), level=1 - alpha / 50)
         nonlinear_cols = nl.flagged_inputs
         nl_text = {j: nl.text(j, pm.inputs[j]) for j in nonlinear_cols}
         for j in nonlinear_cols:
@@ -254,7 +261,7 @@ def run_workflow(
         rnd = _Round(pm, current, data, fit_seg, val_seg)
         fits = rnd.name(pairs, found.theta, a_r / 2 / (4 * len(pairs)), level)
         fits = rnd.remainders(fits)
-        kept = rnd.keep(fits, it)
+        kept = rnd.keep(fits, it, frozenset(fits_final))
         refused += rnd.refused
         for p, f in fits.items():
             if p not in kept and p not in fits_final:
