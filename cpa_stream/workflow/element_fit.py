@@ -28,7 +28,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from ..model_file import ElementSpec
-from ..sim.transfer import ContinuousTF, discretise, lags
+from ..sim.transfer import discretise
 
 __all__ = ["FamilyFit", "fit_family", "element_response", "PARAMS"]
 
@@ -41,15 +41,15 @@ def _has_tau(spec: ElementSpec) -> bool:
 
 
 def scaled_spec(base: ElementSpec, s: float, rho: float, dead_s: float) -> ElementSpec:
-    """``base`` with gain × ``s``, time constants × ``rho`` and dead time ``dead_s`` (the FIR term dropped)."""
+    """``base`` with gain × ``s``, its lags (``den(s) → den(ρs)``) × ``rho`` and dead time ``dead_s`` (FIR term dropped).
+
+    Leads and numerator dynamics are kept, as in :class:`~cpa_stream.sim.mismatch.Mismatch` ``tau_ratio``.
+    """
     dead = max(float(dead_s), 0.0)
     if base.is_lag_form:
-        return ElementSpec(gain=base.gain * s, tau_s=tuple(rho * t for t in base.tau_s),
-                           lead_s=tuple(rho * t for t in base.lead_s), dead_time_s=dead)
+        return ElementSpec(gain=base.gain * s, tau_s=tuple(rho * t for t in base.tau_s), lead_s=base.lead_s, dead_time_s=dead)
     den = tuple(float(v) for v in np.asarray(base.den, float) * rho ** np.arange(len(base.den) - 1, -1, -1))
-    k = len(base.num)
-    num = tuple(float(v) * s for v in np.asarray(base.num, float) * rho ** np.arange(k - 1, -1, -1))
-    return ElementSpec(num=num, den=den, dead_time_s=dead)
+    return ElementSpec(num=tuple(float(v) * s for v in base.num), den=den, dead_time_s=dead)
 
 
 def element_response(base: ElementSpec, s: float, rho: float, dead_s: float, ts_s: float, n: int) -> np.ndarray:
@@ -133,7 +133,7 @@ def _initial(base, g, ts_s, free, n):
     return best[1], best[2]
 
 
-def _unpack(x, free, base, rho0, dead0):
+def _unpack(x, free, rho0, dead0):
     k = 0
     rho, dead = rho0, dead0
     if "time_constant" in free:
@@ -171,7 +171,7 @@ def fit_family(base: ElementSpec, g: np.ndarray, g_star: np.ndarray, ts_s: float
     x0 = [np.log(rho0)] * ("time_constant" in free) + [dead0] * ("dead_time" in free)
     if x0:
         def cost(x):
-            rho, dead = _unpack(x, free, base, rho0, dead0)
+            rho, dead = _unpack(x, free, rho0, dead0)
             if dead < 0:
                 return 1e300
             return _sse_scale(gw, resp(rho, dead), "gain" in free)[0]
@@ -181,7 +181,7 @@ def fit_family(base: ElementSpec, g: np.ndarray, g_star: np.ndarray, ts_s: float
         simplex = np.array([x0] + [np.array(x0) + np.eye(len(x0))[k] * steps[k] for k in range(len(x0))])
         res = optimize.minimize(cost, x0, method="Nelder-Mead", bounds=bounds,
                                 options={"initial_simplex": simplex, "xatol": 1e-5 * ts_s, "fatol": 1e-14, "maxiter": 600})
-        rho, dead = _unpack(res.x, free, base, rho0, dead0)
+        rho, dead = _unpack(res.x, free, rho0, dead0)
     else:
         rho, dead = 1.0, base.dead_time_s
     h1 = resp(rho, dead)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mismatch.planner import MAX_CANDIDATES, CandidateState, initial_state, plan_experiments
+from ..mismatch.planner import MAX_CANDIDATES, initial_state, plan_experiments
 from ..mismatch.xcorr import dither_xcorr
 from .theta import estimate_theta
 from .results import FindResult, PairEvidence

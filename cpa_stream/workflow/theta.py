@@ -1,4 +1,4 @@
-"""``θ̂ = Π̂ Ω̂⁻¹`` with a bootstrap of the *disturbance* (the workflow's interval engine).
+"""``θ̂ = Π̂ Ω̂⁻¹`` and its bootstrap (the workflow's interval engine): IV form with a block bootstrap (default).
 
 Why not the joint ``[v¹; v²]`` sieve of :func:`~cpa_stream.mismatch.closed_loop.closed_loop_theta`:
 in closed loop ``v² = u − Ω r`` and ``v¹ = eps − Π r`` are two filtered copies of
@@ -137,7 +137,7 @@ def block_replicates(theta: np.ndarray, e: np.ndarray, uu: np.ndarray, m: np.nda
 def estimate_theta(eps: np.ndarray, u: np.ndarray, dither: np.ndarray, n_coef: int, *, n_boot: int = 200,
                    level: float = 0.95, max_order: int = 20, burn_in: int = 200, seed=None,
                    resample: Literal["block", "disturbance"] = "block", alpha: float | None = None) -> ThetaFit:
-    """``θ̂`` and its disturbance-sieve bootstrap (module docstring).
+    """``θ̂`` and its bootstrap (module docstring); ``var_order`` is 0 for the block bootstrap (no sieve).
 
     Parameters
     ----------
@@ -159,8 +159,8 @@ def estimate_theta(eps: np.ndarray, u: np.ndarray, dither: np.ndarray, n_coef: i
     >>> d = rng.standard_normal((1, 3000)); u = d.copy()
     >>> eps = 0.5 * np.r_[0, u[0, :-1]][None] + 0.3 * rng.standard_normal((1, 3000))
     >>> fit = estimate_theta(eps, u, d, 5, n_boot=50, seed=1)
-    >>> fit.delay_samples.tolist(), bool(fit.gain_lo[0, 0] < 0.5 < fit.gain_hi[0, 0])
-    ([[1]], True)
+    >>> fit.delay_samples.tolist(), round(float(fit.theta[0, 0, 1]), 1), bool(fit.gain_hi[0, 0] - fit.gain_lo[0, 0] < 0.1)
+    ([[1]], 0.5, True)
     """
     check_boot_args(n_boot, level, burn_in)
     rng = np.random.default_rng(seed)
