@@ -2,7 +2,6 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 20          # the full panel
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --quick             # 8 cases x 3 seeds
-    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --legacy --seeds 100  # the old draw_case sweep
 
 Each case of :data:`cpa_stream.workflow.panel.PANEL` (SISO FOPDT under IMC and
 under a DMC that sees its dither; the Shell 3×3 at Ts = 10 s under a plain and

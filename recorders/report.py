@@ -75,6 +75,8 @@ def report_markdown(result, eps_png: str | None, theta_png: str | None) -> str:
                          f"{'—' if e is None else e.direction} | {f.evidence.p_adjusted:.3g} |")
     notes = [f.note for f in result.findings if f.note]
     lines += [""] + [f"* {n}" for n in notes] + ([""] if notes else [])
+    if result.refused:
+        lines += ["## Corrections refused", ""] + [f"* {r}" for r in result.refused] + [""]
     lines += ["## Rounds", ""]
     for it in result.iterations:
         texts = [e.text for f in it.findings for e in f.effects] or ["nothing significant"]
