@@ -115,13 +115,25 @@ def iv_theta(e: np.ndarray, uu: np.ndarray, d: np.ndarray, n_coef: int):
 
 def block_replicates(theta: np.ndarray, e: np.ndarray, uu: np.ndarray, m: np.ndarray, z: np.ndarray, n_coef: int,
                      n_boot: int, rng, block: int | None = None) -> np.ndarray:
-    """``θ*`` (B, n_out, n_in, n_coef): moving blocks of ``v̂_t d_{t−k}`` through ``(Zᵀ U)⁻¹`` (module docstring)."""
+    """``θ*`` (B, n_out, n_in, n_coef): moving blocks of the dither-indexed products through ``(Zᵀ U)⁻¹``.
+
+    ``Zᵀ v̂`` is summed by *dither sample*: ``w_s[o, a, k] = d_a,s · v̂_o,s+k``, so ``Σ_s w_s`` is the same
+    sum as ``Σ_t v̂_t d_{t−k}``. For a white dither independent of the disturbance the ``w_s`` are
+    uncorrelated over ``s`` (``E[d_s d_s'] = 0``), while the products at one *time* are correlated
+    with those up to ``n_coef`` samples away (shared dither samples at different lags), which short
+    time blocks would cut. Blocks over ``s`` (default 10 samples) keep a coloured dither's short memory.
+    """
     v_hat = (e - fir_response(theta, uu))[:, n_coef - 1 :]
     v_hat = v_hat - v_hat.mean(axis=1, keepdims=True)
     n, n_out = v_hat.shape[1], v_hat.shape[0]
-    block = min(max(int(n_coef), 20) if block is None else int(block), n // 4)
-    prods = (v_hat.T[:, :, None] * z[:, None, :]).reshape(n, -1)     # (N, n_out·nd·n)
-    csum = np.concatenate([np.zeros((1, prods.shape[1])), np.cumsum(prods, axis=0)])
+    nd = z.shape[1] // n_coef
+    d0 = z.reshape(n, nd, n_coef)[:, :, 0]                  # d_s on the same rows as v̂
+    w = np.zeros((n, n_out, nd, n_coef))
+    for k in range(n_coef):
+        w[: n - k, :, :, k] = d0[: n - k, None, :] * v_hat[:, k:].T[:, :, None]
+    w = w.reshape(n, -1)
+    block = min(10 if block is None else int(block), n // 4)
+    csum = np.concatenate([np.zeros((1, w.shape[1])), np.cumsum(w, axis=0)])
     sums = csum[block:] - csum[:-block]
     nb = int(np.ceil(n / block))
     m_inv_t = np.linalg.inv(m).T
