@@ -174,8 +174,8 @@ def test_random_model_files_parse_and_round_trip_or_raise_config_error(top, elem
 
 
 @pytest.mark.parametrize("text, match", [
-    ("a = " + "[" * 50_000 + "\n", r"<string>: not valid TOML \(arrays or inline tables nested too deeply\)"),
-    ("ts_s = 1" + "0" * 5000 + "\n", r"<string>: not valid TOML \(Exceeds the limit \(4300 digits\)"),
+    ("a = " + "[" * 50_000 + "\n", r"<string>: not valid TOML: arrays or inline tables nested too deeply"),
+    ("ts_s = 1" + "0" * 5000 + "\n", r"<string>: not valid TOML: Exceeds the limit \(4300 digits\)"),
 ])
 def test_pathological_model_files_are_config_errors(text, match):
     from cpa_stream.config.model_file import loads_model

@@ -268,9 +268,8 @@ def test_no_eval_exec_or_pickle_anywhere_in_the_package():
 
 def test_config_and_model_files_are_parsed_with_tomllib():
     text = {p.relative_to(REPO).as_posix(): p.read_text() for p in _sources()}
-    assert "tomllib.loads" in text["cpa_stream/config/loops.py"]
-    if "cpa_stream/config/model_file.py" in text:
-        assert "tomllib" in text["cpa_stream/config/model_file.py"]
+    assert "tomllib.loads" in text["cpa_stream/config/toml.py"]           # the one TOML loader
+    assert "parse_toml" in text["cpa_stream/config/loops.py"] and "parse_toml" in text["cpa_stream/config/model_file.py"]
     other_parsers = {"toml", "tomli", "json5", "pyjson5", "yaml", "configparser"}
     bad = [f"{p.relative_to(REPO)} imports {name}" for p in _sources()
            for kind, name, _ in _calls_and_imports(p) if kind == "import" and name in other_parsers]

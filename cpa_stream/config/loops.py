@@ -35,7 +35,6 @@ Examples
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -44,6 +43,7 @@ from typing import Any, Literal
 from cpa_stream.assess.intervals import ALL_METHODS
 from cpa_stream.config.limits import check_bounds
 from cpa_stream.config.names import MAX_NAME_LENGTH, name_problem
+from cpa_stream.config.toml import parse_toml
 from cpa_stream.errors import ConfigError, PayloadError
 from cpa_stream.payload import parse_topic
 
@@ -434,15 +434,7 @@ def load_config(path_or_text: str | Path) -> PipelineConfig:
         text, origin = _read_text(path_or_text), str(path_or_text)
     else:
         text, origin = path_or_text, "<text>"
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config {origin}: not valid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses per nesting level of arrays / inline tables
-        raise ConfigError(f"config {origin}: not valid TOML: arrays or inline tables nested too deeply") from None
-    except ValueError as exc:  # an integer beyond sys.get_int_max_str_digits()
-        raise ConfigError(f"config {origin}: not valid TOML: {exc}") from None
-    return config_from_dict(doc)
+    return config_from_dict(parse_toml(text, f"config {origin}"))
 
 
 def _read_text(path: str | Path) -> str:

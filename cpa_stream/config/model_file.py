@@ -37,13 +37,13 @@ True
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cpa_stream.config.toml import parse_toml
 from cpa_stream.errors import ConfigError
 from cpa_stream.sim.transfer import (
     ContinuousTF,
@@ -247,14 +247,7 @@ def _controller(doc) -> ControllerSpec | None:
 
 def loads_model(text: str, *, source: str = "<string>") -> ProcessModel:
     """Parse model-file text (see the module docstring)."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
-    except RecursionError:  # tomllib recurses per nesting level of arrays / inline tables
-        raise ConfigError(f"{source}: not valid TOML (arrays or inline tables nested too deeply)") from None
-    except ValueError as exc:  # an integer beyond sys.get_int_max_str_digits()
-        raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    doc = parse_toml(text, source)
     unknown = sorted(set(doc) - TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {unknown}; expected some of {sorted(TOP_KEYS)}")

@@ -508,7 +508,7 @@ def refine_css(x: np.ndarray, h: int, p: int, q: int, theta: np.ndarray, max_ite
     h, p, q : int
         Hold-back (``h ≥ p``) and orders (``p + q ≥ 1``).
     theta : ndarray, shape (B, p+q)
-        Start ``[α, c]`` (SPEC sign), stationary and invertible.
+        Start ``[α, c]`` (the sign convention of docs/methods.md#conventions-and-signals), stationary and invertible.
     max_iter : int
     tol : float
         Stop a row when an accepted step lowers ``S`` by less than ``tol·S``.
