@@ -44,7 +44,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, verdict
+from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, band, verdict
 from cpa_stream.errors import ConfigError
 
 from recorders.timelines import PLANT_TIME, set_times
@@ -342,6 +342,7 @@ class LoopRankResult:
     order: int | None
     stationary: bool | None
     status: str
+    diagnosis: str = "–"
 
 
 def _f(x: Any) -> float:
@@ -359,10 +360,11 @@ def _status(rec: Mapping[str, Any], alarm_xi: float | None) -> str:
 
 
 def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: float | None = None,
-               band_method: str = BAND_METHOD) -> list[LoopRankResult]:
+               band_method: str | None = None) -> list[LoopRankResult]:
     """Loops ordered worst first: highest ξ, ties by name; loops without a ξ last.
 
-    ``latest`` maps each loop to its latest window record (or ``None``).
+    ``latest`` maps each loop to its latest window record (or ``None``); ``diagnosis`` is the
+    first recommendation of that window's diagnosis.
 
     Examples
     --------
@@ -374,11 +376,12 @@ def rank_loops(latest: Mapping[str, Mapping[str, Any] | None], *, alarm_xi: floa
     for loop, w in latest.items():
         w = w or {}
         h, st = w.get("harris") or {}, w.get("settling_time") or {}
-        lo, hi = ((h.get("ci") or {}).get(band_method) or (None, None))[:2]
+        lo, hi = band(h, band_method)           # the record's recommended interval unless one is named
         xi = _f(h.get("xi"))
         stat = w.get("stationary")
         rows.append((loop, xi, _f(lo), _f(hi), _f(h.get("eta")), _f(st.get("value")), w.get("order"),
-                     None if stat is None else bool(stat), _status(w, alarm_xi)))
+                     None if stat is None else bool(stat), _status(w, alarm_xi),
+                     (w.get("diagnosis") or {}).get("primary") or "–"))
     rows.sort(key=lambda r: (math.isnan(r[1]), -r[1] if not math.isnan(r[1]) else 0.0, r[0]))
     return [LoopRankResult(k + 1, *r) for k, r in enumerate(rows)]
 
@@ -387,26 +390,26 @@ def _cell(x: float, fmt: str) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
-def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
+def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None = None, band_method: str | None = None,
                      max_rows: int = 1000) -> str:
     """The ranking as a Markdown table (what the summary tab shows)."""
     alarm = f"alarm threshold ξ = {alarm_xi:g}; " if alarm_xi is not None else ""
     n_alarm = sum(1 for r in ranked if alarm_xi is not None and not math.isnan(r.xi) and r.xi > alarm_xi)
     head = [f"**{len(ranked)} loops**, worst Harris index first. {alarm}"
             f"{n_alarm} above alarm. ξ = 1 is minimum variance; η = 1/ξ. "
-            f"Interval: 95% {band_method}.", "",
-            "| # | loop | ξ | 95% interval | η | τ_s [samples] | order | stationary | status |",
-            "|---:|:---|---:|:---|---:|---:|---:|:---|:---|"]
+            f"Interval: 95% {band_method or 'as each record recommends'}.", "",
+            "| # | loop | ξ | 95% interval | η | τ_s [samples] | order | stationary | status | diagnosis |",
+            "|---:|:---|---:|:---|---:|---:|---:|:---|:---|:---|"]
     body = [f"| {r.rank} | {r.loop} | {_cell(r.xi, '.3g')} | [{_cell(r.ci_low, '.3g')}, {_cell(r.ci_high, '.3g')}] | "
             f"{_cell(r.eta, '.2f')} | {_cell(r.settling, '.0f')} | {r.order if r.order is not None else '–'} | "
-            f"{'–' if r.stationary is None else ('yes' if r.stationary else 'no')} | {r.status} |"
+            f"{'–' if r.stationary is None else ('yes' if r.stationary else 'no')} | {r.status} | {r.diagnosis} |"
             for r in ranked[:max_rows]]
     tail = [f"", f"… and {len(ranked) - max_rows} more loops (see `cpa-stream inspect`)."] if len(ranked) > max_rows else []
     return "\n".join(head + body + tail)
 
 
 def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] | None], *,
-                alarm_xi: float | None = None, band_method: str = BAND_METHOD, window: int | None = None,
+                alarm_xi: float | None = None, band_method: str | None = None, window: int | None = None,
                 plant_time_s: float | None = None, wall_time_ns: int | None = None, max_rows: int = 1000,
                 max_bars: int = 20) -> list[LoopRankResult]:
     """Write the plant summary (``summary/…``) for the latest window of every loop; returns the ranking.

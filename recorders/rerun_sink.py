@@ -429,7 +429,8 @@ class RerunSink:
         active, so the recording opens on it (call it so once, at the end: a live viewer is not
         pulled from tab to tab while someone reads it).
         """
-        ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi, band_method=self.band_method,
+        ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi,
+                             band_method=None if self.band_method == BAND_METHOD else self.band_method,
                              window=self.window_now if window is None else window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
                              wall_time_ns=wall_time_ns)
         worst = next((r.loop for r in ranked if not math.isnan(r.xi)), None)
