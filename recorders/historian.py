@@ -182,6 +182,8 @@ def record(
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     on_ready: Callable[[], None] | None = None,
     match_grace_s: float = DEFAULT_GRACE_S,
+    on_progress: Callable[[int, int, float], None] | None = None,
+    progress_s: float = 2.0,
 ) -> RecordResult:
     """Subscribe ``key_expr`` on ``session`` and record until stopped.
 
@@ -189,7 +191,8 @@ def record(
     ``duration_s`` seconds, whichever comes first. ``on_ready`` is called once
     the subscriber is declared (the CLI prints a line tests wait for). When no
     message arrived within ``match_grace_s`` seconds (``<= 0``: never), it warns
-    once, saying whether any peer is connected at all.
+    once, saying whether any peer is connected at all. ``on_progress(messages,
+    payload_bytes, elapsed_s)`` is called every ``progress_s`` seconds (live count and rate).
 
     Returns
     -------
@@ -200,7 +203,7 @@ def record(
     sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY))
     start = time.monotonic()
     deadline = None if duration_s is None else start + duration_s
-    last_flush = last_duty = start
+    last_flush = last_duty = last_progress = start
     idle = _IDLE_SLEEP_S[0]
     warned = False
     if on_ready is not None:
@@ -225,6 +228,9 @@ def record(
                 if now - last_flush >= flush_s:
                     hist.flush()
                     last_flush = now
+                if on_progress is not None and now - last_progress >= progress_s:
+                    on_progress(hist.messages, hist.payload_bytes, now - start)
+                    last_progress = now
             if sample is None:
                 stop.wait(idle)
                 idle = min(2 * idle, _IDLE_SLEEP_S[1])

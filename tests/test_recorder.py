@@ -306,3 +306,37 @@ def test_a_router_session_routes_between_two_clients():
         wait_until(lambda: pub.matching_status.matching, 60, "the publisher of client a to match client b's subscriber")
         pub.put(payload(1))
         assert sub.recv().payload.to_bytes() == payload(1)
+
+
+def test_the_historian_reports_its_live_count_and_rate(tmp_path):
+    """``record`` shows progress: ``on_progress(messages, bytes, elapsed)`` every ``progress_s`` while recording."""
+    import threading
+
+    import zenoh
+    from helpers_zenoh import free_port, loopback_config
+
+    from cpa_stream.payload import encode_samples
+    from recorders.historian import record
+
+    seen, stop = [], threading.Event()
+
+    def progress(messages, payload_bytes, elapsed_s):
+        seen.append((messages, payload_bytes, elapsed_s))
+        if len(seen) >= 2:
+            stop.set()
+
+    with zenoh.open(loopback_config(free_port())) as session:
+        pub = session.declare_publisher("plant/a/L/y")
+
+        def publish():
+            k = 0
+            while not stop.is_set():
+                pub.put(encode_samples([float(k)], [0.5]))
+                k += 1
+                stop.wait(0.01)
+
+        threading.Thread(target=publish, daemon=True).start()
+        res = record(session, "plant/**", tmp_path / "p.mcap", stop_event=stop, duration_s=120, progress_s=0.3,
+                     on_progress=progress)
+    assert len(seen) >= 2 and seen[-1][0] >= seen[0][0] and seen[-1][2] > seen[0][2]
+    assert res.messages >= seen[-1][0] > 0

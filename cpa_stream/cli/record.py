@@ -42,9 +42,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--chunk-kb", type=int, default=1024, metavar="KB", help="MCAP chunk size (default 1024 kB)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the counts as JSON ('-' for stdout)")
+    p.add_argument("--quiet", action="store_true", help="no live progress line (count and rate every 2 s)")
     add_zenoh_args(p, "station")
     add_grace_arg(p)
     return p
+
+
+def _progress_line():
+    """A live ``N messages, R msg/s, B bytes`` line on stderr (rewritten in place on a terminal)."""
+    state = {"n": 0, "t": 0.0}
+
+    def show(messages: int, payload_bytes: int, elapsed_s: float) -> None:
+        rate = (messages - state["n"]) / max(elapsed_s - state["t"], 1e-9)
+        state.update(n=messages, t=elapsed_s)
+        line = (f"cpa-stream record: {messages} messages ({rate:.0f} msg/s now), {payload_bytes / 1e6:.2f} MB, "
+                f"{elapsed_s:.0f} s")
+        if sys.stderr.isatty():
+            sys.stderr.write("\r" + line)
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    return show
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
                 rotate_s=args.rotate_s, stop_event=stop, max_messages=args.max_messages,
                 duration_s=args.duration, chunk_size=args.chunk_kb * 1024, match_grace_s=args.match_grace,
                 on_ready=lambda: print(f"{READY_LINE} {args.key} -> {args.out}", file=sys.stderr, flush=True),
+                on_progress=None if args.quiet else _progress_line(),
             )
+        if not args.quiet and sys.stderr.isatty():
+            sys.stderr.write("\n")
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
