@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from cpa_stream.cli.main import main
 from replay.rrd import merge_recordings, read_recording, union_recordings
 from cpa_stream.errors import DataFileError
 from cpa_stream.cli.options import add_rerun_args, recording_target
@@ -190,3 +191,19 @@ def test_a_window_stored_twice_in_one_file_follows_the_cross_file_rule_not_the_l
     with pytest.raises(DataFileError, match=r"loop 'FIC101' window 2: two different assessments, in .*clash\.rrd "
                                             r"and .*clash\.rrd"):
         read_recording(clash)
+
+
+def test_compare_shows_two_runs_of_one_loop_side_by_side(tmp_path, capsys):
+    """Before/after: two different assessments of the same windows are not an error with --compare."""
+    before = {w: _assessed(w) for w in range(3)}
+    after = copy.deepcopy(before)
+    for w in after.values():
+        w["harris"]["xi"] += 0.5
+    a, b = _save(tmp_path, "before.rrd", before), _save(tmp_path, "after.rrd", after)
+    assert main(["inspect", a, b, "--compare", "--json", str(tmp_path / "c.json")]) == 0
+    out = capsys.readouterr().out
+    assert "before.rrd: ξ [interval] verdict" in out and "Δξ (after.rrd − before.rrd)" in out and "+0.500" in out
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["compare"] == ["before.rrd", "after.rrd"] and len(doc["rows"]) == 3
+    assert doc["rows"][0]["delta_xi"] == pytest.approx(0.5)
+    assert main(["inspect", a, b]) == 2            # without --compare, two assessments of one window are refused
