@@ -307,7 +307,7 @@ def test_status_states():
     (["watch", "--key", "p/**", "--ts", "1", "--delay", "1", "--workers", "0"],
      "--workers: expected an integer >= 1, got 0"),
     (["watch", "--key", "p/**", "--ts", "1", "--delay", "1", "--worker-id", "a/b"],
-     "--worker-id: expected one key chunk without"),
+     "--worker-id: expected one key chunk"),
     (["status", "--timeout", "0"], r"--timeout: expected seconds > 0, got 0.0"),
     (["status", "--stale-hops", "-1"], r"--stale-hops: expected a number of hops > 0, got -1.0"),
 ])

@@ -190,7 +190,7 @@ def assess_mc_window(
     >>> y = get_scenario("harris-example").simulate(200, seed=1).y[0]
     >>> rec = assess_mc_window(y, 0, delay_samples=4, config=AssessmentConfig(reps=99, order=4), seed=2)
     >>> sorted(rec.ci["xi"]), rec.order
-    (['bc_normal', 'bc_percentile', 'delta', 'normal', 'normal_method', 'percentile'], 4)
+    (['basic_log', 'bc_normal', 'bc_percentile', 'delta', 'normal', 'normal_method', 'percentile'], 4)
     """
     y = np.asarray(y, dtype=float)
     try:
