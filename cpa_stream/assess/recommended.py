@@ -1,6 +1,6 @@
 """The interval each window record names as its own (``harris.method``, ``settling_time.method``).
 
-Chosen from the validation panel (``docs/validation.md#the-default``), not from
+Chosen from the validation panel (``docs/validation.md#the-default-and-why``), not from
 one loop; the viewer draws it and the verdict uses it. A run that did not
 compute the recommended method names the first of a fixed fallback order.
 Kept apart from :mod:`cpa_stream.assess.intervals` so that :mod:`cpa_stream.assess.results`

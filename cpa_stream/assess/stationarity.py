@@ -1,6 +1,6 @@
 """Per-window stationarity: ADF and two KPSS variants, one documented decision rule.
 
-Rule (calibrated on the validation panel, ``docs/validation.md#stationarity``):
+Rule (calibrated on the validation panel, ``docs/validation.md#stationarity-test-calibrated-on-the-panel``):
 
 ===============================  ===============================  ================  ======================
 ADF (H0: unit root; AIC lag)     KPSS                             ``verdict``       ``stationary`` / diff.
