@@ -228,7 +228,7 @@ def test_published_windows_equal_the_pipeline_on_the_same_data(run):
             point, ref_point = d["assessment"].pop("point"), rec.pop("point")
             assert d["assessment"] == rec, (loop, d["window"])
             assert point["order"] == ref_point["order"]
-            assert point["xi"] == pytest.approx(ref_point["xi"], rel=1e-9)
+            assert point["sigma2"] == pytest.approx(ref_point["sigma2"], rel=1e-9)   # the record keeps one ξ
 
 
 def test_each_worker_wrote_its_own_recording_and_they_merge_by_loop(run):

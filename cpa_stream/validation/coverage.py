@@ -26,7 +26,7 @@ Examples
 >>> cfg = CoverageStudyConfig(n_values=(200,), mc=4, assessment=AssessmentConfig(reps=39, order=4), seed=1)
 >>> res = coverage_study(cfg)
 >>> res.by_n[200].truth.n, sorted(res.by_n[200].methods)[:2]
-(4, ['bc_normal', 'bc_percentile'])
+(4, ['basic_log', 'bc_normal'])
 """
 from __future__ import annotations
 
