@@ -7,7 +7,7 @@ import textwrap
 import numpy as np
 import pytest
 import zenoh
-from helpers_zenoh import START_S, free_port, loopback_config, spawn_program
+from helpers_zenoh import START_S, free_port, loopback_config, spawn_program, wait_until
 
 from cpa_stream.bus.results_bus import ResultsBus, result_documents
 from cpa_stream.assess.verdict import verdict
@@ -125,6 +125,8 @@ def test_source_over_overlapping_keys_takes_each_sample_once(handler):
         try:
             proc.wait_for("sent", timeout=START_S)
             assert src.wait_for(201, timeout_s=120), f"201 messages awaited, got {len(got)}"
+            # the delete rides the other subscriber: with callback handlers it may land after the 201st message
+            wait_until(lambda: src.stats.deletes >= 1, 120, "the delete of plant/a/L1/y")
             stats = src.stop()
             proc.release()
             rc, _, err = proc.finish(timeout=60)
