@@ -75,6 +75,7 @@ def css_residuals(x, ar, ma, hold_back):
         pytest.param([1, -1.0, 0.5], [1, -0.3], 0.03, id="arma21"),
     ],
 )
+@pytest.mark.slow   # statsmodels' exact ML fit is the reference (seconds each)
 def test_well_identified_models_match_statsmodels_ml(ar_true, ma_true, coef_atol):
     p, q = len(ar_true) - 1, len(ma_true) - 1
     y = simulate(ar_true, ma_true, 1000, seeds=[0, 1, 2], sigma=1.0)

@@ -63,6 +63,7 @@ def test_well_conditioned_fits_equal_the_reference(ar, ma):
     assert n_iter == n_iter0
 
 
+@pytest.mark.slow   # a thousand ARMA(5,5) refits and the numpy reference
 def test_bootstrap_refits_of_the_worked_example_match_the_reference():
     """Warm-started ARMA(5,5) refits of replicates, as the bootstrap runs them: same objective and ξ."""
     ctrl_den = np.array([0.33, -0.1, 0.0, 0.0, -0.23])

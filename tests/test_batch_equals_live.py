@@ -61,6 +61,7 @@ _batch = st.integers(0, 6).flatmap(lambda e: st.integers(max(1, 10**e // 10 * (e
        two=st.booleans())
 @example(n=12_000, batch=12_000, seed=0, holes=[], two=False)
 @example(n=12_000, batch=10**6, seed=1, holes=[(3000, 2000)], two=True)
+@pytest.mark.slow   # a property test over batch sizes 1..10**6
 def test_any_batch_size_gives_the_live_windows(n, batch, seed, holes, two):
     t, sig = _series(n, holes, seed, ("y", "u") if two else ("y",))
     if batch == 1 and t.size > 3000:              # one add per sample: keep the example cheap

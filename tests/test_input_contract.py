@@ -21,6 +21,8 @@ from cpa_stream.cli.contract import EPILOG
 from cpa_stream.cli.main import COMMANDS
 from recorders.mcap_log import McapLogWriter, write_signals
 
+pytestmark = pytest.mark.slow   # every test runs the real CLI in a subprocess on real logs
+
 ROOT = Path(__file__).resolve().parents[1]
 Y, U = "plant/a/L1/y", "plant/a/L1/u"
 FAST = ["--reps", "40", "--stationarity", "off", "--max-order", "5"]

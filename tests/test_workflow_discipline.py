@@ -19,6 +19,8 @@ from cpa_stream.mismatch.workflow.panel import backlash, panel_case
 from cpa_stream.mismatch.workflow.run import _final_check
 from cpa_stream.mismatch.workflow.theta import estimate_theta
 
+pytestmark = pytest.mark.slow   # whole mismatch workflows on simulated closed loops (statistical)
+
 
 @pytest.fixture(scope="module")
 def runs():
