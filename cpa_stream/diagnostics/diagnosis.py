@@ -228,15 +228,17 @@ class _Computed:
     sensitivity: HarrisSensitivity | None
 
 
-def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating) -> _Computed:
+def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating, validity=None,
+             judge_stiction: bool = True) -> _Computed:
     pv = np.asarray(pv, dtype=float)
-    validity = check_validity(pv, op=op, t=t, ts_s=None if t is None else ts_s, op_limits=op_limits)
+    if validity is None:
+        validity = check_validity(pv, op=op, t=t, ts_s=None if t is None else ts_s, op_limits=op_limits)
     if not validity.assessable or pv.size < 64:
         return _Computed(validity, None, None, None)
     e = pv - np.mean(pv) if sp is None else np.asarray(sp, dtype=float) - pv
     osc = detect_oscillation(e, ts_s=ts_s)
-    sti = None if op is None else detect_stiction(op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0),
-                                                  integrating=integrating)
+    sti = None if op is None or not judge_stiction else detect_stiction(
+        op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0), integrating=integrating)
     sens = None
     if delay_samples is not None:
         try:
@@ -249,15 +251,18 @@ def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating) -> _Com
 def diagnose_window(pv, op=None, sp=None, t=None, *, name: str = "loop", ts_s: float = 1.0,
                     delay_samples: int | None = None, xi: float | None = None, settling_time_s: float | None = None,
                     settling_limit_s: float | None = None, op_limits: tuple[float, float] | None = None,
-                    integrating: bool = False, shared_with: Sequence[str] = ()) -> LoopDiagnosis:
+                    integrating: bool = False, shared_with: Sequence[str] = (), validity: ValidityResult | None = None,
+                    judge_stiction: bool = True) -> LoopDiagnosis:
     """Validity, oscillation, stiction (with OP) and horizon sensitivity (with ``delay_samples``) of one window.
 
     The oscillation and the ξ sensitivity are computed on the control error
     ``sp − pv`` when a set-point is given, else on the mean-removed PV. ``t``
     (time stamps) must be in seconds, like ``ts_s``. ``delay_samples`` is the
     Harris horizon ``b``; the stiction cross-correlation removes ``b − 1`` samples.
+    ``validity`` passes a check the caller already made; ``judge_stiction=False``
+    skips the stiction tests (a dithered loop: the excitation looks like a stick-slip cycle).
     """
-    c = _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating)
+    c = _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating, validity, judge_stiction)
     return diagnose_loop(name, validity=c.validity, oscillation=c.oscillation, stiction=c.stiction,
                          sensitivity=c.sensitivity, xi=xi, settling_time_s=settling_time_s,
                          settling_limit_s=settling_limit_s, shared_with=shared_with)

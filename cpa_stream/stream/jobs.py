@@ -30,10 +30,7 @@ from cpa_stream.assess.assessment import AssessmentConfig, assess_window
 from cpa_stream.config import GroupConfig, LoopConfig
 from cpa_stream.errors import CpaError
 from cpa_stream.assess.indices import SETTLING_REJECT_SAMPLES, harris_index
-from cpa_stream.diagnostics.deadtime import harris_sensitivity
-from cpa_stream.diagnostics.diagnosis import diagnose_loop
-from cpa_stream.diagnostics.oscillation import detect_oscillation
-from cpa_stream.diagnostics.stiction import detect_stiction
+from cpa_stream.diagnostics.diagnosis import diagnose_loop, diagnose_window
 from cpa_stream.assess.validity import check_validity
 from cpa_stream.stream.records import WindowResult
 from cpa_stream.assess.stationarity import check_stationarity
@@ -153,26 +150,20 @@ def _assessed_signal(unit: LoopConfig, snap: WindowSnapshot) -> tuple[np.ndarray
 
 def _diagnosis(unit: LoopConfig, snap: WindowSnapshot, validity, assessment) -> dict[str, Any] | None:
     """The window's ordered findings (validity, oscillation, stiction, b sensitivity, tuning)."""
-    if not unit.diagnostics and validity.assessable:
-        return None
-    y, u, r = snap.values["y"], snap.values.get("u"), snap.values.get("r")
-    e = y - np.mean(y) if r is None else r - y
+    if not unit.diagnostics:
+        return None if validity.assessable else diagnose_loop(unit.name, validity=validity).to_dict()
     xi = tau_s = None
     if assessment is not None and hasattr(assessment, "harris"):
         xi = float(assessment.harris["xi"].value)
         tau = float(assessment.settling_time.value)
         tau_s = tau * unit.ts_s if np.isfinite(tau) else None
-    if not validity.assessable or not unit.diagnostics:
-        return diagnose_loop(unit.name, validity=validity).to_dict()
     try:
-        osc = detect_oscillation(e, ts_s=unit.ts_s)
-        dithered = bool({"ud", "rd"} & set(unit.signals))   # a deliberate excitation looks like a stick-slip cycle
-        sti = None if u is None or dithered else detect_stiction(u, y, r, delay_samples=max(unit.delay_samples - 1, 0))
-        sens = harris_sensitivity(e, unit.delay_samples)
+        return diagnose_window(snap.values["y"], op=snap.values.get("u"), sp=snap.values.get("r"), name=unit.name,
+                               ts_s=unit.ts_s, delay_samples=unit.delay_samples, xi=xi, settling_time_s=tau_s,
+                               settling_limit_s=SETTLING_REJECT_SAMPLES * unit.ts_s, op_limits=unit.op_limits,
+                               validity=validity, judge_stiction=not {"ud", "rd"} & set(unit.signals)).to_dict()
     except CpaError as exc:
         return {"items": [], "primary": None, "error": f"{type(exc).__name__}: {exc}"}
-    return diagnose_loop(unit.name, validity=validity, oscillation=osc, stiction=sti, sensitivity=sens, xi=xi,
-                         settling_time_s=tau_s, settling_limit_s=SETTLING_REJECT_SAMPLES * unit.ts_s).to_dict()
 
 
 def run_window(job: WindowJob, assess: Assess) -> WindowResult:
