@@ -309,20 +309,35 @@ class WorkerPresence:
 
     def __init__(self, session: zenoh.Session, worker_id: str, shard: Shard, config: PipelineConfig, *,
                  prefix: str = "cpa", stats: Callable[[], dict] | None = None,
-                 resumed: Mapping[str, int] | None = None, not_resumable: Iterable[str] = ()):
+                 resumed: Mapping[str, int] | None = None, not_resumable: Iterable[str] = (),
+                 extra: Callable[[], dict] | None = None):
         self.worker_id, self.shard, self.prefix = worker_id, shard, prefix
-        self._stats = stats
+        self._stats, self._extra = stats, extra
         self._lock = threading.Lock()
         self.started_s = time.time()
         self.resumed = dict(resumed or {})
         self.not_resumable = sorted(not_resumable)
         self.lost_windows: dict[str, int] = {}
-        self._loops: dict[str, dict[str, Any]] = {
-            u.name: {"window": None, "end_s": None, "published_s": None, "state": "waiting",
-                     "hop_s": u.hop * u.ts_s, "window_s": u.window * u.ts_s} for u in config.units}
+        self._loops: dict[str, dict[str, Any]] = {u.name: self._entry(u) for u in config.units}
         key = workers_key(prefix, worker_id)
         self._token = session.liveliness().declare_token(key)
         self._queryable = session.declare_queryable(key, self._on_query)
+
+    @staticmethod
+    def _entry(unit) -> dict[str, Any]:
+        return {"window": None, "end_s": None, "published_s": None, "state": "waiting",
+                "hop_s": unit.hop * unit.ts_s, "window_s": unit.window * unit.ts_s}
+
+    def hold(self, loop: str, unit, *, epoch: int | None = None, resumed: int | None = None) -> None:
+        """A fleet worker took ``loop`` over (after window ``resumed``, under ``epoch``)."""
+        with self._lock:
+            self._loops[loop] = {**self._entry(unit), "window": resumed, "epoch": epoch, "since_s": time.time(),
+                                 "state": "waiting" if resumed is None else "taken over"}
+
+    def release(self, loop: str) -> None:
+        """A fleet worker gave ``loop`` away."""
+        with self._lock:
+            self._loops.pop(loop, None)
 
     def note(self, loop: str, record: Mapping[str, Any], state: str) -> None:
         """After each published window: remember it; count windows a resume could not recompute."""
@@ -335,6 +350,8 @@ class WorkerPresence:
                 log.warning("%s: windows %d..%d could not be recomputed after the restart (no history)", loop,
                             self.resumed[loop] + 1, w - 1)
             entry.update(window=w, end_s=record.get("end_s"), published_s=time.time(), state=state)
+            if "epoch" in record:
+                entry["epoch"] = record["epoch"]
 
     def note_lost(self, loop: str, count: int) -> None:
         """``count`` windows after the resume point of ``loop`` can no longer be computed (no history)."""
@@ -355,6 +372,8 @@ class WorkerPresence:
                 doc["stats"] = self._stats()
             except Exception:  # a failing counter must not hide the worker
                 log.exception("worker stats failed")
+        if self._extra is not None:
+            doc.update(self._extra())
         return doc
 
     def _on_query(self, query: zenoh.Query) -> None:

@@ -60,6 +60,23 @@ def _entry(loop: str, e: Any) -> dict[str, Any]:
            "state": _opt(e, "state", lambda v: isinstance(v, str) and len(v) <= 64, "a short string", where)}
     for k in _ENTRY_NUMBERS:
         out[k] = _opt(e, k, _is_num, "a finite number", where)
+    out["epoch"] = _opt(e, "epoch", lambda v: _is_int(v) and v >= 0, "an integer >= 0", where)
+    return out
+
+
+def _handover(h: Any) -> dict[str, Any]:
+    if not isinstance(h, dict):
+        raise WorkerDocumentError(f"a handover must be an object, got {type(h).__name__}")
+    out = {"at_s": _opt(h, "at_s", _is_num, "a finite number", "handover: "),
+           "first_window_s": _opt(h, "first_window_s", _is_num, "a finite number", "handover: "),
+           "reason": _opt(h, "reason", lambda v: isinstance(v, str) and len(v) <= 64, "a short string", "handover: ")}
+    for k in ("gained", "lost", "held"):
+        out[k] = _opt(h, k, lambda v: _is_int(v) and v >= 0, "an integer >= 0", "handover: ")
+    for k in ("joined", "left"):
+        v = h.get(k) or []
+        if not isinstance(v, list) or len(v) > 4096 or not all(isinstance(x, str) and len(x) <= 256 for x in v):
+            raise WorkerDocumentError(f"handover: {k!r} must be a list of worker ids")
+        out[k] = list(v)
     return out
 
 
@@ -97,6 +114,15 @@ def parse_worker_document(data: bytes) -> dict[str, Any]:
     stats = _opt(doc, "stats", lambda v: isinstance(v, dict), "an object")
     stats = {} if stats is None else stats
     out["stats"] = {"queue_depth": _opt(stats, "queue_depth", _is_int, "an integer", "stats: ")}
+    members = doc.get("members")
+    if members is not None and (not isinstance(members, list) or len(members) > 4096
+                                or not all(isinstance(m, str) and len(m) <= 256 for m in members)):
+        raise WorkerDocumentError("'members' must be a list of worker ids")
+    out["members"] = members
+    handovers = doc.get("handovers") or []
+    if not isinstance(handovers, list) or len(handovers) > 1000:
+        raise WorkerDocumentError("'handovers' must be a list of at most 1000 handovers")
+    out["handovers"] = [_handover(h) for h in handovers]
     out["lost_windows"] = _counts(doc, "lost_windows")
     out["resumed"] = _counts(doc, "resumed")
     return out

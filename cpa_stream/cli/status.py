@@ -11,6 +11,10 @@ Built on Zenoh queries only (nothing is stored, nothing is written):
 owns with the last window published). With ``--config`` every configured loop
 is listed, so a loop that no live worker owns shows up as ``unassessed``.
 
+Workers started with ``watch --fleet`` also list the fleet's members and
+their last handovers (when, why, how many loops taken and given away, and how
+long until the first window of a taken loop was published).
+
 States: ``ok`` (last window recent), ``waiting`` (owned, no window yet: the first
 window needs ``window`` samples), ``stale`` (no window for ``--stale-hops`` hops
 of plant time), ``error`` / ``not assessed`` (the last window failed or was
@@ -142,6 +146,20 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip() for line in [head, *body])
 
 
+def _handover_lines(workers: list[dict[str, Any]]) -> list[str]:
+    """One line per fleet worker: its members and its last handovers (UTC wall time, loops taken / given away)."""
+    lines = []
+    for w in workers:
+        if "members" not in w:
+            continue
+        last = [f"{time.strftime('%H:%M:%S', time.gmtime(h['at_s']))} {h.get('reason') or ''} "
+                f"+{h.get('gained') or 0}/-{h.get('lost') or 0}"
+                + (f" (first window {h['first_window_s']:.1f} s later)" if h.get("first_window_s") is not None else "")
+                for h in w["handovers"][-3:] if h.get("at_s") is not None]
+        lines.append(f"fleet {w['worker']}: {len(w['members'])} member(s); handovers " + ("; ".join(last) or "none"))
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
     from cpa_stream.config import load_config
 
@@ -161,7 +179,9 @@ def run(args: argparse.Namespace) -> int:
     rows = loop_states(docs, configured, stale_hops=args.stale_hops)
     workers = [{"worker": wid, "shard": d.get("shard"), "host": d.get("host"), "pid": d.get("pid"),
                 "loops": len(d.get("loops") or {}), "queue_depth": (d.get("stats") or {}).get("queue_depth"),
-                "lost_windows": d.get("lost_windows") or {}, "state": "alive"} for wid, d in sorted(docs.items())]
+                "lost_windows": d.get("lost_windows") or {}, "state": "alive",
+                **({"members": d["members"], "handovers": d["handovers"]} if d.get("members") is not None else {})}
+               for wid, d in sorted(docs.items())]
     workers += [{"worker": wid, "shard": None, "host": None, "pid": None, "loops": None, "queue_depth": None,
                  "lost_windows": {}, "state": "silent"} for wid in alive if wid not in docs]
     out = sys.stderr if args.json == "-" else sys.stdout
@@ -172,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         counts[r["state"]] = counts.get(r["state"], 0) + 1
     print("loops: " + ", ".join(f"{k} {n}" for k, n in sorted(counts.items())), file=out)
+    for line in _handover_lines(workers):
+        print(line, file=out)
     write_json({"workers": workers, "loops": rows, "counts": counts, "malformed": malformed}, args.json)
     return 0
 

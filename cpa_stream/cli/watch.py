@@ -79,8 +79,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--signals", action="store_true", help="also log the raw signals to the recording at the end")
     w = p.add_argument_group("workers", "sharing a plant among workers (docs/scaling.md)")
     w.add_argument("--shard", default="1/1", metavar="K/N", help="assess only the loops of shard K of N (default 1/1)")
+    w.add_argument("--fleet", action="store_true",
+                   help="share the configured loops with the other --fleet workers on the bus and take over for "
+                        "them when they stop (ownership by rendezvous hashing of the live members; needs t0_s)")
+    w.add_argument("--fleet-settle", type=float, default=3.0, metavar="S",
+                   help="--fleet: seconds to gather the other members before taking loops (default 3)")
     w.add_argument("--worker-id", default=None, metavar="ID",
-                   help="name on cpa/@workers/<ID> (default <host>-shard<K>of<N>)")
+                   help="name on cpa/@workers/<ID> (default <host>-shard<K>of<N>, with --fleet <host>-<pid>)")
     w.add_argument("--workers", type=int, default=1, metavar="P",
                    help="assessments in parallel on worker processes (default 1: one thread)")
     w.add_argument("--state", default=None, metavar="FILE",
@@ -109,6 +114,16 @@ def _check(args) -> None:
         raise InvalidParameterError(f"--discover: expected seconds > 0, got {args.discover}")
     if args.workers < 1:
         raise InvalidParameterError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.fleet and args.loops_config is None:
+        raise InvalidParameterError("--fleet: needs --config (every member must know every loop)")
+    if args.fleet and args.shard.strip() != "1/1":
+        raise InvalidParameterError(f"--fleet / --shard: choose one; a fleet shares loops by its live members, "
+                                    f"--shard {args.shard} splits them statically")
+    if args.fleet and args.resume_from_bus:
+        raise InvalidParameterError("--fleet / --resume-from-bus: a fleet worker always resumes from the windows "
+                                    "the fleet published; --resume-from-bus is for --shard workers")
+    if not args.fleet_settle >= 0:
+        raise InvalidParameterError(f"--fleet-settle: expected seconds >= 0, got {args.fleet_settle}")
     if args.worker_id is not None and (problem := name_problem(args.worker_id)) is not None:
         raise InvalidParameterError(f"--worker-id: expected one key chunk, {args.worker_id!r}: {problem}")
 
@@ -148,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     start = time.monotonic()
     try:
         with open_from_args(args, "station") as session:
-            res = _watch(session, args, config, shard, stop, start)
+            if args.fleet:
+                res = _watch_fleet(session, args, config, stop, start)
+            else:
+                res = _watch(session, args, config, shard, stop, start)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
@@ -209,6 +227,47 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
               f"{worker.presence.lost_windows or 'none'}; ignored bus claims {sorted(worker.ignored_claims) or 'none'}",
               file=sys.stderr)
     worker.close()
+    if bus is not None:
+        res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
+        bus.close()
+    return res
+
+
+def _watch_fleet(session, args, config, stop: threading.Event, start: float):
+    """``--fleet``: hold the loops the live members give this worker, follow membership (cpa_stream.bus.fleet)."""
+    from cpa_stream.bus.fleet import FleetWorker, check_fleet_config, default_fleet_id
+    from cpa_stream.bus.matching import recorder_alone_message
+    from cpa_stream.bus.results_bus import ResultsBus
+    from cpa_stream.bus.worker import covering_keys
+    from cpa_stream.bus.zenoh_source import ZenohSource, keys_for_config
+    from cpa_stream.cli.options import open_sink
+    from cpa_stream.stream.runner import StreamRunner
+
+    check_fleet_config(config)
+    fleet = FleetWorker(session, config, worker_id=args.worker_id or default_fleet_id(), prefix=args.results_prefix,
+                        history_timeout_s=args.history_timeout, settle_s=args.fleet_settle, state_path=args.state)
+    bus = None if args.no_results else ResultsBus(session, args.results_prefix)
+    runner = StreamRunner(config, sink=open_sink(args, "cpa-stream-watch", config, default_save="watch.rrd"),
+                          bus=fleet.guard(bus), tap_signals=args.signals, workers=args.workers,
+                          on_record=fleet.on_record, active=())
+    keys, _ = covering_keys(keys_for_config(config), args.max_subscriptions)
+    source = ZenohSource(session, fleet.attach(runner), keys).start()
+    print(f"{READY_LINE} {' '.join(keys)} (fleet, {len(config.units)} loops configured, worker {fleet.worker_id})",
+          file=sys.stderr, flush=True)
+    fleet.start()
+    _wait(stop, source, runner, args.duration, start, alone=lambda: recorder_alone_message(
+        session, " ".join(source.keys), args.match_grace), grace_s=args.match_grace)
+    fleet.stop()                     # nothing moves while the last rows are assessed
+    stats = source.stop()
+    res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
+                              "worker": fleet.report()})
+    res.extra["worker"].update(fenced_windows=fleet.report()["fenced_windows"],
+                               suppressed_windows=fleet.report()["suppressed_windows"])
+    moves = fleet.moves
+    print(f"cpa-stream watch: fleet worker {fleet.worker_id}: {len(moves)} membership change(s), took "
+          f"{sum(m['gained'] for m in moves)} loop(s), gave away {sum(m['lost'] for m in moves)}; lost windows "
+          f"{fleet.lost_windows or 'none'}", file=sys.stderr)
+    fleet.close()
     if bus is not None:
         res.extra["results_bus"] = {"published": bus.published, "queries": bus.queries}
         bus.close()

@@ -122,11 +122,10 @@ class Pipeline:
         self._on_result = on_result or self.results.put
         self._on_event = on_event or self.events.put
         self._assess = assess or default_assess
-        self._units = {u.name: _Unit(u) for u in config.units}
+        self._units: dict[str, _Unit] = {}
         self._routes: dict[str, list[tuple[_Unit, str]]] = {}
-        for unit in self._units.values():
-            for role, topic in unit.cfg.signals.items():
-                self._routes.setdefault(topic, []).append((unit, role))
+        for u in config.units:
+            self._add(u)
         self._lock = threading.Lock()
         self.bad_messages = 0
         self.unknown_topics: Counter = Counter()
@@ -136,6 +135,79 @@ class Pipeline:
             functools.partial(run_window, assess=self._assess), self._on_result, on_event=self._scheduler_event,
             max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=_window_of,
             limits={u.name: (u.max_backlog, u.backlog) for u in config.units}, workers=workers, executor=executor)
+
+    # ------------------------------------------------------------ units
+    def _add(self, cfg: LoopConfig | GroupConfig, routed: bool = True) -> None:
+        unit = self._units[cfg.name] = _Unit(cfg)
+        if routed:
+            self._route(unit)
+
+    def _route(self, unit: _Unit) -> None:
+        for role, topic in unit.cfg.signals.items():
+            routes = self._routes.setdefault(topic, [])
+            if not any(u is unit for u, _ in routes):
+                routes.append((unit, role))
+
+    def add_units(self, units, *, routed: bool = True) -> None:
+        """Start assessing ``units`` (loop / group configs) from their next sample on (a fleet worker's takeover).
+
+        A unit already present is left as it is. Its aligner starts empty. With
+        ``routed=False`` messages on its topics do not reach it yet: feed its
+        history with :meth:`feed_units`, then :meth:`route` it, so that samples of
+        a topic another unit already reads go to the new one in time order.
+        """
+        with self._lock:
+            for cfg in units:
+                if cfg.name not in self._units:
+                    self._add(cfg, routed)
+                    self._scheduler.set_limit(cfg.name, (cfg.max_backlog, cfg.backlog))
+
+    def route(self, names) -> None:
+        """From now on, messages on the topics of ``names`` reach them (see :meth:`add_units`)."""
+        with self._lock:
+            for name in names:
+                if name in self._units:
+                    self._route(self._units[name])
+
+    def feed_units(self, names, topic: str, samples) -> None:
+        """:meth:`feed`, to the units ``names`` only (their history; bad payloads counted the same way)."""
+        with self._lock:
+            targets = [(self._units[n], role) for n in names if n in self._units
+                       for role, t in self._units[n].cfg.signals.items() if t == topic]
+            try:
+                t, v, q = self._unpack(samples)
+                for unit, role in targets:
+                    self._ingest(unit, role, t, v, q)
+            except PayloadError as exc:
+                self.bad_messages += 1
+                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+
+    def remove_units(self, names) -> dict[str, int]:
+        """Stop assessing ``names``: their pending rows and queued windows are dropped (another worker took them).
+
+        Returns ``{name: windows dropped from the queue}``; a window being assessed
+        right now still reaches ``on_result`` (the caller's fence decides whether it
+        is published). Samples for their topics count as unknown afterwards, so a
+        caller that gives loops away also stops routing their topics here.
+        """
+        dropped = {}
+        with self._lock:
+            for name in names:
+                unit = self._units.pop(name, None)
+                if unit is None:
+                    continue
+                for role, topic in unit.cfg.signals.items():
+                    left = [r for r in self._routes.get(topic, []) if r[0] is not unit]
+                    if left:
+                        self._routes[topic] = left
+                    else:
+                        self._routes.pop(topic, None)
+                dropped[name] = self._scheduler.discard(name)
+        return dropped
+
+    def has_unit(self, name: str) -> bool:
+        with self._lock:
+            return name in self._units
 
     # ------------------------------------------------------------ events
     def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:

@@ -28,8 +28,8 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Collection, Iterable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -164,17 +164,22 @@ class StreamRunner:
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
                  assess=None, tap_signals: bool = False, band_method: str | None = None,
                  xi_alarm: float = XI_ALARM, max_event_logs: int = 10_000, max_first_events: int = 200,
-                 on_record: Callable[[str, dict], None] | None = None, workers: int = 1):
+                 on_record: Callable[[str, dict], None] | None = None, workers: int = 1,
+                 active: Collection[str] | None = None):
         self.config, self.sink, self.bus = config, sink, bus
         self.band_method, self.xi_alarm = band_method, xi_alarm
         self.max_event_logs, self.max_first_events = max_event_logs, max_first_events
         self._on_record = on_record
         self._lock = threading.RLock()          # serialises sink / bookkeeping across worker and feed threads
-        self.windows: dict[str, list[dict]] = {u.name: [] for u in config.units}
+        self._by_name = {u.name: u for u in config.units}
+        running = config if active is None else replace(
+            config, loops=[u for u in config.loops if u.name in active],
+            groups=[g for g in config.groups if g.name in active])
+        self.windows: dict[str, list[dict]] = {u.name: [] for u in running.units}
         self.event_counts: Counter = Counter()
         self.first_events: list[dict] = []
         self._logged_events = 0
-        self._latest: dict[str, dict | None] = {u.name: None for u in config.loops}
+        self._latest: dict[str, dict | None] = {u.name: None for u in running.loops}
         self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
         self._grid: dict[str, tuple[float, float, int, float]] = {}  # loop -> (t0_s, ts_s, hop, span_s) once known
         self._tap: dict[str, list[Samples]] | None = None
@@ -182,7 +187,7 @@ class StreamRunner:
             self._tap = {}
             self._tap_roles = {t: (u.name, role) for u in config.loops for role, t in u.signals.items()}
         parallel = workers > 1
-        self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
+        self.pipeline = Pipeline(running, assess=assess, on_result=self._on_result, on_event=self._on_event,
                                  mode="thread" if parallel else mode, workers=workers,
                                  executor="process" if parallel else "thread")
         self.closed = False
@@ -199,6 +204,20 @@ class StreamRunner:
                 with self._lock:
                     self._tap.setdefault(topic, []).append(data)
         self.pipeline.feed(topic, data, receive_time_ns)
+
+    def add_loops(self, names: Iterable[str], *, routed: bool = True) -> None:
+        """Start assessing configured loops/groups ``names`` (a fleet worker's takeover; see Pipeline.add_units)."""
+        units = [self._by_name[n] for n in names]
+        with self._lock:
+            for u in units:
+                self.windows.setdefault(u.name, [])
+                if u.kind == "loop":
+                    self._latest.setdefault(u.name, None)
+        self.pipeline.add_units(units, routed=routed)
+
+    def remove_loops(self, names: Iterable[str]) -> dict[str, int]:
+        """Stop assessing ``names`` (given away); their windows so far stay in the summary."""
+        return self.pipeline.remove_units(list(names))
 
     # ------------------------------------------------------------ outputs
     def _on_result(self, result: WindowResult) -> None:
@@ -228,7 +247,7 @@ class StreamRunner:
         """The loop's sample grid, from its first window: then an event's window or row index has a plant time."""
         if result.loop in self._grid:
             return
-        unit = next((u for u in self.config.units if u.name == result.loop), None)
+        unit = self._by_name.get(result.loop)
         ts = float(getattr(unit, "ts_s", 0.0) or 0.0)
         if unit is not None and ts > 0 and math.isfinite(result.start_s) and math.isfinite(result.end_s):
             span = result.end_s - result.start_s       # the records' own convention for a window's end
@@ -266,7 +285,7 @@ class StreamRunner:
     def _log_xcorr(self, result: WindowResult) -> None:
         x = result.xcorr
         r = np.asarray(x.r, dtype=float)
-        unit = next(u for u in self.config.units if u.name == result.loop)
+        unit = self._by_name[result.loop]
         eps_roles = ["eps"] if unit.kind == "loop" else [k for k in unit.signals if k.startswith("eps:")]
         for i, eps in enumerate(eps_roles[: r.shape[0]]):
             for j, dither in enumerate(result.xcorr_inputs[: r.shape[1]]):
@@ -297,10 +316,11 @@ class StreamRunner:
     def summary(self) -> tuple[LoopSummary, ...]:
         rows = []
         with self._lock:
+            ran = [u for u in self.config.loops if u.name in self.windows]   # a fleet worker: the loops it held
             latest = {u.name: next((r["diagnosis"] for r in reversed(self.windows.get(u.name, []))
-                                    if r.get("diagnosis")), None) for u in self.config.loops}
+                                    if r.get("diagnosis")), None) for u in ran}
             shared = share_oscillations(latest)
-            for u in self.config.loops:
+            for u in ran:
                 recs = self.windows.get(u.name, [])
                 assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
                 last = assessed[-1] if assessed else (recs[-1] if recs else None)

@@ -170,6 +170,20 @@ class AssessmentScheduler:
                          "message": f"assessment behind: {len(skipped)} pending window(s) of {unit!r} "
                                     f"skipped, assessing the newest"})
 
+    def set_limit(self, unit: str, limit: tuple[int, str]) -> None:
+        """The backlog bound and policy of a unit added after start."""
+        with self._cv:
+            self._limits[unit] = limit
+
+    def discard(self, unit: str) -> int:
+        """Drop the windows of ``unit`` still waiting (a unit given away); returns how many. One in flight finishes."""
+        with self._cv:
+            q = self._queues.pop(unit, None)
+            self._limits.pop(unit, None)
+            if unit in self._order:
+                self._order.remove(unit)
+            return len(q) if q else 0
+
     @property
     def depth(self) -> int:
         """Windows waiting (not counting those being assessed)."""

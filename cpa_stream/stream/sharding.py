@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 from cpa_stream.config import PipelineConfig
 from cpa_stream.errors import InvalidParameterError
 
-__all__ = ["Shard", "shard_of", "parse_shard", "select_config", "ALL"]
+__all__ = ["Shard", "shard_of", "parse_shard", "select_config", "ALL", "owner_of", "assign", "moved"]
 
 _SHARD = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
 
@@ -97,6 +97,68 @@ def parse_shard(text: str) -> Shard:
     if not 1 <= k <= n:
         raise InvalidParameterError(f"--shard: expected 1 <= K <= N, got K={k}, N={n}")
     return Shard(k - 1, n)
+
+
+def _weight(member: str, name: str) -> int:
+    digest = hashlib.blake2b(f"{member}\x00{name}".encode("utf-8"), digest_size=8, person=b"cpa-hrw").digest()
+    return int.from_bytes(digest, "little")
+
+
+def owner_of(name: str, members: Iterable[str]) -> str | None:
+    """The member that owns loop ``name`` among the live ``members``: rendezvous (highest-random-weight) hashing.
+
+    Each member scores ``blake2b(member, name)``; the highest score owns the loop
+    (ties, which need a 64-bit collision, go to the larger member id). A member
+    that joins takes exactly the loops it now scores highest on, from whoever had
+    them; a member that leaves gives away only its own loops, each to its
+    runner-up. Nothing else moves, so a change of N members moves about L/N loops
+    (Thaler & Ravishankar, "Using name-based mappings to increase hit rates",
+    IEEE/ACM Trans. Networking 6(1), 1998). None when ``members`` is empty.
+
+    Examples
+    --------
+    >>> owner_of("FIC101", ["w1", "w2", "w3"]) == owner_of("FIC101", ["w3", "w1", "w2"])
+    True
+    >>> owner_of("FIC101", [])
+    """
+    best, best_w = None, -1
+    for m in members:
+        w = _weight(m, name)
+        if w > best_w or (w == best_w and best is not None and m > best):
+            best, best_w = m, w
+    return best
+
+
+def assign(names: Iterable[str], members: Iterable[str]) -> dict[str, list[str]]:
+    """``{member: [loops it owns]}`` (every member present, loops in their given order).
+
+    Examples
+    --------
+    >>> a = assign([f"L{i}" for i in range(300)], ["w1", "w2", "w3"])
+    >>> sum(map(len, a.values())), sorted(a)
+    (300, ['w1', 'w2', 'w3'])
+    """
+    members = sorted(set(members))
+    out: dict[str, list[str]] = {m: [] for m in members}
+    for n in names:
+        owner = owner_of(n, members)
+        if owner is not None:
+            out[owner].append(n)
+    return out
+
+
+def moved(names: Iterable[str], before: Iterable[str], after: Iterable[str]) -> list[str]:
+    """The loops whose owner differs between the member sets ``before`` and ``after``.
+
+    Examples
+    --------
+    >>> loops = [f"L{i}" for i in range(3000)]
+    >>> n = len(moved(loops, ["w1", "w2", "w3"], ["w1", "w2", "w3", "w4"]))
+    >>> 600 < n < 900          # about L/4 move to the newcomer, nothing else
+    True
+    """
+    before, after = sorted(set(before)), sorted(set(after))
+    return [n for n in names if owner_of(n, before) != owner_of(n, after)]
 
 
 def select_config(config: PipelineConfig, shard: Shard) -> PipelineConfig:

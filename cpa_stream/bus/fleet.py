@@ -1,0 +1,591 @@
+"""A fleet of watch workers that share a plant's loops and take over for each other (``watch --fleet``).
+
+Membership
+    Every worker declares the liveliness token ``cpa/@workers/<id>`` (the one
+    :class:`~cpa_stream.bus.worker.WorkerPresence` always declared) and
+    subscribes to the others' (``liveliness().declare_subscriber(..., history=True)``).
+    The live set is the fleet. Each worker computes the owner of every configured
+    loop from it by rendezvous hashing (:func:`cpa_stream.stream.sharding.owner_of`),
+    so all workers agree without talking to each other, and a join or a leave
+    moves only the loops of the worker that joined or left (about L/N of them).
+    A token disappears when its session ends: at once for a process that exits or
+    is killed (its TCP connection closes), after Zenoh's lease (10 s by default)
+    for a host that vanishes.
+
+Handover (:meth:`FleetWorker.apply`, one membership change at a time, after the
+changes of ``debounce_s`` are gathered)
+    * a loop **given away** leaves the pipeline at once: its pending rows and
+      queued windows are dropped, and the fence below refuses the one window that
+      may be being assessed;
+    * a loop **taken** resumes after the last window published for it: the highest
+      window this worker saw on ``cpa/*/window`` (the *ledger*, a subscription
+      every fleet worker keeps), or that live results buses answer when asked (a
+      newcomer has no ledger yet), or that its own ``--state`` log holds. Its
+      samples from the start of the next window on come from the historian
+      (:mod:`cpa_stream.bus.history`), then the live ones received meanwhile, then
+      live: no gap and no duplicated sample. Windows are cut on the fixed grid
+      ``t0_s + k·ts_s`` and seeded from (seed, loop, start), so a window computed
+      again by the new owner is identical to the one the old owner sent or would
+      have sent; loops without ``t0_s`` cannot take part (refused at start).
+      A loop that no window was ever published for starts from its live samples,
+      like a fresh worker. Windows the historian can no longer give are counted in
+      ``lost_windows`` and reported, never hidden.
+
+Fencing epoch
+    Each loop's ownership carries an epoch: the new owner's is one more than the
+    highest epoch it has seen for the loop. Every published window carries
+    ``owner`` and ``epoch``. A worker publishes a window only while it holds the
+    loop (checked at the moment of the put), and gives a loop up as soon as the
+    ledger shows a window of it from another owner with a higher epoch (equal
+    epochs: the larger owner id wins). Two workers disagree about membership only
+    while a liveliness change propagates (milliseconds on one site), so for one
+    loop at most the window in flight at a handover is published by both: the
+    same key and the same assessment, with different ``owner`` / ``epoch``.
+
+What is and is not guaranteed: docs/scaling.md#fleet. Members trust each other:
+a peer that publishes forged windows with a high epoch on ``cpa/*/window`` can
+silence a loop (the results prefix is the fleet's, as on the static shards).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from cpa_stream.config import PipelineConfig
+from cpa_stream.errors import ConfigError, PayloadError
+from cpa_stream.payload import Samples, decode_samples
+from cpa_stream.stream.sharding import owner_of
+from cpa_stream.bus.matching import wait_for_peers
+from cpa_stream.bus.resume_check import unreachable_windows
+from cpa_stream.bus.worker import WORKERS_CHUNK, ResumeLog, WorkerPresence, delivery_barrier, resume_starts, workers_key
+
+__all__ = ["FLEET_SHARD", "FleetWorker", "FleetRouter", "Claim", "fleet_claims", "default_fleet_id", "check_fleet_config"]
+
+log = logging.getLogger(__name__)
+
+#: what a fleet worker shows in the ``shard`` field of its document and in ``status``
+FLEET_SHARD = "fleet"
+#: handovers kept in a worker's document (the newest)
+HANDOVERS_KEPT = 50
+#: loops named per handover in the document (the rest are counted)
+LOOPS_NAMED = 20
+
+Claim = tuple[int, int, str]   #: (window, epoch, owner) of the last window published for a loop
+
+
+def default_fleet_id() -> str:
+    """``<host>-<pid>``: unique on a site; a restarted worker is a new member (it takes about L/N loops)."""
+    return f"{socket.gethostname().split('.')[0] or 'host'}-{os.getpid()}"
+
+
+def check_fleet_config(config: PipelineConfig) -> None:
+    """Every unit needs ``t0_s``: a takeover recomputes windows on a grid every worker agrees on."""
+    bare = [u.name for u in config.units if u.t0_s is None]
+    if bare:
+        raise ConfigError(f"--fleet: {len(bare)} loop(s) have no t0_s (e.g. {bare[0]!r}); a takeover recomputes "
+                          "windows on the fixed grid t0_s + k*ts_s, so every loop needs t0_s in the configuration")
+
+
+def _claim(doc: Any) -> tuple[str, Claim] | None:
+    """``(loop, (window, epoch, owner))`` of one published window document, None when it is not one."""
+    if not isinstance(doc, dict):
+        return None
+    loop, w, epoch, owner = doc.get("loop"), doc.get("window"), doc.get("epoch", 0), doc.get("owner", "")
+    ints = all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in (w, epoch))
+    if not isinstance(loop, str) or not ints or not isinstance(owner, str):
+        return None
+    return loop, (w, epoch, owner)
+
+
+def _newer(a: Claim | None, b: Claim) -> bool:
+    return a is None or b[0] > a[0] or (b[0] == a[0] and (b[1], b[2]) > (a[1], a[2]))
+
+
+def fleet_claims(session: zenoh.Session, loops: Iterable[str], *, prefix: str = "cpa",
+                 timeout_s: float = 3.0) -> dict[str, Claim]:
+    """The last window (with its epoch and owner) that live results buses answer for each of ``loops``."""
+    wanted, out = set(loops), {}
+    if not wanted:
+        return out
+    for reply in session.get(f"{prefix}/*/window", timeout=timeout_s, handler=zenoh.handlers.FifoChannel(1 << 20)):
+        if reply.ok is None:
+            continue
+        try:
+            got = _claim(json.loads(reply.ok.payload.to_bytes()))
+        except (ValueError, RecursionError):
+            got = None
+        if got is None:
+            log.warning("ignoring a malformed result on %s", reply.ok.key_expr)
+            continue
+        loop, claim = got
+        if loop in wanted and _newer(out.get(loop), claim):
+            out[loop] = claim
+    return out
+
+
+class FleetRouter:
+    """The source's sink on a fleet worker: live topics to the runner, topics being taken over buffered, others counted.
+
+    A topic is *live* while a loop that reads it is held; a loop being taken over
+    gets its own buffer of the topic's messages from the moment the takeover
+    starts, fed to it (trimmed of what history gave) once its history is in.
+    """
+
+    def __init__(self, feed: Callable[..., None]):
+        self._feed = feed
+        self._lock = threading.Lock()
+        self._live: Counter = Counter()                      # topic -> held loops reading it
+        self._buffers: dict[str, dict[str, list]] = {}        # topic -> {loop taking over: [(data, ns)]}
+        self.foreign = 0
+
+    def __call__(self, topic: str, data, receive_time_ns: int | None = None) -> None:
+        with self._lock:
+            catching = self._buffers.get(topic)
+            if catching:
+                for buf in catching.values():
+                    buf.append((data, receive_time_ns))
+            if self._live[topic] > 0:
+                self._feed(topic, data, receive_time_ns)
+            elif not catching:
+                self.foreign += 1
+
+    def start_buffering(self, loop: str, topics: Iterable[str]) -> None:
+        with self._lock:
+            for t in topics:
+                self._buffers.setdefault(t, {})[loop] = []
+
+    def go_live(self, loops: Mapping[str, Iterable[str]], feed_buffered: Callable[[str, str, list], None],
+                route: Callable[[list[str]], None]) -> None:
+        """With no message in between: hand each loop its buffers, route it, mark its topics live."""
+        with self._lock:
+            for loop, topics in loops.items():
+                for t in topics:
+                    buf = self._buffers.get(t, {}).pop(loop, [])
+                    if not self._buffers.get(t):
+                        self._buffers.pop(t, None)
+                    feed_buffered(loop, t, buf)
+            route(list(loops))
+            for topics in loops.values():
+                for t in topics:
+                    self._live[t] += 1
+
+    def drop(self, loop: str, topics: Iterable[str], held: bool) -> None:
+        """``loop`` is given away: stop its buffers, and (if it was live) its claim on its topics."""
+        with self._lock:
+            for t in topics:
+                bufs = self._buffers.get(t)
+                if bufs is not None:
+                    bufs.pop(loop, None)
+                    if not bufs:
+                        self._buffers.pop(t, None)
+                if held:
+                    self._live[t] -= 1
+                    if self._live[t] <= 0:
+                        del self._live[t]
+
+
+class _Guard:
+    """The results bus of a fleet worker: publishes a window only while the loop is held, stamped owner/epoch."""
+
+    def __init__(self, bus, fleet: FleetWorker):
+        self.bus, self.fleet = bus, fleet
+        self.fenced = self.suppressed = 0
+
+    def publish_record(self, record: dict[str, Any]) -> list[str]:
+        loop, w = record["loop"], record["window"]
+        with self.fleet._lock:
+            epoch = self.fleet.epochs.get(loop)
+            done = self.fleet.done.get(loop, -1)
+            if epoch is None:
+                self.fenced += 1
+                return []
+            if w <= done:
+                self.suppressed += 1
+                return []
+        return self.bus.publish_record({**record, "owner": self.fleet.worker_id, "epoch": epoch})
+
+    def __getattr__(self, name: str):
+        return getattr(self.bus, name)
+
+
+class FleetWorker:
+    """Membership, ledger, handover and fence of one ``watch --fleet`` worker (module docstring).
+
+    Use: build it, pass :meth:`guard` of the results bus and :meth:`on_record`
+    to a :class:`~cpa_stream.stream.runner.StreamRunner` built with ``active=()``,
+    give :attr:`router` to the source as its sink, :meth:`start` once the source
+    is subscribed, and :meth:`close` at the end.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    config : PipelineConfig
+        Every loop of the plant (each worker holds those it owns).
+    worker_id : str
+    prefix : str
+        Results prefix.
+    history_timeout_s : float
+        How long to wait for the historian when taking loops over.
+    settle_s : float
+        At start, how long to gather the other members before taking loops
+        (a worker that took everything and gave most of it back a second later
+        would only churn).
+    debounce_s : float
+        Membership changes arriving within this time are applied together.
+    state_path : path, optional
+        A :class:`~cpa_stream.bus.worker.ResumeLog` of the windows this worker
+        published: a restart under the same id resumes the loops it gets back
+        from it too (the ledger and the live buses usually know more).
+    """
+
+    def __init__(self, session: zenoh.Session, config: PipelineConfig, *, worker_id: str, prefix: str = "cpa",
+                 history_timeout_s: float = 10.0, settle_s: float = 3.0, debounce_s: float = 0.3,
+                 state_path: str | Path | None = None):
+        check_fleet_config(config)
+        from cpa_stream.assess.verdict import verdict
+
+        self.session, self.config, self.worker_id, self.prefix = session, config, worker_id, prefix
+        self.history_timeout_s, self.settle_s, self.debounce_s = history_timeout_s, settle_s, debounce_s
+        self.barrier_timeout_s = 5.0
+        self._verdict = verdict
+        self.units = {u.name: u for u in config.units}
+        self.topics = {u.name: sorted(set(u.signals.values())) for u in config.units}
+        self._lock = threading.RLock()
+        self.members: set[str] = {worker_id}
+        self.epochs: dict[str, int] = {}          # held loops -> the epoch this worker holds them under
+        self.done: dict[str, int] = {}            # held loops -> last window published before this worker took it
+        self.ledger: dict[str, Claim] = {}        # every loop -> the newest published window seen on the bus
+        self.state = ResumeLog(state_path) if state_path is not None else None
+        self.logged = self.state.load() if self.state is not None else {}
+        self.handovers: list[dict[str, Any]] = []
+        self.moves: list[dict[str, int]] = []     # per applied change: loops gained / lost (all of them)
+        self.lost_windows: dict[str, int] = {}
+        self.history_samples = 0
+        self.fenced_by: dict[str, str] = {}
+        self._first_after: dict[str, float] = {}  # loop taken -> wall time of the handover, until its first window
+        self._probe: dict[str, str] = {}          # topic -> loop taken with no history: its first live sample
+        self.runner = None
+        self.router: FleetRouter | None = None
+        self._guard: _Guard | None = None
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.presence = WorkerPresence(session, worker_id, FLEET_SHARD, _no_loops(config), prefix=prefix,
+                                       stats=self._stats, extra=self._document_extra)
+        self._ledger_sub = session.declare_subscriber(f"{prefix}/*/window", self._on_result)
+        self._live_sub = None
+
+    # ------------------------------------------------------------ wiring
+    def attach(self, runner) -> FleetRouter:
+        """The runner to hold loops in; returns the source's sink."""
+        self.runner = runner
+        self.router = FleetRouter(self._probed(runner.feed))
+        return self.router
+
+    def guard(self, bus):
+        if bus is None:
+            return None
+        self._guard = _Guard(bus, self)
+        return self._guard
+
+    def _probed(self, feed):
+        def sink(topic: str, data, receive_time_ns: int | None = None) -> None:
+            if self._probe and topic in self._probe:
+                self._first_live(topic, data)
+            feed(topic, data, receive_time_ns)
+        return sink
+
+    def start(self) -> None:
+        """Subscribe to membership, gather the members for ``settle_s``, take this worker's loops; then follow changes."""
+        wait_for_peers(self.session, timeout_s=min(3.0, self.settle_s) if self.settle_s > 0 else 0.5)
+        self._live_sub = self.session.liveliness().declare_subscriber(workers_key(self.prefix), self._on_token,
+                                                                      history=True)
+        self._thread = threading.Thread(target=self._control, name="cpa-fleet", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------ callbacks (Zenoh threads)
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        wid = key.split(f"/{WORKERS_CHUNK}/", 1)[-1]
+        self._events.put((wid, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_result(self, sample: zenoh.Sample) -> None:
+        try:
+            got = _claim(json.loads(sample.payload.to_bytes()))
+        except (ValueError, RecursionError):
+            return
+        if got is None:
+            return
+        loop, claim = got
+        with self._lock:
+            if _newer(self.ledger.get(loop), claim):
+                self.ledger[loop] = claim
+            mine = self.epochs.get(loop)
+            w, epoch, owner = claim
+            if mine is None or owner == self.worker_id or (epoch, owner) < (mine, self.worker_id):
+                return
+            self.fenced_by[loop] = f"{owner} epoch {epoch}"
+        log.warning("%s: window %d published by %s under epoch %d > ours (%d): giving the loop up", loop, w, owner,
+                    epoch, mine)
+        self._events.put((None, loop))       # the control thread releases it
+
+    # ------------------------------------------------------------ control thread
+    def _control(self) -> None:
+        try:
+            self._follow()
+        except Exception:  # a bug here would leave loops unowned silently: say so loudly
+            log.exception("the fleet's membership thread failed; this worker no longer follows the fleet")
+            raise
+
+    def _follow(self) -> None:
+        members = {self.worker_id}
+        fenced: set[str] = set()
+        deadline = time.monotonic() + self.settle_s
+        while not self._stop.is_set() and (left := deadline - time.monotonic()) > 0:
+            try:
+                self._take_event(self._events.get(timeout=min(left, 0.2)), members, fenced)
+            except queue.Empty:
+                pass
+        if self._stop.is_set():
+            return
+        self.apply(members, reason="start")
+        while not self._stop.is_set():
+            try:
+                ev = self._events.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            changed = self._take_event(ev, members, fenced)
+            # gather what else arrives within debounce_s (a restart is a leave and a join)
+            end = time.monotonic() + self.debounce_s
+            while (left := end - time.monotonic()) > 0:
+                try:
+                    changed |= self._take_event(self._events.get(timeout=left), members, fenced)
+                except queue.Empty:
+                    break
+            if changed or fenced:
+                self.apply(members, reason="membership", fenced=fenced)
+                fenced = set()
+
+    def _take_event(self, ev, members: set[str], fenced: set[str]) -> bool:
+        wid, what = ev
+        if wid is None:                      # a fence
+            fenced.add(what)
+            return False
+        before = set(members)
+        if what:
+            members.add(wid)
+        elif wid != self.worker_id:
+            members.discard(wid)
+        return members != before
+
+    def apply(self, members: Iterable[str], *, reason: str = "membership", fenced: Iterable[str] = ()) -> dict:
+        """Hold exactly the loops ``members`` give this worker: give away the others, take over the new ones."""
+        members = set(members) | {self.worker_id}
+        fenced = set(fenced)
+        with self._lock:
+            before = set(self.members)
+            self.members = members
+            held = set(self.epochs)
+        owned = {n for n in self.units if owner_of(n, members) == self.worker_id}
+        lost = sorted((held - owned) | (held & fenced))
+        gained = sorted(owned - held)
+        at = time.time()
+        if lost:
+            self._release(lost)
+        if gained:
+            self._take(gained, at)
+        entry = {"at_s": at, "reason": reason, "members": sorted(members),
+                 "joined": sorted(members - before), "left": sorted(before - members),
+                 "gained": len(gained), "lost": len(lost), "held": len(self.epochs),
+                 "gained_loops": gained[:LOOPS_NAMED], "lost_loops": lost[:LOOPS_NAMED],
+                 "first_window_s": None}
+        with self._lock:
+            self.moves.append({"gained": len(gained), "lost": len(lost)})
+            self.handovers.append(entry)
+            del self.handovers[:-HANDOVERS_KEPT]
+        log.info("fleet %s: %d member(s); took %d loop(s), gave away %d; holding %d", reason, len(members),
+                 len(gained), len(lost), len(self.epochs))
+        return entry
+
+    def _release(self, loops: list[str]) -> None:
+        with self._lock:
+            for loop in loops:
+                self.epochs.pop(loop, None)
+                self.done.pop(loop, None)
+                self._first_after.pop(loop, None)
+        for loop in loops:
+            self.router.drop(loop, self.topics[loop], held=True)
+            for t in self.topics[loop]:
+                self._probe.pop(t, None)
+            self.presence.release(loop)
+        self.runner.remove_loops(loops)
+
+    def _take(self, loops: list[str], at: float) -> None:
+        for loop in loops:
+            self.router.start_buffering(loop, self.topics[loop])
+        with self._lock:
+            known = {k: self.ledger[k] for k in loops if k in self.ledger}
+        ask = [k for k in loops if k not in known]
+        if ask:   # a newcomer has no ledger: the live buses (the old owners among them) answer
+            for k, c in fleet_claims(self.session, ask, prefix=self.prefix).items():
+                known[k] = c
+                with self._lock:
+                    if _newer(self.ledger.get(k), c):
+                        self.ledger[k] = c
+        done, epochs = {}, {}
+        for k in loops:
+            w, e, _ = known.get(k, (-1, 0, ""))
+            w = max(w, self.logged.get(k, -1))
+            if w >= 0:
+                done[k] = w
+            epochs[k] = e + 1
+        with self._lock:
+            self.done.update(done)
+            self.epochs.update(epochs)
+            for k in loops:
+                self._first_after[k] = at
+        for k in loops:
+            self.presence.hold(k, self.units[k], epoch=epochs[k], resumed=done.get(k))
+        self.runner.add_loops(loops, routed=False)
+        starts, _ = resume_starts(self.config, done)
+        from cpa_stream.bus.history import fetch_history
+
+        history = fetch_history(self.session, starts, timeout_s=self.history_timeout_s) if starts else {}
+        cut: dict[str, float] = {}
+        readers = {}
+        for k in loops:
+            for t in self.topics[k]:
+                readers.setdefault(t, []).append(k)
+        for topic, s in history.items():
+            self.runner.pipeline.feed_units(readers.get(topic, []), topic, s)
+            self.history_samples += len(s) * len(readers.get(topic, []))
+            cut[topic] = float(s.t[-1])
+        for k in done:
+            if not any(t in history for t in self.topics[k]):
+                for t in self.topics[k]:
+                    self._probe[t] = k      # no history at all: the first live sample says what is lost
+        missing = sorted(set(starts) - set(history))
+        if missing:
+            log.warning("no history for %d topic(s) (e.g. %s): the windows of the loops taken over since their "
+                        "last published one are lost and reported", len(missing), missing[0])
+
+        def feed_buffered(loop: str, topic: str, buf: list) -> None:
+            edge = cut.get(topic)
+            for data, _ns in buf:
+                s = _after(data, edge)
+                if s is not None:
+                    self.runner.pipeline.feed_units([loop], topic, s)
+
+        self.router.go_live({k: self.topics[k] for k in loops}, feed_buffered, self.runner.pipeline.route)
+
+    def _first_live(self, topic: str, data) -> None:
+        loop = self._probe.pop(topic, None)
+        if loop is None:
+            return
+        for t in self.topics[loop]:
+            self._probe.pop(t, None)
+        try:
+            s = data if isinstance(data, Samples) else decode_samples(bytes(data))
+        except PayloadError:
+            return
+        if len(s):
+            n = unreachable_windows(self.units[loop], self.done.get(loop, -1), float(s.t.min()))
+            if n:
+                with self._lock:
+                    self.lost_windows[loop] = self.lost_windows.get(loop, 0) + n
+                log.warning("%s: %d window(s) after window %d cannot be computed (no history)", loop, n,
+                            self.done.get(loop, -1))
+
+    # ------------------------------------------------------------ publishing
+    def on_record(self, loop: str, record: dict) -> None:
+        """After each window the runner handed to the bus: presence, first window after a takeover, state log."""
+        with self._lock:
+            if loop not in self.epochs or record["window"] <= self.done.get(loop, -1):
+                return
+            taken = self._first_after.pop(loop, None)
+            if taken is not None:
+                now = time.time()
+                for h in reversed(self.handovers):
+                    if h["at_s"] <= taken + 1e-9:
+                        if h["first_window_s"] is None:
+                            h["first_window_s"] = now - h["at_s"]
+                        break
+        self.presence.note(loop, record, self._verdict(record))
+        if self.state is not None and delivery_barrier(self.session, self.prefix, self.barrier_timeout_s):
+            self.state.record(loop, record["window"])
+
+    # ------------------------------------------------------------ reporting
+    def _document_extra(self) -> dict[str, Any]:
+        with self._lock:
+            return {"members": sorted(self.members), "handovers": [dict(h) for h in self.handovers[-10:]],
+                    "lost_windows": dict(self.lost_windows)}
+
+    def _stats(self) -> dict[str, Any]:
+        if self.runner is None:
+            return {}
+        s = self.runner.pipeline.stats()
+        return {"samples_in": s["samples_in"], "windows": s["windows"], "queue_depth": s["queue_depth"],
+                "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
+                "history_samples": self.history_samples,
+                "foreign_messages": self.router.foreign if self.router is not None else 0}
+
+    def report(self) -> dict[str, Any]:
+        """The ``worker`` object of ``watch --json`` for a fleet worker."""
+        with self._lock:
+            return {"id": self.worker_id, "shard": FLEET_SHARD, "members": sorted(self.members),
+                    "held": sorted(self.epochs), "handovers": [dict(h) for h in self.handovers],
+                    "moves": list(self.moves), "lost_windows": dict(self.lost_windows),
+                    "history_samples": self.history_samples, "fenced_by": dict(self.fenced_by),
+                    "fenced_windows": self._guard.fenced if self._guard else 0,
+                    "suppressed_windows": self._guard.suppressed if self._guard else 0,
+                    "foreign_messages": self.router.foreign if self.router is not None else 0}
+
+    def stop(self) -> None:
+        """Stop following membership (before the runner is closed: nothing moves during the final flush)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(30)
+        if self._live_sub is not None:
+            self._live_sub.undeclare()
+            self._live_sub = None
+
+    def close(self) -> None:
+        self.stop()
+        self._ledger_sub.undeclare()
+        self.presence.close()
+        if self.state is not None:
+            self.state.close()
+
+
+def _no_loops(config: PipelineConfig) -> PipelineConfig:
+    from dataclasses import replace
+
+    return replace(config, loops=[], groups=[])
+
+
+def _after(data, edge: float | None):
+    """The samples of one message later than ``edge`` (all of them when None); None when nothing is left.
+
+    A payload that does not decode is passed on whole: the pipeline counts and reports it.
+    """
+    if edge is None:
+        return data
+    try:
+        s = data if isinstance(data, Samples) else decode_samples(bytes(data))
+    except PayloadError:
+        return data
+    keep = s.t > edge
+    if not keep.any():
+        return None
+    return s if keep.all() else Samples(s.t[keep], s.v[keep], None if s.q is None else s.q[keep])
