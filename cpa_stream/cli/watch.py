@@ -34,7 +34,10 @@ each other. Each worker announces itself on ``cpa/@workers/<--worker-id>``
 (liveliness token + a queryable with its loops and their last window; read by
 ``cpa-stream status``) and, with ``--state FILE``, resumes after a restart
 without a duplicated or lost window (:mod:`cpa_stream.bus.worker`).
-``--workers P`` assesses P windows at a time on worker processes. A fresh
+With ``--fleet`` instead, workers share the loops by who is alive
+(rendezvous hashing of the liveliness tokens) and take a dead worker's loops
+over from the last published window and the historian (docs/scaling.md#fleet;
+:mod:`cpa_stream.bus.fleet`). ``--workers P`` assesses P windows at a time on worker processes. A fresh
 worker resumes only from its own ``--state`` log; ``--resume-from-bus`` also
 takes the last window that live results buses answer (a handover), but never
 one that ends after the latest sample it has received itself; what it skipped
