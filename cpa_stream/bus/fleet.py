@@ -27,8 +27,10 @@ changes of ``debounce_s`` are gathered)
       ``t0_s + k·ts_s`` and seeded from (seed, loop, start), so a window computed
       again by the new owner is identical to the one the old owner sent or would
       have sent; loops without ``t0_s`` cannot take part (refused at start).
-      A loop that no window was ever published for starts from its live samples,
-      like a fresh worker. Windows the historian can no longer give are counted in
+      A loop that no window was published for yet gets the samples from the last
+      window start ``window + hop`` samples before the latest window end seen on
+      the bus (the first window its old owner was filling); in a fleet that has
+      published nothing yet it starts from its live samples, like a fresh worker. Windows the historian can no longer give are counted in
       ``lost_windows`` and reported, never hidden.
 
 Fencing epoch
@@ -50,6 +52,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import queue
 import socket
@@ -112,26 +115,36 @@ def _newer(a: Claim | None, b: Claim) -> bool:
     return a is None or b[0] > a[0] or (b[0] == a[0] and (b[1], b[2]) > (a[1], a[2]))
 
 
+def _end_s(doc: dict) -> float | None:
+    end = doc.get("end_s")
+    return float(end) if isinstance(end, int | float) and not isinstance(end, bool) and math.isfinite(end) else None
+
+
 def fleet_claims(session: zenoh.Session, loops: Iterable[str], *, prefix: str = "cpa",
-                 timeout_s: float = 3.0) -> dict[str, Claim]:
-    """The last window (with its epoch and owner) that live results buses answer for each of ``loops``."""
-    wanted, out = set(loops), {}
+                 timeout_s: float = 3.0) -> tuple[dict[str, Claim], float | None]:
+    """The last window (with its epoch and owner) that live results buses answer for each of ``loops``,
+    and the latest window end (plant time) among all answers."""
+    wanted, out, latest = set(loops), {}, None
     if not wanted:
-        return out
+        return out, latest
     for reply in session.get(f"{prefix}/*/window", timeout=timeout_s, handler=zenoh.handlers.FifoChannel(1 << 20)):
         if reply.ok is None:
             continue
         try:
-            got = _claim(json.loads(reply.ok.payload.to_bytes()))
+            doc = json.loads(reply.ok.payload.to_bytes())
+            got = _claim(doc)
         except (ValueError, RecursionError):
             got = None
         if got is None:
             log.warning("ignoring a malformed result on %s", reply.ok.key_expr)
             continue
+        end = _end_s(doc)
+        if end is not None and (latest is None or end > latest):
+            latest = end
         loop, claim = got
         if loop in wanted and _newer(out.get(loop), claim):
             out[loop] = claim
-    return out
+    return out, latest
 
 
 class FleetRouter:
@@ -266,6 +279,7 @@ class FleetWorker:
         self.epochs: dict[str, int] = {}          # held loops -> the epoch this worker holds them under
         self.done: dict[str, int] = {}            # held loops -> last window published before this worker took it
         self.ledger: dict[str, Claim] = {}        # every loop -> the newest published window seen on the bus
+        self.plant_now_s: float | None = None      # the latest window end seen on the bus (plant time)
         self.state = ResumeLog(state_path) if state_path is not None else None
         self.logged = self.state.load() if self.state is not None else {}
         self.handovers: list[dict[str, Any]] = []
@@ -322,13 +336,17 @@ class FleetWorker:
 
     def _on_result(self, sample: zenoh.Sample) -> None:
         try:
-            got = _claim(json.loads(sample.payload.to_bytes()))
+            doc = json.loads(sample.payload.to_bytes())
+            got = _claim(doc)
         except (ValueError, RecursionError):
             return
         if got is None:
             return
         loop, claim = got
+        end = _end_s(doc)
         with self._lock:
+            if end is not None and (self.plant_now_s is None or end > self.plant_now_s):
+                self.plant_now_s = end
             if _newer(self.ledger.get(loop), claim):
                 self.ledger[loop] = claim
             mine = self.epochs.get(loop)
@@ -438,9 +456,12 @@ class FleetWorker:
             known = {k: self.ledger[k] for k in loops if k in self.ledger}
         ask = [k for k in loops if k not in known]
         if ask:   # a newcomer has no ledger: the live buses (the old owners among them) answer
-            for k, c in fleet_claims(self.session, ask, prefix=self.prefix).items():
-                known[k] = c
-                with self._lock:
+            claims, latest = fleet_claims(self.session, ask, prefix=self.prefix)
+            with self._lock:
+                if latest is not None and (self.plant_now_s is None or latest > self.plant_now_s):
+                    self.plant_now_s = latest
+                for k, c in claims.items():
+                    known[k] = c
                     if _newer(self.ledger.get(k), c):
                         self.ledger[k] = c
         done, epochs = {}, {}
@@ -459,6 +480,8 @@ class FleetWorker:
             self.presence.hold(k, self.units[k], epoch=epochs[k], resumed=done.get(k))
         self.runner.add_loops(loops, routed=False)
         starts, _ = resume_starts(self.config, done)
+        for topic, start in self._first_window_starts([k for k in loops if k not in done]).items():
+            starts[topic] = min(starts.get(topic, start), start)
         from cpa_stream.bus.history import fetch_history
 
         history = fetch_history(self.session, starts, timeout_s=self.history_timeout_s) if starts else {}
@@ -488,6 +511,28 @@ class FleetWorker:
                     self.runner.pipeline.feed_units([loop], topic, s)
 
         self.router.go_live({k: self.topics[k] for k in loops}, feed_buffered, self.runner.pipeline.route)
+
+    def _first_window_starts(self, loops: list[str]) -> dict[str, float]:
+        """History for loops taken before any window of theirs was published (the old owner was filling the first).
+
+        Once the fleet has published anything, plant time is known (the latest window end on the bus):
+        such a loop's samples are fetched from the last window start at least ``window + hop`` samples
+        before it, so the window the old owner was filling is not lost. Before that (a fleet starting
+        fresh) it starts live, like a fresh worker.
+        """
+        with self._lock:
+            now = self.plant_now_s
+        if now is None:
+            return {}
+        starts: dict[str, float] = {}
+        for k in loops:
+            u = self.units[k]
+            hop_s = u.hop * u.ts_s
+            back = now - (u.window + u.hop) * u.ts_s - float(u.t0_s)
+            start = float(u.t0_s) + max(0.0, math.floor(back / hop_s)) * hop_s
+            for t in self.topics[k]:
+                starts[t] = min(starts.get(t, start), start)
+        return starts
 
     def _first_live(self, topic: str, data) -> None:
         loop = self._probe.pop(topic, None)

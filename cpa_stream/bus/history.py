@@ -116,8 +116,12 @@ class HistoryServer:
                 self.bad_queries += 1
             query.reply_err(str(exc))
             return
+        text = str(query.key_expr)
         with self._lock:
-            hits = [(k, *tv) for k, tv in self._store.items() if zenoh.KeyExpr(k).intersects(query.key_expr)]
+            if not any(c in text for c in "*$"):   # a concrete topic, what a worker asks: one lookup, not a scan
+                hits = [(text, *self._store[text])] if text in self._store else []
+            else:
+                hits = [(k, *tv) for k, tv in self._store.items() if zenoh.KeyExpr(k).intersects(query.key_expr)]
         for key, t, v in hits:
             order = np.argsort(t, kind="stable")
             t, v = t[order], v[order]
