@@ -188,3 +188,28 @@ def test_status_reads_and_shows_a_fleet_workers_handovers():
         parse_worker_document(json.dumps({**doc, "handovers": [{"left": "w2"}]}).encode())
     with pytest.raises(WorkerDocumentError, match="members"):
         parse_worker_document(json.dumps({**doc, "members": [1]}).encode())
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--fleet", "--key", "plant/**", "--ts", "1", "--delay", "2"], "--fleet: needs --config"),
+    (["--fleet", "--config", "LOOPS", "--shard", "2/3"], "--fleet / --shard: choose one"),
+    (["--fleet", "--config", "LOOPS", "--resume-from-bus"], "--fleet / --resume-from-bus"),
+    (["--fleet", "--config", "LOOPS", "--fleet-settle", "-1"], "--fleet-settle: expected seconds >= 0"),
+])
+def test_watch_refuses_fleet_options_that_do_not_go_together(argv, message, tmp_path, capsys):
+    from cpa_stream.cli.main import main
+
+    (tmp_path / "loops.toml").write_text(CONFIG)
+    argv = [str(tmp_path / "loops.toml") if a == "LOOPS" else a for a in argv]
+    assert main(["watch", *argv, "-m", "client", "-e", "tcp/127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_watch_fleet_refuses_a_loop_without_t0(tmp_path, capsys):
+    from cpa_stream.cli.main import main
+
+    (tmp_path / "loops.toml").write_text(CONFIG.replace("t0_s = 0.0\n", "", 1))
+    assert main(["watch", "--fleet", "--config", str(tmp_path / "loops.toml"), "-m", "peer", "-l",
+                 "tcp/127.0.0.1:0", "--no-results", "--save", str(tmp_path / "w.rrd")]) == 2
+    assert "no t0_s" in capsys.readouterr().err

@@ -161,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     shard = parse_shard(args.shard)
     config = load_config(args.loops_config) if args.loops_config else None
+    if args.fleet:
+        from cpa_stream.bus.fleet import check_fleet_config
+
+        check_fleet_config(config)          # before any session opens
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     start = time.monotonic()
@@ -238,7 +242,7 @@ def _watch(session, args, config, shard, stop: threading.Event, start: float):
 
 def _watch_fleet(session, args, config, stop: threading.Event, start: float):
     """``--fleet``: hold the loops the live members give this worker, follow membership (cpa_stream.bus.fleet)."""
-    from cpa_stream.bus.fleet import FleetWorker, check_fleet_config, default_fleet_id
+    from cpa_stream.bus.fleet import FleetWorker, default_fleet_id
     from cpa_stream.bus.matching import recorder_alone_message
     from cpa_stream.bus.results_bus import ResultsBus
     from cpa_stream.bus.worker import covering_keys
@@ -246,7 +250,6 @@ def _watch_fleet(session, args, config, stop: threading.Event, start: float):
     from cpa_stream.cli.options import open_sink
     from cpa_stream.stream.runner import StreamRunner
 
-    check_fleet_config(config)
     fleet = FleetWorker(session, config, worker_id=args.worker_id or default_fleet_id(), prefix=args.results_prefix,
                         history_timeout_s=args.history_timeout, settle_s=args.fleet_settle, state_path=args.state)
     bus = None if args.no_results else ResultsBus(session, args.results_prefix)
