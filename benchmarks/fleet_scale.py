@@ -132,6 +132,8 @@ def main(argv=None) -> int:
     p.add_argument("--measure-s", type=float, default=120.0, help="seconds after t0 whose due windows are counted")
     p.add_argument("--grace-s", type=float, default=60.0, help="seconds after that for late windows")
     p.add_argument("--lead-s", type=float, default=10.0)
+    p.add_argument("--drain-s", type=float, default=600.0,
+                   help="seconds a stopped worker gets to assess and publish what it still holds (default 600)")
     p.add_argument("--json", default=None)
     p.add_argument("--plant-child", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -187,6 +189,7 @@ def main(argv=None) -> int:
             procs[victim_id].wait(30)
             time.sleep(max(0.0, t0 + horizon - time.time()))
             after = documents(router)
+            cut = time.time()                 # windows arriving later are late, not lost: the workers' flush follows
         finally:
             for name, proc in procs.items():
                 if name != "plant" and proc.poll() is None:
@@ -194,7 +197,7 @@ def main(argv=None) -> int:
             for name, proc in procs.items():
                 if name != "plant":
                     try:
-                        proc.wait(120)
+                        proc.wait(args.drain_s)
                     except subprocess.TimeoutExpired:
                         proc.kill()
             procs["plant"].kill()
@@ -210,13 +213,14 @@ def main(argv=None) -> int:
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 4) if lo <= t0 + off[k] + w * HOP < hi]
     got = {d: col.docs[d] for d in due if d in col.docs}
     missing = [d for d in due if d not in got]
+    late = sum(v[0][0] > cut for v in got.values())
     lat = [v[0][0] - v[0][2] for v in got.values()]
     taken = [(d, v) for d, v in got.items() if d[0] in victims and v[0][0] > killed]
     lat_taken = [v[0][0] - max(v[0][2], killed) for _, v in taken]
     first_new = min((v[0][0] for (loop, _), v in col.docs.items() if loop in victims and v[0][0] > killed
                      and v[0][1] != victim_id), default=float("nan"))
     pct = lambda xs, q: float(np.percentile(xs, q)) if xs else float("nan")  # noqa: E731
-    res.update(due=len(due), arrived=len(got), missing=len(missing), missing_examples=missing[:5],
+    res.update(due=len(due), arrived=len(got), late=late, missing=len(missing), missing_examples=missing[:5],
                duplicates=sum(len(v) - 1 for v in col.docs.values()), victims=len(victims),
                latency_s={q: pct(lat, q) for q in (50, 95, 99, 100)},
                taken_latency_s={q: pct(lat_taken, q) for q in (50, 95, 100)}, taken_windows=len(taken),
@@ -226,7 +230,8 @@ def main(argv=None) -> int:
                lost_windows={w: o.get("lost_windows") for w, o in outs.items()},
                survivors=sorted(after), load_end=load())
     print(f"{n} loops on {args.fleet} fleet workers ({args.workers} assessment process(es) each), one killed at "
-          f"t0+{args.kill_at_s:g} s: due {res['due']}, arrived {res['arrived']}, missing {res['missing']}, "
+          f"t0+{args.kill_at_s:g} s: due {res['due']}, arrived {res['arrived']} ({late} only after the measured span + "
+          f"grace, in the workers' final flush), missing {res['missing']}, "
           f"duplicates {res['duplicates']}; latency p50/p95/max {res['latency_s'][50]:.1f}/{res['latency_s'][95]:.1f}/"
           f"{res['latency_s'][100]:.1f} s; the killed worker's {len(victims)} loops: {len(taken)} windows after the "
           f"kill, latency p50/p95/max {res['taken_latency_s'][50]:.1f}/{res['taken_latency_s'][95]:.1f}/"
