@@ -71,7 +71,8 @@ from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream.sharding import owner_of
 from cpa_stream.bus.matching import wait_for_peers
 from cpa_stream.bus.resume_check import unreachable_windows
-from cpa_stream.bus.worker import WORKERS_CHUNK, ResumeLog, WorkerPresence, delivery_barrier, resume_starts, workers_key
+from cpa_stream.bus.worker import (WORKERS_CHUNK, ResumeLog, WorkerPresence, delivery_barrier, pipeline_counts,
+                                   resume_starts, workers_key)
 
 __all__ = ["FLEET_SHARD", "FleetWorker", "FleetRouter", "Claim", "fleet_claims", "default_fleet_id", "check_fleet_config"]
 
@@ -579,10 +580,7 @@ class FleetWorker:
     def _stats(self) -> dict[str, Any]:
         if self.runner is None:
             return {}
-        s = self.runner.pipeline.stats()
-        return {"samples_in": s["samples_in"], "windows": s["windows"], "queue_depth": s["queue_depth"],
-                "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
-                "history_samples": self.history_samples,
+        return {**pipeline_counts(self.runner.pipeline.stats()), "history_samples": self.history_samples,
                 "foreign_messages": self.router.foreign if self.router is not None else 0}
 
     def report(self) -> dict[str, Any]:

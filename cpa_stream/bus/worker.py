@@ -66,7 +66,7 @@ from cpa_stream.stream.sharding import Shard
 from cpa_stream.bus.matching import wait_for_peers
 from cpa_stream.bus.resume_check import check_claims, latest_times, unreachable_windows
 
-__all__ = ["WORKERS_CHUNK", "workers_key", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
+__all__ = ["WORKERS_CHUNK", "workers_key", "pipeline_counts", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
            "WorkerPresence", "ResumeGuard", "TrimmingSink", "TopicFilter", "FirstSampleProbe", "covering_keys",
            "default_worker_id", "ShardWorker"]
 
@@ -83,6 +83,13 @@ def default_worker_id(shard: Shard) -> str:
     """``<host>-shard<K>of<N>``: stable across restarts of the same shard on the same host."""
     host = socket.gethostname().split(".")[0] or "host"
     return f"{host}-shard{shard.index + 1}of{shard.count}"
+
+
+def pipeline_counts(s: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of :meth:`Pipeline.stats` a worker document carries under ``stats``."""
+    return {"samples_in": s["samples_in"], "windows": s["windows"], "queue_depth": s["queue_depth"],
+            "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
+            "workers": s.get("workers", {"count": 1, "executor": "thread"})}
 
 
 class ResumeLog:
@@ -508,11 +515,7 @@ class ShardWorker:
     def _stats(self) -> dict[str, Any]:
         if self.runner is None:
             return {}
-        s = self.runner.pipeline.stats()
-        return {"samples_in": s["samples_in"], "windows": s["windows"], "queue_depth": s["queue_depth"],
-                "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
-                "workers": s.get("workers", {"count": 1, "executor": "thread"}),
-                "history_samples": self.history_samples,
+        return {**pipeline_counts(self.runner.pipeline.stats()), "history_samples": self.history_samples,
                 "foreign_messages": self.filter.foreign if self.filter is not None else 0,
                 "trimmed_samples": self._sink.trimmed if self._sink is not None else 0}
 

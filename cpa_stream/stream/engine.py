@@ -172,15 +172,18 @@ class Pipeline:
     def feed_units(self, names, topic: str, samples) -> None:
         """:meth:`feed`, to the units ``names`` only (their history; bad payloads counted the same way)."""
         with self._lock:
-            targets = [(self._units[n], role) for n in names if n in self._units
-                       for role, t in self._units[n].cfg.signals.items() if t == topic]
-            try:
-                t, v, q = self._unpack(samples)
-                for unit, role in targets:
-                    self._ingest(unit, role, t, v, q)
-            except PayloadError as exc:
-                self.bad_messages += 1
-                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+            self._deliver(topic, samples, [(self._units[n], role) for n in names if n in self._units
+                                           for role, t in self._units[n].cfg.signals.items() if t == topic])
+
+    def _deliver(self, topic: str, samples, targets: list[tuple[_Unit, str]]) -> None:
+        """Decode one message and ingest it into ``targets`` (call under the lock); a bad payload is counted."""
+        try:
+            t, v, q = self._unpack(samples)
+            for unit, role in targets:
+                self._ingest(unit, role, t, v, q)
+        except PayloadError as exc:
+            self.bad_messages += 1
+            self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
 
     def remove_units(self, names) -> dict[str, int]:
         """Stop assessing ``names``: their pending rows and queued windows are dropped (another worker took them).
@@ -237,13 +240,7 @@ class Pipeline:
                     self._emit("unknown_topic", None, f"topic {topic!r} belongs to no configured loop (ignored, counted)",
                                topic=topic)
                 return
-            try:
-                t, v, q = self._unpack(samples)
-                for unit, role in routes:
-                    self._ingest(unit, role, t, v, q)
-            except PayloadError as exc:
-                self.bad_messages += 1
-                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+            self._deliver(topic, samples, routes)
 
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
