@@ -184,6 +184,8 @@ def test_status_reads_and_shows_a_fleet_workers_handovers():
     assert parsed["loops"]["A"]["epoch"] == 2 and parsed["handovers"][0]["left"] == ["w2"]
     lines = _handover_lines([{"worker": "w1", "members": parsed["members"], "handovers": parsed["handovers"]}])
     assert lines == ["fleet w1: 2 member(s); handovers 00:00:00 membership +4/-0 (first window 0.4 s later)"]
+    two = [{"worker": w, "members": ["w1", "w2"], "handovers": [], "loops_digest": d} for w, d in (("w1", "a"), ("w2", "b"))]
+    assert "different loop configurations" in _handover_lines(two)[0]
     with pytest.raises(WorkerDocumentError, match="handover"):
         parse_worker_document(json.dumps({**doc, "handovers": [{"left": "w2"}]}).encode())
     with pytest.raises(WorkerDocumentError, match="members"):
@@ -213,3 +215,18 @@ def test_watch_fleet_refuses_a_loop_without_t0(tmp_path, capsys):
     assert main(["watch", "--fleet", "--config", str(tmp_path / "loops.toml"), "-m", "peer", "-l",
                  "tcp/127.0.0.1:0", "--no-results", "--save", str(tmp_path / "w.rrd")]) == 2
     assert "no t0_s" in capsys.readouterr().err
+
+
+def test_a_second_member_with_a_live_id_is_refused():
+    from cpa_stream.bus.fleet import FleetWorker
+    from cpa_stream.bus.worker import workers_key
+    from cpa_stream.bus.zenoh_session import make_config, open_session
+    from cpa_stream.errors import InvalidParameterError
+
+    with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as s:
+        token = s.liveliness().declare_token(workers_key("cpa", "w1"))
+        with pytest.raises(InvalidParameterError, match="already a live member"):
+            FleetWorker(s, load_config(CONFIG), worker_id="w1", settle_s=0)
+        token.undeclare()
+        fw = FleetWorker(s, load_config(CONFIG), worker_id="w1", settle_s=0)
+        fw.close()

@@ -50,6 +50,7 @@ silence a loop (the results prefix is the fleet's, as on the static shards).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -66,7 +67,7 @@ from typing import Any
 import zenoh
 
 from cpa_stream.config import PipelineConfig
-from cpa_stream.errors import ConfigError, PayloadError
+from cpa_stream.errors import ConfigError, InvalidParameterError, PayloadError
 from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream.sharding import owner_of
 from cpa_stream.bus.matching import wait_for_peers
@@ -274,6 +275,8 @@ class FleetWorker:
         self.barrier_timeout_s = 5.0
         self._verdict = verdict
         self.units = {u.name: u for u in config.units}
+        # every member must own from the same loop list: status compares this digest across members
+        self.loops_digest = hashlib.blake2b("\n".join(sorted(self.units)).encode(), digest_size=6).hexdigest()
         self.topics = {u.name: sorted(set(u.signals.values())) for u in config.units}
         self._lock = threading.RLock()
         self.members: set[str] = {worker_id}
@@ -296,6 +299,10 @@ class FleetWorker:
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        wait_for_peers(session, timeout_s=min(3.0, settle_s) if settle_s > 0 else 0.5)
+        if any(r.ok is not None for r in session.liveliness().get(workers_key(prefix, worker_id), timeout=3.0)):
+            raise InvalidParameterError(f"--worker-id: {worker_id!r} is already a live member of the fleet on this bus; "
+                                        "two members with one id would both hold the same loops")
         self.presence = WorkerPresence(session, worker_id, FLEET_SHARD, _no_loops(config), prefix=prefix,
                                        stats=self._stats, extra=self._document_extra)
         self._ledger_sub = session.declare_subscriber(f"{prefix}/*/window", self._on_result)
@@ -323,7 +330,6 @@ class FleetWorker:
 
     def start(self) -> None:
         """Subscribe to membership, gather the members for ``settle_s``, take this worker's loops; then follow changes."""
-        wait_for_peers(self.session, timeout_s=min(3.0, self.settle_s) if self.settle_s > 0 else 0.5)
         self._live_sub = self.session.liveliness().declare_subscriber(workers_key(self.prefix), self._on_token,
                                                                       history=True)
         self._thread = threading.Thread(target=self._control, name="cpa-fleet", daemon=True)
@@ -575,7 +581,7 @@ class FleetWorker:
     def _document_extra(self) -> dict[str, Any]:
         with self._lock:
             return {"members": sorted(self.members), "handovers": [dict(h) for h in self.handovers[-10:]],
-                    "lost_windows": dict(self.lost_windows)}
+                    "lost_windows": dict(self.lost_windows), "loops_digest": self.loops_digest}
 
     def _stats(self) -> dict[str, Any]:
         if self.runner is None:

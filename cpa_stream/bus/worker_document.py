@@ -106,7 +106,7 @@ def parse_worker_document(data: bytes) -> dict[str, Any]:
     if not isinstance(loops, dict):
         raise WorkerDocumentError(f"'loops' must be an object of loop entries, got {type(loops).__name__}")
     out: dict[str, Any] = {"worker": worker, "loops": {str(k): _entry(str(k), e) for k, e in loops.items()}}
-    for k in ("shard", "host"):
+    for k in ("shard", "host", "loops_digest"):
         out[k] = _opt(doc, k, lambda v: isinstance(v, str) and len(v) <= 256, "a short string")
     out["pid"] = _opt(doc, "pid", _is_int, "an integer")
     for k in _NUMBER_KEYS:

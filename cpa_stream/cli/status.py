@@ -149,6 +149,10 @@ def _table(rows: list[dict[str, Any]]) -> str:
 def _handover_lines(workers: list[dict[str, Any]]) -> list[str]:
     """One line per fleet worker: its members and its last handovers (UTC wall time, loops taken / given away)."""
     lines = []
+    digests = {w.get("loops_digest") for w in workers if "members" in w}
+    if len(digests) > 1:
+        lines.append(f"fleet: warning: the members run {len(digests)} different loop configurations: a loop one "
+                     "member owns by the hash but does not know goes unassessed; give every member the same --config")
     for w in workers:
         if "members" not in w:
             continue
@@ -180,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
     workers = [{"worker": wid, "shard": d.get("shard"), "host": d.get("host"), "pid": d.get("pid"),
                 "loops": len(d.get("loops") or {}), "queue_depth": (d.get("stats") or {}).get("queue_depth"),
                 "lost_windows": d.get("lost_windows") or {}, "state": "alive",
-                **({"members": d["members"], "handovers": d["handovers"]} if d.get("members") is not None else {})}
+                **({"members": d["members"], "handovers": d["handovers"], "loops_digest": d.get("loops_digest")}
+                   if d.get("members") is not None else {})}
                for wid, d in sorted(docs.items())]
     workers += [{"worker": wid, "shard": None, "host": None, "pid": None, "loops": None, "queue_depth": None,
                  "lost_windows": {}, "state": "silent"} for wid in alive if wid not in docs]
