@@ -5,7 +5,7 @@ functions, so a cycle cannot hide behind a lazy import) and checked against the
 allowed dependencies of each area:
 
 * the numerical core (``models``, ``assess``, ``sim``, ``config``, ``mismatch``,
-  ``validation``, plus the foundations ``errors`` and ``payload``) imports no
+  ``validation``, plus the foundations ``errors``, ``checks``, ``payload`` and ``tasks``) imports no
   zenoh / mcap / rerun and nothing above it;
 * ``stream`` (alignment, windows, scheduling, the window record) sits on the core;
 * ``bus`` (live Zenoh), ``recorders`` (everything that writes a record) and
@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 ROOTS = ("cpa_stream", "recorders", "replay")
 IO_LIBRARIES = {"zenoh", "mcap", "rerun", "rerun_bindings"}
 
-FOUNDATION = {"errors", "checks", "payload"}
+FOUNDATION = {"errors", "checks", "payload", "tasks"}
 CORE = FOUNDATION | {"models", "assess", "sim", "config", "mismatch", "validation", "diagnostics"}
 #: area → the areas it may import (besides itself); a new folder must be given its place here
 ALLOWED: dict[str, set[str]] = {
@@ -33,6 +33,7 @@ ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "checks": {"errors"},
     "payload": {"errors", "checks"},
+    "tasks": {"errors"},   # batch work as keyed tasks (cpa_stream/tasks.py): studies and replays hand theirs to a map
     "models": FOUNDATION,
     "assess": FOUNDATION | {"models"},
     "sim": FOUNDATION,

@@ -18,7 +18,11 @@ The windows of length ``N`` come from ``SeedSequence([seed, N, 0])``; window
 ``k``'s bootstrap from ``SeedSequence([seed, N, 1, k])``. A window's result
 therefore does not depend on how the study is chunked, so a
 :class:`ChunkStore` (supplied by the caller — the core does no I/O) can hold
-finished chunks and a rerun continues where a previous one stopped.
+finished chunks and a rerun continues where a previous one stopped, and the
+chunks can run anywhere: ``task_map`` (:mod:`cpa_stream.tasks`; a Dask cluster
+with :mod:`cpa_stream.stream.dask_runner`) gets one task per chunk, keyed
+``(N, start, stop)``, and the records are filed under that key, so the document
+equals the serial run's whatever ran the chunks (timings aside).
 
 Examples
 --------
@@ -42,6 +46,7 @@ from cpa_stream.assess.bootstrap import AssessmentConfig
 from cpa_stream.assess.intervals import recommended_method
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.sim import get_scenario
+from cpa_stream.tasks import KeyedResults, TaskMap, serial_map
 from cpa_stream.validation.aggregate import MethodCoverage, SamplingDistribution, method_coverage, sampling_distribution
 from cpa_stream.validation.panel import get_loop, is_panel_loop, panel_truth, panel_windows
 from cpa_stream.validation.truth import ScenarioTruth, scenario_truth
@@ -145,7 +150,8 @@ class CoverageAtN:
     n_failed_windows : int
         Windows whose own fit failed (every method counts them as failed).
     elapsed_s : float
-        Wall time spent on this ``N`` in this run (chunks loaded from a store cost ~0).
+        Compute seconds spent on this ``N`` in this run: its simulation plus its chunks' assessments, wherever
+        they ran (chunks loaded from a store cost 0).
     """
 
     n: int
@@ -258,7 +264,10 @@ def summarise_windows(records: list[WindowRecord], truth: ScenarioTruth, config:
     )
 
 
-def _assess_chunk(y: np.ndarray, start: int, config: CoverageStudyConfig, truth: ScenarioTruth, n: int) -> list[WindowRecord]:
+def _assess_chunk(y: np.ndarray, start: int, config: CoverageStudyConfig, truth: ScenarioTruth,
+                  n: int) -> tuple[list[WindowRecord], float]:
+    """The records of windows ``start …`` of length ``n`` and the seconds they took (one task)."""
+    t0 = time.perf_counter()
     out = []
     for k in range(y.shape[0]):
         idx = start + k
@@ -267,23 +276,25 @@ def _assess_chunk(y: np.ndarray, start: int, config: CoverageStudyConfig, truth:
             y[k], idx, delay_samples=truth.delay_samples, config=config.assessment,
             seed=np.random.SeedSequence([config.seed, int(n), 1, idx]), analytic=analytic, b_grid=config.b_grid,
         ))
-    return out
+    return out, time.perf_counter() - t0
 
 
 def coverage_study(config: CoverageStudyConfig, *, chunk_size: int = 50, store: ChunkStore | None = None,
-                   progress: Progress | None = None) -> CoverageStudyResult:
+                   progress: Progress | None = None, task_map: TaskMap | None = None) -> CoverageStudyResult:
     """Run (or resume) the coverage study.
 
     Parameters
     ----------
     config : CoverageStudyConfig
     chunk_size : int
-        Windows per chunk (the unit a :class:`ChunkStore` saves and a resumed run skips).
+        Windows per chunk (the unit a :class:`ChunkStore` saves, a resumed run skips and a task runs).
     store : ChunkStore, optional
-        Finished chunks are loaded from it instead of recomputed, new ones saved to it.
+        Finished chunks are loaded from it instead of recomputed, new ones saved to it (here, as they finish).
     progress : callable, optional
-        ``progress(iterable, total, label)`` wrapping the chunk loop (e.g.
+        ``progress(iterable, total, label)`` wrapping the finished chunks as they arrive (e.g.
         :func:`cpa_stream.cli.common.progress`).
+    task_map : TaskMap, optional
+        Where the chunks run (default :func:`~cpa_stream.tasks.serial_map`: here, in order).
     """
     _ints("chunk_size", (chunk_size,), 1)
     a = config.assessment
@@ -293,21 +304,33 @@ def coverage_study(config: CoverageStudyConfig, *, chunk_size: int = 50, store: 
     else:
         truth = scenario_truth(get_scenario(config.scenario), max_order=order_max, threshold=a.threshold)
     t_all = time.perf_counter()
-    by_n = {}
-    for n in config.n_values:
-        t0 = time.perf_counter()
-        y = simulate_windows(config.scenario, n, config.mc, config.seed)
-        starts = range(0, config.mc, chunk_size)
-        if progress is not None:
-            starts = progress(starts, len(starts), f"N={n}")
-        records: list[WindowRecord] = []
-        for lo in starts:
-            hi = min(config.mc, lo + chunk_size)
-            chunk = store.load(n, lo, hi) if store is not None else None
-            if chunk is None:
-                chunk = _assess_chunk(y[lo:hi], lo, config, truth, n)
-                if store is not None:
-                    store.save(n, lo, hi, chunk)
-            records.extend(chunk)
-        by_n[n] = summarise_windows(records, truth, config, n, time.perf_counter() - t0)
+    keys = [(int(n), lo, min(config.mc, lo + chunk_size)) for n in config.n_values for lo in range(0, config.mc, chunk_size)]
+    filed = KeyedResults(keys)
+    for key in keys:
+        chunk = store.load(*key) if store is not None else None
+        if chunk is not None:
+            filed.add(key, chunk)
+    todo = filed.missing()
+    seconds = dict.fromkeys(config.n_values, 0.0)
+
+    def tasks():  # one N's windows simulated when its first chunk is handed out, not all N at once
+        for n in config.n_values:
+            mine = [k for k in todo if k[0] == n]
+            if mine:
+                t0 = time.perf_counter()
+                y = simulate_windows(config.scenario, n, config.mc, config.seed)
+                seconds[n] += time.perf_counter() - t0
+                yield from ((k, (y[k[1]:k[2]], k[1], config, truth, n)) for k in mine)
+
+    finished = (task_map or serial_map)(_assess_chunk, tasks())
+    if progress is not None:
+        finished = progress(finished, len(todo), f"{config.scenario} N={','.join(map(str, config.n_values))}")
+    for key, (chunk, took_s) in finished:
+        if filed.add(key, chunk):
+            seconds[key[0]] += took_s
+            if store is not None:
+                store.save(*key, chunk)
+    records = filed.complete()
+    by_n = {n: summarise_windows([r for k in keys if k[0] == n for r in records[k]], truth, config, n, seconds[n])
+            for n in config.n_values}
     return CoverageStudyResult(config, truth, by_n, time.perf_counter() - t_all)

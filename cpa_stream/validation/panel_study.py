@@ -19,7 +19,10 @@ Seeds: windows of loop ``L`` and length ``N`` come from
 ``SeedSequence([seed, crc32(L), N, 0])``, window ``k``'s bootstrap from
 ``[seed, crc32(L), N, 1, k]`` and its Kilian bootstrap from ``[…, 2, k]``, so
 results do not depend on chunking, on which loops a run covers, on the order, or on
-``mc`` (window ``k`` is the same in every study with ``mc > k``).
+``mc`` (window ``k`` is the same in every study with ``mc > k``) — nor on where the
+chunks ran: ``task_map`` (:mod:`cpa_stream.tasks`; a Dask cluster with
+:mod:`cpa_stream.stream.dask_runner`) gets one task per chunk keyed
+``(loop, N, start, stop)``, and the records are filed under that key.
 
 Examples
 --------
@@ -43,6 +46,7 @@ from cpa_stream.assess.bias_corrected import kilian_bootstrap
 from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
 from cpa_stream.errors import CpaError, InvalidParameterError
 from cpa_stream.assess.intervals import NESTED_METHODS, check_methods
+from cpa_stream.tasks import KeyedResults, TaskMap, serial_map
 from cpa_stream.validation.panel import (
     PANEL_NAMES,
     get_loop,
@@ -74,6 +78,8 @@ class PanelStudyConfig:
     def __post_init__(self) -> None:
         for name in self.loops:
             get_loop(name)
+        if len(set(self.loops)) != len(self.loops):
+            raise InvalidParameterError(f"loops: expected distinct panel loops, got {list(self.loops)}")
         for m in self.methods + self.kilian_methods:
             if m in NESTED_METHODS:
                 raise InvalidParameterError(f"methods: {m!r} needs a nested bootstrap, which the panel study does "
@@ -244,34 +250,61 @@ def recommend(cells: list[dict], level: float = 0.95, exclude: tuple[str, ...] =
     return out
 
 
+def _assess_panel_chunk(y: np.ndarray, start: int, loop: str, n: int, config: PanelStudyConfig,
+                        delay_samples: int) -> list[dict]:
+    """The records of windows ``start …`` of one (loop, N) cell (one task)."""
+    return [assess_panel_window(y[k], start + k, loop=loop, n=n, config=config, delay_samples=delay_samples)
+            for k in range(y.shape[0])]
+
+
 def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelStore | None = None,
-                progress=None) -> dict:
-    """Run (or resume) the panel study; returns the ``validate panel`` JSON document."""
+                progress=None, task_map: TaskMap | None = None) -> dict:
+    """Run (or resume) the panel study; returns the ``validate panel`` JSON document.
+
+    ``progress(iterable, total, label)`` wraps the finished chunks as they arrive; ``task_map`` runs the
+    chunks (default :func:`~cpa_stream.tasks.serial_map`: here, in order); finished chunks are saved to
+    ``store`` here, as they arrive.
+    """
     t_all = time.perf_counter()
     truths, cells, exclude = {}, [], []
-    for loop_name in config.loops:
-        loop = get_loop(loop_name)
+    loops = {name: get_loop(name) for name in config.loops}
+    for loop_name, loop in loops.items():
         truth = panel_truth(loop, max_order=config.max_order)
         gap = model_class_gap(truth)
-        truths[loop_name] = {"xi": truth.xi, "settling_time": truth.settling_time, "delay_samples": loop.delay_samples,
-                             "innovations": loop.innovations, "model_class_gap": gap}
+        truths[loop_name] = (truth, {"xi": truth.xi, "settling_time": truth.settling_time,
+                                     "delay_samples": loop.delay_samples, "innovations": loop.innovations,
+                                     "model_class_gap": gap})
         if gap > MODEL_CLASS_GAP:
             exclude.append(loop_name)
+    keys = [(name, int(n), lo, min(config.mc, lo + chunk_size)) for name in config.loops for n in config.n_values
+            for lo in range(0, config.mc, chunk_size)]
+    filed = KeyedResults(keys)
+    for key in keys:
+        chunk = store.load(*key) if store is not None else None
+        if chunk is not None:
+            filed.add(key, chunk)
+    todo = filed.missing()
+
+    def tasks():  # a cell's windows simulated when its first chunk is handed out
+        for name in config.loops:
+            for n in config.n_values:
+                mine = [k for k in todo if k[:2] == (name, int(n))]
+                if mine:
+                    y = panel_windows(loops[name], int(n), config.mc,
+                                      np.random.SeedSequence([config.seed, _key(name), int(n), 0]))
+                    yield from ((k, (y[k[2]:k[3]], k[2], name, int(n), config, loops[name].delay_samples))
+                                for k in mine)
+
+    finished = (task_map or serial_map)(_assess_panel_chunk, tasks())
+    if progress is not None:
+        finished = progress(finished, len(todo), f"panel ({len(config.loops)} loops × {len(config.n_values)} N)")
+    for key, chunk in finished:
+        if filed.add(key, chunk) and store is not None:
+            store.save(*key, chunk)
+    records = filed.complete()
+    for name in config.loops:
         for n in config.n_values:
-            y = panel_windows(loop, int(n), config.mc, np.random.SeedSequence([config.seed, _key(loop_name), int(n), 0]))
-            starts = range(0, config.mc, chunk_size)
-            if progress is not None:
-                starts = progress(starts, len(starts), f"{loop_name} N={n}")
-            records: list[dict] = []
-            for lo in starts:
-                hi = min(config.mc, lo + chunk_size)
-                chunk = store.load(loop_name, int(n), lo, hi) if store is not None else None
-                if chunk is None:
-                    chunk = [assess_panel_window(y[k], k, loop=loop_name, n=int(n), config=config,
-                                                 delay_samples=loop.delay_samples) for k in range(lo, hi)]
-                    if store is not None:
-                        store.save(loop_name, int(n), lo, hi, chunk)
-                records.extend(chunk)
-            cells.extend(summarise_cells(loop_name, int(n), records, truth))
-    return {"config": config.to_dict(), "truth": truths, "cells": cells,
+            rows = [r for k in keys if k[:2] == (name, int(n)) for r in records[k]]
+            cells.extend(summarise_cells(name, int(n), rows, truths[name][0]))
+    return {"config": config.to_dict(), "truth": {k: v[1] for k, v in truths.items()}, "cells": cells,
             "recommended": recommend(cells, config.level, tuple(exclude)), "elapsed_s": time.perf_counter() - t_all}
