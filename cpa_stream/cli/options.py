@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from cpa_stream.bus.endpoints import DEFAULT_GRACE_S, DEFAULT_ROUTER_ENDPOINT, MODES, Role
 from cpa_stream.cli.common import write_json
+from cpa_stream.errors import InvalidParameterError
 
 if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsing and --help load no numerical stack
     import zenoh
@@ -21,7 +22,7 @@ if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsi
     from recorders.rerun_sink import RecordingTarget, RerunSink
 
 __all__ = ["add_zenoh_args", "zenoh_config_from_args", "open_from_args", "add_grace_arg", "add_rerun_args", "recording_target", "add_loop_config_arg",
-           "open_sink", "print_report"]
+           "open_sink", "print_report", "add_batch_args", "task_map_from_args"]
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser, role: Role = "dialer") -> argparse.ArgumentParser:
@@ -104,6 +105,37 @@ def add_loop_config_arg(parser: argparse.ArgumentParser, *, required: bool = Fal
     configuration, and Zenoh's JSON5 file is ``-c`` / ``--zenoh-config``."""
     parser.add_argument("--config", dest="loops_config", metavar="LOOPS.toml", required=required,
                         help="loop configuration (TOML, docs/formats.md)")
+
+
+def add_batch_args(parser: argparse.ArgumentParser) -> None:
+    """``--workers N`` / ``--scheduler ADDRESS``: where a batch verb's tasks run (docs/scaling.md#batch-work-on-a-dask-cluster).
+
+    ``--workers`` keeps ``watch``'s meaning: how many processes of this machine work (1, the default: this
+    one alone); more start a Dask ``LocalCluster`` of that many.
+    """
+    g = parser.add_argument_group("batch", "where the tasks run (docs/scaling.md#batch-work-on-a-dask-cluster)")
+    g.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="worker processes on this machine: 1 (default) runs here, more start a Dask LocalCluster")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the tasks on a running Dask cluster, e.g. tcp://host:8786 (results equal a local run)")
+
+
+def task_map_from_args(args: argparse.Namespace):
+    """The context manager of :func:`~cpa_stream.stream.dask_runner.open_task_map` for :func:`add_batch_args` options."""
+    import logging
+
+    try:
+        from cpa_stream.stream.dask_runner import open_task_map
+    except ImportError:  # pragma: no cover - the optional dependency
+        if args.scheduler or args.workers != 1:
+            raise InvalidParameterError("--scheduler / --workers: need Dask (pip install 'cpa-stream[batch]')") from None
+        from contextlib import nullcontext
+
+        from cpa_stream.tasks import serial_map
+        return nullcontext(serial_map)
+    # distributed logs every connection at INFO on its own handler; the CLI's -v decides, as for our own loggers
+    logging.getLogger("distributed").setLevel(logging.INFO if getattr(args, "verbose", 0) else logging.WARNING)
+    return open_task_map(scheduler=args.scheduler, workers=args.workers)
 
 
 def open_sink(args: argparse.Namespace, application_id: str, config: PipelineConfig, *, default_save: str | None,

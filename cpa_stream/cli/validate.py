@@ -14,7 +14,9 @@ table per loop; its JSON carries ``"recommended"``.
 
 ``--chunk-dir`` keeps every finished chunk of windows as JSON; rerunning the same
 command continues where an interrupted run stopped (a different configuration in
-the same directory is refused). ``--save OUT.rrd`` writes coverage against ``N``
+the same directory is refused). ``--workers N`` runs the chunks on N local worker
+processes, ``--scheduler tcp://host:8786`` on a Dask cluster; the document is the
+same (docs/scaling.md#batch-work-on-a-dask-cluster). ``--save OUT.rrd`` writes coverage against ``N``
 per method (timeline ``n``) to a Rerun recording; ``--plot DIR`` writes PNG
 figures (needs matplotlib).
 """
@@ -37,6 +39,7 @@ from cpa_stream.validation import (
     order_study,
 )
 from cpa_stream.cli.common import add_json_arg, progress, write_json
+from cpa_stream.cli.options import add_batch_args, task_map_from_args
 
 __all__ = ["add_parser", "run", "DirectoryStore", "PanelDirectoryStore", "parse_int_list", "format_coverage",
            "format_order", "format_panel"]
@@ -85,7 +88,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     c.add_argument("--draw", choices=("nonparametric", "parametric"), default="nonparametric")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--chunk-dir", default=None, metavar="DIR", help="save/resume per-chunk JSON here")
-    c.add_argument("--chunk-size", type=int, default=50, help="windows per chunk (default 50)")
+    c.add_argument("--chunk-size", type=int, default=50, help="windows per chunk, one task each (default 50)")
+    add_batch_args(c)
     _common(c)
     o = sub.add_parser("order", help="fixed vs AIC order: variance of ξ̂ and the order histogram")
     o.add_argument("--scenario", default="harris-example")
@@ -118,7 +122,8 @@ def _panel_parser(sub) -> None:
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--chunk-dir", default=None, metavar="DIR", help="save/resume per-chunk JSON here (several "
                    "processes may share it, each with its own --loops)")
-    q.add_argument("--chunk-size", type=int, default=50, help="windows per chunk (default 50)")
+    q.add_argument("--chunk-size", type=int, default=50, help="windows per chunk, one task each (default 50)")
+    add_batch_args(q)
     add_json_arg(q)
     q.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -210,7 +215,9 @@ def _run_panel(args) -> dict:
                               reps=args.reps, methods=names(args.methods), kilian_methods=names(args.kilian_methods),
                               max_order=args.max_order, level=args.level, seed=args.seed)
     store = PanelDirectoryStore(args.chunk_dir, config.identity()) if args.chunk_dir else None
-    return panel_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args))
+    with task_map_from_args(args) as task_map:
+        return panel_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args),
+                           task_map=task_map)
 
 
 def _pct(x) -> str:
@@ -297,7 +304,9 @@ def run(args: argparse.Namespace) -> int:
     if args.study == "coverage":
         config = _coverage_config(args)
         store = DirectoryStore(args.chunk_dir, config.to_dict()) if args.chunk_dir else None
-        doc = coverage_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args)).to_dict()
+        with task_map_from_args(args) as task_map:
+            doc = coverage_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args),
+                                 task_map=task_map).to_dict()
         text = format_coverage(doc)
     else:
         arma = parse_int_list(args.arma, "--arma") if args.arma else None

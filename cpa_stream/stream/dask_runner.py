@@ -9,7 +9,7 @@ the map a command asked for:
 * ``scheduler="tcp://host:8786"``: a :class:`distributed.Client` of that running
   cluster (``dask scheduler`` / ``dask worker``, docs/scaling.md#batch-work-on-a-dask-cluster);
 * ``workers=N > 1``: a :class:`distributed.LocalCluster` of ``N`` worker
-  processes, one thread each, bound to 127.0.0.1, no dashboard.
+  processes, one thread each, everything bound to 127.0.0.1 on free ports.
 
 Why the results equal the serial run's: every seed comes from a task's key
 (window, cell or loop identity), and :class:`DaskTaskMap` files each result
@@ -38,6 +38,8 @@ import logging
 import uuid
 from collections.abc import Callable, Hashable, Iterable, Iterator
 from typing import Any
+
+import distributed
 
 from cpa_stream.errors import CpaError, InvalidParameterError
 from cpa_stream.tasks import KeyedResults, Task, TaskMap, serial_map
@@ -73,18 +75,20 @@ class DaskTaskMap:
         self.max_in_flight = max_in_flight
         self.duplicates = 0
 
+    def threads(self) -> int:
+        """Worker threads of the cluster now (it may grow or shrink while a batch runs)."""
+        return max(1, sum(self.client.nthreads().values()))
+
     def _limit(self) -> int:
         if self.max_in_flight is not None:
             return self.max_in_flight
-        return max(2, 2 * sum(self.client.nthreads().values()))
+        return max(2, 2 * self.threads())
 
     def __call__(self, fn: Callable[..., Any], tasks: Iterable[Task]) -> Iterator[tuple[Hashable, Any]]:
-        from distributed import as_completed
-
         batch = f"cpa-{getattr(fn, '__name__', 'task')}-{uuid.uuid4().hex[:12]}"
         pending = iter(tasks)
         keys: dict[str, Hashable] = {}
-        done = as_completed()
+        done = distributed.as_completed()
         filed = KeyedResults()      # keys announced as they are submitted: the task iterable is lazy
 
         def submit_more() -> None:
@@ -118,11 +122,10 @@ class DaskTaskMap:
 
 
 def local_cluster(workers: int):
-    """A :class:`distributed.LocalCluster` of ``workers`` processes, one thread each, on 127.0.0.1, no dashboard."""
-    from distributed import LocalCluster
-
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=logging.ERROR)
+    """A :class:`distributed.LocalCluster` of ``workers`` processes, one thread each, all on 127.0.0.1."""
+    # the scheduler's HTTP server starts even without a dashboard: loopback, any free port
+    return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0", silence_logs=logging.WARNING)
 
 
 @contextlib.contextmanager
@@ -136,17 +139,13 @@ def open_task_map(*, scheduler: str | None = None, workers: int = 1) -> Iterator
     if not scheduler and workers == 1:
         yield serial_map
         return
-    try:
-        from distributed import Client
-    except ImportError:  # pragma: no cover - the optional dependency
-        raise InvalidParameterError("--scheduler / --workers: need Dask (pip install 'cpa-stream[batch]')") from None
     with contextlib.ExitStack() as stack:
         if scheduler:
             try:
-                client = stack.enter_context(Client(scheduler, timeout="10s"))
+                client = stack.enter_context(distributed.Client(scheduler, timeout="10s"))
             except OSError as exc:
                 raise InvalidParameterError(f"--scheduler: no Dask scheduler answered at {scheduler!r} ({exc})") from None
         else:
             cluster = stack.enter_context(local_cluster(workers))
-            client = stack.enter_context(Client(cluster))
+            client = stack.enter_context(distributed.Client(cluster))
         yield DaskTaskMap(client)

@@ -42,7 +42,7 @@ from cpa_stream.assess.verdict import XI_ALARM, band, verdict
 from cpa_stream.diagnostics.diagnosis import share_oscillations
 from cpa_stream.stream.records import json_safe, window_record
 
-__all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table"]
+__all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table", "loop_summaries"]
 
 log = logging.getLogger(__name__)
 SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording
@@ -131,6 +131,28 @@ def summary_table(rows: Sequence[LoopSummary], band_method: str | None = None) -
         body.append(row)
     widths = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip() for line in [head, *body])
+
+
+def loop_summaries(config: PipelineConfig, windows: dict[str, list[dict]], *, band_method: str | None = None,
+                   xi_alarm: float = XI_ALARM) -> tuple[LoopSummary, ...]:
+    """One :class:`LoopSummary` per configured loop from its window records (oscillations shared plant-wide)."""
+    latest = {u.name: next((r["diagnosis"] for r in reversed(windows.get(u.name, [])) if r.get("diagnosis")), None)
+              for u in config.loops}
+    shared = share_oscillations(latest)
+    rows = []
+    for u in config.loops:
+        recs = windows.get(u.name, [])
+        assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
+        last = assessed[-1] if assessed else (recs[-1] if recs else None)
+        h = (last or {}).get("harris") or {}
+        st = (last or {}).get("settling_time") or {}
+        ci = lambda d: tuple(band(d, band_method))  # noqa: E731
+        factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
+        rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
+                                verdict(last, xi_alarm=xi_alarm, band_method=band_method),
+                                service_factor=sum(factors) / len(factors) if factors else None,
+                                diagnosis=shared.get(u.name)))
+    return tuple(rows)
 
 
 class StreamRunner:
@@ -295,24 +317,8 @@ class StreamRunner:
 
     # ------------------------------------------------------------ end
     def summary(self) -> tuple[LoopSummary, ...]:
-        rows = []
         with self._lock:
-            latest = {u.name: next((r["diagnosis"] for r in reversed(self.windows.get(u.name, []))
-                                    if r.get("diagnosis")), None) for u in self.config.loops}
-            shared = share_oscillations(latest)
-            for u in self.config.loops:
-                recs = self.windows.get(u.name, [])
-                assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
-                last = assessed[-1] if assessed else (recs[-1] if recs else None)
-                h = (last or {}).get("harris") or {}
-                st = (last or {}).get("settling_time") or {}
-                ci = lambda d: tuple(band(d, self.band_method))  # noqa: E731
-                factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
-                rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
-                                        verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method),
-                                        service_factor=sum(factors) / len(factors) if factors else None,
-                                        diagnosis=shared.get(u.name)))
-        return tuple(rows)
+            return loop_summaries(self.config, self.windows, band_method=self.band_method, xi_alarm=self.xi_alarm)
 
     def close(self, extra: dict[str, Any] | None = None) -> RunResult:
         """Flush the pipeline (end of data: pending rows become the last windows), close outputs, report."""
