@@ -18,7 +18,9 @@ dies takes its running tasks with it; the scheduler runs them again on another
 worker (up to its ``distributed.scheduler.allowed-failures``) and each task's
 future completes once, so nothing is lost, and a repeat that still arrived is
 dropped by key, so nothing is doubled. A task that raises, or that killed its
-workers too often, ends the batch with a one-line :class:`BatchError`.
+workers too often, ends the batch with a one-line :class:`BatchError` (a
+:class:`~cpa_stream.errors.CpaError` the task raised itself passes unchanged, as in
+the serial run).
 
 Submission is bounded (``max_in_flight``, default two tasks per worker thread)
 so that a study with many chunks does not hold every chunk's data in the
@@ -110,6 +112,8 @@ class DaskTaskMap:
             key = keys[fut.key]
             try:
                 result = fut.result()
+            except CpaError:                 # the task's own input error, as the serial run raises it
+                raise
             except Exception as exc:  # noqa: BLE001 - the cluster re-raises the task's own error or KilledWorker
                 raise BatchError(f"batch task {key!r} failed on the cluster: {type(exc).__name__}: {exc}") from exc
             finally:
