@@ -209,3 +209,23 @@ def test_cli_validate_panel_with_workers_equals_without(tmp_path):
     assert main([*common, "--json", str(tmp_path / "b.json"), "--workers", "2"]) == 0
     a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
     assert _untimed(a) == _untimed(b)
+
+
+@pytest.mark.slow
+def test_cli_replay_of_an_archive_with_workers_equals_without(tmp_path):
+    """``replay A B C`` in one process (today's path, every log in turn) and with ``--workers 2``."""
+    from cpa_stream.cli.main import main
+
+    paths, loops_toml = _archive(tmp_path)
+    docs = {}
+    for name, extra in (("serial", []), ("spread", ["--workers", "2"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["replay", *paths, "--config", str(loops_toml), "--json", str(out),
+                     "--save", str(tmp_path / f"{name}.rrd"), *extra]) == 0
+        docs[name] = json.loads(out.read_text())
+        assert (tmp_path / f"{name}.rrd").stat().st_size > 0
+    dump = lambda d: json.dumps(_untimed(d), sort_keys=True)  # noqa: E731
+    assert dump(docs["spread"]["loops"]) == dump(docs["serial"]["loops"])
+    assert docs["spread"]["summary"] == docs["serial"]["summary"]
+    assert [len(log["read"]["per_topic"]) for log in docs["spread"]["replay"]["logs"]] == [3, 3, 3]
+    assert docs["spread"]["batch"]["shards"] >= 1
