@@ -2,6 +2,7 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 20          # the full panel
     OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --quick             # 8 cases x 3 seeds
+    OPENBLAS_NUM_THREADS=1 python benchmarks/workflow_sweep.py --seeds 20 --scheduler tcp://host:8786  # on a Dask cluster
 
 Each case of :data:`cpa_stream.mismatch.workflow.panel.PANEL` (SISO FOPDT under IMC and
 under a DMC that sees its dither; the Shell 3×3 at Ts = 10 s under a plain and
@@ -22,6 +23,10 @@ workflow gets only the model and the data. Per case:
   which anything is corrected, named, refused or reported nonlinear;
 * worse: the written model's prediction-error variance on an independent test
   record (same plant, other seed, 3000 samples) is above the original's on some output.
+
+Each (case, seed) run is one keyed task (:mod:`cpa_stream.tasks`): ``--workers N`` /
+``--scheduler ADDRESS`` run them on a Dask cluster (docs/scaling.md#batch-work-on-a-dask-cluster);
+the table is the same, rows in (case, seed) order whatever finished first.
 """
 from __future__ import annotations
 
@@ -39,6 +44,8 @@ import numpy as np
 from cpa_stream.mismatch.workflow import run_workflow
 from cpa_stream.mismatch.workflow.data import prediction_error
 from cpa_stream.mismatch.workflow.panel import PANEL, QUICK, panel_case
+from cpa_stream.stream.dask_runner import open_task_map
+from cpa_stream.tasks import KeyedResults, serial_map
 
 LINEAR = ("gain", "dead_time", "time_constant", "missing_interaction")
 
@@ -78,16 +85,26 @@ def score(case, res) -> dict:
     return out
 
 
-def run_panel(names, seeds, n: int, reps: int, first: int = 0, progress=None) -> dict:
+def run_case(name: str, seed: int, n: int, reps: int) -> tuple[dict, str]:
+    """One run (one task): the score and a one-line account of the findings."""
+    case = panel_case(name, seed, n_samples=n)
+    res = run_workflow(case.model, case.data, n_boot=reps, seed=seed)
+    s = score(case, res)
+    txt = "; ".join(f"{res.original_model.label(f.i, f.j)} {f.status}: " + ", ".join(
+        f"{e.effect} {e.estimate:.3g} [{e.ci[0]:.3g}, {e.ci[1]:.3g}]" for e in f.effects)
+        for f in res.findings if f.status != "none")
+    return s, txt
+
+
+def run_panel(names, seeds, n: int, reps: int, first: int = 0, progress=None, task_map=None) -> dict:
+    keys = [(name, seed) for name in names for seed in range(first, first + seeds)]
+    filed = KeyedResults(keys)
+    for key, (s, txt) in (task_map or serial_map)(run_case, ((k, (*k, n, reps)) for k in keys)):
+        if filed.add(key, (s, txt)) and progress:
+            progress(*key, s, txt)
     rows = defaultdict(list)
-    for name in names:
-        for seed in range(first, first + seeds):
-            case = panel_case(name, seed, n_samples=n)
-            res = run_workflow(case.model, case.data, n_boot=reps, seed=seed)
-            s = score(case, res)
-            rows[name].append(s)
-            if progress:
-                progress(name, seed, s, res)
+    for (name, _), (s, _) in filed.complete().items():
+        rows[name].append(s)
     return rows
 
 
@@ -130,19 +147,19 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="8 cases x 3 seeds (development)")
     ap.add_argument("--cases", default=None, help="comma-separated case names (default: the whole panel)")
     ap.add_argument("--verbose", action="store_true", help="one line per run")
+    ap.add_argument("--workers", type=int, default=1, help="local worker processes (more than 1: a Dask LocalCluster)")
+    ap.add_argument("--scheduler", default=None, help="a running Dask cluster, e.g. tcp://host:8786")
     args = ap.parse_args(argv)
     names = args.cases.split(",") if args.cases else (QUICK if args.quick else PANEL)
     seeds = 3 if args.quick and not args.cases else args.seeds
 
-    def progress(name, seed, s, res):
+    def progress(name, seed, s, txt):
         if args.verbose:
-            txt = "; ".join(f"{res.original_model.label(f.i, f.j)} {f.status}: " + ", ".join(
-                f"{e.effect} {e.estimate:.3g} [{e.ci[0]:.3g}, {e.ci[1]:.3g}]" for e in f.effects)
-                for f in res.findings if f.status != "none")
             print(f"{name} seed {seed}: pair {s['pair']} effect {s['effect']} worse {s['worse']} | {txt}", flush=True)
 
     t0 = time.perf_counter()
-    rows = run_panel(names, seeds, args.n, args.reps, args.first, progress)
+    with open_task_map(scheduler=args.scheduler, workers=args.workers) as task_map:
+        rows = run_panel(names, seeds, args.n, args.reps, args.first, progress, task_map)
     elapsed = time.perf_counter() - t0
     n_runs = sum(len(v) for v in rows.values())
     print(f"{n_runs} runs, N = {args.n}, B = {args.reps}: {elapsed:.0f} s ({elapsed / n_runs:.2f} s per run; shared CPU)")
