@@ -148,8 +148,9 @@ def test_a_killed_worker_loses_and_doubles_nothing(client, tmp_path):
     client.wait_for_workers(2, timeout=120)       # the nanny restarts the killed worker for the next test
 
 
-def _archive(tmp_path, parts: int = 3, loops: int = 3, samples: int = 300):
-    """``parts`` consecutive MCAP logs of ``loops`` AR(1) loops, written with the project's own writer."""
+def _archive(tmp_path, parts: int = 3, loops: int = 3, samples: int = 300, stray: bool = False):
+    """``parts`` consecutive MCAP logs of ``loops`` AR(1) loops, written with the project's own writer
+    (``stray``: plus a topic no loop reads)."""
     from recorders.mcap_log import write_signals
 
     rng = np.random.default_rng(5)
@@ -166,7 +167,10 @@ def _archive(tmp_path, parts: int = 3, loops: int = 3, samples: int = 300):
         sl = slice(p * samples, (p + 1) * samples)
         t = np.arange(n, dtype=float)[sl]
         path = tmp_path / f"plant-{p + 1:04d}.mcap"
-        write_signals(path, {f"plant/a/L{k}/y": (t, y[k][sl]) for k in range(loops)}, batch_size=50)
+        signals = {f"plant/a/L{k}/y": (t, y[k][sl]) for k in range(loops)}
+        if stray:
+            signals["plant/a/X/y"] = (t, y[0][sl])
+        write_signals(path, signals, batch_size=50)
         paths.append(str(path))
     loops_toml = tmp_path / "loops.toml"
     loops_toml.write_text('[defaults]\nwindow = 200\nhop = 200\nreps = 39\nstationarity = "off"\n' + "".join(
@@ -183,7 +187,7 @@ def test_an_archive_replay_on_the_cluster_equals_the_serial_replay(client, tmp_p
     from cpa_stream.stream.dask_runner import DaskTaskMap
     from cpa_stream.stream.runner import StreamRunner
 
-    paths, loops_toml = _archive(tmp_path)
+    paths, loops_toml = _archive(tmp_path, stray=True)
     config = load_config(loops_toml)
     runner = StreamRunner(replay_config(config))          # today's replay: one pipeline, every log in turn
     read = replay_logs(paths, runner.feed)
@@ -196,6 +200,7 @@ def test_an_archive_replay_on_the_cluster_equals_the_serial_replay(client, tmp_p
     assert spread.stats["loops"] == serial.stats["loops"]
     assert spread.stats["samples_in"] == serial.stats["samples_in"]
     assert spread_read.messages == read.messages
+    assert spread.stats["unknown_topics"] == serial.stats["unknown_topics"] == {"plant/a/X/y": 18}  # counted once
 
 
 @pytest.mark.slow

@@ -48,8 +48,6 @@ from cpa_stream.tasks import KeyedResults, Task, TaskMap, serial_map
 
 __all__ = ["DaskTaskMap", "BatchError", "open_task_map", "local_cluster"]
 
-log = logging.getLogger(__name__)
-
 
 class BatchError(CpaError, RuntimeError):
     """A batch task failed on the cluster (its own error, or its workers were lost too many times)."""
@@ -129,7 +127,7 @@ def local_cluster(workers: int):
     """A :class:`distributed.LocalCluster` of ``workers`` processes, one thread each, all on 127.0.0.1."""
     # the scheduler's HTTP server starts even without a dashboard: loopback, any free port
     return distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address="127.0.0.1:0", silence_logs=logging.WARNING)
+                                    dashboard_address="127.0.0.1:0", silence_logs=logging.WARNING)
 
 
 @contextlib.contextmanager
