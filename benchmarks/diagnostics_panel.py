@@ -19,7 +19,12 @@ Fixed seeds. Test sets (built here, nothing stored):
 
 Reported: AUC (Hanley–McNeil standard error), detection at the threshold that
 keeps false alarms ≤ 5 % on the negatives, and the rates of the library's own
-verdicts, each rate with its binomial Monte Carlo standard error.
+verdicts, each rate with its binomial Monte Carlo standard error: ``likely``
+of ``detect_stiction``, and what the diagnosis says (``diagnose_loop`` on the
+same results, as the pipeline calls it): the warning "check valve: stiction
+likely" (stiction likely on a regularly oscillating loop) or the information
+item "stiction possible" (likely without a regular oscillation). The (S, J)
+fit is not run here (``benchmarks/stiction_size.py``).
 """
 from __future__ import annotations
 
@@ -36,6 +41,7 @@ import time
 import numpy as np
 from scipy import signal
 
+from cpa_stream.diagnostics.diagnosis import diagnose_loop, diagnose_window
 from cpa_stream.diagnostics.oscillation import detect_oscillation
 from cpa_stream.diagnostics.stiction import detect_stiction
 from cpa_stream.sim.stiction import pi_fopdt_loop, simulate_valve_loop
@@ -91,9 +97,11 @@ def _stiction_cell(label, rng_seed, reps, s=0.0, j=0.0, loop_kw=None, **kw):
         d = simulate_valve_loop(s, j, N, reps=n_here, seed=rng_seed + i, loop=pi_fopdt_loop(kc=kc, ti_s=ti),
                                 walk_std=0.005, **kw)
         for k in range(n_here):
-            r = detect_stiction(d["op"][k], d["pv"][k], d["sp"][k])
+            r = detect_stiction(d["op"][k], d["pv"][k], d["sp"][k], estimate_size=False)
+            codes = diagnose_loop(label, oscillation=detect_oscillation(d["sp"][k] - d["pv"][k]), stiction=r).codes()
             rows.append({"cell": label, "s": s, "j": j, "likely": r.likely, "width": r.apparent_stiction,
-                         "dead_band": r.dead_band, **stiction_scores(r)})
+                         "dead_band": r.dead_band, "warn": "stiction" in codes,
+                         "possible": "stiction_possible" in codes, **stiction_scores(r)})
     return rows
 
 
@@ -119,15 +127,22 @@ def stiction_panel(reps: int) -> dict:
     out["likely_detection"] = rate([r["likely"] for r in pos])
     out["likely_false_alarm"] = rate([r["likely"] for r in neg])
     out["likely_detection_j0"] = rate([r["likely"] for r in j0])
+    for key in ("warn", "possible"):
+        out[f"{key}_detection"] = rate([r[key] for r in pos])
+        out[f"{key}_false_alarm"] = rate([r[key] for r in neg])
+        out[f"{key}_detection_j0"] = rate([r[key] for r in j0])
     cells = {}
     for r in pos + j0 + neg:
-        c = cells.setdefault(r["cell"], {"likely": [], "width_rel": [], "band_rel": []})
+        c = cells.setdefault(r["cell"], {"likely": [], "warn": [], "possible": [], "width_rel": [], "band_rel": []})
         c["likely"].append(r["likely"])
+        c["warn"].append(r["warn"])
+        c["possible"].append(r["possible"])
         if r["s"] > 0 and np.isfinite(r["width"]):
             c["width_rel"].append(r["width"] / r["s"])
         if r["s"] > 0 and np.isfinite(r["dead_band"]):
             c["band_rel"].append(r["dead_band"] / r["s"])
     out["cells"] = {k: {"n": len(v["likely"]), "likely": float(np.mean(v["likely"])),
+                        "warn": float(np.mean(v["warn"])), "possible": float(np.mean(v["possible"])),
                         "width_over_s_median": float(np.median(v["width_rel"])) if v["width_rel"] else None,
                         "dead_band_over_s": (np.quantile(v["band_rel"], [0.1, 0.5, 0.9]).round(2).tolist()
                                              if v["band_rel"] else None)}
@@ -192,19 +207,21 @@ def te_panel() -> dict:
         d = np.loadtxt(DATA / "tennessee-eastman" / f)[160:960]
         pv, op = d[:, 8], d[:, 50]
         sp = np.full_like(pv, 120.40)
-        full = detect_stiction(op, pv, sp)
+        full = detect_stiction(op, pv, sp, estimate_size=False)
         osc = detect_oscillation(sp - pv)
+        diag = diagnose_window(pv, op, sp, ts_s=180.0, judge_stiction=True)
         out[f"braatz {label}"] = {"likely": full.likely, "verdicts": {m.method: m.verdict for m in full.methods},
+                                  "diagnosis": [i.recommendation for i in diag.items],
                                   "oscillation": osc.oscillating, "period_samples": osc.period_samples,
                                   "osc_reason": osc.reason, "pv_std": float(pv.std())}
         for k in range(4):
             sl = slice(200 * k, 200 * (k + 1))
-            windows[label].append(stiction_scores(detect_stiction(op[sl], pv[sl], sp[sl]))["combined"])
+            windows[label].append(stiction_scores(detect_stiction(op[sl], pv[sl], sp[sl], estimate_size=False))["combined"])
     out["braatz windows combined AUC"] = auc(windows["IDV(14)"], windows["normal"])
     for label in ("idv1", "idv14"):
         u = np.loadtxt(DATA / "tennessee-eastman-ricker" / label / "u.dat")[10:]
         y = np.loadtxt(DATA / "tennessee-eastman-ricker" / label / "y.dat")[10:]
-        r = detect_stiction(u[:, 9], y[:, 8])
+        r = detect_stiction(u[:, 9], y[:, 8], estimate_size=False)
         out[f"ricker {label}"] = {"likely": r.likely, "verdicts": {m.method: m.verdict for m in r.methods},
                                   "reasons": {m.method: m.reason for m in r.methods}}
     return out
@@ -218,9 +235,14 @@ def _print(st: dict, osc: dict, te: dict) -> None:
     d, f = st["likely_detection"], st["likely_false_alarm"]
     print(f"verdict 'likely' (He stiction, Horch not against): detection {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, "
           f"false alarms {100 * f[0]:.1f} ± {100 * f[1]:.1f} %; J = 0 detection {100 * st['likely_detection_j0'][0]:.1f} %")
+    for key, what in (("warn", "diagnosis 'check valve: stiction likely'"), ("possible", "diagnosis 'stiction possible'")):
+        d, f, z = st[f"{key}_detection"], st[f"{key}_false_alarm"], st[f"{key}_detection_j0"]
+        print(f"{what}: detection {100 * d[0]:.1f} ± {100 * d[1]:.1f} %, false alarms {100 * f[0]:.1f} ± "
+              f"{100 * f[1]:.1f} %; J = 0 {100 * z[0]:.1f} ± {100 * z[1]:.1f} %")
     for k, c in st["cells"].items():
         w, b = c["width_over_s_median"], c["dead_band_over_s"]
-        print(f"   {k:28s} n={c['n']:3d} likely {100 * c['likely']:5.1f} %" + (f"  ellipse/S {w:.2f}" if w else "")
+        print(f"   {k:28s} n={c['n']:3d} likely {100 * c['likely']:5.1f} %  warn {100 * c['warn']:5.1f} %  "
+              f"possible {100 * c['possible']:5.1f} %" + (f"  ellipse/S {w:.2f}" if w else "")
               + (f"  span/S {b[1]:.2f} [{b[0]:.2f}, {b[2]:.2f}]" if b else ""))
     print(f"\nOSCILLATION  {osc['n_pos']} oscillating vs {osc['n_neg']} non-oscillating windows of 2000 samples")
     d, f, a = osc["detection_period_within_10pct"], osc["false_alarm"], osc["auc_regularity"]

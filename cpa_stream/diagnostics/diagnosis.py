@@ -40,6 +40,7 @@ from cpa_stream.errors import CpaError
 from cpa_stream.diagnostics.deadtime import DeadTimeResult, HarrisSensitivity, harris_sensitivity
 from cpa_stream.diagnostics.oscillation import OscillationResult, detect_oscillation, group_by_period
 from cpa_stream.diagnostics.stiction import StictionResult, detect_stiction
+from cpa_stream.diagnostics.stiction_size import StictionSizeFit
 from cpa_stream.assess.validity import ValidityResult, check_validity
 
 __all__ = ["DiagnosisItem", "LoopDiagnosis", "diagnose_loop", "diagnose_window", "diagnose_plant", "format_period",
@@ -78,6 +79,9 @@ class DiagnosisItem:
         What to do, one line.
     value : float
         The number behind it (NaN: none).
+    estimate : StictionSizeFit or None
+        The stiction size (S, J) with its intervals, on "stiction" and
+        "stiction_possible" items when it was fitted (JSON key ``"estimate"``, only then).
     """
 
     code: str
@@ -85,11 +89,15 @@ class DiagnosisItem:
     message: str
     recommendation: str
     value: float = float("nan")
+    estimate: StictionSizeFit | None = None
 
     def to_dict(self) -> dict:
         v = self.value
-        return {"code": self.code, "severity": self.severity, "message": self.message,
-                "recommendation": self.recommendation, "value": None if not math.isfinite(v) else float(v)}
+        out = {"code": self.code, "severity": self.severity, "message": self.message,
+               "recommendation": self.recommendation, "value": None if not math.isfinite(v) else float(v)}
+        if self.estimate is not None:
+            out["estimate"] = self.estimate.to_dict()
+        return out
 
 
 @dataclass(frozen=True)
@@ -173,13 +181,16 @@ def diagnose_loop(loop: str, *, validity: ValidityResult | None = None, oscillat
             votes = ", ".join(m.method for m in stiction.methods if m.verdict == "stiction")
             width = stiction.dead_band if math.isfinite(stiction.dead_band) else stiction.apparent_stiction
             extra = f"; dead band ≈ {width:.3g} (OP units)" if math.isfinite(width) else ""
+            size = stiction.size if stiction.size is not None and stiction.size.estimable else None
+            if size is not None:
+                extra += f"; valve fit {size.describe()}"
             if osc:
                 items.append(DiagnosisItem("stiction", "warning", f"valve stiction likely ({votes}){extra}",
-                                           "check valve: stiction likely", width))
+                                           "check valve: stiction likely", width, size))
             else:   # a stick-slip shape without a regular cycle: linear loops show it too (docs/diagnostics.md)
                 possible = DiagnosisItem("stiction_possible", "info",
-                                         f"stiction signature ({votes}) without a regular oscillation",
-                                         "watch the valve: stiction possible", width)
+                                         f"stiction signature ({votes}) without a regular oscillation{extra}",
+                                         "watch the valve: stiction possible", width, size)
                 sticky = False
         if osc:
             where = format_period(oscillation.period_s)

@@ -25,7 +25,10 @@
   control error, then the ellipse fitted to the band-limited PV–OP plot gives the
   apparent stiction (Choudhury et al. 2006), see :mod:`.bicoherence`.
 
-:func:`detect_stiction` runs the three and returns one :class:`StictionResult`.
+:func:`detect_stiction` runs the three and returns one :class:`StictionResult`;
+where stiction is likely on a self-regulating loop it also fits the valve's
+(S, J) by :func:`cpa_stream.diagnostics.stiction_size.fit_stiction_size`
+(Jelali 2008), the only estimate here of the slip jump J.
 
 Examples
 --------
@@ -49,6 +52,7 @@ import numpy as np
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.diagnostics.bicoherence import apparent_stiction, nonlinearity_test
 from cpa_stream.diagnostics.oscillation import band_filter, detect_oscillation, zero_crossings
+from cpa_stream.diagnostics.stiction_size import StictionSizeFit, fit_stiction_size
 
 __all__ = ["Verdict", "MethodResult", "StictionResult", "cross_correlation", "horch_test", "curve_fit_test",
            "bicoherence_test", "detect_stiction"]
@@ -108,6 +112,9 @@ class StictionResult:
         loops, where PV follows the valve position; an upper bound elsewhere.
     period_samples : float
         The regular oscillation period of the control error (NaN: none regular).
+    size : StictionSizeFit or None
+        The Hammerstein (S, J) fit with its intervals, when stiction is likely on a
+        self-regulating loop and ``estimate_size`` was asked (None otherwise).
     """
 
     methods: tuple[MethodResult, ...]
@@ -117,6 +124,7 @@ class StictionResult:
     apparent_stiction: float
     period_samples: float
     dead_band: float = float("nan")
+    size: StictionSizeFit | None = None
 
     def method(self, name: str) -> MethodResult:
         """The result of one method by name."""
@@ -126,9 +134,10 @@ class StictionResult:
         raise KeyError(name)
 
     def to_dict(self) -> dict:
-        out = {k: v for k, v in self.__dict__.items() if k != "methods"}
+        out = {k: v for k, v in self.__dict__.items() if k not in ("methods", "size")}
         out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
         out["methods"] = [m.to_dict() for m in self.methods]
+        out["size"] = None if self.size is None else self.size.to_dict()
         return out
 
 
@@ -254,7 +263,8 @@ def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) ->
 
 
 def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: bool = False,
-                    votes_needed: int = 2, irregular_high: float = 0.6) -> StictionResult:
+                    votes_needed: int = 2, irregular_high: float = 0.6,
+                    estimate_size: bool = True) -> StictionResult:
     """Horch, He and Choudhury on one window of a loop with OP and PV.
 
     Parameters
@@ -275,6 +285,9 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
         (a random-walk load makes stick-slip cycles irregular; the methods then
         work with any ACF period). Default the paper's 0.6; 0.62–0.65 trades
         detection for fewer false alarms on noisy linear loops (docs/diagnostics.md).
+    estimate_size : bool
+        Fit (S, J) where stiction is likely on a self-regulating loop of >= 200
+        samples (about 1–2 s a window; see :mod:`.stiction_size`).
 
     Returns
     -------
@@ -305,4 +318,6 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
         band = (0.5 / work, min(2.0 / work, 0.5))
         width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
     dead_band = methods[1].apparent_stiction if likely else float("nan")
-    return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period, dead_band)
+    size = (fit_stiction_size(op, pv) if likely and estimate_size and not integrating and u.size >= 200
+            else None)
+    return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period, dead_band, size)

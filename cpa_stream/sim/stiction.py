@@ -41,20 +41,26 @@ class ValveState:
     """Per-sample state of a batch of sticky valves (one per element of ``u``).
 
     Call it with the controller output of one sample, shape ``(reps, n_inputs)``
-    (or any fixed shape); it returns the valve positions of that sample.
+    (or any fixed shape); it returns the valve positions of that sample. ``s`` and
+    ``j`` may be arrays that broadcast against it (one valve per candidate, as the
+    stiction-size fit runs them). ``direction`` = ±1 starts the valves moving that
+    way instead of stuck at the first input.
     """
 
-    def __init__(self, s: float, j: float):
-        self.s, self.j = float(s), float(j)
+    def __init__(self, s, j, direction: float = 0.0):
+        self.s, self.j = np.asarray(s, dtype=float), np.asarray(j, dtype=float)
+        self._direction = float(direction)
         self._x_prev = None
 
     def _start(self, x: np.ndarray) -> None:
+        shape = np.broadcast_shapes(x.shape, self.s.shape, self.j.shape)
+        x = np.broadcast_to(x, shape)
         self._x_prev = x.copy()
-        self.position = x.copy()
-        self._stuck = np.ones(x.shape, dtype=bool)
+        self.position = x - self._direction * (self.s - self.j) / 2.0
+        self._stuck = np.full(shape, self._direction == 0)
         self._x_ss = x.copy()
-        self._d_stop = np.zeros(x.shape)
-        self._d_move = np.zeros(x.shape)
+        self._d_stop = np.zeros(shape)
+        self._d_move = np.full(shape, self._direction)
 
     def __call__(self, u) -> np.ndarray:
         x = np.asarray(u, dtype=float)
