@@ -75,3 +75,60 @@ def test_bad_input_is_named():
     with pytest.raises(InvalidParameterError, match="op, pv: expected two 1-D finite arrays"):
         fit_stiction_size(np.zeros(100), np.zeros(100))
     assert fit_stiction_size(np.zeros(300), np.arange(300.0)).reason == "the OP does not move"
+
+
+def _half_cycle_fits_loop(x, z):
+    """The per-half-cycle loop the vectorised He fit replaced (reference)."""
+    out = []
+    for a, b in zip(z[:-1], z[1:]):
+        k = np.arange(int(np.ceil(a)), int(np.floor(b)) + 1)
+        if k.size < 4:
+            continue
+        seg, s = x[k], (k - a) / (b - a)
+        sine = np.sin(np.pi * s)
+        peak = s[np.argmax(np.abs(seg))]
+        tri = np.where(s <= peak, s / max(peak, 1e-9), (1 - s) / max(1 - peak, 1e-9))
+        mse = [float(np.mean((seg - (sh @ seg) / (sh @ sh) * sh) ** 2)) for sh in (sine, tri)]
+        out.append((mse[0], mse[1], float(np.max(np.abs(seg)))))
+    return np.array(out).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_vectorised_half_cycle_fits_equal_the_loop(seed):
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    from cpa_stream.diagnostics.stiction import _half_cycle_fits
+    x = signal.lfilter([1], [1, -1.6, 0.8], np.random.default_rng(seed).standard_normal(3000))
+    z = zero_crossings(x - x.mean())
+    np.testing.assert_allclose(_half_cycle_fits(x - x.mean(), z), _half_cycle_fits_loop(x - x.mean(), z),
+                               rtol=1e-9, atol=1e-12)
+
+
+def _zero_crossings_loop(x, hysteresis):
+    """The per-sample loop the vectorised hysteresis crossings replaced (reference)."""
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    raw = zero_crossings(x)
+    out, state, first, ri = [], None, None, 0
+    for b in np.flatnonzero(np.abs(x) > hysteresis):
+        sign = x[b] > 0
+        if state is None:
+            state = sign
+        elif sign != state:
+            lo = ri
+            while ri < raw.size and raw[ri] < b:
+                ri += 1
+            seg = raw[lo:ri]
+            seg = seg[seg > first] if first is not None else seg
+            if seg.size:
+                out.append(0.5 * (seg[0] + seg[-1]))
+            state = sign
+        first = b
+        while ri < raw.size and raw[ri] < b:
+            ri += 1
+    return np.asarray(out, dtype=float)
+
+
+@pytest.mark.parametrize("seed, h", [(0, 0.1), (1, 0.5), (2, 1.0), (3, 0.0001)])
+def test_vectorised_hysteresis_crossings_equal_the_loop(seed, h):
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    x = signal.lfilter([1], [1, -0.9], np.random.default_rng(seed).standard_normal(2000))
+    np.testing.assert_allclose(zero_crossings(x, hysteresis=h), _zero_crossings_loop(x, h))

@@ -249,7 +249,7 @@ def _compute(pv, op, sp, t, ts_s, delay_samples, op_limits, integrating, validit
     e = pv - np.mean(pv) if sp is None else np.asarray(sp, dtype=float) - pv
     osc = detect_oscillation(e, ts_s=ts_s)
     sti = None if op is None or not judge_stiction else detect_stiction(
-        op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0), integrating=integrating)
+        op, pv, sp, delay_samples=max(int(delay_samples or 1) - 1, 0), integrating=integrating, oscillation=osc)
     sens = None
     if delay_samples is not None:
         try:

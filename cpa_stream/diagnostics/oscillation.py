@@ -138,26 +138,12 @@ def zero_crossings(x: np.ndarray, hysteresis: float = 0.0) -> np.ndarray:
     raw = k + x[k] / (x[k] - x[k + 1])
     if hysteresis <= 0 or raw.size == 0:
         return raw
-    out, state, first = [], None, None
     big = np.flatnonzero(np.abs(x) > hysteresis)
-    ri = 0
-    for b in big:
-        sign = x[b] > 0
-        if state is None:
-            state = sign
-        elif sign != state:
-            lo = ri
-            while ri < raw.size and raw[ri] < b:
-                ri += 1
-            seg = raw[lo:ri]
-            seg = seg[seg > first] if first is not None else seg
-            if seg.size:
-                out.append(0.5 * (seg[0] + seg[-1]))
-            state = sign
-        first = b
-        while ri < raw.size and raw[ri] < b:
-            ri += 1
-    return np.asarray(out, dtype=float)
+    change = np.flatnonzero(np.diff(x[big] > 0))            # consecutive excursions of opposite sign
+    lo = np.searchsorted(raw, big[change], side="right")     # crossings strictly between the two
+    hi = np.searchsorted(raw, big[change + 1], side="left")
+    ok = hi > lo
+    return 0.5 * (raw[lo[ok]] + raw[hi[ok] - 1])
 
 
 def _significant_crossings(acf: np.ndarray, z: np.ndarray, bound: float) -> np.ndarray:

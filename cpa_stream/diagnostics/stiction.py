@@ -51,7 +51,7 @@ import numpy as np
 
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.diagnostics.bicoherence import apparent_stiction, nonlinearity_test
-from cpa_stream.diagnostics.oscillation import band_filter, detect_oscillation, zero_crossings
+from cpa_stream.diagnostics.oscillation import OscillationResult, band_filter, detect_oscillation, zero_crossings
 from cpa_stream.diagnostics.stiction_size import StictionSizeFit, fit_stiction_size
 
 __all__ = ["Verdict", "MethodResult", "StictionResult", "cross_correlation", "horch_test", "curve_fit_test",
@@ -189,23 +189,35 @@ def horch_test(op, pv, *, delay_samples: int = 0, max_lag: int | None = None,
     return MethodResult("horch1999", verdict, float(odd), reason=f"oddness {odd:.2f} (zeros at {tl:.1f}, {tr:.1f})")
 
 
-def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> list[tuple[float, float, float]]:
-    """``(MSE sine, MSE triangle, amplitude)`` of every half cycle of >= 4 samples."""
-    out = []
-    for a, b in zip(z[:-1], z[1:]):
-        k = np.arange(int(np.ceil(a)), int(np.floor(b)) + 1)
-        if k.size < 4:
-            continue
-        seg, s = x[k], (k - a) / (b - a)                 # s in [0, 1] across the half cycle
-        sine = np.sin(np.pi * s)
-        peak = s[np.argmax(np.abs(seg))]
-        tri = np.where(s <= peak, s / max(peak, 1e-9), (1 - s) / max(1 - peak, 1e-9))
-        mse = []
-        for shape in (sine, tri):
-            amp = (shape @ seg) / (shape @ shape)
-            mse.append(float(np.mean((seg - amp * shape) ** 2)))
-        out.append((mse[0], mse[1], float(np.max(np.abs(seg)))))
-    return out
+def _half_cycle_fits(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``(MSE sine, MSE triangle, amplitude)`` of every half cycle of >= 4 samples, shape ``(n, 3)``.
+
+    All half cycles at once: each fit ``amp = (shape·seg)/(shape·shape)`` leaves
+    ``MSE = (Σ seg² − (shape·seg)²/(shape·shape)) / n`` (sums per half cycle by ``reduceat``).
+    """
+    a, b = z[:-1], z[1:]
+    lo, hi = np.ceil(a).astype(int), np.floor(b).astype(int)
+    keep = hi - lo + 1 >= 4
+    a, b, lo, count = a[keep], b[keep], lo[keep], (hi - lo + 1)[keep]
+    if count.size == 0:
+        return np.empty((0, 3))
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    seg_id = np.repeat(np.arange(count.size), count)
+    k = lo[seg_id] + np.arange(count.sum()) - starts[seg_id]
+    seg = x[k]
+    s = (k - a[seg_id]) / (b - a)[seg_id]                 # s in [0, 1] across each half cycle
+    mag = np.abs(seg)
+    amp = np.maximum.reduceat(mag, starts)
+    first = np.flatnonzero(mag == amp[seg_id])
+    _, at = np.unique(seg_id[first], return_index=True)   # first maximum of each half cycle, like argmax
+    peak = s[first[at]][seg_id]
+    tri = np.where(s <= peak, s / np.maximum(peak, 1e-9), (1 - s) / np.maximum(1 - peak, 1e-9))
+    energy = np.add.reduceat(seg * seg, starts)
+    mse = []
+    for shape in (np.sin(np.pi * s), tri):
+        num, den = np.add.reduceat(shape * seg, starts), np.add.reduceat(shape * shape, starts)
+        mse.append(np.maximum(energy - num * num / den, 0.0) / count)
+    return np.column_stack([mse[0], mse[1], amp])
 
 
 def curve_fit_test(x, *, period_samples: float | None = None, low: float = 0.4, high: float = 0.6) -> MethodResult:
@@ -227,7 +239,7 @@ def curve_fit_test(x, *, period_samples: float | None = None, low: float = 0.4, 
     if len(fits) < 4:
         return MethodResult("he2007", "undetermined", float("nan"),
                             reason=f"{len(fits)} half cycles of >= 4 samples, 4 needed")
-    ms, mt, amp = np.array(fits).T
+    ms, mt, amp = fits.T
     with np.errstate(invalid="ignore", divide="ignore"):
         si = float(np.nanmean(np.where(ms + mt > 0, ms / (ms + mt), 0.5)))
     verdict: Verdict = "stiction" if si > high else "no stiction" if si < low else "undetermined"
@@ -264,7 +276,7 @@ def bicoherence_test(op, pv, sp=None, *, period_samples: float | None = None) ->
 
 def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: bool = False,
                     votes_needed: int = 2, irregular_high: float = 0.6,
-                    estimate_size: bool = True) -> StictionResult:
+                    estimate_size: bool = True, oscillation: OscillationResult | None = None) -> StictionResult:
     """Horch, He and Choudhury on one window of a loop with OP and PV.
 
     Parameters
@@ -288,6 +300,9 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     estimate_size : bool
         Fit (S, J) where stiction is likely on a self-regulating loop of >= 200
         samples (about 1–2 s a window; see :mod:`.stiction_size`).
+    oscillation : OscillationResult, optional
+        :func:`detect_oscillation` of the control error when the caller already has it
+        (its sign does not matter: the ACF is the same).
 
     Returns
     -------
@@ -295,7 +310,7 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
     """
     u, y = _pair(op, pv)
     e = -y if sp is None else np.asarray(sp, dtype=float) - np.asarray(pv, dtype=float)
-    osc = detect_oscillation(e)
+    osc = detect_oscillation(e) if oscillation is None else oscillation
     if osc.oscillating:
         period, high = osc.period_samples, 0.6
     else:   # a drifting load makes stick-slip cycles irregular: use any ACF period
