@@ -80,7 +80,7 @@ def run(reps: int) -> dict:
     for period in (40, 200):
         neg += [fit_stiction_size(op, pv, segments=0).lr_linear
                 for op, pv in _windows(0.0, 0.0, reps, seed + period, sine_amplitude=1.0, sine_period_samples=period)]
-    neg_est = rate([x >= 10.0 for x in neg])
+    neg_est = rate([x >= 100.0 for x in neg])     # the default min_lr of fit_stiction_size
     det = {}
     for label, keep in (("J>0", lambda c: c["j"] > 0), ("J=0", lambda c: c["j"] == 0)):
         pos = [x for c in cells.values() if keep(c) for x in c["lr"]]

@@ -144,7 +144,7 @@ def _profile(values: np.ndarray, rss: np.ndarray, n: int) -> tuple[float, float]
 
 def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None = None,
                       coarse: tuple[int, int] = (16, 6), fine: tuple[int, int] = (9, 21),
-                      min_lr: float = 10.0, segments: int = 3) -> StictionSizeFit:
+                      min_lr: float = 100.0, segments: int = 3) -> StictionSizeFit:
     """Hammerstein (S, J) fit of one self-regulating loop window (see module docstring).
 
     Parameters
@@ -158,7 +158,9 @@ def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None 
     coarse, fine : (int, int)
         Grid sizes (S values, J values) of the two passes.
     min_lr : float
-        The valve must beat a linear OP→PV model by this likelihood ratio to be called estimable.
+        The valve must beat a linear OP→PV model by this likelihood ratio to be called estimable. The
+        ratio is not χ²-distributed here (grid search, a model discontinuous in its parameters, closed
+        loop): 100 is about its 95 % point on the linear loops of ``benchmarks/stiction_size.py``.
     segments : int
         Contiguous segments refitted for the interval (0: profile set only; segments shorter than 600 samples
         are not fitted).
@@ -202,7 +204,8 @@ def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None 
     prof_s = np.array([rss_f[sg == v].min() for v in s_f])
     j_int = _profile(np.array([v for v in j_f if np.any(jg == v)]), prof_j, n)
     s_int = _profile(s_f, prof_s, n)
-    s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, coarse=coarse, fine=fine, min_lr=min_lr)
+    s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, coarse=coarse, fine=fine,
+                                 min_lr=min_lr / max(segments, 1))      # the ratio grows with N
     s_int = (float(np.nanmin([s_int[0], *s_seg])), float(np.nanmax([s_int[1], *s_seg])))
     j_int = (float(np.nanmin([j_int[0], *j_seg])), float(np.nanmax([j_int[1], *j_seg])))
     return StictionSizeFit(True, float(sg[k]), float(jg[k]), s_int, j_int, lr, n,
