@@ -56,7 +56,7 @@ def make_log(path: Path, loops: int, n: int, batch: int) -> int:
     t = np.arange(n, dtype=float)
     ys = [signal(k, n) for k in range(loops)]
     msgs = 0
-    with McapLogWriter(path) as w:
+    with McapLogWriter(path, log_time="plant") as w:
         for s in range(0, n, batch):
             for k in range(loops):
                 payload = encode_samples(t[s:s + batch], ys[k][s:s + batch])

@@ -28,12 +28,17 @@ from cpa_stream import __version__
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.payload import SCHEMA, SCHEMA_NAME, encode_samples
 
-__all__ = ["McapLogWriter", "write_signals", "seconds_to_ns", "DEFAULT_CHUNK_SIZE", "MESSAGE_ENCODING"]
+__all__ = ["McapLogWriter", "write_signals", "seconds_to_ns", "DEFAULT_CHUNK_SIZE", "MESSAGE_ENCODING",
+           "LOG_TIME_METADATA", "LogTime"]
 
 DEFAULT_CHUNK_SIZE = 1 << 20
 MESSAGE_ENCODING = "json"
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 _MESSAGE_OVERHEAD = 31  # opcode + length + channel id + sequence + two timestamps
+#: name of the metadata record that says what ``log_time`` is: ``{"log_time": "receive" | "plant"}``
+LOG_TIME_METADATA = "cpa-stream"
+#: ``receive``: the wall-clock receive time (the historian); ``plant``: plant time, as if received instantly (a synthetic log)
+LogTime = Literal["receive", "plant"]
 
 
 def seconds_to_ns(t_s: float) -> int:
@@ -52,6 +57,9 @@ class McapLogWriter:
     chunk_size : int
         Uncompressed bytes per chunk before it is compressed and written.
     compression : {"zstd", "none"}
+    log_time : {"receive", "plant"}
+        What the messages' ``log_time`` will be, written as the ``cpa-stream`` metadata
+        record so that a replay puts only real receive times on the wall-clock timeline.
 
     Attributes
     ----------
@@ -65,7 +73,10 @@ class McapLogWriter:
         *,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         compression: Literal["zstd", "none"] = "zstd",
+        log_time: LogTime = "receive",
     ) -> None:
+        if log_time not in ("receive", "plant"):
+            raise InvalidParameterError(f"log_time: expected 'receive' or 'plant', got {log_time!r}")
         if compression not in _COMPRESSION:
             raise InvalidParameterError(f"compression: expected one of {sorted(_COMPRESSION)}, got {compression!r}")
         if chunk_size < 1:
@@ -76,6 +87,7 @@ class McapLogWriter:
         self._w = Writer(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression],
                          index_types=IndexType.CHUNK)
         self._w.start(profile="", library=f"cpa-stream {__version__}")
+        self._w.add_metadata(LOG_TIME_METADATA, {"log_time": log_time})
         self._schema_id = self._w.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(SCHEMA).encode())
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -184,7 +196,7 @@ def write_signals(
         raise InvalidParameterError(f"batch_size: expected a positive number of samples, got {batch_size}")
     batches = [b for topic, sig in signals.items() for b in signal_batches(topic, sig, batch_size)]
     batches.sort(key=lambda b: b[0])  # stable: ties keep the mapping's topic order
-    with McapLogWriter(path_or_file, chunk_size=chunk_size) as w:
+    with McapLogWriter(path_or_file, chunk_size=chunk_size, log_time="plant") as w:
         for t0, _, topic, payload, _ in batches:
             ns = seconds_to_ns(t0)
             w.write(topic, payload, log_time_ns=ns, publish_time_ns=ns)

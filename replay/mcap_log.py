@@ -31,11 +31,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, NamedTuple
 
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Metadata
 
 from cpa_stream.errors import DataFileError, PayloadError
 from cpa_stream.payload import Samples, decode_samples
 
+from recorders.mcap_log import LOG_TIME_METADATA
 from replay.mcap_scan import RecordScan, SkippedRange
 from replay.topic_filter import topic_matcher  # Zenoh key-expression semantics, the same as watch
 
@@ -43,6 +44,8 @@ __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_ra
            "ACCEPTED_ENCODINGS", "SkippedRange"]
 
 MAX_REASONS = 5
+#: 2000-01-01T00:00:00Z: a ``log_time`` before it is no wall clock (a synthetic log counts from plant time 0)
+WALL_CLOCK_FROM_NS = 946_684_800 * 10**9
 #: Message encodings whose payloads ``replay`` and ``assess`` both decode (the JSON samples of docs/formats.md#sample-payload).
 ACCEPTED_ENCODINGS = frozenset({"json"})
 
@@ -158,6 +161,7 @@ class McapLogReader:
         self._n_all = 0                   # messages on every topic (for the lost count)
         self._unknown_channel = 0
         self._match_all = topics is None
+        self.log_time: str | None = None   #: "receive" / "plant" from the writer's metadata record; None: not said
 
     @property
     def report(self) -> ReadReport:
@@ -193,6 +197,8 @@ class McapLogReader:
                     yield RawMessage(ch.topic, rec.log_time, rec.publish_time, rec.data, ch.message_encoding)
                 elif isinstance(rec, Channel):
                     channels[rec.id] = rec
+                elif isinstance(rec, Metadata) and rec.name == LOG_TIME_METADATA:
+                    self.log_time = rec.metadata.get("log_time")
             if scan.stopped:
                 self._stopped = (True, scan.stopped)
             if self._unknown_channel:
@@ -250,6 +256,18 @@ class _ReportingIterator:
     @property
     def report(self) -> ReadReport:
         return self._reader.report
+
+    def wall_clock_ns(self, log_time_ns: int) -> int | None:
+        """A message's ``log_time`` when it is a real receive time, else None (never invented).
+
+        The writer's metadata record says so (``record``: receive, ``simulate``: plant time);
+        a log without one (another recorder, or an older cpa-stream) counts as received
+        at its log time when that is a plausible wall clock, from 2000-01-01 on.
+        """
+        said = self._reader.log_time
+        if said == "receive" or (said is None and log_time_ns >= WALL_CLOCK_FROM_NS):
+            return int(log_time_ns)
+        return None
 
 
 def iter_samples(path: str | Path | IO[bytes], topics: Iterable[str] | str | None = None) -> _ReportingIterator:

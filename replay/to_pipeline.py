@@ -1,8 +1,9 @@
 """Replay an MCAP log (docs/formats.md#mcap-logs) straight into the pipeline, as fast as the assessments allow.
 
 The payload bytes go to ``feed`` exactly as the live source hands them over
-(``feed(topic, payload_bytes, log_time_ns)``), in file order — for a log the
-recorder wrote, receive order. The pipeline decodes, aligns and counts bad
+(``feed(topic, payload_bytes, receive_time_ns)``, the log time where it is a receive
+time, else None: a simulated log's plant time is no wall clock), in file order — for
+a log the recorder wrote, receive order. The pipeline decodes, aligns and counts bad
 payloads, unknown topics, gaps … as it does live, and its seeds depend only on
 (base seed, loop, window start), so a replay gives the same windows and
 intervals as the live run that recorded the log (same configuration, every
@@ -115,7 +116,7 @@ def replay_to_pipeline(
     ----------
     path : path or binary file
     feed : callable
-        ``feed(topic, payload_bytes, log_time_ns)`` — :meth:`Pipeline.feed` or
+        ``feed(topic, payload_bytes, receive_time_ns)`` — :meth:`Pipeline.feed` or
         :meth:`StreamRunner.feed <cpa_stream.stream.runner.StreamRunner.feed>`.
     topics : iterable of str, optional
         Exact topics or ``*``/``**`` patterns (default: all; unknown ones are counted by the pipeline).
@@ -137,7 +138,7 @@ def replay_to_pipeline(
         if msg.encoding not in ACCEPTED_ENCODINGS:
             refused += 1
             continue
-        feed(msg.topic, msg.data, msg.log_time_ns)
+        feed(msg.topic, msg.data, it.wall_clock_ns(msg.log_time_ns))   # a receive time, or None
         n, nbytes = n + 1, nbytes + len(msg.data)
         if n % 64 == 0 and pending is not None:
             while pending() > max_pending and not stop.is_set():

@@ -40,6 +40,7 @@ Examples
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import queue
@@ -75,6 +76,7 @@ from cpa_stream.stream.workers import Executor
 __all__ = ["Pipeline"]
 
 log = logging.getLogger(__name__)
+_MAX_RECEIVED = 100_000   #: receive times kept for windows waiting for their result
 
 
 class _Unit:
@@ -89,6 +91,7 @@ class _Unit:
                                       ar_role="y" if cfg.kind == "loop" else None, ar_order=cfg.order)
         self.required = required_roles(cfg)
         self.incomplete = 0
+        self.last_receive_ns: int | None = None   # wall-clock receive time of the unit's latest message
 
 
 class Pipeline:
@@ -119,7 +122,8 @@ class Pipeline:
         self.config = config
         self.results: queue.SimpleQueue = queue.SimpleQueue()
         self.events: queue.SimpleQueue = queue.SimpleQueue()
-        self._on_result = on_result or self.results.put
+        self._deliver = on_result or self.results.put
+        self._received: dict[tuple[str, int], int] = {}   # (unit, window) -> receive time of the message completing it
         self._on_event = on_event or self.events.put
         self._assess = assess or default_assess
         self._units = {u.name: _Unit(u) for u in config.units}
@@ -136,6 +140,14 @@ class Pipeline:
             functools.partial(run_window, assess=self._assess), self._on_result, on_event=self._scheduler_event,
             max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=_window_of,
             limits={u.name: (u.max_backlog, u.backlog) for u in config.units}, workers=workers, executor=executor)
+
+    # ------------------------------------------------------------ results
+    def _on_result(self, result: WindowResult) -> None:
+        """Hand a result on, with the receive time of the message that completed its window (live sources)."""
+        received = self._received.pop((result.loop, result.window), None)
+        if received is not None:
+            result = dataclasses.replace(result, receive_time_ns=received)
+        self._deliver(result)
 
     # ------------------------------------------------------------ events
     def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:
@@ -155,7 +167,9 @@ class Pipeline:
 
         Never waits for an assessment. Bad payloads and unknown topics are
         counted and reported as events, never raised: a live feed must survive them.
-        ``receive_time_ns`` is accepted for adapters' symmetry; alignment uses plant time only.
+        ``receive_time_ns`` (wall clock, from a live source or a recorded log) never moves
+        alignment, which uses plant time only; a window's result carries the receive time
+        of the message that completed it (:attr:`WindowResult.receive_time_ns`).
         """
         with self._lock:
             routes = self._routes.get(topic)
@@ -168,6 +182,8 @@ class Pipeline:
             try:
                 t, v, q = self._unpack(samples)
                 for unit, role in routes:
+                    if receive_time_ns is not None:
+                        unit.last_receive_ns = int(receive_time_ns)
                     self._ingest(unit, role, t, v, q)
             except PayloadError as exc:
                 self.bad_messages += 1
@@ -207,6 +223,10 @@ class Pipeline:
                                f"window {snap.index} has invalid rows: {snap.invalid}; marked, not assessed",
                                window=snap.index, invalid=snap.invalid)
                 seed = window_seed(unit.cfg.seed, unit.cfg.name, snap.start_index)
+                if unit.last_receive_ns is not None:
+                    if len(self._received) >= _MAX_RECEIVED:    # results the scheduler dropped never come back
+                        self._received.pop(next(iter(self._received)))
+                    self._received[(unit.cfg.name, snap.index)] = unit.last_receive_ns
                 self._scheduler.submit(unit.cfg.name, WindowJob(unit.cfg, snap, seed))
             if unit.windows.dropped > dropped:
                 self._emit("window_dropped", unit.cfg.name, "grid restarted: the window being filled was dropped",

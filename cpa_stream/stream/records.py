@@ -119,6 +119,10 @@ class WindowResult:
         Share of the window's samples in a controlling mode (when the loop has a ``mode`` signal).
     diagnosis : dict or None
         The window's diagnosis (:meth:`cpa_stream.diagnostics.diagnosis.LoopDiagnosis.to_dict`).
+    receive_time_ns : int or None
+        Wall-clock receive time (ns since the Unix epoch) of the message that completed the
+        window, where the source has one (a live bus, a recorded log); not part of the window
+        record, which depends on the data only.
     """
 
     loop: str
@@ -142,6 +146,7 @@ class WindowResult:
     assessed_on: str | None = None
     service_factor: float | None = None
     diagnosis: dict[str, Any] | None = None
+    receive_time_ns: int | None = None
 
     @property
     def refusal(self) -> str | None:

@@ -8,7 +8,9 @@ what it hands out:
   ``window``, ``complete``, ``seed``, ``point``, ``error`` and the pipeline's
   flags merged into ``flags``), logged to the Rerun sink (``log_window``, with the
   ε–dither correlation as ``log_xcorr``), published on the results bus, and kept
-  for ``--json`` and the summary;
+  for ``--json`` and the summary; where the source gives receive times (a live bus, a
+  recorded log) the window is also on the ``wall_time`` timeline at the receive time of
+  the message that completed it, and so are events and the tapped signals;
 * each :class:`~cpa_stream.stream.PipelineEvent` is counted by kind and written
   to the ``events`` TextLog at its plant time (the first ``max_event_logs``; past
   that, one line says how many more were counted but not logged), so gaps, bad
@@ -178,6 +180,9 @@ class StreamRunner:
         self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
         self._grid: dict[str, tuple[float, float, int, float]] = {}  # loop -> (t0_s, ts_s, hop, span_s) once known
         self._tap: dict[str, list[Samples]] | None = None
+        self._tap_rx: dict[str, list[int | None]] = {}   # receive time of each tapped message
+        self._last_receive_ns: int | None = None           # of the latest message fed
+        self._wall: dict[str, int] = {}                      # loop -> receive time of its latest logged window
         if tap_signals:
             self._tap = {}
             self._tap_roles = {t: (u.name, role) for u in config.loops for role, t in u.signals.items()}
@@ -189,7 +194,10 @@ class StreamRunner:
 
     # ------------------------------------------------------------ input
     def feed(self, topic: str, data, receive_time_ns: int | None = None) -> None:
-        """What a source hands over: payload bytes (or decoded samples) of one message."""
+        """What a source hands over: payload bytes (or decoded samples) of one message, and its
+        wall-clock receive time where the source has one (never invented: ``None`` otherwise)."""
+        if receive_time_ns is not None:
+            self._last_receive_ns = int(receive_time_ns)
         if self._tap is not None and topic in self._tap_roles and isinstance(data, bytes | bytearray):
             try:
                 data = decode_samples(bytes(data))
@@ -198,6 +206,7 @@ class StreamRunner:
             else:
                 with self._lock:
                     self._tap.setdefault(topic, []).append(data)
+                    self._tap_rx.setdefault(topic, []).append(receive_time_ns)
         self.pipeline.feed(topic, data, receive_time_ns)
 
     # ------------------------------------------------------------ outputs
@@ -209,10 +218,13 @@ class StreamRunner:
                 self._learn_grid(result)
             if self.sink is not None:
                 if result.kind == "loop":
-                    self.sink.log_window(result.loop, rec, result.window)
+                    wall = result.receive_time_ns
+                    self.sink.log_window(result.loop, rec, result.window, wall_time_ns=wall)
+                    if wall is not None:
+                        self._wall[result.loop] = wall
                     if rec.get("harris"):
                         self._latest[result.loop] = rec
-                    self._log_summary(rec, result.window)
+                    self._log_summary(rec, result.window, wall_time_ns=wall)
                 if result.xcorr is not None:
                     self._log_xcorr(result)
         if self.bus is not None:
@@ -250,7 +262,8 @@ class StreamRunner:
             return grid[0] + start * grid[1]
         return None
 
-    def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False) -> None:
+    def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False,
+                     wall_time_ns: int | None = None) -> None:
         """The worst-first plant ranking, refreshed at most every SUMMARY_EVERY_S (O(loops) each time);
         the final one (``force``) re-opens the recording on the worst loop."""
         now = time.monotonic()
@@ -259,7 +272,7 @@ class StreamRunner:
         self._summary_due = now + SUMMARY_EVERY_S
         try:
             self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"),
-                                  reopen=force)
+                                  wall_time_ns=wall_time_ns, reopen=force)
         except Exception:  # the recording must not stop the assessment
             log.exception("logging the plant summary failed")
 
@@ -272,7 +285,7 @@ class StreamRunner:
             for j, dither in enumerate(result.xcorr_inputs[: r.shape[1]]):
                 name = lambda s: s.replace(":", "")  # noqa: E731  (entity path parts stay plain)
                 self.sink.log_xcorr(result.loop, name(eps), name(dither), np.nan_to_num(r[i, j]), float(x.band),
-                                    index=result.window)
+                                    index=result.window, wall_time_ns=result.receive_time_ns)
 
     def _on_event(self, ev: PipelineEvent) -> None:
         with self._lock:
@@ -287,7 +300,7 @@ class StreamRunner:
                 window = ev.data.get("window")
                 self.sink.log_event(f"{ev.kind}: {where}{ev.message}", level=level,
                                     window=window if isinstance(window, int) else None,
-                                    plant_time_s=self._event_time(ev))
+                                    plant_time_s=self._event_time(ev), wall_time_ns=self._last_receive_ns)
             elif self._logged_events == self.max_event_logs:
                 self.sink.log_event(f"more than {self.max_event_logs} events: the rest are counted in the summary "
                                     "only", level="warning")
@@ -322,8 +335,11 @@ class StreamRunner:
             if self.sink is not None:
                 with self._lock:
                     self._log_tap()
-                    last = max((r for r in self._latest.values() if r), key=lambda r: r["end_s"], default=None)
-                    self._log_summary(last, None if last is None else last.get("window"), force=True)
+                    loop = max((k for k, r in self._latest.items() if r), key=lambda k: self._latest[k]["end_s"],
+                               default=None)
+                    last = None if loop is None else self._latest[loop]
+                    self._log_summary(last, None if last is None else last.get("window"), force=True,
+                                      wall_time_ns=self._wall.get(loop))
                     self.sink.close()
         stats = self.pipeline.stats()
         return RunResult(self.summary(), {k: list(v) for k, v in self.windows.items()}, stats,
@@ -336,4 +352,8 @@ class StreamRunner:
             loop, role = self._tap_roles[topic]
             s = Samples.concatenate(parts)
             order = np.argsort(s.t, kind="stable")
-            self.sink.log_signal(loop, role, s.t[order], s.v[order])
+            rx = self._tap_rx.get(topic, [])
+            wall = None                      # each sample at its message's receive time, where all have one
+            if len(rx) == len(parts) and all(x is not None for x in rx):
+                wall = np.repeat(np.asarray(rx, dtype=np.int64), [len(p.t) for p in parts])[order]
+            self.sink.log_signal(loop, role, s.t[order], s.v[order], wall_time_ns=wall)
