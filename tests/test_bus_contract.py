@@ -109,7 +109,7 @@ def test_the_readme_historian_journey_records_every_message_with_default_endpoin
     mine = {t: n for t, n in report.per_topic.items() if t.startswith(f"plant/{area}/")}
     assert sum(mine.values()) == published["messages"]                  # every message, none lost
     assert sorted(mine) == sorted(json.loads(sout)["topics"])
-    assert len(signals[f"plant/{area}/loop/y"].t) == json.loads(sout)["n_samples"]
+    assert len(signals[f"plant/{area}/harris-example/y"].t) == json.loads(sout)["n_samples"]
     assert "is taken" in rerr2                                          # it said how it joined
     assert json.loads(rout2)["messages"] > 0
 

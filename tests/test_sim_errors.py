@@ -120,7 +120,7 @@ CASES = [
     (lambda: _cli(duration=-1.0), r"--duration: expected plant seconds > 0, got -1\.0"),
     (lambda: _cli(batch=0), r"--batch: expected a positive number of samples, got 0"),
     (lambda: _cli(speed=-2.0), r"--speed: expected >= 0 \(0 or inf: as fast as possible\), got -2\.0"),
-    (lambda: _cli(prefix="plant/**"), r"--prefix/--area: expected a plain key expression chunk, got 'plant/\*\*'"),
+    (lambda: _cli(prefix="plant/**"), r"--prefix/--area/--loop: expected a plain key expression chunk, got 'plant/\*\*'"),
 ]
 
 

@@ -156,7 +156,13 @@ def test_cli_simulate_siso_topics_and_bad_input(tmp_path, capsys):
 
     assert main(["simulate", "harris-example", "--duration", "20", "--seed", "1", "--json", "-", "--prefix", "site"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert "site/harris-example/loop/y" in summary["topics"] and "site/harris-example/loop/ud" in summary["topics"]
+    assert "site/harris-example/harris-example/y" in summary["topics"]      # the loop is named after the scenario
+    assert "site/harris-example/harris-example/ud" in summary["topics"]
+    assert main(["simulate", "harris-example", "--duration", "20", "--seed", "1", "--json", "-", "--loop", "TIC101"]) == 0
+    assert sorted(json.loads(capsys.readouterr().out)["topics"]) == [
+        f"plant/harris-example/TIC101/{s}" for s in ("eps", "r", "rd", "u", "ud", "y", "yhat")]
+    assert main(["simulate", "harris-example", "--duration", "20", "--json", "-", "--loop", "a/b"]) == 2
+    assert "--loop: expected one tag without '/', got 'a/b'" in capsys.readouterr().err
     assert main(["simulate", "harris-example", "--duration", "20", "--param", "lambda_s=2", "--json", "-"]) == 2
     assert "unknown parameter(s) ['lambda_s']" in capsys.readouterr().err
     assert main(["simulate", "no-such", "--duration", "20", "--json", "-"]) == 2
@@ -205,6 +211,6 @@ def test_cli_simulate_publishes_on_zenoh_to_a_separate_process():
             time.sleep(0.05)
         sub.undeclare()
     assert len(got) == 7 and all(len(m) == 4 for m in got.values())
-    y = np.concatenate([m["v"] for m in sorted(got["plant/harris-example/loop/y"], key=lambda m: m["t"][0])])
+    y = np.concatenate([m["v"] for m in sorted(got["plant/harris-example/harris-example/y"], key=lambda m: m["t"][0])])
     ref = get_scenario("harris-example").simulate(duration_s=40, seed=5)
     np.testing.assert_allclose(y, ref.y[0])

@@ -6,7 +6,7 @@ Example::
 
 Data (docs/formats.md#mcap-logs, docs/formats.md#tabular-inputs): an MCAP log (topics ``…/<tag>/<signal>``: ``<output>/y``,
 ``<output>/rd``, ``<output>/eps``, ``<input>/u``, ``<input>/ud``; a SISO log with a
-single ``…/loop/`` tag is accepted too) or a table (CSV / whitespace / Parquet)
+single tag carrying every signal, as ``simulate`` writes it, is accepted too) or a table (CSV / whitespace / Parquet)
 with columns ``<output>``, ``<input>``, ``ud:<input>``, ``rd:<output>``,
 ``eps:<output>`` and optionally ``t``. ``u`` is the total manipulated variable,
 dither included; ``eps`` is recomputed as ``y − Ĝu`` when absent.
@@ -57,8 +57,8 @@ def _mcap_columns(path: str, pm: ProcessModel, prefix: str | None) -> tuple[dict
 
     def find(tag: str, signal: str, required: bool):
         hits = [t for t in sig if t.endswith(f"/{tag}/{signal}")]
-        if not hits and siso:
-            hits = [t for t in sig if t.endswith(f"/loop/{signal}")]
+        if not hits and siso:      # one tag for the whole loop (``simulate``: ``…/<loop>/y``, ``…/<loop>/u``)
+            hits = [t for t in sig if t.rpartition("/")[2] == signal]
         if len(hits) > 1:
             raise DataFileError(f"{path}: several topics for {tag}/{signal}: {hits}; narrow them with --prefix")
         if not hits:

@@ -14,8 +14,10 @@ model ``Ĝ`` come from the model file and the true plant from ``--plant FILE``
 model file's stem.
 
 Topics follow docs/formats.md#signals-and-topics, ``<prefix>/<area>/<loop>/<signal>`` with ``area`` the
-scenario name (``--area`` to change it). A SISO scenario is one loop named
-``loop`` carrying every signal (``r rd y yhat eps u ud``). In a MIMO scenario
+scenario name (``--area`` to change it). A SISO scenario is one loop, named by
+``--loop`` (default: the scenario name, or the model file's stem), carrying every
+signal (``r rd y yhat eps u ud``); the log and the bus carry the same topics, so
+``init``, ``replay`` and ``watch`` show that name. In a MIMO scenario
 each output and each input is its own tag: ``<prefix>/<area>/<output>/{r,rd,y,yhat,eps}``
 and ``<prefix>/<area>/<input>/{u,ud}``. Times are plant seconds from the end
 of burn-in (``--t0`` shifts them, e.g. to a Unix epoch).
@@ -66,6 +68,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=10, metavar="N", help="samples per message (default 10)")
     p.add_argument("--prefix", default="plant", help="topic prefix (default: plant)")
     p.add_argument("--area", default=None, help="topic area (default: the scenario name)")
+    p.add_argument("--loop", default=None, metavar="TAG",
+                   help="tag of a SISO loop in its topics (default: the scenario name, or the model file's stem)")
     p.add_argument("--t0", type=float, default=0.0, metavar="SECONDS", help="time of the first sample (default 0)")
     add_json_arg(p)
     add_zenoh_args(p)
@@ -87,17 +91,20 @@ def parse_params(items: list[str]) -> dict:
     return out
 
 
-def topics_for(res, prefix: str, area: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """``{topic: (t, v)}`` for every signal of a single-run :class:`SimulationResult`."""
+def topics_for(res, prefix: str, area: str, loop: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{topic: (t, v)}`` for every signal of a single-run :class:`SimulationResult`.
+
+    A SISO run is one tag, ``loop`` (default ``area``); a MIMO run has a tag per output and input."""
     t = res.t_s
     siso = len(res.output_names) == 1 and len(res.input_names) == 1
+    tag = loop or area
     out = {}
     for sig in OUTPUT_SIGNALS:
         for i, name in enumerate(res.output_names):
-            out[f"{prefix}/{area}/{'loop' if siso else name}/{sig}"] = (t, getattr(res, sig)[i])
+            out[f"{prefix}/{area}/{tag if siso else name}/{sig}"] = (t, getattr(res, sig)[i])
     for sig in INPUT_SIGNALS:
         for j, name in enumerate(res.input_names):
-            out[f"{prefix}/{area}/{'loop' if siso else name}/{sig}"] = (t, getattr(res, sig)[j])
+            out[f"{prefix}/{area}/{tag if siso else name}/{sig}"] = (t, getattr(res, sig)[j])
     return out
 
 
@@ -116,9 +123,11 @@ def _check(args) -> None:
         raise InvalidParameterError(f"--batch: expected a positive number of samples, got {args.batch}")
     if not args.speed >= 0:
         raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
-    for part in [args.prefix] + ([args.area] if args.area else []):
+    for part in [args.prefix] + [x for x in (args.area, args.loop) if x is not None]:
         if not part or any(c in part for c in "*?$#") or part.startswith("/") or part.endswith("/"):
-            raise InvalidParameterError(f"--prefix/--area: expected a plain key expression chunk, got {part!r}")
+            raise InvalidParameterError(f"--prefix/--area/--loop: expected a plain key expression chunk, got {part!r}")
+    if args.loop is not None and "/" in args.loop:
+        raise InvalidParameterError(f"--loop: expected one tag without '/', got {args.loop!r}")
 
 
 def _model_scenario(args):
@@ -145,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
     sc = _model_scenario(args) if args.model else get_scenario(args.scenario, mismatch=args.mismatch, **parse_params(args.param))
     res = sc.simulate(duration_s=args.duration, seed=args.seed, hold=args.hold)
     res_t = res.t_s + args.t0
-    signals = {k: (res_t, v) for k, (_, v) in topics_for(res, args.prefix, args.area or sc.name).items()}
+    tagged = topics_for(res, args.prefix, args.area or sc.name, args.loop or sc.name)
+    signals = {k: (res_t, v) for k, (_, v) in tagged.items()}
     summary = {
         "scenario": sc.name, "description": sc.description, "ts_s": res.ts_s, "n_samples": res.n_samples,
         "burn_in_samples": res.burn_in_samples, "seed": args.seed, "mismatch": args.mismatch, "held_inputs": list(res.held_inputs),
