@@ -81,6 +81,8 @@ SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
 #: bar colour of a loop in the ranked bars, by its verdict (``cpa_stream.assess.verdict``)
 VERDICT_COLOURS: dict[str, tuple[int, int, int]] = {
     "poor": PALETTE["alarm"], "marginal": (255, 127, 14), "slow": PALETTE["settling"], "ok": PALETTE["eta"]}
+#: the verdict colours in words, for view titles
+VERDICT_KEY = "red poor, orange marginal, purple slow, green ok"
 #: dither roles: a loop with none of them has no OP/dither or ε–dither correlation data
 DITHER_ROLES = frozenset({"ud", "rd"})
 
@@ -203,10 +205,11 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
     trend = {f"loops/{lp}/harris/xi": [rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5),
                                        rr.SeriesPoints(names=lp, colors=[CYCLE[k % len(CYCLE)]], marker_sizes=2.5)]
              for k, lp in enumerate(list(loops)[:max_series])}
-    alarm = f"; pink: up to the alarm ξ = {alarm_xi:g}, a bar above it is above alarm" if alarm_xi is not None else ""
-    # the legend names the bars (worst at the left, so the legend sits over the short bars on the right)
-    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ per loop, worst first, coloured by verdict{alarm}",
-                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+    alarm = f"; pink: up to the alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""
+    # Rerun 0.41 names a bar chart's series by its entity path (BarChart has no name), so no legend here:
+    # the title names the colours, the table beside it the loop of each rank
+    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ, bar k = loop ranked k in the table: "
+                              f"{VERDICT_KEY}{alarm}", plot_legend=rrb.PlotLegend(visible=False)),
              _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts,
                       legend=True)]
     if trend:
@@ -416,8 +419,9 @@ def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] 
 
     Call it after each round of windows (live) or once at the end (batch); with
     ``window``/``plant_time_s`` the ranking is scrubbable on those timelines. The
-    ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank
-    (the legend names it), coloured by verdict, over a pink bar up to the alarm level.
+    ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank (the
+    ranking table names the loop; the view has no legend, where Rerun would print entity
+    paths), coloured by verdict, over a pink bar up to the alarm level.
     """
     set_times(rec, window=window, plant_time_s=plant_time_s, wall_time_ns=wall_time_ns)
     ranked = rank_loops(latest, alarm_xi=alarm_xi, band_method=band_method)

@@ -1,0 +1,146 @@
+"""Pictures of a recording as a user sees it: its tabs in Rerun's own web viewer, saved as PNG.
+
+What ``cpa-stream snapshot REC.rrd --tab NAME`` does (and what made the README's and
+docs/your-own-data.md's pictures):
+
+1. :func:`recording_layout` reads the recording back (``rerun.chunk.RrdReader``) and
+   finds what the writer laid out: the application id, the loops (``loops/<loop>/…``,
+   in the order they were written), each loop's signal roles, the alarm line's ξ, the
+   mismatch pairs (``mismatch/<output>__<input>/…``) and a coverage study's methods;
+2. :func:`make_blueprint` lays the same tabs out again with the asked tab active
+   (Rerun opens a tab by its position, and the recording's own blueprint opens on its
+   worst loop), saved as an ``.rbl`` beside the recording;
+3. :class:`~replay.viewer_browser.ServedRecording` serves both on 127.0.0.1 and
+   :class:`~replay.viewer_browser.ViewerPage` takes a still frame once the page is drawn.
+
+Examples
+--------
+>>> tab_file_name("θ̂ y←u"), tab_file_name("plant summary")
+('theta-y-u', 'plant-summary')
+"""
+from __future__ import annotations
+
+import math
+import re
+import tempfile
+import unicodedata
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cpa_stream.errors import ConfigError, DataFileError
+
+from recorders.blueprints import make_blueprint
+from replay.viewer_browser import BrowserSetup, ServedRecording, ShotResult, ViewerPage, distinct_colours, load_rgb
+
+__all__ = ["RecordingLayout", "recording_layout", "tab_file_name", "snapshot", "DRAWN_COLOURS"]
+
+#: a drawn page has more distinct colours than this; the welcome / loading screens have ~160
+DRAWN_COLOURS = 250
+
+
+@dataclass(frozen=True)
+class RecordingLayout:
+    """What a cpa-stream recording holds, as :func:`make_blueprint` needs it."""
+
+    application_id: str
+    loops: tuple[str, ...] = ()
+    signals: dict[str, frozenset[str]] = field(default_factory=dict)
+    alarm_xi: float | None = None
+    mismatch_pairs: tuple[tuple[str, str], ...] = ()
+    validation_methods: tuple[str, ...] = ()
+
+    def blueprint(self, active_tab: str | None = None):
+        """The recording's layout with ``active_tab`` (a tab name) open; ``ConfigError`` names the tabs there are."""
+        return make_blueprint(list(self.loops), alarm_xi=self.alarm_xi, mismatch_pairs=list(self.mismatch_pairs),
+                              validation_methods=list(self.validation_methods), active_tab=active_tab,
+                              signals={lp: set(r) for lp, r in self.signals.items()} if self.signals else None)
+
+
+def _first_scalar(chunk) -> float | None:
+    batch = chunk.to_record_batch()
+    for name in batch.schema.names:
+        if name.endswith("Scalars:scalars"):
+            for v in batch.column(name).to_pylist():
+                v = v[0] if isinstance(v, list) and v else v
+                if isinstance(v, int | float) and math.isfinite(v):
+                    return float(v)
+    return None
+
+
+def recording_layout(path: str | Path) -> RecordingLayout:
+    """The layout of the cpa-stream recording at ``path`` (see the module docstring)."""
+    from rerun.chunk import RrdReader
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no such recording: {path}")
+    try:
+        reader = RrdReader(str(path))
+        stores = reader.recordings()
+        chunks = reader.stream().to_chunks()
+    except Exception as exc:  # rerun raises its own (non-exported) error types
+        raise DataFileError(f"{path}: not a readable .rrd recording ({exc})") from None
+    if not stores:
+        raise DataFileError(f"{path}: holds no recording")
+    loops: dict[str, set[str]] = {}
+    pairs: dict[tuple[str, str], None] = {}
+    methods: dict[str, None] = {}
+    alarm = None
+    for chunk in chunks:
+        parts = str(chunk.entity_path).strip("/").split("/")
+        if parts[0] == "loops" and len(parts) >= 3:
+            roles = loops.setdefault(parts[1], set())
+            if parts[2] == "signals" and len(parts) == 4:
+                roles.add(parts[3])
+            elif parts[2] == "xcorr" and len(parts) >= 4:
+                roles.add(parts[3].rpartition("__")[2] or "ud")     # ε–dither data: a dithered loop
+            elif parts[2:] == ["harris", "xi", "alarm"] and alarm is None:
+                alarm = _first_scalar(chunk)
+        elif parts[0] == "mismatch" and len(parts) >= 2 and "__" in parts[1]:
+            out, _, inp = parts[1].partition("__")
+            pairs[(out, inp)] = None
+        elif parts[0] == "validation" and len(parts) == 3 and parts[1] == "coverage" and parts[2] != "nominal":
+            methods[parts[2]] = None
+    signals = {lp: frozenset(r) for lp, r in loops.items()} if any(loops.values()) else {}
+    return RecordingLayout(stores[0].application_id, tuple(loops), signals, alarm, tuple(pairs), tuple(methods))
+
+
+def tab_file_name(tab: str) -> str:
+    """A file-name stem for a tab name: ASCII letters, digits and ``-`` (θ → theta)."""
+    text = tab.replace("←", " ").replace("θ", "theta").replace("ξ", "xi").replace("η", "eta").replace("ε", "eps")
+    text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode()
+    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower() or "tab"
+
+
+def snapshot(path: str | Path, shots: Sequence[tuple[str | None, str | Path]], setup: BrowserSetup, *,
+             width: int = 1400, height: int = 900, timeout_s: float = 180.0,
+             layout: RecordingLayout | None = None) -> list[ShotResult]:
+    """Photograph ``path`` in the web viewer: one PNG per ``(tab, png)``; tab ``None`` is the tab the
+    recording opens on. Returns one :class:`ShotResult` per picture (``stable`` False: never drawn and still)."""
+    path = Path(path)
+    layout = recording_layout(path) if layout is None else layout
+    blueprints = {tab: None if tab is None else layout.blueprint(tab) for tab, _ in shots}  # bad names fail first
+    results = []
+    with tempfile.TemporaryDirectory(prefix="cpa-snapshot-") as tmp, \
+            ViewerPage(setup, width=width, height=height) as page:
+        for k, (tab, png) in enumerate(shots):
+            served = [path]
+            if blueprints[tab] is not None:
+                rbl = Path(tmp) / f"tab{k}.rbl"
+                blueprints[tab].save(layout.application_id, str(rbl))
+                served.append(rbl)
+            with ServedRecording(*served, log_path=Path(tmp) / f"rerun{k}.log") as srv:
+                page.goto(srv.viewer_url)
+                shot = page.shot_until(png, lambda rgb: distinct_colours(rgb) > DRAWN_COLOURS, timeout_s=timeout_s)
+            drawn = shot.stable and distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
+            results.append(ShotResult(shot.png, drawn, shot.seconds, shot.page_errors))
+    return results
+
+
+def check_tabs(layout: RecordingLayout, tabs: Sequence[str]) -> None:
+    """``ConfigError`` naming the recording's tabs when one of ``tabs`` is not among them."""
+    for tab in tabs:
+        try:
+            layout.blueprint(tab)
+        except ConfigError as exc:
+            raise ConfigError(f"--tab: {exc}".replace("active_tab: ", "")) from None
