@@ -151,11 +151,14 @@ def _model_views(base: str, band: str) -> list[rrb.View]:
                      y_range=(-0.1, 1.1))]
 
 
-def _signal_views(base: str, dither: bool | None) -> list[rrb.View]:
+def _signal_views(base: str, dither: bool | None, op: bool | None = None) -> list[rrb.View]:
     def group(roles: Sequence[str]) -> dict[str, rr.SeriesLines]:
         return {f"{base}/signals/{s}": _lines(SIGNAL_NAMES[s][0], SIGNAL_NAMES[s][1], 1.2) for s in roles}
 
     process = _ts_view("process: PV (blue), SP (grey), prediction ŷ (green)", group(["y", "r", "yhat"]))
+    if dither is False and op is False:     # a PV-only loop (a historian export): nothing else can be drawn
+        return [_ts_view("process: PV (blue), SP (grey), prediction ŷ (green) — no OP or dither on this loop",
+                         group(["y", "r", "yhat"]))]
     if dither is False:
         return [process, _ts_view("controller: OP (orange) — no dither on this loop", group(["u"]))]
     return [process, _ts_view("controller: OP (orange), dither (olive)", group(["u", "ud", "rd"])),
@@ -164,14 +167,15 @@ def _signal_views(base: str, dither: bool | None) -> list[rrb.View]:
 
 
 def loop_tab(loop: str, *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
-             dither: bool | None = None) -> rrb.Vertical:
+             dither: bool | None = None, op: bool | None = None) -> rrb.Vertical:
     """The tab of one loop: indices with bands (top), model (middle), signals and correlations (bottom).
 
     ``dither=False`` (the loop has no dither signal) leaves out the views that cannot have
-    data and says so; ``None`` (not known) draws them all.
+    data and says so, and with ``op=False`` too (no OP either) the controller view; ``None``
+    (not known) draws them all.
     """
     base = f"loops/{loop}"
-    signals = _signal_views(base, dither)
+    signals = _signal_views(base, dither, op)
     return rrb.Vertical(
         rrb.Horizontal(*_index_views(base, alarm_xi, band_method), column_shares=[2, 1]),
         rrb.Horizontal(*_model_views(base, band_method), column_shares=[2, 1, 1]),
@@ -190,7 +194,8 @@ def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_metho
     """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest);
     ``signals`` maps a loop to its signal roles (see :func:`loop_tab`)."""
     return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method,
-                     dither=None if signals is None else has_dither(signals.get(lp, ())))
+                     dither=None if signals is None else has_dither(signals.get(lp, ())),
+                     op=None if signals is None else "u" in set(signals.get(lp, ())))
             for lp in list(loops)[:max_tabs]]
 
 

@@ -7,10 +7,12 @@ docs/your-own-data.md's pictures):
    finds what the writer laid out: the application id, the loops (``loops/<loop>/…``,
    in the order they were written), each loop's signal roles, the alarm line's ξ, the
    mismatch pairs (``mismatch/<output>__<input>/…``) and a coverage study's methods;
-2. :func:`make_blueprint` lays the same tabs out again with the asked tab active
-   (Rerun opens a tab by its position, and the recording's own blueprint opens on its
-   worst loop), saved as an ``.rbl`` beside the recording;
-3. :class:`~replay.viewer_browser.ServedRecording` serves both on 127.0.0.1 and
+2. :func:`make_blueprint` lays the same tabs out again with the asked tab active, and
+   the recording's data (its recording store only) is copied into a scratch recording
+   with that blueprint as its default: the recording's own blueprint, re-sent active to
+   open on the worst loop, would win over a separate ``.rbl``; each picture gets its own
+   application id, so no blueprint the page kept from the previous one applies;
+3. :class:`~replay.viewer_browser.ServedRecording` serves it on 127.0.0.1 and
    :class:`~replay.viewer_browser.ViewerPage` takes a still frame once the page is drawn.
 
 Examples
@@ -124,17 +126,28 @@ def snapshot(path: str | Path, shots: Sequence[tuple[str | None, str | Path]], s
     with tempfile.TemporaryDirectory(prefix="cpa-snapshot-") as tmp, \
             ViewerPage(setup, width=width, height=height) as page:
         for k, (tab, png) in enumerate(shots):
-            served = [path]
+            served = path
             if blueprints[tab] is not None:
-                rbl = Path(tmp) / f"tab{k}.rbl"
-                blueprints[tab].save(layout.application_id, str(rbl))
-                served.append(rbl)
-            with ServedRecording(*served, log_path=Path(tmp) / f"rerun{k}.log") as srv:
+                served = Path(tmp) / f"tab{k}.rrd"
+                _copy_with_blueprint(path, served, f"{layout.application_id}-snapshot-{k}", blueprints[tab])
+            with ServedRecording(served, log_path=Path(tmp) / f"rerun{k}.log") as srv:
                 page.goto(srv.viewer_url)
                 shot = page.shot_until(png, lambda rgb: distinct_colours(rgb) > DRAWN_COLOURS, timeout_s=timeout_s)
             drawn = shot.stable and distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
             results.append(ShotResult(shot.png, drawn, shot.seconds, shot.page_errors))
     return results
+
+
+def _copy_with_blueprint(src: Path, dst: Path, application_id: str, blueprint) -> None:
+    """The recording store of ``src`` into ``dst``, under ``application_id`` with ``blueprint`` as its default."""
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    rec = rr.RecordingStream(application_id, recording_id=RrdReader(str(src)).recordings()[0].recording_id)
+    rec.save(str(dst), default_blueprint=blueprint)
+    rec.send_chunks(RrdReader(str(src)).stream())
+    rec.flush()
+    rec.disconnect()
 
 
 def check_tabs(layout: RecordingLayout, tabs: Sequence[str]) -> None:

@@ -140,6 +140,9 @@ def test_loop_without_dither_has_no_dither_views_and_says_so():
     tabs = bp.root_container.contents[0].contents
     corr = {t.name: any("cross-correlation" in str(v.name) for v in _views(t)) for t in tabs[1:]}
     assert corr == {"A": False, "B": True}
+    pv_only = _views(make_blueprint(["P"], signals={"P": {"y"}}).root_container.contents[0].contents[1])
+    signal_views = [str(v.name) for v in pv_only if str(v.name).startswith(("process", "controller"))]
+    assert signal_views == ["process: PV (blue), SP (grey), prediction ŷ (green) — no OP or dither on this loop"]
 
 
 def test_one_window_is_a_point_with_its_interval_spanning_the_window(tmp_path):
