@@ -52,10 +52,12 @@ class RecordingLayout:
     mismatch_pairs: tuple[tuple[str, str], ...] = ()
     validation_methods: tuple[str, ...] = ()
 
-    def blueprint(self, active_tab: str | None = None):
-        """The recording's layout with ``active_tab`` (a tab name) open; ``ConfigError`` names the tabs there are."""
+    def blueprint(self, active_tab: str | None = None, timeline: str | None = None):
+        """The recording's layout with ``active_tab`` (a tab name) open on ``timeline`` (default ``plant_time``);
+        ``ConfigError`` names the tabs there are."""
         return make_blueprint(list(self.loops), alarm_xi=self.alarm_xi, mismatch_pairs=list(self.mismatch_pairs),
                               validation_methods=list(self.validation_methods), active_tab=active_tab,
+                              timeline=timeline,
                               signals={lp: set(r) for lp, r in self.signals.items()} if self.signals else None)
 
 
@@ -116,12 +118,12 @@ def tab_file_name(tab: str) -> str:
 
 def snapshot(path: str | Path, shots: Sequence[tuple[str | None, str | Path]], setup: BrowserSetup, *,
              width: int = 1400, height: int = 900, timeout_s: float = 180.0,
-             layout: RecordingLayout | None = None) -> list[ShotResult]:
+             layout: RecordingLayout | None = None, timeline: str | None = None) -> list[ShotResult]:
     """Photograph ``path`` in the web viewer: one PNG per ``(tab, png)``; tab ``None`` is the tab the
-    recording opens on. Returns one :class:`ShotResult` per picture (``stable`` False: never drawn and still)."""
+    recording opens on (on its own timeline; a ``timeline`` needs a named tab). Returns one :class:`ShotResult` per picture (``stable`` False: never drawn and still)."""
     path = Path(path)
     layout = recording_layout(path) if layout is None else layout
-    blueprints = {tab: None if tab is None else layout.blueprint(tab) for tab, _ in shots}  # bad names fail first
+    blueprints = {tab: None if tab is None else layout.blueprint(tab, timeline) for tab, _ in shots}  # bad names fail first
     results = []
     with tempfile.TemporaryDirectory(prefix="cpa-snapshot-") as tmp, \
             ViewerPage(setup, width=width, height=height) as page:

@@ -26,6 +26,8 @@ def test_the_layout_is_read_back_from_the_recording(rrd):
     assert lay.mismatch_pairs == () and lay.validation_methods == ()
     tabs = lay.blueprint("TIC205").root_container.contents[0]
     assert [t.name for t in tabs.contents] == ["plant summary", *LOOPS] and tabs.active_tab == 2
+    panel = lay.blueprint("TIC205", "wall_time").time_panel
+    assert str(panel.timeline) == "wall_time"
 
 
 def test_the_ranked_bars_have_no_legend_of_entity_paths(rrd):
@@ -50,6 +52,8 @@ def test_bad_snapshot_requests_are_one_line_errors(rrd, tmp_path, capsys, monkey
     assert "no such recording" in capsys.readouterr().err
     assert main(["snapshot", str(rrd), "--size", "big"]) == 2
     assert "--size: expected WIDTHxHEIGHT in pixels, got 'big'" in capsys.readouterr().err
+    assert main(["snapshot", str(rrd), "--timeline", "wall_time"]) == 2
+    assert "--timeline: name the tab(s) to draw on it with --tab" in capsys.readouterr().err
     monkeypatch.setenv("PATH", str(tmp_path))             # no chromium, no node on this PATH
     assert main(["snapshot", str(rrd), "--out-dir", str(tmp_path)]) == 2
     err = capsys.readouterr().err

@@ -34,6 +34,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--tab", action="append", default=[], metavar="NAME[=FILE.png]",
                    help="a tab to photograph (repeatable; default: the tab the recording opens on)")
     p.add_argument("--out-dir", default=".", metavar="DIR", help="where the pictures go (default: here)")
+    p.add_argument("--timeline", choices=["plant_time", "wall_time", "window"], default=None,
+                   help="the timeline the named tabs are drawn on (default plant_time; wall_time where the "
+                        "recording has receive times)")
     p.add_argument("--size", default="1400x900", metavar="WxH", help="browser window in pixels (default 1400x900)")
     p.add_argument("--timeout", type=float, default=180.0, metavar="SECONDS",
                    help="longest wait for one picture to be drawn (default 180)")
@@ -74,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out_dir)
     shots = [parse_tab(t, rec.stem, out_dir) for t in args.tab] or [(None, out_dir / f"{rec.stem}.png")]
     check_tabs(layout, [t for t, _ in shots if t is not None])
+    if args.timeline and not args.tab:
+        raise InvalidParameterError("--timeline: name the tab(s) to draw on it with --tab")
     for _, png in shots:
         check_output_path(str(png), "--tab/--out-dir")
     setup, why = ensure_browser(install=args.install_browser)
@@ -83,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     lost = []
     for (tab, _), res in zip(shots, snapshot(rec, shots, setup, width=width, height=height, timeout_s=args.timeout,
-                                             layout=layout)):
+                                             layout=layout, timeline=args.timeline)):
         what = tab or "the tab it opens on"
         print(f"cpa-stream snapshot: {what} -> {res.png} ({'drawn' if res.stable else 'NOT DRAWN'}, "
               f"{res.seconds:.0f} s)", file=sys.stderr)
