@@ -210,11 +210,11 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
     trend = {f"loops/{lp}/harris/xi": [rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5),
                                        rr.SeriesPoints(names=lp, colors=[CYCLE[k % len(CYCLE)]], marker_sizes=2.5)]
              for k, lp in enumerate(list(loops)[:max_series])}
-    alarm = f"; pink: up to the alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""
+    alarm = f"; pink ≤ alarm {alarm_xi:g}" if alarm_xi is not None else ""
     # Rerun 0.41 names a bar chart's series by its entity path (BarChart has no name), so no legend here:
-    # the title names the colours, the table beside it the loop of each rank
-    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ, bar k = loop ranked k in the table: "
-                              f"{VERDICT_KEY}{alarm}", plot_legend=rrb.PlotLegend(visible=False)),
+    # the (short: the view is narrow) title names the colours, the table beside it the loop of each rank #
+    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ by rank #: {VERDICT_KEY}{alarm}",
+                              plot_legend=rrb.PlotLegend(visible=False)),
              _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts,
                       legend=True)]
     if trend:
