@@ -44,7 +44,7 @@ GROUPS: dict[str, list[str]] = {
     "own-data": [   # docs/your-own-data.md, step by step
         "cpa-stream simulate harris-example --loop FIC101 --duration 2000 --seed 1 --mcap {work}/plant.mcap",
         "cpa-stream init {work}/plant.mcap > {work}/loops.toml",
-        "cpa-stream replay {work}/plant.mcap --config {work}/loops.toml --save {work}/plant.rrd",
+        "cpa-stream replay {work}/plant.mcap --config {work}/loops.toml --signals --save {work}/plant.rrd",
         "cpa-stream snapshot {work}/plant.rrd --tab 'plant summary=own-data-summary.png'"
         " --tab FIC101=own-data-loop.png --out-dir {images}",
     ],

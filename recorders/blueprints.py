@@ -52,7 +52,7 @@ from recorders.timelines import PLANT_TIME, set_times
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
     "log_summary", "log_xcorr_envelope", "bars", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
-    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS",
+    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS", "LAYOUT",
 ]
 
 #: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
@@ -75,6 +75,9 @@ SIGNAL_NAMES: dict[str, tuple[str, str]] = {
     "mode": ("mode (auto = 1)", "dither"),
 }
 
+#: static JSON of a loop recording's :func:`make_blueprint` arguments (``loops``, ``alarm_xi``, ``signals``),
+#: so a reader (``cpa-stream snapshot``) lays the recording out again exactly as its writer did
+LAYOUT = "layout"
 #: entity paths the summary writer uses
 SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
            "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}

@@ -41,7 +41,7 @@ from cpa_stream.assess.verdict import BAND_METHOD
 from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
-from recorders.blueprints import log_summary, log_xcorr_envelope
+from recorders.blueprints import LAYOUT, log_summary, log_xcorr_envelope
 from recorders.blueprints import area_blueprints, make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 from recorders.timelines import PLANT_TIME, set_times, time_columns
 
@@ -133,6 +133,7 @@ def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence
               "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
     rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
                          default_save=default_save)
+    rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
     sink = RerunSink(rec, alarm_xi=alarm_xi, layout=layout, destination=describe_target(target, default_save))
     save = target.save or (None if target.wants_viewer else default_save)
     if save and areas and len(layout["loops"]) > AREA_LAYOUTS_FROM:

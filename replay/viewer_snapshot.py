@@ -4,9 +4,10 @@ What ``cpa-stream snapshot REC.rrd --tab NAME`` does (and what made the README's
 docs/your-own-data.md's pictures):
 
 1. :func:`recording_layout` reads the recording back (``rerun.chunk.RrdReader``) and
-   finds what the writer laid out: the application id, the loops (``loops/<loop>/…``,
-   in the order they were written), each loop's signal roles, the alarm line's ξ, the
-   mismatch pairs (``mismatch/<output>__<input>/…``) and a coverage study's methods;
+   finds what the writer laid out: the application id, the loops, their signal roles and
+   the alarm ξ from the writer's own ``layout`` document (a recording of loops), else from
+   the entities (``loops/<loop>/…`` in the order they were written, the alarm line's
+   value), the mismatch pairs (``mismatch/<output>__<input>/…``) and a coverage study's methods;
 2. :func:`make_blueprint` lays the same tabs out again with the asked tab active, and
    the recording's data (its recording store only) is copied into a scratch recording
    with that blueprint as its default: the recording's own blueprint, re-sent active to
@@ -32,7 +33,7 @@ from pathlib import Path
 
 from cpa_stream.errors import ConfigError, DataFileError
 
-from recorders.blueprints import make_blueprint
+from recorders.blueprints import LAYOUT, make_blueprint
 from replay.viewer_browser import BrowserSetup, ServedRecording, ShotResult, ViewerPage, distinct_colours, load_rgb
 
 __all__ = ["RecordingLayout", "recording_layout", "tab_file_name", "snapshot", "DRAWN_COLOURS"]
@@ -90,9 +91,12 @@ def recording_layout(path: str | Path) -> RecordingLayout:
     pairs: dict[tuple[str, str], None] = {}
     methods: dict[str, None] = {}
     alarm = None
+    written = None
     for chunk in chunks:
         parts = str(chunk.entity_path).strip("/").split("/")
-        if parts[0] == "loops" and len(parts) >= 3:
+        if parts == [LAYOUT]:
+            written = _layout_document(chunk)
+        elif parts[0] == "loops" and len(parts) >= 3:
             roles = loops.setdefault(parts[1], set())
             if parts[2] == "signals" and len(parts) == 4:
                 roles.add(parts[3])
@@ -106,7 +110,28 @@ def recording_layout(path: str | Path) -> RecordingLayout:
         elif parts[0] == "validation" and len(parts) == 3 and parts[1] == "coverage" and parts[2] != "nominal":
             methods[parts[2]] = None
     signals = {lp: frozenset(r) for lp, r in loops.items()} if any(loops.values()) else {}
+    if written is not None:              # the writer's own arguments win over what the entities suggest
+        loops = dict.fromkeys(written.get("loops") or loops)
+        alarm = written.get("alarm_xi", alarm)
+        roles = written.get("signals")
+        signals = {} if roles is None else {lp: frozenset(r) for lp, r in roles.items()}
     return RecordingLayout(stores[0].application_id, tuple(loops), signals, alarm, tuple(pairs), tuple(methods))
+
+
+def _layout_document(chunk) -> dict | None:
+    import json
+
+    batch = chunk.to_record_batch()
+    for name in batch.schema.names:
+        if name.endswith("TextDocument:text"):
+            for text in batch.column(name).to_pylist():
+                text = text[0] if isinstance(text, list) and text else text
+                try:
+                    doc = json.loads(text)
+                except (TypeError, ValueError):
+                    return None
+                return doc if isinstance(doc, dict) else None
+    return None
 
 
 def tab_file_name(tab: str) -> str:

@@ -30,6 +30,19 @@ def test_the_layout_is_read_back_from_the_recording(rrd):
     assert str(panel.timeline) == "wall_time"
 
 
+def test_a_loop_recording_says_its_own_layout(tmp_path):
+    """``open_loop_sink`` writes its blueprint arguments (``layout``): the configured roles, not only the tapped ones."""
+    from recorders.rerun_sink import RecordingTarget, open_loop_sink
+
+    path = tmp_path / "own.rrd"
+    sink = open_loop_sink(RecordingTarget(save=str(path)), "cpa-own", ["B1", "A2"], alarm_xi=3.0,
+                          signals={"B1": {"y", "u"}, "A2": {"y", "u", "rd", "eps"}})
+    sink.close()                                            # no window, no signal logged
+    lay = recording_layout(path)
+    assert (lay.loops, lay.alarm_xi) == (("B1", "A2"), 3.0)
+    assert lay.signals == {"B1": {"y", "u"}, "A2": {"y", "u", "rd", "eps"}}
+
+
 def test_the_ranked_bars_have_no_legend_of_entity_paths(rrd):
     """Rerun 0.41 names a bar chart's series by its entity path (``/summary/xi_ranked/TIC205``): legend off,
     the title names the verdict colours instead."""
