@@ -52,7 +52,7 @@ from recorders.timelines import PLANT_TIME, set_times
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
     "log_summary", "log_xcorr_envelope", "bars", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
-    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS",
+    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS", "LAYOUT",
 ]
 
 #: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
@@ -75,12 +75,17 @@ SIGNAL_NAMES: dict[str, tuple[str, str]] = {
     "mode": ("mode (auto = 1)", "dither"),
 }
 
+#: static JSON of a loop recording's :func:`make_blueprint` arguments (``loops``, ``alarm_xi``, ``signals``),
+#: so a reader (``cpa-stream snapshot``) lays the recording out again exactly as its writer did
+LAYOUT = "layout"
 #: entity paths the summary writer uses
 SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
            "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}
 #: bar colour of a loop in the ranked bars, by its verdict (``cpa_stream.assess.verdict``)
 VERDICT_COLOURS: dict[str, tuple[int, int, int]] = {
     "poor": PALETTE["alarm"], "marginal": (255, 127, 14), "slow": PALETTE["settling"], "ok": PALETTE["eta"]}
+#: the verdict colours in words, for view titles
+VERDICT_KEY = "red poor, orange marginal, purple slow, green ok"
 #: dither roles: a loop with none of them has no OP/dither or ε–dither correlation data
 DITHER_ROLES = frozenset({"ud", "rd"})
 
@@ -149,11 +154,14 @@ def _model_views(base: str, band: str) -> list[rrb.View]:
                      y_range=(-0.1, 1.1))]
 
 
-def _signal_views(base: str, dither: bool | None) -> list[rrb.View]:
+def _signal_views(base: str, dither: bool | None, op: bool | None = None) -> list[rrb.View]:
     def group(roles: Sequence[str]) -> dict[str, rr.SeriesLines]:
         return {f"{base}/signals/{s}": _lines(SIGNAL_NAMES[s][0], SIGNAL_NAMES[s][1], 1.2) for s in roles}
 
     process = _ts_view("process: PV (blue), SP (grey), prediction ŷ (green)", group(["y", "r", "yhat"]))
+    if dither is False and op is False:     # a PV-only loop (a historian export): nothing else can be drawn
+        return [_ts_view("process: PV (blue), SP (grey), prediction ŷ (green) — no OP or dither on this loop",
+                         group(["y", "r", "yhat"]))]
     if dither is False:
         return [process, _ts_view("controller: OP (orange) — no dither on this loop", group(["u"]))]
     return [process, _ts_view("controller: OP (orange), dither (olive)", group(["u", "ud", "rd"])),
@@ -162,14 +170,15 @@ def _signal_views(base: str, dither: bool | None) -> list[rrb.View]:
 
 
 def loop_tab(loop: str, *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
-             dither: bool | None = None) -> rrb.Vertical:
+             dither: bool | None = None, op: bool | None = None) -> rrb.Vertical:
     """The tab of one loop: indices with bands (top), model (middle), signals and correlations (bottom).
 
     ``dither=False`` (the loop has no dither signal) leaves out the views that cannot have
-    data and says so; ``None`` (not known) draws them all.
+    data and says so, and with ``op=False`` too (no OP either) the controller view; ``None``
+    (not known) draws them all.
     """
     base = f"loops/{loop}"
-    signals = _signal_views(base, dither)
+    signals = _signal_views(base, dither, op)
     return rrb.Vertical(
         rrb.Horizontal(*_index_views(base, alarm_xi, band_method), column_shares=[2, 1]),
         rrb.Horizontal(*_model_views(base, band_method), column_shares=[2, 1, 1]),
@@ -188,7 +197,8 @@ def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_metho
     """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest);
     ``signals`` maps a loop to its signal roles (see :func:`loop_tab`)."""
     return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method,
-                     dither=None if signals is None else has_dither(signals.get(lp, ())))
+                     dither=None if signals is None else has_dither(signals.get(lp, ())),
+                     op=None if signals is None else "u" in set(signals.get(lp, ())))
             for lp in list(loops)[:max_tabs]]
 
 
@@ -203,10 +213,11 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
     trend = {f"loops/{lp}/harris/xi": [rr.SeriesLines(names=lp, colors=[CYCLE[k % len(CYCLE)]], widths=1.5),
                                        rr.SeriesPoints(names=lp, colors=[CYCLE[k % len(CYCLE)]], marker_sizes=2.5)]
              for k, lp in enumerate(list(loops)[:max_series])}
-    alarm = f"; pink: up to the alarm ξ = {alarm_xi:g}, a bar above it is above alarm" if alarm_xi is not None else ""
-    # the legend names the bars (worst at the left, so the legend sits over the short bars on the right)
-    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ per loop, worst first, coloured by verdict{alarm}",
-                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=True)),
+    alarm = f"; pink ≤ alarm {alarm_xi:g}" if alarm_xi is not None else ""
+    # Rerun 0.41 names a bar chart's series by its entity path (BarChart has no name), so no legend here:
+    # the (short: the view is narrow) title names the colours, the table beside it the loop of each rank #
+    right = [rrb.BarChartView(origin=SUMMARY["xi_ranked"], name=f"latest ξ by rank #: {VERDICT_KEY}{alarm}",
+                              plot_legend=rrb.PlotLegend(visible=False)),
              _ts_view("loop count" + (f" above alarm ξ = {alarm_xi:g}" if alarm_xi is not None else ""), counts,
                       legend=True)]
     if trend:
@@ -431,8 +442,9 @@ def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] 
 
     Call it after each round of windows (live) or once at the end (batch); with
     ``window``/``plant_time_s`` the ranking is scrubbable on those timelines. The
-    ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank
-    (the legend names it), coloured by verdict, over a pink bar up to the alarm level.
+    ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank (the
+    ranking table names the loop; the view has no legend, where Rerun would print entity
+    paths), coloured by verdict, over a pink bar up to the alarm level.
     """
     set_times(rec, window=window, plant_time_s=plant_time_s, wall_time_ns=wall_time_ns)
     ranked = rank_loops(latest, alarm_xi=alarm_xi, band_method=band_method)
