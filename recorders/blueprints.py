@@ -338,21 +338,6 @@ def make_blueprint(
     )
 
 
-def area_blueprints(areas: Mapping[str, Sequence[str]], *, alarm_xi: float | None = None,
-                    signals: Mapping[str, Any] | None = None, max_loop_tabs: int = 50) -> dict[str, rrb.Blueprint]:
-    """One layout per plant area: its summary and tabs for its loops (the first ``max_loop_tabs``, worst first
-    once the recording's ranking is known to the viewer). A plant of thousands of loops opens on one area at a time.
-
-    Examples
-    --------
-    >>> sorted(area_blueprints({"north": ["L1"], "south": ["L2", "L3"]}))
-    ['north', 'south']
-    """
-    return {area: make_blueprint(list(loops), alarm_xi=alarm_xi, max_loop_tabs=max_loop_tabs,
-                                 signals=None if signals is None else {k: signals[k] for k in loops if k in signals})
-            for area, loops in areas.items() if loops}
-
-
 # --------------------------------------------------------------------------- summary data
 @dataclass(frozen=True)
 class LoopRankResult:

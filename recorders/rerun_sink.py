@@ -42,11 +42,10 @@ from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 from recorders.blueprints import LAYOUT, log_summary, log_xcorr_envelope
-from recorders.blueprints import area_blueprints, make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
+from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 from recorders.timelines import PLANT_TIME, set_times, time_columns
 
-__all__ = ["RerunSink", "RecordingTarget", "describe_target", "open_recording", "open_loop_sink", "serve_loopback",
-           "make_blueprint", "area_layout_path", "AREA_LAYOUTS_FROM"]
+__all__ = ["RerunSink", "RecordingTarget", "describe_target", "open_recording", "open_loop_sink", "serve_loopback", "make_blueprint"]
 
 log = logging.getLogger(__name__)
 
@@ -105,43 +104,21 @@ def open_recording(
     return rec
 
 
-#: a recording of more loops than this also gets one layout file per area (``area_layouts``)
-AREA_LAYOUTS_FROM = 50
-
-
-def area_layout_path(save: str | Path, area: str) -> Path:
-    """``plant.rrd`` + area ``north/area1`` → ``plant.north.area1.rbl`` (beside the recording)."""
-    save = Path(save)
-    return save.with_name(f"{save.stem}.{area.replace('/', '.') or 'plant'}.rbl")
-
-
 def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence[str], *,
                    alarm_xi: float | None = None, signals: Mapping[str, Any] | None = None,
-                   recording_id: str | None = None, default_save: str | None = None,
-                   areas: Mapping[str, Sequence[str]] | None = None) -> RerunSink:
+                   recording_id: str | None = None, default_save: str | None = None) -> RerunSink:
     """A :class:`RerunSink` on a new recording of ``loops`` laid out by :func:`make_blueprint`.
 
     ``signals`` (``{loop: signal roles}``) hides the dither views of loops without dither;
     the sink keeps the layout so its final :meth:`RerunSink.log_summary` (``reopen=True``)
-    opens the recording on the worst loop's tab. ``areas`` (``{area: loops}``): for a
-    recording saved to a file with more than :data:`AREA_LAYOUTS_FROM` loops, one
-    blueprint file per area is written beside it (:func:`area_layout_path`; open one
-    with ``rerun plant.rrd plant.north.rbl``), so a 10 000-loop plant opens on one area's
-    loops instead of the first 50 of all.
+    opens the recording on the worst loop's tab.
     """
     layout = {"loops": list(loops), "alarm_xi": alarm_xi,
               "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
     rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
                          default_save=default_save)
     rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
-    sink = RerunSink(rec, alarm_xi=alarm_xi, layout=layout, destination=describe_target(target, default_save))
-    save = target.save or (None if target.wants_viewer else default_save)
-    if save and areas and len(layout["loops"]) > AREA_LAYOUTS_FROM:
-        for area, bp in area_blueprints(areas, alarm_xi=alarm_xi, signals=layout["signals"]).items():
-            path = area_layout_path(save, area)
-            bp.save(application_id, str(path))
-            sink.area_layouts.append(str(path))
-    return sink
+    return RerunSink(rec, alarm_xi=alarm_xi, layout=layout, destination=describe_target(target, default_save))
 
 
 def serve_loopback(rec: rr.RecordingStream, *, blueprint: rrb.Blueprint | None = None, port: int | None = None,
@@ -262,7 +239,6 @@ class RerunSink:
                  max_flag_events: int = 100_000, destination: str | None = None):
         self.rec = rec
         self.destination = destination   #: where the recording goes (a file, a viewer), for the user to be told
-        self.area_layouts: list[str] = []  #: per-area blueprint files written beside it (open_loop_sink)
         self.band_method = band_method
         self.alarm_xi = alarm_xi
         self.layout = None if layout is None else dict(layout)

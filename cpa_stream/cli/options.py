@@ -146,22 +146,7 @@ def open_sink(args: argparse.Namespace, application_id: str, config: PipelineCon
 
     return open_loop_sink(recording_target(args), application_id, [u.name for u in config.loops], alarm_xi=XI_ALARM,
                           signals={u.name: set(u.signals) for u in config.loops}, recording_id=recording_id,
-                          default_save=default_save, areas=loop_areas(config))
-
-
-def loop_areas(config: PipelineConfig) -> dict[str, list[str]]:
-    """``{area: loops}`` from the loops' ``y`` topics (``<prefix>/<area...>/<loop>/y``; no area: ``""``)."""
-    from cpa_stream.errors import PayloadError
-    from cpa_stream.payload import parse_topic
-
-    out: dict[str, list[str]] = {}
-    for u in config.loops:
-        try:
-            area = parse_topic(u.signals.get("y", "")).area
-        except PayloadError:            # a topic outside the naming convention: its loop still has a home
-            area = "other"
-        out.setdefault(area, []).append(u.name)
-    return out
+                          default_save=default_save)
 
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
@@ -182,10 +167,6 @@ def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None
           f"{w['skipped']} skipped, {w['failed']} failed)", file=out)
     if res.events:
         print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(res.events.items())), file=out)
-    if res.extra.get("area_layouts"):
-        paths = res.extra["area_layouts"]
-        print(f"{len(paths)} per-area layouts beside it (open one with: rerun {res.extra.get('recording')} "
-              f"{paths[0]})", file=out)
     if res.extra.get("recording"):
         print(f"recording written to {res.extra['recording']} (open it with: rerun {res.extra['recording']})"
               if str(res.extra["recording"]).endswith(".rrd") else f"recording sent to {res.extra['recording']}",

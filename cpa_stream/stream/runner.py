@@ -372,8 +372,6 @@ class StreamRunner:
         return RunResult(self.summary(), {k: list(v) for k, v in self.windows.items()}, stats,
                          dict(self.event_counts), list(self.first_events),
                          {**({"recording": self.sink.destination} if getattr(self.sink, "destination", None) else {}),
-                          **({"area_layouts": list(self.sink.area_layouts)} if getattr(self.sink, "area_layouts", None)
-                             else {}),
                           **(extra or {})})
 
     def _log_tap(self) -> None:
