@@ -21,7 +21,7 @@ import numpy as np
 from cpa_stream.assess.acceleration import lag_product_acceleration
 from cpa_stream.assess.bias_corrected import bootstrap_replicates
 from cpa_stream.assess.bootstrap import AssessmentConfig, BootstrapResult, result_diagnostics
-from cpa_stream.assess.intervals import NESTED_METHODS, summarise
+from cpa_stream.assess.intervals import INNER_METHODS, NESTED_METHODS, summarise
 from cpa_stream.assess.results import IndexEstimate, WindowAssessment
 from cpa_stream.errors import InvalidParameterError
 
@@ -42,17 +42,19 @@ def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig, acceler
         nan = float("nan")
         return IndexEstimate(value, nan, nan, False, nan, {m: (nan, nan) for m in methods}, config.level)
     se_inner = None if res.se_inner is None else res.se_inner[name]
+    inner = None if res.inner is None else res.inner[name]
     lo, hi = _BOUNDS[name]
     try:
         return summarise(value, reps, level=config.level, methods=methods, se_inner=se_inner, lower_bound=lo,
-                         upper_bound=hi, statistic=name, acceleration=acceleration)
+                         upper_bound=hi, statistic=name, acceleration=acceleration, inner=inner)
     except ValueError:
-        # a nested method without enough positive inner se (a discrete τ_s can have se* = 0 everywhere)
-        others = tuple(m for m in methods if m not in NESTED_METHODS) or ("normal",)
+        # a nested method without enough positive inner se (a discrete τ_s can have se* = 0 everywhere),
+        # or an fdb_* method without enough finite second-level replicates
+        others = tuple(m for m in methods if m not in NESTED_METHODS + INNER_METHODS) or ("normal",)
         est = summarise(value, reps, level=config.level, methods=others, lower_bound=lo, upper_bound=hi,
                         statistic=name, acceleration=acceleration)
         ci = dict(est.ci)
-        for m in NESTED_METHODS:
+        for m in NESTED_METHODS + INNER_METHODS:
             if m in methods:
                 ci[m] = (float("nan"), float("nan"))
         ci = {m: ci[m] for m in methods}

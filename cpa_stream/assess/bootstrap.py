@@ -34,8 +34,9 @@ import numpy as np
 from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
-from cpa_stream.assess.intervals import NESTED_METHODS, check_level, check_methods
+from cpa_stream.assess.intervals import INNER_METHODS, NESTED_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
+from cpa_stream.assess.row_replicates import row_model_products
 from cpa_stream.checks import check_choice, check_int
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
 from cpa_stream.models.ar import fit_ar, fit_ar_products
@@ -52,6 +53,7 @@ __all__ = [
     "filter_shared",
     "result_diagnostics",
     "needs_nested",
+    "needs_inner",
     "STATISTICS",
 ]
 
@@ -203,6 +205,10 @@ class BootstrapResult:
         Warnings worth showing a user.
     model_choice : ModelClassChoice or None
         With ``model="auto"``: the per-window choice and its criteria.
+    inner : dict[str, ndarray] or None
+        Fast double bootstrap: one second-level replicate per first-level
+        replicate, drawn from that replicate's own fitted model, per statistic
+        (only when an ``fdb_*`` method was asked; NaN where it failed).
     """
 
     estimate: dict[str, float]
@@ -219,6 +225,7 @@ class BootstrapResult:
     n_invalid: dict[str, int]
     flags: tuple[str, ...] = field(default=())
     model_choice: ModelClassChoice | None = None
+    inner: dict[str, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -269,10 +276,14 @@ def _burn_in(ar: np.ndarray, ma: np.ndarray, config: AssessmentConfig) -> int:
     if config.burn_in is not None:
         return config.burn_in
     roots = np.roots(ar) if ar.size > 1 else np.zeros(1)
-    radius = float(np.abs(roots).max()) if roots.size else 0.0
+    return _burn_for_radius(float(np.abs(roots).max()) if roots.size else 0.0, ma.size)
+
+
+def _burn_for_radius(radius: float, ma_size: int) -> int:
+    """Samples until a root of modulus ``radius`` has decayed by 1e-10 (≥ 200, ≤ 10 000)."""
     if radius <= 0.0:
-        return _BURN_IN_MIN + ma.size
-    need = math.ceil(math.log(1e-10) / math.log(radius)) + ma.size
+        return _BURN_IN_MIN + ma_size
+    need = math.ceil(math.log(1e-10) / math.log(radius)) + ma_size
     return int(min(max(_BURN_IN_MIN, need), _BURN_IN_MAX))
 
 
@@ -352,6 +363,54 @@ def filter_rows(ar: np.ndarray, ma: np.ndarray, e: np.ndarray) -> np.ndarray:
 def needs_nested(config: AssessmentConfig) -> bool:
     """Whether an interval method of ``config`` needs the nested-bootstrap standard errors."""
     return any(m in NESTED_METHODS for m in config.methods)
+
+
+def needs_inner(config: AssessmentConfig) -> bool:
+    """Whether an interval method of ``config`` needs the fast double bootstrap's second level."""
+    return any(m in INNER_METHODS for m in config.methods)
+
+
+def _max_radius(ar: np.ndarray) -> float:
+    """Largest root modulus over the rows of monic ``ar`` (B, p+1), by batched companion eigenvalues."""
+    p = ar.shape[1] - 1
+    if p == 0 or not ar.shape[0]:
+        return 0.0
+    comp = np.zeros((ar.shape[0], p, p))
+    comp[:, 0, :] = -ar[:, 1:]
+    comp[:, np.arange(1, p), np.arange(p - 1)] = 1.0
+    return float(np.abs(np.linalg.eigvals(comp)).max())
+
+
+def _fast_double_inner(fit: _Fit, point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng,
+                       n: int, delay_samples: int) -> dict[str, np.ndarray]:
+    """One second-level replicate per first-level replicate ``j``, from ``j``'s own fit (Davidson & MacKinnon 2007).
+
+    The innovations are resampled from the *window's* residuals (as the first level's
+    are); the first-level AR route keeps no replicate series, hence no replicate
+    residuals, and ξ and τ_s do not depend on the innovation scale. The burn-in
+    covers the slowest root over all replicate models. Rows whose first-level
+    model is unstable get NaN.
+    """
+    b = fit.ar.shape[0]
+    ok = np.isfinite(fit.ar).all(axis=1) & np.isfinite(fit.ma).all(axis=1)
+    ok[ok] = np.asarray(is_stable(fit.ar[ok]), bool)
+    ar = np.where(ok[:, None], fit.ar, 0.0)
+    ar[:, 0] = 1.0
+    ma = np.where(ok[:, None], fit.ma, 0.0)
+    ma[:, 0] = 1.0
+    burn = (config.burn_in if config.burn_in is not None
+            else _burn_for_radius(_max_radius(ar[ok]) if ok.any() else 0.0, ma.shape[1]))
+    if config.model == "ar" and not needs_nested(config):
+        e = _draw(rng, point.resid, point.sigma2, (n + burn, b), config.draw)   # time-major
+        p = config.max_order if fixed_order is None else fixed_order
+        prod = row_model_products(ar, e, burn=burn, max_lag=p, hold_back=p)
+        f = fit_ar_products(prod, p) if fixed_order is not None else select_ar_order_products(prod, p)
+        second = _Fit(f.ar, np.ones((b, 1)), f.sigma2, np.empty((b, 0)), f.order.astype(int))
+    else:
+        e = _draw(rng, point.resid, point.sigma2, (b, n + burn), config.draw)
+        second = _fit(filter_rows(ar, ma, e)[:, burn:], config, fixed_order, start=fit, residuals=False)
+    out = _statistics(second, delay_samples, config.threshold)
+    return {k: np.where(ok, v, np.nan) for k, v in out.items()}
 
 
 def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, n: int, burn: int) -> _Fit:
@@ -479,6 +538,7 @@ def residual_bootstrap(
     se_inner = None
     if needs_nested(config):
         se_inner = _nested_se(reps_fit, config, rng, n, burn, delay_samples, fixed_order)
+    inner = _fast_double_inner(reps_fit, point, config, fixed_order, rng, n, delay_samples) if needs_inner(config) else None
     n_invalid = {k: int(np.count_nonzero(~np.isfinite(v))) for k, v in replicates.items()}
     flags = _flags(est, n_invalid, config.reps)
     order = int(point.order[0])
@@ -486,6 +546,7 @@ def residual_bootstrap(
         estimate=est, replicates=replicates, se_inner=se_inner, order=order, model=_model_name(config, order),
         replicate_orders=reps_fit.order.copy(), ar=point.ar[0].copy(), ma=point.ma[0].copy(),
         sigma2=float(point.sigma2[0]), n=n, burn_in=burn, n_invalid=n_invalid, flags=flags, model_choice=choice,
+        inner=inner,
     )
 
 

@@ -41,6 +41,33 @@ computes it; the serial dependence of ``u_t`` is ignored in the third moment,
 so ``a`` is an approximation, and the validation panel (``docs/validation.md``)
 is the judge. ``bca`` with ``a = 0`` is the BC interval.
 
+Fast double bootstrap
+---------------------
+``fdb_basic_log`` and ``fdb_percentile`` calibrate the tail levels of
+``basic_log`` and of the percentile interval by Davidson & MacKinnon's (2007)
+fast double bootstrap: each first-level replicate ``j`` gets *one* second-level
+replicate ``Φ̂**_j`` from its own fitted model, and the levels are moved so that,
+in the bootstrap world (where ``Φ̂`` is the truth), the first-level recipe would
+miss ``Φ̂`` on each side with probability ``α/2``. On the scale ``g`` with roots
+``R* = g(Φ̂*) − g(Φ̂)`` and ``R** = g(Φ̂**) − g(Φ̂*)`` the FDB level of a tail is
+``F_{R**}(Q_{R*}(α/2))`` (the critical value ``Q*(F**(Q*(1 − α)))`` of
+Davidson & MacKinnon 2007, Eq 12, written for a root): where the root's bias
+grows with the parameter (the slow loops, docs/validation.md#fast-double-bootstrap),
+it extrapolates the change from ``R**`` to ``R*`` once more, to the truth. The
+pooled ``R**`` is the "fast" assumption: the second-level distribution does not
+depend on which first-level replicate it came from.
+
+``fdb_grid_log`` drops that assumption and uses the pairing instead. First-level
+replicate ``j`` *is* a model whose true value is ``Φ̂*_j``, so ``(g(Φ̂*_j), R**_j)``
+is one draw of the root at the parameter ``g(Φ̂*_j)``: the replicates spread over a
+grid of parameters around the estimate, as Hansen's (1999) grid bootstrap lays one
+out by hand. The slope ``s`` of the least-squares line of ``R**`` on
+``g(Φ̂*) − g(Φ̂)`` says how the root's location moves with the parameter; with the
+root at ``g`` taken as ``R* + s (g − ĝ)``, inverting ``ĝ − g = Q_{R*}(τ) + s (g − ĝ)``
+gives the limits ``ĝ − Q_{R*}(τ)/(1 + s)``: ``basic_log`` with its root scaled by
+``1/(1 + s)``. ``s`` is clipped to ``[−0.5, 0.5]`` (:data:`GRID_SLOPE_CLIP`), so the
+root is never stretched more than 2× or shrunk below 2/3.
+
 Examples
 --------
 >>> import numpy as np
@@ -72,6 +99,10 @@ __all__ = [
     "basic_log_interval",
     "studentized_log_interval",
     "bca_interval",
+    "fdb_basic_log_interval",
+    "fdb_percentile_interval",
+    "fdb_grid_log_interval",
+    "INNER_METHODS",
     "TRANSFORMS",
     "RECOMMENDED",
     "recommended_method",
@@ -83,7 +114,7 @@ __all__ = [
 ]
 
 IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t",
-                         "basic", "basic_log", "studentized_log", "bca"]
+                         "basic", "basic_log", "studentized_log", "bca", "fdb_basic_log", "fdb_percentile", "fdb_grid_log"]
 ALL_METHODS: tuple[str, ...] = get_args(IntervalMethod)
 
 #: A bias under this many standard errors is reported as negligible (docs/methods.md#bias-and-standard-error).
@@ -309,6 +340,112 @@ def bca_interval(estimate: float, replicates, level: float, *, acceleration=None
     return (order_statistic(reps, a1, "lower"), order_statistic(reps, a2, "upper"))
 
 
+def _fdb_roots(estimate: float, replicates, inner, transform):
+    """``(û, sorted R*, sorted R**)`` on the scale ``g`` (pairs with both levels finite for ``R**``)."""
+    if inner is None:
+        raise InvalidParameterError("inner: the fdb_* methods need the second-level replicates (one per "
+                                    "first-level replicate), got None")
+    g = (TRANSFORMS["xi"] if transform is None else transform)[0]
+    reps = np.asarray(replicates, dtype=float).ravel()
+    inn = np.asarray(inner, dtype=float).ravel()
+    if inn.shape != reps.shape:
+        raise InvalidParameterError(f"inner: expected shape {reps.shape} (one per replicate), got {inn.shape}")
+    u_hat = float(g(estimate))
+    u1, u2 = g(reps), g(inn)
+    ok1 = np.isfinite(u1)
+    ok2 = ok1 & np.isfinite(u2)
+    r1, r2 = np.sort(u1[ok1] - u_hat), np.sort(u2[ok2] - u1[ok2])
+    if r1.size < 2 or r2.size < 2:
+        raise InsufficientDataError(f"inner: at least 2 finite first- and second-level replicates are needed, "
+                                    f"got {r1.size} and {r2.size}")
+    return u_hat, r1, r2
+
+
+def _cdf(sorted_values: np.ndarray, x: float) -> float:
+    """Empirical CDF at ``x`` on the ``(B+1)`` rank scale of :func:`order_statistic`, ties counted half.
+
+    ``(#{< x} + #{= x}/2 + 1/2)/(B + 1)``: at the ``k``-th of ``B`` distinct values it is
+    ``k/(B + 1)``, whose order statistic is that value again, so an uncalibrated
+    level maps onto itself.
+    """
+    below = np.searchsorted(sorted_values, x, side="left")
+    upto = np.searchsorted(sorted_values, x, side="right")
+    return float((below + 0.5 * (upto - below) + 0.5) / (sorted_values.size + 1))
+
+
+def fdb_basic_log_interval(estimate: float, replicates, level: float, *, inner=None, transform=None,
+                           **_) -> tuple[float, float]:
+    """``basic_log`` with each tail level calibrated by the fast double bootstrap (module docstring).
+
+    When ``R**`` has the distribution of ``R*`` nothing moves and the interval is ``basic_log``:
+
+    >>> u = np.linspace(-1, 1, 39)                                 # g(ξ*) = log(ξ* − 1), ξ̂ = 2 so g(ξ̂) = 0
+    >>> reps, inner = 1.0 + np.exp(u), 1.0 + np.exp(u + u[::-1])   # R** = u[::-1]: the same set as R* = u
+    >>> fdb_basic_log_interval(2.0, reps, 0.95, inner=inner) == basic_log_interval(2.0, reps, 0.95)
+    True
+    """
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    u_hat, r1, r2 = _fdb_roots(estimate, replicates, inner, (g, ginv))
+    alpha = 1.0 - level
+    a_lo = _cdf(r2, order_statistic(r1, alpha / 2, "lower"))       # level of the upper limit's tail
+    a_hi = _cdf(r2, order_statistic(r1, 1 - alpha / 2, "upper"))   # level of the lower limit's tail
+    hi = u_hat - order_statistic(r1, a_lo, "lower")
+    lo = u_hat - order_statistic(r1, a_hi, "upper")
+    return _back(ginv, lo, hi)
+
+
+def fdb_percentile_interval(estimate: float, replicates, level: float, *, inner=None, transform=None,
+                            **_) -> tuple[float, float]:
+    """The percentile interval with each tail level calibrated by the fast double bootstrap (on the scale ``g``)."""
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    u_hat, r1, r2 = _fdb_roots(estimate, replicates, inner, (g, ginv))
+    alpha = 1.0 - level
+    top = _cdf(r2, -order_statistic(r1, alpha / 2, "lower"))      # 1 − level of the upper limit's tail
+    bottom = _cdf(r2, -order_statistic(r1, 1 - alpha / 2, "upper"))
+    return _back(ginv, u_hat + order_statistic(r1, bottom, "lower"), u_hat + order_statistic(r1, top, "upper"))
+
+
+#: bound on |s| of :func:`fdb_grid_log_interval` (module docstring)
+GRID_SLOPE_CLIP = 0.5
+
+
+def fdb_grid_log_interval(estimate: float, replicates, level: float, *, inner=None, transform=None,
+                          **_) -> tuple[float, float]:
+    """``basic_log`` with the root's drift over the parameter taken from the replicate pairs (module docstring).
+
+    A second level whose roots do not move with the parameter leaves ``basic_log``:
+
+    >>> u = np.linspace(-1, 1, 39)
+    >>> reps, inner = 1.0 + np.exp(u), 1.0 + np.exp(u + 0.1)          # R** = 0.1 everywhere: slope 0
+    >>> fdb_grid_log_interval(2.0, reps, 0.95, inner=inner) == basic_log_interval(2.0, reps, 0.95)
+    True
+    """
+    if inner is None:
+        raise InvalidParameterError("inner: the fdb_* methods need the second-level replicates (one per "
+                                    "first-level replicate), got None")
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    reps = np.asarray(replicates, dtype=float).ravel()
+    inn = np.asarray(inner, dtype=float).ravel()
+    if inn.shape != reps.shape:
+        raise InvalidParameterError(f"inner: expected shape {reps.shape} (one per replicate), got {inn.shape}")
+    u_hat = float(g(estimate))
+    u1, u2 = g(reps), g(inn)
+    ok1 = np.isfinite(u1)
+    ok2 = ok1 & np.isfinite(u2)
+    r1 = np.sort(u1[ok1] - u_hat)
+    x, r2 = u1[ok2] - u_hat, u2[ok2] - u1[ok2]
+    if r1.size < 2 or r2.size < 3:
+        raise InsufficientDataError(f"inner: at least 2 finite first- and 3 second-level replicates are needed, "
+                                    f"got {r1.size} and {r2.size}")
+    xc = x - x.mean()
+    sxx = float(xc @ xc)
+    slope = float(xc @ (r2 - r2.mean()) / sxx) if sxx > 0 else 0.0
+    slope = min(max(slope, -GRID_SLOPE_CLIP), GRID_SLOPE_CLIP)
+    alpha = 1.0 - level
+    q_lo, q_hi = order_statistic(r1, alpha / 2, "lower"), order_statistic(r1, 1 - alpha / 2, "upper")
+    return _back(ginv, u_hat - q_hi / (1.0 + slope), u_hat - q_lo / (1.0 + slope))
+
+
 INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
     "normal": normal_interval,
     "bc_normal": bc_normal_interval,
@@ -319,10 +456,15 @@ INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
     "basic_log": basic_log_interval,
     "studentized_log": studentized_log_interval,
     "bca": bca_interval,
+    "fdb_basic_log": fdb_basic_log_interval,
+    "fdb_percentile": fdb_percentile_interval,
+    "fdb_grid_log": fdb_grid_log_interval,
 }
 
 #: methods that need the nested-bootstrap ``se_inner``
 NESTED_METHODS: tuple[str, ...] = ("bootstrap_t", "studentized_log")
+#: methods that need one second-level replicate per first-level replicate (the fast double bootstrap)
+INNER_METHODS: tuple[str, ...] = ("fdb_basic_log", "fdb_percentile", "fdb_grid_log")
 
 def _truncate(ci: tuple[float, float], lower_bound: float | None, upper_bound: float | None) -> tuple[float, float]:
     lo, hi = ci
@@ -344,6 +486,7 @@ def summarise(
     upper_bound: float | None = None,
     statistic: str | None = None,
     acceleration: float | None = None,
+    inner=None,
 ):
     """Bias (T2.13), bias-corrected value (T2.14), se (T2.15) and the requested intervals.
 
@@ -351,7 +494,8 @@ def summarise(
     and reports them. ``lower_bound`` / ``upper_bound`` truncate the limits
     (ξ ≥ 1, η ≤ 1; docs/methods.md#truncation). ``statistic`` (``"xi"``, ``"eta"``, ``"settling_time"``) picks the
     scale of the ``*_log`` methods (:data:`TRANSFORMS`; default ``"xi"``);
-    ``acceleration`` is BCa's ``a``.
+    ``acceleration`` is BCa's ``a``; ``inner`` the second-level replicates of the
+    ``fdb_*`` methods (aligned with ``replicates``).
 
     Returns
     -------
@@ -373,8 +517,9 @@ def summarise(
     transform = TRANSFORMS.get("xi" if statistic is None else statistic, _IDENTITY)
     ci = {}
     for name in methods:
-        raw = INTERVAL_METHODS[name](float(estimate), replicates if name in NESTED_METHODS else reps, level,
-                                     se_inner=se_inner, transform=transform, acceleration=acceleration)
+        aligned = name in NESTED_METHODS or name in INNER_METHODS
+        raw = INTERVAL_METHODS[name](float(estimate), replicates if aligned else reps, level, se_inner=se_inner,
+                                     transform=transform, acceleration=acceleration, inner=inner)
         ci[name] = _truncate(raw, lower_bound, upper_bound)
     return IndexEstimate(
         value=float(estimate),

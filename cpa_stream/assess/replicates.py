@@ -129,13 +129,7 @@ def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int)
     if not np.isfinite(raw[0]).all():
         raise NonFiniteDataError("e: replicate series overflowed or hold NaN (an unstable model or non-finite "
                                  "innovations)")
-    mean = sums / n
-    k = np.arange(max_lag + 1)[:, None]
-    first = np.concatenate([np.zeros((1, sums.size)), np.cumsum(head[:max_lag], axis=0)])  # H_0..H_p
-    last = np.concatenate([np.zeros((1, sums.size)), np.cumsum(tail[::-1], axis=0)])       # T_0..T_p
-    lags = raw - mean * (sums - first) - mean * (sums - last) + (n - k) * mean**2
-    return LagProducts(lags=np.ascontiguousarray(lags.T), head=np.ascontiguousarray((head - mean).T),
-                       tail=np.ascontiguousarray((tail - mean).T), mean=mean, n=n)
+    return LagProducts.from_raw(raw, sums, head, tail, n)
 
 
 def warm_up() -> None:

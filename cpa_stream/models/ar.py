@@ -259,6 +259,24 @@ class LagProducts:
     mean: np.ndarray
     n: int
 
+    @classmethod
+    def from_raw(cls, raw: np.ndarray, sums: np.ndarray, head: np.ndarray, tail: np.ndarray, n: int) -> "LagProducts":
+        """The products of the *demeaned* series from raw (not demeaned) ones, time-major as the kernels give them.
+
+        ``raw`` ``(p+1, B)`` holds ``c_k = Σ y_t y_{t−k}``, ``sums`` ``(B,)`` the sums, ``head``
+        ``(h, B)`` and ``tail`` ``(p, B)`` the first ``h`` and last ``p`` samples; then
+        ``Σ (y_t − m)(y_{t−k} − m) = c_k − m (S − H_k) − m (S − T_k) + (N − k) m²``
+        with ``H_k``, ``T_k`` the sums of the first and last ``k`` samples.
+        """
+        max_lag = raw.shape[0] - 1
+        mean = sums / n
+        k = np.arange(max_lag + 1)[:, None]
+        first = np.concatenate([np.zeros((1, sums.size)), np.cumsum(head[:max_lag], axis=0)])  # H_0..H_p
+        last = np.concatenate([np.zeros((1, sums.size)), np.cumsum(tail[::-1], axis=0)])       # T_0..T_p
+        lags = raw - mean * (sums - first) - mean * (sums - last) + (n - k) * mean**2
+        return cls(lags=np.ascontiguousarray(lags.T), head=np.ascontiguousarray((head - mean).T),
+                   tail=np.ascontiguousarray((tail - mean).T), mean=mean, n=n)
+
     def gram(self, p: int, hold_back: int) -> np.ndarray:
         """:func:`lagged_gram` of order ``p`` and ``hold_back``, ``(B, p+1, p+1)``."""
         have_p, have_h = self.lags.shape[1] - 1, self.head.shape[1]
