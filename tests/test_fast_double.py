@@ -109,3 +109,8 @@ def test_calibration_raises_the_upper_limit_when_the_bias_grows_with_the_paramet
 def test_fdb_methods_need_the_second_level():
     with pytest.raises(InvalidParameterError, match="inner"):
         summarise(1.5, np.linspace(1.1, 2.0, 39), methods=("fdb_basic_log",))
+
+
+def test_kilian_route_refuses_the_fdb_methods():
+    with pytest.raises(InvalidParameterError, match="fdb_"):
+        AssessmentConfig(reps=99, bias_correction="kilian", methods=("percentile", "fdb_grid_log"))

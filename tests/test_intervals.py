@@ -121,7 +121,8 @@ def test_bootstrap_t_skips_zero_inner_se():
 
 def test_summarise_bias_se_and_truncation():
     mean, se = statistics.fmean(REPS), statistics.stdev(REPS)
-    est = summarise(EST, REPS, methods=ALL_METHODS, se_inner=[0.1] * 39, lower_bound=1.45)
+    est = summarise(EST, REPS, methods=ALL_METHODS, se_inner=[0.1] * 39, lower_bound=1.45,
+                   inner=REPS[::-1])  # the fdb_* methods take a second level: any one per replicate will do
     assert est.bias == pytest.approx(mean - EST, abs=1e-12)  # T2.13
     assert est.bias_corrected == pytest.approx(2 * EST - mean, abs=1e-12)  # T2.14
     assert est.se == pytest.approx(se, abs=1e-12)  # T2.15

@@ -166,10 +166,10 @@ class AssessmentConfig:
             raise InvalidParameterError(f"threshold (ε_s): expected a number > 0, got {self.threshold!r}")
         check_int(self.difference, "difference", 0)
         check_choice(self.bias_correction, "bias_correction", ("none", "kilian"))
-        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self)):
+        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self) or needs_inner(self)):
             raise InvalidParameterError(
-                f"bias_correction: 'kilian' needs the AR route without nested methods, got model={self.model!r}, "
-                f"methods={list(self.methods)}")
+                f"bias_correction: 'kilian' needs the AR route without nested or fdb_* methods, got "
+                f"model={self.model!r}, methods={list(self.methods)}")
 
 
 @dataclass(frozen=True)
