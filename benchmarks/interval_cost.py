@@ -8,7 +8,9 @@ intervals included, ``assess_window`` end to end):
 * ``baseline``: ``AssessmentConfig(reps=B)`` before this change's default
   (AIC order re-selected on every replicate; normal, bc_normal, percentile, bc_percentile);
 * ``same-replicates``: the baseline plus basic, basic_log and bca (acceleration included);
-* ``kilian``: ``bias_correction="kilian"`` (two fixed-order bootstraps of B).
+* ``kilian``: ``bias_correction="kilian"`` (two fixed-order bootstraps of B);
+* ``fdb``: the default methods plus ``fdb_basic_log``, ``fdb_percentile``, ``fdb_grid_log``
+  (one second-level replicate per replicate, docs/validation.md#fast-double-bootstrap).
 """
 from __future__ import annotations
 
@@ -26,6 +28,8 @@ ROUTES = {
     "baseline": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile")),
     "same-replicates": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile", "basic", "basic_log", "bca")),
     "kilian": dict(methods=("percentile", "bc_percentile", "basic_log"), bias_correction="kilian"),
+    "fdb": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile", "basic_log", "fdb_basic_log",
+                         "fdb_percentile", "fdb_grid_log")),
 }
 
 
