@@ -114,3 +114,4 @@ def test_fdb_methods_need_the_second_level():
 def test_kilian_route_refuses_the_fdb_methods():
     with pytest.raises(InvalidParameterError, match="fdb_"):
         AssessmentConfig(reps=99, bias_correction="kilian", methods=("percentile", "fdb_grid_log"))
+

@@ -111,6 +111,12 @@ class AssessmentConfig:
     difference : int
         Difference the window this many times before fitting (non-stationary
         windows); the indices then describe the differenced series.
+    arma_refit_iter : int or None
+        Cap on the Levenberg–Marquardt iterations of each warm-started ARMA
+        *replicate* refit (the window's own fit keeps the fitter's default, 50).
+        ``None``: no cap. The replicates start from the window's fit, so a few
+        iterations land close: 10 halve the ARMA route's cost with the intervals
+        unchanged to 1–2 windows in 100 (docs/validation.md#arma-replicate-refits).
     bias_correction : "none" or "kilian"
         ``"kilian"``: replicates from Kilian's bias-corrected
         bootstrap-after-bootstrap (:mod:`cpa_stream.assess.bias_corrected`; AR route,
@@ -136,6 +142,7 @@ class AssessmentConfig:
     threshold: float = 0.3
     difference: int = 0
     bias_correction: Literal["none", "kilian"] = "none"
+    arma_refit_iter: int | None = None
 
     def __post_init__(self) -> None:
         reps = check_int(self.reps, "reps", 2)
@@ -166,6 +173,8 @@ class AssessmentConfig:
             raise InvalidParameterError(f"threshold (ε_s): expected a number > 0, got {self.threshold!r}")
         check_int(self.difference, "difference", 0)
         check_choice(self.bias_correction, "bias_correction", ("none", "kilian"))
+        if self.arma_refit_iter is not None:
+            check_int(self.arma_refit_iter, "arma_refit_iter", 1)
         if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self) or needs_inner(self)):
             raise InvalidParameterError(
                 f"bias_correction: 'kilian' needs the AR route without nested or fdb_* methods, got "
@@ -248,7 +257,8 @@ def _fit(y: np.ndarray, config: AssessmentConfig, fixed_order: int | None, start
     """
     if config.model == "arma":
         p, q = config.arma_order
-        f = fit_arma(y, p, q, demean=True, start=None if start is None else (start.ar, start.ma))
+        cap = {} if start is None or config.arma_refit_iter is None else {"max_iter": int(config.arma_refit_iter)}
+        f = fit_arma(y, p, q, demean=True, start=None if start is None else (start.ar, start.ma), **cap)
         ma = np.atleast_2d(f.ma)
         order = np.full(y.shape[0], p)  # ARMAFit.order is the (p, q) pair shared by all rows
     else:
