@@ -7,6 +7,9 @@ data, one BLAS thread, and prints the ratio (targets from the Foundation issue):
 (a) B = 2000, AR order re-selected by AIC over 1..20 on every replicate, all
     interval methods but bootstrap_t — baseline: per replicate
     ``ar_select_order(maxlag=20, ic="aic")`` + ``AutoReg`` fit. Target ≥ 300×, ours ≤ 100 ms median.
+    Then the same window against the replicate path before the fused kernels
+    (``benchmarks/bootstrap_reference.py``), the two interleaved run by run:
+    target ours ≤ 50 ms median on one core (issue 19).
 (b) B = 2000, fixed AR(10) — baseline: ``AutoReg(lags=10).fit()`` per replicate. Target ≥ 100×.
 (c) B = 1000, ARMA(5,5) — baseline: ``ARIMA(order=(5,0,5)).fit()`` per replicate. Target ≥ 100×.
 
@@ -28,7 +31,8 @@ from pathlib import Path as _Path
 
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 _sys.path.insert(0, str(_Path(__file__).resolve().parent))
-from timing import median_time  # noqa: E402  (benchmarks/timing.py, beside this script)
+from timing import median_time, median_times  # noqa: E402  (benchmarks/timing.py, beside this script)
+import bootstrap_reference  # noqa: E402  (the replicate path before the fused kernels)
 
 import os
 
@@ -50,6 +54,7 @@ from cpa_stream.assess.assessment import AssessmentConfig, assess_window, summar
 from cpa_stream.models.ar_select import select_ar_order_products  # noqa: E402
 from cpa_stream.assess.indices import closed_loop_indices, harris_index, settling_time  # noqa: E402
 from cpa_stream.assess.replicates import shared_model_products  # noqa: E402
+from cpa_stream.assess.resample_indices import resample_indices  # noqa: E402
 
 DELAY = 4
 METHODS = ("normal", "bc_normal", "percentile", "bc_percentile")
@@ -125,20 +130,26 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
     res = bs.residual_bootstrap(y, delay_samples=DELAY, config=config, seed=0)
     if config.model == "ar" and "bootstrap_t" not in config.methods:   # the lag-product path
         shape = (y.size + burn, config.reps)
-        e = bs._draw(rng, point.resid, point.sigma2, shape, config.draw)
         p = config.max_order if fixed is None else fixed
-        prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
+        centred = point.resid[0] - point.resid[0].mean()
+        idx = resample_indices(rng, centred.size, shape)
+        e = centred[idx]
+        prod = shared_model_products(point.ar[0], point.ma[0], centred, index=idx, burn=burn, max_lag=p, hold_back=p)
         refit = (lambda: ar_module.fit_ar_products(prod, p)) if fixed is not None else \
             (lambda: select_ar_order_products(prod, p))
         fit = refit()
         e_rows = np.ascontiguousarray(e.T)
         stages = {
-            "draw (N+Nb, B), time-major": lambda: bs._draw(rng, point.resid, point.sigma2, shape, config.draw),
-            "filter + lag products (replicates)": lambda: shared_model_products(
-                point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p),
+            "resampling indices (N+Nb, B)": lambda: resample_indices(rng, centred.size, shape),
+            "  same by Generator.integers": lambda: rng.integers(0, centred.size, size=shape, dtype=np.int32),
+            "gather + filter + lag products": lambda: shared_model_products(
+                point.ar[0], point.ma[0], centred, index=idx, burn=burn, max_lag=p, hold_back=p),
+            "  old: gather (numpy)": lambda: centred[idx],
+            "  old: filter + lag products": lambda: bootstrap_reference.old_products(point.ar[0], point.ma[0], e, burn, p),
             "  same by the series path": lambda: ar_module.prepare_blocks(
                 bs.filter_shared(point.ar[0], point.ma[0], e_rows)[:, burn:], p, p, demean=True, difference=0),
             "refit from lag products": refit,
+            "  old: refit (numpy batched)": lambda: bootstrap_reference.old_refit(prod, p, fixed is not None),
         }
     else:
         shape = (config.reps, y.size + burn)
@@ -156,8 +167,31 @@ def profile_stages(y: np.ndarray, config: AssessmentConfig, repeat: int) -> None
         "intervals (3 indices)": lambda: summarise_bootstrap(res, config),
     })
     print(f"  stage profile ({bs._model_name(config, int(point.order[0]))}, order={config.order}), median ms:")
-    for label, fn in stages.items():
-        print(f"    {label:28s} {median_time(fn, repeat) * 1e3:8.2f}")
+    for label, t in median_times(stages, repeat).items():
+        print(f"    {label:34s} {t * 1e3:8.2f}")
+
+
+def against_old_path(y: np.ndarray, config: AssessmentConfig, repeat: int, cap_ms: float) -> None:
+    """Ours against the replicate path before the fused kernels, interleaved; same seed, same replicates."""
+    def old(run=assess_window):
+        saved = bs._replicate_fits
+        bs._replicate_fits = bootstrap_reference.replicate_fits
+        try:
+            return run(y, delay_samples=DELAY, config=config, seed=0)
+        finally:
+            bs._replicate_fits = saved
+    new, ref = bs.residual_bootstrap(y, delay_samples=DELAY, config=config, seed=0), old(bs.residual_bootstrap)
+    xi_rel = float(np.nanmax(np.abs(new.replicates["xi"] / ref.replicates["xi"] - 1)))
+    same_orders = bool((new.replicate_orders == ref.replicate_orders).all())
+    print(f"    same seed, both paths: replicate orders equal {same_orders}, settling times equal "
+          f"{np.array_equal(new.replicates['settling_time'], ref.replicates['settling_time'], equal_nan=True)}, "
+          f"xi to {xi_rel:.1e} relative")
+    t = median_times({"ours": lambda: assess_window(y, delay_samples=DELAY, config=config, seed=0), "old": old},
+                     repeat)
+    verdict = "meets" if t["ours"] * 1e3 <= cap_ms else "MISSES"
+    print(f"    vs the old replicate path (interleaved, {repeat} runs each): ours {t['ours'] * 1e3:6.1f} ms | "
+          f"old {t['old'] * 1e3:6.1f} ms median | old/ours {t['old'] / t['ours']:4.2f}x "
+          f"[target ours ≤ {cap_ms:.0f} ms: {verdict}]")
 
 
 def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
@@ -166,6 +200,7 @@ def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
     cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
     ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
     report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
+    against_old_path(y, cfg, max(repeat, 9), 50)
     profile_stages(y, cfg, repeat)
     cfg = AssessmentConfig(reps=2000, order=10, methods=METHODS)
     ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)

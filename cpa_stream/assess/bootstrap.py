@@ -36,6 +36,7 @@ from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
 from cpa_stream.assess.intervals import NESTED_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
+from cpa_stream.assess.resample_indices import resample_indices
 from cpa_stream.checks import check_choice, check_int
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
 from cpa_stream.models.ar import fit_ar, fit_ar_products
@@ -276,13 +277,23 @@ def _burn_in(ar: np.ndarray, ma: np.ndarray, config: AssessmentConfig) -> int:
     return int(min(max(_BURN_IN_MIN, need), _BURN_IN_MAX))
 
 
+def _resample(rng: np.random.Generator, resid: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The centred residuals (rows of ``resid``) and the indices of ``shape`` that resample them.
+
+    The indices are ``rng.integers(0, nobs, shape, dtype=int32)``, drawn by
+    :func:`cpa_stream.assess.resample_indices.resample_indices` (int32: faster draw + gather,
+    docs/performance-notes.md#bootstrap-innovation-draws).
+    """
+    centred = resid - resid.mean(axis=1, keepdims=True)
+    return centred, resample_indices(rng, centred.shape[1], shape)
+
+
 def _draw(rng: np.random.Generator, resid: np.ndarray, sigma2: np.ndarray, shape: tuple[int, ...], draw: str) -> np.ndarray:
     """Innovations of ``shape`` = (rows, [inner,] T); row ``i`` uses ``resid[i]`` / ``sigma2[i]``."""
     if draw == "parametric":
         scale = np.sqrt(sigma2).reshape((-1,) + (1,) * (len(shape) - 1))
         return rng.standard_normal(shape) * scale
-    centred = resid - resid.mean(axis=1, keepdims=True)
-    idx = rng.integers(0, centred.shape[1], size=shape, dtype=np.int32)  # int32: faster draw + gather (docs/performance-notes.md#bootstrap-innovation-draws)
+    centred, idx = _resample(rng, resid, shape)
     if centred.shape[0] == 1:
         return centred[0][idx]
     rows = np.arange(centred.shape[0]).reshape((-1,) + (1,) * (len(shape) - 1))
@@ -365,9 +376,15 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     residuals) filter the series with :func:`filter_shared` and refit them.
     """
     if config.model == "ar" and not needs_nested(config):
-        e = _draw(rng, point.resid, point.sigma2, (n + burn, config.reps), config.draw)   # time-major
+        shape = (n + burn, config.reps)   # time-major
         p = config.max_order if fixed_order is None else fixed_order
-        prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
+        if config.draw == "nonparametric":   # the kernel gathers the resampled residuals itself
+            centred, idx = _resample(rng, point.resid, shape)
+            prod = shared_model_products(point.ar[0], point.ma[0], centred[0], index=idx, burn=burn, max_lag=p,
+                                         hold_back=p)
+        else:
+            e = _draw(rng, point.resid, point.sigma2, shape, config.draw)
+            prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
         f = fit_ar_products(prod, p) if fixed_order is not None else select_ar_order_products(prod, p)
         return _Fit(f.ar, np.ones((config.reps, 1)), f.sigma2, np.empty((config.reps, 0)), f.order.astype(int))
     e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)

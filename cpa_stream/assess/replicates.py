@@ -46,26 +46,71 @@ __all__ = ["shared_model_products", "warm_up"]
 
 
 @numba.njit(cache=True, nogil=True)
-def _filter_products(ar, ma, e, burn, max_lag, hold_back):  # pragma: no cover (compiled; tested through the wrapper)
-    """Raw (not demeaned) lag products, sums, first ``hold_back`` and last ``max_lag`` window samples."""
-    t_len, rows = e.shape
+def _add_products(lags, ring, t, w, n, max_lag):  # pragma: no cover (compiled)
+    """Add the window's lag products of times ``w - 1`` and ``w`` (``w`` odd), or of ``w`` alone (the last, even ``w``).
+
+    Two time steps per pass over ``lags``: half the loads and stores of the
+    accumulators, which bound this loop (docs/performance-notes.md#bootstrap-replicate-filtering).
+    """
+    ring_len, rows = ring.shape
+    cur = ring[t % ring_len]
+    if w % 2 == 1:
+        old = ring[(t - 1) % ring_len]
+        for k in range(min(max_lag, w) + 1):
+            p0 = ring[(t - k) % ring_len]
+            lk = lags[k]
+            if k < w:
+                p1 = ring[(t - 1 - k) % ring_len]
+                for b in range(rows):
+                    lk[b] += old[b] * p1[b] + cur[b] * p0[b]
+            else:
+                for b in range(rows):
+                    lk[b] += cur[b] * p0[b]
+    elif w == n - 1:
+        for k in range(min(max_lag, w) + 1):
+            p0 = ring[(t - k) % ring_len]
+            lk = lags[k]
+            for b in range(rows):
+                lk[b] += cur[b] * p0[b]
+
+
+@numba.njit(cache=True, nogil=True)
+def _filter_products(ar, ma, e, pool, index, gather, burn, max_lag, hold_back):  # pragma: no cover (compiled; tested through the wrapper)
+    """Raw (not demeaned) lag products, sums, first ``hold_back`` and last ``max_lag`` window samples, and
+    whether every index was in range.
+
+    The innovations at time ``t`` are ``e[t]``, or with ``gather`` ``pool[index[t]]``
+    (the resampled residuals, gathered here instead of stored as a ``(T, B)`` array).
+    """
+    t_len, rows = index.shape if gather else e.shape
+    n_pool = pool.size
     n = t_len - burn
     q, pa = ma.size - 1, ar.size - 1
-    ring_len = max(pa, max_lag) + 1
+    ring_len = max(pa, max_lag) + 2
     ring = np.zeros((ring_len, rows))
+    innov = np.zeros((q + 1, rows))  # the last q + 1 innovations, for the MA part
     lags = np.zeros((max_lag + 1, rows))
     sums = np.zeros(rows)
     head = np.empty((hold_back, rows))
     tail = np.empty((max_lag, rows))
+    m0 = ma[0]
     for t in range(t_len):
         cur = ring[t % ring_len]
-        et = e[t]
-        m0 = ma[0]
+        et = innov[t % (q + 1)]
+        if gather:
+            it = index[t]
+            for b in range(rows):
+                i = it[b]
+                if i < 0 or i >= n_pool:
+                    return lags, sums, head, tail, False
+                et[b] = pool[i]
+        else:
+            et[:] = e[t]
         for b in range(rows):
             cur[b] = m0 * et[b]
         for j in range(1, min(q, t) + 1):
             c = ma[j]
-            ej = e[t - j]
+            ej = innov[(t - j) % (q + 1)]
             for b in range(rows):
                 cur[b] += c * ej[b]
         for j in range(1, min(pa, t) + 1):
@@ -76,21 +121,17 @@ def _filter_products(ar, ma, e, burn, max_lag, hold_back):  # pragma: no cover (
         w = t - burn
         if w < 0:
             continue
-        for k in range(min(max_lag, w) + 1):
-            prev = ring[(t - k) % ring_len]
-            lk = lags[k]
-            for b in range(rows):
-                lk[b] += cur[b] * prev[b]
+        _add_products(lags, ring, t, w, n, max_lag)
         for b in range(rows):
             sums[b] += cur[b]
         if w < hold_back:
             head[w, :] = cur
         if w >= n - max_lag:
             tail[w - (n - max_lag), :] = cur
-    return lags, sums, head, tail
+    return lags, sums, head, tail, True
 
 
-def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int) -> LagProducts:
+def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int, index=None) -> LagProducts:
     """Filter every column of ``e`` through ``ma/ar`` and return the window's :class:`~cpa_stream.models.ar.LagProducts`.
 
     Parameters
@@ -98,14 +139,18 @@ def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int)
     ar, ma : array_like
         Monic lag polynomials of the one model shared by all replicates
         (``lfilter(ma, ar, ·)``, zero initial state).
-    e : ndarray, shape (T, B)
-        Innovations, time-major (replicates on the contiguous axis).
+    e : ndarray, shape (T, B), or shape (M,) with ``index``
+        Innovations, time-major (replicates on the contiguous axis); with
+        ``index``, the pool they are drawn from.
     burn : int
         Leading samples discarded; the window is ``T - burn`` samples.
     max_lag : int
         Largest lag ``p`` of the products (and length of the tail).
     hold_back : int
         Leading window samples kept (the LS hold-back, ``>= max_lag``).
+    index : ndarray of int, shape (T, B), optional
+        The innovations are ``e[index]``, gathered while filtering rather than
+        stored (the resampled residuals of the nonparametric bootstrap).
 
     Returns
     -------
@@ -118,14 +163,27 @@ def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int)
     ar = np.ascontiguousarray(np.asarray(ar, dtype=float).ravel())
     ma = np.ascontiguousarray(np.asarray(ma, dtype=float).ravel())
     e = np.ascontiguousarray(e, dtype=float)
-    if e.ndim != 2:
-        raise InvalidParameterError(f"e: expected time-major innovations of shape (T, B), got shape {e.shape}")
-    n = e.shape[0] - int(burn)
+    gather = index is not None
+    if gather:   # e is the pool, the kernel reads e[index]
+        pool, e, index = e, np.zeros((0, 0)), np.ascontiguousarray(index)
+        if pool.ndim != 1 or index.ndim != 2 or index.dtype.kind not in "iu":
+            raise InvalidParameterError(f"e, index: expected a pool of shape (M,) and integer indices of shape (T, B), "
+                                        f"got shapes {pool.shape} and {index.shape} ({index.dtype})")
+    else:
+        pool, index = np.zeros(1), np.zeros((0, 0), dtype=np.int32)
+        if e.ndim != 2:
+            raise InvalidParameterError(f"e: expected time-major innovations of shape (T, B), got shape {e.shape}")
+    t_len = (index if gather else e).shape[0]
+    n = t_len - int(burn)
     if not (0 <= burn and 1 <= max_lag <= hold_back < n):
         raise InvalidParameterError(
             f"burn, max_lag, hold_back: expected 0 <= burn, 1 <= max_lag <= hold_back < window length, "
-            f"got burn={burn}, max_lag={max_lag}, hold_back={hold_back} for {e.shape[0]} samples")
-    raw, sums, head, tail = _filter_products(ar, ma, e, int(burn), int(max_lag), int(hold_back))
+            f"got burn={burn}, max_lag={max_lag}, hold_back={hold_back} for {t_len} samples")
+    raw, sums, head, tail, in_range = _filter_products(ar, ma, e, pool, index, gather, int(burn), int(max_lag),
+                                                       int(hold_back))
+    if not in_range:
+        raise InvalidParameterError(f"index: expected indices into the {pool.size} innovations of e, "
+                                    f"got {index.min()}..{index.max()}")
     if not np.isfinite(raw[0]).all():
         raise NonFiniteDataError("e: replicate series overflowed or hold NaN (an unstable model or non-finite "
                                  "innovations)")
@@ -141,4 +199,6 @@ def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int)
 def warm_up() -> None:
     """Compile (or load from numba's on-disk cache) the kernel now, not on the first window."""
     shared_model_products(np.array([1.0, -0.5]), np.ones(1), np.zeros((8, 2)) + np.arange(8.0)[:, None],
+                          burn=2, max_lag=1, hold_back=1)
+    shared_model_products(np.array([1.0, -0.5]), np.ones(1), np.arange(3.0), index=np.arange(16, dtype=np.int32).reshape(8, 2) % 3,
                           burn=2, max_lag=1, hold_back=1)

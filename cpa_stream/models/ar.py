@@ -44,7 +44,7 @@ from cpa_stream.errors import (
     InvalidParameterError,
     NonFiniteDataError,
 )
-from cpa_stream.models.ar_kernels import burg_recursion, nested_coefficients, nested_ls
+from cpa_stream.models.ar_kernels import burg_recursion, nested_coefficients, nested_ls, nested_ls_products, solve_nested
 from cpa_stream.models.lagpoly import is_stable
 
 __all__ = ["ARFit", "ARMethod", "METHODS", "fit_ar", "check_series", "prepare_series",
@@ -261,6 +261,13 @@ class LagProducts:
 
     def gram(self, p: int, hold_back: int) -> np.ndarray:
         """:func:`lagged_gram` of order ``p`` and ``hold_back``, ``(B, p+1, p+1)``."""
+        self.gram_check(p, hold_back)
+        have_p = self.lags.shape[1] - 1
+        return np.moveaxis(_gram_batch_last(self.lags[:, : p + 1], self.head[:, :hold_back],
+                                            self.tail[:, have_p - p :], p, hold_back), 2, 0)
+
+    def gram_check(self, p: int, hold_back: int) -> None:
+        """Raise unless these products serve an LS fit of order ``p`` with ``hold_back``."""
         have_p, have_h = self.lags.shape[1] - 1, self.head.shape[1]
         if not (1 <= p <= have_p and p <= hold_back <= have_h):
             raise InvalidParameterError(
@@ -270,8 +277,6 @@ class LagProducts:
             raise InsufficientDataError(
                 f"y: {self.n} samples leave {self.n - hold_back} observation(s) after hold_back={hold_back}, "
                 f"but an AR({p}) model needs at least {p + 2} (order + 2)")
-        return np.moveaxis(_gram_batch_last(self.lags[:, : p + 1], self.head[:, :hold_back],
-                                            self.tail[:, have_p - p :], p, hold_back), 2, 0)
 
 
 def fit_ar_products(prod: LagProducts, order: int) -> ARFit:
@@ -281,8 +286,9 @@ def fit_ar_products(prod: LagProducts, order: int) -> ARFit:
     of the series the products came from, to rounding (tested).
     """
     p = check_int(order, "order", 1, integral_float=True)
-    chol, rss = nested_ls(prod.gram(p, p))
-    ar = nested_coefficients(chol, np.full(chol.shape[0], p))
+    prod.gram_check(p, p)
+    chol, rss = nested_ls_products(prod.lags, prod.head, prod.tail, p, p)
+    ar = solve_nested(chol, np.full(chol.shape[0], p))
     return ARFit(ar=ar, sigma2=rss[:, p] / (prod.n - p), resid=None, order=np.full(ar.shape[0], p),
                  nobs=prod.n - p, mean=prod.mean, method="ls", hold_back=p)
 

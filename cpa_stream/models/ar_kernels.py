@@ -6,14 +6,24 @@
 factor; :func:`burg_recursion` is Burg's method for all orders at once. Both are
 batched over rows (bootstrap replicates) and used by :mod:`~cpa_stream.models.ar`
 (one order) and :mod:`~cpa_stream.models.ar_select` (order selection).
+
+:func:`nested_ls_products` and :func:`solve_nested` are the same two steps
+compiled, one row at a time, for fits from lag products (the bootstrap
+replicates, :class:`~cpa_stream.models.ar.LagProducts`): the Gram matrix is
+built from the products inside the kernel and factored there, which numpy's
+batched ``(B, p+1, p+1)`` pipeline did at several times the cost
+(docs/performance-notes.md#ar-fitting-kernels). They equal the numpy steps to
+rounding (tested), not bit for bit.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from cpa_stream.errors import ConstantDataError
 
-__all__ = ["nested_ls", "nested_coefficients", "burg_recursion", "SINGULAR_TOL"]
+__all__ = ["nested_ls", "nested_coefficients", "nested_ls_products", "solve_nested", "burg_recursion",
+           "SINGULAR_TOL"]
 
 
 #: A lag whose energy is explained by the earlier lags to within this share makes
@@ -85,6 +95,110 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
         acc = z[:, i] - np.einsum("bj,bj->b", chol[:, i + 1 : p, i], phi[:, i + 1 :])
         phi[:, i] = acc / chol[:, i, i]
     return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _products_gram(lags, head, tail, p, h, out):  # pragma: no cover (compiled; tested through the wrapper)
+    """One row's lagged Gram matrix (:func:`cpa_stream.models.ar.lagged_gram`), lag 0 last, lower triangle."""
+    have_p = tail.size
+    g = np.empty((p + 1, p + 1))  # lag-indexed upper triangle
+    for k in range(p + 1):
+        acc = 0.0
+        for t in range(k, h):
+            acc += head[t] * head[t - k]
+        g[0, k] = lags[k] - acc
+    for i in range(1, p + 1):  # drop the sample entering at the head, add the one leaving at the tail
+        ui, vi = head[h - i], tail[have_p - i]
+        for j in range(i, p + 1):
+            g[i, j] = (ui * head[h - j] - vi * tail[have_p - j]) + g[i - 1, j - 1]
+    for a in range(p):
+        for b in range(a, p):
+            out[b, a] = g[a + 1, b + 1]
+        out[p, a] = g[0, a + 1]
+    out[p, p] = g[0, 0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _nested_ls_rows(lags, head, tail, p, h, tol):  # pragma: no cover (compiled; tested through the wrapper)
+    """Per row: :func:`nested_ls`'s factor and RSS from the products; ``ok`` false where the matrix is singular."""
+    rows = lags.shape[0]
+    chol = np.zeros((rows, p + 1, p + 1))
+    rss = np.zeros((rows, p + 1))
+    ok = np.ones(rows, dtype=np.bool_)
+    m = np.empty((p + 1, p + 1))
+    for r in range(rows):
+        _products_gram(lags[r], head[r], tail[r], p, h, m)
+        lo = chol[r]
+        for j in range(p + 1):  # Cholesky, column by column
+            s = m[j, j]
+            for k in range(j):
+                s -= lo[j, k] * lo[j, k]
+            if not (s > (tol * m[j, j] if j < p else 0.0)):  # the fresh share of lag j's energy (nested_ls)
+                ok[r] = False
+                break
+            d = np.sqrt(s)
+            lo[j, j] = d
+            for i in range(j + 1, p + 1):
+                s2 = m[i, j]
+                for k in range(j):
+                    s2 -= lo[i, k] * lo[j, k]
+                lo[i, j] = s2 / d
+        if ok[r]:
+            acc = lo[p, p] * lo[p, p]
+            rss[r, p] = acc
+            z2 = 0.0
+            for i in range(p - 1, -1, -1):
+                z2 += lo[p, i] * lo[p, i]
+                rss[r, i] = acc + z2
+    return chol, rss, ok
+
+
+def nested_ls_products(lags: np.ndarray, head: np.ndarray, tail: np.ndarray, p: int,
+                       hold_back: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`nested_ls` of the lagged Gram matrices that lag products give, compiled.
+
+    Parameters
+    ----------
+    lags, head, tail : ndarray
+        ``(B, >= p+1)`` lag products, ``(B, >= hold_back)`` first and ``(B, >= p)``
+        last samples of the demeaned series (:class:`cpa_stream.models.ar.LagProducts`).
+    p, hold_back : int
+        Largest order and hold-back of the LS fit.
+
+    Returns
+    -------
+    chol, rss : ndarray
+        As :func:`nested_ls` returns them for ``LagProducts.gram(p, hold_back)``.
+    """
+    tail = tail[:, tail.shape[1] - p:]
+    chol, rss, ok = _nested_ls_rows(np.ascontiguousarray(lags[:, : p + 1]), np.ascontiguousarray(head[:, :hold_back]),
+                                    np.ascontiguousarray(tail), int(p), int(hold_back), SINGULAR_TOL)
+    if not ok.all():
+        _raise_singular(np.flatnonzero(~ok), p)
+    return chol, rss
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_rows(chol, order):  # pragma: no cover (compiled; tested through the wrapper)
+    rows, p = chol.shape[0], chol.shape[1] - 1
+    out = np.zeros((rows, p + 1))
+    phi = np.zeros(p)
+    for r in range(rows):
+        lo, m = chol[r], order[r]
+        for i in range(m - 1, -1, -1):
+            acc = lo[p, i]
+            for j in range(i + 1, m):
+                acc -= lo[j, i] * phi[j]
+            phi[i] = acc / lo[i, i]
+        out[r, 0] = 1.0
+        for i in range(m):
+            out[r, i + 1] = -phi[i]
+    return out
+
+
+def solve_nested(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """:func:`nested_coefficients`, compiled: the AR polynomials ``(B, p+1)`` of per-row ``order``."""
+    return _solve_rows(np.ascontiguousarray(chol), np.ascontiguousarray(order, dtype=np.int64))
 
 
 def burg_recursion(x: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:

@@ -43,7 +43,7 @@ from cpa_stream.models.ar import (
     prepare_blocks,
 )
 from cpa_stream.checks import check_choice, check_int
-from cpa_stream.models.ar_kernels import burg_recursion, nested_coefficients, nested_ls
+from cpa_stream.models.ar_kernels import burg_recursion, nested_coefficients, nested_ls, nested_ls_products, solve_nested
 
 __all__ = ["select_ar_order", "select_ar_order_products", "information_criterion", "CRITERIA"]
 
@@ -164,11 +164,12 @@ def select_ar_order_products(prod: LagProducts, max_order: int, *, ic: Criterion
     """
     pmax = check_int(max_order, "max_order", 1, integral_float=True)
     check_choice(ic, "ic", CRITERIA)
-    chol, rss = nested_ls(prod.gram(pmax, pmax))
+    prod.gram_check(pmax, pmax)
+    chol, rss = nested_ls_products(prod.lags, prod.head, prod.tail, pmax, pmax)
     nobs = prod.n - pmax
     sigma2_all = rss[:, 1:] / nobs
     table = information_criterion(sigma2_all, nobs, ic)
     order = np.argmin(table, axis=1) + 1  # first minimum: ties go to the lower order
-    ar = nested_coefficients(chol, order)
+    ar = solve_nested(chol, order)
     return ARFit(ar=ar, sigma2=sigma2_all[np.arange(ar.shape[0]), order - 1], resid=None, order=order, nobs=nobs,
                  mean=prod.mean, method="ls", hold_back=pmax, ic=ic, ic_table=table)
