@@ -45,32 +45,53 @@ from cpa_stream.errors import InvalidParameterError, NonFiniteDataError
 __all__ = ["shared_model_products", "warm_up"]
 
 
+#: replicates filtered together: their ring buffers stay in cache over the whole series
+_BLOCK = 256
+
+
+@numba.njit(cache=True, nogil=True)
+def _recursion_step(cur, ring, innov, ar, ma, t):  # pragma: no cover (compiled)
+    """``cur`` ← ``Σ ma_j e_{t−j} − Σ ar_j y_{t−j}`` (``cur`` holds ``e_t`` on entry); four AR lags per pass."""
+    ring_len, q = ring.shape[0], ma.size - 1
+    width = cur.size
+    for j in range(1, min(q, t) + 1):
+        c, ej = ma[j], innov[(t - j) % (q + 1)]
+        for b in range(width):
+            cur[b] += c * ej[b]
+    top, j = min(ar.size - 1, t), 1
+    while j + 3 <= top:
+        c1, c2, c3, c4 = ar[j], ar[j + 1], ar[j + 2], ar[j + 3]
+        p1, p2 = ring[(t - j) % ring_len], ring[(t - j - 1) % ring_len]
+        p3, p4 = ring[(t - j - 2) % ring_len], ring[(t - j - 3) % ring_len]
+        for b in range(width):
+            cur[b] -= (c1 * p1[b] + c2 * p2[b]) + (c3 * p3[b] + c4 * p4[b])
+        j += 4
+    for j in range(j, top + 1):
+        c, prev = ar[j], ring[(t - j) % ring_len]
+        for b in range(width):
+            cur[b] -= c * prev[b]
+
+
 @numba.njit(cache=True, nogil=True)
 def _add_products(lags, ring, t, w, n, max_lag):  # pragma: no cover (compiled)
-    """Add the window's lag products of times ``w - 1`` and ``w`` (``w`` odd), or of ``w`` alone (the last, even ``w``).
-
-    Two time steps per pass over ``lags``: half the loads and stores of the
-    accumulators, which bound this loop (docs/performance-notes.md#bootstrap-replicate-filtering).
-    """
-    ring_len, rows = ring.shape
+    """Add the window's lag products of times ``w − 1`` and ``w`` (``w`` odd), or of ``w`` alone (the last, even ``w``)."""
+    ring_len, width = ring.shape
     cur = ring[t % ring_len]
     if w % 2 == 1:
         old = ring[(t - 1) % ring_len]
         for k in range(min(max_lag, w) + 1):
-            p0 = ring[(t - k) % ring_len]
-            lk = lags[k]
+            p0, lk = ring[(t - k) % ring_len], lags[k]
             if k < w:
                 p1 = ring[(t - 1 - k) % ring_len]
-                for b in range(rows):
+                for b in range(width):
                     lk[b] += old[b] * p1[b] + cur[b] * p0[b]
             else:
-                for b in range(rows):
+                for b in range(width):
                     lk[b] += cur[b] * p0[b]
     elif w == n - 1:
         for k in range(min(max_lag, w) + 1):
-            p0 = ring[(t - k) % ring_len]
-            lk = lags[k]
-            for b in range(rows):
+            p0, lk = ring[(t - k) % ring_len], lags[k]
+            for b in range(width):
                 lk[b] += cur[b] * p0[b]
 
 
@@ -81,53 +102,44 @@ def _filter_products(ar, ma, e, pool, index, gather, burn, max_lag, hold_back): 
 
     The innovations at time ``t`` are ``e[t]``, or with ``gather`` ``pool[index[t]]``
     (the resampled residuals, gathered here instead of stored as a ``(T, B)`` array).
+    Replicates go through in blocks of :data:`_BLOCK`.
     """
     t_len, rows = index.shape if gather else e.shape
-    n_pool = pool.size
-    n = t_len - burn
-    q, pa = ma.size - 1, ar.size - 1
-    ring_len = max(pa, max_lag) + 2
-    ring = np.zeros((ring_len, rows))
-    innov = np.zeros((q + 1, rows))  # the last q + 1 innovations, for the MA part
-    lags = np.zeros((max_lag + 1, rows))
-    sums = np.zeros(rows)
-    head = np.empty((hold_back, rows))
-    tail = np.empty((max_lag, rows))
-    m0 = ma[0]
-    for t in range(t_len):
-        cur = ring[t % ring_len]
-        et = innov[t % (q + 1)]
-        if gather:
-            it = index[t]
-            for b in range(rows):
-                i = it[b]
-                if i < 0 or i >= n_pool:
-                    return lags, sums, head, tail, False
-                et[b] = pool[i]
-        else:
-            et[:] = e[t]
-        for b in range(rows):
-            cur[b] = m0 * et[b]
-        for j in range(1, min(q, t) + 1):
-            c = ma[j]
-            ej = innov[(t - j) % (q + 1)]
-            for b in range(rows):
-                cur[b] += c * ej[b]
-        for j in range(1, min(pa, t) + 1):
-            c = ar[j]
-            prev = ring[(t - j) % ring_len]
-            for b in range(rows):
-                cur[b] -= c * prev[b]
-        w = t - burn
-        if w < 0:
-            continue
-        _add_products(lags, ring, t, w, n, max_lag)
-        for b in range(rows):
-            sums[b] += cur[b]
-        if w < hold_back:
-            head[w, :] = cur
-        if w >= n - max_lag:
-            tail[w - (n - max_lag), :] = cur
+    n, q = t_len - burn, ma.size - 1
+    ring_len = max(ar.size - 1, max_lag) + 2
+    lags, sums = np.zeros((max_lag + 1, rows)), np.zeros(rows)
+    head, tail = np.empty((hold_back, rows)), np.empty((max_lag, rows))
+    for lo in range(0, rows, _BLOCK):
+        hi = min(rows, lo + _BLOCK)
+        width = hi - lo
+        ring, innov = np.zeros((ring_len, width)), np.zeros((q + 1, width))  # the last samples and innovations
+        blags, bsums = np.zeros((max_lag + 1, width)), np.zeros(width)
+        for t in range(t_len):
+            cur, et = ring[t % ring_len], innov[t % (q + 1)]
+            if gather:
+                it = index[t, lo:hi]
+                for b in range(width):
+                    i = it[b]
+                    if i < 0 or i >= pool.size:
+                        return lags, sums, head, tail, False
+                    et[b] = pool[i]
+            else:
+                et[:] = e[t, lo:hi]
+            for b in range(width):
+                cur[b] = ma[0] * et[b]
+            _recursion_step(cur, ring, innov, ar, ma, t)
+            w = t - burn
+            if w < 0:
+                continue
+            _add_products(blags, ring, t, w, n, max_lag)
+            for b in range(width):
+                bsums[b] += cur[b]
+            if w < hold_back:
+                head[w, lo:hi] = cur
+            if w >= n - max_lag:
+                tail[w - (n - max_lag), lo:hi] = cur
+        lags[:, lo:hi] = blags
+        sums[lo:hi] = bsums
     return lags, sums, head, tail, True
 
 

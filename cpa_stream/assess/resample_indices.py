@@ -35,35 +35,42 @@ __all__ = ["resample_indices", "warm_up"]
 #: bit generators whose ``next_uint32`` is the low, then the high half of ``random_raw``'s words
 _SPLIT_64 = (np.random.PCG64, np.random.PCG64DXSM)
 _MAX_N = 2**31 - 1   # int32 indices
+_CHUNK = 4096        # words per vectorised pass; a chunk with a rejected word is redone word by word
 
 
 @numba.njit(cache=True, nogil=True)
 def _bounded_fill(words, n, out, pos):  # pragma: no cover (compiled; tested through the wrapper)
     """numpy's ``random_bounded_uint32_fill`` (Lemire, no mask) over 32-bit ``words`` into ``out[pos:]``.
 
-    A word ``w`` gives ``(w·n) >> 32`` unless its low 32 bits fall below
-    ``2³² mod n``, when numpy rejects it and takes the next word (the bias
-    correction). Returns the next position and the words used.
+    A word ``w`` gives ``(w·n) >> 32`` unless the low 32 bits of ``w·n`` fall
+    below ``2³² mod n``, when numpy rejects it and takes the next word (the bias
+    correction; about one word in 10⁷ at n ≈ 1000). Returns the next position
+    and the words used.
     """
     excl = np.uint64(n)
     threshold = np.uint64((2**32 - n) % n)
     low = np.uint64(0xFFFFFFFF)
     shift = np.uint64(32)
-    take = min(out.size - pos, words.size)
-    rejected = 0
-    for i in range(take):  # the common case, no rejection in the block: one vectorised pass
-        m = np.uint64(words[i]) * excl
-        out[pos + i] = np.int32(m >> shift)
-        rejected += (m & low) < threshold
-    if rejected == 0:
-        return pos + take, take
     used = 0
     while pos < out.size and used < words.size:
-        m = np.uint64(words[used]) * excl
-        used += 1
-        if (m & low) >= threshold:
-            out[pos] = np.int32(m >> shift)
-            pos += 1
+        take = min(_CHUNK, out.size - pos, words.size - used)
+        rejected = 0
+        src, dst = words[used : used + take], out[pos : pos + take]
+        for i in range(take):  # one vectorised pass, as if no word of the chunk were rejected
+            m = np.uint64(src[i]) * excl
+            dst[i] = np.int32(m >> shift)
+            rejected += (m & low) < threshold
+        if rejected == 0:
+            pos += take
+            used += take
+            continue
+        end = used + take
+        while pos < out.size and used < end:  # the chunk again, word by word
+            m = np.uint64(words[used]) * excl
+            used += 1
+            if (m & low) >= threshold:
+                out[pos] = np.int32(m >> shift)
+                pos += 1
     return pos, used
 
 
