@@ -4,10 +4,11 @@ All B replicates travel as one block: innovations are drawn in one call and
 filtered through the *point* model ``Ĉ/Â`` (zero initial state, the burn-in
 ``N_b`` discarded), and all B replicates are refitted by one batched fitter call.
 For AR refits (all methods but bootstrap-t) the innovations are drawn
-time-major, ``(N + N_b, B)``, and :func:`cpa_stream.assess.replicates.shared_model_products`
+time-major, ``(N + N_b, B)`` (nonparametric: only the resampling indices, which the
+kernel gathers), and :func:`cpa_stream.assess.replicates.shared_model_products`
 reduces the replicates to the lag products the LS fit needs while it filters
 (:func:`cpa_stream.models.ar.fit_ar_products`, :func:`cpa_stream.models.ar_select.select_ar_order_products`
-for AIC re-selection on every replicate); the series are never stored. ARMA
+for AIC re-selection on every replicate); neither innovations nor series are stored. ARMA
 refits and bootstrap-t filter a ``(B, N + N_b)`` block with :func:`filter_shared`
 (one time recursion for all rows instead of ``lfilter`` row by row) and
 refit the series (:func:`cpa_stream.models.arma.fit_arma`, or the AR fitters). The

@@ -13,11 +13,15 @@ Why compiled (numba): the filter is a recursion in time. numpy can vectorise it
 only across replicates, one Python-level step per sample (:func:`cpa_stream.assess.bootstrap.filter_shared`);
 ``scipy.signal.lfilter`` runs row by row. The series then had to be written out,
 demeaned, zero-padded and Fourier transformed to get ``c_k``. Here each time step
-updates all ``B`` replicates in a loop the compiler vectorises (replicates are
+updates a block of replicates in a loop the compiler vectorises (replicates are
 the contiguous axis, ``e`` is time-major), and the products accumulate from a
-ring buffer of the last ``p + 1`` samples that stays in cache: several times
-faster than filtering and FFT lag products, to rounding the same products
-(docs/performance-notes.md#bootstrap-replicate-filtering).
+ring buffer of the last ``p + 2`` samples of the block that stays in cache:
+several times faster than filtering and FFT lag products, to rounding the same
+products (docs/performance-notes.md#bootstrap-replicate-filtering). The loads
+and stores of the accumulators bound the loop, so it takes four AR lags and two
+time steps of lag products per pass. With ``index`` the kernel also gathers the
+resampled residuals itself, so the nonparametric bootstrap never writes its
+``(T, B)`` innovations out either.
 
 The series equal ``lfilter(ma, ar, e[:, b])[burn:]`` (zero initial state, the
 first ``burn`` samples discarded), as in :func:`~cpa_stream.assess.bootstrap.filter_shared`,
@@ -39,7 +43,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from cpa_stream.assess.resample_indices import warm_up as resample_indices_warm_up
 from cpa_stream.models.ar import LagProducts
+from cpa_stream.models.ar_kernels import nested_ls_products, solve_nested
 from cpa_stream.errors import InvalidParameterError, NonFiniteDataError
 
 __all__ = ["shared_model_products", "warm_up"]
@@ -209,7 +215,11 @@ def shared_model_products(ar, ma, e, *, burn: int, max_lag: int, hold_back: int,
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's on-disk cache) the kernel now, not on the first window."""
+    """Compile (or load from numba's on-disk cache) the replicate path's kernels now, not on the first window:
+    this module's, the resampling indices' and the nested LS refit's."""
+    resample_indices_warm_up()
+    nested_ls_products(np.array([[2.0, 0.5]]), np.array([[0.1]]), np.array([[0.2]]), 1, 1)
+    solve_nested(np.array([[[1.0, 0.0], [0.5, 1.0]]]), np.array([1]))
     shared_model_products(np.array([1.0, -0.5]), np.ones(1), np.zeros((8, 2)) + np.arange(8.0)[:, None],
                           burn=2, max_lag=1, hold_back=1)
     shared_model_products(np.array([1.0, -0.5]), np.ones(1), np.arange(3.0), index=np.arange(16, dtype=np.int32).reshape(8, 2) % 3,
