@@ -97,59 +97,82 @@ def nested_coefficients(chol: np.ndarray, order: np.ndarray) -> np.ndarray:
     return np.concatenate([np.ones((bsz, 1)), -phi], axis=1)
 
 
+#: rows factored together, one SIMD lane each (the Cholesky recursion has no chain across rows)
+_LANES = 32
+
+
 @numba.njit(cache=True, nogil=True)
-def _products_gram(lags, head, tail, p, h, out):  # pragma: no cover (compiled; tested through the wrapper)
-    """One row's lagged Gram matrix (:func:`cpa_stream.models.ar.lagged_gram`), lag 0 last, lower triangle."""
-    have_p = tail.size
-    g = np.empty((p + 1, p + 1))  # lag-indexed upper triangle
+def _gram_lanes(lags, head, tail, p, h, lo, width, g):  # pragma: no cover (compiled; tested through the wrapper)
+    """Rows ``lo..lo+width`` of :func:`cpa_stream.models.ar.lagged_gram`, lag-indexed upper triangle, rows last."""
+    have_p = tail.shape[1]
     for k in range(p + 1):
-        acc = 0.0
-        for t in range(k, h):
-            acc += head[t] * head[t - k]
-        g[0, k] = lags[k] - acc
+        for w in range(width):
+            x, acc = head[lo + w], 0.0
+            for t in range(k, h):
+                acc += x[t] * x[t - k]
+            g[0, k, w] = lags[lo + w, k] - acc
     for i in range(1, p + 1):  # drop the sample entering at the head, add the one leaving at the tail
-        ui, vi = head[h - i], tail[have_p - i]
         for j in range(i, p + 1):
-            g[i, j] = (ui * head[h - j] - vi * tail[have_p - j]) + g[i - 1, j - 1]
-    for a in range(p):
-        for b in range(a, p):
-            out[b, a] = g[a + 1, b + 1]
-        out[p, a] = g[0, a + 1]
-    out[p, p] = g[0, 0]
+            for w in range(width):
+                r = lo + w
+                g[i, j, w] = (head[r, h - i] * head[r, h - j] - tail[r, have_p - i] * tail[r, have_p - j]) \
+                    + g[i - 1, j - 1, w]
+
+
+@numba.njit(cache=True, nogil=True)
+def _cholesky_lanes(g, p, width, tol, lo_f, ok):  # pragma: no cover (compiled; tested through the wrapper)
+    """Lower Cholesky factor of every lane's Gram matrix reordered to (lag 1, …, lag p, lag 0).
+
+    ``ok[w]`` turns false where a lag's fresh share of its energy is below ``tol`` (:func:`nested_ls`).
+    """
+    s, d = np.empty(width), np.empty(width)
+    for j in range(p + 1):
+        mjj = g[j + 1, j + 1] if j < p else g[0, 0]
+        s[:width] = mjj[:width]
+        for k in range(j):
+            ljk = lo_f[j, k]
+            for w in range(width):
+                s[w] -= ljk[w] * ljk[w]
+        floor = tol if j < p else 0.0
+        for w in range(width):
+            if not (s[w] > floor * mjj[w]):
+                ok[w], s[w] = False, 1.0
+            d[w] = np.sqrt(s[w])
+            lo_f[j, j, w] = d[w]
+        for i in range(j + 1, p + 1):
+            mij = g[j + 1, i + 1] if i < p else g[0, j + 1]
+            lij = lo_f[i, j]
+            lij[:width] = mij[:width]
+            for k in range(j):
+                lik, ljk = lo_f[i, k], lo_f[j, k]
+                for w in range(width):
+                    lij[w] -= lik[w] * ljk[w]
+            for w in range(width):
+                lij[w] /= d[w]
 
 
 @numba.njit(cache=True, nogil=True)
 def _nested_ls_rows(lags, head, tail, p, h, tol):  # pragma: no cover (compiled; tested through the wrapper)
-    """Per row: :func:`nested_ls`'s factor and RSS from the products; ``ok`` false where the matrix is singular."""
+    """:func:`nested_ls`'s factor and RSS from the products, :data:`_LANES` rows at a time; ``ok`` false where singular."""
     rows = lags.shape[0]
-    chol = np.zeros((rows, p + 1, p + 1))
-    rss = np.zeros((rows, p + 1))
+    chol, rss = np.zeros((rows, p + 1, p + 1)), np.zeros((rows, p + 1))
     ok = np.ones(rows, dtype=np.bool_)
-    m = np.empty((p + 1, p + 1))
-    for r in range(rows):
-        _products_gram(lags[r], head[r], tail[r], p, h, m)
-        lo = chol[r]
-        for j in range(p + 1):  # Cholesky, column by column
-            s = m[j, j]
-            for k in range(j):
-                s -= lo[j, k] * lo[j, k]
-            if not (s > (tol * m[j, j] if j < p else 0.0)):  # the fresh share of lag j's energy (nested_ls)
-                ok[r] = False
-                break
-            d = np.sqrt(s)
-            lo[j, j] = d
-            for i in range(j + 1, p + 1):
-                s2 = m[i, j]
-                for k in range(j):
-                    s2 -= lo[i, k] * lo[j, k]
-                lo[i, j] = s2 / d
-        if ok[r]:
-            acc = lo[p, p] * lo[p, p]
-            rss[r, p] = acc
+    g, lo_f = np.empty((p + 1, p + 1, _LANES)), np.zeros((p + 1, p + 1, _LANES))
+    for lo in range(0, rows, _LANES):
+        width = min(_LANES, rows - lo)
+        _gram_lanes(lags, head, tail, p, h, lo, width, g)
+        _cholesky_lanes(g, p, width, tol, lo_f, ok[lo : lo + width])
+        for w in range(width):
+            r = lo + w
+            last = lo_f[p, p, w] * lo_f[p, p, w]
+            rss[r, p] = last
             z2 = 0.0
-            for i in range(p - 1, -1, -1):
-                z2 += lo[p, i] * lo[p, i]
-                rss[r, i] = acc + z2
+            for i in range(p - 1, -1, -1):  # rss[m] = L_pp² + Σ_{i>=m} L_pi²
+                z2 += lo_f[p, i, w] * lo_f[p, i, w]
+                rss[r, i] = last + z2
+            for i in range(p + 1):
+                for j in range(i + 1):
+                    chol[r, i, j] = lo_f[i, j, w]
     return chol, rss, ok
 
 
