@@ -22,7 +22,7 @@ also times the series path (``filter_shared`` + FFT lag products) on the same in
 
 Usage::
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bootstrap_speed.py [--repeat 5] [--subset 40] [--skip-arma]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bootstrap_speed.py [--repeat 5] [--subset 40] [--skip-arma] [--against-old]
 """
 from __future__ import annotations
 
@@ -186,18 +186,24 @@ def against_old_path(y: np.ndarray, config: AssessmentConfig, repeat: int, cap_m
     print(f"    same seed, both paths: replicate orders equal {same_orders}, settling times equal "
           f"{np.array_equal(new.replicates['settling_time'], ref.replicates['settling_time'], equal_nan=True)}, "
           f"xi to {xi_rel:.1e} relative")
-    t = median_times({"ours": lambda: assess_window(y, delay_samples=DELAY, config=config, seed=0), "old": old},
-                     repeat)
-    verdict = "meets" if t["ours"] * 1e3 <= cap_ms else "MISSES"
-    print(f"    vs the old replicate path (interleaved, {repeat} runs each): ours {t['ours'] * 1e3:6.1f} ms | "
-          f"old {t['old'] * 1e3:6.1f} ms median | old/ours {t['old'] / t['ours']:4.2f}x "
-          f"[target ours ≤ {cap_ms:.0f} ms: {verdict}]")
+    fns = {"ours": lambda: assess_window(y, delay_samples=DELAY, config=config, seed=0), "old": old}
+    for what, clock in (("wall", time.perf_counter), ("CPU", time.process_time)):
+        t = median_times(fns, repeat, clock)
+        verdict = "meets" if t["ours"] * 1e3 <= cap_ms else "MISSES"
+        print(f"    vs the old replicate path (interleaved, {repeat} runs each), {what}: ours {t['ours'] * 1e3:6.1f} ms | "
+              f"old {t['old'] * 1e3:6.1f} ms median | old/ours {t['old'] / t['ours']:4.2f}x "
+              f"[target ours ≤ {cap_ms:.0f} ms: {verdict}]")
+    print(f"    load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 
-def main(repeat: int, subset: int, skip_arma: bool, n: int) -> None:
+def main(repeat: int, subset: int, skip_arma: bool, n: int, old_only: bool = False) -> None:
     y = window(n, seed=0)
     print(f"N = {n}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, repeat {repeat} (timings on a shared machine are noisy)")
     cfg = AssessmentConfig(reps=2000, order="aic", max_order=20, methods=METHODS)
+    if old_only:
+        print("(a) AIC 1..20 every replicate, B=2000")
+        against_old_path(y, cfg, repeat, 50)
+        return
     ours = median_time(lambda: assess_window(y, delay_samples=DELAY, config=cfg, seed=0), repeat)
     report("(a) AIC 1..20 every replicate, B=2000", ours, loop_seconds(y, cfg, max(4, subset // 4), _autoreg_aic), 2000, max(4, subset // 4), 300, 100)
     against_old_path(y, cfg, max(repeat, 9), 50)
@@ -219,5 +225,7 @@ if __name__ == "__main__":
     parser.add_argument("--subset", type=int, default=40, help="baseline replicates timed for (b); (a) uses a quarter")
     parser.add_argument("--n", type=int, default=1000, help="window length")
     parser.add_argument("--skip-arma", action="store_true", help="skip case (c) (slow statsmodels ARIMA baseline)")
+    parser.add_argument("--against-old", action="store_true",
+                        help="only case (a) against the replicate path before the fused kernels")
     args = parser.parse_args()
-    main(args.repeat, args.subset, args.skip_arma, args.n)
+    main(args.repeat, args.subset, args.skip_arma, args.n, args.against_old)

@@ -16,12 +16,17 @@ def median_time(fn: Callable[[], object], repeat: int) -> float:
     return float(statistics.median(times))
 
 
-def median_times(fns: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:
-    """Median wall seconds of each of ``fns``, their calls interleaved (a baseline and its rival see the same load)."""
+def median_times(fns: dict[str, Callable[[], object]], repeat: int,
+                 clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
+    """Median seconds of each of ``fns``, their calls interleaved (a baseline and its rival see the same load).
+
+    ``clock``: wall time by default; ``time.process_time`` gives this process's
+    CPU time, which other work on a loaded machine inflates less.
+    """
     times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeat):
         for k, fn in fns.items():
-            start = time.perf_counter()
+            start = clock()
             fn()
-            times[k].append(time.perf_counter() - start)
+            times[k].append(clock() - start)
     return {k: float(statistics.median(v)) for k, v in times.items()}
