@@ -4,10 +4,11 @@ All B replicates travel as one block: innovations are drawn in one call and
 filtered through the *point* model ``Ĉ/Â`` (zero initial state, the burn-in
 ``N_b`` discarded), and all B replicates are refitted by one batched fitter call.
 For AR refits (all methods but bootstrap-t) the innovations are drawn
-time-major, ``(N + N_b, B)``, and :func:`cpa_stream.assess.replicates.shared_model_products`
+time-major, ``(N + N_b, B)`` (nonparametric: only the resampling indices, which the
+kernel gathers), and :func:`cpa_stream.assess.replicates.shared_model_products`
 reduces the replicates to the lag products the LS fit needs while it filters
 (:func:`cpa_stream.models.ar.fit_ar_products`, :func:`cpa_stream.models.ar_select.select_ar_order_products`
-for AIC re-selection on every replicate); the series are never stored. ARMA
+for AIC re-selection on every replicate); neither innovations nor series are stored. ARMA
 refits and bootstrap-t filter a ``(B, N + N_b)`` block with :func:`filter_shared`
 (one time recursion for all rows instead of ``lfilter`` row by row) and
 refit the series (:func:`cpa_stream.models.arma.fit_arma`, or the AR fitters). The
@@ -36,6 +37,7 @@ from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
 from cpa_stream.assess.intervals import INNER_METHODS, NESTED_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
+from cpa_stream.assess.resample_indices import resample_indices
 from cpa_stream.assess.row_replicates import row_model_products
 from cpa_stream.checks import check_choice, check_int
 from cpa_stream.errors import InvalidParameterError, UnstableModelError
@@ -297,13 +299,23 @@ def _burn_for_radius(radius: float, ma_size: int) -> int:
     return int(min(max(_BURN_IN_MIN, need), _BURN_IN_MAX))
 
 
+def _resample(rng: np.random.Generator, resid: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The centred residuals (rows of ``resid``) and the indices of ``shape`` that resample them.
+
+    The indices are ``rng.integers(0, nobs, shape, dtype=int32)``, drawn by
+    :func:`cpa_stream.assess.resample_indices.resample_indices` (int32: faster draw + gather,
+    docs/performance-notes.md#bootstrap-innovation-draws).
+    """
+    centred = resid - resid.mean(axis=1, keepdims=True)
+    return centred, resample_indices(rng, centred.shape[1], shape)
+
+
 def _draw(rng: np.random.Generator, resid: np.ndarray, sigma2: np.ndarray, shape: tuple[int, ...], draw: str) -> np.ndarray:
     """Innovations of ``shape`` = (rows, [inner,] T); row ``i`` uses ``resid[i]`` / ``sigma2[i]``."""
     if draw == "parametric":
         scale = np.sqrt(sigma2).reshape((-1,) + (1,) * (len(shape) - 1))
         return rng.standard_normal(shape) * scale
-    centred = resid - resid.mean(axis=1, keepdims=True)
-    idx = rng.integers(0, centred.shape[1], size=shape, dtype=np.int32)  # int32: faster draw + gather (docs/performance-notes.md#bootstrap-innovation-draws)
+    centred, idx = _resample(rng, resid, shape)
     if centred.shape[0] == 1:
         return centred[0][idx]
     rows = np.arange(centred.shape[0]).reshape((-1,) + (1,) * (len(shape) - 1))
@@ -434,9 +446,15 @@ def _replicate_fits(point: _Fit, config: AssessmentConfig, fixed_order: int | No
     residuals) filter the series with :func:`filter_shared` and refit them.
     """
     if config.model == "ar" and not needs_nested(config):
-        e = _draw(rng, point.resid, point.sigma2, (n + burn, config.reps), config.draw)   # time-major
+        shape = (n + burn, config.reps)   # time-major
         p = config.max_order if fixed_order is None else fixed_order
-        prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
+        if config.draw == "nonparametric":   # the kernel gathers the resampled residuals itself
+            centred, idx = _resample(rng, point.resid, shape)
+            prod = shared_model_products(point.ar[0], point.ma[0], centred[0], index=idx, burn=burn, max_lag=p,
+                                         hold_back=p)
+        else:
+            e = _draw(rng, point.resid, point.sigma2, shape, config.draw)
+            prod = shared_model_products(point.ar[0], point.ma[0], e, burn=burn, max_lag=p, hold_back=p)
         f = fit_ar_products(prod, p) if fixed_order is not None else select_ar_order_products(prod, p)
         return _Fit(f.ar, np.ones((config.reps, 1)), f.sigma2, np.empty((config.reps, 0)), f.order.astype(int))
     e = _draw(rng, point.resid, point.sigma2, (config.reps, n + burn), config.draw)
