@@ -174,6 +174,10 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict:
     return obj
 
 
+#: One decoder for every payload: ``json.loads`` with a hook builds a new one per call.
+_JSON = json.JSONDecoder(object_pairs_hook=_no_duplicates)
+
+
 def _parse(payload: bytes | bytearray | memoryview | str, max_bytes: int) -> dict:
     if isinstance(payload, (bytes, bytearray, memoryview)):
         if len(payload) > max_bytes:
@@ -187,7 +191,7 @@ def _parse(payload: bytes | bytearray | memoryview | str, max_bytes: int) -> dic
     elif len(payload) > max_bytes:
         raise PayloadError(f"payload: {len(payload)} characters exceed max_bytes={max_bytes}")
     try:
-        obj = json.loads(payload, object_pairs_hook=_no_duplicates)
+        obj = _JSON.decode(payload)
     except json.JSONDecodeError as exc:
         raise PayloadError(f"payload: invalid JSON ({exc.msg} at char {exc.pos})") from exc
     except RecursionError:  # json recurses per nesting level: "[[[[…" must not escape as a crash

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from cpa_stream.stream.alignment import LoopAligner
@@ -63,6 +63,9 @@ _batch = st.integers(0, 6).flatmap(lambda e: st.integers(max(1, 10**e // 10 * (e
 @example(n=12_000, batch=10**6, seed=1, holes=[(3000, 2000)], two=True)
 @pytest.mark.slow   # a property test over batch sizes 1..10**6
 def test_any_batch_size_gives_the_live_windows(n, batch, seed, holes, two):
+    # holes that add up to a resync_samples (5 000) stretch, or to that many empty slots inside one live
+    # batch, are clock jumps by design (a resync): not what this property is about
+    assume(sum(w for _, w in holes) < 5_000 - LIVE_BATCH)
     t, sig = _series(n, holes, seed, ("y", "u") if two else ("y",))
     if batch == 1 and t.size > 3000:              # one add per sample: keep the example cheap
         t, sig = t[:3000], {r: v[:3000] for r, v in sig.items()}

@@ -129,6 +129,16 @@ class AlignStats:
     rows: int = 0
 
 
+def _status(v: np.ndarray, q: np.ndarray | None) -> np.ndarray:
+    """Per-sample status: GOOD, NON_FINITE, or BAD_QUALITY (``q != 0``, which wins)."""
+    status = np.zeros(v.size, dtype=np.int8)
+    if not np.isfinite(v).all():
+        status[~np.isfinite(v)] = NON_FINITE
+    if q is not None:
+        status[q != 0] = BAD_QUALITY
+    return status
+
+
 class LoopAligner:
     """Online, memory-bounded alignment of one loop's signals.
 
@@ -194,15 +204,22 @@ class LoopAligner:
         if t.size == 0:
             return []
         k = self._grid_index(t)
-        status = np.full(t.size, GOOD, dtype=np.int8)
-        status[~np.isfinite(v)] = NON_FINITE
-        if q is not None:
-            status[q != 0] = BAD_QUALITY
+        status = _status(v, q)
         self.stats.samples[role] += t.size
         if self._start_open:
             self._open_grid(k)
-        out: list[AlignedBlock] = []
         r = self._row[role]
+        if self._in_step(k):
+            # the common case: one contiguous run just past everything seen (a live batch, in order);
+            # what the general path below would do, without its unique/sort and fancy indexing
+            before = int(self._seen[r])
+            off = int(k[0]) - self._next
+            self._reserve(off + k.size)
+            self._stat[r, off:off + k.size] = status
+            self._vals[r, off:off + k.size] = v if not status.any() else np.where(status == GOOD, v, np.nan)
+            self._seen[r] = int(k[-1])
+            return self._emit(self._final_upto(grace=int(self._seen[r]) - before))
+        out: list[AlignedBlock] = []
         while k.size:
             ref = max(int(self._seen.max()), self._next - 1)
             ahead, behind = self._leaves_grid(k, ref), k < self._next - self.resync_samples
@@ -217,6 +234,20 @@ class LoopAligner:
             self._resync(start)
         out.extend(self._emit(self._final_upto(grace=int(self._seen[r]) - before)))
         return out
+
+    def _in_step(self, k: np.ndarray) -> bool:
+        """``k`` is ``k0, k0+1, …`` with ``k0`` past every signal's watermark and within ``resync_samples`` of it.
+
+        Then nothing is late, duplicated or a clock jump (:meth:`_leaves_grid` finds no break:
+        its only step is the first, ``k0 - ref``, and the holes it opens are ``k0 - ref - 1``).
+        """
+        k0, n = int(k[0]), k.size
+        ref = max(int(self._seen.max()), self._next - 1)
+        if not ref < k0 <= ref + self.resync_samples or int(k[-1]) - k0 != n - 1:
+            return False
+        if n <= 32:                                      # small batches: Python ints beat numpy calls
+            return n == 1 or k.tolist() == list(range(k0, k0 + n))
+        return bool((np.diff(k) == 1).all())
 
     def _leaves_grid(self, k: np.ndarray, ref: int) -> np.ndarray:
         """Samples of a batch that leave the grid: past a hole of more than ``resync_samples`` slots.
@@ -240,6 +271,15 @@ class LoopAligner:
     def _grid_index(self, t: np.ndarray) -> np.ndarray:
         """Grid slots of ``t``; the anchor is set only from a batch that passes this check."""
         t0 = float(t[0]) if self.t0_s is None else self.t0_s
+        lo, hi = (min(tl := t.tolist()), max(tl)) if t.size <= 32 else (float(t.min()), float(t.max()))
+        try:
+            inside = max(abs(round((lo - t0) / self.ts_s)), abs(round((hi - t0) / self.ts_s))) < _MAX_INDEX
+        except (OverflowError, ValueError):     # an infinite difference: the check below names the stamp
+            inside = False
+        if inside:
+            # t is finite (checked), so the extremes bound every slot: no overflow below, no warning to silence
+            self.t0_s = t0
+            return np.rint((t - t0) / self.ts_s).astype(np.int64)
         with np.errstate(over="ignore", invalid="ignore"):
             kf = np.rint((t - t0) / self.ts_s)
         bad = ~(np.abs(kf) < _MAX_INDEX)       # also catches inf / NaN from an overflowing difference
@@ -342,12 +382,28 @@ class LoopAligner:
         block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
                              resync=self._resync_pending)
         self._resync_pending = False
-        # drop the emitted rows from the pending buffer (one copy of what stays)
-        self._vals = self._vals[:, count:].copy()
-        self._stat = self._stat[:, count:].copy()
+        self._drop(count)
         self._next += count
         self.stats.rows += count
         return [block]
+
+    def _drop(self, count: int) -> None:
+        """Drop the first ``count`` (emitted) rows of the pending buffer.
+
+        In place, keeping the buffer's capacity, so the next batch needs no new
+        allocation; a buffer a big batch grew is given back instead.
+        """
+        have = self._vals.shape[1]
+        rest = have - count
+        if have > 4 * max(rest, 256):
+            self._vals = self._vals[:, count:].copy()
+            self._stat = self._stat[:, count:].copy()
+            return
+        if rest:
+            self._vals[:, :rest] = self._vals[:, count:]
+            self._stat[:, :rest] = self._stat[:, count:]
+        self._vals[:, rest:] = np.nan
+        self._stat[:, rest:] = MISSING
 
     def _resync(self, start: int) -> None:
         skipped = start - self._next
