@@ -9,6 +9,14 @@ Wire format (UTF-8 JSON object)::
     {"t": t, "v": v}                                   single sample
     optional "q": quality per sample (same shape as "v"), 0 = good, else bad
 
+A second, binary encoding (``encoding="binary"``; MCAP message encoding
+``cpa-samples``, Zenoh encoding ``application/octet-stream;cpa-samples``) carries
+the same samples as little-endian arrays behind a 16-byte header (layout in
+docs/formats.md#binary-payload); it decodes in a few numpy views instead of a
+JSON parse. :func:`decode_samples` dispatches on the transport's encoding
+label, or, without one, on the first bytes (the binary magic ``CPAS`` can
+never start a JSON text).
+
 Decisions this module fixes (documented in the same section):
 
 * **Unknown keys are errors** (a typo such as ``"val"`` must not silently drop data),
@@ -35,6 +43,9 @@ b'{"t":[0.0,0.5],"v":[1.25,-3.0]}'
 >>> s = decode_samples(raw)
 >>> s.t.tolist(), s.v.tolist(), s.q
 ([0.0, 0.5], [1.25, -3.0], None)
+>>> b = encode_samples([0.0, 0.5], [1.25, -3.0], encoding="binary")
+>>> len(b), b[:4], decode_samples(b).v.tolist()
+(48, b'CPAS', [1.25, -3.0])
 >>> parse_topic("plant/area1/FIC101/y")
 Topic(prefix='plant', area='area1', loop='FIC101', signal='y')
 """
@@ -44,7 +55,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -63,7 +74,25 @@ __all__ = [
     "make_topic",
     "MAX_SAMPLES",
     "MAX_PAYLOAD_BYTES",
+    "Encoding",
+    "ENCODINGS",
+    "MCAP_ENCODINGS",
+    "ZENOH_ENCODINGS",
+    "BINARY_MAGIC",
+    "payload_encoding",
 ]
+
+#: The two payload encodings: UTF-8 JSON (the default) and the binary layout of docs/formats.md#binary-payload.
+Encoding = Literal["json", "binary"]
+ENCODINGS: tuple[str, ...] = ("json", "binary")
+#: Labels of each encoding on the wire: MCAP channel ``message_encoding`` and the Zenoh sample encoding.
+MCAP_ENCODINGS: dict[str, str] = {"json": "json", "binary": "cpa-samples"}
+ZENOH_ENCODINGS: dict[str, str] = {"json": "application/json", "binary": "application/octet-stream;cpa-samples"}
+_LABELS = {label: enc for table in (MCAP_ENCODINGS, ZENOH_ENCODINGS) for enc, label in table.items()}
+BINARY_MAGIC = b"CPAS"
+_BINARY_VERSION = 1
+_HEADER = 16                    # magic(4) version(1) flags(1) reserved(2) n(4 LE) reserved(4)
+_HAS_Q = 0x01
 
 SCHEMA_NAME = "cpa.Samples"
 SIGNALS: tuple[str, ...] = ("r", "y", "u", "ud", "rd", "yhat", "eps", "mode")
@@ -239,14 +268,80 @@ def _validate(t: np.ndarray, v: np.ndarray, q: np.ndarray | None) -> None:
         raise PayloadError(f"'v': non-finite value {v[i]} at index {i} is not marked bad by 'q' (q must be non-zero)")
 
 
-def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES,
+def payload_encoding(label: str | None, payload: bytes | bytearray | memoryview | str = b"") -> Encoding:
+    """The encoding of a payload: from its transport label, else from its first bytes.
+
+    ``label`` is an MCAP ``message_encoding`` or a Zenoh encoding string (:data:`MCAP_ENCODINGS`,
+    :data:`ZENOH_ENCODINGS`), one of :data:`ENCODINGS`, or None / ``""`` (unlabelled: a payload
+    starting with :data:`BINARY_MAGIC` is binary, anything else JSON).
+
+    Raises
+    ------
+    PayloadError
+        An unknown label.
+
+    Examples
+    --------
+    >>> payload_encoding("cpa-samples"), payload_encoding(None, b'{"t":0,"v":1}'), payload_encoding("", b"CPAS...")
+    ('binary', 'json', 'binary')
+    """
+    if label:
+        enc = _LABELS.get(label, label if label in ENCODINGS else None)
+        if enc is None:
+            known = sorted(set(_LABELS) | set(ENCODINGS))
+            raise PayloadError(f"encoding: expected one of {known}, got {label!r}")
+        return enc
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        return "json"                    # str (or a wrong type, which the JSON path names)
+    return "binary" if bytes(payload[:4]) == BINARY_MAGIC else "json"
+
+
+def _decode_binary(payload: bytes | bytearray | memoryview, max_samples: int, max_bytes: int) -> Samples:
+    """The binary layout (docs/formats.md#binary-payload): read-only views of the payload, validated like JSON."""
+    if isinstance(payload, str):
+        raise PayloadError("payload: binary encoding expects bytes, got str")
+    data = bytes(payload)
+    if len(data) > max_bytes:
+        raise PayloadError(f"payload: {len(data)} bytes exceed max_bytes={max_bytes}")
+    if len(data) < _HEADER or data[:4] != BINARY_MAGIC:
+        raise PayloadError(f"binary payload: expected a {_HEADER}-byte header starting {BINARY_MAGIC!r}, "
+                           f"got {data[:min(len(data), 8)]!r} ({len(data)} bytes)")
+    version, flags = data[4], data[5]
+    if version != _BINARY_VERSION:
+        raise PayloadError(f"binary payload: expected version {_BINARY_VERSION}, got {version}")
+    if flags & ~_HAS_Q or data[6:8] != b"\0\0" or data[12:16] != b"\0\0\0\0":
+        raise PayloadError(f"binary payload: unknown flags 0x{flags:02x} or non-zero reserved bytes in the header")
+    n = int.from_bytes(data[8:12], "little")
+    if n == 0:
+        raise PayloadError("payload: expected at least one sample, got an empty batch")
+    if n > max_samples:
+        raise PayloadError(f"payload: batch of {n} samples exceeds max_samples={max_samples}")
+    want = _HEADER + n * (24 if flags & _HAS_Q else 16)
+    if len(data) != want:
+        raise PayloadError(f"binary payload: header says {n} samples{' with q' if flags & _HAS_Q else ''}, "
+                           f"so {want} bytes, got {len(data)}")
+    t = np.frombuffer(data, "<f8", n, _HEADER)
+    v = np.frombuffer(data, "<f8", n, _HEADER + 8 * n)
+    q = np.frombuffer(data, "<i8", n, _HEADER + 16 * n) if flags & _HAS_Q else None
+    _validate(t, v, q)
+    # native-endian, read-only arrays like the JSON path (views on little-endian machines: no copy)
+    t, v = (x if x.dtype.isnative else _readonly(x.astype(np.float64)) for x in (t, v))
+    if q is not None and not q.dtype.isnative:
+        q = _readonly(q.astype(np.int64))
+    return Samples(t, v, q)
+
+
+def decode_samples(payload: bytes | str, *, encoding: str | None = None, max_samples: int = MAX_SAMPLES,
                    max_bytes: int = MAX_PAYLOAD_BYTES) -> Samples:
     """Decode and validate one sample payload.
 
     Parameters
     ----------
     payload : bytes or str
-        UTF-8 JSON, batch or single-sample form.
+        UTF-8 JSON, batch or single-sample form, or the binary layout.
+    encoding : str or None
+        The transport's label (MCAP ``message_encoding``, Zenoh encoding) or ``"json"`` /
+        ``"binary"``; None: told apart by the first bytes (:func:`payload_encoding`).
     max_samples : int
         Largest accepted batch (guards memory against a hostile or broken sender).
     max_bytes : int
@@ -268,6 +363,8 @@ def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES,
     >>> decode_samples('{"t": [0, 1], "v": [null, 2.0], "q": [1, 0]}').v.tolist()
     [nan, 2.0]
     """
+    if payload_encoding(encoding, payload) == "binary":
+        return _decode_binary(payload, max_samples, max_bytes)
     t, v, q = _as_lists(_parse(payload, max_bytes), max_samples)
     ta, va = _numbers("t", t, allow_null=False), _numbers("v", v, allow_null=True)
     qa = None if q is None else _quality(q)
@@ -275,10 +372,11 @@ def decode_samples(payload: bytes | str, *, max_samples: int = MAX_SAMPLES,
     return Samples(_readonly(ta), _readonly(va), None if qa is None else _readonly(qa))
 
 
-def encode_samples(t, v, q=None) -> bytes:
-    """Encode samples as compact batch JSON (float64 round-trips exactly via ``repr``).
+def encode_samples(t, v, q=None, *, encoding: Encoding = "json") -> bytes:
+    """Encode samples as compact batch JSON (float64 round-trips exactly via ``repr``), or binary.
 
-    Non-finite values are written as ``null`` and must be marked bad by ``q``.
+    Non-finite values are written as ``null`` (JSON) and must be marked bad by ``q``.
+    ``encoding="binary"``: the layout of docs/formats.md#binary-payload (``q`` as int64).
 
     Examples
     --------
@@ -296,6 +394,17 @@ def encode_samples(t, v, q=None) -> bytes:
     if ta.size == 0:
         raise PayloadError("encode_samples: expected at least one sample, got an empty batch")
     _validate(ta, va, qa)
+    if encoding == "binary":
+        if qa is not None and qa.size and (int(qa.min()) < -2**63 or int(qa.max()) >= 2**63):
+            raise PayloadError("'q': integer out of int64 range")
+        head = BINARY_MAGIC + bytes([_BINARY_VERSION, _HAS_Q if qa is not None else 0, 0, 0]) \
+            + ta.size.to_bytes(4, "little") + bytes(4)
+        parts = [head, ta.astype("<f8").tobytes(), va.astype("<f8").tobytes()]
+        if qa is not None:
+            parts.append(qa.astype("<i8").tobytes())
+        return b"".join(parts)
+    if encoding != "json":
+        raise PayloadError(f"encoding: expected one of {list(ENCODINGS)}, got {encoding!r}")
     vl = va.tolist()
     if not np.isfinite(va).all():
         vl = [x if math.isfinite(x) else None for x in vl]

@@ -1,5 +1,8 @@
 """MCAP writer for sample logs (docs/formats.md#mcap-logs): one channel per topic, ``cpa.Samples`` jsonschema, json encoding.
 
+Binary payloads (docs/formats.md#binary-payload) go on a channel of their own,
+message encoding ``cpa-samples`` without a schema: each message's channel says how it is encoded.
+
 Files are zstd-chunked with **chunk indexes only** (message indexes are stored
 uncompressed and made a test log 5x larger). Times are integer
 nanoseconds at this edge: ``log_time`` = receive time, ``publish_time`` = ``t``
@@ -26,12 +29,12 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from cpa_stream import __version__
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.payload import SCHEMA, SCHEMA_NAME, encode_samples
+from cpa_stream.payload import MCAP_ENCODINGS, SCHEMA, SCHEMA_NAME, Encoding, encode_samples, payload_encoding
 
 __all__ = ["McapLogWriter", "write_signals", "seconds_to_ns", "DEFAULT_CHUNK_SIZE", "MESSAGE_ENCODING"]
 
 DEFAULT_CHUNK_SIZE = 1 << 20
-MESSAGE_ENCODING = "json"
+MESSAGE_ENCODING = MCAP_ENCODINGS["json"]
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 _MESSAGE_OVERHEAD = 31  # opcode + length + channel id + sequence + two timestamps
 
@@ -77,29 +80,31 @@ class McapLogWriter:
                          index_types=IndexType.CHUNK)
         self._w.start(profile="", library=f"cpa-stream {__version__}")
         self._schema_id = self._w.register_schema(SCHEMA_NAME, "jsonschema", json.dumps(SCHEMA).encode())
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
         self._sequence: dict[str, int] = {}
         self._pending = 0
         self._closed = False
         self.messages = 0
         self.payload_bytes = 0
 
-    def _channel(self, topic: str) -> int:
-        cid = self._channels.get(topic)
+    def _channel(self, topic: str, encoding: str) -> int:
+        cid = self._channels.get((topic, encoding))
         if cid is None:
-            cid = self._w.register_channel(topic, MESSAGE_ENCODING, self._schema_id)
-            self._channels[topic] = cid
-            self._sequence[topic] = 0
+            binary = encoding == "binary"          # self-describing: no schema (id 0)
+            cid = self._w.register_channel(topic, MCAP_ENCODINGS[encoding], 0 if binary else self._schema_id)
+            self._channels[(topic, encoding)] = cid
+            self._sequence.setdefault(topic, 0)
         return cid
 
     def write(self, topic: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one message; ``publish_time_ns`` defaults to ``log_time_ns``.
 
-        The payload bytes are stored exactly as given (the recorder keeps what it received).
+        The payload bytes are stored exactly as given (the recorder keeps what it received), on
+        the topic's channel of the payload's encoding (told by its first bytes).
         """
         if self._closed:
             raise InvalidParameterError(f"write: the writer is closed, cannot write topic {topic!r}")
-        cid = self._channel(topic)
+        cid = self._channel(topic, payload_encoding(None, payload))
         seq = self._sequence[topic] = self._sequence[topic] + 1
         before = self._f.tell()
         data = bytes(payload)
@@ -145,7 +150,7 @@ class McapLogWriter:
         self.close()
 
 
-def signal_batches(topic: str, sig: tuple, batch_size: int):
+def signal_batches(topic: str, sig: tuple, batch_size: int, encoding: Encoding = "json"):
     """Encoded sample batches of one signal: ``(t_first, t_last, topic, payload, n_samples)``.
 
     Shared by the log writer (ordered by first ``t``) and the live publisher
@@ -158,7 +163,8 @@ def signal_batches(topic: str, sig: tuple, batch_size: int):
         raise InvalidParameterError(f"signals[{topic!r}]: expected equally long 1-D t and v, got {t.shape} and {v.shape}")
     for i in range(0, t.size, batch_size):
         sl = slice(i, i + batch_size)
-        yield float(t[i]), float(t[sl][-1]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl]), t[sl].size
+        yield float(t[i]), float(t[sl][-1]), topic, encode_samples(t[sl], v[sl], None if q is None else q[sl],
+                                                             encoding=encoding), t[sl].size
 
 
 def write_signals(
@@ -167,11 +173,13 @@ def write_signals(
     *,
     batch_size: int = 100,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
+    encoding: Encoding = "json",
 ) -> int:
     """Write whole signals as a log, ``{topic: (t, v)}`` or ``{topic: (t, v, q)}``.
 
     Batches of all topics are interleaved by their first ``t``; ``log_time`` and
     ``publish_time`` are both that ``t`` (a synthetic log, as if received instantly).
+    ``encoding``: the payload encoding (docs/formats.md#binary-payload for ``"binary"``).
     Returns the number of messages written.
 
     Examples
@@ -182,7 +190,7 @@ def write_signals(
     """
     if batch_size < 1:
         raise InvalidParameterError(f"batch_size: expected a positive number of samples, got {batch_size}")
-    batches = [b for topic, sig in signals.items() for b in signal_batches(topic, sig, batch_size)]
+    batches = [b for topic, sig in signals.items() for b in signal_batches(topic, sig, batch_size, encoding)]
     batches.sort(key=lambda b: b[0])  # stable: ties keep the mapping's topic order
     with McapLogWriter(path_or_file, chunk_size=chunk_size) as w:
         for t0, _, topic, payload, _ in batches:

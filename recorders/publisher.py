@@ -3,7 +3,8 @@
 A batch is put when its *last* sample has happened in plant time: at wall time
 ``start + (t_last − t_min) / speed``. ``speed`` is ``inf`` (or 0) for "as fast as
 possible". Publishers use ``CongestionControl.BLOCK`` (the default DROP loses
-part of a burst, docs/performance-notes.md#zenoh-publishing-and-subscribing) and ``application/json``; batches of all
+part of a burst, docs/performance-notes.md#zenoh-publishing-and-subscribing) and the Zenoh encoding of the payloads
+(``application/json``, or ``application/octet-stream;cpa-samples`` for ``encoding="binary"``); batches of all
 topics are interleaved by plant time.
 
 Examples
@@ -28,6 +29,7 @@ import zenoh
 
 from cpa_stream.bus.matching import DEFAULT_GRACE_S, MatchTracker
 from cpa_stream.errors import InvalidParameterError
+from cpa_stream.payload import ZENOH_ENCODINGS, Encoding
 from recorders.mcap_log import signal_batches
 
 __all__ = ["PublishResult", "publish_signals", "declare_publishers", "wait_matching"]
@@ -45,10 +47,11 @@ class PublishResult:
     unmatched: tuple[str, ...] = ()
 
 
-def declare_publishers(session: zenoh.Session, topics) -> dict[str, zenoh.Publisher]:
-    """One reliable, blocking, ``application/json`` publisher per topic."""
+def declare_publishers(session: zenoh.Session, topics, encoding: Encoding = "json") -> dict[str, zenoh.Publisher]:
+    """One reliable, blocking publisher per topic, labelled with the payload ``encoding``."""
+    label = zenoh.Encoding(ZENOH_ENCODINGS[encoding])
     return {
-        t: session.declare_publisher(t, encoding=zenoh.Encoding.APPLICATION_JSON,
+        t: session.declare_publisher(t, encoding=label,
                                      congestion_control=zenoh.CongestionControl.BLOCK,
                                      reliability=zenoh.Reliability.RELIABLE)
         for t in topics
@@ -65,10 +68,11 @@ def wait_matching(publishers, timeout_s: float) -> bool:
     return True
 
 
-def _schedule(signals: Mapping[str, tuple], batch_size: int) -> list[tuple[float, str, bytes, int]]:
+def _schedule(signals: Mapping[str, tuple], batch_size: int,
+              encoding: Encoding = "json") -> list[tuple[float, str, bytes, int]]:
     """``(t_last, topic, payload, n)`` of every batch, in the order they happen in plant time."""
     out = [(t_last, topic, payload, n) for topic, sig in signals.items()
-           for _, t_last, topic, payload, n in signal_batches(topic, sig, batch_size)]
+           for _, t_last, topic, payload, n in signal_batches(topic, sig, batch_size, encoding)]
     out.sort(key=lambda b: b[0])
     return out
 
@@ -83,6 +87,7 @@ def publish_signals(
     wait_subscribers_s: float = 0.0,
     match_grace_s: float = DEFAULT_GRACE_S,
     what: str = "publisher",
+    encoding: Encoding = "json",
 ) -> PublishResult:
     """Publish ``{topic: (t, v)}`` (or ``(t, v, q)``) at plant pace × ``speed``.
 
@@ -102,6 +107,8 @@ def publish_signals(
     match_grace_s, what : float, str
         Warn (as ``what``) when no subscriber matched any key after this many seconds
         (:class:`cpa_stream.bus.matching.MatchTracker`).
+    encoding : {"json", "binary"}
+        Payload encoding (docs/formats.md#sample-payload, docs/formats.md#binary-payload).
 
     Returns
     -------
@@ -112,8 +119,8 @@ def publish_signals(
     if not (speed >= 0):
         raise InvalidParameterError(f"speed: expected a non-negative number (0 or inf: as fast as possible), got {speed}")
     fast = speed == 0 or math.isinf(speed)
-    batches = _schedule(signals, batch_size)
-    pubs = declare_publishers(session, signals.keys())
+    batches = _schedule(signals, batch_size, encoding)
+    pubs = declare_publishers(session, signals.keys(), encoding)
     stop = stop_event or threading.Event()
     tracker = MatchTracker(match_grace_s, what).__enter__()
     for topic, pub in pubs.items():

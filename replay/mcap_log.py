@@ -34,7 +34,7 @@ from typing import IO, NamedTuple
 from mcap.records import Channel, Message
 
 from cpa_stream.errors import DataFileError, PayloadError
-from cpa_stream.payload import Samples, decode_samples
+from cpa_stream.payload import MCAP_ENCODINGS, Samples, decode_samples
 
 from replay.mcap_scan import RecordScan, SkippedRange
 from replay.topic_filter import topic_matcher  # Zenoh key-expression semantics, the same as watch
@@ -43,8 +43,9 @@ __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_ra
            "ACCEPTED_ENCODINGS", "SkippedRange"]
 
 MAX_REASONS = 5
-#: Message encodings whose payloads ``replay`` and ``assess`` both decode (the JSON samples of docs/formats.md#sample-payload).
-ACCEPTED_ENCODINGS = frozenset({"json"})
+#: Message encodings whose payloads ``replay`` and ``assess`` both decode (the JSON samples of
+#: docs/formats.md#sample-payload and their binary form, docs/formats.md#binary-payload).
+ACCEPTED_ENCODINGS = frozenset(MCAP_ENCODINGS.values())
 
 
 class RawMessage(NamedTuple):
@@ -215,7 +216,7 @@ class McapLogReader:
                 self._bad(msg, f"message encoding {msg.encoding!r} is not one of {sorted(ACCEPTED_ENCODINGS)}")
                 continue
             try:
-                s = decode_samples(msg.data)
+                s = decode_samples(msg.data, encoding=msg.encoding)
             except PayloadError as exc:
                 self._bad(msg, str(exc))
                 continue

@@ -6,6 +6,9 @@ sample time (when a live historian would have sent it) and ``t_last₀`` the
 first message's ``t_last``. ``speed = inf`` (or 0) replays as fast as possible.
 A message whose payload cannot be decoded is still replayed (byte-for-byte, it
 is what the bus carried) but counted; it is paced by its ``publish_time``.
+Each put carries the Zenoh encoding of its channel's payload encoding; with
+``encoding`` given, decodable payloads are re-encoded to it first
+(docs/formats.md#binary-payload).
 
 Examples
 --------
@@ -34,7 +37,8 @@ from typing import IO
 import zenoh
 
 from cpa_stream.bus.matching import DEFAULT_GRACE_S, MatchTracker
-from cpa_stream.errors import InvalidParameterError
+from cpa_stream.errors import InvalidParameterError, PayloadError
+from cpa_stream.payload import ZENOH_ENCODINGS, Encoding, decode_samples, encode_samples, payload_encoding
 
 from recorders.publisher import declare_publishers, wait_matching
 
@@ -71,8 +75,13 @@ class ReplayReport:
     unmatched: tuple[str, ...] = ()
 
 
-def _last_t(data: bytes, publish_time_ns: int) -> tuple[float, bool]:
-    """Plant time of a message's last sample, cheaply (json only: the bytes are not re-encoded)."""
+def _last_t(data: bytes, publish_time_ns: int, encoding: str = "json") -> tuple[float, bool]:
+    """Plant time of a message's last sample, cheaply (json: the bytes are not re-validated)."""
+    if encoding == "binary":
+        try:
+            return float(decode_samples(data, encoding="binary").t[-1]), True
+        except PayloadError:
+            return publish_time_ns * 1e-9, False
     try:
         t = json.loads(data)["t"]
         t = t[-1] if isinstance(t, list) else t
@@ -81,6 +90,21 @@ def _last_t(data: bytes, publish_time_ns: int) -> tuple[float, bool]:
     except (ValueError, TypeError, KeyError, IndexError):
         pass
     return publish_time_ns * 1e-9, False
+
+
+def _as_encoding(data: bytes, label: str, want: Encoding | None) -> tuple[bytes, Encoding]:
+    """``(payload, its encoding)``: the recorded bytes, or re-encoded to ``want`` when they decode."""
+    try:
+        have = payload_encoding(label, data)
+    except PayloadError:                 # a channel encoding we do not know: forwarded as JSON-labelled bytes
+        return data, "json"
+    if want is None or want == have:
+        return data, have
+    try:
+        s = decode_samples(data, encoding=have)
+    except PayloadError:                 # forwarded as recorded: the receiver counts it
+        return data, have
+    return encode_samples(s.t, s.v, s.q, encoding=want), want
 
 
 def replay_to_zenoh(
@@ -92,6 +116,7 @@ def replay_to_zenoh(
     stop_event: threading.Event | None = None,
     wait_subscribers_s: float = 0.0,
     match_grace_s: float = DEFAULT_GRACE_S,
+    encoding: Encoding | None = None,
 ) -> ReplayReport:
     """Put every (selected) message of a log on ``session``, paced by plant time × ``speed``.
 
@@ -108,6 +133,8 @@ def replay_to_zenoh(
         Wait up to this long for a subscriber on each topic before its first put.
     match_grace_s : float
         Warn when no subscriber matched any topic after this many seconds.
+    encoding : {"json", "binary"} or None
+        Re-encode decodable payloads to this encoding; None (default): the recorded bytes.
     """
     if not (speed >= 0):
         raise InvalidParameterError(f"speed: expected a non-negative number (0 or inf: as fast as possible), got {speed}")
@@ -129,15 +156,16 @@ def replay_to_zenoh(
                 tracker.add(msg.topic, pub)
                 if wait_subscribers_s > 0:
                     wait_matching([pub], wait_subscribers_s)
-            t_last, ok = _last_t(msg.data, msg.publish_time_ns)
+            data, enc = _as_encoding(msg.data, msg.encoding, encoding)
+            t_last, ok = _last_t(data, msg.publish_time_ns, enc)
             undecodable += not ok
             if not fast:
                 t_first = t_last if t_first is None else t_first
                 delay = start + (t_last - t_first) / speed - time.monotonic()
                 if delay > 0 and stop.wait(delay):
                     break
-            pub.put(msg.data, timestamp=session.new_timestamp())
-            n, nbytes = n + 1, nbytes + len(msg.data)
+            pub.put(data, encoding=zenoh.Encoding(ZENOH_ENCODINGS[enc]), timestamp=session.new_timestamp())
+            n, nbytes = n + 1, nbytes + len(data)
     finally:
         unmatched = tracker.close()
         for p in pubs.values():

@@ -153,3 +153,21 @@ def test_publish_and_replay_reject_bad_input(pair):
         publish_signals(pair[0], {Y: ([0.0, 1.0], [1.0])})
     with pytest.raises(InvalidParameterError, match=r"speed: expected a non-negative number"):
         replay_to_zenoh(io.BytesIO(), pair[0], speed=float("nan"))
+
+
+def test_publisher_and_replay_write_the_binary_encoding_when_asked(pair):
+    tx, rx = pair
+    sig = _signals(20)
+    sub = rx.declare_subscriber(Y, zenoh.handlers.FifoChannel(1000))
+    publish_signals(tx, {Y: sig[Y]}, speed=float("inf"), batch_size=10, wait_subscribers_s=60, encoding="binary")
+    got = _drain(sub, 2)
+    assert [enc for *_, enc in got] == ["application/octet-stream;cpa-samples"] * 2
+    back = Samples.concatenate([decode_samples(raw, encoding=enc) for _, raw, enc in got])
+    assert back.t.tolist() == sig[Y][0].tolist() and back.v.tobytes() == sig[Y][1].tobytes()
+    buf = io.BytesIO()                                   # a JSON log, re-encoded on the way out
+    write_signals(buf, {Y: sig[Y]}, batch_size=10)
+    buf.seek(0)
+    replay_to_zenoh(buf, tx, speed=0, wait_subscribers_s=60, encoding="binary")
+    again = _drain(sub, 2)
+    assert [raw for _, raw, _ in again] == [raw for _, raw, _ in got]
+    assert {enc for *_, enc in again} == {"application/octet-stream;cpa-samples"}

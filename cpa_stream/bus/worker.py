@@ -489,7 +489,7 @@ class ShardWorker:
     def _stats(self) -> dict[str, Any]:
         if self.runner is None:
             return {}
-        s = self.runner.pipeline.stats()
+        s = self.runner.pipeline.totals()
         return {"samples_in": s["samples_in"], "windows": s["windows"], "queue_depth": s["queue_depth"],
                 "max_queue_depth": s["max_queue_depth"], "in_flight": s.get("in_flight", 0),
                 "workers": s.get("workers", {"count": 1, "executor": "thread"}),

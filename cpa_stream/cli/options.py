@@ -67,6 +67,13 @@ def open_from_args(args: argparse.Namespace, role: Role = "dialer") -> zenoh.Ses
     return open_station(args.mode, args.connect, args.listen, args.zenoh_config, role)
 
 
+def add_encoding_arg(parser: argparse.ArgumentParser, default: str | None = "json", what: str = "") -> None:
+    """``--encoding {json,binary}``: the sample payload encoding written (docs/formats.md#binary-payload)."""
+    parser.add_argument("--encoding", choices=("json", "binary"), default=default,
+                        help=f"sample payload encoding{what} (docs/formats.md#sample-payload, #binary-payload; "
+                             f"default {default or 'as recorded'})")
+
+
 def add_grace_arg(parser: argparse.ArgumentParser) -> None:
     """``--match-grace S``: seconds before a publisher / recorder warns that nothing is matched."""
     parser.add_argument("--match-grace", type=float, default=DEFAULT_GRACE_S, metavar="S",

@@ -38,7 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_zenoh_args(p)
     add_grace_arg(p)
     from cpa_stream.cli.options import add_loop_config_arg
-    from cpa_stream.cli.options import add_rerun_args
+    from cpa_stream.cli.options import add_encoding_arg, add_rerun_args
 
     add_loop_config_arg(p)
     p.add_argument("--topics", action="append", default=None, metavar="KEYEXPR",
@@ -47,6 +47,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="with --publish: plant seconds per wall second (0/inf: fast)")
     p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
                    help="with --publish: wait up to S seconds for a subscriber on each topic")
+    add_encoding_arg(p, None, " put on the bus with --publish (re-encodes each message)")
     p.add_argument("--signals", action="store_true", help="also log the raw signals to the recording")
     add_rerun_args(p, zenoh_connect=True)
     add_json_arg(p)
@@ -60,7 +61,8 @@ def _publish(args) -> int:
         raise InvalidParameterError(f"--speed: expected >= 0 (0 or inf: as fast as possible), got {args.speed}")
     with open_from_args(args) as session:
         rep = replay_to_zenoh(args.log, session, speed=args.speed, topics=args.topics,
-                              wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace)
+                              wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace,
+                              encoding=args.encoding)
     print(f"cpa-stream replay: {rep.messages} messages ({rep.payload_bytes} bytes) published in {rep.elapsed_s:.2f} s; "
           f"{rep.read.summary()}", file=sys.stderr)
     if rep.unmatched:
@@ -102,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.monotonic()
     try:
         rep = replay_to_pipeline(args.log, runner.feed, topics=args.topics,
-                                 pending=lambda: runner.pipeline.stats()["queue_depth"], progress=progress)
+                                 pending=lambda: runner.pipeline.totals()["queue_depth"], progress=progress)
     finally:
         res = runner.close()
     wall = time.monotonic() - start

@@ -27,7 +27,7 @@ import sys
 
 import numpy as np
 
-from cpa_stream.cli.options import add_grace_arg
+from cpa_stream.cli.options import add_encoding_arg, add_grace_arg
 from cpa_stream.cli.options import add_zenoh_args, open_from_args
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.sim.scenarios import get_scenario, list_scenarios
@@ -70,6 +70,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_json_arg(p)
     add_zenoh_args(p)
     add_grace_arg(p)
+    add_encoding_arg(p, what=" of --mcap and --publish")
     return p
 
 
@@ -155,14 +156,15 @@ def run(args: argparse.Namespace) -> int:
     if args.mcap:
         from recorders.mcap_log import write_signals  # adapter import only when the command runs
 
-        summary["mcap"] = {"path": args.mcap, "messages": write_signals(args.mcap, signals, batch_size=args.batch)}
+        summary["mcap"] = {"path": args.mcap, "messages": write_signals(args.mcap, signals, batch_size=args.batch,
+                                                                         encoding=args.encoding)}
     if args.publish:
         from recorders.publisher import publish_signals
 
         with open_from_args(args) as session:
             pub = publish_signals(session, signals, speed=args.speed, batch_size=args.batch,
                                   wait_subscribers_s=args.wait_subscribers, match_grace_s=args.match_grace,
-                                  what="cpa-stream simulate")
+                                  what="cpa-stream simulate", encoding=args.encoding)
         summary["published"] = {"messages": pub.messages, "samples": pub.samples, "elapsed_s": pub.elapsed_s,
                                 "unmatched_topics": list(pub.unmatched)}
         if pub.unmatched:

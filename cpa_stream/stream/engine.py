@@ -249,6 +249,22 @@ class Pipeline:
         with self._lock:                 # counters change under feed(); copy them consistently
             return self._stats_locked()
 
+    def totals(self) -> dict[str, Any]:
+        """:meth:`stats` without its per-loop table: what a worker's presence document needs, at a fraction
+        of the cost at plant scale (no dict per loop)."""
+        with self._lock:
+            return self._totals_locked(sum(sum(u.aligner.stats.samples.values()) for u in self._units.values()))
+
+    def _totals_locked(self, samples_in: int) -> dict[str, Any]:
+        s = self._scheduler
+        return {
+            "bad_messages": self.bad_messages, "unknown_topics": dict(self.unknown_topics), "samples_in": samples_in,
+            "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
+                        "incomplete": sum(u.incomplete for u in self._units.values())},
+            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
+            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
+        }
+
     def _stats_locked(self) -> dict[str, Any]:
         loops = {}
         for name, unit in self._units.items():
@@ -260,15 +276,8 @@ class Pipeline:
                 "windows": unit.windows.emitted, "windows_incomplete": unit.incomplete,
                 "windows_dropped": unit.windows.dropped,
             }
-        s = self._scheduler
-        return {
-            "loops": loops, "bad_messages": self.bad_messages, "unknown_topics": dict(self.unknown_topics),
-            "samples_in": sum(sum(v["samples_in"].values()) for v in loops.values()),
-            "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
-                        "incomplete": sum(u.incomplete for u in self._units.values())},
-            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
-            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
-        }
+        return {"loops": loops,
+                **self._totals_locked(sum(sum(v["samples_in"].values()) for v in loops.values()))}
 
 
 def _window_of(job: WindowJob) -> int:

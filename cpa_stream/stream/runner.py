@@ -45,7 +45,10 @@ from cpa_stream.stream.records import json_safe, window_record
 __all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table"]
 
 log = logging.getLogger(__name__)
-SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording
+SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording (at least)
+#: The summary ranks every loop (O(loops)): the next update waits this many times as long as the last one
+#: took, so it never costs the ingest thread more than 1/SUMMARY_COST_RATIO of its time at any plant size.
+SUMMARY_COST_RATIO = 20.0
 _WARN_KINDS = {"pool_restarted", "bad_message", "unknown_topic", "gap", "bad_samples", "late", "duplicate", "resync",
                "incomplete_window", "coalesced", "window_dropped", "non_stationary"}
 _ERROR_KINDS = {"assess_error"}
@@ -256,12 +259,13 @@ class StreamRunner:
         now = time.monotonic()
         if not force and now < self._summary_due:
             return
-        self._summary_due = now + SUMMARY_EVERY_S
         try:
             self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"),
                                   reopen=force)
         except Exception:  # the recording must not stop the assessment
             log.exception("logging the plant summary failed")
+        took = time.monotonic() - now
+        self._summary_due = now + max(SUMMARY_EVERY_S, SUMMARY_COST_RATIO * took)
 
     def _log_xcorr(self, result: WindowResult) -> None:
         x = result.xcorr
