@@ -3,6 +3,7 @@
     OPENBLAS_NUM_THREADS=1 python benchmarks/plant_scale.py                        # ramp 1000 … 15000 loops
     OPENBLAS_NUM_THREADS=1 python benchmarks/plant_scale.py --levels 10000 --measure-s 60
     OPENBLAS_NUM_THREADS=1 python benchmarks/plant_scale.py --executors-only        # threads vs processes
+    OPENBLAS_NUM_THREADS=1 python benchmarks/plant_scale.py --levels 25000 --encoding binary
 
 Set-up per level (all over loopback, nothing else reachable):
 
@@ -10,7 +11,8 @@ Set-up per level (all over loopback, nothing else reachable):
   ``cpa/<loop>/window`` result;
 * one **fleet** process (a child of this script) is the plant: ``N`` loops, each
   tag on its own key (docs/formats.md#signals-and-topics), emitted in batched messages (one message per
-  tag every ``--batch-s`` seconds, plant time = wall time, 1 Hz). Loops start
+  tag every ``--batch-s`` seconds, plant time = wall time, 1 Hz), JSON or, with ``--encoding binary``,
+  the binary payload (docs/formats.md#binary-payload). Loops start
   staggered, so their window ends are spread uniformly over a hop, as in a
   plant whose loops came up at different times; each loop first gets the history
   it needs for its first window in one message (a historian catch-up);
@@ -23,7 +25,8 @@ Measured over ``--measure-s`` seconds after ``--warm-s`` of warm-up: windows due
 (its last sample's plant time + ts) to the result's arrival on the bus — both the
 end-to-end figure and the part after the batch that closed the window was
 published (the batching delay itself is the plant's choice) — and the worker's
-queue depth (``cpa/@workers/**`` queries, the same ones ``cpa-stream status`` uses).
+queue depth (``cpa/@workers/**`` queries, the same ones ``cpa-stream status`` uses), and the CPU
+the ``watch`` process itself (ingest: receive, align, dispatch, publish, record) spent per message received.
 A level is **kept in real time** when ≥ 99 % of the due windows arrived assessed
 (complete, no error, ξ present), the p95
 of the post-batch latency is under ``--max-latency-s`` and the queue at the end
@@ -81,13 +84,13 @@ def offsets(n: int) -> np.ndarray:
 
 # ---------------------------------------------------------------- the fleet (child process)
 
-def fleet(port: int, n: int, t0: float, batch_s: int, duration_s: float) -> None:
+def fleet(port: int, n: int, t0: float, batch_s: int, duration_s: float, encoding: str = "json") -> None:
     """Publish ``n`` loops: history up to ``t0``, then real-time batches until ``t0 + duration_s``."""
     import zenoh
     from helpers_zenoh import loopback_config
     from scipy.signal import lfilter
 
-    from cpa_stream.payload import encode_samples
+    from cpa_stream.payload import ZENOH_ENCODINGS, encode_samples
 
     rng = np.random.default_rng(7)
     length = WINDOW + int(duration_s) + 2 * batch_s
@@ -101,12 +104,12 @@ def fleet(port: int, n: int, t0: float, batch_s: int, duration_s: float) -> None
     with zenoh.open(loopback_config(None, (port,), "client")) as session:
         keys = [f"plant/scale/L{k:05d}/y" for k in range(n)]
         pubs = [session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                          encoding=zenoh.Encoding.APPLICATION_JSON) for key in keys]
+                                          encoding=zenoh.Encoding(ZENOH_ENCODINGS[encoding])) for key in keys]
         time.sleep(1.0)
         sent = 0
         for k in range(n):                        # history catch-up: WINDOW - off_k samples each
             m = WINDOW - off[k]
-            pubs[k].put(encode_samples(start[k] + np.arange(m, dtype=float), y[k, :m]))
+            pubs[k].put(encode_samples(start[k] + np.arange(m, dtype=float), y[k, :m], encoding=encoding))
             sent += 1
         print(f"fleet: history sent ({sent} messages) {time.time() - t0:+.1f} s from t0", file=sys.stderr, flush=True)
         j = 1
@@ -116,7 +119,7 @@ def fleet(port: int, n: int, t0: float, batch_s: int, duration_s: float) -> None
             lo = WINDOW - off + (j - 1) * batch_s  # column of plant time t0 + (j-1)·batch_s for each loop
             ts = t0 + (j - 1) * batch_s + np.arange(batch_s, dtype=float)
             for k in range(n):
-                pubs[k].put(encode_samples(ts, y[k, lo[k]:lo[k] + batch_s]))
+                pubs[k].put(encode_samples(ts, y[k, lo[k]:lo[k] + batch_s], encoding=encoding))
             lag = time.time() - due
             if lag > batch_s:
                 print(f"fleet: batch {j} sent {lag:.1f} s late", file=sys.stderr, flush=True)
@@ -292,7 +295,7 @@ def run_level(n: int, args, tmp: Path) -> dict:
     port = free_port()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(REPO))
     watch_env = dict(env, RUST_LOG="zenoh=warn")        # the worker's transport warnings go to its stderr
-    res: dict = {"loops": n, "load_start": load()}
+    res: dict = {"loops": n, "load_start": load(), "encoding": args.encoding, "messages_per_s": n / args.batch_s}
     with zenoh.open(loopback_config(port, mode="router")) as router:
         col = Collector(router)
         watch = subprocess.Popen(
@@ -311,7 +314,8 @@ def run_level(n: int, args, tmp: Path) -> dict:
         t0 = float(int(time.time() + args.lead_s + n * args.lead_per_loop_s))
         horizon = args.warm_s + args.measure_s
         fl = subprocess.Popen([sys.executable, __file__, "--fleet-child", json.dumps([port, n, t0, args.batch_s,
-                                                                                      horizon + args.batch_s])],
+                                                                                      horizon + args.batch_s,
+                                                                                      args.encoding])],
                               cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
         fleet_log: list[str] = []
         threading.Thread(target=lambda: fleet_log.extend(fl.stderr), daemon=True).start()
@@ -338,6 +342,7 @@ def run_level(n: int, args, tmp: Path) -> dict:
     if "start" in cpu and "end" in cpu:       # cores used: the ingest process vs its assessment processes
         wall = cpu["end"][0] - cpu["start"][0]
         res["cores_used"] = {k: (cpu["end"][1][k] - cpu["start"][1][k]) / wall for k in ("ingest", "assessment")}
+        res["ingest_us_per_message"] = res["cores_used"]["ingest"] / (n / args.batch_s) * 1e6
     off = offsets(n)
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 3)
            if lo <= t0 + off[k] + w * HOP < hi]
@@ -367,7 +372,8 @@ def report(r: dict) -> str:
             f"latency p50/p95/p99/max {lat[50]:.1f}/{lat[95]:.1f}/{lat[99]:.1f}/{lat[100]:.1f} s "
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
             f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}"
-            + (f"\n        cores used: {r.get('cores_used')}"
+            + (f"\n        cores used: {r.get('cores_used')}; ingest {r.get('ingest_us_per_message', float('nan')):.0f} µs "
+               f"CPU per message ({r.get('encoding')} payloads, {r.get('messages_per_s', 0):.0f} messages/s)"
                f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
                + "".join(f"\n        worker log: {x[:200]}" for x in r.get("watch_log", [])[:8])))
 
@@ -384,6 +390,7 @@ def main(argv=None) -> int:
     p.add_argument("--lead-s", type=float, default=8.0, help="seconds before t0 for the history catch-up")
     p.add_argument("--lead-per-loop-s", type=float, default=0.002)
     p.add_argument("--max-latency-s", type=float, default=30.0)
+    p.add_argument("--encoding", choices=("json", "binary"), default="json", help="the fleet's payload encoding")
     p.add_argument("--budget-s", type=float, default=900.0, help="stop starting levels after this long")
     p.add_argument("--executors", action="store_true", help="also time one thread vs threads vs processes")
     p.add_argument("--executors-only", action="store_true")

@@ -201,8 +201,15 @@ class LoopAligner:
                                f"{'' if q is None else ', ' + str(q.shape)}")
         if not np.isfinite(t).all():
             raise PayloadError(f"samples: {int((~np.isfinite(t)).sum())} non-finite time stamp(s)")
+        return self.add_samples(role, t, v, q)
+
+    def add_samples(self, role: str, t: np.ndarray, v: np.ndarray, q: np.ndarray | None = None) -> list[AlignedBlock]:
+        """:meth:`add` for arrays already checked: float64 ``t`` (finite) and ``v``, ``q`` numeric or None,
+        1-D and equally long, as :func:`cpa_stream.payload.decode_samples` returns them."""
         if t.size == 0:
             return []
+        if role not in self._row:
+            raise InvalidParameterError(f"role: expected one of {self.roles}, got {role!r}")
         k = self._grid_index(t)
         status = _status(v, q)
         self.stats.samples[role] += t.size
@@ -242,7 +249,7 @@ class LoopAligner:
         its only step is the first, ``k0 - ref``, and the holes it opens are ``k0 - ref - 1``).
         """
         k0, n = int(k[0]), k.size
-        ref = max(int(self._seen.max()), self._next - 1)
+        ref = max(*self._seen.tolist(), self._next - 1)
         if not ref < k0 <= ref + self.resync_samples or int(k[-1]) - k0 != n - 1:
             return False
         if n <= 32:                                      # small batches: Python ints beat numpy calls
@@ -361,8 +368,9 @@ class LoopAligner:
         long message (a file, a 10**6-sample message) does not make the other
         signals' rows late before they had a chance to arrive.
         """
-        by_all = int(self._seen.min()) - self.reorder_samples
-        by_skew = int(self._seen.max()) - max(self.max_skew_samples, grace)
+        seen = self._seen.tolist()              # a few roles: Python's min/max beat two numpy reductions
+        by_all = min(seen) - self.reorder_samples
+        by_skew = max(seen) - max(self.max_skew_samples, grace)
         return max(by_all, by_skew)
 
     def _emit(self, upto: int) -> list[AlignedBlock]:

@@ -52,6 +52,7 @@ import numpy as np
 
 from cpa_stream.config import GroupConfig, LoopConfig, PipelineConfig
 from cpa_stream.errors import PayloadError
+from cpa_stream.payload import decode_samples
 from cpa_stream.stream.alignment import (
     BAD_QUALITY,
     MISSING,
@@ -166,9 +167,10 @@ class Pipeline:
                                topic=topic)
                 return
             try:
+                checked = isinstance(samples, bytes | bytearray | memoryview | str)   # decode_samples checks them
                 t, v, q = self._unpack(samples)
                 for unit, role in routes:
-                    self._ingest(unit, role, t, v, q)
+                    self._ingest(unit, role, t, v, q, checked)
             except PayloadError as exc:
                 self.bad_messages += 1
                 self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
@@ -176,8 +178,6 @@ class Pipeline:
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
         if isinstance(samples, bytes | bytearray | memoryview | str):
-            from cpa_stream.payload import decode_samples
-
             samples = decode_samples(bytes(samples) if not isinstance(samples, str) else samples.encode())
         if hasattr(samples, "t") and hasattr(samples, "v"):
             return samples.t, samples.v, getattr(samples, "q", None)
@@ -185,8 +185,8 @@ class Pipeline:
             return samples[0], samples[1], samples[2] if len(samples) == 3 else None
         raise PayloadError(f"samples: expected Samples, (t, v[, q]) or payload bytes, got {type(samples).__name__}")
 
-    def _ingest(self, unit: _Unit, role: str, t, v, q) -> None:
-        blocks = unit.aligner.add(role, t, v, q)
+    def _ingest(self, unit: _Unit, role: str, t, v, q, checked: bool = False) -> None:
+        blocks = unit.aligner.add_samples(role, t, v, q) if checked else unit.aligner.add(role, t, v, q)
         self._drain_notes(unit)
         self._push(unit, blocks)
 
