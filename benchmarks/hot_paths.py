@@ -4,7 +4,8 @@
 
 * **Feeding the pipeline** (decode, align, window buffers; no assessment): µs per
   message for 5-sample and 1-sample messages spread over ``--loops`` loops, against
-  decoding the same payloads alone (the floor of any consumer).
+  decoding the same payloads alone (the floor of any consumer), for JSON and for the
+  binary payload (docs/formats.md#binary-payload).
 * **Styling a loop's entities in a recording**: a static ``SeriesLines`` log with a
   fresh archetype object per entity (what ``RerunSink`` did) against one cached
   object per style (what it does now, :func:`recorders.rerun_sink._series_style`).
@@ -35,7 +36,7 @@ from timing import median_time  # noqa: E402
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 
-def feed(loops: int, per_message: int) -> tuple[float, float]:
+def feed(loops: int, per_message: int, encoding: str = "json") -> tuple[float, float]:
     """(µs per message fed, µs per message decoded alone) for ``per_message``-sample messages."""
     from cpa_stream.config import load_config
     from cpa_stream.payload import decode_samples, encode_samples
@@ -49,10 +50,10 @@ def feed(loops: int, per_message: int) -> tuple[float, float]:
     rng = np.random.default_rng(0)
     keys = [f"plant/s/L{k:05d}/y" for k in range(loops)]
     for k in keys:                                # 500 samples of history: no window falls due below
-        pipe.feed(k, encode_samples(np.arange(500.0), rng.standard_normal(500)))
+        pipe.feed(k, encode_samples(np.arange(500.0), rng.standard_normal(500), encoding=encoding))
     rounds = max(1, 30_000 // (loops * per_message)) if per_message > 1 else 3
     msgs = [(k, encode_samples(500.0 + per_message * j + np.arange(per_message, dtype=float),
-                               rng.standard_normal(per_message)))
+                               rng.standard_normal(per_message), encoding=encoding))
             for j in range(rounds) for k in keys]
     start = time.perf_counter()
     for k, m in msgs:
@@ -130,9 +131,10 @@ def main() -> int:
     args = p.parse_args()
     print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: compare ratios of one run)")
     for n in (5, 1):
-        fed, dec = feed(args.loops, n)
-        print(f"pipeline feed, {n}-sample messages over {args.loops} loops: {fed:.1f} µs per message, "
-              f"decode alone {dec:.1f} µs ({fed / dec:.1f}x the decode)")
+        for enc in ("json", "binary"):
+            fed, dec = feed(args.loops, n, enc)
+            print(f"pipeline feed, {n}-sample {enc} messages over {args.loops} loops: {fed:.1f} µs per message, "
+                  f"decode alone {dec:.1f} µs ({fed / dec:.1f}x the decode)")
     fresh, cached = styles()
     print(f"static style log: fresh SeriesLines {fresh:.0f} µs, cached {cached:.0f} µs ({fresh / cached:.1f}x faster)")
     got, put = barrier()

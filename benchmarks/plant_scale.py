@@ -286,7 +286,9 @@ def watch_evidence(path: Path, log_lines: list[str]) -> dict:
     return out
 
 
-def run_level(n: int, args, tmp: Path) -> dict:
+def run_level(n: int, args, tmp: Path, tree: Path = REPO, encoding: str | None = None) -> dict:
+    """One level; ``tree``: the checkout whose ``watch`` runs (``--compare-with``), ``encoding`` the fleet's."""
+    encoding = encoding or args.encoding
     import zenoh
     from helpers_zenoh import free_port, loopback_config
 
@@ -294,14 +296,15 @@ def run_level(n: int, args, tmp: Path) -> dict:
     cfg.write_text(config_text(n))
     port = free_port()
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(REPO))
-    watch_env = dict(env, RUST_LOG="zenoh=warn")        # the worker's transport warnings go to its stderr
-    res: dict = {"loops": n, "load_start": load(), "encoding": args.encoding, "messages_per_s": n / args.batch_s}
+    watch_env = dict(env, RUST_LOG="zenoh=warn", PYTHONPATH=str(tree))        # the worker's transport warnings go to its stderr
+    res: dict = {"loops": n, "load_start": load(), "encoding": encoding, "messages_per_s": n / args.batch_s,
+                 "watch_tree": str(tree)}
     with zenoh.open(loopback_config(port, mode="router")) as router:
         col = Collector(router)
         watch = subprocess.Popen(
             [sys.executable, "-m", "cpa_stream.cli.main", "watch", "--config", str(cfg), "-m", "client", "-e",
              f"tcp/127.0.0.1:{port}", "--workers", str(args.workers), "--save", str(tmp / f"w{n}.rrd"),
-             "--worker-id", "bench", "--json", str(tmp / f"w{n}.json")], cwd=REPO, env=watch_env, stdout=subprocess.DEVNULL,
+             "--worker-id", "bench", "--json", str(tmp / f"w{n}.json")], cwd=tree, env=watch_env, stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE, text=True)
         ready = time.time()
         watch_log: list[str] = []
@@ -315,7 +318,7 @@ def run_level(n: int, args, tmp: Path) -> dict:
         horizon = args.warm_s + args.measure_s
         fl = subprocess.Popen([sys.executable, __file__, "--fleet-child", json.dumps([port, n, t0, args.batch_s,
                                                                                       horizon + args.batch_s,
-                                                                                      args.encoding])],
+                                                                                      encoding])],
                               cwd=REPO, env=env, stderr=subprocess.PIPE, text=True)
         fleet_log: list[str] = []
         threading.Thread(target=lambda: fleet_log.extend(fl.stderr), daemon=True).start()
@@ -325,11 +328,11 @@ def run_level(n: int, args, tmp: Path) -> dict:
             time.sleep(5)
             if time.time() > lo:
                 if "start" not in cpu:
-                    cpu["start"] = (time.time(), cpu_seconds(watch.pid))
+                    cpu["start"] = (time.time(), cpu_seconds(watch.pid), _presence(router).get("samples_in"))
                 st = _presence(router)
                 depth.append((time.time() - t0, st.get("queue_depth"), st.get("in_flight")))
             if time.time() > hi and "end" not in cpu:
-                cpu["end"] = (time.time(), cpu_seconds(watch.pid))
+                cpu["end"] = (time.time(), cpu_seconds(watch.pid), _presence(router).get("samples_in"))
         final = _presence(router)
         fl.wait(60)
         watch.terminate()
@@ -342,7 +345,11 @@ def run_level(n: int, args, tmp: Path) -> dict:
     if "start" in cpu and "end" in cpu:       # cores used: the ingest process vs its assessment processes
         wall = cpu["end"][0] - cpu["start"][0]
         res["cores_used"] = {k: (cpu["end"][1][k] - cpu["start"][1][k]) / wall for k in ("ingest", "assessment")}
-        res["ingest_us_per_message"] = res["cores_used"]["ingest"] / (n / args.batch_s) * 1e6
+        # per message the watch actually took in (a starved worker falls behind the fleet's n / batch_s)
+        if cpu["start"][2] is not None and cpu["end"][2] is not None and cpu["end"][2] > cpu["start"][2]:
+            taken = (cpu["end"][2] - cpu["start"][2]) / args.batch_s
+            res["messages_in_per_s"] = taken / wall
+            res["ingest_us_per_message"] = (cpu["end"][1]["ingest"] - cpu["start"][1]["ingest"]) / taken * 1e6
     off = offsets(n)
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 3)
            if lo <= t0 + off[k] + w * HOP < hi]
@@ -373,7 +380,8 @@ def report(r: dict) -> str:
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
             f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}"
             + (f"\n        cores used: {r.get('cores_used')}; ingest {r.get('ingest_us_per_message', float('nan')):.0f} µs "
-               f"CPU per message ({r.get('encoding')} payloads, {r.get('messages_per_s', 0):.0f} messages/s)"
+               f"CPU per message ({r.get('encoding')} payloads; {r.get('messages_in_per_s', 0):.0f} of "
+               f"{r.get('messages_per_s', 0):.0f} messages/s taken in)"
                f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
                + "".join(f"\n        worker log: {x[:200]}" for x in r.get("watch_log", [])[:8])))
 
@@ -391,6 +399,9 @@ def main(argv=None) -> int:
     p.add_argument("--lead-per-loop-s", type=float, default=0.002)
     p.add_argument("--max-latency-s", type=float, default=30.0)
     p.add_argument("--encoding", choices=("json", "binary"), default="json", help="the fleet's payload encoding")
+    p.add_argument("--compare-with", default=None, metavar="CHECKOUT",
+                   help="before each level, run it with the watch of this other checkout (JSON payloads): a "
+                        "before/after in the same run")
     p.add_argument("--budget-s", type=float, default=900.0, help="stop starting levels after this long")
     p.add_argument("--executors", action="store_true", help="also time one thread vs threads vs processes")
     p.add_argument("--executors-only", action="store_true")
@@ -425,6 +436,10 @@ def main(argv=None) -> int:
         queue = list(levels)
         while queue and time.time() - start < args.budget_s:
             n = queue.pop(0)
+            if args.compare_with:               # the same level with the other checkout's watch first, JSON
+                b = run_level(n, args, Path(tmp), Path(args.compare_with).resolve(), "json")
+                out.setdefault("compared", []).append(b)
+                print(f"[watch of {args.compare_with}] " + report(b), flush=True)
             r = run_level(n, args, Path(tmp))
             results.append(r)
             print(report(r), flush=True)
