@@ -334,7 +334,11 @@ def run_level(n: int, args, tmp: Path, tree: Path = REPO, encoding: str | None =
             if time.time() > hi and "end" not in cpu:
                 cpu["end"] = (time.time(), cpu_seconds(watch.pid), _presence(router).get("samples_in"))
         final = _presence(router)
-        fl.wait(60)
+        try:
+            fl.wait(60)
+        except subprocess.TimeoutExpired:         # a fleet that fell behind its own schedule: say so, go on
+            fleet_log.append("fleet: late (still sending 60 s after the last batch was due), stopped")
+            fl.kill()
         watch.terminate()
         try:
             watch.wait(120)
@@ -383,6 +387,7 @@ def report(r: dict) -> str:
                f"CPU per message ({r.get('encoding')} payloads; {r.get('messages_in_per_s', 0):.0f} of "
                f"{r.get('messages_per_s', 0):.0f} messages/s taken in)"
                f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
+               + "".join(f"\n        {x}" for x in r.get("fleet", []))
                + "".join(f"\n        worker log: {x[:200]}" for x in r.get("watch_log", [])[:8])))
 
 
