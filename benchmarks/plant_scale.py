@@ -103,8 +103,19 @@ def fleet(port: int, n: int, t0: float, batch_s: int, duration_s: float, encodin
     start = t0 - WINDOW + off                     # loop k's first sample (its grid anchor)
     with zenoh.open(loopback_config(None, (port,), "client")) as session:
         keys = [f"plant/scale/L{k:05d}/y" for k in range(n)]
-        pubs = [session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                          encoding=zenoh.Encoding(ZENOH_ENCODINGS[encoding])) for key in keys]
+        # session.put, not a publisher declared per key: declaring slows with every key declared, and
+        # 25 000 of them kept the fleet 100 s behind its own schedule
+        # (docs/performance-notes.md#zenoh-publishing-and-subscribing)
+        label = zenoh.Encoding(ZENOH_ENCODINGS[encoding])
+
+        class _Put:
+            def __init__(self, key):
+                self.key = key
+
+            def put(self, data):
+                session.put(self.key, data, encoding=label, congestion_control=zenoh.CongestionControl.BLOCK)
+
+        pubs = [_Put(key) for key in keys]
         time.sleep(1.0)
         sent = 0
         for k in range(n):                        # history catch-up: WINDOW - off_k samples each
