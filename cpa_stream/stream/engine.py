@@ -40,6 +40,7 @@ Examples
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import queue
@@ -76,6 +77,7 @@ from cpa_stream.stream.workers import Executor
 __all__ = ["Pipeline"]
 
 log = logging.getLogger(__name__)
+_MAX_RECEIVED = 100_000   #: receive times kept for windows waiting for their result
 
 
 class _Unit:
@@ -90,6 +92,7 @@ class _Unit:
                                       ar_role="y" if cfg.kind == "loop" else None, ar_order=cfg.order)
         self.required = required_roles(cfg)
         self.incomplete = 0
+        self.last_receive_ns: int | None = None   # wall-clock receive time of the unit's latest message
 
 
 class Pipeline:
@@ -120,14 +123,14 @@ class Pipeline:
         self.config = config
         self.results: queue.SimpleQueue = queue.SimpleQueue()
         self.events: queue.SimpleQueue = queue.SimpleQueue()
-        self._on_result = on_result or self.results.put
+        self._hand_on = on_result or self.results.put
+        self._received: dict[tuple[str, int], int] = {}   # (unit, window) -> receive time of the message completing it
         self._on_event = on_event or self.events.put
         self._assess = assess or default_assess
-        self._units = {u.name: _Unit(u) for u in config.units}
+        self._units: dict[str, _Unit] = {}
         self._routes: dict[str, list[tuple[_Unit, str]]] = {}
-        for unit in self._units.values():
-            for role, topic in unit.cfg.signals.items():
-                self._routes.setdefault(topic, []).append((unit, role))
+        for u in config.units:
+            self._add(u)
         self._lock = threading.Lock()
         self.bad_messages = 0
         self.unknown_topics: Counter = Counter()
@@ -137,6 +140,96 @@ class Pipeline:
             functools.partial(run_window, assess=self._assess), self._on_result, on_event=self._scheduler_event,
             max_backlog=d.max_backlog, backlog=d.backlog, mode=mode, key=_window_of,
             limits={u.name: (u.max_backlog, u.backlog) for u in config.units}, workers=workers, executor=executor)
+
+    # ------------------------------------------------------------ units
+    def _add(self, cfg: LoopConfig | GroupConfig, routed: bool = True) -> None:
+        unit = self._units[cfg.name] = _Unit(cfg)
+        if routed:
+            self._route(unit)
+
+    def _route(self, unit: _Unit) -> None:
+        for role, topic in unit.cfg.signals.items():
+            routes = self._routes.setdefault(topic, [])
+            if not any(u is unit for u, _ in routes):
+                routes.append((unit, role))
+
+    def add_units(self, units, *, routed: bool = True) -> None:
+        """Start assessing ``units`` (loop / group configs) from their next sample on (a fleet worker's takeover).
+
+        A unit already present is left as it is. Its aligner starts empty. With
+        ``routed=False`` messages on its topics do not reach it yet: feed its
+        history with :meth:`feed_units`, then :meth:`route` it, so that samples of
+        a topic another unit already reads go to the new one in time order.
+        """
+        with self._lock:
+            for cfg in units:
+                if cfg.name not in self._units:
+                    self._add(cfg, routed)
+                    self._scheduler.set_limit(cfg.name, (cfg.max_backlog, cfg.backlog))
+
+    def route(self, names) -> None:
+        """From now on, messages on the topics of ``names`` reach them (see :meth:`add_units`)."""
+        with self._lock:
+            for name in names:
+                if name in self._units:
+                    self._route(self._units[name])
+
+    def feed_units(self, names, topic: str, samples) -> None:
+        """:meth:`feed`, to the units ``names`` only (their history; bad payloads counted the same way)."""
+        with self._lock:
+            self._deliver(topic, samples, [(self._units[n], role) for n in names if n in self._units
+                                           for role, t in self._units[n].cfg.signals.items() if t == topic])
+
+    def _deliver(self, topic: str, samples, targets: list[tuple[_Unit, str]],
+                 receive_time_ns: int | None = None) -> None:
+        """Decode one message and ingest it into ``targets`` (call under the lock); a bad payload is counted."""
+        try:
+            checked = isinstance(samples, bytes | bytearray | memoryview | str)   # decode_samples checks them
+            t, v, q = self._unpack(samples)
+            for unit, role in targets:
+                if receive_time_ns is not None:
+                    unit.last_receive_ns = int(receive_time_ns)
+                self._ingest(unit, role, t, v, q, checked)
+        except PayloadError as exc:
+            self.bad_messages += 1
+            self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+
+    def remove_units(self, names) -> dict[str, int]:
+        """Stop assessing ``names``: their pending rows and queued windows are dropped (another worker took them).
+
+        Returns ``{name: windows dropped from the queue}``; a window being assessed
+        right now still reaches ``on_result`` (the caller's fence decides whether it
+        is published). Samples for their topics count as unknown afterwards, so a
+        caller that gives loops away also stops routing their topics here.
+        """
+        dropped = {}
+        with self._lock:
+            for name in names:
+                unit = self._units.pop(name, None)
+                if unit is None:
+                    continue
+                for role, topic in unit.cfg.signals.items():
+                    left = [r for r in self._routes.get(topic, []) if r[0] is not unit]
+                    if left:
+                        self._routes[topic] = left
+                    else:
+                        self._routes.pop(topic, None)
+                dropped[name] = self._scheduler.discard(name)
+                for key in [k for k in self._received if k[0] == name]:
+                    del self._received[key]
+        return dropped
+
+    def has_unit(self, name: str) -> bool:
+        with self._lock:
+            return name in self._units
+
+    # ------------------------------------------------------------ results
+    def _on_result(self, result: WindowResult) -> None:
+        """Hand a result on, with the receive time of the message that completed its window (live sources)."""
+        received = self._received.pop((result.loop, result.window), None)
+        if received is not None:
+            result = dataclasses.replace(result, receive_time_ns=received)
+        self._hand_on(result)
 
     # ------------------------------------------------------------ events
     def _emit(self, kind: str, loop: str | None, message: str, **data: Any) -> None:
@@ -156,7 +249,9 @@ class Pipeline:
 
         Never waits for an assessment. Bad payloads and unknown topics are
         counted and reported as events, never raised: a live feed must survive them.
-        ``receive_time_ns`` is accepted for adapters' symmetry; alignment uses plant time only.
+        ``receive_time_ns`` (wall clock, from a live source or a recorded log) never moves
+        alignment, which uses plant time only; a window's result carries the receive time
+        of the message that completed it (:attr:`WindowResult.receive_time_ns`).
         """
         with self._lock:
             routes = self._routes.get(topic)
@@ -166,14 +261,7 @@ class Pipeline:
                     self._emit("unknown_topic", None, f"topic {topic!r} belongs to no configured loop (ignored, counted)",
                                topic=topic)
                 return
-            try:
-                checked = isinstance(samples, bytes | bytearray | memoryview | str)   # decode_samples checks them
-                t, v, q = self._unpack(samples)
-                for unit, role in routes:
-                    self._ingest(unit, role, t, v, q, checked)
-            except PayloadError as exc:
-                self.bad_messages += 1
-                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+            self._deliver(topic, samples, routes, receive_time_ns)
 
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
@@ -207,6 +295,10 @@ class Pipeline:
                                f"window {snap.index} has invalid rows: {snap.invalid}; marked, not assessed",
                                window=snap.index, invalid=snap.invalid)
                 seed = window_seed(unit.cfg.seed, unit.cfg.name, snap.start_index)
+                if unit.last_receive_ns is not None:
+                    if len(self._received) >= _MAX_RECEIVED:    # results the scheduler dropped never come back
+                        self._received.pop(next(iter(self._received)))
+                    self._received[(unit.cfg.name, snap.index)] = unit.last_receive_ns
                 self._scheduler.submit(unit.cfg.name, WindowJob(unit.cfg, snap, seed))
             if unit.windows.dropped > dropped:
                 self._emit("window_dropped", unit.cfg.name, "grid restarted: the window being filled was dropped",

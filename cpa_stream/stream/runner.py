@@ -8,7 +8,9 @@ what it hands out:
   ``window``, ``complete``, ``seed``, ``point``, ``error`` and the pipeline's
   flags merged into ``flags``), logged to the Rerun sink (``log_window``, with the
   ε–dither correlation as ``log_xcorr``), published on the results bus, and kept
-  for ``--json`` and the summary;
+  for ``--json`` and the summary; where the source gives receive times (a live bus, a
+  recorded log) the window is also on the ``wall_time`` timeline at the receive time of
+  the message that completed it, and so are events and the tapped signals;
 * each :class:`~cpa_stream.stream.PipelineEvent` is counted by kind and written
   to the ``events`` TextLog at its plant time (the first ``max_event_logs``; past
   that, one line says how many more were counted but not logged), so gaps, bad
@@ -28,8 +30,8 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Collection, Iterable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -42,7 +44,7 @@ from cpa_stream.assess.verdict import XI_ALARM, band, verdict
 from cpa_stream.diagnostics.diagnosis import share_oscillations
 from cpa_stream.stream.records import json_safe, window_record
 
-__all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table"]
+__all__ = ["StreamRunner", "RunResult", "LoopSummary", "summary_table", "loop_summaries"]
 
 log = logging.getLogger(__name__)
 SUMMARY_EVERY_S = 2.0  #: wall seconds between plant-summary updates in a live recording (at least)
@@ -136,6 +138,28 @@ def summary_table(rows: Sequence[LoopSummary], band_method: str | None = None) -
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(line, widths)).rstrip() for line in [head, *body])
 
 
+def loop_summaries(config: PipelineConfig, windows: dict[str, list[dict]], *, band_method: str | None = None,
+                   xi_alarm: float = XI_ALARM) -> tuple[LoopSummary, ...]:
+    """One :class:`LoopSummary` per configured loop from its window records (oscillations shared plant-wide)."""
+    latest = {u.name: next((r["diagnosis"] for r in reversed(windows.get(u.name, [])) if r.get("diagnosis")), None)
+              for u in config.loops}
+    shared = share_oscillations(latest)
+    rows = []
+    for u in config.loops:
+        recs = windows.get(u.name, [])
+        assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
+        last = assessed[-1] if assessed else (recs[-1] if recs else None)
+        h = (last or {}).get("harris") or {}
+        st = (last or {}).get("settling_time") or {}
+        ci = lambda d: tuple(band(d, band_method))  # noqa: E731
+        factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
+        rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
+                                verdict(last, xi_alarm=xi_alarm, band_method=band_method),
+                                service_factor=sum(factors) / len(factors) if factors else None,
+                                diagnosis=shared.get(u.name)))
+    return tuple(rows)
+
+
 class StreamRunner:
     """Pipeline plus its outputs (see the module docstring).
 
@@ -167,32 +191,43 @@ class StreamRunner:
     def __init__(self, config: PipelineConfig, *, sink=None, bus=None, mode: Literal["thread", "inline"] = "thread",
                  assess=None, tap_signals: bool = False, band_method: str | None = None,
                  xi_alarm: float = XI_ALARM, max_event_logs: int = 10_000, max_first_events: int = 200,
-                 on_record: Callable[[str, dict], None] | None = None, workers: int = 1):
+                 on_record: Callable[[str, dict], None] | None = None, workers: int = 1,
+                 active: Collection[str] | None = None):
         self.config, self.sink, self.bus = config, sink, bus
         self.band_method, self.xi_alarm = band_method, xi_alarm
         self.max_event_logs, self.max_first_events = max_event_logs, max_first_events
         self._on_record = on_record
         self._lock = threading.RLock()          # serialises sink / bookkeeping across worker and feed threads
-        self.windows: dict[str, list[dict]] = {u.name: [] for u in config.units}
+        self._by_name = {u.name: u for u in config.units}
+        running = config if active is None else replace(
+            config, loops=[u for u in config.loops if u.name in active],
+            groups=[g for g in config.groups if g.name in active])
+        self.windows: dict[str, list[dict]] = {u.name: [] for u in running.units}
         self.event_counts: Counter = Counter()
         self.first_events: list[dict] = []
         self._logged_events = 0
-        self._latest: dict[str, dict | None] = {u.name: None for u in config.loops}
+        self._latest: dict[str, dict | None] = {u.name: None for u in running.loops}
         self._summary_due = 0.0  # monotonic time of the next plant-summary update in the recording
         self._grid: dict[str, tuple[float, float, int, float]] = {}  # loop -> (t0_s, ts_s, hop, span_s) once known
         self._tap: dict[str, list[Samples]] | None = None
+        self._tap_rx: dict[str, list[int | None]] = {}   # receive time of each tapped message
+        self._last_receive_ns: int | None = None           # of the latest message fed
+        self._wall: dict[str, int] = {}                      # loop -> receive time of its latest logged window
         if tap_signals:
             self._tap = {}
             self._tap_roles = {t: (u.name, role) for u in config.loops for role, t in u.signals.items()}
         parallel = workers > 1
-        self.pipeline = Pipeline(config, assess=assess, on_result=self._on_result, on_event=self._on_event,
+        self.pipeline = Pipeline(running, assess=assess, on_result=self._on_result, on_event=self._on_event,
                                  mode="thread" if parallel else mode, workers=workers,
                                  executor="process" if parallel else "thread")
         self.closed = False
 
     # ------------------------------------------------------------ input
     def feed(self, topic: str, data, receive_time_ns: int | None = None) -> None:
-        """What a source hands over: payload bytes (or decoded samples) of one message."""
+        """What a source hands over: payload bytes (or decoded samples) of one message, and its
+        wall-clock receive time where the source has one (never invented: ``None`` otherwise)."""
+        if receive_time_ns is not None:
+            self._last_receive_ns = int(receive_time_ns)
         if self._tap is not None and topic in self._tap_roles and isinstance(data, bytes | bytearray):
             try:
                 data = decode_samples(bytes(data))
@@ -201,7 +236,22 @@ class StreamRunner:
             else:
                 with self._lock:
                     self._tap.setdefault(topic, []).append(data)
+                    self._tap_rx.setdefault(topic, []).append(receive_time_ns)
         self.pipeline.feed(topic, data, receive_time_ns)
+
+    def add_loops(self, names: Iterable[str], *, routed: bool = True) -> None:
+        """Start assessing configured loops/groups ``names`` (a fleet worker's takeover; see Pipeline.add_units)."""
+        units = [self._by_name[n] for n in names]
+        with self._lock:
+            for u in units:
+                self.windows.setdefault(u.name, [])
+                if u.kind == "loop":
+                    self._latest.setdefault(u.name, None)
+        self.pipeline.add_units(units, routed=routed)
+
+    def remove_loops(self, names: Iterable[str]) -> dict[str, int]:
+        """Stop assessing ``names`` (given away); their windows so far stay in the summary."""
+        return self.pipeline.remove_units(list(names))
 
     # ------------------------------------------------------------ outputs
     def _on_result(self, result: WindowResult) -> None:
@@ -212,10 +262,13 @@ class StreamRunner:
                 self._learn_grid(result)
             if self.sink is not None:
                 if result.kind == "loop":
-                    self.sink.log_window(result.loop, rec, result.window)
+                    wall = result.receive_time_ns
+                    self.sink.log_window(result.loop, rec, result.window, wall_time_ns=wall)
+                    if wall is not None:
+                        self._wall[result.loop] = wall
                     if rec.get("harris"):
                         self._latest[result.loop] = rec
-                    self._log_summary(rec, result.window)
+                    self._log_summary(rec, result.window, wall_time_ns=wall)
                 if result.xcorr is not None:
                     self._log_xcorr(result)
         if self.bus is not None:
@@ -231,7 +284,7 @@ class StreamRunner:
         """The loop's sample grid, from its first window: then an event's window or row index has a plant time."""
         if result.loop in self._grid:
             return
-        unit = next((u for u in self.config.units if u.name == result.loop), None)
+        unit = self._by_name.get(result.loop)
         ts = float(getattr(unit, "ts_s", 0.0) or 0.0)
         if unit is not None and ts > 0 and math.isfinite(result.start_s) and math.isfinite(result.end_s):
             span = result.end_s - result.start_s       # the records' own convention for a window's end
@@ -253,7 +306,8 @@ class StreamRunner:
             return grid[0] + start * grid[1]
         return None
 
-    def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False) -> None:
+    def _log_summary(self, rec: dict | None, window: int | None, *, force: bool = False,
+                     wall_time_ns: int | None = None) -> None:
         """The worst-first plant ranking, refreshed at most every SUMMARY_EVERY_S (O(loops) each time);
         the final one (``force``) re-opens the recording on the worst loop."""
         now = time.monotonic()
@@ -261,7 +315,7 @@ class StreamRunner:
             return
         try:
             self.sink.log_summary(self._latest, window=window, plant_time_s=None if rec is None else rec.get("end_s"),
-                                  reopen=force)
+                                  wall_time_ns=wall_time_ns, reopen=force)
         except Exception:  # the recording must not stop the assessment
             log.exception("logging the plant summary failed")
         took = time.monotonic() - now
@@ -270,13 +324,13 @@ class StreamRunner:
     def _log_xcorr(self, result: WindowResult) -> None:
         x = result.xcorr
         r = np.asarray(x.r, dtype=float)
-        unit = next(u for u in self.config.units if u.name == result.loop)
+        unit = self._by_name[result.loop]
         eps_roles = ["eps"] if unit.kind == "loop" else [k for k in unit.signals if k.startswith("eps:")]
         for i, eps in enumerate(eps_roles[: r.shape[0]]):
             for j, dither in enumerate(result.xcorr_inputs[: r.shape[1]]):
                 name = lambda s: s.replace(":", "")  # noqa: E731  (entity path parts stay plain)
                 self.sink.log_xcorr(result.loop, name(eps), name(dither), np.nan_to_num(r[i, j]), float(x.band),
-                                    index=result.window)
+                                    index=result.window, wall_time_ns=result.receive_time_ns)
 
     def _on_event(self, ev: PipelineEvent) -> None:
         with self._lock:
@@ -291,7 +345,7 @@ class StreamRunner:
                 window = ev.data.get("window")
                 self.sink.log_event(f"{ev.kind}: {where}{ev.message}", level=level,
                                     window=window if isinstance(window, int) else None,
-                                    plant_time_s=self._event_time(ev))
+                                    plant_time_s=self._event_time(ev), wall_time_ns=self._last_receive_ns)
             elif self._logged_events == self.max_event_logs:
                 self.sink.log_event(f"more than {self.max_event_logs} events: the rest are counted in the summary "
                                     "only", level="warning")
@@ -299,24 +353,10 @@ class StreamRunner:
 
     # ------------------------------------------------------------ end
     def summary(self) -> tuple[LoopSummary, ...]:
-        rows = []
         with self._lock:
-            latest = {u.name: next((r["diagnosis"] for r in reversed(self.windows.get(u.name, []))
-                                    if r.get("diagnosis")), None) for u in self.config.loops}
-            shared = share_oscillations(latest)
-            for u in self.config.loops:
-                recs = self.windows.get(u.name, [])
-                assessed = [r for r in recs if r.get("harris") and r["harris"].get("xi") is not None]
-                last = assessed[-1] if assessed else (recs[-1] if recs else None)
-                h = (last or {}).get("harris") or {}
-                st = (last or {}).get("settling_time") or {}
-                ci = lambda d: tuple(band(d, self.band_method))  # noqa: E731
-                factors = [r["service_factor"] for r in recs if r.get("service_factor") is not None]
-                rows.append(LoopSummary(u.name, len(recs), len(assessed), h.get("xi"), ci(h), st.get("value"), ci(st),
-                                        verdict(last, xi_alarm=self.xi_alarm, band_method=self.band_method),
-                                        service_factor=sum(factors) / len(factors) if factors else None,
-                                        diagnosis=shared.get(u.name)))
-        return tuple(rows)
+            ran = [u for u in self.config.loops if u.name in self.windows]   # a fleet worker: the loops it held
+            return loop_summaries(replace(self.config, loops=ran, groups=[]), self.windows, band_method=self.band_method,
+                                  xi_alarm=self.xi_alarm)
 
     def close(self, extra: dict[str, Any] | None = None) -> RunResult:
         """Flush the pipeline (end of data: pending rows become the last windows), close outputs, report."""
@@ -326,8 +366,11 @@ class StreamRunner:
             if self.sink is not None:
                 with self._lock:
                     self._log_tap()
-                    last = max((r for r in self._latest.values() if r), key=lambda r: r["end_s"], default=None)
-                    self._log_summary(last, None if last is None else last.get("window"), force=True)
+                    loop = max((k for k, r in self._latest.items() if r), key=lambda k: self._latest[k]["end_s"],
+                               default=None)
+                    last = None if loop is None else self._latest[loop]
+                    self._log_summary(last, None if last is None else last.get("window"), force=True,
+                                      wall_time_ns=self._wall.get(loop))
                     self.sink.close()
         stats = self.pipeline.stats()
         return RunResult(self.summary(), {k: list(v) for k, v in self.windows.items()}, stats,
@@ -340,4 +383,8 @@ class StreamRunner:
             loop, role = self._tap_roles[topic]
             s = Samples.concatenate(parts)
             order = np.argsort(s.t, kind="stable")
-            self.sink.log_signal(loop, role, s.t[order], s.v[order])
+            rx = self._tap_rx.get(topic, [])
+            wall = None                      # each sample at its message's receive time, where all have one
+            if len(rx) == len(parts) and all(x is not None for x in rx):
+                wall = np.repeat(np.asarray(rx, dtype=np.int64), [len(p.t) for p in parts])[order]
+            self.sink.log_signal(loop, role, s.t[order], s.v[order], wall_time_ns=wall)

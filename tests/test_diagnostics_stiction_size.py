@@ -1,0 +1,134 @@
+"""The (S, J) Hammerstein fit against valves with a known truth, and no estimate on a healthy valve."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from cpa_stream.diagnostics.diagnosis import diagnose_window
+from cpa_stream.diagnostics.stiction import detect_stiction
+from cpa_stream.diagnostics.stiction_size import fit_stiction_size, replay_valve
+from cpa_stream.errors import InvalidParameterError
+from cpa_stream.sim.stiction import ValveState, apply_stiction, simulate_valve_loop
+
+
+def test_replay_matches_the_simulator_valve_once_in_step():
+    op = 10 * np.sin(2 * np.pi * np.arange(400) / 100)
+    out = replay_valve(op, [4.0, 2.0], [1.0, 0.0])
+    for row, (s, j) in zip(out, ((4.0, 1.0), (2.0, 0.0))):
+        np.testing.assert_allclose(row[100:], apply_stiction(op, s, j)[100:])
+
+
+def test_valve_state_broadcasts_over_candidates():
+    v = ValveState(np.array([1.0, 3.0]), np.array([0.0, 0.0]))
+    steps = [v(x).tolist() for x in (0.0, 2.0, 2.5)]
+    assert steps == [[0.0, 0.0], [1.5, 0.0], [2.0, 0.0]]
+
+
+def _open_loop(s, j, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(3000)
+    op = 3 * np.sin(2 * np.pi * t / 80) + 0.05 * np.cumsum(rng.standard_normal(t.size)) + 0.05 * rng.standard_normal(t.size)
+    a = np.exp(-0.1)                                       # e^{−2s}/(10s+1) at Ts = 1 s
+    pv = signal.lfilter([0, 0, 0, 1 - a], [1, -a], apply_stiction(op, s, j))
+    return op, pv + 0.03 * signal.lfilter([1], [1, -0.8], rng.standard_normal(t.size))
+
+
+@pytest.mark.parametrize("s, j", [(3.0, 1.5), (2.0, 1.0), (3.0, 0.6)])
+def test_open_loop_recovers_s_and_j(s, j):
+    fit = fit_stiction_size(*_open_loop(s, j), segments=0)
+    assert fit.estimable
+    assert fit.s == pytest.approx(s, rel=0.06) and fit.j == pytest.approx(j, abs=0.1 * s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("s, j", [(3.0, 1.5), (2.0, 0.4)])
+def test_closed_loop_s_within_a_few_percent_and_intervals_bracket_it(s, j):
+    d = simulate_valve_loop(s, j, 3000, seed=3, walk_std=0.005)
+    fit = fit_stiction_size(d["op"][0], d["pv"][0])
+    assert fit.estimable and fit.s == pytest.approx(s, rel=0.08)
+    assert fit.s_interval[0] <= fit.s <= fit.s_interval[1] and fit.j_interval[0] <= fit.j <= fit.j_interval[1]
+    assert 0.0 <= fit.j <= fit.s and len(fit.j_segments) == 3
+    assert "S ≈" in fit.describe() and fit.to_dict()["j_interval"][1] >= fit.j
+
+
+def test_healthy_valve_gets_no_estimate():
+    d = simulate_valve_loop(0.0, 0.0, 3000, seed=4, walk_std=0.005)
+    fit = fit_stiction_size(d["op"][0], d["pv"][0], segments=0)
+    assert not fit.estimable and np.isnan(fit.j) and "linear" in fit.reason
+    r = detect_stiction(d["op"][0], d["pv"][0], d["sp"][0])
+    assert not r.likely and r.size is None and r.to_dict()["size"] is None
+
+
+def test_estimate_reaches_the_diagnosis_item_and_its_json():
+    d = simulate_valve_loop(3.0, 1.5, 3000, seed=0, walk_std=0.005)
+    diag = diagnose_window(d["pv"][0], op=d["op"][0], sp=d["sp"][0], delay_samples=3)
+    item = next(i for i in diag.items if i.code in ("stiction", "stiction_possible"))
+    assert item.estimate is not None and item.estimate.estimable and "J ≈" in item.message
+    js = next(i for i in diag.to_dict()["items"] if i["code"] == item.code)
+    assert js["estimate"]["s"] == pytest.approx(3.0, rel=0.08)
+    assert set(js["estimate"]) >= {"s", "j", "s_interval", "j_interval", "lr_linear", "method"}
+    assert all("estimate" not in i for i in diag.to_dict()["items"] if i["code"] != item.code)
+
+
+def test_bad_input_is_named():
+    with pytest.raises(InvalidParameterError, match="op, pv: expected two 1-D finite arrays"):
+        fit_stiction_size(np.zeros(100), np.zeros(100))
+    assert fit_stiction_size(np.zeros(300), np.arange(300.0)).reason == "the OP does not move"
+
+
+def _half_cycle_fits_loop(x, z):
+    """The per-half-cycle loop the vectorised He fit replaced (reference)."""
+    out = []
+    for a, b in zip(z[:-1], z[1:]):
+        k = np.arange(int(np.ceil(a)), int(np.floor(b)) + 1)
+        if k.size < 4:
+            continue
+        seg, s = x[k], (k - a) / (b - a)
+        sine = np.sin(np.pi * s)
+        peak = s[np.argmax(np.abs(seg))]
+        tri = np.where(s <= peak, s / max(peak, 1e-9), (1 - s) / max(1 - peak, 1e-9))
+        mse = [float(np.mean((seg - (sh @ seg) / (sh @ sh) * sh) ** 2)) for sh in (sine, tri)]
+        out.append((mse[0], mse[1], float(np.max(np.abs(seg)))))
+    return np.array(out).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_vectorised_half_cycle_fits_equal_the_loop(seed):
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    from cpa_stream.diagnostics.stiction import _half_cycle_fits
+    x = signal.lfilter([1], [1, -1.6, 0.8], np.random.default_rng(seed).standard_normal(3000))
+    z = zero_crossings(x - x.mean())
+    np.testing.assert_allclose(_half_cycle_fits(x - x.mean(), z), _half_cycle_fits_loop(x - x.mean(), z),
+                               rtol=1e-9, atol=1e-12)
+
+
+def _zero_crossings_loop(x, hysteresis):
+    """The per-sample loop the vectorised hysteresis crossings replaced (reference)."""
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    raw = zero_crossings(x)
+    out, state, first, ri = [], None, None, 0
+    for b in np.flatnonzero(np.abs(x) > hysteresis):
+        sign = x[b] > 0
+        if state is None:
+            state = sign
+        elif sign != state:
+            lo = ri
+            while ri < raw.size and raw[ri] < b:
+                ri += 1
+            seg = raw[lo:ri]
+            seg = seg[seg > first] if first is not None else seg
+            if seg.size:
+                out.append(0.5 * (seg[0] + seg[-1]))
+            state = sign
+        first = b
+        while ri < raw.size and raw[ri] < b:
+            ri += 1
+    return np.asarray(out, dtype=float)
+
+
+@pytest.mark.parametrize("seed, h", [(0, 0.1), (1, 0.5), (2, 1.0), (3, 0.0001)])
+def test_vectorised_hysteresis_crossings_equal_the_loop(seed, h):
+    from cpa_stream.diagnostics.oscillation import zero_crossings
+    x = signal.lfilter([1], [1, -0.9], np.random.default_rng(seed).standard_normal(2000))
+    np.testing.assert_allclose(zero_crossings(x, hysteresis=h), _zero_crossings_loop(x, h))
