@@ -34,7 +34,7 @@ from typing import IO, NamedTuple
 from mcap.records import Channel, Message, Metadata
 
 from cpa_stream.errors import DataFileError, PayloadError
-from cpa_stream.payload import Samples, decode_samples
+from cpa_stream.payload import MCAP_ENCODINGS, Samples, decode_samples
 
 from recorders.mcap_log import LOG_TIME_METADATA
 from replay.mcap_scan import RecordScan, SkippedRange
@@ -46,8 +46,9 @@ __all__ = ["RawMessage", "ReadReport", "McapLogReader", "iter_samples", "iter_ra
 MAX_REASONS = 5
 #: 2000-01-01T00:00:00Z: a ``log_time`` before it is no wall clock (a synthetic log counts from plant time 0)
 WALL_CLOCK_FROM_NS = 946_684_800 * 10**9
-#: Message encodings whose payloads ``replay`` and ``assess`` both decode (the JSON samples of docs/formats.md#sample-payload).
-ACCEPTED_ENCODINGS = frozenset({"json"})
+#: Message encodings whose payloads ``replay`` and ``assess`` both decode (the JSON samples of
+#: docs/formats.md#sample-payload and their binary form, docs/formats.md#binary-payload).
+ACCEPTED_ENCODINGS = frozenset(MCAP_ENCODINGS.values())
 
 
 class RawMessage(NamedTuple):
@@ -221,7 +222,7 @@ class McapLogReader:
                 self._bad(msg, f"message encoding {msg.encoding!r} is not one of {sorted(ACCEPTED_ENCODINGS)}")
                 continue
             try:
-                s = decode_samples(msg.data)
+                s = decode_samples(msg.data, encoding=msg.encoding)
             except PayloadError as exc:
                 self._bad(msg, str(exc))
                 continue

@@ -515,7 +515,7 @@ class ShardWorker:
     def _stats(self) -> dict[str, Any]:
         if self.runner is None:
             return {}
-        return {**pipeline_counts(self.runner.pipeline.stats()), "history_samples": self.history_samples,
+        return {**pipeline_counts(self.runner.pipeline.totals()), "history_samples": self.history_samples,
                 "foreign_messages": self.filter.foreign if self.filter is not None else 0,
                 "trimmed_samples": self._sink.trimmed if self._sink is not None else 0}
 

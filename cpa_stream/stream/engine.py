@@ -53,6 +53,7 @@ import numpy as np
 
 from cpa_stream.config import GroupConfig, LoopConfig, PipelineConfig
 from cpa_stream.errors import PayloadError
+from cpa_stream.payload import decode_samples
 from cpa_stream.stream.alignment import (
     BAD_QUALITY,
     MISSING,
@@ -183,11 +184,12 @@ class Pipeline:
                  receive_time_ns: int | None = None) -> None:
         """Decode one message and ingest it into ``targets`` (call under the lock); a bad payload is counted."""
         try:
+            checked = isinstance(samples, bytes | bytearray | memoryview | str)   # decode_samples checks them
             t, v, q = self._unpack(samples)
             for unit, role in targets:
                 if receive_time_ns is not None:
                     unit.last_receive_ns = int(receive_time_ns)
-                self._ingest(unit, role, t, v, q)
+                self._ingest(unit, role, t, v, q, checked)
         except PayloadError as exc:
             self.bad_messages += 1
             self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
@@ -264,8 +266,6 @@ class Pipeline:
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
         if isinstance(samples, bytes | bytearray | memoryview | str):
-            from cpa_stream.payload import decode_samples
-
             samples = decode_samples(bytes(samples) if not isinstance(samples, str) else samples.encode())
         if hasattr(samples, "t") and hasattr(samples, "v"):
             return samples.t, samples.v, getattr(samples, "q", None)
@@ -273,8 +273,8 @@ class Pipeline:
             return samples[0], samples[1], samples[2] if len(samples) == 3 else None
         raise PayloadError(f"samples: expected Samples, (t, v[, q]) or payload bytes, got {type(samples).__name__}")
 
-    def _ingest(self, unit: _Unit, role: str, t, v, q) -> None:
-        blocks = unit.aligner.add(role, t, v, q)
+    def _ingest(self, unit: _Unit, role: str, t, v, q, checked: bool = False) -> None:
+        blocks = unit.aligner.add_samples(role, t, v, q) if checked else unit.aligner.add(role, t, v, q)
         self._drain_notes(unit)
         self._push(unit, blocks)
 
@@ -341,6 +341,22 @@ class Pipeline:
         with self._lock:                 # counters change under feed(); copy them consistently
             return self._stats_locked()
 
+    def totals(self) -> dict[str, Any]:
+        """:meth:`stats` without its per-loop table: what a worker's presence document needs, at a fraction
+        of the cost at plant scale (no dict per loop)."""
+        with self._lock:
+            return self._totals_locked(sum(sum(u.aligner.stats.samples.values()) for u in self._units.values()))
+
+    def _totals_locked(self, samples_in: int) -> dict[str, Any]:
+        s = self._scheduler
+        return {
+            "bad_messages": self.bad_messages, "unknown_topics": dict(self.unknown_topics), "samples_in": samples_in,
+            "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
+                        "incomplete": sum(u.incomplete for u in self._units.values())},
+            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
+            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
+        }
+
     def _stats_locked(self) -> dict[str, Any]:
         loops = {}
         for name, unit in self._units.items():
@@ -352,15 +368,8 @@ class Pipeline:
                 "windows": unit.windows.emitted, "windows_incomplete": unit.incomplete,
                 "windows_dropped": unit.windows.dropped,
             }
-        s = self._scheduler
-        return {
-            "loops": loops, "bad_messages": self.bad_messages, "unknown_topics": dict(self.unknown_topics),
-            "samples_in": sum(sum(v["samples_in"].values()) for v in loops.values()),
-            "windows": {"submitted": s.submitted, "assessed": s.completed, "skipped": s.skipped, "failed": s.failed,
-                        "incomplete": sum(u.incomplete for u in self._units.values())},
-            "queue_depth": s.depth, "max_queue_depth": s.max_depth, "in_flight": s.in_flight,
-            "workers": {"count": s.workers, "executor": s.executor, "pool_restarts": s.pool_restarts},
-        }
+        return {"loops": loops,
+                **self._totals_locked(sum(sum(v["samples_in"].values()) for v in loops.values()))}
 
 
 def _window_of(job: WindowJob) -> int:
