@@ -280,7 +280,7 @@ def test_replay_skips_the_encodings_assess_skips(tmp_path, loops):
     a = cli("assess", log, "--config", loops, "--quiet")
     b = cli("replay", log, "--config", loops, "--save", tmp_path / "r.rrd")
     assert a.returncode == 2 and "no readable samples" in a.stderr and "'cbor'" in a.stderr
-    assert b.returncode == 3 and "20 message(s) in an encoding other than json skipped" in _partial_line(b.stderr)
+    assert b.returncode == 3 and "20 message(s) in an encoding other than cpa-samples, json skipped" in _partial_line(b.stderr)
     assert "no window" in _partial_line(b.stderr)
 
 
