@@ -84,6 +84,14 @@ class KeyedResults:
         self.results[key] = result
         return True
 
+    def resume(self, load: Callable[..., Any] | None) -> list[Hashable]:
+        """File what ``load(*key)`` already holds (a chunk store; None: nothing), return the keys still to run."""
+        if load is not None:
+            for key in self.expected:
+                if key not in self.results and (got := load(*key)) is not None:
+                    self.add(key, got)
+        return self.missing()
+
     def missing(self) -> list[Hashable]:
         return [k for k in self.expected if k not in self.results]
 

@@ -340,8 +340,8 @@ def bca_interval(estimate: float, replicates, level: float, *, acceleration=None
     return (order_statistic(reps, a1, "lower"), order_statistic(reps, a2, "upper"))
 
 
-def _fdb_roots(estimate: float, replicates, inner, transform):
-    """``(û, sorted R*, sorted R**)`` on the scale ``g`` (pairs with both levels finite for ``R**``)."""
+def _fdb_levels(estimate: float, replicates, inner, transform):
+    """``(û, u*, u**, finite u*, both finite)`` on the scale ``g`` of ``transform`` (checks ``inner``)."""
     if inner is None:
         raise InvalidParameterError("inner: the fdb_* methods need the second-level replicates (one per "
                                     "first-level replicate), got None")
@@ -353,7 +353,12 @@ def _fdb_roots(estimate: float, replicates, inner, transform):
     u_hat = float(g(estimate))
     u1, u2 = g(reps), g(inn)
     ok1 = np.isfinite(u1)
-    ok2 = ok1 & np.isfinite(u2)
+    return u_hat, u1, u2, ok1, ok1 & np.isfinite(u2)
+
+
+def _fdb_roots(estimate: float, replicates, inner, transform):
+    """``(û, sorted R*, sorted R**)`` on the scale ``g`` (pairs with both levels finite for ``R**``)."""
+    u_hat, u1, u2, ok1, ok2 = _fdb_levels(estimate, replicates, inner, transform)
     r1, r2 = np.sort(u1[ok1] - u_hat), np.sort(u2[ok2] - u1[ok2])
     if r1.size < 2 or r2.size < 2:
         raise InsufficientDataError(f"inner: at least 2 finite first- and second-level replicates are needed, "
@@ -420,18 +425,8 @@ def fdb_grid_log_interval(estimate: float, replicates, level: float, *, inner=No
     >>> fdb_grid_log_interval(2.0, reps, 0.95, inner=inner) == basic_log_interval(2.0, reps, 0.95)
     True
     """
-    if inner is None:
-        raise InvalidParameterError("inner: the fdb_* methods need the second-level replicates (one per "
-                                    "first-level replicate), got None")
     g, ginv = TRANSFORMS["xi"] if transform is None else transform
-    reps = np.asarray(replicates, dtype=float).ravel()
-    inn = np.asarray(inner, dtype=float).ravel()
-    if inn.shape != reps.shape:
-        raise InvalidParameterError(f"inner: expected shape {reps.shape} (one per replicate), got {inn.shape}")
-    u_hat = float(g(estimate))
-    u1, u2 = g(reps), g(inn)
-    ok1 = np.isfinite(u1)
-    ok2 = ok1 & np.isfinite(u2)
+    u_hat, u1, u2, ok1, ok2 = _fdb_levels(estimate, replicates, inner, (g, ginv))
     r1 = np.sort(u1[ok1] - u_hat)
     x, r2 = u1[ok2] - u_hat, u2[ok2] - u1[ok2]
     if r1.size < 2 or r2.size < 3:

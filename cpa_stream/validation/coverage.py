@@ -306,11 +306,7 @@ def coverage_study(config: CoverageStudyConfig, *, chunk_size: int = 50, store: 
     t_all = time.perf_counter()
     keys = [(int(n), lo, min(config.mc, lo + chunk_size)) for n in config.n_values for lo in range(0, config.mc, chunk_size)]
     filed = KeyedResults(keys)
-    for key in keys:
-        chunk = store.load(*key) if store is not None else None
-        if chunk is not None:
-            filed.add(key, chunk)
-    todo = filed.missing()
+    todo = filed.resume(store.load if store is not None else None)
     seconds = dict.fromkeys(config.n_values, 0.0)
 
     def tasks():  # one N's windows simulated when its first chunk is handed out, not all N at once

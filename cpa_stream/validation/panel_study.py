@@ -279,11 +279,7 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
     keys = [(name, int(n), lo, min(config.mc, lo + chunk_size)) for name in config.loops for n in config.n_values
             for lo in range(0, config.mc, chunk_size)]
     filed = KeyedResults(keys)
-    for key in keys:
-        chunk = store.load(*key) if store is not None else None
-        if chunk is not None:
-            filed.add(key, chunk)
-    todo = filed.missing()
+    todo = filed.resume(store.load if store is not None else None)
 
     def tasks():  # a cell's windows simulated when its first chunk is handed out
         for name in config.loops:
