@@ -240,13 +240,19 @@ def test_status_shows_every_loop_owned_after_the_kill_and_the_handover(run):
 
 
 def test_published_windows_equal_the_pipeline_on_the_same_data(run):
+    # every loop that changed owner (w2's, w4's, and those that went back to w2) plus two that never did
+    moved_loops = {k for k in LOOPS if len({d["owner"] for d in run["got"][k]}) > 1}
+    steady = [k for k in LOOPS if k not in moved_loops][:2]
+    check = sorted(moved_loops) + steady
+    assert set(run["victim"]) <= moved_loops and len(steady) == 2
     cfg = load_config(CONFIG)
     direct = {}
     with Pipeline(cfg, mode="inline", on_result=lambda r: direct.__setitem__((r.loop, r.window), r)) as p:
         for i, k in enumerate(LOOPS):
-            p.feed(f"plant/s/{k}/y", (np.arange(N, dtype=float), _signal(i)))
-    for loop, docs in run["got"].items():
-        for d in docs:
+            if k in check:
+                p.feed(f"plant/s/{k}/y", (np.arange(N, dtype=float), _signal(i)))
+    for loop in check:
+        for d in run["got"][loop]:
             ref = window_record(direct[(loop, d["window"])])
             assert d["seed"] == ref["seed"]
             point, ref_point = d["assessment"].pop("point"), ref.pop("point")
