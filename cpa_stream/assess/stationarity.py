@@ -129,6 +129,52 @@ def prewhitened_kpss(y, max_order: int = 20) -> tuple[float, float, int]:
     return stat, _kpss_pvalue(stat), p
 
 
+def adf_aic_lag(x: np.ndarray, maxlag: int | None = None) -> int | None:
+    """The ADF lag statsmodels' ``adfuller(x, maxlag, regression="c", autolag="AIC")`` chooses, from one QR.
+
+    The same search (docs/performance-notes.md#stationarity-test-cost): the
+    regressions of ``Δx_t`` on a constant, ``x_{t-1}`` and ``Δx_{t-1..k}`` for
+    ``k = 0..maxlag``, all on the common sample of the longest, AIC
+    ``-2·llf + 2·(k + 2)``, smallest first (ties to the shorter). statsmodels fits
+    each by a pseudo-inverse (24 SVDs at N = 1000, the window's largest stage);
+    the designs are nested, so one QR of the longest gives every residual sum of
+    squares. ``adfuller(x, maxlag=lag, autolag=None)`` then runs exactly the final
+    regression statsmodels would. None when the design is not of full column rank
+    (statsmodels' pseudo-inverse then decides).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> x = np.cumsum(rng.standard_normal(500)) * 0.1 + rng.standard_normal(500)
+    >>> adf_aic_lag(x) == adfuller(x, regression="c", autolag="AIC", result_object=False)[2]
+    True
+    """
+    from statsmodels.tsa.tsatools import add_trend, lagmat
+
+    nobs = x.shape[0]
+    if maxlag is None:
+        maxlag = min(nobs // 2 - 2, int(np.ceil(12.0 * np.power(nobs / 100.0, 1 / 4.0))))
+    if maxlag < 0:
+        return None
+    xdiff = np.diff(x)
+    xdall = lagmat(xdiff[:, None], maxlag, trim="both", original="in")
+    n = xdall.shape[0]
+    xdall[:, 0] = x[-n - 1:-1]
+    y = xdiff[-n:]
+    design = add_trend(xdall, "c", prepend=True)          # constant, x_{t-1}, Δx_{t-1..maxlag}
+    q, r = np.linalg.qr(design)
+    d = np.abs(np.diag(r))
+    if d.size == 0 or d.min() <= 1e-10 * d.max():
+        return None
+    z = q.T @ y
+    ssr_full = float(np.sum((y - q @ z) ** 2))
+    tail = np.concatenate([np.cumsum((z ** 2)[::-1])[::-1], [0.0]])   # tail[k] = Σ_{i >= k} z_i²
+    cols = np.arange(2, design.shape[1] + 1)                           # constant + level + k lags
+    ssr = ssr_full + tail[cols]
+    aic = n * (np.log(2 * np.pi) + np.log(ssr / n) + 1.0) + 2.0 * cols
+    return int(np.argmin(aic))
+
+
 def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> StationarityResult:
     """ADF + KPSS decision for one window (see the module table).
 
@@ -151,7 +197,11 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     dead = frozen_reason(x)
     if dead:                         # statsmodels raises "x is constant" (or worse) on these
         raise ConstantDataError(f"y: {dead}")
-    adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag="AIC", result_object=False)
+    lag = adf_aic_lag(x, maxlag)
+    if lag is None:                  # a collinear design: statsmodels' own search (pseudo-inverse fits)
+        adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag="AIC", result_object=False)
+    else:
+        adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=lag, regression="c", autolag=None, result_object=False)
     if adf_p < alpha:
         kpss_stat, kpss_p, kpss_lags = prewhitened_kpss(x)
         verdict: Verdict = "conflict" if kpss_stat > _kpss_critical(max(alpha / 2, 0.01)) else "stationary"
