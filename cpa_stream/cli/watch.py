@@ -265,10 +265,8 @@ def _watch_fleet(session, args, config, stop: threading.Event, start: float):
         session, " ".join(source.keys), args.match_grace), grace_s=args.match_grace)
     fleet.stop()                     # nothing moves while the last rows are assessed
     stats = source.stop()
-    res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start,
-                              "worker": fleet.report()})
-    res.extra["worker"].update(fenced_windows=fleet.report()["fenced_windows"],
-                               suppressed_windows=fleet.report()["suppressed_windows"])
+    res = runner.close(extra={"source": stats.to_dict(), "elapsed_s": time.monotonic() - start})
+    res.extra["worker"] = fleet.report()           # after close: the flushed windows' fence counts too
     moves = fleet.moves
     print(f"cpa-stream watch: fleet worker {fleet.worker_id}: {len(moves)} membership change(s), took "
           f"{sum(m['gained'] for m in moves)} loop(s), gave away {sum(m['lost'] for m in moves)}; lost windows "
