@@ -162,3 +162,77 @@ def test_methods_and_formats_state_their_own_anchors():
                 if not cited or cited[0] != (name, heading):
                     bad.append(f"docs/{name}:{no}: {line!r} under heading #{heading}")
     assert not bad, "\n".join(bad)
+
+
+#: a dotted name of the package written in prose or a docstring: ``cpa_stream.models.arma.fit_arma``
+DOTTED = re.compile(r"\bcpa_stream(?:\.[A-Za-z_]\w*)+")
+
+
+def _resolves(dotted: str) -> bool:
+    """The longest importable module prefix of ``dotted``, then attributes (or dataclass fields) for the rest."""
+    import dataclasses
+    import importlib
+
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for name in parts[i:]:
+            if hasattr(obj, name):
+                obj = getattr(obj, name)
+            elif dataclasses.is_dataclass(obj) and name in {f.name for f in dataclasses.fields(obj)}:
+                return True
+            else:
+                return False
+        return True
+    return False
+
+
+def test_every_dotted_package_name_resolves():
+    """A module or function the docs or docstrings name exists under that name (files moved in the house redesign)."""
+    bad = []
+    for path in _files(*SHIPPED, "README.md"):
+        for no, line in _lines(path):
+            for name in DOTTED.findall(line):
+                if not _resolves(name.rstrip(".")):
+                    bad.append(f"{path.relative_to(ROOT)}:{no}: {name}")
+    assert not bad, "names of the package that do not resolve:\n" + "\n".join(bad)
+
+
+def _defaults_table() -> dict[str, str]:
+    text = (ROOT / "docs" / "formats.md").read_text(encoding="utf-8")
+    section = text.split("### Defaults table", 1)[1].split("\n### ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 3 and cells[0].startswith("`") and cells[0] != "key":
+            rows[cells[0].strip("`")] = cells[2]
+    return rows
+
+
+def test_defaults_table_matches_the_config():
+    """docs/formats.md#defaults-table lists every key of ``[defaults]`` with the default the code uses."""
+    import dataclasses
+    import json
+
+    from cpa_stream.config.loops import Defaults
+
+    rows = _defaults_table()
+    code = {f.name: f.default for f in dataclasses.fields(Defaults)}
+    assert set(rows) == set(code), f"table keys differ from the config: {set(rows) ^ set(code)}"
+    bad = []
+    for key, value in code.items():
+        shown = rows[key].strip("`")
+        if value is None:
+            ok = shown.lower() == "none"
+        else:
+            want = list(value) if isinstance(value, tuple) else value
+            try:
+                ok = json.loads(shown) == want
+            except json.JSONDecodeError:
+                ok = False
+        if not ok:
+            bad.append(f"{key}: table says {rows[key]}, the code {value!r}")
+    assert not bad, "\n".join(bad)

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
-from cpa_stream.assess.intervals import INNER_METHODS, NESTED_METHODS, check_level, check_methods
+from cpa_stream.assess.intervals import DEFAULT_METHODS, INNER_METHODS, NESTED_METHODS, check_level, check_methods
 from cpa_stream.assess.replicates import shared_model_products
 from cpa_stream.assess.resample_indices import resample_indices
 from cpa_stream.assess.row_replicates import row_model_products
@@ -62,8 +62,6 @@ __all__ = [
 #: names of the replicate statistics, in output order
 STATISTICS: tuple[str, ...] = ("xi", "eta", "settling_time")
 
-#: the recommended basic_log (cpa_stream/recommended.py) joins the four the thesis validated
-_DEFAULT_METHODS = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
 #: bound on one nested (rows, T) block; 16 MB timed faster than larger blocks
 #: (docs/performance-notes.md#bootstrap-replicate-filtering)
 _ROWS_PER_CHUNK_BYTES = 16 * 2**20
@@ -139,7 +137,7 @@ class AssessmentConfig:
     reselect_order: bool = True
     burn_in: int | None = None
     level: float = 0.95
-    methods: tuple[str, ...] = _DEFAULT_METHODS
+    methods: tuple[str, ...] = DEFAULT_METHODS
     nested_reps: int = 50
     threshold: float = 0.3
     difference: int = 0

@@ -90,6 +90,7 @@ __all__ = [
     "IntervalMethod",
     "INTERVAL_METHODS",
     "ALL_METHODS",
+    "DEFAULT_METHODS",
     "normal_interval",
     "bc_normal_interval",
     "percentile_interval",
@@ -116,6 +117,9 @@ __all__ = [
 IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t",
                          "basic", "basic_log", "studentized_log", "bca", "fdb_basic_log", "fdb_percentile", "fdb_grid_log"]
 ALL_METHODS: tuple[str, ...] = get_args(IntervalMethod)
+#: The methods every window reports unless configured otherwise: the four of the thesis and the
+#: recommended ``basic_log`` (docs/validation.md#the-default-and-why).
+DEFAULT_METHODS: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
 
 #: A bias under this many standard errors is reported as negligible (docs/methods.md#bias-and-standard-error).
 NEGLIGIBLE_BIAS_SE = 0.25

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from cpa_stream.assess.intervals import ALL_METHODS
+from cpa_stream.assess.intervals import ALL_METHODS, DEFAULT_METHODS
 from cpa_stream.config.limits import check_bounds
 from cpa_stream.config.names import MAX_NAME_LENGTH, name_problem
 from cpa_stream.config.toml import parse_toml
@@ -131,7 +131,7 @@ class Defaults:
     max_order: int = 20
     level: float = 0.95
     model: Model = "auto"
-    methods: tuple[str, ...] = ("normal", "bc_normal", "percentile", "bc_percentile", "basic_log")
+    methods: tuple[str, ...] = DEFAULT_METHODS
     seed: int = 0
     threshold: float = 0.3
     difference: Difference = "never"

@@ -147,7 +147,7 @@ def prepare_series(
     spectrum needs no copy. Raises :class:`InvalidParameterError` when ``order``
     is not below the window length and :class:`InsufficientDataError` when fewer
     than ``order + 2`` observations remain after the hold-back (the seed
-    contract's minimum, shared with :class:`cpa_stream.stream.IncrementalAR`).
+    contract's minimum, shared with :class:`cpa_stream.models.incremental_ar.IncrementalAR`).
     """
     arr = _as_batch(y)
     n = arr.shape[1] - difference
