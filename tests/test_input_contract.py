@@ -1,27 +1,33 @@
 """Issue 13's input contract through the real command line: every damaged, partial or unusable input
 exits 0 / 2 / 3 as the README says, and says what happened (docs/reliability.md#input-contract).
 
-Each test runs ``python -m cpa_stream.cli.main`` in a subprocess on real files (CSV, MCAP logs
-written by the project's own writer, then damaged byte by byte).
+Each test runs the command line's ``main`` on real files (CSV, MCAP logs written by the project's
+own writer, then damaged byte by byte), in this process with stdout, stderr and the log captured;
+one case of each exit status (0, 2, 3) and the help also go through ``python -m cpa_stream.cli.main``
+in a subprocess, so the statuses are those of the real process. (Every test in a subprocess cost
+about a minute of the suite, nearly all of it interpreter and library start-up.)
 """
 from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 import subprocess
 import sys
 import time
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from cpa_stream.cli.contract import EPILOG
-from cpa_stream.cli.main import COMMANDS
+from cpa_stream.cli.main import COMMANDS, main
 from recorders.mcap_log import McapLogWriter, write_signals
 
-pytestmark = pytest.mark.slow   # every test runs the real CLI in a subprocess on real logs
+pytestmark = pytest.mark.slow   # the real CLI on real logs, a few in a subprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 Y, U = "plant/a/L1/y", "plant/a/L1/u"
@@ -42,10 +48,30 @@ u = "{u}"
 """
 
 
-def cli(*argv, timeout=300) -> subprocess.CompletedProcess:
+def cli_process(*argv, timeout=300) -> subprocess.CompletedProcess:
+    """The command as a user runs it: its own interpreter, its own exit status."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
     return subprocess.run([sys.executable, "-m", "cpa_stream.cli.main", *map(str, argv)], capture_output=True,
                           text=True, env=env, timeout=timeout)
+
+
+def cli(*argv, timeout=None) -> SimpleNamespace:
+    """``main(argv)`` in this process: its return value is the exit status; stdout, stderr and every log
+    record (which a real process writes to stderr) captured as a subprocess's would be."""
+    out, err = io.StringIO(), io.StringIO()
+    handler = logging.StreamHandler(err)
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                rc = main([str(a) for a in argv])
+            except SystemExit as exc:                     # argparse: --help and usage errors
+                rc = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        root.removeHandler(handler)
+    return SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def _ar(n: int, seed: int = 0) -> np.ndarray:
@@ -97,11 +123,29 @@ def test_every_verb_help_ends_with_the_one_exit_status_epilog():
     for verb, parser in sub.choices.items():                 # every verb, from the one parser
         assert " ".join(parser.format_help().split()).endswith(EPILOG), verb
     for verb in ("assess", "record"):                       # and through the real command line
-        r = cli(verb, "--help")
+        r = cli_process(verb, "--help")
         assert r.returncode == 0 and " ".join(r.stdout.split()).endswith(EPILOG), verb
     readme = " ".join((ROOT / "README.md").read_text().split())
     for words in ("| 0 | done; the input was whole |", "| 1 | internal error", "partial result (exit 3)"):
         assert words in readme
+
+
+# ---------------------------------------------------------------- the real process: one case of each status
+
+def test_the_real_process_exits_0_2_and_3_as_main_returns(tmp_path, log_bytes, loops):
+    """The same statuses and messages from ``python -m cpa_stream.cli.main`` as from ``main`` in-process."""
+    good = _csv(tmp_path / "y.csv", _ar(300))
+    short = _csv(tmp_path / "short.csv", _ar(3))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log_bytes[: len(log_bytes) // 2])
+    cases = [(0, ["assess", good, "--column", "y", "--delay", 2, *FAST], "window 0: diagnosis"),
+             (2, ["assess", short, "--column", "y", "--delay", 2, *FAST], "one window needs at least 12"),
+             (3, ["assess", cut, "--config", loops, "--quiet"], "log read stopped early at byte")]
+    for status, argv, words in cases:
+        real, here = cli_process(*argv), cli(*argv)
+        assert (real.returncode, here.returncode) == (status, status), (argv, real.stderr)
+        assert words in real.stdout + real.stderr and words in here.stdout + here.stderr, real.stderr
+        assert "Traceback" not in real.stderr and real.stdout == here.stdout
 
 
 # ---------------------------------------------------------------- exit 0: whole input
