@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_viewer_browser import ALARM, LOOPS, browser, write_recording  # noqa: F401  (the browser fixture)
+from test_viewer_browser import ALARM, LOOPS, _top, browser, write_recording  # noqa: F401  (the browser fixture)
 
 from cpa_stream.cli.main import main
 from cpa_stream.cli.snapshot import parse_tab
@@ -82,5 +82,7 @@ def test_snapshot_draws_the_summary_in_a_real_browser(rrd, tmp_path, browser, ca
     assert "plant summary -> " in capsys.readouterr().err
     rgb = vh.load_rgb(tmp_path / "summary.png")
     bars = vh.region(rgb, 0.6, 1.0, 0.08, 0.32)
-    poor, ok = vh.tint_mask(bars, VERDICT_COLOURS["poor"]).sum(), vh.tint_mask(bars, VERDICT_COLOURS["ok"]).sum()
-    assert poor > 2000 and ok > 1000, (poor, ok)
+    poor, ok = vh.tint_mask(bars, VERDICT_COLOURS["poor"]), vh.tint_mask(bars, VERDICT_COLOURS["ok"])
+    pink = vh.colour_mask(bars, (246, 210, 210), 8)                 # the alarm shade
+    assert poor.sum() > 2000 and ok.sum() > 1000 and pink.sum() > 2000, (poor.sum(), ok.sum(), pink.sum())
+    assert _top(poor) < _top(pink) < _top(ok), "the poor bar should rise above the alarm shade, the ok bar stay in it"

@@ -22,7 +22,7 @@ import pytest
 import viewer_helpers as vh
 from cpa_stream.errors import ConfigError
 from recorders.blueprints import (
-    CYCLE, PALETTE, SUMMARY, VERDICT_COLOURS, log_summary, log_xcorr_envelope, make_blueprint, rank_loops,
+    CYCLE, PALETTE, SUMMARY, log_summary, log_xcorr_envelope, make_blueprint, rank_loops,
     ranking_markdown,
 )
 from recorders.rerun_sink import RerunSink
@@ -172,7 +172,8 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
     * ``assess FILE --save`` on one TE window: opens on the (worst) loop's tab, ξ drawn across the
       window with its shaded interval, no correlation view on a loop without dither, the window's
       flags in the event log;
-    * the plant summary: ranked bars coloured by verdict over the pink alarm shade;
+    * (the plant summary, ranked bars coloured by verdict over the pink alarm shade, is drawn by
+      ``cpa-stream snapshot`` in ``test_snapshot.py``);
     * ``mismatch --save``: the before/after tab draws on the timeline the recording opens on
       (ε before and after, ε variance per round as bars) and the findings as a Markdown table.
     """
@@ -185,8 +186,6 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
     assert main(["assess", str(root / "tests/data/tennessee-eastman/d14_te.dat"), "--column", "9", "--ts", "180",
                  "--delay", "2", "--rows", "161:960", "--reps", "99", "--seed", "1", "--loop", "TI-reactor-T",
                  "--save", str(te), "--quiet"]) == 0
-    two = tmp_path / "two.rrd"
-    write_recording(two, active_tab=None)
     ex, mcap, mm = root / "examples", tmp_path / "siso.mcap", tmp_path / "mismatch.rrd"
     assert main(["simulate", "--model", str(ex / "siso_imc_model.toml"), "--plant", str(ex / "siso_imc_plant.toml"),
                  "--duration", "3000", "--seed", "4", "--mcap", str(mcap)]) == 0
@@ -207,15 +206,7 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
         warn = vh.region(rgb, 0.0, 0.6, 0.85, 0.96).reshape(-1, 3).astype(int)
         n_warn = int(((warn[:, 0] > 200) & (warn[:, 1] > 90) & (warn[:, 1] < 175) & (warn[:, 2] < 100)).sum())
         assert n_warn > 120, f"the window's two flags are not in the event log ({n_warn} WARN px)"
-        # 2. the plant summary: bars by verdict over the alarm shade
-        rgb = _photograph(page, tmp_path, two, "summary.png", app_id="cpa-viewer-test",
-                          blueprint=make_blueprint(LOOPS, alarm_xi=ALARM, active_tab="plant summary"))
-        bars = vh.region(rgb, 0.6, 1.0, 0.08, 0.32)
-        poor, ok = vh.tint_mask(bars, VERDICT_COLOURS["poor"]), vh.tint_mask(bars, VERDICT_COLOURS["ok"])
-        pink = vh.colour_mask(bars, (246, 210, 210), 8)
-        assert poor.sum() > 2000 and ok.sum() > 1000 and pink.sum() > 2000, (poor.sum(), ok.sum(), pink.sum())
-        assert _top(poor) < _top(pink) < _top(ok), "the poor bar should rise above the alarm shade, the ok bar stay in it"
-        # 3. mismatch: the before/after tab on the recording's timeline, findings as a table
+        # 2. mismatch: the before/after tab on the recording's timeline, findings as a table
         rgb = _photograph(page, tmp_path, mm, "gap.png", app_id="cpa-stream-mismatch",
                           blueprint=make_blueprint([], mismatch_pairs=[("y", "u")], active_tab="gap: before / after"))
         eps = vh.region(rgb, 0.0, 0.6, 0.08, 0.5)
