@@ -79,7 +79,7 @@ def inventory(path: str | Path) -> Inventory:
     signals = tuple(SignalInfo(name, 1, int(v.size), None if t is None else float(t[0]),
                                None if t is None else float(t[-1]), ts, v)
                     for name, v in table.columns.items())
-    damage = (table.duplicates_message(),) if table.duplicates else ()
+    damage = tuple(table.losses())
     return Inventory(path, table.format, signals, damage)
 
 

@@ -1,37 +1,60 @@
-"""Tabular data files for batch assessment: CSV, whitespace-separated text, Parquet.
+"""Tabular data files for batch assessment: CSV, delimited or whitespace-separated text, Parquet.
 
-docs/formats.md#tabular-inputs: one column per tag with a header row; the time column is ``t``
-(seconds) or absent (then the caller supplies ``ts_s``). Whitespace files without a
-header take column names from ``columns=`` or are addressed by 1-based index
-(``col1``, ``col2``, …, which is what ``--column N`` selects).
+docs/formats.md#tabular-inputs: one column per tag with a header row, or the long
+format of one row per (tag, time, value). The time column is found by name (``t``
+in seconds first, then ``Timestamp``, ``Time``, ``Date`` … :mod:`replay.tabular_time`)
+and read as seconds; without one the caller supplies ``ts_s``. Whitespace files
+without a header take column names from ``columns=`` or are addressed by 1-based
+index (``col1``, ``col2``, …, which is what ``--column N`` selects). Delimiter,
+decimal mark, historian bad-value text and mode words: :mod:`replay.tabular_cells`.
 
-Bad cells never vanish silently: a non-numeric cell is an error naming the row
-and column; empty cells and ``nan`` become NaN and are reported by the caller's
-window marking. A UTF-8 byte-order mark (spreadsheet exports) is not part of the
-first column's name. Repeated time stamps (a historian export that writes a row
-twice) keep their first row and are counted in :attr:`Table.duplicates`; time
-that goes backwards is an error naming the row.
+Bad cells never vanish silently: bad-value text becomes a missing sample counted
+per column (:meth:`Table.losses`); a column of mostly text is not numbers, and
+asking for it is an error naming a row and the cell. Empty cells and ``nan`` become
+NaN and are reported by the caller's window marking. A UTF-8 byte-order mark
+(spreadsheet exports) is not part of the first column's name. Repeated time stamps
+(a historian export that writes a row twice) keep their first row and are counted
+in :attr:`Table.duplicates`; time that goes backwards is an error naming the row.
 """
 from __future__ import annotations
 
-import csv
-import io
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from cpa_stream.errors import DataFileError
+from replay.tabular_cells import Dialect, read_column, sniff_dialect, split_rows, to_numbers
+from replay.tabular_time import find_time_column, looks_like_time, normalise_name, numbers_to_seconds, to_seconds
 
-__all__ = ["Table", "read_table", "detect_format"]
+__all__ = ["Table", "read_table", "detect_format", "TAG_NAMES", "VALUE_NAMES"]
 
 Format = Literal["csv", "whitespace", "parquet"]
+#: long-format headers (normalised as the time column's): the tag column and the value column
+TAG_NAMES = ("tag", "tagname", "name", "point", "pointname", "item", "itemid", "tagid", "signal", "variable")
+VALUE_NAMES = ("value", "val", "pointvalue", "tagvalue")
+
+
+def _words(counts: Counter, n: int = 3) -> str:
+    top = counts.most_common(n)
+    more = len(counts) - len(top)
+    return ", ".join(f"{w!r} {k}" for w, k in top) + (f", {more} other word(s)" if more > 0 else "")
 
 
 @dataclass(frozen=True)
 class Table:
-    """Columns of one file, all the same length."""
+    """Columns of one file, all the same length, and what reading them lost.
+
+    ``bad_cells``: per column, the historian bad-value text read as missing and how often; ``text_cells``: other
+    text in a column of numbers, read as missing too; ``unknown_modes``: per mode column,
+    words that are no mode (read as missing); ``mode_columns``: columns read from mode words;
+    ``text_columns``: columns that are not numbers, each with the sentence that says so; ``absent``: per tag
+    of a long-format file, the time stamps with no row of it; ``time_column``, ``time_kind``: which column
+    gave ``t`` and how its cells were read; ``dialect``: how the text was split.
+    """
 
     columns: dict[str, np.ndarray]
     t: np.ndarray | None
@@ -39,19 +62,73 @@ class Table:
     format: str
     duplicates: int = 0
     first_duplicate_t: float | None = None
+    time_column: str | None = None
+    time_kind: str = ""
+    dialect: str = ""
+    bad_cells: dict[str, Counter] = field(default_factory=dict)
+    text_cells: dict[str, Counter] = field(default_factory=dict)
+    unknown_modes: dict[str, Counter] = field(default_factory=dict)
+    mode_columns: tuple[str, ...] = ()
+    text_columns: dict[str, str] = field(default_factory=dict)
+    absent: dict[str, int] = field(default_factory=dict)
+    long_format: bool = False
+    header_rows_skipped: int = 0
 
     def duplicates_message(self) -> str:
         """One sentence on the repeated time stamps (empty when there were none)."""
         if not self.duplicates:
             return ""
-        return (f"{self.path}: {self.duplicates} duplicated time stamp(s) in 't' (first at t = "
-                f"{self.first_duplicate_t:g} s); the first row of each was kept")
+        return (f"{self.path}: {self.duplicates} duplicated time stamp(s) in {self.time_column or 't'!r} (first at "
+                f"t = {self.first_duplicate_t:g} s); the first row of each was kept")
+
+    def losses(self, names=None) -> list[str]:
+        """Phrases for what reading lost in ``names`` (default: every column), duplicated stamps included."""
+        names = list(self.columns) if names is None else [n for n in names if n in self.columns]
+        out = [self.duplicates_message()] if self.duplicates else []
+        for n in names:
+            if self.bad_cells.get(n):
+                out.append(f"{n}: {sum(self.bad_cells[n].values())} bad-value cell(s) read as missing "
+                           f"({_words(self.bad_cells[n])})")
+            if self.text_cells.get(n):
+                out.append(f"{n}: {sum(self.text_cells[n].values())} text cell(s) that are no number read as "
+                           f"missing ({_words(self.text_cells[n])})")
+            if self.unknown_modes.get(n):
+                out.append(f"{n}: {sum(self.unknown_modes[n].values())} cell(s) of an unknown mode read as missing "
+                           f"({_words(self.unknown_modes[n])})")
+            if self.absent.get(n):
+                out.append(f"{n}: no row at {self.absent[n]} of the file's {len(self.t)} time stamps (missing)")
+        return out
+
+    def timing_message(self) -> str:
+        """One sentence on irregular time stamps (empty when every step is within half a median step)."""
+        if self.t is None or len(self.t) < 3:
+            return ""
+        step = np.diff(self.t)
+        ts = float(np.median(step))
+        off = np.abs(step - ts) > ts / 2
+        if not off.any():
+            return ""
+        gaps = step > 1.5 * ts
+        return (f"{self.path}: irregular time stamps in {self.time_column!r}: {int(off.sum())} of {step.size} steps "
+                f"differ from the median step {ts:g} s by more than half of it ({int(gaps.sum())} longer, largest "
+                f"{float(step.max()):g} s); samples are placed on the grid t0 + k·{ts:g} s, not resampled: "
+                "empty slots are gaps and two samples in one slot keep the first")
+
+    def notes(self) -> list[str]:
+        """Sentences on how the file was read that lose nothing: rows of units skipped, irregular stamps."""
+        out = []
+        if self.header_rows_skipped:
+            out.append(f"{self.path}: {self.header_rows_skipped} row(s) under the header without a time stamp or "
+                       "a number (descriptions, units) skipped")
+        return out + [m for m in (self.timing_message(),) if m]
 
     @property
     def n_rows(self) -> int:
         return len(next(iter(self.columns.values()))) if self.columns else 0
 
     def column(self, name: str) -> np.ndarray:
+        if name in self.text_columns:
+            raise DataFileError(self.text_columns[name])
         try:
             return self.columns[name]
         except KeyError:
@@ -69,48 +146,54 @@ def detect_format(path: str | Path) -> Format:
     return "whitespace"
 
 
-def _to_float(cells: list[list[str]], names: list[str], path: str, first_row: int) -> dict[str, np.ndarray]:
-    out = {n: np.empty(len(cells)) for n in names}
-    for r, row in enumerate(cells):
-        if len(row) != len(names):
-            raise DataFileError(
-                f"{path}: row {first_row + r} has {len(row)} fields, expected {len(names)}"
-            )
-        for name, cell in zip(names, row):
-            cell = cell.strip()
-            try:
-                out[name][r] = float(cell) if cell else np.nan
-            except ValueError:
-                raise DataFileError(
-                    f"{path}: row {first_row + r}, column {name!r}: {cell!r} is not a number"
-                ) from None
+def _is_header(row: list[str], decimal: str) -> bool:
+    _, ok = to_numbers(row, decimal)
+    return any(c.strip() and not k for c, k in zip(row, ok))
+
+
+def _rectangular(body: list[list[str]], n: int, path: str, first: int) -> list[list[str]]:
+    """Rows of ``n`` fields; empty fields after the last (a trailing delimiter) are dropped."""
+    out = []
+    for r, row in enumerate(body):
+        if len(row) > n and not any(c.strip() for c in row[n:]):
+            row = row[:n]
+        if len(row) != n:
+            raise DataFileError(f"{path}: row {first + r} has {len(row)} fields, expected {n}")
+        out.append(row)
     return out
 
 
-def _is_header(row: list[str]) -> bool:
+def _decode(data: bytes, path: str) -> tuple[str, str]:
+    """UTF-8 (a byte-order mark is not part of column 1's name), UTF-16 with its byte-order mark (a spreadsheet's
+    "Unicode text"), else Windows-1252 (a European spreadsheet's CSV); bytes with NUL in them are no text file."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        try:
+            return data.decode("utf-16"), "UTF-16"
+        except UnicodeDecodeError as exc:
+            raise DataFileError(f"{path}: UTF-16 byte-order mark, but not UTF-16 text ({exc.reason})") from None
     try:
-        [float(c) for c in row if c.strip()]
-    except ValueError:
-        return True
-    return False
-
-
-def _split_rows(text: str, fmt: Format) -> list[list[str]]:
-    if fmt == "csv":
-        return [row for row in csv.reader(io.StringIO(text)) if any(c.strip() for c in row)]
-    return [line.split() for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
-
-
-def _read_text(path: str, fmt: Format, columns: list[str] | None) -> dict[str, np.ndarray]:
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")   # a byte-order mark must not rename column 1
+        return data.decode("utf-8-sig"), "UTF-8"
     except UnicodeDecodeError as exc:
-        raise DataFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    rows = _split_rows(text, fmt)
+        if b"\x00" in data:
+            raise DataFileError(f"{path}: not a text file (NUL bytes; not UTF-8: {exc.reason} at byte "
+                                f"{exc.start})") from None
+        try:
+            return data.decode("cp1252"), "Windows-1252"
+        except UnicodeDecodeError:
+            raise DataFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str], list[list[str]], int, Dialect]:
+    """Header names, rectangular data rows, the file row of the first data row, and the dialect."""
+    text, encoding = _decode(Path(path).read_bytes(), path)
+    dialect = replace(sniff_dialect(text, csv_suffix=fmt == "csv"), encoding=encoding)
+    rows = split_rows(text, dialect)
     if not rows:
         raise DataFileError(f"{path}: the file holds no data rows")
-    if _is_header(rows[0]):
+    if _is_header(rows[0], dialect.decimal):
         names, body, first = [c.strip() for c in rows[0]], rows[1:], 2
+        while names and not names[-1] and len(names) > 1:        # a trailing delimiter on the header
+            names.pop()
         if columns:
             raise DataFileError(f"{path}: the file has a header row; do not also pass column names")
     else:
@@ -122,10 +205,48 @@ def _read_text(path: str, fmt: Format, columns: list[str] | None) -> dict[str, n
         raise DataFileError(f"{path}: duplicate column names in {names}")
     if not body:
         raise DataFileError(f"{path}: header but no data rows")
-    return _to_float(body, names, path, first)
+    return names, _rectangular(body, len(names), path, first), first, dialect
 
 
-def _read_parquet(path: str) -> dict[str, np.ndarray]:
+def _long_columns(names: list[str]) -> tuple[str, str] | None:
+    norm = {normalise_name(n): n for n in names}
+    tag = next((norm[k] for k in TAG_NAMES if k in norm), None)
+    value = next((norm[k] for k in VALUE_NAMES if k in norm), None)
+    return (tag, value) if tag and value else None
+
+
+def _pivot(tags: list[str], t: np.ndarray, cells: list[str]):
+    """Long rows to one column of cells per tag on the union of the time stamps; what each tag lacks."""
+    grid = np.unique(t)
+    slot = np.searchsorted(grid, t)
+    wide: dict[str, list[str]] = {}
+    seen: dict[str, set] = {}
+    dups = 0
+    for tag, k, cell in zip(tags, slot.tolist(), cells):
+        col = wide.setdefault(tag.strip(), [""] * grid.size)
+        got = seen.setdefault(tag.strip(), set())
+        if k in got:
+            dups += 1
+            continue
+        got.add(k)
+        col[k] = cell
+    absent = {tag: grid.size - len(got) for tag, got in seen.items() if len(got) < grid.size}
+    return grid, wide, absent, dups
+
+
+def _units_rows(raw: dict, tname: str, most: int = 5) -> int:
+    """Rows under the header that hold descriptions or units (no time stamp, no number in any cell)."""
+    cells = raw[tname]
+    if not isinstance(cells, list):
+        return 0
+    k = 0
+    while k < min(most, len(cells) - 1) and not looks_like_time(cells[k]) and not any(
+            isinstance(c, list) and to_numbers([c[k]])[1][0] for c in raw.values()):
+        k += 1
+    return k
+
+
+def _parquet_columns(path: str) -> dict[str, np.ndarray | list[str]]:
     try:
         import pyarrow.parquet as pq
     except ImportError:  # pragma: no cover - depends on the install
@@ -134,13 +255,70 @@ def _read_parquet(path: str) -> dict[str, np.ndarray]:
         table = pq.read_table(path)
     except Exception as exc:  # pyarrow raises several unrelated types
         raise DataFileError(f"{path}: not a readable Parquet file ({exc})") from None
-    out = {}
+    out: dict[str, np.ndarray | list[str]] = {}
     for name in table.column_names:
-        try:
-            out[name] = table.column(name).to_numpy(zero_copy_only=False).astype(float)
-        except (TypeError, ValueError):
-            raise DataFileError(f"{path}: column {name!r} is not numeric") from None
+        arr = table.column(name).to_numpy(zero_copy_only=False)
+        if np.issubdtype(arr.dtype, np.datetime64):
+            out[name] = arr.astype("datetime64[us]").astype(np.int64) / 1e6
+        elif arr.dtype.kind in "biuf":
+            out[name] = arr.astype(float)
+        else:
+            out[name] = ["" if x is None else str(x) for x in arr]
     return out
+
+
+def _time_seconds(cells, name: str, path: str, first: int, decimal: str) -> tuple[np.ndarray, str]:
+    if isinstance(cells, np.ndarray):
+        return numbers_to_seconds(cells, name)
+    return to_seconds(cells, name, path=path, first_row=first, decimal=decimal)
+
+
+def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | None) -> Table:
+    decimal = dialect.decimal if dialect else "."
+    names = list(raw)
+    tname, tod = find_time_column(names, [c[0] if isinstance(c, list) and c else "" for c in raw.values()])
+    t, kind, absent, long_dups = None, "", {}, 0
+    skipped = _units_rows(raw, tname) if tname is not None else 0
+    if skipped:
+        raw = {n: c[skipped:] if isinstance(c, list) else c for n, c in raw.items()}
+        first += skipped
+    if tname is not None:
+        cells = raw.pop(tname)
+        if tod:
+            cells = [f"{d.strip()} {x.strip()}" for d, x in zip(cells, raw.pop(tod))]
+        t, kind = _time_seconds(cells, tname, path, first, decimal)
+        if tod:
+            tname = f"{tname} + {tod}"
+    long = _long_columns(list(raw)) if t is not None else None
+    if long and all(isinstance(raw[c], list) for c in long):
+        t, raw, absent, long_dups = _pivot(raw[long[0]], t, raw[long[1]])
+    cols, bad, other, unknown, modes, text = {}, {}, {}, {}, [], {}
+    for name, cells in raw.items():
+        if isinstance(cells, np.ndarray):
+            cols[name] = cells
+            continue
+        rd = read_column(cells, decimal)
+        if rd.kind == "text":
+            r, cell = rd.first_text
+            text[name] = (f"{path}: row {first + r}, column {name!r}: {cell!r} is not a number ({rd.n_text} of "
+                          f"{len(cells)} cells of the column are text, so it is not read as numbers)")
+            continue
+        cols[name] = rd.values
+        if rd.bad:
+            bad[name] = rd.bad
+        if rd.text:
+            other[name] = rd.text
+        if rd.kind == "mode":
+            modes.append(name)
+            if rd.unknown_modes:
+                unknown[name] = rd.unknown_modes
+    dups, first_dup = long_dups, None
+    if t is not None and not long:
+        t, cols, dups, first_dup = _drop_repeated_times(t, cols, path, tname)
+    return Table(columns=cols, t=t, path=path, format=fmt, duplicates=dups, first_duplicate_t=first_dup,
+                 time_column=tname, time_kind=kind, dialect=dialect.describe() if dialect else "",
+                 bad_cells=bad, text_cells=other, unknown_modes=unknown, mode_columns=tuple(modes), text_columns=text,
+                 absent=absent, long_format=bool(long), header_rows_skipped=skipped)
 
 
 def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str] | None = None) -> Table:
@@ -151,7 +329,7 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
     path : str or Path
     fmt : {"csv", "whitespace", "parquet"}, optional
         Detected from the suffix when omitted (``.csv``, ``.parquet``; anything else
-        is whitespace-separated text).
+        is text whose first line says its delimiter, docs/formats.md#tabular-inputs).
     columns : list of str, optional
         Names for a header-less whitespace/CSV file.
 
@@ -159,34 +337,46 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
     --------
     >>> import tempfile, os
     >>> p = os.path.join(tempfile.mkdtemp(), "x.csv")
-    >>> _ = open(p, "w").write("t,y\\n0,1.5\\n1,2.5\\n")
-    >>> read_table(p).column("y").tolist()
-    [1.5, 2.5]
+    >>> _ = open(p, "w").write("Timestamp;y\\n2024-03-01T00:00:00Z;1,5\\n2024-03-01T00:00:10Z;Bad Input\\n")
+    >>> tab = read_table(p)
+    >>> tab.t.tolist(), tab.column("y").tolist(), tab.losses()
+    ([1709251200.0, 1709251210.0], [1.5, nan], ["y: 1 bad-value cell(s) read as missing ('Bad Input' 1)"])
     """
     path = str(path)
     if not Path(path).is_file():
         raise FileNotFoundError(f"no such data file: {path}")
+    if Path(path).suffix.lower() in (".xlsx", ".xlsm", ".xls", ".ods"):
+        raise DataFileError(f"{path}: a spreadsheet workbook is not read; save the sheet as CSV (or tab-separated "
+                            "text) and assess that file")
     fmt = fmt or detect_format(path)
     if fmt not in ("csv", "whitespace", "parquet"):
         raise DataFileError(f"unknown format {fmt!r}; valid: csv, whitespace, parquet")
-    cols = _read_parquet(path) if fmt == "parquet" else _read_text(path, fmt, columns)
-    t = cols.pop("t", None)
-    dups, first = 0, None
-    if t is not None:
-        t, cols, dups, first = _drop_repeated_times(t, cols, path)
-    return Table(columns=cols, t=t, path=path, format=fmt, duplicates=dups, first_duplicate_t=first)
+    if fmt == "parquet":
+        return _assemble(path, fmt, _parquet_columns(path), 2, None)
+    names, body, first, dialect = _cells(path, fmt, columns)
+    raw = {n: [row[i] for row in body] for i, n in enumerate(names)}
+    return _assemble(path, fmt, raw, first, dialect)
 
 
-def _drop_repeated_times(t: np.ndarray, cols: dict[str, np.ndarray], path: str):
+def _when(t: float) -> str:
+    """Seconds as written, or a UTC date-time for seconds since the epoch (a stamp that was a date-time)."""
+    if abs(t) < 1e8:
+        return f"{t:g}"
+    return datetime.fromtimestamp(t, timezone.utc).isoformat().replace("+00:00", "Z")
+
+
+def _drop_repeated_times(t: np.ndarray, cols: dict[str, np.ndarray], path: str, name: str = "t"):
     """Keep the first row of each repeated time stamp; refuse time that goes back or is not finite."""
     if not np.isfinite(t).all():
         row = int(np.flatnonzero(~np.isfinite(t))[0])
-        raise DataFileError(f"{path}: the time column 't' has a missing or non-finite value in data row {row + 1}")
+        raise DataFileError(f"{path}: the time column {name!r} has a missing or non-finite value in data row {row + 1}")
     step = np.diff(t)
     if (step < 0).any():
         i = int(np.flatnonzero(step < 0)[0])
-        raise DataFileError(f"{path}: the time column 't' goes back at data row {i + 2} ({t[i]:g} -> {t[i + 1]:g}); "
-                            "expected increasing time stamps")
+        hint = (" (a local clock without offset at a daylight-saving change?)"
+                if abs(t[i + 1] - t[i] + 3600) <= max(float(np.median(np.abs(step))), 1.0) else "")
+        raise DataFileError(f"{path}: the time column {name!r} goes back at data row {i + 2} ({_when(t[i])} -> "
+                            f"{_when(t[i + 1])}); expected increasing time stamps{hint}")
     repeat = np.r_[False, step == 0]
     if not repeat.any():
         return t, cols, 0, None

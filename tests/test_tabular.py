@@ -57,8 +57,8 @@ def test_parquet_round_trip(tmp_path):
 def test_bad_files_name_what_is_wrong(tmp_path, text, match):
     p = tmp_path / "bad.csv"
     p.write_text(text)
-    with pytest.raises(DataFileError, match=match):
-        read_table(p)
+    with pytest.raises(DataFileError, match=match):   # a text column is refused where it is used
+        read_table(p).column("y")
 
 
 def test_missing_column_lists_available(tmp_path):

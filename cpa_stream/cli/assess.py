@@ -41,11 +41,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     src.add_argument("--sp-column", metavar="NAME",
                      help="set-point (SP) column: the control error is assessed (docs/methods.md#set-point-and-mode)")
     src.add_argument("--mode-column", metavar="NAME",
-                     help="mode column (0 manual, 1 automatic, 2 cascade): only controlling spans are assessed")
+                     help="mode column (0 manual, 1 automatic, 2 cascade, or words such as MAN, AUTO, CAS): only controlling "
+                          "spans are assessed")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
     src.add_argument("--ts", type=float, default=None,
-                     help="sample time [s] when the file has no 't' column (a 't' column wins; a different --ts is an error)")
+                     help="sample time [s] when the file has no time column ('t', 'Timestamp', … docs/formats.md#tabular-inputs; "
+                          "a time column wins, a different --ts is an error)")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
     m = p.add_argument_group("method (defaults as in a loop configuration's [defaults], docs/formats.md)")
     m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (docs/methods.md); required without --config")
@@ -153,16 +155,19 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
     table = read_table(path, columns=cols)
-    if table.duplicates:
-        losses.append(table.duplicates_message())
-        print(f"cpa-stream assess: warning: {table.duplicates_message()}", file=sys.stderr)
     rows = _row_range(args.rows, table.n_rows)
     if table.t is not None:
         t = table.t[rows]
-        _check_ts_against_t(args.ts, t, path)
+        _check_ts_against_t(args.ts, t, path, table.time_column)
+        for note in table.notes():
+            print(f"cpa-stream assess: warning: {note}", file=sys.stderr)
     else:
         t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or 1.0)
     if args.config:
+        cfg_topics = {tp for u in load_config(args.config).units for tp in u.signals.values()}
+        for topic in sorted(cfg_topics & set(table.text_columns)):
+            table.column(topic)                          # a configured column of text: the reason, exit 2
+        _report_read(table, cfg_topics, losses)
         return "", {name: (t, col[rows]) for name, col in table.columns.items()}, {}
     if not args.column:
         raise ConfigError("--column: name the output (PV) column to assess, or give --config")
@@ -171,7 +176,16 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
     for signal, column in _extra_columns(args).items():
         key = f"col{column}" if column.isdigit() and f"col{column}" in table.columns else column
         series[key], roles[signal] = (t, table.column(key)[rows]), key
+    _report_read(table, set(roles.values()), losses)
     return args.loop or name, series, roles
+
+
+def _report_read(table, used: set[str], losses: list[str]) -> None:
+    """What reading lost in the columns the run uses: a warning each, and the phrases of the exit-3 line."""
+    lost = table.losses(sorted(used))
+    for phrase in lost:
+        print(f"cpa-stream assess: warning: {phrase}", file=sys.stderr)
+    losses += lost
 
 
 def _extra_columns(args) -> dict[str, str]:
@@ -184,14 +198,14 @@ def _spacing(t: np.ndarray) -> float:
     return float(np.median(np.diff(t))) if len(t) > 1 else 1.0
 
 
-def _check_ts_against_t(ts: float | None, t: np.ndarray, path: str) -> None:
-    """A 't' column is the time base; a ``--ts`` that disagrees with its spacing would turn samples into gaps."""
+def _check_ts_against_t(ts: float | None, t: np.ndarray, path: str, column: str | None = "t") -> None:
+    """A time column is the time base; a ``--ts`` that disagrees with its spacing would turn samples into gaps."""
     if ts is None or len(t) < 2:
         return
     spacing = _spacing(t)
     if not np.isclose(ts, spacing, rtol=1e-6, atol=0.0):
-        raise ConfigError(f"--ts {ts:g} s conflicts with the 't' column of {path} (spacing {spacing:g} s): "
-                          "the 't' column is the time base; drop --ts")
+        raise ConfigError(f"--ts {ts:g} s conflicts with the {column!r} column of {path} (spacing {spacing:g} s): "
+                          f"the {column!r} column is the time base; drop --ts")
 
 
 def _single_loop_config(loop: str, roles: dict[str, str], t: np.ndarray, args, n: int) -> PipelineConfig:

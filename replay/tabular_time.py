@@ -1,0 +1,176 @@
+"""The time column of a tabular export: which column it is, and its cells as seconds.
+
+docs/formats.md#tabular-inputs states the rules:
+
+* **Which column** (:func:`find_time_column`): the first header, compared
+  case-insensitively without spaces, ``_``, ``-``, ``/``, ``.`` and brackets, in
+  :data:`SECONDS_NAMES` (``t`` first), then in :data:`TIME_NAMES`; otherwise the
+  first column when its first cell is a date-time text. ``Date`` beside ``Time``
+  (a time of day) are read as one stamp.
+* **Its cells** (:func:`to_seconds`): date-time text is ISO 8601 (``datetime.fromisoformat``:
+  ``2024-03-01T00:00:10Z``, ``2024-03-01 00:00:10.5``, ``…+01:00``), else one of
+  :data:`TEXT_FORMATS` (``datetime.strptime``; month/day before day/month when
+  both fit every cell). Stamps without an offset are read as UTC; the result is
+  seconds since 1970-01-01 UTC. Numbers in a column of :data:`SECONDS_NAMES` are
+  seconds as written; in other time columns their size says the unit: ≥ 1e17
+  epoch nanoseconds, ≥ 1e14 microseconds, ≥ 1e11 milliseconds, ≥ 1e8 epoch
+  seconds, 2e4 … 1e5 with a median step below 1 spreadsheet day numbers (days
+  since 1899-12-30, rounded to the millisecond), anything else seconds as written.
+"""
+from __future__ import annotations
+
+import re
+from datetime import datetime, timezone
+
+import numpy as np
+
+from cpa_stream.errors import DataFileError
+from replay.tabular_cells import to_numbers
+
+__all__ = ["SECONDS_NAMES", "TIME_NAMES", "TEXT_FORMATS", "find_time_column", "looks_like_time", "to_seconds", "numbers_to_seconds", "normalise_name"]
+
+#: time columns whose numbers are seconds as written (normalised names)
+SECONDS_NAMES = ("t", "times", "ts", "timesec", "timeseconds")
+#: other time columns, in order of preference (normalised names)
+TIME_NAMES = ("timestamp", "timestamputc", "timestamplocal", "datetime", "datetimeutc", "dateandtime", "time",
+              "timeutc", "localtime", "date", "zeitstempel", "zeit", "datumzeit", "datum", "horodatage")
+_DATES = ("%Y-%m-%d", "%Y/%m/%d", "%m/%d/%Y", "%d/%m/%Y", "%d.%m.%Y", "%d-%b-%Y", "%d-%b-%y", "%d %b %Y",
+          "%m/%d/%y", "%d/%m/%y", "%d.%m.%y")
+_TIMES = ("%H:%M:%S", "%H:%M", "%I:%M:%S %p", "%I:%M %p")
+#: ``strptime`` formats tried after ISO 8601, fractional seconds (``.`` or ``,``) taken off first
+TEXT_FORMATS = tuple(f"{d} {t}" for d in _DATES for t in _TIMES)
+_TIME_OF_DAY = re.compile(r"\d{1,2}:\d\d(:\d\d([.,]\d+)?)?( ?[AaPp][Mm])?")
+_FRACTION = re.compile(r"(\d:\d\d)[.,](\d+)")
+_EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
+_US = datetime(1970, 1, 1, 0, 0, 0, 1, tzinfo=timezone.utc) - _EPOCH
+_SPREADSHEET_EPOCH_DAYS = 25569.0          # 1970-01-01 as a day number of the 1899-12-30 system
+
+
+def normalise_name(name: str) -> str:
+    return re.sub(r"[\s_\-/.()\[\]]", "", name.lower())
+
+
+def _looks_like_datetime(cell: str) -> bool:
+    return bool(re.search(r"\d", cell)) and (bool(re.search(r"\d:\d\d", cell)) or bool(re.fullmatch(
+        r"\d{4}-\d\d-\d\d", cell.strip())))
+
+
+def find_time_column(names: list[str], first_cells: list[str]) -> tuple[str | None, str | None]:
+    """``(time column, time-of-day column joined to it)``, or ``(None, None)`` when the table has no time."""
+    norm = {normalise_name(n): n for n in reversed(names)}     # the first of equal names wins
+    for date, tod in (("date", "time"), ("datum", "zeit")):
+        if date in norm and tod in norm and _TIME_OF_DAY.fullmatch(first_cells[names.index(norm[tod])].strip()):
+            return norm[date], norm[tod]
+    for key in (*SECONDS_NAMES, *TIME_NAMES):
+        if key in norm:
+            return norm[key], None
+    if names and first_cells and _looks_like_datetime(first_cells[0]):
+        try:
+            float(first_cells[0])
+        except ValueError:
+            return names[0], None
+    return None, None
+
+
+def _microseconds(dt: datetime) -> int:
+    if dt.tzinfo is None:
+        dt = dt.replace(tzinfo=timezone.utc)
+    return (dt - _EPOCH) // _US
+
+
+def _iso(cells: list[str]) -> np.ndarray | None:
+    try:
+        return np.array([_microseconds(datetime.fromisoformat(c)) for c in cells], dtype=np.int64)
+    except ValueError:
+        return None
+
+
+def _strptime(cells: list[str]) -> tuple[np.ndarray | None, str]:
+    split = [_FRACTION.subn(r"\1", c) for c in cells]
+    frac = np.array([float("0." + _FRACTION.search(c).group(2)) if n else 0.0
+                     for c, (_, n) in zip(cells, split)])
+    bare = [s for s, _ in split]
+    fits = []
+    for fmt in TEXT_FORMATS:
+        try:
+            datetime.strptime(bare[0], fmt)
+        except ValueError:
+            continue
+        try:
+            us = np.array([_microseconds(datetime.strptime(c, fmt)) for c in bare], dtype=np.int64)
+        except ValueError:
+            continue
+        us = us + np.rint(frac * 1e6).astype(np.int64)
+        fits.append((fmt, us))
+        if (np.diff(us) >= 0).all():
+            break
+    if not fits:
+        return None, ""
+    fmt, us = next(((f, u) for f, u in fits if (np.diff(u) >= 0).all()), fits[0])
+    return us, fmt
+
+
+def numbers_to_seconds(v: np.ndarray, name: str) -> tuple[np.ndarray, str]:
+    if normalise_name(name) in SECONDS_NAMES:
+        return v, "seconds"
+    size = float(np.nanmedian(np.abs(v))) if v.size else 0.0
+    step = float(np.median(np.diff(v))) if v.size > 1 else 0.0
+    for limit, scale, what in ((1e17, 1e-9, "epoch nanoseconds"), (1e14, 1e-6, "epoch microseconds"),
+                               (1e11, 1e-3, "epoch milliseconds"), (1e8, 1.0, "epoch seconds")):
+        if size >= limit:
+            return v * scale, what
+    if 2e4 <= size < 1e5 and 0 < step < 1:
+        return np.round((v - _SPREADSHEET_EPOCH_DAYS) * 86400.0, 3), "spreadsheet day numbers"
+    return v, "seconds"
+
+
+def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decimal: str = ".") -> tuple[np.ndarray, str]:
+    """The time column's cells as seconds, and how they were read (e.g. ``"ISO 8601 text"``)."""
+    cells = [c.strip() for c in cells]
+    blank = [i for i, c in enumerate(cells) if not c]
+    if blank:
+        raise DataFileError(f"{path}: the time column {name!r} has a missing value in data row "
+                            f"{blank[0] + first_row - 1}")
+    values, is_num = to_numbers(cells, decimal)
+    if is_num.all():
+        return numbers_to_seconds(values, name)
+    us = _iso(cells)
+    what = "ISO 8601 text"
+    if us is None:
+        us, fmt = _strptime(cells)
+        what = f"date-time text ({fmt})"
+        if us is None:
+            bad = next((i for i, c in enumerate(cells) if not _parses(c)), None)
+            if bad is None:
+                raise DataFileError(f"{path}: the time column {name!r} mixes date-time formats (row {first_row}: "
+                                    f"{cells[0]!r}); expected one format in every row")
+            raise DataFileError(
+                f"{path}: row {bad + first_row}, time column {name!r}: {cells[bad]!r} is not a time stamp (expected "
+                "ISO 8601 such as 2024-03-01T00:00:10Z, epoch seconds or milliseconds, or a spreadsheet day number)")
+    return us / 1e6, what
+
+
+def looks_like_time(cell: str) -> bool:
+    """The cell is a number or a date-time text (used to tell data rows from unit rows under a header)."""
+    cell = cell.strip()
+    try:
+        float(cell)
+        return True
+    except ValueError:
+        return bool(cell) and _parses(cell)
+
+
+def _parses(cell: str) -> bool:
+    try:
+        datetime.fromisoformat(cell)
+        return True
+    except ValueError:
+        pass
+    bare = _FRACTION.sub(r"\1", cell)
+    for fmt in TEXT_FORMATS:
+        try:
+            datetime.strptime(bare, fmt)
+            return True
+        except ValueError:
+            pass
+    return False
