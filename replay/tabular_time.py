@@ -27,7 +27,8 @@ import numpy as np
 from cpa_stream.errors import DataFileError
 from replay.tabular_cells import to_numbers
 
-__all__ = ["SECONDS_NAMES", "TIME_NAMES", "TEXT_FORMATS", "find_time_column", "looks_like_time", "to_seconds", "numbers_to_seconds", "normalise_name"]
+__all__ = ["SECONDS_NAMES", "TIME_NAMES", "TEXT_FORMATS", "find_time_column", "looks_like_time", "to_seconds",
+           "numbers_to_seconds", "normalise_name"]
 
 #: time columns whose numbers are seconds as written (normalised names)
 SECONDS_NAMES = ("t", "times", "ts", "timesec", "timeseconds")

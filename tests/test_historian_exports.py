@@ -23,11 +23,12 @@ from cpa_stream.sim.stiction import ChoudhuryValve, pi_fopdt_loop
 N, TS = 720, 10.0
 T0 = datetime(2024, 3, 1, tzinfo=timezone.utc)
 EPOCH0 = T0.timestamp()
+CET = timezone(timedelta(hours=1))
 LOOPS = ("FIC101", "LIC204", "TIC300", "PIC400")
 SIGNALS = {"PV": "y", "OP": "u", "SP": "r", "MODE": "mode"}
 # bad cells in the second window only (rows 360-719), so the first window of every loop keeps its result
 BAD = {("FIC101", "PV"): {400: "bad", 401: "timeout", 500: "nodata"}, ("TIC300", "OP"): {600: "bad", 650: "calc"}}
-# mode code per row (0 manual, 1 auto, 2 cascade) and the word each historian writes for the non-default ones
+# mode codes (0 manual, 1 automatic, 2 cascade): automatic but for these spans
 MANUAL_SPAN = slice(100, 160)
 CASCADE_SPAN = slice(500, 560)
 LOOP_FILE = """
@@ -117,6 +118,22 @@ def _eu(x: float) -> str:
     return f"{x:,.4f}".replace(",", " ").replace(".", ",").replace(" ", ".")
 
 
+def _remark(text: str) -> str:
+    """An unused column of text (with a byte that is not UTF-8 once written as Windows-1252)."""
+    lines = text.rstrip("\n").split("\n")
+    return "\n".join([lines[0] + ";Bemerkung"] + [ln + ";Messwert in °C" for ln in lines[1:]]) + "\n"
+
+
+def _units_rows(text: str) -> str:
+    """PI DataLink's descriptor and engineering-units rows under the header."""
+    head, rest = text.split("\n", 1)
+    n = head.count(",")
+    return "\n".join([head, "Descriptor" + ",flow" * n, "Units" + ",m3/h" * n, rest])
+
+
+ENCODING = {"excel-eu-semicolon": "cp1252", "excel-unicode-text": "utf-16"}
+
+
 def _long(stamps, words, delim=","):
     lines = [delim.join(["NAME", "TS", "VALUE", "STATUS"])]
     for c in COLUMNS:                                                     # grouped by tag, as a query returns
@@ -125,28 +142,36 @@ def _long(stamps, words, delim=","):
     return "\n".join(lines) + "\n"
 
 
+#: style -> (file name, the historian's words, how it writes the plant)
 EXPORTS = {
-    "pi-datalink-us": ("pi.csv", lambda: _wide(_stamps(lambda d: d.strftime("%-m/%-d/%Y %-I:%M:%S %p")), PI,
-                                                  number=lambda x: f"{x:,.4f}", quote=True)),
-    "pi-vision-iso-z": ("piv.csv", lambda: _wide(_stamps(lambda d: d.strftime("%Y-%m-%dT%H:%M:%SZ")), PI)),
-    "ip21-long": ("ip21.txt", lambda: _long(_stamps(lambda d: d.strftime("%d-%b-%y %H:%M:%S.0").upper()), PI,
-                                            "\t")),
-    "phd-slashes": ("phd.csv", lambda: _wide(_stamps(lambda d: d.strftime("%Y/%m/%d %H:%M:%S")), PHD,
-                                             time_header="TimeStamp")),
-    "deltav-offset": ("dv.csv", lambda: _wide(_stamps(lambda d: d.astimezone(timezone(timedelta(hours=1)))
-                                                      .isoformat(timespec="milliseconds")), DELTAV,
-                                              time_header="DateTime")),
-    "seeq-epoch-ms": ("seeq.csv", lambda: _wide(_stamps(lambda d: str(int(d.timestamp() * 1000))), DELTAV,
-                                                time_header="Time")),
-    "excel-eu-semicolon": ("eu.csv", lambda: _wide(_stamps(lambda d: d.strftime("%d.%m.%Y %H:%M:%S")), EXCEL,
-                                                   delim=";", time_header="Zeitstempel", number=_eu)),
-    "excel-day-numbers": ("days.csv", lambda: _wide(_stamps(lambda d: repr(d.timestamp() / 86400 + 25569)),
-                                                    EXCEL, time_header="Date")),
-    "excel-date-time-tab": ("split.txt", lambda: _wide(_stamps(lambda d: (d.strftime("%m/%d/%Y"),
-                                                                          d.strftime("%H:%M:%S"))), PHD,
-                                                       delim="\t", head=["Date", "Time"])),
-    "time-s-relative": ("rel.csv", lambda: _wide([repr(EPOCH0 + TS * i) for i in range(N)], PHD,
-                                                 time_header="time_s")),
+    "pi-datalink-us": ("pi.csv", PI,
+        lambda w: _wide(_stamps(lambda d: d.strftime("%-m/%-d/%Y %-I:%M:%S %p")), w,
+                        number=lambda x: f"{x:,.4f}", quote=True)),
+    "pi-vision-iso-z": ("piv.csv", PI,
+        lambda w: _wide(_stamps(lambda d: d.strftime("%Y-%m-%dT%H:%M:%SZ")), w)),
+    "pi-units-rows": ("units.csv", PI,
+        lambda w: _units_rows(_wide(_stamps(lambda d: d.strftime("%d-%b-%Y %H:%M:%S")), w))),
+    "ip21-long": ("ip21.txt", PI,
+        lambda w: _long(_stamps(lambda d: d.strftime("%d-%b-%y %H:%M:%S.0").upper()), w, "\t")),
+    "phd-slashes": ("phd.csv", PHD,
+        lambda w: _wide(_stamps(lambda d: d.strftime("%Y/%m/%d %H:%M:%S")), w, time_header="TimeStamp")),
+    "deltav-offset": ("dv.csv", DELTAV,
+        lambda w: _wide(_stamps(lambda d: d.astimezone(CET).isoformat(timespec="milliseconds")), w,
+                        time_header="DateTime")),
+    "seeq-epoch-ms": ("seeq.csv", DELTAV,
+        lambda w: _wide(_stamps(lambda d: str(int(d.timestamp() * 1000))), w, time_header="Time")),
+    "excel-eu-semicolon": ("eu.csv", EXCEL,
+        lambda w: _remark(_wide(_stamps(lambda d: d.strftime("%d.%m.%Y %H:%M:%S")), w, delim=";",
+                                time_header="Zeitstempel", number=_eu))),
+    "excel-day-numbers": ("days.csv", EXCEL,
+        lambda w: _wide(_stamps(lambda d: repr(d.timestamp() / 86400 + 25569)), w, time_header="Date")),
+    "excel-date-time-tab": ("split.txt", PHD,
+        lambda w: _wide(_stamps(lambda d: (d.strftime("%m/%d/%Y"), d.strftime("%H:%M:%S"))), w, delim="\t",
+                        head=["Date", "Time"])),
+    "excel-unicode-text": ("unicode.txt", PHD,
+        lambda w: _wide(_stamps(lambda d: d.strftime("%Y-%m-%d %H:%M:%S")), w, delim="\t", time_header="Time")),
+    "time-s-relative": ("rel.csv", PHD,
+        lambda w: _wide([repr(EPOCH0 + TS * i) for i in range(N)], w, time_header="time_s")),
 }
 
 
@@ -181,24 +206,115 @@ def test_the_clean_file_knows_its_loops(clean):
 @pytest.mark.parametrize("style", list(EXPORTS))
 def test_every_export_gives_the_clean_files_assessment(tmp_path, capsys, clean, style):
     rc_clean, doc_clean, cfg = clean
-    name, write = EXPORTS[style]
+    name, words, write = EXPORTS[style]
     path = tmp_path / name
-    text = write()
-    path.write_bytes(text.encode("cp1252" if style == "excel-eu-semicolon" else "utf-8"))
+    text = write(words)
+    path.write_bytes(text.encode(ENCODING.get(style, "utf-8")))
     rc, doc, err = _assess(tmp_path, capsys, path, cfg)
     assert rc == rc_clean, err
     assert doc["loops"] == doc_clean["loops"], style
     lines = [ln for ln in err.splitlines() if "partial result (exit 3)" in ln]
     assert len(lines) == 1, err
     for col in ("FIC101.PV", "TIC300.OP"):
-        n = sum(_written(style, w) for w in BAD[tuple(col.split("."))].values())
+        n = sum(bool(words[w]) and words[w] != "NaN" for w in BAD[tuple(col.split("."))].values())  # text ones
         assert f"{col}: {n} bad-value cell(s) read as missing" in lines[0], (style, lines[0])
 
 
-def _written(style: str, word: str) -> bool:
-    """The bad cell is text in this export (an empty cell or "nan" is a plain missing number)."""
-    words = {"pi-datalink-us": PI, "pi-vision-iso-z": PI, "ip21-long": PI, "phd-slashes": PHD,
-             "deltav-offset": DELTAV, "seeq-epoch-ms": DELTAV, "excel-eu-semicolon": EXCEL,
-             "excel-day-numbers": EXCEL, "excel-date-time-tab": PHD, "time-s-relative": PHD}[style]
-    cell = words[word]
-    return bool(cell) and cell.lower() != "nan"
+# ---------------------------------------------------------------- files that cannot be read: exit 2, one sentence
+
+def _one_loop(stamps, pv_cells) -> str:
+    return "Timestamp,FIC101.PV\n" + "".join(f"{s},{c}\n" for s, c in zip(stamps, pv_cells))
+
+
+ISO = [f"2024-10-27 00:{i // 6:02d}:{i % 6 * 10:02d}" for i in range(N // 2)]
+PV = [repr(float(x)) for x in PLANT[("FIC101", "PV")][: N // 2]]
+REASONS = {
+    "pv-is-text": (_one_loop(ISO, ["FIC101 flow"] * len(ISO)),
+                   "row 2, column 'FIC101.PV': 'FIC101 flow' is not a number (360 of 360 cells"),
+    "pv-mostly-text": (_one_loop(ISO, [p if i % 3 == 0 else "Over Ranged" for i, p in enumerate(PV)]),
+                       "row 3, column 'FIC101.PV': 'Over Ranged' is not a number (240 of 360 cells"),
+    "ragged-last-row": (_one_loop(ISO, PV) + ISO[-1] + "\n", "row 362 has 1 fields, expected 2"),
+    "stamp-not-a-time": (_one_loop(ISO[:50] + ["yesterday"] + ISO[51:], PV),
+                         "row 52, time column 'Timestamp': 'yesterday' is not a time stamp"),
+    "local-clock-back-an-hour": (_one_loop(ISO[:200] + [s.replace("2024-10-27 00", "2024-10-26 23") for s in
+                                                        ISO[200:]], PV),
+                                 "goes back at data row 201 (2024-10-27T00:33:10Z -> 2024-10-26T23:33:20Z); expected "
+                                 "increasing time stamps (a local clock without offset at a daylight-saving change?)"),
+    "workbook": (b"PK\x03\x04\x14\x00\x06\x00", "a spreadsheet workbook is not read; save the sheet as CSV"),
+    "binary": (b"\x00\x01\xfa\xfb" * 64, "not a text file (NUL bytes"),
+}
+
+
+@pytest.mark.parametrize("case", list(REASONS))
+def test_a_file_that_cannot_be_read_exits_2_with_one_sentence(tmp_path, capsys, case):
+    content, reason = REASONS[case]
+    path = tmp_path / ("book.xlsx" if case == "workbook" else "export.csv")
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    rc = main(["assess", str(path), "--column", "FIC101.PV", "--delay", "3", "--reps", "40", "--max-order", "5",
+               "--stationarity", "off", "--quiet"])
+    out = capsys.readouterr()
+    assert rc == 2 and out.out == ""
+    assert len(out.err.strip().splitlines()) == 1 and reason in out.err, out.err
+
+
+def test_time_going_back_other_than_an_hour_gets_no_daylight_saving_hint(tmp_path, capsys):
+    path = tmp_path / "back.csv"
+    path.write_text(_one_loop(ISO[:200] + ISO[150:310], PV))          # rows pasted twice, 500 s back
+    assert main(["assess", str(path), "--column", "FIC101.PV", "--delay", "3", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "goes back at data row 201 (2024-10-27T00:33:10Z -> 2024-10-27T00:25:00Z)" in err
+    assert "daylight-saving" not in err
+
+
+# ---------------------------------------------------------------- partly usable: exit 3, what was lost
+
+def test_gaps_and_irregular_stamps_are_reported_not_resampled(tmp_path, capsys):
+    keep = np.ones(N, bool)
+    keep[300:330] = False                                          # five minutes without a row
+    stamps = _stamps(lambda d: d.strftime("%Y-%m-%dT%H:%M:%S.%fZ"))
+    pv = [repr(float(x)) for x in np.nan_to_num(PLANT[("FIC101", "PV")])]
+    path = tmp_path / "gaps.csv"
+    path.write_text(_one_loop([s for s, k in zip(stamps, keep) if k], [p for p, k in zip(pv, keep) if k]))
+    out = tmp_path / "g.json"
+    rc = main(["assess", str(path), "--column", "FIC101.PV", "--delay", "3", "--window", "300", "--reps", "40",
+               "--max-order", "5", "--stationarity", "off", "--json", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 3, err
+    assert "irregular time stamps in 'Timestamp': 1 of 689 steps differ from the median step 10 s" in err
+    assert "FIC101.PV: 30 gap rows (y 30)" in err
+    wins = json.loads(out.read_text())["loops"][0]["windows"]
+    assert wins[0]["harris"] is not None and wins[0]["start_s"] == EPOCH0 and wins[0]["n"] == 300
+
+
+def test_unknown_mode_words_are_counted_once_and_read_as_missing(tmp_path, capsys):
+    modes = ["AUTO"] * 300 + ["TRK"] * 5 + ["Auto"] * 55
+    path = tmp_path / "modes.txt"
+    path.write_text("Time\tPV\tMODE\n" + "".join(f"{s}\t{p}\t{m}\n" for s, p, m in zip(ISO, PV, modes)))
+    out = tmp_path / "m.json"
+    rc = main(["assess", str(path), "--column", "PV", "--mode-column", "MODE", "--delay", "3", "--window", "300",
+               "--reps", "40", "--max-order", "5", "--stationarity", "off", "--json", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 3, err
+    line = next(ln for ln in err.splitlines() if "partial result (exit 3)" in ln)
+    assert "MODE: 5 cell(s) of an unknown mode read as missing ('TRK' 5); PV: 5 non-finite rows (mode 5)" in line
+    assert err.count("'TRK' 5") == 2                                # the warning and the exit-3 line
+    assert json.loads(out.read_text())["loops"][0]["windows"][0]["harris"] is not None
+
+
+def test_ts_that_contradicts_a_timestamp_column_names_it(tmp_path, capsys):
+    path = tmp_path / "x.csv"
+    path.write_text(_one_loop(ISO, PV))
+    assert main(["assess", str(path), "--column", "FIC101.PV", "--delay", "3", "--ts", "1", "--quiet"]) == 2
+    assert "--ts 1 s conflicts with the 'Timestamp' column" in capsys.readouterr().err
+
+
+def test_info_on_an_export_lists_its_columns_and_what_was_lost(tmp_path, capsys):
+    path = tmp_path / "pi.csv"
+    _, words, write = EXPORTS["pi-vision-iso-z"]
+    path.write_text(write(words))
+    assert main(["info", str(path), "--json", str(tmp_path / "i.json")]) == 3
+    doc = json.loads((tmp_path / "i.json").read_text())
+    assert [s["name"] for s in doc["signals"]] == COLUMNS
+    assert {s["ts_s"] for s in doc["signals"]} == {TS}
+    assert any("FIC101.PV: 3 bad-value cell(s) read as missing" in d for d in doc["damage"])
+    capsys.readouterr()
