@@ -120,6 +120,9 @@ class Table:
         if self.header_rows_skipped:
             out.append(f"{self.path}: {self.header_rows_skipped} row(s) under the header without a time stamp or "
                        "a number (descriptions, units) skipped")
+        if "day and month both fit" in self.time_kind:
+            out.append(f"{self.path}: the time column {self.time_column!r} fits both day/month orders; read as "
+                       f"{self.time_kind.split('read as ')[-1]}")
         return out + [m for m in (self.timing_message(),) if m]
 
     @property
@@ -221,27 +224,28 @@ def _pivot(tags: list[str], t: np.ndarray, cells: list[str]):
     slot = np.searchsorted(grid, t)
     wide: dict[str, list[str]] = {}
     seen: dict[str, set] = {}
-    dups = 0
+    dups, first_dup = 0, None
     for tag, k, cell in zip(tags, slot.tolist(), cells):
         col = wide.setdefault(tag.strip(), [""] * grid.size)
         got = seen.setdefault(tag.strip(), set())
         if k in got:
             dups += 1
+            first_dup = float(grid[k]) if first_dup is None else min(first_dup, float(grid[k]))
             continue
         got.add(k)
         col[k] = cell
     absent = {tag: grid.size - len(got) for tag, got in seen.items() if len(got) < grid.size}
-    return grid, wide, absent, dups
+    return grid, wide, absent, (dups, first_dup)
 
 
-def _units_rows(raw: dict, tname: str, most: int = 5) -> int:
+def _units_rows(raw: dict, tname: str, decimal: str, most: int = 5) -> int:
     """Rows under the header that hold descriptions or units (no time stamp, no number in any cell)."""
     cells = raw[tname]
     if not isinstance(cells, list):
         return 0
     k = 0
     while k < min(most, len(cells) - 1) and not looks_like_time(cells[k]) and not any(
-            isinstance(c, list) and to_numbers([c[k]])[1][0] for c in raw.values()):
+            isinstance(c, list) and to_numbers([c[k]], decimal)[1][0] for c in raw.values()):
         k += 1
     return k
 
@@ -277,8 +281,8 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
     decimal = dialect.decimal if dialect else "."
     names = list(raw)
     tname, tod = find_time_column(names, [c[0] if isinstance(c, list) and c else "" for c in raw.values()])
-    t, kind, absent, long_dups = None, "", {}, 0
-    skipped = _units_rows(raw, tname) if tname is not None else 0
+    t, kind, absent, long_dups = None, "", {}, (0, None)
+    skipped = _units_rows(raw, tname, decimal) if tname is not None else 0
     if skipped:
         raw = {n: c[skipped:] if isinstance(c, list) else c for n, c in raw.items()}
         first += skipped
@@ -312,7 +316,7 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
             modes.append(name)
             if rd.unknown_modes:
                 unknown[name] = rd.unknown_modes
-    dups, first_dup = long_dups, None
+    dups, first_dup = long_dups
     if t is not None and not long:
         t, cols, dups, first_dup = _drop_repeated_times(t, cols, path, tname)
     return Table(columns=cols, t=t, path=path, format=fmt, duplicates=dups, first_duplicate_t=first_dup,

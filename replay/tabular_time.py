@@ -38,6 +38,7 @@ TIME_NAMES = ("timestamp", "timestamputc", "timestamplocal", "datetime", "dateti
 _DATES = ("%Y-%m-%d", "%Y/%m/%d", "%m/%d/%Y", "%d/%m/%Y", "%d.%m.%Y", "%d-%b-%Y", "%d-%b-%y", "%d %b %Y",
           "%m/%d/%y", "%d/%m/%y", "%d.%m.%y")
 _TIMES = ("%H:%M:%S", "%H:%M", "%I:%M:%S %p", "%I:%M %p")
+_SWAP = {"%m/%d/%Y": "%d/%m/%Y", "%d/%m/%Y": "%m/%d/%Y", "%m/%d/%y": "%d/%m/%y", "%d/%m/%y": "%m/%d/%y"}
 #: ``strptime`` formats tried after ISO 8601, fractional seconds (``.`` or ``,``) taken off first
 TEXT_FORMATS = tuple(f"{d} {t}" for d in _DATES for t in _TIMES)
 _TIME_OF_DAY = re.compile(r"\d{1,2}:\d\d(:\d\d([.,]\d+)?)?( ?[AaPp][Mm])?")
@@ -108,7 +109,19 @@ def _strptime(cells: list[str]) -> tuple[np.ndarray | None, str]:
     if not fits:
         return None, ""
     fmt, us = next(((f, u) for f, u in fits if (np.diff(u) >= 0).all()), fits[0])
+    swapped = _SWAP.get(fmt.split(" ")[0])
+    if swapped and _all_parse(bare, fmt.replace(fmt.split(" ")[0], swapped)):
+        fmt += f"; day and month both fit, read as {fmt.split(' ')[0]}"
     return us, fmt
+
+
+def _all_parse(cells: list[str], fmt: str) -> bool:
+    try:
+        for c in cells:
+            datetime.strptime(c, fmt)
+    except ValueError:
+        return False
+    return True
 
 
 def numbers_to_seconds(v: np.ndarray, name: str) -> tuple[np.ndarray, str]:
@@ -135,6 +148,8 @@ def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decima
     values, is_num = to_numbers(cells, decimal)
     if is_num.all():
         return numbers_to_seconds(values, name)
+    if all(_TIME_OF_DAY.fullmatch(c) for c in cells):
+        return _times_of_day(cells, name, path, first_row)
     us = _iso(cells)
     what = "ISO 8601 text"
     if us is None:
@@ -151,6 +166,25 @@ def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decima
     return us / 1e6, what
 
 
+def _times_of_day(cells: list[str], name: str, path: str, first_row: int) -> tuple[np.ndarray, str]:
+    """Seconds after midnight; a step back of more than 12 h is the next day."""
+    secs = np.empty(len(cells))
+    for i, c in enumerate(cells):
+        bare = _FRACTION.sub(r"\1", c)
+        for fmt in ("%H:%M:%S", "%H:%M", "%I:%M:%S %p", "%I:%M %p", "%I:%M:%S%p", "%I:%M%p"):
+            try:
+                d = datetime.strptime(bare, fmt)
+                break
+            except ValueError:
+                continue
+        else:
+            raise DataFileError(f"{path}: row {i + first_row}, time column {name!r}: {c!r} is not a time of day")
+        frac = _FRACTION.search(c)
+        secs[i] = d.hour * 3600 + d.minute * 60 + d.second + (float("0." + frac.group(2)) if frac else 0.0)
+    days = np.r_[0, np.cumsum(np.diff(secs) < -43200)]
+    return secs + 86400.0 * days, "time of day (seconds after the first row's midnight)"
+
+
 def looks_like_time(cell: str) -> bool:
     """The cell is a number or a date-time text (used to tell data rows from unit rows under a header)."""
     cell = cell.strip()
@@ -158,7 +192,7 @@ def looks_like_time(cell: str) -> bool:
         float(cell)
         return True
     except ValueError:
-        return bool(cell) and _parses(cell)
+        return bool(cell) and (bool(_TIME_OF_DAY.fullmatch(cell)) or _parses(cell))
 
 
 def _parses(cell: str) -> bool:
