@@ -318,3 +318,13 @@ def test_info_on_an_export_lists_its_columns_and_what_was_lost(tmp_path, capsys)
     assert {s["ts_s"] for s in doc["signals"]} == {TS}
     assert any("FIC101.PV: 3 bad-value cell(s) read as missing" in d for d in doc["damage"])
     capsys.readouterr()
+
+
+def test_init_on_an_export_groups_the_loops_and_keeps_the_epoch_start_exact(tmp_path, capsys):
+    path = tmp_path / "ip21.txt"
+    _, words, write = EXPORTS["ip21-long"]
+    path.write_text(write(words))
+    assert main(["init", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("[[loop]]") == 4 and 'mode = "FIC101.MODE"' in out
+    assert f"t0_s = {EPOCH0!r}" in out                     # was 1.70925e+09: 20 min and a grid offset away

@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         out += ["[[loop]]", f'name = "{loop}"', f"ts_s = {ts:g}", f"delay_samples = {b}   # {why}"]
         t0 = by_name[sig["y"]].t_first
         if t0 is not None:
-            out.append(f"t0_s = {t0:g}")
+            out.append(f"t0_s = {t0!r}")
         out += [f'{k} = "{v}"' for k, v in sorted(sig.items())] + [""]
     print("\n".join(out))
     if still:
