@@ -2,9 +2,10 @@
 
 docs/formats.md#tabular-inputs states the rules:
 
-* **Which column** (:func:`find_time_column`): the first header, compared
+* **Which column** (:func:`find_time_column`): the first header in
+  :data:`SECONDS_NAMES` (``t``, ``time_s`` …, case-insensitive), then the first, compared
   case-insensitively without spaces, ``_``, ``-``, ``/``, ``.`` and brackets, in
-  :data:`SECONDS_NAMES` (``t`` first), then in :data:`TIME_NAMES`; otherwise the
+  :data:`TIME_NAMES`; otherwise the
   first column when its first cell is a date-time text. ``Date`` beside ``Time``
   (a time of day) are read as one stamp.
 * **Its cells** (:func:`to_seconds`): date-time text is ISO 8601 (``datetime.fromisoformat``:
@@ -30,11 +31,11 @@ from replay.tabular_cells import to_numbers
 __all__ = ["SECONDS_NAMES", "TIME_NAMES", "TEXT_FORMATS", "find_time_column", "looks_like_time", "to_seconds",
            "numbers_to_seconds", "normalise_name"]
 
-#: time columns whose numbers are seconds as written (normalised names)
-SECONDS_NAMES = ("t", "times", "ts", "timesec", "timeseconds")
-#: other time columns, in order of preference (normalised names)
+#: time columns whose numbers are seconds as written (``t`` as written, the others in any case)
+SECONDS_NAMES = ("t", "time_s", "t_s", "time_sec", "time [s]", "time (s)", "t [s]", "t (s)")
+#: other time columns, in order of preference (normalised names: lower-case without spaces and ``_-/.()[]``)
 TIME_NAMES = ("timestamp", "timestamputc", "timestamplocal", "datetime", "datetimeutc", "dateandtime", "time",
-              "timeutc", "localtime", "date", "zeitstempel", "zeit", "datumzeit", "datum", "horodatage")
+              "timeutc", "localtime", "ts", "date", "zeitstempel", "zeit", "datumzeit", "datum", "horodatage")
 _DATES = ("%Y-%m-%d", "%Y/%m/%d", "%m/%d/%Y", "%d/%m/%Y", "%d.%m.%Y", "%d-%b-%Y", "%d-%b-%y", "%d %b %Y",
           "%m/%d/%y", "%d/%m/%y", "%d.%m.%y")
 _TIMES = ("%H:%M:%S", "%H:%M", "%I:%M:%S %p", "%I:%M %p")
@@ -48,6 +49,12 @@ _US = datetime(1970, 1, 1, 0, 0, 0, 1, tzinfo=timezone.utc) - _EPOCH
 _SPREADSHEET_EPOCH_DAYS = 25569.0          # 1970-01-01 as a day number of the 1899-12-30 system
 
 
+def _is_seconds_name(name: str) -> bool:
+    """``t`` exactly (``T`` may be a temperature), the others in any case."""
+    name = " ".join(name.split())
+    return name == "t" or (name != "T" and name.lower() in SECONDS_NAMES)
+
+
 def normalise_name(name: str) -> str:
     return re.sub(r"[\s_\-/.()\[\]]", "", name.lower())
 
@@ -59,11 +66,14 @@ def _looks_like_datetime(cell: str) -> bool:
 
 def find_time_column(names: list[str], first_cells: list[str]) -> tuple[str | None, str | None]:
     """``(time column, time-of-day column joined to it)``, or ``(None, None)`` when the table has no time."""
+    for n in names:
+        if _is_seconds_name(n):
+            return n, None
     norm = {normalise_name(n): n for n in reversed(names)}     # the first of equal names wins
     for date, tod in (("date", "time"), ("datum", "zeit")):
         if date in norm and tod in norm and _TIME_OF_DAY.fullmatch(first_cells[names.index(norm[tod])].strip()):
             return norm[date], norm[tod]
-    for key in (*SECONDS_NAMES, *TIME_NAMES):
+    for key in TIME_NAMES:
         if key in norm:
             return norm[key], None
     if names and first_cells and _looks_like_datetime(first_cells[0]):
@@ -125,7 +135,7 @@ def _all_parse(cells: list[str], fmt: str) -> bool:
 
 
 def numbers_to_seconds(v: np.ndarray, name: str) -> tuple[np.ndarray, str]:
-    if normalise_name(name) in SECONDS_NAMES:
+    if _is_seconds_name(name):
         return v, "seconds"
     size = float(np.nanmedian(np.abs(v))) if v.size else 0.0
     step = float(np.median(np.diff(v))) if v.size > 1 else 0.0

@@ -192,3 +192,11 @@ def test_parquet_timestamps_are_epoch_seconds(tmp_path):
     pq.write_table(pa.table({"Timestamp": stamps, "y": [1.0, 2.0], "mode": ["AUTO", "MAN"]}), p)
     tab = read_table(p)
     assert tab.t.tolist() == [1709251200.0, 1709251210.0] and tab.column("mode").tolist() == [1.0, 0.0]
+
+
+def test_a_capital_T_is_not_time_and_t_wins_over_a_timestamp(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_text("Timestamp,T,t\n2024-03-01T00:00:00Z,80.5,0\n2024-03-01T00:00:10Z,80.1,1\n")
+    tab = read_table(p)
+    assert tab.time_column == "t" and tab.t.tolist() == [0, 1] and tab.column("T").tolist() == [80.5, 80.1]
+    assert "Timestamp" in tab.text_columns                              # not a number column, and unused
