@@ -358,7 +358,7 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
     if fmt == "parquet":
         return _assemble(path, fmt, _parquet_columns(path), 2, None)
     names, body, first, dialect = _cells(path, fmt, columns)
-    raw = {n: [row[i] for row in body] for i, n in enumerate(names)}
+    raw = dict(zip(names, map(list, zip(*body))))
     return _assemble(path, fmt, raw, first, dialect)
 
 

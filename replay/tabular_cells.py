@@ -2,8 +2,9 @@
 
 docs/formats.md#tabular-inputs states the rules these functions implement:
 
-* **Delimiter** (:func:`sniff_dialect`): of tab, ``;`` and ``,``, the one that splits
-  the first line (quotes respected) into the most fields, ties in that order; none
+* **Delimiter** (:func:`sniff_dialect`): the one a first line ``sep=;`` names (Excel), else
+  of tab, ``;`` and ``,`` the one that splits the first line (quotes respected) into the most
+  fields, ties in that order; none
   (one field) means whitespace-separated text, or one column for a ``.csv`` file.
 * **Decimal mark**: with a tab or ``;`` delimiter, a comma between digits in a data
   cell makes the comma the decimal mark (European spreadsheets); ``.`` then groups
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -55,6 +57,7 @@ _COMMA_DECIMAL = re.compile(r"^[-+]?[\d. \u00a0']*\d,\d*(?:[eE][-+]?\d+)?$")
 _THOUSANDS_POINT = re.compile(r"^[-+]?\d{1,3}(?:,\d{3})+(?:\.\d*)?$")
 _THOUSANDS_DOTS = re.compile(r"^[-+]?\d{1,3}(?:\.\d{3})+(?:,\d*)?$")
 _CANDIDATES = ("\t", ";", ",")
+_SEP_LINE = re.compile(r"^\s*sep=([,;\t|])\s*$")
 
 
 @dataclass(frozen=True)
@@ -66,19 +69,23 @@ class Dialect:
     encoding: str = "UTF-8"
 
     def describe(self) -> str:
-        name = {None: "whitespace", "\t": "tab", ";": "';'", ",": "','"}[self.delimiter]
+        name = {None: "whitespace", "\t": "tab", ";": "';'", ",": "','", "|": "'|'"}[self.delimiter]
         return (f"{name}-separated" + (", decimal comma" if self.decimal == "," else "")
                 + ("" if self.encoding == "UTF-8" else f", {self.encoding}"))
 
 
 def sniff_dialect(text: str, *, csv_suffix: bool) -> Dialect:
     """The delimiter of the first non-comment line and the decimal mark of the first 200 data lines."""
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    lines = list(itertools.islice((ln for ln in io.StringIO(text) if ln.strip() and not ln.lstrip().startswith("#")),
+                                  202))
     if not lines:
         return Dialect("," if csv_suffix else None)
+    hint = _SEP_LINE.match(lines[0])
+    if hint:                                              # Excel's "sep=;" first line
+        lines = lines[1:]
     fields = {d: len(next(csv.reader([lines[0]], delimiter=d))) for d in _CANDIDATES}
-    best = max(_CANDIDATES, key=lambda d: (fields[d], -_CANDIDATES.index(d)))
-    if fields[best] < 2:
+    best = hint.group(1) if hint else max(_CANDIDATES, key=lambda d: (fields[d], -_CANDIDATES.index(d)))
+    if fields.get(best, 2) < 2:
         return Dialect("," if csv_suffix else None)
     decimal = "."
     if best != ",":
@@ -92,6 +99,9 @@ def split_rows(text: str, dialect: Dialect) -> list[list[str]]:
     """Rows of cells, blank lines dropped (and ``#`` comment lines of whitespace files)."""
     if dialect.delimiter is None:
         return [ln.split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    head, _, rest = text.lstrip("\r\n").partition("\n")
+    if _SEP_LINE.match(head):
+        text = rest
     return [row for row in csv.reader(io.StringIO(text), delimiter=dialect.delimiter) if any(c.strip() for c in row)]
 
 
@@ -106,13 +116,12 @@ def _normalise_number(cell: str, decimal: str) -> str:
 
 def to_numbers(cells: list[str], decimal: str = ".") -> tuple[np.ndarray, np.ndarray]:
     """``(values, is_number)``: floats of the cells that are numbers (NaN elsewhere, and for empty cells)."""
+    if decimal == ".":
+        try:   # the common case: every cell a number (float() takes surrounding spaces)
+            return np.array(cells, dtype=float), np.ones(len(cells), bool)
+        except ValueError:
+            pass
     stripped = [c.strip() for c in cells]
-    try:   # the common case: every cell a number or empty
-        if decimal == ".":
-            vals = np.array([c or "nan" for c in stripped], dtype=float)
-            return vals, np.array([bool(c) for c in stripped])
-    except ValueError:
-        pass
     vals, ok = np.full(len(cells), np.nan), np.zeros(len(cells), bool)
     for i, c in enumerate(stripped):
         if not c:

@@ -200,3 +200,11 @@ def test_a_capital_T_is_not_time_and_t_wins_over_a_timestamp(tmp_path):
     tab = read_table(p)
     assert tab.time_column == "t" and tab.t.tolist() == [0, 1] and tab.column("T").tolist() == [80.5, 80.1]
     assert "Timestamp" in tab.text_columns                              # not a number column, and unused
+
+
+@pytest.mark.parametrize("sep", [";", ","])
+def test_an_excel_sep_line_names_the_delimiter(tmp_path, sep):
+    p = tmp_path / "x.csv"
+    p.write_text(f"sep={sep}\nTimestamp{sep}y\n2024-03-01 00:00:00{sep}1\n2024-03-01 00:00:10{sep}2\n")
+    tab = read_table(p)
+    assert tab.column("y").tolist() == [1.0, 2.0] and tab.dialect == f"'{sep}'-separated"
