@@ -197,6 +197,7 @@ def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str]
         names, body, first = [c.strip() for c in rows[0]], rows[1:], 2
         while names and not names[-1] and len(names) > 1:        # a trailing delimiter on the header
             names.pop()
+        names = [n or f"col{i + 1}" for i, n in enumerate(names)]  # an empty header cell (often the time's)
         if columns:
             raise DataFileError(f"{path}: the file has a header row; do not also pass column names")
     else:

@@ -208,3 +208,11 @@ def test_an_excel_sep_line_names_the_delimiter(tmp_path, sep):
     p.write_text(f"sep={sep}\nTimestamp{sep}y\n2024-03-01 00:00:00{sep}1\n2024-03-01 00:00:10{sep}2\n")
     tab = read_table(p)
     assert tab.column("y").tolist() == [1.0, 2.0] and tab.dialect == f"'{sep}'-separated"
+
+
+def test_an_empty_header_over_the_time_stamps_and_a_trailing_delimiter(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_text(",FIC101.PV,\n01-Mar-2024 00:00:00.000,1,\n01-Mar-2024 00:00:10.000,2,\n")
+    tab = read_table(p)
+    assert tab.time_column == "col1" and tab.t.tolist() == [1709251200.0, 1709251210.0]
+    assert list(tab.columns) == ["FIC101.PV"]
