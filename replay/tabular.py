@@ -96,7 +96,8 @@ class Table:
                 out.append(f"{n}: {sum(self.unknown_modes[n].values())} cell(s) of an unknown mode read as missing "
                            f"({_words(self.unknown_modes[n])})")
             if self.absent.get(n):
-                out.append(f"{n}: no row at {self.absent[n]} of the file's {len(self.t)} time stamps (missing)")
+                out.append(f"{n}: no row at {self.absent[n]} of the file's {len(self.t)} time stamps (missing; "
+                           "a long export of sampled or interpolated values shares one grid)")
         return out
 
     def timing_message(self) -> str:

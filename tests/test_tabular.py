@@ -179,7 +179,8 @@ def test_long_format_is_pivoted_and_missing_rows_counted(tmp_path):
     np.testing.assert_array_equal(tab.column("A"), [1, 2, np.nan])
     np.testing.assert_array_equal(tab.column("B"), [3, np.nan, 4])
     assert tab.duplicates == 1
-    assert tab.losses(["A", "B"])[1:] == ["A: no row at 1 of the file's 3 time stamps (missing)",
+    assert tab.losses(["A", "B"])[1:] == ["A: no row at 1 of the file's 3 time stamps (missing; a long export of "
+                                          "sampled or interpolated values shares one grid)",
                                           "B: 1 bad-value cell(s) read as missing ('Comm Fail' 1)"]
 
 
