@@ -73,6 +73,7 @@ class Table:
     absent: dict[str, int] = field(default_factory=dict)
     long_format: bool = False
     header_rows_skipped: int = 0
+    preamble_rows: int = 0
 
     def duplicates_message(self) -> str:
         """One sentence on the repeated time stamps (empty when there were none)."""
@@ -118,6 +119,9 @@ class Table:
     def notes(self) -> list[str]:
         """Sentences on how the file was read that lose nothing: rows of units skipped, irregular stamps."""
         out = []
+        if self.preamble_rows:
+            out.append(f"{self.path}: {self.preamble_rows} line(s) before the header (title, query, time range) "
+                       "skipped")
         if self.header_rows_skipped:
             out.append(f"{self.path}: {self.header_rows_skipped} row(s) under the header without a time stamp or "
                        "a number (descriptions, units) skipped")
@@ -187,22 +191,24 @@ def _decode(data: bytes, path: str) -> tuple[str, str]:
             raise DataFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
 
 
-def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str], list[list[str]], int, Dialect]:
-    """Header names, rectangular data rows, the file row of the first data row, and the dialect."""
+def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str], list[list[str]], int, Dialect, int]:
+    """Header names, rectangular data rows, the file row of the first data row, the dialect, preamble lines."""
     text, encoding = _decode(Path(path).read_bytes(), path)
     dialect = replace(sniff_dialect(text, csv_suffix=fmt == "csv"), encoding=encoding)
     rows = split_rows(text, dialect)
     if not rows:
         raise DataFileError(f"{path}: the file holds no data rows")
+    preamble = _preamble(rows) if dialect.delimiter is not None else 0
+    rows = rows[preamble:]
     if _is_header(rows[0], dialect.decimal):
-        names, body, first = [c.strip() for c in rows[0]], rows[1:], 2
+        names, body, first = [c.strip() for c in rows[0]], rows[1:], 2 + preamble
         while names and not names[-1] and len(names) > 1:        # a trailing delimiter on the header
             names.pop()
         names = [n or f"col{i + 1}" for i, n in enumerate(names)]  # an empty header cell (often the time's)
         if columns:
             raise DataFileError(f"{path}: the file has a header row; do not also pass column names")
     else:
-        body, first = rows, 1
+        body, first = rows, 1 + preamble
         names = list(columns) if columns else [f"col{i + 1}" for i in range(len(rows[0]))]
         if len(names) != len(rows[0]):
             raise DataFileError(f"{path}: {len(names)} column names given, but rows have {len(rows[0])} fields")
@@ -210,7 +216,17 @@ def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str]
         raise DataFileError(f"{path}: duplicate column names in {names}")
     if not body:
         raise DataFileError(f"{path}: header but no data rows")
-    return names, _rectangular(body, len(names), path, first), first, dialect
+    return names, _rectangular(body, len(names), path, first), first, dialect, preamble
+
+
+def _preamble(rows: list[list[str]], most: int = 20) -> int:
+    """Leading lines (an export's title, query, time range) with fewer fields than the table's rows, less one."""
+    counts = Counter(len(r) for r in rows[:60])
+    fields = max(counts.items(), key=lambda kv: (kv[1], kv[0]))[0]
+    k = 0
+    while k < min(most, len(rows) - 1) and len(rows[k]) < fields - 1:
+        k += 1
+    return k
 
 
 def _long_columns(names: list[str]) -> tuple[str, str] | None:
@@ -359,9 +375,9 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
         raise DataFileError(f"unknown format {fmt!r}; valid: csv, whitespace, parquet")
     if fmt == "parquet":
         return _assemble(path, fmt, _parquet_columns(path), 2, None)
-    names, body, first, dialect = _cells(path, fmt, columns)
+    names, body, first, dialect, preamble = _cells(path, fmt, columns)
     raw = dict(zip(names, map(list, zip(*body))))
-    return _assemble(path, fmt, raw, first, dialect)
+    return replace(_assemble(path, fmt, raw, first, dialect), preamble_rows=preamble)
 
 
 def _when(t: float) -> str:

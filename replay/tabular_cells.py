@@ -3,8 +3,8 @@
 docs/formats.md#tabular-inputs states the rules these functions implement:
 
 * **Delimiter** (:func:`sniff_dialect`): the one a first line ``sep=;`` names (Excel), else
-  of tab, ``;`` and ``,`` the one that splits the first line (quotes respected) into the most
-  fields, ties in that order; none
+  of tab, ``;`` and ``,`` the one by which most of the first 60 lines split (quotes
+  respected) into one number of fields, at least 2; ties in that order; none
   (one field) means whitespace-separated text, or one column for a ``.csv`` file.
 * **Decimal mark**: with a tab or ``;`` delimiter, a comma between digits in a data
   cell makes the comma the decimal mark (European spreadsheets); ``.`` then groups
@@ -74,8 +74,15 @@ class Dialect:
                 + ("" if self.encoding == "UTF-8" else f", {self.encoding}"))
 
 
+def _support(lines: list[str], delimiter: str) -> int:
+    """How many lines split into the most common number of fields, when that number is at least 2."""
+    counts = Counter(len(r) for r in csv.reader(lines, delimiter=delimiter))
+    fields, n = max(counts.items(), key=lambda kv: (kv[1], kv[0]))
+    return n if fields >= 2 else 0
+
+
 def sniff_dialect(text: str, *, csv_suffix: bool) -> Dialect:
-    """The delimiter of the first non-comment line and the decimal mark of the first 200 data lines."""
+    """The delimiter of the first 60 lines and the decimal mark of the first 200."""
     lines = list(itertools.islice((ln for ln in io.StringIO(text) if ln.strip() and not ln.lstrip().startswith("#")),
                                   202))
     if not lines:
@@ -83,9 +90,9 @@ def sniff_dialect(text: str, *, csv_suffix: bool) -> Dialect:
     hint = _SEP_LINE.match(lines[0])
     if hint:                                              # Excel's "sep=;" first line
         lines = lines[1:]
-    fields = {d: len(next(csv.reader([lines[0]], delimiter=d))) for d in _CANDIDATES}
-    best = hint.group(1) if hint else max(_CANDIDATES, key=lambda d: (fields[d], -_CANDIDATES.index(d)))
-    if fields.get(best, 2) < 2:
+    support = {d: _support(lines[:60], d) for d in _CANDIDATES} if lines else {}
+    best = hint.group(1) if hint else max(_CANDIDATES, key=lambda d: (support.get(d, 0), -_CANDIDATES.index(d)))
+    if not hint and not support.get(best):
         return Dialect("," if csv_suffix else None)
     decimal = "."
     if best != ",":

@@ -217,3 +217,19 @@ def test_an_empty_header_over_the_time_stamps_and_a_trailing_delimiter(tmp_path)
     tab = read_table(p)
     assert tab.time_column == "col1" and tab.t.tolist() == [1709251200.0, 1709251210.0]
     assert list(tab.columns) == ["FIC101.PV"]
+
+
+def test_lines_before_the_header_are_skipped_and_said(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_text("Process History View export\nStart: 3/1/2024 00:00:00\n\nTimestamp,FIC101.PV,FIC101.OP\n"
+                 "3/1/2024 00:00:00,1,2\n3/1/2024 00:00:10,3,4\n3/1/2024 00:00:20,5,6\n")
+    tab = read_table(p)
+    assert tab.preamble_rows == 2 and tab.column("FIC101.OP").tolist() == [2.0, 4.0, 6.0]
+    assert "2 line(s) before the header (title, query, time range) skipped" in tab.notes()[0]
+
+
+def test_header_less_semicolon_rows_with_decimal_commas(tmp_path):
+    p = tmp_path / "x.txt"
+    p.write_text("1,5;2,5;3,5\n4,5;5,5;6,5\n")
+    tab = read_table(p)
+    assert tab.dialect == "';'-separated, decimal comma" and tab.column("col3").tolist() == [3.5, 6.5]
