@@ -155,9 +155,9 @@ EXPORTS = {
         lambda w: _long(_stamps(lambda d: d.strftime("%d-%b-%y %H:%M:%S.0").upper()), w, "\t")),
     "phd-slashes": ("phd.csv", PHD,
         lambda w: _wide(_stamps(lambda d: d.strftime("%Y/%m/%d %H:%M:%S")), w, time_header="TimeStamp")),
-    "deltav-offset": ("dv.csv", DELTAV,
-        lambda w: _wide(_stamps(lambda d: d.astimezone(CET).isoformat(timespec="milliseconds")), w,
-                        time_header="DateTime")),
+    "deltav-offset-preamble": ("dv.csv", DELTAV,
+        lambda w: "Process History View export\nStart: 2024-03-01 01:00 CET\n" + _wide(
+            _stamps(lambda d: d.astimezone(CET).isoformat(timespec="milliseconds")), w, time_header="DateTime")),
     "seeq-epoch-ms": ("seeq.csv", DELTAV,
         lambda w: _wide(_stamps(lambda d: str(int(d.timestamp() * 1000))), w, time_header="Time")),
     "excel-eu-semicolon": ("eu.csv", EXCEL,
