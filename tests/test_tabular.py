@@ -90,7 +90,7 @@ def test_repeated_time_stamps_keep_the_first_row_and_are_counted(tmp_path):
         table.duplicates_message()
 
 
-# ---------------------------------------------------------------- historian exports (issue 16, docs/formats.md#tabular-inputs)
+# ---------------------------------------------------------------- historian exports (issue 16, formats.md#tabular-inputs)
 
 @pytest.mark.parametrize(("header", "cells", "kind", "t"), [
     ("t", ["0", "10"], "seconds", [0, 10]),

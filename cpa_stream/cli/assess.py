@@ -6,7 +6,8 @@ live run on the same samples with the same seed give the same windows, indices
 and intervals.
 
 Without ``--config`` one loop is assessed: its output column (``--column NAME`` or
-1-based ``--column N``), sample time from the ``t`` column or ``--ts``. With
+1-based ``--column N``), sample time from the time column (``t``, ``Timestamp``, …
+docs/formats.md#tabular-inputs) or ``--ts``. With
 ``--config LOOPS.toml`` every configured loop is assessed, its tags looked up as
 MCAP topics or as column names equal to the topic strings.
 """
@@ -41,13 +42,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
     src.add_argument("--sp-column", metavar="NAME",
                      help="set-point (SP) column: the control error is assessed (docs/methods.md#set-point-and-mode)")
     src.add_argument("--mode-column", metavar="NAME",
-                     help="mode column (0 manual, 1 automatic, 2 cascade, or words such as MAN, AUTO, CAS): only controlling "
-                          "spans are assessed")
+                     help="mode column (0 manual, 1 automatic, 2 cascade, or words such as MAN, AUTO, CAS): "
+                          "only controlling spans are assessed")
     src.add_argument("--topic", help="MCAP topic of the output y (default: the only .../y topic)")
     src.add_argument("--loop", help="loop name used in the output (default: the column/topic)")
     src.add_argument("--ts", type=float, default=None,
-                     help="sample time [s] when the file has no time column ('t', 'Timestamp', … docs/formats.md#tabular-inputs; "
-                          "a time column wins, a different --ts is an error)")
+                     help="sample time [s] when the file has no time column ('t', 'Timestamp', … "
+                          "docs/formats.md#tabular-inputs; a time column wins, a different --ts is an error)")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
     m = p.add_argument_group("method (defaults as in a loop configuration's [defaults], docs/formats.md)")
     m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (docs/methods.md); required without --config")
