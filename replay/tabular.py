@@ -74,6 +74,7 @@ class Table:
     long_format: bool = False
     header_rows_skipped: int = 0
     preamble_rows: int = 0
+    summary_rows_skipped: int = 0
 
     def duplicates_message(self) -> str:
         """One sentence on the repeated time stamps (empty when there were none)."""
@@ -128,6 +129,9 @@ class Table:
         if "day and month both fit" in self.time_kind:
             out.append(f"{self.path}: the time column {self.time_column!r} fits both day/month orders; read as "
                        f"{self.time_kind.split('read as ')[-1]}")
+        if self.summary_rows_skipped:
+            out.append(f"{self.path}: {self.summary_rows_skipped} row(s) after the data whose time cell is a word "
+                       "(totals, averages) skipped")
         return out + [m for m in (self.timing_message(),) if m]
 
     @property
@@ -268,6 +272,14 @@ def _units_rows(raw: dict, tname: str, decimal: str, most: int = 5) -> int:
     return k
 
 
+def _summary_rows(cells: list[str], most: int = 5) -> int:
+    """Rows at the end whose time cell is a word without digits (a spreadsheet's "Average", "Total")."""
+    k = 0
+    while k < min(most, len(cells) - 1) and cells[-1 - k].strip() and not any(ch.isdigit() for ch in cells[-1 - k]):
+        k += 1
+    return k
+
+
 def _parquet_columns(path: str) -> dict[str, np.ndarray | list[str]]:
     try:
         import pyarrow.parquet as pq
@@ -301,8 +313,10 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
     tname, tod = find_time_column(names, [c[0] if isinstance(c, list) and c else "" for c in raw.values()])
     t, kind, absent, long_dups = None, "", {}, (0, None)
     skipped = _units_rows(raw, tname, decimal) if tname is not None else 0
-    if skipped:
-        raw = {n: c[skipped:] if isinstance(c, list) else c for n, c in raw.items()}
+    tail = _summary_rows(raw[tname]) if tname is not None and isinstance(raw[tname], list) else 0
+    if skipped or tail:
+        end = len(raw[tname]) - tail
+        raw = {n: c[skipped:end] if isinstance(c, list) else c for n, c in raw.items()}
         first += skipped
     if tname is not None:
         cells = raw.pop(tname)
@@ -340,7 +354,7 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
     return Table(columns=cols, t=t, path=path, format=fmt, duplicates=dups, first_duplicate_t=first_dup,
                  time_column=tname, time_kind=kind, dialect=dialect.describe() if dialect else "",
                  bad_cells=bad, text_cells=other, unknown_modes=unknown, mode_columns=tuple(modes), text_columns=text,
-                 absent=absent, long_format=bool(long), header_rows_skipped=skipped)
+                 absent=absent, long_format=bool(long), header_rows_skipped=skipped, summary_rows_skipped=tail)
 
 
 def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str] | None = None) -> Table:

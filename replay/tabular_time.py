@@ -11,7 +11,7 @@ docs/formats.md#tabular-inputs states the rules:
 * **Its cells** (:func:`to_seconds`): date-time text is ISO 8601 (``datetime.fromisoformat``:
   ``2024-03-01T00:00:10Z``, ``2024-03-01 00:00:10.5``, ``…+01:00``), else one of
   :data:`TEXT_FORMATS` (``datetime.strptime``; month/day before day/month when
-  both fit every cell). Stamps without an offset are read as UTC; the result is
+  both fit every cell). A trailing ``UTC``/``GMT`` is offset 0; stamps without an offset are read as UTC; the result is
   seconds since 1970-01-01 UTC. Numbers in a column of :data:`SECONDS_NAMES` are
   seconds as written; in other time columns their size says the unit: ≥ 1e17
   epoch nanoseconds, ≥ 1e14 microseconds, ≥ 1e11 milliseconds, ≥ 1e8 epoch
@@ -43,6 +43,7 @@ _SWAP = {"%m/%d/%Y": "%d/%m/%Y", "%d/%m/%Y": "%m/%d/%Y", "%m/%d/%y": "%d/%m/%y",
 #: ``strptime`` formats tried after ISO 8601, fractional seconds (``.`` or ``,``) taken off first
 TEXT_FORMATS = tuple(f"{d} {t}" for d in _DATES for t in _TIMES)
 _TIME_OF_DAY = re.compile(r"\d{1,2}:\d\d(:\d\d([.,]\d+)?)?( ?[AaPp][Mm])?")
+_UTC_SUFFIX = re.compile(r"\s*(?:UTC|GMT)$", re.IGNORECASE)
 _FRACTION = re.compile(r"(\d:\d\d)[.,](\d+)")
 _EPOCH = datetime(1970, 1, 1, tzinfo=timezone.utc)
 _US = datetime(1970, 1, 1, 0, 0, 0, 1, tzinfo=timezone.utc) - _EPOCH
@@ -158,6 +159,8 @@ def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decima
     values, is_num = to_numbers(cells, decimal)
     if is_num.all():
         return numbers_to_seconds(values, name)
+    if all(_UTC_SUFFIX.search(c) for c in cells):        # "2024-03-01 00:00:10 UTC"
+        cells = [_UTC_SUFFIX.sub("+00:00", c) for c in cells]
     if all(_TIME_OF_DAY.fullmatch(c) for c in cells):
         return _times_of_day(cells, name, path, first_row)
     us = _iso(cells)

@@ -233,3 +233,11 @@ def test_header_less_semicolon_rows_with_decimal_commas(tmp_path):
     p.write_text("1,5;2,5;3,5\n4,5;5,5;6,5\n")
     tab = read_table(p)
     assert tab.dialect == "';'-separated, decimal comma" and tab.column("col3").tolist() == [3.5, 6.5]
+
+
+def test_a_utc_suffix_and_summary_rows_after_the_data(tmp_path):
+    p = tmp_path / "x.csv"
+    p.write_text("Timestamp,y\n2024-03-01 00:00:00 UTC,1\n2024-03-01 00:00:10 UTC,3\nAverage,2\nMaximum,3\n")
+    tab = read_table(p)
+    assert tab.t.tolist() == [1709251200.0, 1709251210.0] and tab.column("y").tolist() == [1.0, 3.0]
+    assert "2 row(s) after the data whose time cell is a word (totals, averages) skipped" in tab.notes()[0]
