@@ -205,7 +205,7 @@ def looks_like_time(cell: str) -> bool:
         float(cell)
         return True
     except ValueError:
-        return bool(cell) and (bool(_TIME_OF_DAY.fullmatch(cell)) or _parses(cell))
+        return bool(cell) and (bool(_TIME_OF_DAY.fullmatch(cell)) or _parses(_UTC_SUFFIX.sub("+00:00", cell)))
 
 
 def _parses(cell: str) -> bool:
