@@ -52,3 +52,24 @@ def test_table_columns_group_by_tag_and_suffix():
     got = group_signals(["FIC101.PV", "FIC101.OP", "FIC101.SP", "FIC101.MODE", "LIC2_pv", "TI9"], mcap=False)
     assert got == {"FIC101": {"y": "FIC101.PV", "u": "FIC101.OP", "r": "FIC101.SP", "mode": "FIC101.MODE"},
                    "LIC2": {"y": "LIC2_pv"}, "TI9": {"y": "TI9"}}
+
+
+def test_init_estimates_the_dead_time_across_missing_cells(tmp_path, capsys):
+    """A CSV export with blank cells: the estimate uses the longest unbroken stretch of PV and OP."""
+    from cpa_stream.cli.init import _longest_finite_run
+
+    pv, op = np.r_[1.0, np.nan, 2, 3, 4, 5, np.nan], np.r_[1.0, 1, 1, 1, np.nan, 1, 1]
+    assert [a.tolist() for a in _longest_finite_run(pv, op)] == [[2.0, 3.0], [1.0, 1.0]]
+    assert _longest_finite_run(np.full(3, np.nan), np.ones(3))[0].size == 0
+    rng = np.random.default_rng(2)
+    n = 1500
+    u = rng.standard_normal(n)
+    y = lfilter([0, 0, 0, 0.8], [1, -0.5], u) + 0.2 * rng.standard_normal(n)
+    y[40], u[1300] = np.nan, np.nan                                # two blank cells
+    rows = "\n".join(f"{2.0 * k},{'' if np.isnan(y[k]) else y[k]},{'' if np.isnan(u[k]) else u[k]}" for k in range(n))
+    path = tmp_path / "export.csv"
+    path.write_text("t,FIC7.PV,FIC7.OP\n" + rows + "\n")
+    main(["init", str(path)])
+    text = capsys.readouterr().out
+    loops = {lp.name: lp for lp in load_config(text).loops}
+    assert loops["FIC7"].delay_samples == 3, text

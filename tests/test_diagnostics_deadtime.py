@@ -73,5 +73,7 @@ def test_errors():
 def test_unfittable_op_gives_a_reason():
     t = np.arange(600)
     est = estimate_dead_time(np.full(600, 5.0), np.sin(t / 9.0))
-    assert not est.estimable and est.reason.startswith("OP cannot be prewhitened")
+    assert not est.estimable and est.reason.startswith("OP is constant at 5")
     assert est.to_dict()["dead_time_s"] is None
+    frozen_pv = estimate_dead_time(np.random.default_rng(1).standard_normal(600), np.full(600, 2.0))
+    assert not frozen_pv.estimable and frozen_pv.reason.startswith("PV is constant at 2")

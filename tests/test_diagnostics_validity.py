@@ -55,6 +55,10 @@ def test_op_saturation_given_and_inferred():
     wound_up = np.r_[RNG.standard_normal(200) + 50, np.full(800, 80.0)]
     res = check_validity(np.full(1000, 0.01) + 1e-3 * RNG.standard_normal(1000), op=wound_up)
     assert "op_saturated" in res.codes() and res.reason.startswith("not controlling: OP at its high limit 80")
+    stuck = check_validity(CLEAN, op=np.full(1000, 100.0))          # one value all window: no side to name
+    assert [x.code for x in stuck.findings if x.code == "op_saturated"] == ["op_saturated"]
+    assert stuck.reason.startswith("not controlling: OP constant at 100 for the whole window")
+    assert "low limit" not in stuck.reason
 
 
 def test_spikes_counted():

@@ -202,7 +202,7 @@ def test_the_clean_file_knows_its_loops(clean):
     assert all(w["harris"] is None for w in by["LIC204"])                                  # dead tag
     assert by["TIC300"][0]["harris"] is None and "automatic" in json.dumps(by["TIC300"][0])  # the manual span
     assert any("set-point moved" in f for f in by["FIC101"][0]["flags"])                   # the step at row 200
-    assert all("not controlling: OP at its" in json.dumps(w) for w in by["PIC400"])        # wound up at 100
+    assert all("not controlling: OP constant at 100" in json.dumps(w) for w in by["PIC400"])   # wound up at 100
 
 
 @pytest.mark.parametrize("style", list(EXPORTS))

@@ -163,6 +163,9 @@ def _signal_checks(y: np.ndarray, name: str, p: dict) -> list[Finding]:
 
 
 def _saturation(op: np.ndarray, limits, share_max: float) -> list[Finding]:
+    if limits is None and op.size and np.ptp(op) == 0:     # one value: no side to name, and no control either way
+        return [Finding("op_saturated", "error", f"not controlling: OP constant at {float(op[0]):.4g} for the whole "
+                        "window (at a limit, or held)", 1.0)]
     lo, hi = (np.min(op), np.max(op)) if limits is None else limits
     span = float(np.ptp(op)) or 1.0
     tol = 1e-6 * max(span, abs(float(hi) - float(lo)), 1e-12)

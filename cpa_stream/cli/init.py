@@ -60,6 +60,17 @@ def group_signals(names, mcap: bool) -> dict[str, dict[str, str]]:
     return {k: v for k, v in loops.items() if "y" in v}
 
 
+def _longest_finite_run(pv: np.ndarray, op: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The longest stretch where both PV and OP are finite (missing cells of an export break it)."""
+    ok = np.r_[False, np.isfinite(pv) & np.isfinite(op), False]
+    edges = np.flatnonzero(np.diff(ok.astype(np.int8)))
+    if edges.size == 0:
+        return pv[:0], op[:0]
+    starts, ends = edges[::2], edges[1::2]
+    k = int(np.argmax(ends - starts))
+    return pv[starts[k]:ends[k]], op[starts[k]:ends[k]]
+
+
 def _horizon(inv_by_name, sig: dict[str, str], ts_s: float) -> tuple[int, str]:
     from cpa_stream.diagnostics.deadtime import estimate_dead_time
 
@@ -67,8 +78,9 @@ def _horizon(inv_by_name, sig: dict[str, str], ts_s: float) -> tuple[int, str]:
         return 1, "no OP signal to estimate the dead time from: set delay_samples (or dead_time_s)"
     pv, op = inv_by_name[sig["y"]].values, inv_by_name[sig["u"]].values
     n = min(pv.size, op.size)
+    pv, op = _longest_finite_run(pv[:n], op[:n])     # the estimate needs an unbroken stretch of both
     try:
-        est = estimate_dead_time(op[:n], pv[:n], ts_s=ts_s, seed=0)
+        est = estimate_dead_time(op, pv, ts_s=ts_s, seed=0)
     except Exception as exc:  # noqa: BLE001 - any failure only means: no estimate, say why
         return 1, f"dead time not estimable ({exc}): set delay_samples"
     if not est.estimable:

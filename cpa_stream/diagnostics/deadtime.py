@@ -124,6 +124,10 @@ def estimate_dead_time(op, pv, *, ts_s: float = 1.0, max_lag: int = 50, max_orde
         raise InvalidParameterError(f"op, pv: expected two finite 1-D arrays of one length, got shapes {u.shape}, {y.shape}")
     if u.size < 4 * max_lag:
         raise InvalidParameterError(f"op: {u.size} samples, at least 4·max_lag = {4 * max_lag} needed")
+    for name, x in (("OP", u), ("PV", y)):
+        if np.ptp(x) == 0:       # nothing moves: no correlation to read a lag from (and no spread to scale by)
+            return DeadTimeResult(False, None, float("nan"), None, None, (), float("nan"), 0,
+                                  f"{name} is constant at {float(x[0]):.4g}: no OP->PV correlation to read a dead time from")
     try:
         fit = select_ar_order(u, max_order=max_order, residuals=False)
     except CpaError as exc:      # constant or exactly recursive OP (a pure sinusoid): no prewhitening filter
@@ -133,6 +137,9 @@ def estimate_dead_time(op, pv, *, ts_s: float = 1.0, max_lag: int = 50, max_orde
     a_poly = fit.ar[0, : order + 1]
     alpha_t = signal.lfilter(a_poly, [1.0], u - u.mean())[order:]
     beta_t = signal.lfilter(a_poly, [1.0], y - y.mean())[order:]
+    if alpha_t.std() == 0 or beta_t.std() == 0:     # the prewhitening filter annihilates the signal exactly
+        return DeadTimeResult(False, None, float("nan"), None, None, (), float("nan"), order,
+                              "OP or PV is exactly predictable from its own past: no innovation to correlate")
     alpha_t, beta_t = alpha_t / alpha_t.std(), beta_t / beta_t.std()
     prod = _lag_products(alpha_t, beta_t, max_lag)
     n = prod.shape[0]
