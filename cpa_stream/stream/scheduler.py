@@ -23,6 +23,14 @@ Order: at most one window of a unit is in flight at a time, so each unit's
 results leave in window order whatever ``workers`` is. ``watch`` relies on that
 to resume after a restart from the last window published per loop.
 
+With ``executor="process"`` each worker process is handed
+:data:`WINDOWS_PER_PROCESS` windows (of different units) at a time: one
+assessed, the next already queued in the pool, so a process starts its next
+window the moment it finishes one. With one window each, a process waited idle
+while its result crossed back and the next window crossed out, and in a busy
+ingest process each of those steps first waits for the GIL
+(docs/scaling.md, run 18).
+
 A worker process that dies (killed, out of memory) breaks a
 :class:`~concurrent.futures.ProcessPoolExecutor` for good. The jobs in flight at
 that moment fail (``"assess_error"`` events); the scheduler then replaces the
@@ -67,9 +75,10 @@ from typing import Any, Literal
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.stream.workers import Executor, warm_worker
 
-__all__ = ["AssessmentScheduler"]
+__all__ = ["AssessmentScheduler", "WINDOWS_PER_PROCESS"]
 
 log = logging.getLogger(__name__)
+WINDOWS_PER_PROCESS = 2  #: windows handed to each worker process at a time (``executor="process"``)
 
 
 class AssessmentScheduler:
@@ -95,8 +104,8 @@ class AssessmentScheduler:
     limits : dict or None
         Per-unit ``(max_backlog, backlog)`` overriding the two arguments above.
     workers : int
-        Jobs in flight at a time (dispatcher threads, and processes with
-        ``executor="process"``), ``>= 1``.
+        Dispatcher threads, or processes with ``executor="process"`` (then
+        ``workers`` × :data:`WINDOWS_PER_PROCESS` jobs are in flight at a time), ``>= 1``.
     executor : {"thread", "process"}
         Where ``run`` executes: in the dispatcher thread, or on a pool of
         ``workers`` spawned processes, warmed up before the first job.
@@ -125,7 +134,9 @@ class AssessmentScheduler:
         self._key = key or (lambda job: None)
         self._limits = dict(limits or {})
         self._queues: dict[str, deque] = {}
+        self._waiting = 0                          # jobs in all queues (depth without a sum over every unit)
         self._order: deque[str] = deque()          # round-robin of units with work
+        self._listed: set[str] = set()             # the units in _order (a deque's `in` walks it)
         self._inflight: set[str] = set()           # units with a job being assessed (one each at most)
         self._cv = threading.Condition()
         self._count_lock = threading.Lock()       # counters change on several dispatchers at once
@@ -138,8 +149,9 @@ class AssessmentScheduler:
         self._pool = self._new_pool() if executor == "process" else None
         self._threads: list[threading.Thread] = []
         if mode == "thread":
+            dispatchers = workers * (WINDOWS_PER_PROCESS if executor == "process" else 1)
             self._threads = [threading.Thread(target=self._loop, name="cpa-assess" + (f"-{i}" if i else ""),
-                                              daemon=True) for i in range(workers)]
+                                              daemon=True) for i in range(dispatchers)]
             for t in self._threads:
                 t.start()
 
@@ -156,14 +168,17 @@ class AssessmentScheduler:
         with self._cv:
             q = self._queues.setdefault(unit, deque())
             q.append(job)
+            self._waiting += 1
             bound, policy = self._limits.get(unit, (self.max_backlog, self.backlog))
             if policy == "coalesce" and len(q) > bound:
                 while len(q) > 1:
                     skipped.append(self._key(q.popleft()))
                 self.skipped += len(skipped)
-            if unit not in self._order:
+                self._waiting -= len(skipped)
+            if unit not in self._listed:
                 self._order.append(unit)
-            self.max_depth = max(self.max_depth, self.depth)
+                self._listed.add(unit)
+            self.max_depth = max(self.max_depth, self._waiting)
             self._cv.notify_all()             # flush() waits on the same condition
         if skipped:
             self._event({"kind": "coalesced", "loop": unit, "count": len(skipped), "windows": skipped,
@@ -179,19 +194,21 @@ class AssessmentScheduler:
         """Drop the windows of ``unit`` still waiting (a unit given away); returns how many. One in flight finishes."""
         with self._cv:
             q = self._queues.pop(unit, None)
+            self._waiting -= len(q) if q else 0
             self._limits.pop(unit, None)
-            if unit in self._order:
+            if unit in self._listed:
                 self._order.remove(unit)
+                self._listed.discard(unit)
             return len(q) if q else 0
 
     @property
     def depth(self) -> int:
         """Windows waiting (not counting those being assessed)."""
-        return sum(len(q) for q in self._queues.values())
+        return self._waiting
 
     @property
     def in_flight(self) -> int:
-        """Jobs being assessed right now."""
+        """Jobs being assessed right now, or handed to a worker process and queued there."""
         return len(self._inflight)
 
     # ------------------------------------------------------------ dispatch side
@@ -201,13 +218,17 @@ class AssessmentScheduler:
             unit = self._order.popleft()
             q = self._queues[unit]
             if not q:
+                self._listed.discard(unit)
                 continue
             if unit in self._inflight:
                 self._order.append(unit)
                 continue
             job = q.popleft()
+            self._waiting -= 1
             if q:
                 self._order.append(unit)
+            else:
+                self._listed.discard(unit)
             return unit, job
         return None
 
