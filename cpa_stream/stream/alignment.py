@@ -399,19 +399,27 @@ class LoopAligner:
         """Drop the first ``count`` (emitted) rows of the pending buffer.
 
         In place, keeping the buffer's capacity, so the next batch needs no new
-        allocation; a buffer a big batch grew is given back instead.
+        allocation; a buffer a big batch grew is given back instead. Only the
+        columns that can hold a sample move: no signal has been placed past its
+        watermark, so the columns after ``max(seen)`` are empty already (a
+        5-sample batch then moves a few columns, not the whole capacity that a
+        history catch-up once grew).
         """
         have = self._vals.shape[1]
-        rest = have - count
+        used = min(have, max(count, int(self._seen.max()) - self._next + 1))   # columns that may hold samples
+        rest = used - count
         if have > 4 * max(rest, 256):
-            self._vals = self._vals[:, count:].copy()
-            self._stat = self._stat[:, count:].copy()
+            cap = max(2 * rest, 256)
+            R = len(self.roles)
+            vals, stat = np.full((R, cap), np.nan), np.full((R, cap), MISSING, np.int8)
+            vals[:, :rest], stat[:, :rest] = self._vals[:, count:used], self._stat[:, count:used]
+            self._vals, self._stat = vals, stat
             return
         if rest:
-            self._vals[:, :rest] = self._vals[:, count:]
-            self._stat[:, :rest] = self._stat[:, count:]
-        self._vals[:, rest:] = np.nan
-        self._stat[:, rest:] = MISSING
+            self._vals[:, :rest] = self._vals[:, count:used]
+            self._stat[:, :rest] = self._stat[:, count:used]
+        self._vals[:, rest:used] = np.nan
+        self._stat[:, rest:used] = MISSING
 
     def _resync(self, start: int) -> None:
         skipped = start - self._next

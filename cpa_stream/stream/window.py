@@ -107,24 +107,35 @@ class SlidingWindows:
 
     def _reset(self, start: int | None) -> None:
         R = len(self.roles)
-        self._vals = np.empty((R, 0))
-        self._stat = np.empty((R, 0), np.int8)
-        self._buf_start = start             # grid index of column 0 of the buffer
+        # rows [_lo, _hi) of fixed buffers hold the window being filled: a message is written in place, not
+        # concatenated onto a copy of the whole window (O(window) per message); see _append
+        self._bv = np.empty((R, self.window + 64))
+        self._bs = np.empty((R, self.window + 64), np.int8)
+        self._lo = self._hi = 0
+        self._buf_start = start             # grid index of column _lo of the buffer
         self._next_window = None if start is None else -(-start // self.hop)
         self._ar_fed = -1 if start is None else start
         if self._ar is not None:
             self._ar.reset()
 
     @property
+    def _vals(self) -> np.ndarray:
+        return self._bv[:, self._lo:self._hi]
+
+    @property
+    def _stat(self) -> np.ndarray:
+        return self._bs[:, self._lo:self._hi]
+
+    @property
     def _expected(self) -> int | None:
-        return None if self._buf_start is None else self._buf_start + self._vals.shape[1]
+        return None if self._buf_start is None else self._buf_start + self._hi - self._lo
 
     def push(self, block: AlignedBlock) -> list[WindowSnapshot]:
         """Append a block; return the windows it completed, in order."""
         if block.roles != self.roles:
             raise InvalidParameterError(f"block roles {block.roles} differ from the windows' roles {self.roles}")
         if self._expected is None or block.resync or block.start_index != self._expected:
-            if self._expected is not None and self._vals.shape[1]:
+            if self._expected is not None and self._hi > self._lo:
                 self.dropped += 1
             self._reset(block.start_index)
         out: list[WindowSnapshot] = []
@@ -140,9 +151,16 @@ class SlidingWindows:
         return out
 
     def _append(self, block: AlignedBlock, pos: int, take: int) -> None:
-        vals, stat = block.values[:, pos : pos + take], block.status[:, pos : pos + take]
-        self._vals = np.concatenate([self._vals, vals], axis=1)
-        self._stat = np.concatenate([self._stat, stat], axis=1)
+        """Rows ``pos : pos + take`` of ``block`` after the buffered ones (``take`` never passes a window end)."""
+        if self._hi + take > self._bv.shape[1]:          # move the live rows to the front, or grow
+            n = self._hi - self._lo
+            cap = max(self._bv.shape[1], 2 * (n + take))
+            bv, bs = np.empty((len(self.roles), cap)), np.empty((len(self.roles), cap), np.int8)
+            bv[:, :n], bs[:, :n] = self._bv[:, self._lo:self._hi], self._bs[:, self._lo:self._hi]
+            self._bv, self._bs, self._lo, self._hi = bv, bs, 0, n
+        self._bv[:, self._hi:self._hi + take] = block.values[:, pos : pos + take]
+        self._bs[:, self._hi:self._hi + take] = block.status[:, pos : pos + take]
+        self._hi += take
 
     def _feed_ar(self, upto: int) -> None:
         """Feed the AR the rows up to grid index ``upto`` in grid-determined chunks.
@@ -158,7 +176,7 @@ class SlidingWindows:
         self._next_window += 1
         drop = self._next_window * self.hop - self._buf_start
         if drop > 0:
-            self._vals, self._stat = self._vals[:, drop:], self._stat[:, drop:]
+            self._lo = min(self._lo + drop, self._hi)
             self._buf_start += drop
 
     def _snapshot(self, block: AlignedBlock) -> WindowSnapshot:
