@@ -26,7 +26,9 @@ Measured over ``--measure-s`` seconds after ``--warm-s`` of warm-up: windows due
 end-to-end figure and the part after the batch that closed the window was
 published (the batching delay itself is the plant's choice) — and the worker's
 queue depth (``cpa/@workers/**`` queries, the same ones ``cpa-stream status`` uses), and the CPU
-the ``watch`` process itself (ingest: receive, align, dispatch, publish, record) spent per message received.
+the ``watch`` process itself (ingest: receive, align, dispatch, publish, record) spent per message received
+and per loop (µs of CPU per plant second per loop, a figure that does not depend on the machine's load the
+way latency does), with the cores the plant side (fleet and router) took from the same machine.
 A level is **kept in real time** when ≥ 99 % of the due windows arrived assessed
 (complete, no error, ξ present), the p95
 of the post-batch latency is under ``--max-latency-s`` and the queue at the end
@@ -267,10 +269,18 @@ def _presence(session) -> dict:
     return {}
 
 
-def cpu_seconds(pid: int) -> dict[str, float]:
-    """CPU seconds so far of the ``watch`` process itself and of its worker processes."""
+def cpu_seconds(pid: int, plant: tuple[int, ...] = ()) -> dict[str, float]:
+    """CPU seconds so far of the ``watch`` process itself, of its worker processes, and of the ``plant``
+    processes (the fleet child and this router process: they share the machine's cores with the worker)."""
     import psutil
 
+    spent = 0.0
+    for p in plant:
+        try:
+            t = psutil.Process(p).cpu_times()
+            spent += t.user + t.system
+        except psutil.Error:
+            pass
     me = psutil.Process(pid)
     kids = 0.0
     for c in me.children(recursive=True):
@@ -280,7 +290,7 @@ def cpu_seconds(pid: int) -> dict[str, float]:
         except psutil.Error:
             pass
     t = me.cpu_times()
-    return {"ingest": t.user + t.system, "assessment": kids}
+    return {"ingest": t.user + t.system, "assessment": kids, "plant": spent}
 
 
 def watch_evidence(path: Path, log_lines: list[str]) -> dict:
@@ -339,11 +349,13 @@ def run_level(n: int, args, tmp: Path, tree: Path = REPO, encoding: str | None =
             time.sleep(5)
             if time.time() > lo:
                 if "start" not in cpu:
-                    cpu["start"] = (time.time(), cpu_seconds(watch.pid), _presence(router).get("samples_in"))
+                    cpu["start"] = (time.time(), cpu_seconds(watch.pid, (fl.pid, os.getpid())),
+                                    _presence(router).get("samples_in"))
                 st = _presence(router)
                 depth.append((time.time() - t0, st.get("queue_depth"), st.get("in_flight")))
             if time.time() > hi and "end" not in cpu:
-                cpu["end"] = (time.time(), cpu_seconds(watch.pid), _presence(router).get("samples_in"))
+                cpu["end"] = (time.time(), cpu_seconds(watch.pid, (fl.pid, os.getpid())),
+                              _presence(router).get("samples_in"))
         final = _presence(router)
         try:
             fl.wait(60)
@@ -359,12 +371,14 @@ def run_level(n: int, args, tmp: Path, tree: Path = REPO, encoding: str | None =
     res.update(watch_evidence(tmp / f"w{n}.json", watch_log))
     if "start" in cpu and "end" in cpu:       # cores used: the ingest process vs its assessment processes
         wall = cpu["end"][0] - cpu["start"][0]
-        res["cores_used"] = {k: (cpu["end"][1][k] - cpu["start"][1][k]) / wall for k in ("ingest", "assessment")}
+        res["cores_used"] = {k: (cpu["end"][1][k] - cpu["start"][1][k]) / wall for k in ("ingest", "assessment", "plant")}
         # per message the watch actually took in (a starved worker falls behind the fleet's n / batch_s)
         if cpu["start"][2] is not None and cpu["end"][2] is not None and cpu["end"][2] > cpu["start"][2]:
             taken = (cpu["end"][2] - cpu["start"][2]) / args.batch_s
             res["messages_in_per_s"] = taken / wall
             res["ingest_us_per_message"] = (cpu["end"][1]["ingest"] - cpu["start"][1]["ingest"]) / taken * 1e6
+            # per sample taken in = per loop per plant second at 1 Hz (a starved worker takes in fewer)
+            res["ingest_us_per_loop_s"] = res["ingest_us_per_message"] / args.batch_s
     off = offsets(n)
     due = [(f"L{k:05d}", w) for k in range(n) for w in range(0, 3)
            if lo <= t0 + off[k] + w * HOP < hi]
@@ -394,7 +408,8 @@ def report(r: dict) -> str:
             f"latency p50/p95/p99/max {lat[50]:.1f}/{lat[95]:.1f}/{lat[99]:.1f}/{lat[100]:.1f} s "
             f"(after the closing batch {ab[50]:.1f}/{ab[95]:.1f}/{ab[99]:.1f}/{ab[100]:.1f} s); "
             f"queue {r['queue_depth']}; load {r['load_start']} -> {r['load_end']}"
-            + (f"\n        cores used: {r.get('cores_used')}; ingest {r.get('ingest_us_per_message', float('nan')):.0f} µs "
+            + (f"\n        cores used: {r.get('cores_used')}; ingest {r.get('ingest_us_per_loop_s', float('nan')):.1f} µs CPU "
+               f"per loop per plant second, {r.get('ingest_us_per_message', float('nan')):.0f} µs "
                f"CPU per message ({r.get('encoding')} payloads; {r.get('messages_in_per_s', 0):.0f} of "
                f"{r.get('messages_per_s', 0):.0f} messages/s taken in)"
                f"\n        worker saw: {r.get('watch_gaps')} gap samples, events {r.get('watch_events')}"
@@ -416,7 +431,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-latency-s", type=float, default=30.0)
     p.add_argument("--encoding", choices=("json", "binary"), default="json", help="the fleet's payload encoding")
     p.add_argument("--compare-with", default=None, metavar="CHECKOUT",
-                   help="before each level, run it with the watch of this other checkout (JSON payloads): a "
+                   help="before each level, run it with the watch of this other checkout (same payloads): a "
                         "before/after in the same run")
     p.add_argument("--budget-s", type=float, default=900.0, help="stop starting levels after this long")
     p.add_argument("--executors", action="store_true", help="also time one thread vs threads vs processes")
@@ -452,8 +467,8 @@ def main(argv=None) -> int:
         queue = list(levels)
         while queue and time.time() - start < args.budget_s:
             n = queue.pop(0)
-            if args.compare_with:               # the same level with the other checkout's watch first, JSON
-                b = run_level(n, args, Path(tmp), Path(args.compare_with).resolve(), "json")
+            if args.compare_with:               # the same level with the other checkout's watch first
+                b = run_level(n, args, Path(tmp), Path(args.compare_with).resolve())
                 out.setdefault("compared", []).append(b)
                 print(f"[watch of {args.compare_with}] " + report(b), flush=True)
             r = run_level(n, args, Path(tmp))

@@ -78,6 +78,7 @@ __all__ = ["Pipeline"]
 
 log = logging.getLogger(__name__)
 _MAX_RECEIVED = 100_000   #: receive times kept for windows waiting for their result
+_RAW = (bytes, bytearray, memoryview, str)   # payloads decoded here (a tuple: ``a | b`` builds a union per call)
 
 
 class _Unit:
@@ -184,7 +185,7 @@ class Pipeline:
                  receive_time_ns: int | None = None) -> None:
         """Decode one message and ingest it into ``targets`` (call under the lock); a bad payload is counted."""
         try:
-            checked = isinstance(samples, bytes | bytearray | memoryview | str)   # decode_samples checks them
+            checked = isinstance(samples, _RAW)   # decode_samples checks them
             t, v, q = self._unpack(samples)
             for unit, role in targets:
                 if receive_time_ns is not None:
@@ -265,7 +266,7 @@ class Pipeline:
 
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
-        if isinstance(samples, bytes | bytearray | memoryview | str):
+        if isinstance(samples, _RAW):
             samples = decode_samples(bytes(samples) if not isinstance(samples, str) else samples.encode())
         if hasattr(samples, "t") and hasattr(samples, "v"):
             return samples.t, samples.v, getattr(samples, "q", None)
