@@ -24,7 +24,7 @@ from cpa_stream.config import load_config
 from cpa_stream.errors import InvalidParameterError
 from cpa_stream.payload import encode_samples
 from cpa_stream.stream import Pipeline
-from cpa_stream.stream.scheduler import AssessmentScheduler
+from cpa_stream.stream.scheduler import WINDOWS_PER_PROCESS, AssessmentScheduler
 from cpa_stream.stream.sharding import (
     ALL,
     Shard,
@@ -203,6 +203,7 @@ def test_a_killed_worker_process_is_replaced_once_and_later_windows_are_still_as
     sch = AssessmentScheduler(slow_identity, done.append, on_event=events.append, workers=2, executor="process",
                               backlog="keep_all", key=lambda job: job[1])
     first_pids = list(sch.worker_pids)
+    assert sch.dispatchers == 2 * WINDOWS_PER_PROCESS      # each process has its next window queued beside it
     for w in range(12):
         for loop in ("A", "B"):
             sch.submit(loop, (loop, w))

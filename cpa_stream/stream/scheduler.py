@@ -115,6 +115,9 @@ class AssessmentScheduler:
     submitted, completed, failed, skipped : int
     max_depth : int
         Most windows ever waiting at once.
+    dispatchers : int
+        Dispatcher threads, each with at most one job in flight: ``workers``, or
+        ``workers`` × :data:`WINDOWS_PER_PROCESS` with ``executor="process"`` (0 inline).
     pool_restarts : int
         Broken process pools replaced.
     worker_pids : list of int
@@ -131,6 +134,7 @@ class AssessmentScheduler:
         self._run, self._on_result, self._on_event = run, on_result, on_event
         self.max_backlog, self.backlog, self.mode = int(max_backlog), backlog, mode
         self.workers, self.executor = workers, executor
+        self.dispatchers = 0 if mode == "inline" else workers * (WINDOWS_PER_PROCESS if executor == "process" else 1)
         self._key = key or (lambda job: None)
         self._limits = dict(limits or {})
         self._queues: dict[str, deque] = {}
@@ -149,9 +153,8 @@ class AssessmentScheduler:
         self._pool = self._new_pool() if executor == "process" else None
         self._threads: list[threading.Thread] = []
         if mode == "thread":
-            dispatchers = workers * (WINDOWS_PER_PROCESS if executor == "process" else 1)
             self._threads = [threading.Thread(target=self._loop, name="cpa-assess" + (f"-{i}" if i else ""),
-                                              daemon=True) for i in range(dispatchers)]
+                                              daemon=True) for i in range(self.dispatchers)]
             for t in self._threads:
                 t.start()
 
