@@ -73,7 +73,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Literal
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.stream.workers import Executor, warm_worker
+from cpa_stream.stream.workers import Executor, follow_parent, warm_worker
 
 __all__ = ["AssessmentScheduler", "WINDOWS_PER_PROCESS"]
 
@@ -283,7 +283,8 @@ class AssessmentScheduler:
     def _new_pool(self) -> cf.ProcessPoolExecutor:
         # BLAS threads per worker: one, or P workers' thread pools oversubscribe the cores; read by numpy at import
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        pool = cf.ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                      initializer=follow_parent, initargs=(os.getpid(),))
         self.worker_pids = sorted(set(pool.map(warm_worker, range(4 * self.workers))))
         return pool
 

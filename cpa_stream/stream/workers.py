@@ -22,9 +22,13 @@ True
 from __future__ import annotations
 
 import os
+import threading
 from typing import Literal
 
-__all__ = ["Executor", "default_workers", "warm_worker"]
+__all__ = ["Executor", "default_workers", "follow_parent", "warm_worker"]
+
+#: how often a worker process looks whether the process that started it still lives
+PARENT_POLL_S = 1.0
 
 Executor = Literal["thread", "process"]
 
@@ -35,6 +39,23 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover (not Linux)
         return max(1, os.cpu_count() or 1)
+
+
+def follow_parent(parent_pid: int) -> None:
+    """Initializer of a worker process: leave when ``parent_pid`` is gone.
+
+    A SIGKILLed ``watch`` cannot shut its pool down, and its idle workers, blocked on a
+    queue the dead parent's feeder thread never closes, stayed behind (reparented) for
+    good. A daemon thread compares ``os.getppid()`` with the parent every
+    :data:`PARENT_POLL_S` seconds and ends the process when the parent has changed.
+    """
+    def watch() -> None:
+        stop = threading.Event()
+        while not stop.wait(PARENT_POLL_S):
+            if os.getppid() != parent_pid:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="cpa-follow-parent", daemon=True).start()
 
 
 def warm_worker(_: int = 0) -> int:
