@@ -1,6 +1,7 @@
 """``watch --fleet``: workers that share the loops by live membership and take over for each other.
 
-One scripted run (module fixture), all over loopback with this test process as the router:
+One scripted run (module fixture), all over loopback with a router-mode session in its own process
+(``tests/programs/zenoh_router.py``) and this test process as one more client (the observer):
 
 * a publisher process is the plant historian (:class:`HistoryServer`): it puts 24
   loops' ``y`` in batches at a plant pace and stops at two gates the test opens;
@@ -10,13 +11,19 @@ One scripted run (module fixture), all over loopback with this test process as t
   published windows and the historian; ``cpa-stream status`` then shows every loop
   owned (none ``unassessed``) and the handover;
 * at the first gate a fourth worker **joins** (w4) and takes about a quarter of the loops;
-* at the second gate w2 is **restarted** with the same id and takes its share back.
+* at the second gate w2 is **restarted** with the same id and takes its share back;
+* at the third gate the **router is SIGKILLed** and the plant goes on publishing (its
+  historian keeps the samples, the live ones reach nobody); at the fourth gate the
+  router is restarted on the same endpoint and every client (workers, publisher,
+  this test's observer session) reconnects by itself.
 
 Then: every loop's windows 0..W-1 arrived (none lost); a window published twice was
 published by two owners across a handover and carries the same assessment; every
 published window equals the window the pipeline computes directly on the same data;
 each membership change moved exactly the loops rendezvous hashing moves (about L/N);
-the first window of a taken-over loop came within one hop plus 10 s of the kill.
+the first window of a taken-over loop came within one hop plus 10 s of the kill; across the router
+outage every window still arrived, its duplicates are identical, the members converged on the same
+split with no two owners of a loop after the return, and ``status`` shows the reconnection.
 """
 from __future__ import annotations
 
@@ -45,6 +52,9 @@ N, BATCH, PAUSE_S = 2400, 20, 0.1
 WINDOW, HOP = 40, 20
 WINDOWS = (N - WINDOW) // HOP + 1
 GATE_JOIN, GATE_RESTART = 50, 85          # batches before which w4 joins / w2 comes back
+GATE_OUT, GATE_BACK = 96, 104             # batches before which the router is killed / restarted
+#: windows near the outage: from two windows before the kill to the restart (a copy of one of these may come twice)
+OUT_WINDOWS = range((GATE_OUT * BATCH - 2 * WINDOW) // HOP, GATE_BACK * BATCH // HOP + 1)
 CONFIG = textwrap.dedent(f"""\
     [defaults]
     window = {WINDOW}
@@ -65,7 +75,7 @@ def _signal(i: int) -> np.ndarray:
 
 
 class Collector:
-    """Every ``cpa/*/window`` put the router sees, with its arrival time."""
+    """Every ``cpa/*/window`` put the observer receives, with its arrival time."""
 
     def __init__(self, session):
         self.lock = threading.Lock()
@@ -83,16 +93,16 @@ class Collector:
             return list(self.got[loop])
 
 
-def document(router, wid: str) -> dict | None:
-    for r in router.get(workers_key("cpa", wid), timeout=5):
+def document(session, wid: str) -> dict | None:
+    for r in session.get(workers_key("cpa", wid), timeout=5):
         if r.ok is not None:
             return json.loads(r.ok.payload.to_bytes())
     return None
 
 
-def settled(router, members: list[str]) -> bool:
+def settled(session, members: list[str]) -> bool:
     """Every member's document lists exactly ``members`` and together they hold each loop once."""
-    docs = [document(router, m) for m in members]
+    docs = [document(session, m) for m in members]
     if any(d is None or sorted(d.get("members") or []) != sorted(members) for d in docs):
         return False
     held = [loop for d in docs for loop in d["loops"]]
@@ -114,15 +124,31 @@ def run(tmp_path_factory):
         p.wait_for("cpa-stream watch: watching", timeout=START_S)
         return p
 
-    with zenoh.open(loopback_config(port, mode="router")) as router:
-        col = Collector(router)
+    def start_router():
+        r = spawn_program("zenoh_router", "--listen", port)
+        procs.append(r)
+        r.wait_for("router up", timeout=START_S)
+        return r
+
+    def status_json():
+        st = spawn(["cpa_stream.cli.main", "status", "-m", "client", "-e", f"tcp/127.0.0.1:{port}",
+                    "--config", str(tmp / "loops.toml"), "--timeout", "30", "--json", "-"])
+        procs.append(st)
+        rc, sout, serr = st.finish(timeout=START_S)
+        assert rc == 0, serr
+        return json.loads(sout)
+
+    rtr = start_router()
+    with zenoh.open(loopback_config(connect_ports=(port,), mode="client")) as obs:   # the observer
+        col = Collector(obs)
         try:
             pub = spawn_program("history_publisher", "--mode", "client", "--connect", port, "--loops", *LOOPS,
                                 "--n", N, "--batch", BATCH, "--pause", PAUSE_S, "--go", tmp / "go",
-                                "--gate", f"{GATE_JOIN}:{tmp / 'join'}", "--gate", f"{GATE_RESTART}:{tmp / 'restart'}")
+                                "--gate", f"{GATE_JOIN}:{tmp / 'join'}", "--gate", f"{GATE_RESTART}:{tmp / 'restart'}",
+                                "--gate", f"{GATE_OUT}:{tmp / 'out'}", "--gate", f"{GATE_BACK}:{tmp / 'back'}")
             procs.append(pub)
             w = {k: worker(k, 1) for k in ("w1", "w2", "w3")}
-            wait_until(lambda: settled(router, ["w1", "w2", "w3"]), 120, "three members agreeing on the split",
+            wait_until(lambda: settled(obs, ["w1", "w2", "w3"]), 120, "three members agreeing on the split",
                        poll_s=0.2)
             (tmp / "go").touch()
             pub.wait_for("publishing", timeout=START_S)
@@ -134,20 +160,34 @@ def run(tmp_path_factory):
             taken = lambda: [d for k in victim for d in col.docs(k) if d["owner"] != "w2"]  # noqa: E731
             wait_until(taken, 60, "a window of w2's loops from another owner", poll_s=0.02)
             first_after_kill_s = min(d["_at"] for d in taken()) - killed_s
-            wait_until(lambda: settled(router, ["w1", "w3"]), 60, "w1 and w3 holding every loop", poll_s=0.2)
-            status = spawn(["cpa_stream.cli.main", "status", "-m", "client", "-e", f"tcp/127.0.0.1:{port}",
-                            "--config", str(tmp / "loops.toml"), "--timeout", "30", "--json", "-"])
-            procs.append(status)
-            rc, sout, serr = status.finish(timeout=START_S)
-            assert rc == 0, serr
+            wait_until(lambda: settled(obs, ["w1", "w3"]), 60, "w1 and w3 holding every loop", poll_s=0.2)
+            status = status_json()
             pub.wait_for(f"gate {GATE_JOIN}", timeout=300)
             w["w4"] = worker("w4", 1)
-            wait_until(lambda: settled(router, ["w1", "w3", "w4"]), 120, "w4 joining", poll_s=0.2)
+            wait_until(lambda: settled(obs, ["w1", "w3", "w4"]), 120, "w4 joining", poll_s=0.2)
             (tmp / "join").touch()
             pub.wait_for(f"gate {GATE_RESTART}", timeout=300)
             w["w2b"] = worker("w2", 2)
-            wait_until(lambda: settled(router, ["w1", "w2", "w3", "w4"]), 120, "w2 back", poll_s=0.2)
+            everyone = ["w1", "w2", "w3", "w4"]
+            wait_until(lambda: settled(obs, everyone), 120, "w2 back", poll_s=0.2)
             (tmp / "restart").touch()
+            # the router outage: killed with the plant publishing, restarted on the same endpoint
+            pub.wait_for(f"gate {GATE_OUT}", timeout=300)
+            rtr.popen.send_signal(signal.SIGKILL)
+            rtr.popen.wait(10)
+            out_s = time.time()
+            (tmp / "out").touch()
+            pub.wait_for(f"gate {GATE_BACK}", timeout=300)
+            rtr = start_router()
+            back_s = time.time()
+            (tmp / "back").touch()
+            # converged: the four agree on the split and every loop has a window from its owner since the return
+            fresh = lambda: all(any(d["_at"] > back_s and d["owner"] == owner_of(k, everyone)  # noqa: E731
+                                    for d in col.docs(k)) for k in LOOPS)
+            wait_until(lambda: fresh() and settled(obs, everyone), 120,
+                       "the four members agreeing again after the outage, a window of every loop since", poll_s=0.05)
+            converged_s = time.time() - back_s
+            status_after = status_json()
             pub.wait_for("published", timeout=300)
             done = wait_until(lambda: all({d["window"] for d in col.docs(k)} >= set(range(WINDOWS)) for k in LOOPS),
                               180, "every window of every loop", poll_s=0.1)
@@ -163,37 +203,44 @@ def run(tmp_path_factory):
             for p in procs:
                 p.kill()
         col.sub.undeclare()
-    return {"got": col.got, "done": done, "status": json.loads(sout), "victim": victim, "outs": outs,
-            "first_after_kill_s": first_after_kill_s}
+    return {"got": col.got, "done": done, "status": status, "victim": victim, "outs": outs,
+            "first_after_kill_s": first_after_kill_s, "status_after": status_after,
+            "outage": {"out_s": out_s, "back_s": back_s, "converged_s": converged_s}}
 
 
-def test_every_window_arrives_and_duplicates_only_across_a_handover(run):
+def _by_window(docs: list[dict]) -> dict[int, list[dict]]:
+    out: dict[int, list[dict]] = {}
+    for d in docs:
+        out.setdefault(d["window"], []).append(d)
+    return out
+
+
+def test_every_window_arrives_and_duplicates_only_across_a_handover_or_the_outage(run):
     dup_windows = 0
     for loop, docs in run["got"].items():
-        by_window: dict[int, list[dict]] = {}
-        for d in docs:
-            by_window.setdefault(d["window"], []).append(d)
+        by_window = _by_window(docs)
         assert set(by_window) == set(range(WINDOWS)), loop                     # nothing lost
         for w, same in by_window.items():
             if len(same) > 1:
-                dup_windows += 1
-                # two owners across a handover, one window each, with the same assessment
-                assert len({d["owner"] for d in same}) == len(same), (loop, w, [d["owner"] for d in same])
-                assert len({d["epoch"] for d in same}) == len(same)
+                # each copy under its own (owner, epoch): a handover, or the re-sync after the outage
+                assert len({(d["owner"], d["epoch"]) for d in same}) == len(same), (loop, w, same)
                 assert all(d["assessment"]["harris"] == same[0]["assessment"]["harris"] for d in same)
                 assert all(d["seed"] == same[0]["seed"] for d in same)
+                if w not in OUT_WINDOWS:       # away from the outage: two owners across a handover
+                    dup_windows += 1
+                    assert len({d["owner"] for d in same}) == len(same), (loop, w, [d["owner"] for d in same])
         # never two owners for more than one window at a handover: this loop changed owner at most 3 times
-        assert sum(len(v) - 1 for v in by_window.values()) <= 3, loop
+        assert sum(len(v) - 1 for w, v in by_window.items() if w not in OUT_WINDOWS) <= 3, loop
     assert dup_windows <= 3 * len(LOOPS)
 
 
 def test_each_window_carries_its_owner_and_epochs_increase_at_each_handover(run):
     for loop, docs in run["got"].items():
-        seq = sorted(docs, key=lambda d: (d["window"], d["epoch"]))
-        epochs = [d["epoch"] for d in seq]
+        by_window = _by_window(docs)
+        epochs = [max(d["epoch"] for d in by_window[w]) for w in sorted(by_window)]
         assert epochs == sorted(epochs), loop               # a later window never under an older epoch
         owners = {d["epoch"]: d["owner"] for d in docs}
-        assert len(owners) == len(set(epochs))             # one owner per epoch
+        assert len(owners) == len({d["epoch"] for d in docs})   # one owner per epoch
 
 
 def test_takeover_after_a_kill_is_fast(run):
@@ -268,6 +315,41 @@ def test_no_window_was_lost_and_workers_report_their_moves(run):
     assert sum(out["worker"]["history_samples"] for out in run["outs"].values()) > 0
 
 
+def test_after_the_router_returns_the_members_split_again_with_one_owner_per_loop(run):
+    everyone = ["w1", "w2", "w3", "w4"]
+    back_s = run["outage"]["back_s"]
+    for loop, docs in run["got"].items():
+        after = [d for d in docs if d["_at"] > back_s]
+        assert after, loop
+        # two workers never both publish a loop for more than one window after the return (the fencing epoch)
+        two = [w for w, same in _by_window(after).items() if len({d["owner"] for d in same}) > 1]
+        assert len(two) <= 1, (loop, two)
+        last = max(after, key=lambda d: (d["window"], d["epoch"]))
+        assert last["owner"] == owner_of(loop, everyone), (loop, last["owner"])   # converged on the hash's split
+        tail = [d for d in after if d["window"] > max(OUT_WINDOWS)]
+        assert {d["owner"] for d in tail} == {last["owner"]}, loop
+        assert len({d["epoch"] for d in tail}) == 1, loop                         # and on one epoch
+
+
+def test_the_fleet_reconverges_soon_after_the_router_returns(run):
+    # Zenoh's client reconnects with a back-off of at most 4 s (connect/retry/period_max_ms), then the settle
+    # time and one history fetch
+    assert 0 < run["outage"]["converged_s"] < 4.0 + 1.0 + 10.0, run["outage"]
+
+
+def test_status_after_the_outage_shows_every_loop_owned_and_the_reconnection(run):
+    st = run["status_after"]
+    rows = {r["loop"]: r for r in st["loops"]}
+    assert set(rows) == set(LOOPS) and all(r["state"] != "unassessed" for r in rows.values()), st["counts"]
+    assert all(rows[k]["worker"] == owner_of(k, ["w1", "w2", "w3", "w4"]) for k in LOOPS)
+    fleet = {w["worker"]: w for w in st["workers"]}
+    assert sorted(fleet) == ["w1", "w2", "w3", "w4"]
+    for w in fleet.values():
+        assert sorted(w["members"]) == ["w1", "w2", "w3", "w4"]
+        back = [h for h in w["handovers"] if h["reason"] == "reconnect" and h["at_s"] >= run["outage"]["back_s"]]
+        assert back, w["handovers"]
+
+
 def test_report(run, capsys):
     """Not a check: the numbers docs/scaling.md#fleet quotes (``pytest tests/test_fleet.py -s -k report``)."""
     dups = sum(len(v) - len({d["window"] for d in v}) for v in run["got"].values())
@@ -276,5 +358,11 @@ def test_report(run, capsys):
     with capsys.disabled():
         print(f"\nfleet: kill -> first window by the new owner {run['first_after_kill_s']:.2f} s; "
               f"duplicate windows {dups} over {len(LOOPS)} loops x {WINDOWS} windows")
+        o = run["outage"]
+        out_dups = [sum(len(v) - 1 for w, v in _by_window(docs).items() if w in OUT_WINDOWS)
+                    for docs in run["got"].values()]
+        print(f"router outage: down {o['back_s'] - o['out_s']:.2f} s; restart -> every loop's owner publishing "
+              f"again {o['converged_s']:.2f} s; duplicate windows around the outage per loop: "
+              f"{min(out_dups)}..{max(out_dups)} (total {sum(out_dups)})")
         for k, m in moves.items():
             print(f"  {k}: {m}")
