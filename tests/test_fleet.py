@@ -109,6 +109,15 @@ def settled(session, members: list[str]) -> bool:
     return sorted(held) == sorted(LOOPS)
 
 
+def outage_state(session, col: Collector, members: list[str], since_s: float) -> str:
+    """What each member holds and which loops had no window from their owner since ``since_s`` (a failure's detail)."""
+    docs = {m: document(session, m) for m in members}
+    held = {m: (sorted(d.get("members") or []), len(d["loops"])) if d else None for m, d in docs.items()}
+    stale = [k for k in LOOPS if not any(d["_at"] > since_s and d["owner"] == owner_of(k, members) for d in col.docs(k))]
+    last = {k: [(d["window"], d["owner"], d["epoch"]) for d in col.docs(k)][-3:] for k in stale[:4]}
+    return f"members/held per worker: {held}\nloops with no window from their owner since: {stale}\nlast: {last}"
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fleet")
@@ -153,7 +162,8 @@ def run(tmp_path_factory):
             (tmp / "go").touch()
             pub.wait_for("publishing", timeout=START_S)
             victim = [k for k in LOOPS if owner_of(k, ["w1", "w2", "w3"]) == "w2"]
-            wait_until(lambda: all(len(col.docs(k)) >= 5 for k in victim), 120, "w2's first windows", poll_s=0.05)
+            wait_until(lambda: all(len(col.docs(k)) >= 5 for k in victim), 120, "w2's first windows", poll_s=0.05,
+                       detail=lambda: w["w2"].stderr()[-4000:])
             w["w2"].popen.send_signal(signal.SIGKILL)
             killed_s = time.time()
             w["w2"].popen.wait(10)
@@ -185,7 +195,8 @@ def run(tmp_path_factory):
             fresh = lambda: all(any(d["_at"] > back_s and d["owner"] == owner_of(k, everyone)  # noqa: E731
                                     for d in col.docs(k)) for k in LOOPS)
             wait_until(lambda: fresh() and settled(obs, everyone), 120,
-                       "the four members agreeing again after the outage, a window of every loop since", poll_s=0.05)
+                       "the four members agreeing again after the outage, a window of every loop since", poll_s=0.05,
+                       detail=lambda: outage_state(obs, col, everyone, back_s))
             converged_s = time.time() - back_s
             status_after = status_json()
             pub.wait_for("published", timeout=300)

@@ -130,6 +130,10 @@ class _Fleet:
 
         self._lock = threading.RLock()
         self.worker_id, self.epochs, self.done = "w1", {"A": 3}, {"A": 5}
+        self._links, self._link_gen, self.put = {"router"}, 0, []
+
+    def _sent(self, loop, window, epoch, gen):
+        self.put.append((loop, window, epoch, gen))
 
 
 def test_the_fence_publishes_only_held_loops_after_their_resume_point_stamped_with_owner_and_epoch():
@@ -140,6 +144,7 @@ def test_the_fence_publishes_only_held_loops_after_their_resume_point_stamped_wi
     assert guard.publish_record({"loop": "A", "window": 6}) == ["k"]
     assert bus.sent == [{"loop": "A", "window": 6, "owner": "w1", "epoch": 3}]
     assert (guard.fenced, guard.suppressed) == (1, 1)
+    assert fleet.put == [("A", 6, 3, 0)]                                   # handed to the confirmer
 
 
 def test_the_router_buffers_a_loop_being_taken_and_hands_it_over_trimmed_with_nothing_in_between():
@@ -230,3 +235,39 @@ def test_a_second_member_with_a_live_id_is_refused():
         token.undeclare()
         fw = FleetWorker(s, load_config(CONFIG), worker_id="w1", settle_s=0)
         fw.close()
+
+
+def test_windows_count_as_published_only_once_a_barrier_confirms_them_with_no_link_lost_between(tmp_path):
+    """The router-loss rules of docs/scaling.md#fleet on two in-process peers (the fleet test kills a real router)."""
+    from cpa_stream.bus.fleet import FleetWorker
+    from cpa_stream.bus.worker import ResumeLog, delivery_barrier
+    from cpa_stream.bus.zenoh_session import make_config, open_session
+    from helpers_zenoh import free_port, wait_until
+
+    port = free_port()
+    with open_session(make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], connect=[])) as other, \
+            open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        fw = FleetWorker(s, load_config(CONFIG), worker_id="w1", settle_s=0, state_path=tmp_path / "w1.state")
+        try:
+            wait_until(lambda: not fw.isolated(), 10, "the link to the other peer")
+            fw._sent("A", 3, 2)
+            assert fw.confirm() == 1 and fw.ledger["A"] == (3, 2, "w1")
+            with fw._lock:                         # a window put, then the link lost before the barrier
+                fw._unconfirmed.append(("A", 4, 2, fw._link_gen))
+                fw._link_gen += 1
+            assert fw.confirm() == 0 and fw.unconfirmed_windows == 1 and fw.ledger["A"] == (3, 2, "w1")
+            guard = fw.guard(_Bus())
+            bus = guard.bus
+            fw.epochs["A"] = 2
+            with fw._lock:
+                links, fw._links = fw._links, set()  # no transport open: nothing would get out
+            assert guard.publish_record({"loop": "A", "window": 5}) == [] and guard.held_back == 1
+            with fw._lock:
+                fw._links = links
+            assert guard.publish_record({"loop": "A", "window": 5}) == ["k"] and fw.confirm() == 1
+            assert bus.sent[-1]["epoch"] == 2 and fw.report()["confirmed_windows"] == 2
+        finally:
+            fw.close()
+        assert ResumeLog(tmp_path / "w1.state").load() == {"A": 5}
+    with open_session(make_config("peer", listen=["tcp/127.0.0.1:0"], connect=[])) as alone:
+        assert not delivery_barrier(alone, timeout_s=1)   # no transport: nothing was delivered, it says so

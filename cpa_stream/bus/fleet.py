@@ -39,10 +39,28 @@ Fencing epoch
     ``owner`` and ``epoch``. A worker publishes a window only while it holds the
     loop (checked at the moment of the put), and gives a loop up as soon as the
     ledger shows a window of it from another owner with a higher epoch (equal
-    epochs: the larger owner id wins). Two workers disagree about membership only
+    epochs: the larger owner id wins); if the members still give it the loop, it
+    takes it again above that epoch (the fencer, once it sees this worker, gives it
+    up). Two workers disagree about membership only
     while a liveliness change propagates (milliseconds on one site), so for one
     loop at most the window in flight at a handover is published by both: the
     same key and the same assessment, with different ``owner`` / ``epoch``.
+
+Router loss
+    A window counts as published (the ledger, the ``--state`` log) only once a
+    delivery barrier sent after its put came back with no router link lost in
+    between (:meth:`FleetWorker.confirm`): a put has no acknowledgement, and a
+    client whose router is gone sees its puts vanish without an error. When the
+    link to a router closes (a transport event), the worker gives up every loop it
+    holds (reason ``isolated``; their samples will have a gap) and, while no
+    transport is open at all, takes none: it cannot tell a dead fleet from its own
+    isolation, and it could neither receive a loop's samples nor publish its
+    windows. Zenoh's client reconnects by itself (``connect/retry``: 1 s, doubling
+    to 4 s); once a link is up the worker gathers the members for ``settle_s`` and
+    takes its share again (reason ``reconnect``) from the last confirmed window and
+    the historian, asked again for up to ``history_timeout_s`` while it is not back.
+    Windows put just before the loss and not confirmed are published again: the
+    same key and assessment under a higher epoch.
 
 What is and is not guaranteed: docs/scaling.md#fleet. Members trust each other:
 a peer that publishes forged windows with a high epoch on ``cpa/*/window`` can
@@ -87,6 +105,7 @@ HANDOVERS_KEPT = 50
 LOOPS_NAMED = 20
 
 Claim = tuple[int, int, str]   #: (window, epoch, owner) of the last window published for a loop
+_LINK = "\0link"               #: the control queue's event for a transport opened or closed (never a worker id)
 
 
 def default_fleet_id() -> str:
@@ -215,7 +234,7 @@ class _Guard:
 
     def __init__(self, bus, fleet: FleetWorker):
         self.bus, self.fleet = bus, fleet
-        self.fenced = self.suppressed = 0
+        self.fenced = self.suppressed = self.held_back = 0
 
     def publish_record(self, record: dict[str, Any]) -> list[str]:
         loop, w = record["loop"], record["window"]
@@ -228,7 +247,13 @@ class _Guard:
             if w <= done:
                 self.suppressed += 1
                 return []
-        return self.bus.publish_record({**record, "owner": self.fleet.worker_id, "epoch": epoch})
+            gen, cut_off = self.fleet._link_gen, not self.fleet._links
+        if cut_off:                          # nothing would get out; the loop is taken again on return
+            self.held_back += 1
+            return []
+        keys = self.bus.publish_record({**record, "owner": self.fleet.worker_id, "epoch": epoch})
+        self.fleet._sent(loop, w, epoch, gen)
+        return keys
 
     def __getattr__(self, name: str):
         return getattr(self.bus, name)
@@ -291,8 +316,16 @@ class FleetWorker:
         self.lost_windows: dict[str, int] = {}
         self.history_samples = 0
         self.fenced_by: dict[str, str] = {}
-        self._first_after: dict[str, float] = {}  # loop taken -> wall time of the handover, until its first window
+        self._first_after: dict[str, dict] = {}   # loop taken -> its handover entry, until its first window
         self._probe: dict[str, str] = {}          # topic -> loop taken with no history: its first live sample
+        # the links (docs/scaling.md#fleet, "router loss"): remote zids of the open transports, and a count of
+        # link losses; a window is confirmed (ledger, state log) by a delivery barrier with no loss in between
+        self._links: set[str] = set()
+        self._link_gen = 0
+        self._unconfirmed: list[tuple[str, int, int, int]] = []   # (loop, window, epoch, link generation) put
+        self._confirm_wake = threading.Event()
+        self.confirmed_windows = self.unconfirmed_windows = 0
+        self.outages: list[dict[str, Any]] = []   # isolated_at_s, reconnected_at_s (newest last)
         self.runner = None
         self.router: FleetRouter | None = None
         self._guard: _Guard | None = None
@@ -307,6 +340,8 @@ class FleetWorker:
                                        stats=self._stats, extra=self._document_extra)
         self._ledger_sub = session.declare_subscriber(f"{prefix}/*/window", self._on_result)
         self._live_sub = None
+        self._transports = session.info.declare_transport_events_listener(self._on_transport, history=True)
+        self._confirmer: threading.Thread | None = None
 
     # ------------------------------------------------------------ wiring
     def attach(self, runner) -> FleetRouter:
@@ -334,12 +369,31 @@ class FleetWorker:
                                                                       history=True)
         self._thread = threading.Thread(target=self._control, name="cpa-fleet", daemon=True)
         self._thread.start()
+        self._confirmer = threading.Thread(target=self._confirm_loop, name="cpa-fleet-confirm", daemon=True)
+        self._confirmer.start()
 
     # ------------------------------------------------------------ callbacks (Zenoh threads)
     def _on_token(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         wid = key.split(f"/{WORKERS_CHUNK}/", 1)[-1]
         self._events.put((wid, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_transport(self, event) -> None:
+        """A transport opened or closed: losing a router's, or the last one, is a link loss (its generation + 1)."""
+        zid, router = str(event.transport.zid), event.transport.whatami == zenoh.WhatAmI.ROUTER
+        with self._lock:
+            if event.kind == zenoh.SampleKind.PUT:
+                self._links.add(zid)
+            else:
+                self._links.discard(zid)
+                if router or not self._links:
+                    self._link_gen += 1
+        self._events.put((_LINK, event.kind == zenoh.SampleKind.PUT))
+
+    def isolated(self) -> bool:
+        """No transport open: nothing this worker publishes gets out, nothing it subscribes to comes in."""
+        with self._lock:
+            return not self._links
 
     def _on_result(self, sample: zenoh.Sample) -> None:
         try:
@@ -354,11 +408,13 @@ class FleetWorker:
         with self._lock:
             if end is not None and (self.plant_now_s is None or end > self.plant_now_s):
                 self.plant_now_s = end
+            w, epoch, owner = claim
+            if owner == self.worker_id:      # our own put, delivered locally: it joins the ledger once confirmed
+                return
             if _newer(self.ledger.get(loop), claim):
                 self.ledger[loop] = claim
             mine = self.epochs.get(loop)
-            w, epoch, owner = claim
-            if mine is None or owner == self.worker_id or (epoch, owner) < (mine, self.worker_id):
+            if mine is None or (epoch, owner) < (mine, self.worker_id):
                 return
             self.fenced_by[loop] = f"{owner} epoch {epoch}"
         log.warning("%s: window %d published by %s under epoch %d > ours (%d): giving the loop up", loop, w, owner,
@@ -376,36 +432,87 @@ class FleetWorker:
     def _follow(self) -> None:
         members = {self.worker_id}
         fenced: set[str] = set()
-        deadline = time.monotonic() + self.settle_s
-        while not self._stop.is_set() and (left := deadline - time.monotonic()) > 0:
-            try:
-                self._take_event(self._events.get(timeout=min(left, 0.2)), members, fenced)
-            except queue.Empty:
-                pass
+        self._gather(members, fenced, self.settle_s)
         if self._stop.is_set():
             return
         self.apply(members, reason="start")
+        cut_off = False          # every loop was given up when the links went: take this worker's share again
+        with self._lock:
+            gen_seen = self._link_gen
         while not self._stop.is_set():
             try:
                 ev = self._events.get(timeout=0.2)
             except queue.Empty:
                 continue
             changed = self._take_event(ev, members, fenced)
-            # gather what else arrives within debounce_s (a restart is a leave and a join)
+            # gather what else arrives within debounce_s (a restart is a leave and a join; a lost router is
+            # every member leaving and the link closing)
             end = time.monotonic() + self.debounce_s
             while (left := end - time.monotonic()) > 0:
                 try:
                     changed |= self._take_event(self._events.get(timeout=left), members, fenced)
                 except queue.Empty:
                     break
+            with self._lock:
+                lost_link, gen_seen = self._link_gen != gen_seen, self._link_gen
+            if lost_link or self.isolated():
+                # A router's link was lost (nothing this worker put since is known to have got out, and its
+                # loops' samples have a gap), or no transport is open at all (whether the others died or this
+                # worker was cut off cannot be told; taking their loops would only fetch no history and count
+                # windows lost). Give everything up; take this worker's share again once a link is up.
+                if self.epochs:
+                    self._isolate()
+                cut_off, fenced = True, set()
+                if self.isolated():
+                    continue
+            if cut_off:
+                # A link is back: gather the members that come back with it, then take this worker's share
+                # from the last window the bus confirmed and the historian.
+                self._gather(members, fenced, self.settle_s)
+                if self._stop.is_set() or self.isolated():
+                    continue
+                with self._lock:
+                    if self.outages and self.outages[-1].get("reconnected_at_s") is None:
+                        self.outages[-1]["reconnected_at_s"] = time.time()
+                self.apply(members, reason="reconnect", fenced=fenced)
+                cut_off, fenced = False, set()
+                continue
             if changed or fenced:
                 self.apply(members, reason="membership", fenced=fenced)
                 fenced = set()
+
+    def _gather(self, members: set[str], fenced: set[str], seconds: float) -> None:
+        """Take membership events for ``seconds`` (the settle time at start and after a reconnection)."""
+        deadline = time.monotonic() + seconds
+        while not self._stop.is_set() and (left := deadline - time.monotonic()) > 0:
+            try:
+                self._take_event(self._events.get(timeout=min(left, 0.2)), members, fenced)
+            except queue.Empty:
+                pass
+
+    def _isolate(self) -> None:
+        """A router's link was lost, or every transport: give up every loop held (a handover, reason ``isolated``)."""
+        with self._lock:
+            held = sorted(self.epochs)
+            self.outages.append({"isolated_at_s": time.time(), "reconnected_at_s": None, "held": len(held)})
+            del self.outages[:-HANDOVERS_KEPT]
+        log.warning("fleet: the link to the router was lost: giving up the %d loop(s) held until a link is back; "
+                    "they resume then from the last window the bus confirmed", len(held))
+        self._release(held)
+        at = time.time()
+        with self._lock:
+            self.moves.append({"gained": 0, "lost": len(held)})
+            self.handovers.append({"at_s": at, "reason": "isolated", "members": sorted(self.members), "joined": [],
+                                   "left": [], "gained": 0, "lost": len(held), "held": 0, "gained_loops": [],
+                                   "lost_loops": held[:LOOPS_NAMED], "first_window_s": None})
+            del self.handovers[:-HANDOVERS_KEPT]
 
     def _take_event(self, ev, members: set[str], fenced: set[str]) -> bool:
         wid, what = ev
         if wid is None:                      # a fence
             fenced.add(what)
+            return False
+        if wid == _LINK:                     # a transport opened or closed: the control loop reads the state
             return False
         before = set(members)
         if what:
@@ -424,21 +531,25 @@ class FleetWorker:
             held = set(self.epochs)
         owned = {n for n in self.units if owner_of(n, members) == self.worker_id}
         lost = sorted((held - owned) | (held & fenced))
-        gained = sorted(owned - held)
-        at = time.time()
-        if lost:
-            self._release(lost)
-        if gained:
-            self._take(gained, at)
-        entry = {"at_s": at, "reason": reason, "members": sorted(members),
+        # a loop fenced that the members still give this worker is taken again, above the fencer's epoch: the
+        # fencer gives it up once it sees this worker (otherwise nobody would hold it until the next change)
+        gained = sorted(owned - (held - set(lost)))
+        # in the list before the takeover: a window from history may be published before _take returns
+        entry = {"at_s": time.time(), "reason": reason, "members": sorted(members),
                  "joined": sorted(members - before), "left": sorted(before - members),
-                 "gained": len(gained), "lost": len(lost), "held": len(self.epochs),
+                 "gained": len(gained), "lost": len(lost), "held": len(held),
                  "gained_loops": gained[:LOOPS_NAMED], "lost_loops": lost[:LOOPS_NAMED],
                  "first_window_s": None}
         with self._lock:
             self.moves.append({"gained": len(gained), "lost": len(lost)})
             self.handovers.append(entry)
             del self.handovers[:-HANDOVERS_KEPT]
+        if lost:
+            self._release(lost)
+        if gained:
+            self._take(gained, entry, wait_history=reason == "reconnect")
+        with self._lock:
+            entry["held"] = len(self.epochs)
         log.info("fleet %s: %d member(s); took %d loop(s), gave away %d; holding %d", reason, len(members),
                  len(gained), len(lost), len(self.epochs))
         return entry
@@ -456,7 +567,7 @@ class FleetWorker:
             self.presence.release(loop)
         self.runner.remove_loops(loops)
 
-    def _take(self, loops: list[str], at: float) -> None:
+    def _take(self, loops: list[str], entry: dict[str, Any], *, wait_history: bool = False) -> None:
         for loop in loops:
             self.router.start_buffering(loop, self.topics[loop])
         with self._lock:
@@ -464,6 +575,8 @@ class FleetWorker:
         ask = [k for k in loops if k not in known]
         if ask:   # a newcomer has no ledger: the live buses (the old owners among them) answer
             claims, latest = fleet_claims(self.session, ask, prefix=self.prefix)
+            # our own bus answers with what we put, delivered or not: our windows count once confirmed (ledger)
+            claims = {k: c for k, c in claims.items() if c[2] != self.worker_id}
             with self._lock:
                 if latest is not None and (self.plant_now_s is None or latest > self.plant_now_s):
                     self.plant_now_s = latest
@@ -482,7 +595,7 @@ class FleetWorker:
             self.done.update(done)
             self.epochs.update(epochs)
             for k in loops:
-                self._first_after[k] = at
+                self._first_after[k] = entry
         for k in loops:
             self.presence.hold(k, self.units[k], epoch=epochs[k], resumed=done.get(k))
         self.runner.add_loops(loops, routed=False)
@@ -492,6 +605,14 @@ class FleetWorker:
         from cpa_stream.bus.history import fetch_history
 
         history = fetch_history(self.session, starts, timeout_s=self.history_timeout_s) if starts else {}
+        if wait_history:
+            # after a reconnection the historian may not be back yet (each client retries on its own):
+            # ask again for what is missing, up to history_timeout_s
+            deadline = time.monotonic() + self.history_timeout_s
+            while (missing := {t: starts[t] for t in starts if t not in history}) and not self._stop.is_set() \
+                    and time.monotonic() < deadline:
+                self._stop.wait(0.2)
+                history.update(fetch_history(self.session, missing, timeout_s=self.history_timeout_s))
         cut: dict[str, float] = {}
         readers = {}
         for k in loops:
@@ -566,16 +687,63 @@ class FleetWorker:
             if loop not in self.epochs or record["window"] <= self.done.get(loop, -1):
                 return
             taken = self._first_after.pop(loop, None)
-            if taken is not None:
-                now = time.time()
-                for h in reversed(self.handovers):
-                    if h["at_s"] <= taken + 1e-9:
-                        if h["first_window_s"] is None:
-                            h["first_window_s"] = now - h["at_s"]
-                        break
+            if taken is not None and taken["first_window_s"] is None:
+                taken["first_window_s"] = time.time() - taken["at_s"]
         self.presence.note(loop, record, self._verdict(record))
-        if self.state is not None and delivery_barrier(self.session, self.prefix, self.barrier_timeout_s):
-            self.state.record(loop, record["window"])
+        if self._guard is None:              # no results bus (--no-results): the state log still follows
+            self._sent(loop, record["window"], self.epochs.get(loop, 0))
+
+    # ------------------------------------------------------------ confirmation
+    def _sent(self, loop: str, window: int, epoch: int, gen: int | None = None) -> None:
+        """A window was put (under link generation ``gen``): the confirmer checks that it got out."""
+        with self._lock:
+            self._unconfirmed.append((loop, window, epoch, self._link_gen if gen is None else gen))
+        self._confirm_wake.set()
+
+    def _confirm_loop(self) -> None:
+        while not self._stop.is_set():
+            self._confirm_wake.wait(0.5)
+            self._confirm_wake.clear()
+            self.confirm()
+
+    def confirm(self) -> int:
+        """One delivery barrier for every window put so far; returns how many it confirmed.
+
+        A window is confirmed when a barrier sent after its put comes back with no link lost in between
+        (:func:`~cpa_stream.bus.worker.delivery_barrier`, which cannot tell by itself: with no router it
+        returns at once). Confirmed windows enter the ledger and the ``--state`` log; a window put under
+        a link that was lost is never confirmed: the takeover after the reconnection publishes it again
+        (the same key and assessment, a higher epoch).
+        """
+        with self._lock:
+            batch, self._unconfirmed = self._unconfirmed, []
+            gen, linked = self._link_gen, bool(self._links)
+        if not batch:
+            return 0
+        ok = linked and delivery_barrier(self.session, self.prefix, self.barrier_timeout_s)
+        done = []
+        with self._lock:
+            ok = ok and self._link_gen == gen
+            retry = []
+            for loop, w, epoch, g in batch:
+                if ok and g == gen:
+                    done.append((loop, w))
+                    claim = (w, epoch, self.worker_id)
+                    if _newer(self.ledger.get(loop), claim):
+                        self.ledger[loop] = claim
+                elif not ok and g == self._link_gen and self._links:
+                    retry.append((loop, w, epoch, g))          # the same link, no answer yet: ask again
+                else:
+                    self.unconfirmed_windows += 1             # put under a lost link: republished on return
+            self._unconfirmed[:0] = retry
+            self.confirmed_windows += len(done)
+        if self.state is not None:
+            for loop, w in done:
+                self.state.record(loop, w)
+        if retry:
+            log.warning("%d window(s): no round trip through the bus within %.1f s; asking again", len(retry),
+                        self.barrier_timeout_s)
+        return len(done)
 
     # ------------------------------------------------------------ reporting
     def _document_extra(self) -> dict[str, Any]:
@@ -598,6 +766,9 @@ class FleetWorker:
                     "history_samples": self.history_samples, "fenced_by": dict(self.fenced_by),
                     "fenced_windows": self._guard.fenced if self._guard else 0,
                     "suppressed_windows": self._guard.suppressed if self._guard else 0,
+                    "held_back_windows": self._guard.held_back if self._guard else 0,
+                    "confirmed_windows": self.confirmed_windows, "unconfirmed_windows": self.unconfirmed_windows,
+                    "outages": [dict(o) for o in self.outages],
                     "foreign_messages": self.router.foreign if self.router is not None else 0}
 
     def stop(self) -> None:
@@ -605,12 +776,18 @@ class FleetWorker:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(30)
+        if self._confirmer is not None:
+            self._confirm_wake.set()
+            self._confirmer.join(30)
+            self._confirmer = None
         if self._live_sub is not None:
             self._live_sub.undeclare()
             self._live_sub = None
 
     def close(self) -> None:
         self.stop()
+        self.confirm()                       # the windows of the final flush (the runner is closed by now)
+        self._transports.undeclare()
         self._ledger_sub.undeclare()
         self.presence.close()
         if self.state is not None:

@@ -176,13 +176,18 @@ def delivery_barrier(session: zenoh.Session, prefix: str = "cpa", timeout_s: flo
     the router, which answers with the final reply; queries and puts of the
     default priority share one queue per link, so the reply means the earlier
     puts were on the wire before it. ``False`` when no round trip completed
-    within ``timeout_s`` (the router is gone: an error reply, or nothing).
-    A loopback round trip is well under a millisecond; with the router stopped the get
-    waits the full timeout (docs/performance-notes.md#zenoh-queries). In peer mode
-    without a router, a key no peer serves may be answered locally at once: the barrier then gives no guarantee.
+    within ``timeout_s`` (an error reply), and when the session has no transport
+    open, before or after the get: a client whose router is gone gets its get
+    answered locally at once, with nothing, which looked like a success
+    (measured: 20 µs, router SIGKILLed). A loopback round trip is well under a
+    millisecond. In peer mode without a router, a key no peer serves may be answered locally at once: the
+    barrier then gives no guarantee; nor does it see a router that died and came back between the puts
+    and the get (a fleet worker counts its link losses for that: :meth:`cpa_stream.bus.fleet.FleetWorker.confirm`).
     """
+    if not session.info.transports():
+        return False
     replies = list(session.get(f"{prefix}/@barrier/{session.zid()}", timeout=timeout_s))
-    return not any(r.ok is None for r in replies)
+    return not any(r.ok is None for r in replies) and bool(session.info.transports())
 
 
 def resume_starts(config: PipelineConfig, done: Mapping[str, int]) -> tuple[dict[str, float], list[str]]:
