@@ -12,8 +12,8 @@ One scripted run (module fixture), all over loopback with a router-mode session 
   owned (none ``unassessed``) and the handover;
 * at the first gate a fourth worker **joins** (w4) and takes about a quarter of the loops;
 * at the second gate w2 is **restarted** with the same id and takes its share back;
-* at the third gate the **router is SIGKILLed** and the plant goes on publishing (its
-  historian keeps the samples, the live ones reach nobody); at the fourth gate the
+* after the third gate, with windows in flight, the **router is SIGKILLed** and the plant goes
+  on publishing (its historian keeps the samples, the live ones reach nobody); at the fourth gate the
   router is restarted on the same endpoint and every client (workers, publisher,
   this test's observer session) reconnects by itself.
 
@@ -52,9 +52,10 @@ N, BATCH, PAUSE_S = 2400, 20, 0.1
 WINDOW, HOP = 40, 20
 WINDOWS = (N - WINDOW) // HOP + 1
 GATE_JOIN, GATE_RESTART = 50, 85          # batches before which w4 joins / w2 comes back
-GATE_OUT, GATE_BACK = 96, 104             # batches before which the router is killed / restarted
-#: windows near the outage: from two windows before the kill to the restart (a copy of one of these may come twice)
-OUT_WINDOWS = range((GATE_OUT * BATCH - 2 * WINDOW) // HOP, GATE_BACK * BATCH // HOP + 1)
+GATE_OUT, GATE_BACK = 96, 106             # batches after which the router is killed / before which restarted
+#: windows near the outage, from six batches before its gate to the restart: a worker publishes again the windows
+#: confirmed within fleet.REPUBLISH_S (0.5 s, 5 batches of plant pace) of losing its router
+OUT_WINDOWS = range((GATE_OUT - 6) * BATCH // HOP, GATE_BACK * BATCH // HOP + 1)
 CONFIG = textwrap.dedent(f"""\
     [defaults]
     window = {WINDOW}
@@ -109,6 +110,25 @@ def settled(session, members: list[str]) -> bool:
     return sorted(held) == sorted(LOOPS)
 
 
+def stacks(proc) -> str:
+    """A stuck worker's stderr with every thread's stack (SIGABRT under PYTHONFAULTHANDLER, set by spawn)."""
+    proc.popen.send_signal(signal.SIGABRT)
+    proc.popen.wait(30)
+    return proc.stderr()[-20000:]
+
+
+def missing(col: Collector) -> str:
+    """The windows that never arrived, per loop, with the owners of those around them (a failure's detail)."""
+    out = []
+    for k in LOOPS:
+        docs = col.docs(k)
+        gone = sorted(set(range(WINDOWS)) - {d["window"] for d in docs})
+        if gone:
+            near = sorted((d["window"], d["owner"], d["epoch"]) for d in docs if abs(d["window"] - gone[0]) <= 3)
+            out.append(f"{k}: missing {gone[:10]}{'...' if len(gone) > 10 else ''}; around: {near}")
+    return "\n".join(out) or "none missing"
+
+
 def outage_state(session, col: Collector, members: list[str], since_s: float) -> str:
     """What each member holds and which loops had no window from their owner since ``since_s`` (a failure's detail)."""
     docs = {m: document(session, m) for m in members}
@@ -148,7 +168,13 @@ def run(tmp_path_factory):
         return json.loads(sout)
 
     rtr = start_router()
-    with zenoh.open(loopback_config(connect_ports=(port,), mode="client")) as obs:   # the observer
+    # The observer stands for the plant's recorder: pub/sub has no replay, so a subscriber that must see every
+    # window reconnects before the workers publish again (docs/scaling.md#fleet): Zenoh's default back-off
+    # (1 s doubling to 4 s) could leave it out for seconds after the workers are back.
+    conf = loopback_config(connect_ports=(port,), mode="client")
+    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 200,
+                                                   "period_increase_factor": 2}))
+    with zenoh.open(conf) as obs:   # the observer
         col = Collector(obs)
         try:
             pub = spawn_program("history_publisher", "--mode", "client", "--connect", port, "--loops", *LOOPS,
@@ -163,7 +189,7 @@ def run(tmp_path_factory):
             pub.wait_for("publishing", timeout=START_S)
             victim = [k for k in LOOPS if owner_of(k, ["w1", "w2", "w3"]) == "w2"]
             wait_until(lambda: all(len(col.docs(k)) >= 5 for k in victim), 120, "w2's first windows", poll_s=0.05,
-                       detail=lambda: w["w2"].stderr()[-4000:])
+                       detail=lambda: stacks(w["w2"]))
             w["w2"].popen.send_signal(signal.SIGKILL)
             killed_s = time.time()
             w["w2"].popen.wait(10)
@@ -183,10 +209,14 @@ def run(tmp_path_factory):
             (tmp / "restart").touch()
             # the router outage: killed with the plant publishing, restarted on the same endpoint
             pub.wait_for(f"gate {GATE_OUT}", timeout=300)
+            phase_s = time.time()
+            (tmp / "out").touch()
+            # mid-stream: once the plant's batches after the gate are being assessed, windows are in flight
+            wait_until(lambda: any(d["end_s"] >= GATE_OUT * BATCH + HOP for d in col.docs(LOOPS[0])), 60,
+                       "a window after the outage gate", poll_s=0.01)
             rtr.popen.send_signal(signal.SIGKILL)
             rtr.popen.wait(10)
             out_s = time.time()
-            (tmp / "out").touch()
             pub.wait_for(f"gate {GATE_BACK}", timeout=300)
             rtr = start_router()
             back_s = time.time()
@@ -199,9 +229,10 @@ def run(tmp_path_factory):
                        detail=lambda: outage_state(obs, col, everyone, back_s))
             converged_s = time.time() - back_s
             status_after = status_json()
+            phase_s = time.time() - phase_s
             pub.wait_for("published", timeout=300)
             done = wait_until(lambda: all({d["window"] for d in col.docs(k)} >= set(range(WINDOWS)) for k in LOOPS),
-                              180, "every window of every loop", poll_s=0.1)
+                              180, "every window of every loop", poll_s=0.1, detail=lambda: missing(col))
             for k in ("w1", "w3", "w4", "w2b"):
                 w[k].popen.send_signal(signal.SIGTERM)
             outs = {}
@@ -216,7 +247,7 @@ def run(tmp_path_factory):
         col.sub.undeclare()
     return {"got": col.got, "done": done, "status": status, "victim": victim, "outs": outs,
             "first_after_kill_s": first_after_kill_s, "status_after": status_after,
-            "outage": {"out_s": out_s, "back_s": back_s, "converged_s": converged_s}}
+            "outage": {"out_s": out_s, "back_s": back_s, "converged_s": converged_s, "phase_s": phase_s}}
 
 
 def _by_window(docs: list[dict]) -> dict[int, list[dict]]:
@@ -374,6 +405,7 @@ def test_report(run, capsys):
                     for docs in run["got"].values()]
         print(f"router outage: down {o['back_s'] - o['out_s']:.2f} s; restart -> every loop's owner publishing "
               f"again {o['converged_s']:.2f} s; duplicate windows around the outage per loop: "
-              f"{min(out_dups)}..{max(out_dups)} (total {sum(out_dups)})")
+              f"{min(out_dups)}..{max(out_dups)} (total {sum(out_dups)}); the outage's part of the run "
+              f"{o['phase_s']:.1f} s")
         for k, m in moves.items():
             print(f"  {k}: {m}")

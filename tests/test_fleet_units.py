@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import textwrap
+from collections import deque
 
 import numpy as np
 import pytest
@@ -266,6 +267,15 @@ def test_windows_count_as_published_only_once_a_barrier_confirms_them_with_no_li
                 fw._links = links
             assert guard.publish_record({"loop": "A", "window": 5}) == ["k"] and fw.confirm() == 1
             assert bus.sent[-1]["epoch"] == 2 and fw.report()["confirmed_windows"] == 2
+            # a router link lost just after: the windows confirmed within REPUBLISH_S may have died in the
+            # router, so our ledger claim goes back before them (the retake publishes them again)
+            with fw._lock:
+                seen = list(fw._confirmed_at["A"])
+                fw._lost_at = seen[-1][1] + 60
+                assert fw._rewind(["A"]) == 0 and fw.ledger["A"] == (5, 2, "w1")      # long ago: kept
+                fw._confirmed_at["A"] = deque(seen)
+                fw._lost_at = seen[-1][1]
+                assert fw._rewind(["A"]) == 1 and fw.ledger["A"] == (2, 2, "w1")      # just before: rewound
         finally:
             fw.close()
         assert ResumeLog(tmp_path / "w1.state").load() == {"A": 5}

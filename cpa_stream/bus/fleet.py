@@ -59,8 +59,10 @@ Router loss
     to 4 s); once a link is up the worker gathers the members for ``settle_s`` and
     takes its share again (reason ``reconnect``) from the last confirmed window and
     the historian, asked again for up to ``history_timeout_s`` while it is not back.
-    Windows put just before the loss and not confirmed are published again: the
-    same key and assessment under a higher epoch.
+    Windows put just before the loss and not confirmed are published again, and so
+    are those confirmed within :data:`REPUBLISH_S` of it (the router answers the
+    barrier once it has the put, and may die before forwarding it): the same key
+    and assessment under a higher epoch.
 
 What is and is not guaranteed: docs/scaling.md#fleet. Members trust each other:
 a peer that publishes forged windows with a high epoch on ``cpa/*/window`` can
@@ -77,7 +79,7 @@ import queue
 import socket
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -103,6 +105,11 @@ FLEET_SHARD = "fleet"
 HANDOVERS_KEPT = 50
 #: loops named per handover in the document (the rest are counted)
 LOOPS_NAMED = 20
+#: after a router link is lost, windows confirmed this recently before are published again: the router
+#: answers the barrier once it has a put, and may die before it forwarded the put to every subscriber
+REPUBLISH_S = 0.5
+#: confirmations remembered per loop for that rewind
+_CONFIRMED_KEPT = 16
 
 Claim = tuple[int, int, str]   #: (window, epoch, owner) of the last window published for a loop
 _LINK = "\0link"               #: the control queue's event for a transport opened or closed (never a worker id)
@@ -322,6 +329,8 @@ class FleetWorker:
         # link losses; a window is confirmed (ledger, state log) by a delivery barrier with no loss in between
         self._links: set[str] = set()
         self._link_gen = 0
+        self._lost_at: float | None = None       # monotonic time of the last link loss
+        self._confirmed_at: dict[str, deque] = {}  # loop -> (window, monotonic time confirmed), newest last
         self._unconfirmed: list[tuple[str, int, int, int]] = []   # (loop, window, epoch, link generation) put
         self._confirm_wake = threading.Event()
         self.confirmed_windows = self.unconfirmed_windows = 0
@@ -388,6 +397,7 @@ class FleetWorker:
                 self._links.discard(zid)
                 if router or not self._links:
                     self._link_gen += 1
+                    self._lost_at = time.monotonic()
         self._events.put((_LINK, event.kind == zenoh.SampleKind.PUT))
 
     def isolated(self) -> bool:
@@ -494,7 +504,8 @@ class FleetWorker:
         """A router's link was lost, or every transport: give up every loop held (a handover, reason ``isolated``)."""
         with self._lock:
             held = sorted(self.epochs)
-            self.outages.append({"isolated_at_s": time.time(), "reconnected_at_s": None, "held": len(held)})
+            self.outages.append({"isolated_at_s": time.time(), "reconnected_at_s": None, "held": len(held),
+                                 "rewound": self._rewind(held)})
             del self.outages[:-HANDOVERS_KEPT]
         log.warning("fleet: the link to the router was lost: giving up the %d loop(s) held until a link is back; "
                     "they resume then from the last window the bus confirmed", len(held))
@@ -506,6 +517,29 @@ class FleetWorker:
                                    "left": [], "gained": 0, "lost": len(held), "held": 0, "gained_loops": [],
                                    "lost_loops": held[:LOOPS_NAMED], "first_window_s": None})
             del self.handovers[:-HANDOVERS_KEPT]
+
+    def _rewind(self, loops: Iterable[str]) -> int:
+        """Move our own ledger claims back before the windows confirmed within REPUBLISH_S of the link loss.
+
+        Those may have died in the router; the takeover after the reconnection publishes them again
+        (identical copies). Returns how many loops were moved back. Call under the lock.
+        """
+        if self._lost_at is None:
+            return 0
+        cutoff, n = self._lost_at - REPUBLISH_S, 0
+        for loop in loops:
+            claim, seen = self.ledger.get(loop), self._confirmed_at.pop(loop, None)
+            if claim is None or claim[2] != self.worker_id or not seen:
+                continue
+            old = [w for w, t in seen if t <= cutoff]
+            safe = max(old) if old else min(w for w, _ in seen) - 1
+            if safe < claim[0]:
+                n += 1
+                if safe >= 0:
+                    self.ledger[loop] = (safe, claim[1], claim[2])
+                else:
+                    del self.ledger[loop]
+        return n
 
     def _take_event(self, ev, members: set[str], fenced: set[str]) -> bool:
         wid, what = ev
@@ -728,6 +762,7 @@ class FleetWorker:
             for loop, w, epoch, g in batch:
                 if ok and g == gen:
                     done.append((loop, w))
+                    self._confirmed_at.setdefault(loop, deque(maxlen=_CONFIRMED_KEPT)).append((w, time.monotonic()))
                     claim = (w, epoch, self.worker_id)
                     if _newer(self.ledger.get(loop), claim):
                         self.ledger[loop] = claim
