@@ -53,9 +53,11 @@ WINDOW, HOP = 40, 20
 WINDOWS = (N - WINDOW) // HOP + 1
 GATE_JOIN, GATE_RESTART = 50, 85          # batches before which w4 joins / w2 comes back
 GATE_OUT, GATE_BACK = 96, 106             # batches after which the router is killed / before which restarted
-#: windows near the outage, from six batches before its gate to the restart: a worker publishes again the windows
-#: confirmed within fleet.REPUBLISH_S (0.5 s, 5 batches of plant pace) of losing its router
-OUT_WINDOWS = range((GATE_OUT - 6) * BATCH // HOP, GATE_BACK * BATCH // HOP + 1)
+#: the last window the plant could fill before the router's restart (those after have one owner and one epoch)
+BACK_WINDOW = GATE_BACK * BATCH // HOP
+#: a worker publishes again the windows it put within fleet.REPUBLISH_S (0.5 s) of losing its router, and those
+#: not confirmed; their first copies arrived at most this long before the kill (REPUBLISH_S + confirmation lag)
+BEFORE_KILL_S = 1.5
 CONFIG = textwrap.dedent(f"""\
     [defaults]
     window = {WINDOW}
@@ -257,22 +259,30 @@ def _by_window(docs: list[dict]) -> dict[int, list[dict]]:
     return out
 
 
+def _outage_copies(same: list[dict], outage: dict) -> bool:
+    """One window's copies are the outage's: the first put shortly before the router's kill, the others after its return."""
+    first, *rest = sorted(same, key=lambda d: d["_at"])
+    return first["_at"] >= outage["out_s"] - BEFORE_KILL_S and all(d["_at"] >= outage["back_s"] for d in rest)
+
+
 def test_every_window_arrives_and_duplicates_only_across_a_handover_or_the_outage(run):
     dup_windows = 0
     for loop, docs in run["got"].items():
         by_window = _by_window(docs)
         assert set(by_window) == set(range(WINDOWS)), loop                     # nothing lost
+        handover = 0
         for w, same in by_window.items():
             if len(same) > 1:
-                # each copy under its own (owner, epoch): a handover, or the re-sync after the outage
+                # each copy under its own (owner, epoch), with the same assessment
                 assert len({(d["owner"], d["epoch"]) for d in same}) == len(same), (loop, w, same)
                 assert all(d["assessment"]["harris"] == same[0]["assessment"]["harris"] for d in same)
                 assert all(d["seed"] == same[0]["seed"] for d in same)
-                if w not in OUT_WINDOWS:       # away from the outage: two owners across a handover
+                if not _outage_copies(same, run["outage"]):    # else: two owners across a handover
                     dup_windows += 1
+                    handover += len(same) - 1
                     assert len({d["owner"] for d in same}) == len(same), (loop, w, [d["owner"] for d in same])
         # never two owners for more than one window at a handover: this loop changed owner at most 3 times
-        assert sum(len(v) - 1 for w, v in by_window.items() if w not in OUT_WINDOWS) <= 3, loop
+        assert handover <= 3, loop
     assert dup_windows <= 3 * len(LOOPS)
 
 
@@ -368,7 +378,7 @@ def test_after_the_router_returns_the_members_split_again_with_one_owner_per_loo
         assert len(two) <= 1, (loop, two)
         last = max(after, key=lambda d: (d["window"], d["epoch"]))
         assert last["owner"] == owner_of(loop, everyone), (loop, last["owner"])   # converged on the hash's split
-        tail = [d for d in after if d["window"] > max(OUT_WINDOWS)]
+        tail = [d for d in after if d["window"] > BACK_WINDOW]
         assert {d["owner"] for d in tail} == {last["owner"]}, loop
         assert len({d["epoch"] for d in tail}) == 1, loop                         # and on one epoch
 
@@ -401,7 +411,7 @@ def test_report(run, capsys):
         print(f"\nfleet: kill -> first window by the new owner {run['first_after_kill_s']:.2f} s; "
               f"duplicate windows {dups} over {len(LOOPS)} loops x {WINDOWS} windows")
         o = run["outage"]
-        out_dups = [sum(len(v) - 1 for w, v in _by_window(docs).items() if w in OUT_WINDOWS)
+        out_dups = [sum(len(v) - 1 for v in _by_window(docs).values() if len(v) > 1 and _outage_copies(v, o))
                     for docs in run["got"].values()]
         print(f"router outage: down {o['back_s'] - o['out_s']:.2f} s; restart -> every loop's owner publishing "
               f"again {o['converged_s']:.2f} s; duplicate windows around the outage per loop: "
