@@ -38,6 +38,7 @@ def test_the_pool_processes_leave_when_their_parent_is_killed(tmp_path):
         "    print(*sorted(set(pool.map(pid, range(8)))), flush=True)\n"
         "    time.sleep(600)\n")
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                            stderr=subprocess.DEVNULL,   # the killed parent's resource tracker reports its semaphores
                             env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:
         children = [int(p) for p in proc.stdout.readline().split()]
