@@ -47,12 +47,13 @@ import rerun.blueprint as rrb
 from cpa_stream.assess.verdict import BAND_METHOD, XI_ALARM, band, verdict
 from cpa_stream.errors import ConfigError
 
+from recorders.areas import area_markdown
 from recorders.timelines import PLANT_TIME, set_times
 
 __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
     "log_summary", "log_xcorr_envelope", "bars", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
-    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS", "LAYOUT",
+    "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS", "LAYOUT", "MAX_LOOP_TABS", "opens_on_overview",
 ]
 
 #: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
@@ -80,7 +81,9 @@ SIGNAL_NAMES: dict[str, tuple[str, str]] = {
 LAYOUT = "layout"
 #: entity paths the summary writer uses
 SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
-           "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed"}
+           "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed", "areas": "summary/areas"}
+#: loop tabs a recording carries at most; a recording of more loops that knows its plant areas opens on the overview
+MAX_LOOP_TABS = 50
 #: bar colour of a loop in the ranked bars, by its verdict (``cpa_stream.assess.verdict``)
 VERDICT_COLOURS: dict[str, tuple[int, int, int]] = {
     "poor": PALETTE["alarm"], "marginal": (255, 127, 14), "slow": PALETTE["settling"], "ok": PALETTE["eta"]}
@@ -193,7 +196,7 @@ def has_dither(signals: Mapping[str, Any] | Sequence[str] | None) -> bool | None
 
 
 def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_method: str = BAND_METHOD,
-              max_tabs: int = 50, signals: Mapping[str, Any] | None = None) -> list[rrb.Vertical]:
+              max_tabs: int = MAX_LOOP_TABS, signals: Mapping[str, Any] | None = None) -> list[rrb.Vertical]:
     """Tabs for the first ``max_tabs`` loops (the ranking table reaches the rest);
     ``signals`` maps a loop to its signal roles (see :func:`loop_tab`)."""
     return [loop_tab(lp, alarm_xi=alarm_xi, band_method=band_method,
@@ -203,8 +206,10 @@ def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_metho
 
 
 # --------------------------------------------------------------------------- plant summary
-def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20) -> rrb.Horizontal:
-    """The plant overview: the ranking table (worst ξ first), ranked bars by loop name, and counts over time."""
+def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20,
+                areas: bool = False) -> rrb.Horizontal:
+    """The plant overview: the ranking table (worst ξ first), ranked bars by loop name, and counts over time;
+    with ``areas`` the per-area table (``summary/areas``) under the ranking."""
     # points, not lines: a batch run writes one count, which a line would not show
     counts = {SUMMARY["assessed"]: rr.SeriesPoints(names="loops assessed", colors=[PALETTE["sp"]], marker_sizes=4.0)}
     if alarm_xi is not None:
@@ -222,10 +227,17 @@ def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_seri
                       legend=True)]
     if trend:
         right.insert(1, _ts_view(f"ξ of {len(trend)} loop(s) over time", trend, legend=True))
-    return rrb.Horizontal(
-        rrb.TextDocumentView(origin=SUMMARY["ranking"], name="loop ranking: worst Harris index first"),
-        rrb.Vertical(*right), column_shares=[3, 2], name="plant summary",
-    )
+    left = rrb.TextDocumentView(origin=SUMMARY["ranking"], name="loop ranking: worst Harris index first")
+    if areas:
+        left = rrb.Vertical(rrb.TextDocumentView(origin=SUMMARY["areas"], name="plant areas: worst loop first "
+                                                 "(open one: cpa-stream area REC.rrd AREA)"), left, row_shares=[2, 3])
+    return rrb.Horizontal(left, rrb.Vertical(*right), column_shares=[3, 2], name="plant summary")
+
+
+def opens_on_overview(loops: Sequence[str], areas: Mapping[str, Sequence[str]] | None,
+                      max_loop_tabs: int = MAX_LOOP_TABS) -> bool:
+    """Whether :func:`make_blueprint` lays out the plant overview (no loop tabs): more loops than tabs, areas known."""
+    return areas is not None and len(loops) > max_loop_tabs
 
 
 # --------------------------------------------------------------------------- mismatch, validation
@@ -285,12 +297,13 @@ def make_blueprint(
     *,
     mismatch_pairs: Sequence[tuple[str, str]] = (),
     alarm_xi: float | None = None,
-    max_loop_tabs: int = 50,
+    max_loop_tabs: int = MAX_LOOP_TABS,
     band_method: str = BAND_METHOD,
     validation_methods: Sequence[str] = (),
     timeline: str | None = None,
     active_tab: str | None = None,
     signals: Mapping[str, Any] | None = None,
+    areas: Mapping[str, Sequence[str]] | None = None,
 ) -> rrb.Blueprint:
     """The whole viewport: plant summary, loop tabs, mismatch and validation tabs, events along the bottom.
 
@@ -312,6 +325,11 @@ def make_blueprint(
     signals : mapping, optional
         ``{loop: signal roles}`` (``y``, ``u``, ``ud`` …): a loop without a dither gets no
         OP/dither correlation view (the OP view says so); not given, every view is drawn.
+    areas : mapping, optional
+        ``{area: loops}`` (:func:`recorders.areas.plant_areas`). With more loops than ``max_loop_tabs``
+        the layout is the plant overview: the summary tab with the per-area table and no loop tab
+        (a view per loop is what made a 10 000-loop recording slow to open); one area's tabs come
+        from ``cpa-stream area`` (docs/formats.md#large-plants).
 
     Examples
     --------
@@ -320,9 +338,11 @@ def make_blueprint(
     True
     """
     tabs: list[rrb.Container | rrb.View] = []
+    overview = opens_on_overview(loops, areas, max_loop_tabs)
     if loops:
-        tabs.append(summary_tab(loops, alarm_xi=alarm_xi))
-    tabs += loop_tabs(loops, alarm_xi=alarm_xi, band_method=band_method, max_tabs=max_loop_tabs, signals=signals)
+        tabs.append(summary_tab(loops, alarm_xi=alarm_xi, areas=overview))
+    if not overview:
+        tabs += loop_tabs(loops, alarm_xi=alarm_xi, band_method=band_method, max_tabs=max_loop_tabs, signals=signals)
     tabs += [mismatch_tab(o, i) for o, i in mismatch_pairs]
     if mismatch_pairs:
         tabs.append(_gap_tab())
@@ -422,19 +442,24 @@ def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None
 def log_summary(rec: rr.RecordingStream, latest: Mapping[str, Mapping[str, Any] | None], *,
                 alarm_xi: float | None = None, band_method: str | None = None, window: int | None = None,
                 plant_time_s: float | None = None, wall_time_ns: int | None = None, max_rows: int = 1000,
-                max_bars: int = 20) -> list[LoopRankResult]:
+                max_bars: int = 20, areas: Mapping[str, Sequence[str]] | None = None,
+                recording: str = "REC.rrd") -> list[LoopRankResult]:
     """Write the plant summary (``summary/…``) for the latest window of every loop; returns the ranking.
 
     Call it after each round of windows (live) or once at the end (batch); with
     ``window``/``plant_time_s`` the ranking is scrubbable on those timelines. The
     ``max_bars`` worst loops get one bar each, ``summary/xi_ranked/<loop>`` at its rank (the
     ranking table names the loop; the view has no legend, where Rerun would print entity
-    paths), coloured by verdict, over a pink bar up to the alarm level.
+    paths), coloured by verdict, over a pink bar up to the alarm level. With ``areas`` the per-area table
+    (:func:`recorders.areas.area_markdown`, naming ``recording`` in its hint) goes to ``summary/areas``.
     """
     set_times(rec, window=window, plant_time_s=plant_time_s, wall_time_ns=wall_time_ns)
     ranked = rank_loops(latest, alarm_xi=alarm_xi, band_method=band_method)
     rec.log(SUMMARY["ranking"], rr.TextDocument(ranking_markdown(ranked, alarm_xi=alarm_xi, band_method=band_method,
                                                                  max_rows=max_rows), media_type="text/markdown"))
+    if areas is not None:
+        rec.log(SUMMARY["areas"], rr.TextDocument(area_markdown(ranked, areas, alarm_xi=alarm_xi, recording=recording),
+                                                  media_type="text/markdown"))
     assessed = [r for r in ranked if not math.isnan(r.xi)]
     xis = np.array([r.xi for r in assessed], dtype=float)
     rec.log(SUMMARY["xi_ranked"], rr.Clear(recursive=True))   # a loop that left the top bars loses its bar

@@ -41,7 +41,7 @@ from cpa_stream.assess.verdict import BAND_METHOD
 from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
-from recorders.blueprints import LAYOUT, log_summary, log_xcorr_envelope
+from recorders.blueprints import LAYOUT, MAX_LOOP_TABS, log_summary, log_xcorr_envelope, opens_on_overview
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 from recorders.timelines import PLANT_TIME, set_times, time_columns
 
@@ -106,15 +106,22 @@ def open_recording(
 
 def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence[str], *,
                    alarm_xi: float | None = None, signals: Mapping[str, Any] | None = None,
-                   recording_id: str | None = None, default_save: str | None = None) -> RerunSink:
+                   recording_id: str | None = None, default_save: str | None = None,
+                   areas: Mapping[str, Sequence[str]] | None = None) -> RerunSink:
     """A :class:`RerunSink` on a new recording of ``loops`` laid out by :func:`make_blueprint`.
 
     ``signals`` (``{loop: signal roles}``) hides the dither views of loops without dither;
     the sink keeps the layout so its final :meth:`RerunSink.log_summary` (``reopen=True``)
-    opens the recording on the worst loop's tab.
+    opens the recording on the worst loop's tab. ``areas`` (``{area: loops}``,
+    :func:`recorders.areas.plant_areas`): a recording of more than
+    :data:`~recorders.blueprints.MAX_LOOP_TABS` loops then opens on the plant overview with a
+    per-area table, its blueprint sent as the default only (never re-sent active), so a
+    blueprint opened next to it wins; ``cpa-stream area`` writes one area's recording.
     """
     layout = {"loops": list(loops), "alarm_xi": alarm_xi,
               "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
+    if areas is not None:
+        layout["areas"] = {a: list(lps) for a, lps in areas.items()}
     rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
                          default_save=default_save)
     rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
@@ -247,6 +254,8 @@ class RerunSink:
         self.plant_now_s: float | None = None
         self.window_now: int | None = None
         self._opened_on: str | None = None
+        self._overview = self.layout is not None and opens_on_overview(
+            self.layout.get("loops", ()), self.layout.get("areas"), self.layout.get("max_loop_tabs", MAX_LOOP_TABS))
         self._styled: set[str] = set()
 
     # -- styling, once per entity --------------------------------------------------
@@ -428,15 +437,20 @@ class RerunSink:
 
         With ``reopen`` and ``layout`` set, the blueprint is re-sent with the worst loop's tab
         active, so the recording opens on it (call it so once, at the end: a live viewer is not
-        pulled from tab to tab while someone reads it).
+        pulled from tab to tab while someone reads it). A recording laid out as the plant overview
+        (``layout`` with ``areas``, more loops than tabs) writes the per-area table instead and
+        re-sends nothing.
         """
         ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi,
                              band_method=None if self.band_method == BAND_METHOD else self.band_method,
                              window=self.window_now if window is None else window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
-                             wall_time_ns=wall_time_ns)
+                             wall_time_ns=wall_time_ns, areas=self.layout.get("areas") if self._overview else None,
+                             recording=Path(self.destination).name if str(self.destination or "").endswith(".rrd")
+                             else "REC.rrd")
         worst = next((r.loop for r in ranked if not math.isnan(r.xi)), None)
-        if reopen and self.layout is not None and worst is not None and worst != self._opened_on:
-            tabs = list(self.layout.get("loops", ()))[: self.layout.get("max_loop_tabs", 50)]
+        if reopen and self.layout is not None and worst is not None and worst != self._opened_on \
+                and not self._overview:
+            tabs = list(self.layout.get("loops", ()))[: self.layout.get("max_loop_tabs", MAX_LOOP_TABS)]
             if worst in tabs:
                 self.rec.send_blueprint(make_blueprint(**{**self.layout, "active_tab": worst}))
                 self._opened_on = worst

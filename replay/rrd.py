@@ -19,7 +19,7 @@ import numpy as np
 
 from cpa_stream.errors import DataFileError
 
-__all__ = ["read_recording", "read_scalars", "merge_recordings", "union_recordings", "MergeResult"]
+__all__ = ["read_recording", "read_scalars", "merge_recordings", "union_recordings", "MergeResult", "windows_of"]
 
 
 def _chunks(path: str):
@@ -43,7 +43,12 @@ def _column(batch, suffix: str):
 def _iter_windows(path: str | Path) -> Iterator[tuple[str, int, dict]]:
     """Every stored window record as ``(loop, window index, record)``, in file order (the index is the ``window``
     timeline's); a window stored twice comes twice, for :func:`union_recordings` to judge."""
-    for chunk in _chunks(str(path)):
+    return windows_of(_chunks(str(path)))
+
+
+def windows_of(chunks: Iterable) -> Iterator[tuple[str, int, dict]]:
+    """The window records among ``chunks`` (Rerun ``Chunk`` objects), as :func:`_iter_windows` yields them."""
+    for chunk in chunks:
         ent = str(chunk.entity_path).strip("/")
         parts = ent.split("/")
         if len(parts) != 3 or parts[0] != "loops" or parts[2] != "assessment":

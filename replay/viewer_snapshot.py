@@ -52,13 +52,14 @@ class RecordingLayout:
     alarm_xi: float | None = None
     mismatch_pairs: tuple[tuple[str, str], ...] = ()
     validation_methods: tuple[str, ...] = ()
+    areas: dict[str, tuple[str, ...]] | None = None   #: ``{area: loops}`` where the writer knew them
 
     def blueprint(self, active_tab: str | None = None, timeline: str | None = None):
         """The recording's layout with ``active_tab`` (a tab name) open on ``timeline`` (default ``plant_time``);
         ``ConfigError`` names the tabs there are."""
         return make_blueprint(list(self.loops), alarm_xi=self.alarm_xi, mismatch_pairs=list(self.mismatch_pairs),
                               validation_methods=list(self.validation_methods), active_tab=active_tab,
-                              timeline=timeline,
+                              timeline=timeline, areas=self.areas,
                               signals={lp: set(r) for lp, r in self.signals.items()} if self.signals else None)
 
 
@@ -110,12 +111,15 @@ def recording_layout(path: str | Path) -> RecordingLayout:
         elif parts[0] == "validation" and len(parts) == 3 and parts[1] == "coverage" and parts[2] != "nominal":
             methods[parts[2]] = None
     signals = {lp: frozenset(r) for lp, r in loops.items()} if any(loops.values()) else {}
+    areas = None
     if written is not None:              # the writer's own arguments win over what the entities suggest
         loops = dict.fromkeys(written.get("loops") or loops)
         alarm = written.get("alarm_xi", alarm)
         roles = written.get("signals")
         signals = {} if roles is None else {lp: frozenset(r) for lp, r in roles.items()}
-    return RecordingLayout(stores[0].application_id, tuple(loops), signals, alarm, tuple(pairs), tuple(methods))
+        if isinstance(written.get("areas"), dict):
+            areas = {str(a): tuple(lps) for a, lps in written["areas"].items()}
+    return RecordingLayout(stores[0].application_id, tuple(loops), signals, alarm, tuple(pairs), tuple(methods), areas)
 
 
 def _layout_document(chunk) -> dict | None:

@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "validate": ("validate", "Monte Carlo coverage of the interval methods against the known truth"),
     "inspect": ("inspect", "read .rrd recordings back: windows x indices with intervals"),
     "snapshot": ("snapshot", "a recording's tabs as PNG pictures, seen in Rerun's web viewer"),
+    "area": ("area", "one plant area of a large recording as a recording of its own"),
     "info": ("info", "what a log or a data file holds: topics, counts, time range, sample time"),
     "init": ("init", "write a loop configuration stub from a log or a data file"),
     "status": ("status", "every configured loop on the bus, its worker, last window and state"),

@@ -149,11 +149,13 @@ def open_sink(args: argparse.Namespace, application_id: str, config: PipelineCon
               recording_id: str | None = None):
     """A :class:`recorders.rerun_sink.RerunSink` on the recording the user's Rerun options ask for."""
     from cpa_stream.assess.verdict import XI_ALARM
+    from recorders.areas import plant_areas
     from recorders.rerun_sink import open_loop_sink
 
     return open_loop_sink(recording_target(args), application_id, [u.name for u in config.loops], alarm_xi=XI_ALARM,
                           signals={u.name: set(u.signals) for u in config.loops}, recording_id=recording_id,
-                          default_save=default_save)
+                          default_save=default_save,
+                          areas=plant_areas({u.name: u.signals.get("y") for u in config.loops}))
 
 
 def print_report(res: RunResult, args: argparse.Namespace, *, file=None) -> None:
