@@ -5,7 +5,7 @@ docs/formats.md#signals-and-topics); a loop whose topic has no area, or whose ``
 topic (a column of a table), is in :data:`NO_AREA`. A recording that knows its areas and has
 more loops than loop tabs opens on the plant overview (:func:`recorders.blueprints.make_blueprint`),
 whose area table (:func:`area_markdown`, written at ``summary/areas``) says which area to open
-with ``cpa-stream area REC.rrd AREA`` (docs/viewer.md#large-plants).
+with ``cpa-stream area REC.rrd AREA`` (docs/formats.md#large-plants).
 
 Examples
 --------
@@ -62,7 +62,7 @@ def area_markdown(ranked: Sequence[Any], areas: Mapping[str, Sequence[str]], *, 
     rows.sort(key=lambda r: (r[5] is None, -(r[5].xi if r[5] else 0.0), r[0]))
     alarm = f"ξ > {alarm_xi:g}" if alarm_xi is not None else "above alarm"
     head = [f"**{len(rows)} areas**, worst loop first. Open one area's loop tabs with "
-            f"`cpa-stream area {recording} AREA` (docs/viewer.md#large-plants).", "",
+            f"`cpa-stream area {recording} AREA` (docs/formats.md#large-plants).", "",
             f"| area | loops | assessed | {alarm} | poor | worst loop | its ξ | median ξ |",
             "|:---|---:|---:|---:|---:|:---|---:|---:|"]
     body = [f"| {a} | {n} | {k} | {above} | {poor} | {w.loop if w else '–'} | {_fmt(w.xi) if w else '–'} | {_fmt(med)} |"
