@@ -68,7 +68,7 @@ def write_plant(path: Path, loops, windows: int) -> float:
     t0 = time.perf_counter()
     rec = rr.RecordingStream("bench-plant", recording_id="bench")
     rec.set_log_time_enabled(False)
-    rec.save(str(path))
+    rec.save(str(path), write_footer=False)   # as open_loop_sink writes a large plant (rerun_sink.open_recording)
     sink = RerunSink(rec, alarm_xi=2.0)
     for k, lp in enumerate(loops):
         sink.log_windows(lp, [_window(j, 1.0 + (k * 37 % 500) / 100) for j in range(windows)])
@@ -87,7 +87,7 @@ def with_layout(src: Path, dst: Path, loops, areas, overview: bool) -> None:
     layout = {"loops": loops, "alarm_xi": 2.0, "signals": None, **({"areas": areas} if overview else {})}
     rec = rr.RecordingStream("bench-plant", recording_id="bench")
     rec.set_log_time_enabled(False)
-    rec.save(str(dst), default_blueprint=make_blueprint(**layout))
+    rec.save(str(dst), default_blueprint=make_blueprint(**layout), write_footer=False)
     rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
     rec.send_chunks(RrdReader(str(src)).stream())
     latest = {lp: ws[-1] for lp, ws in read_recording(src).items()}
@@ -97,16 +97,24 @@ def with_layout(src: Path, dst: Path, loops, areas, overview: bool) -> None:
     rec.disconnect()
 
 
-def first_frame(page, rrd: Path, tmp: Path, timeout_s: float) -> tuple[float, bool]:
+def first_frame(page, rrd: Path, tmp: Path, timeout_s: float) -> tuple[float, float | None]:
+    """Seconds to the first drawn frame (the layout with views, data still streaming in), and to the first
+    still drawn frame (everything in; None: not within ``timeout_s``)."""
     from replay.viewer_browser import ServedRecording, distinct_colours, load_rgb
     from replay.viewer_snapshot import DRAWN_COLOURS
 
+    first = None
     with ServedRecording(rrd, log_path=tmp / f"{rrd.stem}.log") as srv:
         t0 = time.monotonic()
         page.goto(srv.viewer_url)
-        shot = page.shot_until(tmp / f"{rrd.stem}.png", lambda rgb: distinct_colours(rgb) > DRAWN_COLOURS,
-                               timeout_s=timeout_s)
-        return time.monotonic() - t0, shot.stable and distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
+        while time.monotonic() - t0 < timeout_s:
+            shot = page.shot(tmp / f"{rrd.stem}.png", timeout_s=3.0, interval_ms=500)
+            drawn = distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
+            if drawn and first is None:
+                first = time.monotonic() - t0
+            if drawn and shot.stable:
+                return first, time.monotonic() - t0
+        return (first if first is not None else float("nan")), None
 
 
 def main(argv=None) -> int:
@@ -152,9 +160,10 @@ def main(argv=None) -> int:
             frames = {}
             for name, rrd in (("previous (50 loop tabs)", old), ("overview", new), (f"one area ({area})", res.path)):
                 frames[name] = first_frame(page, rrd, tmp, args.timeout)
-        print("first drawn, still frame in the web viewer (s):")
-        for k, (s, drawn) in frames.items():
-            print(f"  {k:28s} {s:7.1f} s{'' if drawn else '  (NOT drawn within the timeout)'}")
+        print("web viewer: first drawn frame / first drawn and still frame (s):")
+        for k, (first, still) in frames.items():
+            print(f"  {k:28s} {first:7.1f} s   " + (f"{still:7.1f} s" if still is not None
+                                                   else f"not still within {args.timeout:g} s"))
     return 0
 
 

@@ -88,14 +88,19 @@ def open_recording(
     recording_id: str | None = None,
     blueprint: rrb.Blueprint | None = None,
     default_save: str | None = None,
+    write_footer: bool = True,
 ) -> rr.RecordingStream:
-    """A ``RecordingStream`` wired to the sink the user chose (file, viewer or served)."""
+    """A ``RecordingStream`` wired to the sink the user chose (file, viewer or served).
+
+    ``write_footer=False`` writes a file without Rerun's chunk manifest: past ~100 000 chunks
+    (a few thousand loops) Rerun 0.41's own reader refuses a file *with* one ("TooManyTables").
+    """
     sigterm_as_interrupt()  # a SIGTERM must still leave a valid .rrd (footer written at exit)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     rec.set_log_time_enabled(False)  # wall-clock time would make equal data give unequal files
     save = target.save or (None if target.wants_viewer else default_save)
     if save:
-        rec.save(save, default_blueprint=blueprint)
+        rec.save(save, default_blueprint=blueprint, write_footer=write_footer)
     elif target.serve:
         url = serve_loopback(rec, blueprint=blueprint)
         log.warning("serving the recording at %s (bound to 127.0.0.1)", url)
@@ -115,15 +120,16 @@ def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence
     opens the recording on the worst loop's tab. ``areas`` (``{area: loops}``,
     :func:`recorders.areas.plant_areas`): a recording of more than
     :data:`~recorders.blueprints.MAX_LOOP_TABS` loops then opens on the plant overview with a
-    per-area table, its blueprint sent as the default only (never re-sent active), so a
-    blueprint opened next to it wins; ``cpa-stream area`` writes one area's recording.
+    per-area table, its blueprint sent as the default only (never re-sent active), and
+    ``cpa-stream area`` writes one area's recording. A file of more loops than that is
+    written without a footer (see :func:`open_recording`).
     """
     layout = {"loops": list(loops), "alarm_xi": alarm_xi,
               "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
     if areas is not None:
         layout["areas"] = {a: list(lps) for a, lps in areas.items()}
     rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
-                         default_save=default_save)
+                         default_save=default_save, write_footer=len(layout["loops"]) <= MAX_LOOP_TABS)
     rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
     return RerunSink(rec, alarm_xi=alarm_xi, layout=layout, destination=describe_target(target, default_save))
 

@@ -175,7 +175,7 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
     * the plant summary: ranked bars coloured by verdict over the pink alarm shade;
     * ``mismatch --save``: the before/after tab draws on the timeline the recording opens on
       (ε before and after, ε variance per round as bars) and the findings as a Markdown table;
-    * a plant of 60 loops in two areas opens on the overview (the area table over the ranking), and
+    * a plant of 52 loops in two areas opens on the overview (the area table over the ranking), and
       ``cpa-stream area`` 's recording of one area opens on that area's worst loop (docs/formats.md#large-plants).
     """
     from pathlib import Path
@@ -230,16 +230,17 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
         # 4. a large plant: the overview (its own default blueprint), then one area's recording
         from test_area_layouts import write_plant
 
+        from recorders.blueprints import MAX_LOOP_TABS
         from replay.area_copy import write_area
 
         plant = tmp_path / "plant.rrd"
-        write_plant(plant)
+        write_plant(plant, MAX_LOOP_TABS + 2, windows=1)   # the fewest loops that open on the overview
         rgb = _photograph(page, tmp_path, plant, "overview.png", ready=lambda im: vh.colour_mask(
             vh.region(im, 0.0, 0.6, 0.08, 0.35), (238, 238, 237), 2).sum() > 1000)
         rows = vh.colour_mask(vh.region(rgb, 0.0, 0.6, 0.08, 0.35), (238, 238, 237), 2).sum()
         assert rows > 1000, f"the area table is not drawn ({rows} px of table rows)"
         assert not _loop_tab_drawn(rgb), "a large plant should not open on a loop tab"
-        area = write_area(plant, "north/a1", tmp_path / "north.rrd", tabs=2)
+        area = write_area(plant, "north/a1", tmp_path / "north.rrd", tabs=1)
         rgb = _photograph(page, tmp_path, area.path, "area.png", ready=_loop_tab_drawn)
         assert _loop_tab_drawn(rgb), f"the area's recording does not open on its worst loop {area.worst}"
 
