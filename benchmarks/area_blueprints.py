@@ -108,7 +108,11 @@ def first_frame(page, rrd: Path, tmp: Path, timeout_s: float) -> tuple[float, fl
         t0 = time.monotonic()
         page.goto(srv.viewer_url)
         while time.monotonic() - t0 < timeout_s:
-            shot = page.shot(tmp / f"{rrd.stem}.png", timeout_s=3.0, interval_ms=500)
+            try:
+                shot = page.shot(tmp / f"{rrd.stem}.png", timeout_s=3.0, interval_ms=500)
+            except RuntimeError as exc:     # the page too busy to be photographed (Playwright's 30 s) ends the driver
+                print(f"  {rrd.name}: {str(exc).splitlines()[0]} after {time.monotonic() - t0:.0f} s")
+                return (first if first is not None else float("nan")), None
             drawn = distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
             if drawn and first is None:
                 first = time.monotonic() - t0
@@ -127,6 +131,7 @@ def main(argv=None) -> int:
     ap.add_argument("--windows", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--dir", default=None, help="keep the recordings here (default: a temporary directory)")
+    ap.add_argument("--reuse", action="store_true", help="take the recordings already in --dir")
     args = ap.parse_args(argv)
     loops, areas = plant(args.loops, args.areas)
     times = blueprint_times(loops, areas, args.repeat, args.all_tabs)
@@ -148,17 +153,20 @@ def main(argv=None) -> int:
         tmp = Path(args.dir or scratch)
         tmp.mkdir(parents=True, exist_ok=True)
         raw = tmp / "raw.rrd"
-        print(f"recording of {args.loops} loops x {args.windows} windows written in {write_plant(raw, loops, args.windows):.1f} s")
         old, new = tmp / "previous.rrd", tmp / "overview.rrd"
-        with_layout(raw, old, loops, areas, overview=False)
-        with_layout(raw, new, loops, areas, overview=True)
+        if not (args.reuse and old.is_file() and new.is_file()):
+            print(f"recording of {args.loops} loops x {args.windows} windows written in "
+                  f"{write_plant(raw, loops, args.windows):.1f} s")
+            with_layout(raw, old, loops, areas, overview=False)
+            with_layout(raw, new, loops, areas, overview=True)
+        print(f"sizes: {old.stat().st_size / 1e6:.0f} MB each")
         area = next(iter(areas))
         t0 = time.perf_counter()
         res = write_area(new, area, tmp / "one-area.rrd")
         print(f"cpa-stream area {area}: {len(res.loops)} loops written in {time.perf_counter() - t0:.1f} s")
-        with ViewerPage(setup, width=1400, height=900) as page:
-            frames = {}
-            for name, rrd in (("previous (50 loop tabs)", old), ("overview", new), (f"one area ({area})", res.path)):
+        frames = {}
+        for name, rrd in ((f"one area ({area})", res.path), ("overview", new), ("previous (50 loop tabs)", old)):
+            with ViewerPage(setup, width=1400, height=900) as page:      # a fresh page each: one may be left hung
                 frames[name] = first_frame(page, rrd, tmp, args.timeout)
         print("web viewer: first drawn frame / first drawn and still frame (s):")
         for k, (first, still) in frames.items():

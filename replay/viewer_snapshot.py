@@ -83,7 +83,10 @@ def recording_layout(path: str | Path) -> RecordingLayout:
     try:
         reader = RrdReader(str(path))
         stores = reader.recordings()
-        chunks = reader.stream().to_chunks()
+        # a loop recording's own layout document says everything: a large plant is not read chunk by chunk
+        chunks = reader.stream().filter(content=f"+ /{LAYOUT}").to_chunks()
+        if not any(_layout_document(c) for c in chunks):
+            chunks = reader.stream().to_chunks()
     except Exception as exc:  # rerun raises its own (non-exported) error types
         raise DataFileError(f"{path}: not a readable .rrd recording ({exc})") from None
     if not stores:
