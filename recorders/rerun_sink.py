@@ -92,8 +92,8 @@ def open_recording(
 ) -> rr.RecordingStream:
     """A ``RecordingStream`` wired to the sink the user chose (file, viewer or served).
 
-    ``write_footer=False`` writes a file without Rerun's chunk manifest: past ~100 000 chunks
-    (a few thousand loops) Rerun 0.41's own reader refuses a file *with* one ("TooManyTables").
+    ``write_footer=False`` writes a file without Rerun's chunk manifest: at 170 000 chunks
+    (10 000 loops) Rerun 0.41's own reader refuses a file *with* one ("TooManyTables").
     """
     sigterm_as_interrupt()  # a SIGTERM must still leave a valid .rrd (footer written at exit)
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
