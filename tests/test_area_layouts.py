@@ -1,8 +1,9 @@
 """A large plant's recording opens on the overview (ranking + per-area table, no view per loop), its blueprint
 sent as the default only; ``cpa-stream area`` writes one area as a recording of its own (docs/formats.md#large-plants).
 
-Everything is read back through Rerun's own reader (``rerun.chunk.RrdReader``) and ``rerun rrd print``; the
-browser check of both is in tests/test_viewer_browser.py (``test_what_a_plant_engineer_sees_in_a_real_browser``).
+Everything is read back through Rerun's own reader (``rerun.chunk.RrdReader``) and ``rerun rrd print``; an area's
+recording is also photographed in the web viewer by tests/test_viewer_browser.py
+(``test_what_a_plant_engineer_sees_in_a_real_browser``).
 """
 from __future__ import annotations
 

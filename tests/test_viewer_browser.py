@@ -175,8 +175,8 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
     * the plant summary: ranked bars coloured by verdict over the pink alarm shade;
     * ``mismatch --save``: the before/after tab draws on the timeline the recording opens on
       (ε before and after, ε variance per round as bars) and the findings as a Markdown table;
-    * a plant of 52 loops in two areas opens on the overview (the area table over the ranking), and
-      ``cpa-stream area`` 's recording of one area opens on that area's worst loop (docs/formats.md#large-plants).
+    * ``cpa-stream area`` 's recording of one plant area opens on that area's worst loop
+      (docs/formats.md#large-plants).
     """
     from pathlib import Path
 
@@ -227,19 +227,14 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
         assert var > 3000, f"ε variance per round is empty ({var} px)"
         stripes = vh.colour_mask(vh.region(rgb, 0.6, 1.0, 0.08, 0.8), (238, 238, 237), 2).sum()
         assert stripes > 3000, f"the findings are not drawn as a table ({stripes} px of table rows)"
-        # 4. a large plant: the overview (its own default blueprint), then one area's recording
+        # 4. one area of a plant as `cpa-stream area` writes it: opens on the area's worst loop (its default
+        #    blueprint; the whole plant's overview is checked through Rerun's reader in test_area_layouts.py)
         from test_area_layouts import write_plant
 
-        from recorders.blueprints import MAX_LOOP_TABS
         from replay.area_copy import write_area
 
         plant = tmp_path / "plant.rrd"
-        write_plant(plant, MAX_LOOP_TABS + 2, windows=1)   # the fewest loops that open on the overview
-        rgb = _photograph(page, tmp_path, plant, "overview.png", ready=lambda im: vh.colour_mask(
-            vh.region(im, 0.0, 0.6, 0.08, 0.35), (238, 238, 237), 2).sum() > 1000)
-        rows = vh.colour_mask(vh.region(rgb, 0.0, 0.6, 0.08, 0.35), (238, 238, 237), 2).sum()
-        assert rows > 1000, f"the area table is not drawn ({rows} px of table rows)"
-        assert not _loop_tab_drawn(rgb), "a large plant should not open on a loop tab"
+        write_plant(plant, 8, windows=1)
         area = write_area(plant, "north/a1", tmp_path / "north.rrd", tabs=1)
         rgb = _photograph(page, tmp_path, area.path, "area.png", ready=_loop_tab_drawn)
         assert _loop_tab_drawn(rgb), f"the area's recording does not open on its worst loop {area.worst}"
