@@ -435,7 +435,7 @@ def ranking_markdown(ranked: Sequence[LoopRankResult], *, alarm_xi: float | None
             f"{_cell(r.eta, '.2f')} | {_cell(r.settling, '.0f')} | {r.order if r.order is not None else '–'} | "
             f"{'–' if r.stationary is None else ('yes' if r.stationary else 'no')} | {r.status} | {r.diagnosis} |"
             for r in ranked[:max_rows]]
-    tail = [f"", f"… and {len(ranked) - max_rows} more loops (see `cpa-stream inspect`)."] if len(ranked) > max_rows else []
+    tail = ["", f"… and {len(ranked) - max_rows} more loops (see `cpa-stream inspect`)."] if len(ranked) > max_rows else []
     return "\n".join(head + body + tail)
 
 

@@ -43,7 +43,7 @@ from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
 from recorders.blueprints import LAYOUT, MAX_LOOP_TABS, log_summary, log_xcorr_envelope, opens_on_overview
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
-from recorders.timelines import PLANT_TIME, set_times, time_columns
+from recorders.timelines import set_times, time_columns
 
 __all__ = ["RerunSink", "RecordingTarget", "describe_target", "open_recording", "open_loop_sink", "serve_loopback", "make_blueprint"]
 

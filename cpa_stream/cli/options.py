@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # the run-time imports below stay inside the functions: parsi
 
     from cpa_stream.config import PipelineConfig
     from cpa_stream.stream.runner import RunResult
-    from recorders.rerun_sink import RecordingTarget, RerunSink
+    from recorders.rerun_sink import RecordingTarget
 
 __all__ = ["add_zenoh_args", "zenoh_config_from_args", "open_from_args", "add_grace_arg", "add_rerun_args", "recording_target", "add_loop_config_arg",
            "open_sink", "print_report", "add_batch_args", "task_map_from_args"]
