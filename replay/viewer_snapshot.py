@@ -190,4 +190,9 @@ def check_tabs(layout: RecordingLayout, tabs: Sequence[str]) -> None:
         try:
             layout.blueprint(tab)
         except ConfigError as exc:
-            raise ConfigError(f"--tab: {exc}".replace("active_tab: ", "")) from None
+            hint = ""
+            area = next((a for a, lps in (layout.areas or {}).items() if tab in lps), None)
+            if area is not None:     # a large plant opens on its overview: its loops' tabs are in the area copies
+                hint = (f" (a recording of {len(layout.loops)} loops opens on the plant overview; write the loop's "
+                        f"area with `cpa-stream area RECORDING {area}` and photograph that)")
+            raise ConfigError(f"--tab: {exc}".replace("active_tab: ", "") + hint) from None

@@ -162,3 +162,12 @@ def test_the_area_verb_lists_writes_and_refuses(plant, tmp_path, capsys):
     rec.disconnect()
     assert main(["area", str(small), "x"]) == 2
     assert "names no plant areas" in capsys.readouterr().err
+
+
+def test_a_loop_tab_of_a_large_plant_points_to_its_area(plant, capsys):
+    """The overview has no loop tabs: ``snapshot --tab LOOP`` says which ``area`` command gives that loop's tab."""
+    path, areas = plant
+    loop = areas["south"][0]
+    assert main(["snapshot", str(path), "--tab", loop]) == 2
+    err = capsys.readouterr().err
+    assert f"got '{loop}'" in err and "cpa-stream area RECORDING south" in err and len(err.strip().splitlines()) == 1
