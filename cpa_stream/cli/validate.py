@@ -42,7 +42,7 @@ from cpa_stream.cli.common import add_json_arg, progress, write_json
 from cpa_stream.cli.options import add_batch_args, task_map_from_args
 
 __all__ = ["add_parser", "run", "DirectoryStore", "PanelDirectoryStore", "parse_int_list", "format_coverage",
-           "format_order", "format_panel"]
+           "format_order", "format_panel", "format_model_choices"]
 
 _DEFAULT_AR = "normal,bc_normal,percentile,bc_percentile,normal_method,delta"
 _DEFAULT_ARMA = "normal,bc_normal,percentile,bc_percentile,normal_method"
@@ -115,8 +115,15 @@ def _panel_parser(sub) -> None:
     q.add_argument("--reps", type=int, default=499, help="bootstrap replicates B (default 499)")
     q.add_argument("--methods", default="percentile,bc_percentile,basic,basic_log,bca",
                    help="same-replicate interval methods of the default route")
-    q.add_argument("--kilian-methods", default="percentile,basic_log",
-                   help="interval methods from Kilian's bias-corrected bootstrap ('' for none)")
+    q.add_argument("--kilian-methods", default=None,
+                   help="interval methods from Kilian's bias-corrected bootstrap ('' for none; default "
+                        "percentile,basic_log with --model ar, none otherwise: it is AR-only)")
+    q.add_argument("--model", choices=("ar", "auto", "arma"), default="ar",
+                   help="model class of every window (default ar, the route of the published panel tables; "
+                        "auto chooses AR or ARMA per window by BIC, docs/methods-model-class.md)")
+    q.add_argument("--choice-only", action="store_true",
+                   help="only count the class model=auto chooses per window (no bootstrap); prints and writes "
+                        "one row per loop and N")
     q.add_argument("--max-order", type=int, default=20)
     q.add_argument("--level", type=float, default=0.95)
     q.add_argument("--seed", type=int, default=0)
@@ -201,9 +208,24 @@ def format_panel(doc: dict) -> str:
                 lines.append(f"  {'':{len(stat)}}  {c['N']:>5} {c['method']:<20}{_pct(c['coverage']):>7}{_pct(c['mc_se']):>6}"
                              f"{_pct(c['miss_below']):>7}{_pct(c['miss_above']):>7}{_num(c['mean_width'], '.4g'):>10}"
                              f"{c['cost_ms']:>8.1f}{c['n_failed']:>7}")
+    if doc.get("model_class"):
+        lines.append("\nmodel class (windows choosing ARMA of those assessed):")
+        lines.extend(f"  {c['loop']:<24}N = {c['N']:>5}: {c['arma']:>5} / {c['windows'] - c['failed']}"
+                     for c in doc["model_class"])
     rec = doc["recommended"]
     lines.append("\nrecommended: " + ", ".join(f"{s} {r['method']} ({r['cells_on_target']}/{r['cells']} cells on target)"
                                              for s, r in rec.items()))
+    return "\n".join(lines)
+
+
+def format_model_choices(doc: dict) -> str:
+    """One line per loop and N of a ``validate panel --choice-only`` document."""
+    lines = [f"{'loop':<24}{'N':>6}{'ARMA':>7}{'AR':>6}{'failed':>7}{'ARMA%':>7}{'AR p med':>9}{'dBIC med':>9}{'ms/choice':>10}"]
+    for c in doc["model_class"]:
+        ok = c["windows"] - c["failed"]
+        lines.append(f"{c['loop']:<24}{c['N']:>6}{c['arma']:>7}{c['ar']:>6}{c['failed']:>7}"
+                     f"{_pct(c['arma'] / ok if ok else None):>7}{_num(c['ar_order_median'], '.1f'):>9}"
+                     f"{_num(c['bic_ar_minus_arma_median'], '.1f'):>9}{c['choice_cpu_ms_median']:>10.1f}")
     return "\n".join(lines)
 
 
@@ -211,9 +233,17 @@ def _run_panel(args) -> dict:
     from cpa_stream.validation.panel_study import PanelStudyConfig, panel_study
 
     names = lambda text: tuple(m.strip() for m in str(text).split(",") if m.strip())  # noqa: E731
+    kilian = args.kilian_methods if args.kilian_methods is not None else ("percentile,basic_log" if args.model == "ar" else "")
     config = PanelStudyConfig(loops=names(args.loops), n_values=parse_int_list(args.n, "--n"), mc=args.mc,
-                              reps=args.reps, methods=names(args.methods), kilian_methods=names(args.kilian_methods),
-                              max_order=args.max_order, level=args.level, seed=args.seed)
+                              reps=args.reps, methods=names(args.methods), kilian_methods=names(kilian),
+                              max_order=args.max_order, level=args.level, seed=args.seed, model=args.model)
+    if args.choice_only:
+        from cpa_stream.validation.panel_model_class import panel_model_choices
+
+        with task_map_from_args(args) as task_map:
+            rows = panel_model_choices(config.loops, config.n_values, mc=config.mc, seed=config.seed,
+                                       max_order=config.max_order, task_map=task_map)
+        return {"config": {**config.to_dict(), "study": "panel-model-class"}, "model_class": rows}
     store = PanelDirectoryStore(args.chunk_dir, config.identity()) if args.chunk_dir else None
     with task_map_from_args(args) as task_map:
         return panel_study(config, chunk_size=args.chunk_size, store=store, progress=_progress(args),
@@ -299,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
         doc = _run_panel(args)
         write_json(doc, args.json)
         if args.json != "-":
-            print(format_panel(doc))
+            print(format_panel(doc) if "cells" in doc else format_model_choices(doc))
         return 0
     if args.study == "coverage":
         config = _coverage_config(args)

@@ -4,7 +4,8 @@ For each loop of :mod:`.panel` and each ``N``, ``mc`` windows are generated in o
 vectorised call and each is assessed twice from its own data:
 
 * the default route, :func:`cpa_stream.assess.bootstrap.residual_bootstrap` (AR, order by
-  AIC re-selected on every replicate), with every same-replicate interval method
+  AIC re-selected on every replicate; ``model = "auto"`` chooses AR or ARMA per window,
+  :mod:`cpa_stream.models.model_class`), with every same-replicate interval method
   of ``methods`` (``bca`` gets its acceleration from the window's lag products);
 * optionally Kilian's bias-corrected bootstrap-after-bootstrap
   (:func:`cpa_stream.assess.bias_corrected.kilian_bootstrap`), whose intervals are named
@@ -44,6 +45,7 @@ import numpy as np
 from cpa_stream.assess.assessment import summarise_bootstrap, window_acceleration
 from cpa_stream.assess.bias_corrected import kilian_bootstrap
 from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
+from cpa_stream.checks import check_choice
 from cpa_stream.errors import CpaError, InvalidParameterError
 from cpa_stream.assess.intervals import NESTED_METHODS, check_methods
 from cpa_stream.tasks import KeyedResults, TaskMap, serial_map
@@ -55,7 +57,7 @@ from cpa_stream.validation.panel import (
 )
 
 __all__ = ["PanelStudyConfig", "PanelStore", "panel_study", "assess_panel_window", "summarise_cells", "recommend",
-           "cell_tolerance", "model_class_gap", "MODEL_CLASS_GAP"]
+           "cell_tolerance", "model_class_gap", "MODEL_CLASS_GAP", "study_windows", "class_counts"]
 
 _STATS = ("xi", "settling_time")
 _NAN2 = [None, None]
@@ -74,8 +76,13 @@ class PanelStudyConfig:
     max_order: int = 20
     level: float = 0.95
     seed: int = 0
+    model: str = "ar"
 
     def __post_init__(self) -> None:
+        check_choice(self.model, "model", ("ar", "arma", "auto"))
+        if self.model != "ar" and self.kilian_methods:
+            raise InvalidParameterError(f"kilian_methods: Kilian's bootstrap is AR-only, got model={self.model!r} "
+                                        f"with kilian_methods={list(self.kilian_methods)}; pass kilian_methods=()")
         for name in self.loops:
             get_loop(name)
         if len(set(self.loops)) != len(self.loops):
@@ -93,17 +100,19 @@ class PanelStudyConfig:
 
     def assessment(self) -> AssessmentConfig:
         return AssessmentConfig(reps=self.reps, order="aic", max_order=self.max_order, level=self.level,
-                                methods=self.methods)
+                                methods=self.methods, model=self.model)
 
     def identity(self) -> dict:
         """The settings every stored window depends on (a chunk directory is keyed by them).
 
         ``mc`` is not one of them: window ``k`` is row ``k`` of a row-major draw, the
-        same for every ``mc > k``, so a larger ``mc`` extends a finished study.
+        same for every ``mc > k``, so a larger ``mc`` extends a finished study. ``model`` is
+        named only when it is not ``"ar"``, so chunk directories of AR-route studies stay resumable.
         """
-        return {"study": "panel", "reps": self.reps, "methods": list(self.methods),
-                "kilian_methods": list(self.kilian_methods), "max_order": self.max_order, "level": self.level,
-                "seed": self.seed}
+        out = {"study": "panel", "reps": self.reps, "methods": list(self.methods),
+               "kilian_methods": list(self.kilian_methods), "max_order": self.max_order, "level": self.level,
+               "seed": self.seed}
+        return out if self.model == "ar" else {**out, "model": self.model}
 
     def to_dict(self) -> dict:
         return {**self.identity(), "loops": list(self.loops), "n_values": [int(n) for n in self.n_values]}
@@ -121,6 +130,19 @@ def _key(loop: str) -> int:
     return zlib.crc32(loop.encode("utf-8"))
 
 
+def study_windows(loop: str, n: int, mc: int, seed: int) -> np.ndarray:
+    """The ``(mc, n)`` windows of ``loop`` every panel study uses (seed ``[seed, crc32(loop), n, 0]``)."""
+    return panel_windows(get_loop(loop), int(n), int(mc), np.random.SeedSequence([seed, _key(loop), int(n), 0]))
+
+
+def class_counts(models) -> dict[str, int]:
+    """Windows per model class from window records' ``model`` names (``"ar(3)"``, ``"arma(5,5)"``, ``""`` failed)."""
+    names = list(models)
+    arma = sum(1 for m in names if m.startswith("arma("))
+    ar = sum(1 for m in names if m.startswith("ar("))
+    return {"ar": ar, "arma": arma, "failed": len(names) - ar - arma, "windows": len(names)}
+
+
 def _pair(ci) -> list:
     lo, hi = float(ci[0]), float(ci[1])
     return [lo if math.isfinite(lo) else None, hi if math.isfinite(hi) else None]
@@ -130,7 +152,7 @@ def assess_panel_window(y: np.ndarray, index: int, *, loop: str, n: int, config:
                         delay_samples: int) -> dict:
     """One window: default-route and (optionally) Kilian intervals of ξ and τ_s, with their costs."""
     acfg = config.assessment()
-    rec: dict = {"index": int(index), "order": -1, "error": "", "estimate": {s: None for s in _STATS},
+    rec: dict = {"index": int(index), "order": -1, "model": "", "error": "", "estimate": {s: None for s in _STATS},
                  "ci": {s: {} for s in _STATS}, "cost_s": {}}
     t0 = time.perf_counter()
     try:
@@ -138,6 +160,7 @@ def assess_panel_window(y: np.ndarray, index: int, *, loop: str, n: int, config:
                                  seed=np.random.SeedSequence([config.seed, _key(loop), int(n), 1, int(index)]))
         est = summarise_bootstrap(res, acfg, window_acceleration(y, res, acfg, delay_samples))
         rec["order"] = int(res.order)
+        rec["model"] = res.model
         for s in _STATS:
             v = est[s].value
             rec["estimate"][s] = float(v) if math.isfinite(v) else None
@@ -266,7 +289,7 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
     ``store`` here, as they arrive.
     """
     t_all = time.perf_counter()
-    truths, cells, exclude = {}, [], []
+    truths, cells, exclude, classes = {}, [], [], []
     loops = {name: get_loop(name) for name in config.loops}
     for loop_name, loop in loops.items():
         truth = panel_truth(loop, max_order=config.max_order)
@@ -274,7 +297,7 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
         truths[loop_name] = (truth, {"xi": truth.xi, "settling_time": truth.settling_time,
                                      "delay_samples": loop.delay_samples, "innovations": loop.innovations,
                                      "model_class_gap": gap})
-        if gap > MODEL_CLASS_GAP:
+        if gap > MODEL_CLASS_GAP and config.model == "ar":  # the ARMA route can represent such a loop
             exclude.append(loop_name)
     keys = [(name, int(n), lo, min(config.mc, lo + chunk_size)) for name in config.loops for n in config.n_values
             for lo in range(0, config.mc, chunk_size)]
@@ -286,8 +309,7 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
             for n in config.n_values:
                 mine = [k for k in todo if k[:2] == (name, int(n))]
                 if mine:
-                    y = panel_windows(loops[name], int(n), config.mc,
-                                      np.random.SeedSequence([config.seed, _key(name), int(n), 0]))
+                    y = study_windows(name, int(n), config.mc, config.seed)
                     yield from ((k, (y[k[2]:k[3]], k[2], name, int(n), config, loops[name].delay_samples))
                                 for k in mine)
 
@@ -302,5 +324,8 @@ def panel_study(config: PanelStudyConfig, *, chunk_size: int = 50, store: PanelS
         for n in config.n_values:
             rows = [r for k in keys if k[:2] == (name, int(n)) for r in records[k]]
             cells.extend(summarise_cells(name, int(n), rows, truths[name][0]))
+            if all("model" in r for r in rows):  # chunks stored before records named their class do not count
+                classes.append({"loop": name, "N": int(n), **class_counts(r["model"] for r in rows)})
     return {"config": config.to_dict(), "truth": {k: v[1] for k, v in truths.items()}, "cells": cells,
+            "model_class": classes,
             "recommended": recommend(cells, config.level, tuple(exclude)), "elapsed_s": time.perf_counter() - t_all}
