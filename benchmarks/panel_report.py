@@ -21,7 +21,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from cpa_stream.validation.panel import PANEL, get_loop, panel_truth
-from cpa_stream.validation.panel_study import MODEL_CLASS_GAP, cell_tolerance, model_class_gap, recommend, summarise_cells
+from cpa_stream.validation.panel_study import (MODEL_CLASS_GAP, cell_tolerance, class_counts, model_class_gap,
+                                              recommend, summarise_cells)
 
 _CHUNK = re.compile(r"(?P<loop>.+)_n(?P<n>\d+)_(?P<lo>\d+)-(?P<hi>\d+)\.json$")
 
@@ -36,16 +37,19 @@ def from_chunks(directory: str) -> dict:
         if m and m["loop"] in PANEL:
             groups[(m["loop"], int(m["n"]))].extend(json.loads(path.read_text(encoding="utf-8")))
     order = list(PANEL)
-    cells, truths, exclude = [], {}, []
+    cells, truths, exclude, classes = [], {}, [], []
     for (loop, n), recs in sorted(groups.items(), key=lambda kv: (order.index(kv[0][0]), kv[0][1])):
         lp = get_loop(loop)
         t = panel_truth(lp, max_order=study.get("max_order", 20))
         truths[loop] = {"xi": t.xi, "settling_time": t.settling_time, "delay_samples": lp.delay_samples,
                         "innovations": lp.innovations, "model_class_gap": model_class_gap(t)}
-        if model_class_gap(t) > MODEL_CLASS_GAP and loop not in exclude:
+        if model_class_gap(t) > MODEL_CLASS_GAP and loop not in exclude and study.get("model", "ar") == "ar":
             exclude.append(loop)
         cells.extend(summarise_cells(loop, n, sorted(recs, key=lambda r: r["index"]), t))
-    return {"config": study, "truth": truths, "cells": cells, "recommended": recommend(cells, study.get("level", 0.95), tuple(exclude))}
+        if all("model" in r for r in recs):
+            classes.append({"loop": loop, "N": n, **class_counts(r["model"] for r in recs)})
+    return {"config": study, "truth": truths, "cells": cells, "model_class": classes,
+            "recommended": recommend(cells, study.get("level", 0.95), tuple(exclude))}
 
 
 def _on_target(c: dict, stat: str) -> bool:
@@ -91,6 +95,14 @@ def tables(doc: dict, stat: str) -> str:
             cs = [c["cost_ms"] for c in cells if c["N"] == n and c["method"].startswith("kilian_") == (route == "kilian")]
             vals.append(f"{sum(cs) / len(cs):.0f}" if cs else "—")
         out.append(f"| {route} | " + " | ".join(vals) + " |")
+    if doc.get("model_class"):
+        out.append("\nwindows choosing ARMA (model = \"auto\")\n")
+        out.append("| loop | " + " | ".join(f"N = {n}" for n in ns) + " |")
+        out.append("| --- |" + " --- |" * len(ns))
+        mc = {(r["loop"], r["N"]): r for r in doc["model_class"]}
+        for loop in loops:
+            row = [(f"{mc[(loop, n)]['arma']} / {mc[(loop, n)]['windows']}" if (loop, n) in mc else "—") for n in ns]
+            out.append(f"| {loop} | " + " | ".join(row) + " |")
     return "\n".join(out)
 
 

@@ -57,7 +57,7 @@ from cpa_stream.validation.panel import (
 )
 
 __all__ = ["PanelStudyConfig", "PanelStore", "panel_study", "assess_panel_window", "summarise_cells", "recommend",
-           "cell_tolerance", "model_class_gap", "MODEL_CLASS_GAP", "study_windows", "class_counts"]
+           "cell_tolerance", "model_class_gap", "MODEL_CLASS_GAP", "study_windows", "bootstrap_seed", "class_counts"]
 
 _STATS = ("xi", "settling_time")
 _NAN2 = [None, None]
@@ -135,6 +135,11 @@ def study_windows(loop: str, n: int, mc: int, seed: int) -> np.ndarray:
     return panel_windows(get_loop(loop), int(n), int(mc), np.random.SeedSequence([seed, _key(loop), int(n), 0]))
 
 
+def bootstrap_seed(loop: str, n: int, index: int, seed: int) -> np.random.SeedSequence:
+    """The seed of window ``index``'s default-route bootstrap (``[seed, crc32(loop), n, 1, index]``)."""
+    return np.random.SeedSequence([seed, _key(loop), int(n), 1, int(index)])
+
+
 def class_counts(models) -> dict[str, int]:
     """Windows per model class from window records' ``model`` names (``"ar(3)"``, ``"arma(5,5)"``, ``""`` failed)."""
     names = list(models)
@@ -157,7 +162,7 @@ def assess_panel_window(y: np.ndarray, index: int, *, loop: str, n: int, config:
     t0 = time.perf_counter()
     try:
         res = residual_bootstrap(y, delay_samples=delay_samples, config=acfg,
-                                 seed=np.random.SeedSequence([config.seed, _key(loop), int(n), 1, int(index)]))
+                                 seed=bootstrap_seed(loop, n, index, config.seed))
         est = summarise_bootstrap(res, acfg, window_acceleration(y, res, acfg, delay_samples))
         rec["order"] = int(res.order)
         rec["model"] = res.model
