@@ -3,7 +3,7 @@
 The nested bootstrap-t (``studentized_log``) costs 25× a window; this studentizes
 each replicate instead by the *analytic* standard error at that replicate's own
 fitted model (the thesis's normal method, Eq T2.7, which depends on the model
-only), and the window by the same formula at the window's model (Hall 1992, §3.10:
+only), and the window by the same formula at the window's model (Hall 1992:
 any consistent σ̂ serves, as long as both levels use the same one):
 
     T*_j = (g(ξ*_j) − g(ξ̂)) / se_g(model*_j),   CI_g = [ĝ − T*_(0.975) se_g(model̂), ĝ − T*_(0.025) se_g(model̂)]
