@@ -10,7 +10,8 @@ and linear loops (same tunings; sinusoidal loads of period 40 and 200).
 Reported per cell: the share of windows where the fit is estimable, the bias
 ``mean(Ŝ − S)`` and spread ``std(Ŝ)`` of the estimates (relative to S), likewise
 for J, each with its Monte Carlo standard error, and how often the interval holds
-the truth. Then the fit's likelihood ratio against a linear OP→PV model as a
+the truth (and, pooled over the cells with J > 0, with its Monte Carlo error) and the
+median interval width (% of S). Then the fit's likelihood ratio against a linear OP→PV model as a
 detector of a valve nonlinearity: AUC and detection at ≤ 5 % false alarms, for
 J > 0 and for a pure dead band (J = 0), against the linear loops.
 """
@@ -67,6 +68,12 @@ def _cell(s, j, reps, seed) -> dict:
         out["j_err"] = _moments([(f.j - j) / s for f in ok])          # relative to S (J may be 0)
         out["j_cover"] = rate([f.j_interval[0] <= j <= f.j_interval[1] for f in ok])
         out["j_median_over_truth"] = float(np.median([f.j for f in ok]) / j) if j > 0 else None
+        out["s_width"] = float(np.median([(f.s_interval[1] - f.s_interval[0]) / s for f in ok]))   # of S
+        out["j_width"] = float(np.median([(f.j_interval[1] - f.j_interval[0]) / s for f in ok]))   # of S
+        out["s_in"] = int(sum(f.s_interval[0] <= s <= f.s_interval[1] for f in ok))
+        out["j_in"] = int(sum(f.j_interval[0] <= j <= f.j_interval[1] for f in ok))
+        out["n_ok"] = len(ok)
+        out["batch_means"] = int(sum(f.interval == "batch_means" for f in ok))
     return out
 
 
@@ -88,7 +95,13 @@ def run(reps: int) -> dict:
         d, d_se, thr = detection_at_fa(pos, neg)
         det[label] = {"auc": a, "auc_se": se, "det_at_5fa": d, "det_se": d_se, "threshold": thr,
                       "n_pos": len(pos), "n_neg": len(neg)}
-    return {"cells": cells, "detection": det, "linear_estimable": neg_est}
+    pooled = {}
+    for key in ("s", "j"):
+        sized = [c for c in cells.values() if c["j"] > 0 and c.get("n_ok")]
+        hit, tot = sum(c[f"{key}_in"] for c in sized), sum(c["n_ok"] for c in sized)
+        pooled[key] = [*rate([True] * hit + [False] * (tot - hit)), tot]
+    pooled["batch_means"] = sum(c.get("batch_means", 0) for c in cells.values() if c["j"] > 0)
+    return {"cells": cells, "detection": det, "linear_estimable": neg_est, "pooled_cover": pooled}
 
 
 def _fmt(m, scale=100.0) -> str:
@@ -101,15 +114,20 @@ def _fmt(m, scale=100.0) -> str:
 def _print(res: dict) -> None:
     print(f"STICTION SIZE (Hammerstein fit, Jelali 2008) on windows of {N} samples; % of S, ± Monte Carlo SE")
     print(f"{'cell':16s} {'n':>3s} {'estimable':>10s}  {'S bias':>14s} {'S spread':>13s} {'S in int':>9s}"
-          f"  {'J bias':>14s} {'J spread':>13s} {'J in int':>9s} {'med Ĵ/J':>8s}")
+          f"  {'J bias':>14s} {'J spread':>13s} {'J in int':>9s} {'med Ĵ/J':>8s} {'S width':>8s} {'J width':>8s}")
     for k, c in res["cells"].items():
         e = c["estimable"]
         row = f"{k:16s} {c['n']:3d} {100 * e[0]:6.1f} %   "
         if "s_rel_err" in c:
             jm = c["j_median_over_truth"]
             row += (f"{_fmt(c['s_rel_err'])} {100 * c['s_cover'][0]:6.1f} %  {_fmt(c['j_err'])} "
-                    f"{100 * c['j_cover'][0]:6.1f} % " + (f"{jm:8.2f}" if jm is not None else f"{'—':>8s}"))
+                    f"{100 * c['j_cover'][0]:6.1f} % " + (f"{jm:8.2f}" if jm is not None else f"{'—':>8s}")
+                    + f" {100 * c['s_width']:7.1f}% {100 * c['j_width']:7.1f}%")
         print(row)
+    pc = res["pooled_cover"]
+    print(f"interval holds the truth, windows with J > 0 pooled: S {100 * pc['s'][0]:.1f} ± {100 * pc['s'][1]:.1f} %, "
+          f"J {100 * pc['j'][0]:.1f} ± {100 * pc['j'][1]:.1f} % of {pc['s'][2]} estimable windows "
+          f"({pc['batch_means']} with batch-means intervals, the rest the profile set)")
     le = res["linear_estimable"]
     print(f"linear loops called estimable: {100 * le[0]:.1f} ± {100 * le[1]:.1f} %")
     for k, d in res["detection"].items():

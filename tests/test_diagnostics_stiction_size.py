@@ -50,6 +50,23 @@ def test_closed_loop_s_within_a_few_percent_and_intervals_bracket_it(s, j):
     assert fit.s_interval[0] <= fit.s <= fit.s_interval[1] and fit.j_interval[0] <= fit.j <= fit.j_interval[1]
     assert 0.0 <= fit.j <= fit.s and len(fit.j_segments) == 3
     assert "S ≈" in fit.describe() and fit.to_dict()["j_interval"][1] >= fit.j
+    assert fit.interval == "batch_means" and fit.to_dict()["interval"] == "batch_means"
+    lo, hi = fit.s_interval                                            # centred on the window's estimate
+    assert hi - fit.s == pytest.approx(fit.s - lo) or lo == 0.0
+
+
+def test_batch_means_interval_from_the_segment_estimates():
+    """``Ŝ ± t_{K−1}·sd/√K`` over the finite segment estimates; fewer than two: none (the profile fallback)."""
+    from scipy import stats
+
+    from cpa_stream.diagnostics.stiction_size import _batch_means
+
+    seg = (2.8, 3.1, 3.0)
+    half = stats.t.ppf(0.975, 2) * np.std(seg, ddof=1) / np.sqrt(3)
+    assert _batch_means(3.0, seg) == pytest.approx((3.0 - half, 3.0 + half))
+    assert _batch_means(3.0, (2.8, float("nan"), 3.1))[1] == pytest.approx(
+        3.0 + stats.t.ppf(0.975, 1) * np.std((2.8, 3.1), ddof=1) / np.sqrt(2))
+    assert _batch_means(3.0, (2.8, float("nan"))) is None and _batch_means(0.1, (0.0, 0.5, 1.0))[0] == 0.0
 
 
 def test_healthy_valve_gets_no_estimate():

@@ -18,10 +18,17 @@ of squares ``RSS(S, J)``; a coarse grid over ``0 < S ≤ 1.5 × OP range`` and
 intervals are profile-likelihood sets: with Gaussian residuals
 ``N log(RSS(S, J)/RSS_min) ~ χ²`` and the set of ``J`` whose profile
 ``min_S RSS`` stays within ``χ²₁(0.95) = 3.84`` is the set for ``J``
-(likewise for ``S``). The replayed valve is discontinuous in (S, J), so that
-set is far too narrow (often one grid point); the reported interval is the
-range of it and of the estimates on ``segments`` contiguous thirds of the
-window, a direct look at how much the estimate moves with the data.
+(likewise for ``S``). The replayed valve is discontinuous in (S, J) and the
+residuals are autocorrelated, so that set is far too narrow (often one grid
+point). The reported interval is therefore a **batch-means** interval from the
+estimates on ``segments`` contiguous segments of the window: with ``K`` finite
+segment estimates of standard deviation ``s_K``, the window's estimate (from
+``K`` times the data) has a standard error of about ``s_K/√K``, and the
+interval is ``Ŝ ± t_{K−1}(0.975)·s_K/√K`` (the method of batch means for
+dependent data; Schmeiser, Operations Research 30 (1982) 556), clipped to
+``S ≥ 0`` and ``0 ≤ J``. With fewer than two finite segment estimates it falls
+back to the profile set widened to them, which is too narrow; ``interval``
+says which was used.
 
 The replayed valve starts moving in the direction of the first OP move, so it is
 in step with the real valve after the first reversal; the first ``warmup``
@@ -63,7 +70,8 @@ class StictionSizeFit:
     s, j : float
         Dead band + stick band and slip jump, OP units (NaN when not estimable).
     s_interval, j_interval : tuple of float
-        The profile-likelihood set widened to the segment estimates (see module docstring).
+        95 % batch-means intervals from the segment estimates, or the profile set widened to them
+        when fewer than two segments are estimable (see module docstring and ``interval``).
     s_segments, j_segments : tuple of float
         The estimates on each segment (NaN: not estimable there).
     lr_linear : float
@@ -85,6 +93,7 @@ class StictionSizeFit:
     s_segments: tuple[float, ...] = ()
     j_segments: tuple[float, ...] = ()
     method: str = "jelali2008"
+    interval: str = "batch_means"    #: or "profile" (fewer than two estimable segments: too narrow)
 
     def to_dict(self) -> dict:
         def clean(v):
@@ -206,11 +215,33 @@ def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None 
     s_int = _profile(s_f, prof_s, n)
     s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, coarse=coarse, fine=fine,
                                  min_lr=min_lr / max(segments, 1))      # the ratio grows with N
-    s_int = (float(np.nanmin([s_int[0], *s_seg])), float(np.nanmax([s_int[1], *s_seg])))
-    j_int = (float(np.nanmin([j_int[0], *j_seg])), float(np.nanmax([j_int[1], *j_seg])))
-    return StictionSizeFit(True, float(sg[k]), float(jg[k]), s_int, j_int, lr, n,
+    s_hat, j_hat = float(sg[k]), float(jg[k])
+    s_bm, j_bm = _batch_means(s_hat, s_seg), _batch_means(j_hat, j_seg)
+    if s_bm is not None and j_bm is not None:
+        s_int, j_int, how = s_bm, j_bm, "batch_means"
+    else:
+        s_int = (float(np.nanmin([s_int[0], *s_seg])), float(np.nanmax([s_int[1], *s_seg])))
+        j_int = (float(np.nanmin([j_int[0], *j_seg])), float(np.nanmax([j_int[1], *j_seg])))
+        how = "profile"
+    return StictionSizeFit(True, s_hat, j_hat, s_int, j_int, lr, n,
                            f"Hammerstein fit: likelihood ratio {lr:.3g} against linear over {n} samples",
-                           s_seg, j_seg)
+                           s_seg, j_seg, interval=how)
+
+
+def _batch_means(estimate: float, segments: tuple[float, ...], level: float = 0.95) -> tuple[float, float] | None:
+    """``estimate ± t_{K−1}·sd/√K`` over the K finite segment estimates, clipped at 0; None when K < 2.
+
+    >>> lo, hi = _batch_means(3.0, (2.9, 3.1, 3.0))
+    >>> round(lo, 3), round(hi, 3)
+    (2.752, 3.248)
+    """
+    from scipy import stats
+
+    x = np.asarray([v for v in segments if math.isfinite(v)], dtype=float)
+    if x.size < 2:
+        return None
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return max(0.0, estimate - half), estimate + half
 
 
 def _segment_fits(u, y, segments, **kw) -> tuple[tuple[float, ...], tuple[float, ...]]:
