@@ -27,6 +27,7 @@ from __future__ import annotations
 import os
 import queue
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -97,7 +98,8 @@ class Proc:
         self.lines: list[str] = []
         self._q: queue.Queue[str | None] = queue.Queue()
         self._out: list[str] = []
-        threading.Thread(target=self._pump, daemon=True).start()
+        self._err_thread = threading.Thread(target=self._pump, daemon=True)
+        self._err_thread.start()
         self._out_thread = threading.Thread(target=lambda: self._out.extend(self.popen.stdout), daemon=True)
         self._out_thread.start()
 
@@ -130,9 +132,15 @@ class Proc:
         try:
             self.popen.wait(timeout)
         except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
-            raise AssertionError(f"process did not exit within {timeout} s; stderr:\n{self.stderr()}") from None
+            self.popen.send_signal(signal.SIGABRT)     # under PYTHONFAULTHANDLER (spawn): every thread's stack
+            try:
+                self.popen.wait(15)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+            self._err_thread.join(5)                    # the dump, read to the end of the pipe
+            raise AssertionError(f"process did not exit within {timeout} s; stderr (with the stacks at the "
+                                 f"timeout):\n{self.stderr()[-20000:]}") from None
         self._out_thread.join(5)
         return self.popen.returncode, "".join(self._out), self.stderr()
 
