@@ -55,7 +55,7 @@ def cli_process(*argv, timeout=300) -> subprocess.CompletedProcess:
                           text=True, env=env, timeout=timeout)
 
 
-def cli(*argv, timeout=None) -> SimpleNamespace:
+def cli(*argv) -> SimpleNamespace:
     """``main(argv)`` in this process: its return value is the exit status; stdout, stderr and every log
     record (which a real process writes to stderr) captured as a subprocess's would be."""
     out, err = io.StringIO(), io.StringIO()
@@ -221,7 +221,7 @@ def test_an_output_path_that_is_a_directory_is_refused_before_any_work(tmp_path,
     r = cli("assess", log, "--config", loops, "--json", tmp_path)
     assert r.returncode == 2 and "--json: " in r.stderr and "is a directory" in r.stderr
     assert r.stdout == "" and "window" not in r.stderr
-    rec = cli("record", "--key", "plant/**", "-o", tmp_path, timeout=60)
+    rec = cli("record", "--key", "plant/**", "-o", tmp_path)
     assert rec.returncode == 2 and "--out: " in rec.stderr and "is a directory" in rec.stderr
     assert time.monotonic() - start < 60
 

@@ -22,7 +22,7 @@ from recorders.mcap_log import McapLogWriter, write_signals
 from replay.mcap_log import WALL_CLOCK_FROM_NS, iter_raw
 
 Y = "plant/a/L1/y"
-CFG = load_config(textwrap.dedent(f"""\
+CFG_TEXT = textwrap.dedent(f"""\
     [defaults]
     window = 100
     hop = 50
@@ -35,7 +35,8 @@ CFG = load_config(textwrap.dedent(f"""\
     ts_s = 1.0
     delay_samples = 2
     y = "{Y}"
-    """))
+    """)
+CFG = load_config(CFG_TEXT)
 WALL0 = 1_765_000_000 * 10**9          # 2025-12-06: a wall clock
 
 
@@ -99,20 +100,7 @@ def test_replay_draws_on_wall_time_only_for_a_recorded_log(tmp_path):
     from cpa_stream.cli.main import main
 
     t, y = _y(300)
-    (tmp_path / "loops.toml").write_text(textwrap.dedent(f"""\
-        [defaults]
-        window = 100
-        hop = 50
-        reps = 39
-        max_order = 4
-        stationarity = "off"
-        diagnostics = false
-        [[loop]]
-        name = "L1"
-        ts_s = 1.0
-        delay_samples = 2
-        y = "{Y}"
-        """))
+    (tmp_path / "loops.toml").write_text(CFG_TEXT)
     write_signals(tmp_path / "sim.mcap", {Y: (t, y)}, batch_size=10)
     with McapLogWriter(tmp_path / "rec.mcap") as w:
         for k in range(0, 300, 10):

@@ -137,9 +137,6 @@ def estimate_dead_time(op, pv, *, ts_s: float = 1.0, max_lag: int = 50, max_orde
     a_poly = fit.ar[0, : order + 1]
     alpha_t = signal.lfilter(a_poly, [1.0], u - u.mean())[order:]
     beta_t = signal.lfilter(a_poly, [1.0], y - y.mean())[order:]
-    if alpha_t.std() == 0 or beta_t.std() == 0:     # the prewhitening filter annihilates the signal exactly
-        return DeadTimeResult(False, None, float("nan"), None, None, (), float("nan"), order,
-                              "OP or PV is exactly predictable from its own past: no innovation to correlate")
     alpha_t, beta_t = alpha_t / alpha_t.std(), beta_t / beta_t.std()
     prod = _lag_products(alpha_t, beta_t, max_lag)
     n = prod.shape[0]
