@@ -66,14 +66,17 @@ def _median_step(t: np.ndarray) -> float | None:
     return float(np.median(steps)) if steps.size else None
 
 
-def inventory(path: str | Path) -> Inventory:
-    """The :class:`Inventory` of an MCAP log or a CSV / whitespace / Parquet file."""
+def inventory(path: str | Path, *, time_zone: str | None = None) -> Inventory:
+    """The :class:`Inventory` of an MCAP log or a CSV / whitespace / Parquet file.
+
+    ``time_zone``: the wall clock of a table's stamps without offset (:func:`replay.tabular.read_table`).
+    """
     path = str(path)
     if path.endswith(".mcap"):
         return _mcap(path)
     from replay.tabular import read_table
 
-    table = read_table(path)
+    table = read_table(path, time_zone=time_zone)
     t = table.t if table.t is not None else None
     ts = None if t is None else _median_step(t)
     signals = tuple(SignalInfo(name, 1, int(v.size), None if t is None else float(t[0]),

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Literal
 
@@ -28,7 +28,9 @@ import numpy as np
 
 from cpa_stream.errors import DataFileError
 from replay.tabular_cells import Dialect, read_column, sniff_dialect, split_rows, to_numbers
-from replay.tabular_time import find_time_column, looks_like_time, normalise_name, numbers_to_seconds, to_seconds
+from replay.tabular_time import (find_time_column, localise, looks_like_time, normalise_name, numbers_to_seconds,
+                                 to_seconds)
+from replay.tabular_time import time_zone as time_zone_of
 
 __all__ = ["Table", "read_table", "detect_format", "TAG_NAMES", "VALUE_NAMES"]
 
@@ -280,7 +282,7 @@ def _summary_rows(cells: list[str], most: int = 5) -> int:
     return k
 
 
-def _parquet_columns(path: str) -> dict[str, np.ndarray | list[str]]:
+def _parquet_columns(path: str, zone=None) -> dict[str, np.ndarray | list[str]]:
     try:
         import pyarrow.parquet as pq
     except ImportError:  # pragma: no cover - depends on the install
@@ -293,7 +295,11 @@ def _parquet_columns(path: str) -> dict[str, np.ndarray | list[str]]:
     for name in table.column_names:
         arr = table.column(name).to_numpy(zero_copy_only=False)
         if np.issubdtype(arr.dtype, np.datetime64):
-            out[name] = arr.astype("datetime64[us]").astype(np.int64) / 1e6
+            us = arr.astype("datetime64[us]").astype(np.int64)
+            if zone is not None and getattr(table.schema.field(name).type, "tz", None) is None:
+                wall = [datetime(1970, 1, 1) + timedelta(microseconds=int(x)) for x in us]
+                us = localise(wall, zone, path=path, name=name, first_row=2)
+            out[name] = us / 1e6
         elif arr.dtype.kind in "biuf":
             out[name] = arr.astype(float)
         else:
@@ -301,13 +307,13 @@ def _parquet_columns(path: str) -> dict[str, np.ndarray | list[str]]:
     return out
 
 
-def _time_seconds(cells, name: str, path: str, first: int, decimal: str) -> tuple[np.ndarray, str]:
+def _time_seconds(cells, name: str, path: str, first: int, decimal: str, zone) -> tuple[np.ndarray, str]:
     if isinstance(cells, np.ndarray):
         return numbers_to_seconds(cells, name)
-    return to_seconds(cells, name, path=path, first_row=first, decimal=decimal)
+    return to_seconds(cells, name, path=path, first_row=first, decimal=decimal, zone=zone)
 
 
-def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | None) -> Table:
+def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | None, zone=None) -> Table:
     decimal = dialect.decimal if dialect else "."
     names = list(raw)
     tname, tod = find_time_column(names, [c[0] if isinstance(c, list) and c else "" for c in raw.values()])
@@ -322,7 +328,7 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
         cells = raw.pop(tname)
         if tod:
             cells = [f"{d.strip()} {x.strip()}" for d, x in zip(cells, raw.pop(tod))]
-        t, kind = _time_seconds(cells, tname, path, first, decimal)
+        t, kind = _time_seconds(cells, tname, path, first, decimal, zone)
         if tod:
             tname = f"{tname} + {tod}"
     long = _long_columns(list(raw)) if t is not None else None
@@ -357,7 +363,8 @@ def _assemble(path: str, fmt: str, raw: dict, first: int, dialect: Dialect | Non
                  absent=absent, long_format=bool(long), header_rows_skipped=skipped, summary_rows_skipped=tail)
 
 
-def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str] | None = None) -> Table:
+def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str] | None = None,
+               time_zone: str | None = None) -> Table:
     """Read a tabular data file into named float columns.
 
     Parameters
@@ -368,6 +375,9 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
         is text whose first line says its delimiter, docs/formats.md#tabular-inputs).
     columns : list of str, optional
         Names for a header-less whitespace/CSV file.
+    time_zone : str, optional
+        IANA zone (``Europe/Berlin``) whose wall clock wrote the stamps that carry no
+        offset; they are read as UTC when omitted (docs/formats.md#tabular-inputs).
 
     Examples
     --------
@@ -384,14 +394,15 @@ def read_table(path: str | Path, *, fmt: Format | None = None, columns: list[str
     if Path(path).suffix.lower() in (".xlsx", ".xlsm", ".xls", ".ods"):
         raise DataFileError(f"{path}: a spreadsheet workbook is not read; save the sheet as CSV (or tab-separated "
                             "text) and assess that file")
+    zone = time_zone_of(time_zone) if time_zone else None
     fmt = fmt or detect_format(path)
     if fmt not in ("csv", "whitespace", "parquet"):
         raise DataFileError(f"unknown format {fmt!r}; valid: csv, whitespace, parquet")
     if fmt == "parquet":
-        return _assemble(path, fmt, _parquet_columns(path), 2, None)
+        return _assemble(path, fmt, _parquet_columns(path, zone), 2, None, zone)
     names, body, first, dialect, preamble = _cells(path, fmt, columns)
     raw = dict(zip(names, map(list, zip(*body))))
-    return replace(_assemble(path, fmt, raw, first, dialect), preamble_rows=preamble)
+    return replace(_assemble(path, fmt, raw, first, dialect, zone), preamble_rows=preamble)
 
 
 def _when(t: float) -> str:
@@ -409,7 +420,7 @@ def _drop_repeated_times(t: np.ndarray, cols: dict[str, np.ndarray], path: str, 
     step = np.diff(t)
     if (step < 0).any():
         i = int(np.flatnonzero(step < 0)[0])
-        hint = (" (a local clock without offset at a daylight-saving change?)"
+        hint = (" (a local clock without offset at a daylight-saving change? name its zone with --time-zone)"
                 if abs(t[i + 1] - t[i] + 3600) <= max(float(np.median(np.abs(step))), 1.0) else "")
         raise DataFileError(f"{path}: the time column {name!r} goes back at data row {i + 2} ({_when(t[i])} -> "
                             f"{_when(t[i + 1])}); expected increasing time stamps{hint}")

@@ -11,7 +11,10 @@ docs/formats.md#tabular-inputs states the rules:
 * **Its cells** (:func:`to_seconds`): date-time text is ISO 8601 (``datetime.fromisoformat``:
   ``2024-03-01T00:00:10Z``, ``2024-03-01 00:00:10.5``, ``…+01:00``), else one of
   :data:`TEXT_FORMATS` (``datetime.strptime``; month/day before day/month when
-  both fit every cell). A trailing ``UTC``/``GMT`` is offset 0; stamps without an offset are read as UTC; the result is
+  both fit every cell). A trailing ``UTC``/``GMT`` is offset 0; stamps without an offset are read as UTC, or
+  as the wall clock of ``time_zone`` (an IANA name such as ``Europe/Berlin``) when one is given
+  (:func:`localise`: the repeated hour after a daylight-saving change is told apart by the order of
+  the rows; a wall-clock time the change skipped is an error naming the row); the result is
   seconds since 1970-01-01 UTC. Numbers in a column of :data:`SECONDS_NAMES` are
   seconds as written; in other time columns their size says the unit: ≥ 1e17
   epoch nanoseconds, ≥ 1e14 microseconds, ≥ 1e11 milliseconds, ≥ 1e8 epoch
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import re
 from datetime import datetime, timezone
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 
@@ -29,7 +33,7 @@ from cpa_stream.errors import DataFileError
 from replay.tabular_cells import to_numbers
 
 __all__ = ["SECONDS_NAMES", "TIME_NAMES", "TEXT_FORMATS", "find_time_column", "looks_like_time", "to_seconds",
-           "numbers_to_seconds", "normalise_name"]
+           "numbers_to_seconds", "normalise_name", "time_zone", "localise"]
 
 #: time columns whose numbers are seconds as written (``t`` as written, the others in any case)
 SECONDS_NAMES = ("t", "time_s", "t_s", "time_sec", "time [s]", "time (s)", "t [s]", "t (s)")
@@ -85,39 +89,94 @@ def find_time_column(names: list[str], first_cells: list[str]) -> tuple[str | No
     return None, None
 
 
+def time_zone(name: str) -> ZoneInfo:
+    """The IANA zone ``name`` (``Europe/Berlin``, ``America/Chicago``, ``UTC``); a one-line error for an unknown one."""
+    try:
+        return ZoneInfo(name.strip())
+    except (ZoneInfoNotFoundError, ValueError):
+        raise DataFileError(f"time zone {name!r} is not an IANA zone name (e.g. Europe/Berlin, America/Chicago, "
+                            "UTC)") from None
+
+
 def _microseconds(dt: datetime) -> int:
     if dt.tzinfo is None:
         dt = dt.replace(tzinfo=timezone.utc)
     return (dt - _EPOCH) // _US
 
 
-def _iso(cells: list[str]) -> np.ndarray | None:
+def localise(stamps: list[datetime], zone: ZoneInfo, *, path: str, name: str, first_row: int) -> np.ndarray:
+    """Epoch microseconds of ``stamps``; those without an offset are wall-clock times of ``zone``.
+
+    A wall-clock time that occurs twice (the hour after a daylight-saving change
+    back) is the first occurrence until the rows go back in time, the second from
+    then on, so a file written in order by a local clock reads as increasing time.
+    A wall-clock time the change forward skipped cannot have been written by a
+    clock of that zone: an error naming the row.
+
+    >>> z = time_zone("Europe/Berlin")
+    >>> wall = [datetime(2024, 10, 27, 2, 30), datetime(2024, 10, 27, 2, 50), datetime(2024, 10, 27, 2, 10)]
+    >>> (np.diff(localise(wall, z, path="x.csv", name="Time", first_row=2)) // 60_000_000).tolist()
+    [20, 20]
+    """
+    out = np.empty(len(stamps), dtype=np.int64)
+    prev = None
+    for i, dt in enumerate(stamps):
+        if dt.tzinfo is not None:
+            out[i] = prev = _microseconds(dt)
+            continue
+        first, second = dt.replace(tzinfo=zone), dt.replace(tzinfo=zone, fold=1)
+        if first.astimezone(timezone.utc).astimezone(zone).replace(tzinfo=None) != dt:
+            raise DataFileError(f"{path}: row {i + first_row}, time column {name!r}: {dt.isoformat(sep=' ')} does not "
+                                f"exist in {zone.key} (the clock skipped it at a daylight-saving change)")
+        us = _microseconds(first)
+        if prev is not None and us < prev and first.utcoffset() != second.utcoffset():
+            us = _microseconds(second)                   # the repeated hour, second time round
+        out[i] = prev = us
+    return out
+
+
+def _to_us(stamps: list[datetime], zone: ZoneInfo | None, where: tuple[str, str, int]) -> np.ndarray:
+    if zone is None:
+        return np.array([_microseconds(d) for d in stamps], dtype=np.int64)
+    path, name, first_row = where
+    return localise(stamps, zone, path=path, name=name, first_row=first_row)
+
+
+def _iso(cells: list[str], zone: ZoneInfo | None = None, where=("", "", 0)) -> np.ndarray | None:
     try:
-        return np.array([_microseconds(datetime.fromisoformat(c)) for c in cells], dtype=np.int64)
+        stamps = [datetime.fromisoformat(c) for c in cells]
     except ValueError:
         return None
+    return _to_us(stamps, zone, where)
 
 
-def _strptime(cells: list[str]) -> tuple[np.ndarray | None, str]:
+def _strptime(cells: list[str], zone: ZoneInfo | None = None, where=("", "", 0)) -> tuple[np.ndarray | None, str]:
     split = [_FRACTION.subn(r"\1", c) for c in cells]
     frac = np.array([float("0." + _FRACTION.search(c).group(2)) if n else 0.0
                      for c, (_, n) in zip(cells, split)])
     bare = [s for s, _ in split]
-    fits = []
+    fits, skipped = [], None
     for fmt in TEXT_FORMATS:
         try:
             datetime.strptime(bare[0], fmt)
         except ValueError:
             continue
         try:
-            us = np.array([_microseconds(datetime.strptime(c, fmt)) for c in bare], dtype=np.int64)
+            stamps = [datetime.strptime(c, fmt) for c in bare]
         except ValueError:
+            continue
+        try:
+            us = _to_us(stamps, zone, where)
+        except DataFileError as exc:                     # a skipped wall-clock time under this reading
+            skipped = skipped or exc
             continue
         us = us + np.rint(frac * 1e6).astype(np.int64)
         fits.append((fmt, us))
         if (np.diff(us) >= 0).all():
             break
     if not fits:
+        if skipped is not None:
+            raise skipped
         return None, ""
     fmt, us = next(((f, u) for f, u in fits if (np.diff(u) >= 0).all()), fits[0])
     swapped = _SWAP.get(fmt.split(" ")[0])
@@ -149,8 +208,12 @@ def numbers_to_seconds(v: np.ndarray, name: str) -> tuple[np.ndarray, str]:
     return v, "seconds"
 
 
-def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decimal: str = ".") -> tuple[np.ndarray, str]:
-    """The time column's cells as seconds, and how they were read (e.g. ``"ISO 8601 text"``)."""
+def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decimal: str = ".",
+               zone: ZoneInfo | None = None) -> tuple[np.ndarray, str]:
+    """The time column's cells as seconds, and how they were read (e.g. ``"ISO 8601 text"``).
+
+    ``zone``: the wall clock of stamps without an offset (:func:`localise`); UTC when None.
+    """
     cells = [c.strip() for c in cells]
     blank = [i for i, c in enumerate(cells) if not c]
     if blank:
@@ -163,10 +226,11 @@ def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decima
         cells = [_UTC_SUFFIX.sub("+00:00", c) for c in cells]
     if all(_TIME_OF_DAY.fullmatch(c) for c in cells):
         return _times_of_day(cells, name, path, first_row)
-    us = _iso(cells)
+    where = (path, name, first_row)
+    us = _iso(cells, zone, where)
     what = "ISO 8601 text"
     if us is None:
-        us, fmt = _strptime(cells)
+        us, fmt = _strptime(cells, zone, where)
         what = f"date-time text ({fmt})"
         if us is None:
             bad = next((i for i, c in enumerate(cells) if not _parses(c)), None)
@@ -176,6 +240,8 @@ def to_seconds(cells: list[str], name: str, *, path: str, first_row: int, decima
             raise DataFileError(
                 f"{path}: row {bad + first_row}, time column {name!r}: {cells[bad]!r} is not a time stamp (expected "
                 "ISO 8601 such as 2024-03-01T00:00:10Z, epoch seconds or milliseconds, or a spreadsheet day number)")
+    if zone is not None:
+        what += f", wall clock of {zone.key} where no offset is written"
     return us / 1e6, what
 
 

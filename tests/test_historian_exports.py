@@ -241,7 +241,8 @@ REASONS = {
     "local-clock-back-an-hour": (_one_loop(ISO[:200] + [s.replace("2024-10-27 00", "2024-10-26 23") for s in
                                                         ISO[200:]], PV),
                                  "goes back at data row 201 (2024-10-27T00:33:10Z -> 2024-10-26T23:33:20Z); expected "
-                                 "increasing time stamps (a local clock without offset at a daylight-saving change?)"),
+                                 "increasing time stamps (a local clock without offset at a daylight-saving change? name its "
+                                 "zone with --time-zone)"),
     "workbook": (b"PK\x03\x04\x14\x00\x06\x00", "a spreadsheet workbook is not read; save the sheet as CSV"),
     "binary": (b"\x00\x01\xfa\xfb" * 64, "not a text file (NUL bytes"),
 }
@@ -266,6 +267,48 @@ def test_time_going_back_other_than_an_hour_gets_no_daylight_saving_hint(tmp_pat
     err = capsys.readouterr().err
     assert "goes back at data row 201 (2024-10-27T00:33:10Z -> 2024-10-27T00:25:00Z)" in err
     assert "daylight-saving" not in err
+
+
+# ---------------------------------------------------------------- local wall clocks: --time-zone
+
+def _berlin_wall(start_utc: datetime, n: int) -> list[str]:
+    """What a Europe/Berlin clock without offset writes every 10 s from ``start_utc`` (no offset in the text)."""
+    from zoneinfo import ZoneInfo
+    zone = ZoneInfo("Europe/Berlin")
+    return [(start_utc + timedelta(seconds=TS * i)).astimezone(zone).strftime("%d.%m.%Y %H:%M:%S") for i in range(n)]
+
+
+def test_a_local_clock_over_the_autumn_change_reads_as_increasing_utc_with_its_zone(tmp_path, capsys):
+    from replay.tabular import read_table
+    start = datetime(2024, 10, 27, 0, 30, tzinfo=timezone.utc)    # 02:30 CEST; the hour 02:00-03:00 comes twice
+    stamps = _berlin_wall(start, N)
+    assert len(set(stamps)) < N                                    # the repeated hour: the same text twice
+    path = tmp_path / "local.csv"
+    path.write_text("Zeitstempel;TIC300.PV\n" + "".join(f"{s};{_eu(float(x))}\n" for s, x in
+                                                           zip(stamps, PLANT[("TIC300", "PV")])))
+    table = read_table(path, time_zone="Europe/Berlin")
+    assert np.array_equal(table.t, start.timestamp() + TS * np.arange(N))
+    assert "wall clock of Europe/Berlin" in table.time_kind
+    rc = main(["assess", str(path), "--column", "TIC300.PV", "--delay", "3", "--reps", "40", "--max-order", "5",
+               "--window", "360", "--stationarity", "off", "--time-zone", "Europe/Berlin", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "goes back" not in err, err
+    assert main(["assess", str(path), "--column", "TIC300.PV", "--delay", "3", "--quiet"]) == 2   # read as UTC
+    assert "name its zone with --time-zone" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case, zone, reason", [
+    ("spring-gap", "Europe/Berlin", "row 4, time column 'Timestamp': 2024-03-31 02:00:00 does not exist in "
+                                    "Europe/Berlin (the clock skipped it at a daylight-saving change)"),
+    ("unknown-zone", "Europe/Atlantis", "time zone 'Europe/Atlantis' is not an IANA zone name"),
+])
+def test_a_wall_clock_time_its_zone_skipped_or_an_unknown_zone_exits_2(tmp_path, capsys, case, zone, reason):
+    stamps = [f"2024-03-31 01:59:{s:02d}" for s in (40, 50)] + [f"2024-03-31 02:00:{s:02d}" for s in range(0, 60, 10)]
+    path = tmp_path / "spring.csv"
+    path.write_text(_one_loop(stamps, PV[: len(stamps)]))
+    rc = main(["info", str(path), "--time-zone", zone])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and reason in err, err
 
 
 # ---------------------------------------------------------------- partly usable: exit 3, what was lost

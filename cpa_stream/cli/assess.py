@@ -24,6 +24,7 @@ import numpy as np
 from cpa_stream.cli.common import add_json_arg, format_windows, write_json
 from cpa_stream.cli.contract import EXIT_BAD_INPUT, finish
 from cpa_stream.cli.losses import pipeline_losses, read_losses, topic_losses
+from cpa_stream.cli.options import add_time_zone_arg
 from cpa_stream.config import INTERVAL_METHODS, PipelineConfig, config_from_dict, load_config
 from cpa_stream.config.limits import check_bounds
 from cpa_stream.errors import ConfigError, DataFileError
@@ -50,6 +51,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                      help="sample time [s] when the file has no time column ('t', 'Timestamp', … "
                           "docs/formats.md#tabular-inputs; a time column wins, a different --ts is an error)")
     src.add_argument("--rows", help="1-based inclusive row range A:B of a tabular file (e.g. 161:960)")
+    add_time_zone_arg(src)
     m = p.add_argument_group("method (defaults as in a loop configuration's [defaults], docs/formats.md)")
     m.add_argument("--delay", type=int, help="Harris horizon b in samples, dead time + 1 (docs/methods.md); required without --config")
     m.add_argument("--window", type=int, help="samples per window (default: the whole series)")
@@ -155,7 +157,7 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
     from replay.tabular import read_table
 
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
-    table = read_table(path, columns=cols)
+    table = read_table(path, columns=cols, time_zone=args.time_zone)
     rows = _row_range(args.rows, table.n_rows)
     if table.t is not None:
         t = table.t[rows]

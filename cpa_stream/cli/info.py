@@ -12,6 +12,7 @@ import sys
 
 from cpa_stream.cli.common import add_json_arg, write_json
 from cpa_stream.cli.contract import finish
+from cpa_stream.cli.options import add_time_zone_arg
 
 __all__ = ["add_parser", "run", "format_inventory"]
 
@@ -20,6 +21,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("info", help="topics/columns, counts, time range and sample time of a log or file",
                               description=__doc__.splitlines()[0])
     p.add_argument("file", metavar="LOG.mcap|FILE", help="MCAP log, or a CSV / whitespace / Parquet file")
+    add_time_zone_arg(p)
     add_json_arg(p)
     return p
 
@@ -43,7 +45,7 @@ def format_inventory(inv) -> str:
 def run(args: argparse.Namespace) -> int:
     from replay.inventory import inventory
 
-    inv = inventory(args.file)
+    inv = inventory(args.file, time_zone=args.time_zone)
     if not inv.signals:
         print(f"cpa-stream info: error: {args.file}: no readable topic or column", file=sys.stderr)
         return 2

@@ -20,6 +20,8 @@ import sys
 
 import numpy as np
 
+from cpa_stream.cli.options import add_time_zone_arg
+
 __all__ = ["add_parser", "run", "group_signals"]
 
 #: table-column suffix -> signal name of docs/formats.md#loop-table
@@ -33,6 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0])
     p.add_argument("file", metavar="LOG.mcap|FILE", help="MCAP log, or a CSV / whitespace / Parquet file")
     p.add_argument("--window", type=int, default=1000, help="samples per window (default 1000, less for short data)")
+    add_time_zone_arg(p)
     return p
 
 
@@ -92,7 +95,7 @@ def _horizon(inv_by_name, sig: dict[str, str], ts_s: float) -> tuple[int, str]:
 def run(args: argparse.Namespace) -> int:
     from replay.inventory import inventory
 
-    inv = inventory(args.file)
+    inv = inventory(args.file, time_zone=args.time_zone)
     by_name = {s.name: s for s in inv.signals}
     # a signal that never moves (an unused dither, a fixed set-point column) carries nothing: left out, said so
     still = {name for name, info in by_name.items() if info.values.size and np.ptp(info.values) == 0}

@@ -114,6 +114,14 @@ def add_loop_config_arg(parser: argparse.ArgumentParser, *, required: bool = Fal
                         help="loop configuration (TOML, docs/formats.md)")
 
 
+def add_time_zone_arg(parser: argparse.ArgumentParser) -> None:
+    """``--time-zone ZONE``: the wall clock of a tabular file's stamps that carry no offset (docs/formats.md#tabular-inputs)."""
+    parser.add_argument("--time-zone", default=None, metavar="ZONE",
+                        help="IANA zone of a tabular file's local time stamps without offset, e.g. Europe/Berlin "
+                             "(default: read as UTC); the repeated hour of a daylight-saving change is told apart "
+                             "by the order of the rows")
+
+
 def add_batch_args(parser: argparse.ArgumentParser) -> None:
     """``--workers N`` / ``--scheduler ADDRESS``: where a batch verb's tasks run (docs/scaling.md#batch-work-on-a-dask-cluster).
 
