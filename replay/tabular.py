@@ -201,7 +201,7 @@ def _cells(path: str, fmt: Format, columns: list[str] | None) -> tuple[list[str]
     """Header names, rectangular data rows, the file row of the first data row, the dialect, preamble lines."""
     text, encoding = _decode(Path(path).read_bytes(), path)
     dialect = replace(sniff_dialect(text, csv_suffix=fmt == "csv"), encoding=encoding)
-    rows = split_rows(text, dialect)
+    rows = split_rows(text, dialect, path)
     if not rows:
         raise DataFileError(f"{path}: the file holds no data rows")
     preamble = _preamble(rows) if dialect.delimiter is not None else 0

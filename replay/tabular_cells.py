@@ -31,6 +31,7 @@ from typing import Literal
 import numpy as np
 
 from cpa_stream.config import MODE_AUTO, MODE_CASCADE, MODE_MANUAL
+from cpa_stream.errors import DataFileError
 
 __all__ = ["Dialect", "ColumnRead", "BAD_VALUE_WORDS", "MODE_WORDS", "sniff_dialect", "split_rows", "read_column",
            "to_numbers"]
@@ -83,8 +84,8 @@ def _support(lines: list[str], delimiter: str) -> int:
 
 def sniff_dialect(text: str, *, csv_suffix: bool) -> Dialect:
     """The delimiter of the first 60 lines and the decimal mark of the first 200."""
-    lines = list(itertools.islice((ln for ln in io.StringIO(text) if ln.strip() and not ln.lstrip().startswith("#")),
-                                  202))
+    lines = list(itertools.islice((ln for ln in io.StringIO(text, newline=None)
+                                   if ln.strip() and not ln.lstrip().startswith("#")), 202))
     if not lines:
         return Dialect("," if csv_suffix else None)
     hint = _SEP_LINE.match(lines[0])
@@ -102,14 +103,28 @@ def sniff_dialect(text: str, *, csv_suffix: bool) -> Dialect:
     return Dialect(best, decimal)
 
 
-def split_rows(text: str, dialect: Dialect) -> list[list[str]]:
-    """Rows of cells, blank lines dropped (and ``#`` comment lines of whitespace files)."""
+def split_rows(text: str, dialect: Dialect, path: str = "") -> list[list[str]]:
+    """Rows of cells, blank lines dropped (and ``#`` comment lines of whitespace files).
+
+    LF, CR LF and a lone CR all end a line (files pasted together from different systems).
+    """
     if dialect.delimiter is None:
         return [ln.split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    head, _, rest = text.lstrip("\r\n").partition("\n")
-    if _SEP_LINE.match(head):
-        text = rest
-    return [row for row in csv.reader(io.StringIO(text), delimiter=dialect.delimiter) if any(c.strip() for c in row)]
+    stripped, skipped = text.lstrip("\r\n"), 0
+    head, _, rest = stripped.partition("\n")
+    if _SEP_LINE.match(head):                             # Excel's "sep=;" line: lines are counted from the file's top
+        text, skipped = rest, text[: len(text) - len(stripped)].count("\n") + 1
+    reader = csv.reader(io.StringIO(text, newline=None), delimiter=dialect.delimiter, strict=True)
+    rows, line = [], 1
+    try:
+        for row in reader:                               # a quoted cell may hold line breaks (a remark column)
+            if any(c.strip() for c in row):
+                rows.append(row)
+            line = reader.line_num + 1
+    except csv.Error as exc:                             # a quote never closed, or text after a closing quote
+        raise DataFileError(f"{path}: line {line + skipped}: not readable as {dialect.describe()} text ({exc}: "
+                            "a quote mark not closed?)") from None
+    return rows
 
 
 def _normalise_number(cell: str, decimal: str) -> str:

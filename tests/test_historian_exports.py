@@ -243,6 +243,8 @@ REASONS = {
                                  "goes back at data row 201 (2024-10-27T00:33:10Z -> 2024-10-26T23:33:20Z); expected "
                                  "increasing time stamps (a local clock without offset at a daylight-saving change? name its "
                                  "zone with --time-zone)"),
+    "quote-not-closed": (_one_loop(ISO, PV[:9] + ['"' + PV[9]] + PV[10:]),
+                         "line 11: not readable as ','-separated text (unexpected end of data: a quote mark not closed?)"),
     "workbook": (b"PK\x03\x04\x14\x00\x06\x00", "a spreadsheet workbook is not read; save the sheet as CSV"),
     "binary": (b"\x00\x01\xfa\xfb" * 64, "not a text file (NUL bytes"),
 }
@@ -258,6 +260,17 @@ def test_a_file_that_cannot_be_read_exits_2_with_one_sentence(tmp_path, capsys, 
     out = capsys.readouterr()
     assert rc == 2 and out.out == ""
     assert len(out.err.strip().splitlines()) == 1 and reason in out.err, out.err
+
+
+def test_mixed_line_ends_read_as_the_same_rows(tmp_path):
+    from replay.tabular import read_table
+    text = _one_loop(ISO, PV)
+    lines = text.split("\n")
+    mixed = "\r\n".join(lines[:100]) + "\r\n" + "\r".join(lines[100:103]) + "\r" + "\n".join(lines[103:])
+    (tmp_path / "lf.csv").write_text(text)
+    (tmp_path / "mixed.csv").write_bytes(mixed.encode())
+    a, b = read_table(tmp_path / "lf.csv"), read_table(tmp_path / "mixed.csv")
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.column("FIC101.PV"), b.column("FIC101.PV"))
 
 
 def test_time_going_back_other_than_an_hour_gets_no_daylight_saving_hint(tmp_path, capsys):
