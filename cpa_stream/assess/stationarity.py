@@ -197,9 +197,15 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     dead = frozen_reason(x)
     if dead:                         # statsmodels raises "x is constant" (or worse) on these
         raise ConstantDataError(f"y: {dead}")
+    # both tests (regression "c") are invariant to y -> a + b·y; standardising keeps their designs well
+    # conditioned on a level far from zero (a totaliser at 1e9 with unit noise read as a unit root)
+    x = (x - x.mean()) / x.std()
     lag = adf_aic_lag(x, maxlag)
     if lag is None:                  # a collinear design: statsmodels' own search (pseudo-inverse fits)
-        adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag="AIC", result_object=False)
+        with warnings.catch_warnings():  # its rank-deficiency warning per lag says what lag None already says
+            warnings.simplefilter("ignore")
+            adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=maxlag, regression="c", autolag="AIC",
+                                                     result_object=False)
     else:
         adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=lag, regression="c", autolag=None, result_object=False)
     if adf_p < alpha:

@@ -125,7 +125,9 @@ def _signal_checks(y: np.ndarray, name: str, p: dict) -> list[Finding]:
                         f"dead tag: every value below {FLOAT32_TINY:.2g} (max |{name}| = {np.max(ay):.2g})", float(np.max(ay)))]
     spread = float(np.ptp(y))
     if spread <= p["frozen_rtol"] * float(np.median(ay)):
-        return [Finding("frozen", "error", f"constant signal (dead tag?): all {n} samples equal {y[0]:.6g}"
+        same = (f"all {n} samples equal {y[0]:.6g}" if spread == 0 else
+                f"all {n} samples within {spread:.2g} of {y[0]:.6g}, a relative spread below {p['frozen_rtol']:g}")
+        return [Finding("frozen", "error", f"constant signal (dead tag?): {same}"
                         + ("" if name == "y" else f" ({name})"), float(y[0]))]
     held = float(np.mean(np.diff(y) == 0))
     if held >= p["frozen_hold_share"]:

@@ -260,7 +260,9 @@ def _windowless(cfg: PipelineConfig, series: dict, results: list, losses: list[s
         key = u.signals.get("y") if u.kind == "loop" else next(iter(u.signals.values()))
         if key in series:
             n = len(series[key][0])
-            losses.append(f"{u.name}: no window: the window ({u.window} samples) is longer than the data ({n} samples)")
+            losses.append(f"{u.name}: no window: the window ({u.window} samples) is longer than the data ({n} samples)"
+                          if n < u.window else f"{u.name}: no window result: every assessment failed (the errors "
+                          "above)")
     return with_windows
 
 

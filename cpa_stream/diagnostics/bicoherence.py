@@ -76,6 +76,9 @@ def bicoherence(x, *, nfft: int = 128, overlap: float = 0.5) -> Bicoherence:
         raise InsufficientDataError(f"x: {x.size} samples, the bicoherence needs at least {nfft + step} "
                                     f"(two segments of nfft = {nfft})")
     x = signal.detrend(x)
+    scale = float(np.max(np.abs(x)))
+    if scale > 0:                                        # bic² is scale-free; fourth powers of 1e80 overflow
+        x = x / scale
     starts = np.arange(0, x.size - nfft + 1, step)
     seg = x[starts[:, None] + np.arange(nfft)]
     seg = signal.detrend(seg, axis=1, type="constant") * np.hanning(nfft)

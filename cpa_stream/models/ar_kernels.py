@@ -35,8 +35,8 @@ def _raise_singular(rows: np.ndarray, p: int):
     raise ConstantDataError(
         f"y: the lagged Gram matrix of {rows.size} series (rows {rows[:5].tolist()}) is singular or nearly so "
         f"(a lag equals a combination of the others to within {SINGULAR_TOL:g} of its energy): the series "
-        f"follow an exact recursion of order < {p} (e.g. a pure sinusoid) or are integrated; "
-        f"use difference=d or a lower order"
+        f"follow an exact recursion of order < {p} (e.g. a noise-free sinusoid: no innovations to assess) or are "
+        f"integrated; use difference=d or a lower order (differencing models the changes of a signal, not the signal)"
     )
 
 

@@ -188,7 +188,12 @@ def run_window(job: WindowJob, assess: Assess) -> WindowResult:
         return WindowResult(**base, complete=True, service_factor=service, flags=(f"not assessed: {validity.reason}",),
                             diagnosis=_diagnosis(unit, snap, validity, None))
     y, assessed_on, flags = _assessed_signal(unit, snap)
-    stat = check_stationarity(y) if unit.stationarity == "adf_kpss" else None
+    try:
+        stat = check_stationarity(y) if unit.stationarity == "adf_kpss" else None
+    except CpaError as exc:  # e.g. a noise-free sinusoid: the test's AR fits are singular, and so would the index's be
+        return WindowResult(**base, complete=True, service_factor=service, flags=tuple(flags),
+                            error=f"{type(exc).__name__}: {exc}", assessed_on=assessed_on,
+                            diagnosis=_diagnosis(unit, snap, validity, None))
     if stat is not None and not stat.stationary:
         flags.append(f"non-stationary window (ADF p={stat.adf_pvalue:.3g}, KPSS p={stat.kpss_pvalue:.3g}: "
                      f"{stat.verdict})")
