@@ -72,3 +72,27 @@ def test_the_index_and_the_stationarity_verdict_do_not_depend_on_units_or_level(
     for a, b in zip(ref, got):
         assert b["harris"]["xi"] == pytest.approx(a["harris"]["xi"], rel=1e-6)
         assert b["stationary"] == a["stationary"] and b["flags"] == a["flags"]
+
+
+@pytest.mark.parametrize("assess_on", ["auto", "error"])
+def test_a_gappy_set_point_is_assessed_on_the_pv_with_the_reason_or_refused_when_the_error_is_asked_for(
+        tmp_path, capsys, assess_on):
+    y = _ar()
+    r = np.where(np.arange(N) % 97 == 0, np.nan, 0.0)      # the SP tag drops a sample now and then
+    path = tmp_path / "sp.csv"
+    path.write_text("t,y,r\n" + "".join(f"{i},{float(a)!r},{float(b)!r}\n" for i, (a, b) in enumerate(zip(y, r))))
+    (tmp_path / "loops.toml").write_text(
+        f'[defaults]\nwindow = 300\nreps = 40\nassess_on = "{assess_on}"\n'
+        '[[loop]]\nname = "FIC1"\nts_s = 1.0\ndelay_samples = 3\ny = "y"\nr = "r"\n')
+    out = tmp_path / "o.json"
+    rc = main(["assess", str(path), "--config", str(tmp_path / "loops.toml"), "--json", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    windows = json.loads(out.read_text())["loops"][0]["windows"]
+    assert rc == 3 and "non-finite rows (r " in err, err             # the lost SP samples are counted
+    for w in windows:
+        if assess_on == "auto":
+            assert w["assessed_on"] == "pv" and w["harris"]["xi"] > 1
+            assert any(f.startswith("set-point r missing in") and f.endswith("assessed on the PV") for f in w["flags"])
+            assert w["diagnosis"]["primary"]
+        else:
+            assert w["harris"] is None and w["flags"][-1].startswith("not assessed: set-point r missing in")

@@ -133,10 +133,17 @@ def _setpoint_moves(r: np.ndarray) -> int:
     return int(np.count_nonzero(np.abs(np.diff(r)) > 1e-9 * scale))
 
 
-def _assessed_signal(unit: LoopConfig, snap: WindowSnapshot) -> tuple[np.ndarray, str, list[str]]:
-    """The series the indices are computed on, its name and the flags it raises (docs/methods.md#set-point-and-mode)."""
+def _assessed_signal(unit: LoopConfig, snap: WindowSnapshot) -> tuple[np.ndarray | None, str, list[str]]:
+    """The series the indices are computed on (None: refused, the flag says why), its name and the flags it raises
+    (docs/methods.md#set-point-and-mode)."""
     y, r = snap.values["y"], snap.values.get("r")
     flags: list[str] = []
+    if r is not None and not np.isfinite(r).all():       # the error r − y cannot be formed there
+        missing = f"set-point r missing in {int((~np.isfinite(r)).sum())} of {r.size} samples"
+        if unit.assess_on == "error":
+            return None, "error", [f"not assessed: {missing} (assess_on = 'error')"]
+        flags.append(f"{missing}: assessed on the PV")
+        r = None
     if r is not None:
         moves = _setpoint_moves(r)
         if moves:
@@ -157,8 +164,10 @@ def _diagnosis(unit: LoopConfig, snap: WindowSnapshot, validity, assessment) -> 
         xi = float(assessment.harris["xi"].value)
         tau = float(assessment.settling_time.value)
         tau_s = tau * unit.ts_s if np.isfinite(tau) else None
+    sp = snap.values.get("r")
+    sp = sp if sp is None or np.isfinite(sp).all() else None      # a gappy set-point: judged on the PV, as ξ is
     try:
-        return diagnose_window(snap.values["y"], op=snap.values.get("u"), sp=snap.values.get("r"), name=unit.name,
+        return diagnose_window(snap.values["y"], op=snap.values.get("u"), sp=sp, name=unit.name,
                                ts_s=unit.ts_s, delay_samples=unit.delay_samples, xi=xi, settling_time_s=tau_s,
                                settling_limit_s=SETTLING_REJECT_SAMPLES * unit.ts_s, op_limits=unit.op_limits,
                                validity=validity, judge_stiction=not {"ud", "rd"} & set(unit.signals)).to_dict()
@@ -188,6 +197,9 @@ def run_window(job: WindowJob, assess: Assess) -> WindowResult:
         return WindowResult(**base, complete=True, service_factor=service, flags=(f"not assessed: {validity.reason}",),
                             diagnosis=_diagnosis(unit, snap, validity, None))
     y, assessed_on, flags = _assessed_signal(unit, snap)
+    if y is None:
+        return WindowResult(**base, complete=True, service_factor=service, flags=tuple(flags),
+                            assessed_on=assessed_on, diagnosis=_diagnosis(unit, snap, validity, None))
     try:
         stat = check_stationarity(y) if unit.stationarity == "adf_kpss" else None
     except CpaError as exc:  # e.g. a noise-free sinusoid: the test's AR fits are singular, and so would the index's be
