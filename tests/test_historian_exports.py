@@ -366,6 +366,26 @@ def test_ts_that_contradicts_a_timestamp_column_names_it(tmp_path, capsys):
     assert "--ts 1 s conflicts with the 'Timestamp' column" in capsys.readouterr().err
 
 
+def test_a_loop_ts_s_that_is_not_the_files_spacing_is_refused_naming_both(tmp_path, capsys, clean):
+    _, _, cfg = clean                                           # ts_s = 10 s for every loop
+    path = tmp_path / "x.csv"
+    path.write_text(_one_loop([f"2024-10-27T00:{i // 60:02d}:{i % 60:02d}Z" for i in range(N // 2)], PV))   # 1 s
+    assert main(["assess", str(path), "--config", str(cfg), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "loop 'FIC101': ts_s = 10 s, but its PV 'FIC101.PV'" in err and "sampled every 1 s" in err, err
+
+
+def test_a_file_without_time_takes_the_loops_ts_s_for_its_rows(tmp_path, capsys):
+    cfg = tmp_path / "loops.toml"
+    cfg.write_text(LOOP_FILE + f'[[loop]]\nname = "FIC101"\nts_s = {TS}\ndelay_samples = 3\ny = "FIC101.PV"\n')
+    path = tmp_path / "rows.csv"
+    path.write_text("FIC101.PV\n" + "".join(f"{p}\n" for p in PV))
+    out = tmp_path / "o.json"
+    assert main(["assess", str(path), "--config", str(cfg), "--json", str(out), "--quiet"]) in (0, 3)
+    w = next(lp for lp in json.loads(out.read_text())["loops"] if lp["loop"] == "FIC101")["windows"][0]
+    assert w["end_s"] - w["start_s"] == 360 * TS and w["harris"] is not None, w["flags"]   # rows 10 s apart, not 1 s
+
+
 def test_info_on_an_export_lists_its_columns_and_what_was_lost(tmp_path, capsys):
     path = tmp_path / "pi.csv"
     _, words, write = EXPORTS["pi-vision-iso-z"]

@@ -96,3 +96,18 @@ def test_a_gappy_set_point_is_assessed_on_the_pv_with_the_reason_or_refused_when
             assert w["diagnosis"]["primary"]
         else:
             assert w["harris"] is None and w["flags"][-1].startswith("not assessed: set-point r missing in")
+
+
+def test_a_window_with_mode_samples_missing_says_the_mode_is_unknown_not_manual(tmp_path, capsys):
+    y = _ar()
+    mode = np.where((np.arange(N) >= 310) & (np.arange(N) < 320), np.nan, 1.0)   # the MODE tag drops 10 samples
+    mode[650:660] = 0.0                                                        # and a real manual spell
+    path = tmp_path / "m.csv"
+    path.write_text("t,y,mode\n" + "".join(f"{i},{float(a)!r},{float(b)!r}\n" for i, (a, b) in enumerate(zip(y, mode))))
+    out = tmp_path / "o.json"
+    assert main(["assess", str(path), "--column", "y", "--mode-column", "mode", "--delay", "3", "--reps", "40",
+                 "--window", "300", "--json", str(out), "--quiet"]) == 3
+    capsys.readouterr()
+    flags = [w["flags"] for w in json.loads(out.read_text())["loops"][0]["windows"]]
+    assert flags[1] == ["not assessed: mode unknown (no valid mode sample) for 10 of 300 samples (service factor 97%)"]
+    assert flags[2] == ["not assessed: loop not in automatic/cascade for 10 of 300 samples (service factor 97%)"]

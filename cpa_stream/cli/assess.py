@@ -165,7 +165,7 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
         for note in table.notes():
             print(f"cpa-stream assess: warning: {note}", file=sys.stderr)
     else:
-        t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or 1.0)
+        t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or _rows_ts(args, path))
     if args.config:
         cfg_topics = {tp for u in load_config(args.config).units for tp in u.signals.values()}
         for topic in sorted(cfg_topics & set(table.text_columns)):
@@ -181,6 +181,17 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
         series[key], roles[signal] = (t, table.column(key)[rows]), key
     _report_read(table, set(roles.values()), losses)
     return args.loop or name, series, roles
+
+
+def _rows_ts(args, path: str) -> float:
+    """The time between rows of a file without a time column: the loops' one ``ts_s`` (1 s without a config)."""
+    if not args.config:
+        return 1.0
+    steps = sorted({u.ts_s for u in load_config(args.config).units})
+    if len(steps) > 1:
+        raise ConfigError(f"{path} has no time column and the loops of {args.config} have different ts_s "
+                          f"({', '.join(f'{x:g}' for x in steps)} s): give the row spacing with --ts")
+    return steps[0] if steps else 1.0
 
 
 def _report_read(table, used: set[str], losses: list[str]) -> None:
@@ -209,6 +220,18 @@ def _check_ts_against_t(ts: float | None, t: np.ndarray, path: str, column: str 
     if not np.isclose(ts, spacing, rtol=1e-6, atol=0.0):
         raise ConfigError(f"--ts {ts:g} s conflicts with the {column!r} column of {path} (spacing {spacing:g} s): "
                           f"the {column!r} column is the time base; drop --ts")
+
+
+def _check_config_ts(cfg: PipelineConfig, series: dict, path: str) -> None:
+    """A loop whose ``ts_s`` is not its PV's sample spacing would see gaps between every sample (or collisions)."""
+    for unit in cfg.loops:
+        t = series.get(unit.signals.get("y"), (None,))[0]
+        if t is None or len(t) < 3:
+            continue
+        spacing = _spacing(np.asarray(t, float))
+        if spacing > 0 and not np.isclose(spacing, unit.ts_s, rtol=0.01, atol=0.0):
+            raise ConfigError(f"loop {unit.name!r}: ts_s = {unit.ts_s:g} s, but its PV {unit.signals['y']!r} in "
+                              f"{path} is sampled every {spacing:g} s (median spacing): set ts_s = {spacing:g}")
 
 
 def _single_loop_config(loop: str, roles: dict[str, str], t: np.ndarray, args, n: int) -> PipelineConfig:
@@ -261,8 +284,7 @@ def _windowless(cfg: PipelineConfig, series: dict, results: list, losses: list[s
         if key in series:
             n = len(series[key][0])
             losses.append(f"{u.name}: no window: the window ({u.window} samples) is longer than the data ({n} samples)"
-                          if n < u.window else f"{u.name}: no window result: every assessment failed (the errors "
-                          "above)")
+                          if n < u.window else f"{u.name}: no window result (the events above say why)")
     return with_windows
 
 
@@ -284,6 +306,7 @@ def run(args: argparse.Namespace) -> int:
     loop, series, roles = _read_series(args, losses)
     if args.config:
         cfg = _file_config(args)
+        _check_config_ts(cfg, series, args.file)
         losses += topic_losses(cfg, series, args.file)
     else:
         t, v = series[roles["y"]]

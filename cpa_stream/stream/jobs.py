@@ -123,8 +123,11 @@ def _mode_gate(unit: LoopConfig, snap: WindowSnapshot) -> tuple[float | None, st
     share = float(controlling.mean())
     if controlling.all():
         return share, None
-    return share, (f"not assessed: loop not in automatic/cascade for {int((~controlling).sum())} of {mode.size} "
-                   f"samples (service factor {share:.0%})")
+    unknown = int((~np.isfinite(mode)).sum())           # a gap or bad sample of the mode tag: not known to control
+    other = int((~controlling).sum()) - unknown
+    parts = ([f"loop not in automatic/cascade for {other}"] if other else []) + (
+        [f"mode unknown (no valid mode sample) for {unknown}"] if unknown else [])
+    return share, f"not assessed: {' and '.join(parts)} of {mode.size} samples (service factor {share:.0%})"
 
 
 def _setpoint_moves(r: np.ndarray) -> int:
