@@ -97,6 +97,19 @@ def test_controller_specs_build_simulator_controllers():
      r"controller: kind 'imc' needs lambda_s"),
     (BASE.replace('kind = "dmc"\nprediction_horizon = 50\ncontrol_horizon = 3\nmove_suppression = 1.01', 'kind = "pi"\nkc = [1.0]'),
      r"controller: kind 'pi' needs kc and ti_s"),
+    # found by a fuzz of the model file (each was an internal error, or ran the machine out of memory)
+    (BASE.replace("gain = 4.05", "gain = 0"), r"model\[0\].gain: expected one non-zero number"),
+    (BASE.replace("gain = 4.05", "gain = []"), r"model\[0\].gain: expected one non-zero number"),
+    (BASE.replace("dead_time_s = 27.0", "dead_time_s = 1e9"), r"model\[0\].dead_time_s: 1e\+09 s is 1e\+08 samples"),
+    (BASE.replace('kind = "dmc"', "kind = []"), r"controller.kind: expected one of"),
+    (BASE.replace("move_suppression = 1.01", "move_suppression = -1"), r"controller.move_suppression .*positive"),
+    (BASE.replace("prediction_horizon = 50", "prediction_horizon = 1e9"), r"controller.prediction_horizon: expected a whole"),
+    (BASE.replace('kind = "dmc"\nprediction_horizon = 50\ncontrol_horizon = 3\nmove_suppression = 1.01',
+                  'kind = "imc"\nlambda_s = [6.0]'), r"controller.lambda_s: expected one number"),
+    (BASE.replace('kind = "dmc"\nprediction_horizon = 50\ncontrol_horizon = 3\nmove_suppression = 1.01',
+                  'kind = "imc"\nlambda_s = "x"'), r"controller.lambda_s .*expected a number"),
+    (BASE.replace('kind = "dmc"\nprediction_horizon = 50\ncontrol_horizon = 3\nmove_suppression = 1.01',
+                  'kind = "pi"\nkc = [1.0]\nti_s = [0.0]'), r"controller.ti_s .*positive"),
 ], ids=lambda x: x[:0] or None)
 def test_malformed_files_are_errors_that_name_the_key(text, match):
     with pytest.raises(ConfigError, match=match):

@@ -167,6 +167,8 @@ def test_cli_simulate_siso_topics_and_bad_input(tmp_path, capsys):
     assert "unknown parameter(s) ['lambda_s']" in capsys.readouterr().err
     assert main(["simulate", "no-such", "--duration", "20", "--json", "-"]) == 2
     assert "unknown scenario 'no-such'" in capsys.readouterr().err
+    assert main(["simulate", "harris-example", "--duration", "1e12", "--json", "-"]) == 2    # not 8 TB of memory
+    assert "--duration 1e+12 s at ts_s = 1 s is 1e+12 samples per signal; at most 100_000_000" in capsys.readouterr().err
 
 
 def _free_port() -> int:

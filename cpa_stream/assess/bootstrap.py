@@ -293,6 +293,8 @@ def _burn_for_radius(radius: float, ma_size: int) -> int:
     """Samples until a root of modulus ``radius`` has decayed by 1e-10 (≥ 200, ≤ 10 000)."""
     if radius <= 0.0:
         return _BURN_IN_MIN + ma_size
+    if radius >= 1.0:                                    # never decays: the longest burn-in
+        return _BURN_IN_MAX
     need = math.ceil(math.log(1e-10) / math.log(radius)) + ma_size
     return int(min(max(_BURN_IN_MIN, need), _BURN_IN_MAX))
 

@@ -150,9 +150,17 @@ def _model_scenario(args):
     return Scenario(name, f"model file {args.model}, plant {args.plant or args.model}", loop, (), params)
 
 
+#: Samples one simulation may produce per signal (800 MB of float64): a larger --duration / ts_s is a unit slip.
+MAX_SIM_SAMPLES = 100_000_000
+
+
 def run(args: argparse.Namespace) -> int:
     _check(args)
     sc = _model_scenario(args) if args.model else get_scenario(args.scenario, mismatch=args.mismatch, **parse_params(args.param))
+    if args.duration / sc.ts_s > MAX_SIM_SAMPLES:
+        raise InvalidParameterError(f"--duration {args.duration:g} s at ts_s = {sc.ts_s:g} s is "
+                                    f"{args.duration / sc.ts_s:.3g} samples per signal; at most "
+                                    f"{MAX_SIM_SAMPLES:_}")
     res = sc.simulate(duration_s=args.duration, seed=args.seed, hold=args.hold)
     res_t = res.t_s + args.t0
     tagged = topics_for(res, args.prefix, args.area or sc.name, args.loop or sc.name)

@@ -56,6 +56,9 @@ __all__ = ["ElementSpec", "ControllerSpec", "ProcessModel", "load_model", "loads
 
 TOP_KEYS = {"ts_s", "outputs", "inputs", "model", "controller"}
 ELEMENT_KEYS = {"output", "input", "gain", "tau_s", "lead_s", "dead_time_s", "num", "den", "theta_fir"}
+#: A dead time longer than this many samples is a unit slip (ms for s), not a process: each sample is a state.
+MAX_DEAD_SAMPLES = 100_000
+
 CONTROLLER_KEYS = {
     "dmc": {"kind", "prediction_horizon", "control_horizon", "move_suppression"},
     "imc": {"kind", "lambda_s"},
@@ -214,7 +217,11 @@ def _element(entry: dict, k: int, outputs, inputs) -> tuple[tuple[int, int], Ele
     if ("gain" in entry) == ("num" in entry or "den" in entry):
         raise ConfigError(f"{where}: give either gain (+ tau_s, lead_s) or num + den, got keys {sorted(entry)}")
     if "gain" in entry:
-        spec = ElementSpec(gain=_floats(entry["gain"], f"{where}.gain")[0],
+        gain = _floats(entry["gain"], f"{where}.gain")
+        if len(gain) != 1 or gain[0] == 0:
+            raise ConfigError(f"{where}.gain: expected one non-zero number (leave out the entry of a zero G_ij), "
+                              f"got {entry['gain']!r}")
+        spec = ElementSpec(gain=gain[0],
                            tau_s=_floats(entry.get("tau_s", []), f"{where}.tau_s", positive=True),
                            lead_s=_floats(entry.get("lead_s", []), f"{where}.lead_s"), dead_time_s=dead[0], theta_fir=fir)
     else:
@@ -232,7 +239,7 @@ def _element(entry: dict, k: int, outputs, inputs) -> tuple[tuple[int, int], Ele
 def _controller(doc) -> ControllerSpec | None:
     if doc is None:
         return None
-    if not isinstance(doc, dict) or doc.get("kind") not in CONTROLLER_KEYS:
+    if not isinstance(doc, dict) or not isinstance(doc.get("kind"), str) or doc["kind"] not in CONTROLLER_KEYS:
         raise ConfigError(f"controller.kind: expected one of {sorted(CONTROLLER_KEYS)}, got {getattr(doc, 'get', lambda k: doc)('kind')!r}")
     allowed = CONTROLLER_KEYS[doc["kind"]]
     unknown = sorted(set(doc) - allowed)
@@ -242,6 +249,19 @@ def _controller(doc) -> ControllerSpec | None:
         raise ConfigError("controller: kind 'imc' needs lambda_s (the IMC filter time constant, s)")
     if doc["kind"] == "pi" and not {"kc", "ti_s"} <= set(doc):
         raise ConfigError("controller: kind 'pi' needs kc and ti_s (one per loop)")
+    positive = {"lambda_s": "the IMC filter time constant, s", "ti_s": "integral time per loop, s",
+                "move_suppression": "DMC move suppression"}
+    for key, what in positive.items():
+        if key in doc and not _floats(doc[key], f"controller.{key} ({what})", positive=True):
+            raise ConfigError(f"controller.{key}: expected a number or a non-empty list, got {doc[key]!r}")
+    if "kc" in doc:
+        _floats(doc["kc"], "controller.kc (gain per loop)")
+    for key in ("prediction_horizon", "control_horizon"):
+        val = doc.get(key)
+        if val is not None and not (isinstance(val, int) and not isinstance(val, bool) and 1 <= val <= 10_000):
+            raise ConfigError(f"controller.{key}: expected a whole number of samples in 1..10000, got {val!r}")
+    if doc["kind"] == "imc" and isinstance(doc["lambda_s"], list):
+        raise ConfigError(f"controller.lambda_s: expected one number (s), got {doc['lambda_s']!r}")
     return ControllerSpec(doc["kind"], tuple((k, v) for k, v in sorted(doc.items()) if k != "kind"))
 
 
@@ -263,6 +283,9 @@ def loads_model(text: str, *, source: str = "<string>") -> ProcessModel:
         ij, spec = _element(entry, k, outputs, inputs)
         if ij in elements:
             raise ConfigError(f"model[{k}]: a second entry for {outputs[ij[0]]}/{inputs[ij[1]]}")
+        if spec.dead_time_s / ts > MAX_DEAD_SAMPLES:
+            raise ConfigError(f"model[{k}].dead_time_s: {spec.dead_time_s:g} s is {spec.dead_time_s / ts:.3g} samples "
+                              f"of ts_s = {ts:g} s; at most {MAX_DEAD_SAMPLES:_} samples (check the units: seconds)")
         elements[ij] = spec
     return ProcessModel(float(ts), outputs, inputs, elements, _controller(doc.get("controller")))
 

@@ -274,6 +274,8 @@ def _auto_burn_in(radius: float) -> int:
     """Samples for the slowest closed-loop mode to decay to 1e-10 (50 ≤ … ≤ 20 000)."""
     if radius <= 0:
         return 50
+    if radius >= 1.0:                                    # a mode on the unit circle (an integrator) never decays
+        return 20_000
     return int(min(max(math.ceil(math.log(1e-10) / math.log(radius)), 50), 20_000))
 
 

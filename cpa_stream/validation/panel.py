@@ -157,6 +157,8 @@ def panel_burn_in(loop: PanelLoop) -> int:
     radius = float(np.abs(poles).max()) if poles.size else 0.0
     if radius <= 0.0:
         return _BURN_MIN
+    if radius >= 1.0:                                    # never decays: the longest burn-in
+        return _BURN_MAX
     need = math.ceil(math.log(1e-10) / math.log(radius)) + len(loop.ma)
     return int(min(max(_BURN_MIN, need), _BURN_MAX))
 
