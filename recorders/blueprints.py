@@ -54,6 +54,7 @@ __all__ = [
     "make_blueprint", "loop_tab", "loop_tabs", "summary_tab", "mismatch_tab", "validation_tab",
     "log_summary", "log_xcorr_envelope", "bars", "rank_loops", "ranking_markdown", "LoopRankResult", "has_dither",
     "PALETTE", "CYCLE", "SIGNAL_NAMES", "SUMMARY", "VERDICT_COLOURS", "LAYOUT", "MAX_LOOP_TABS", "opens_on_overview",
+    "TREND_LOOPS",
 ]
 
 #: one colour per meaning, the same in every view (tab10: readable on the light and the dark theme)
@@ -84,6 +85,8 @@ SUMMARY = {"ranking": "summary/ranking", "xi_ranked": "summary/xi_ranked",
            "above_alarm": "summary/loops_above_alarm", "assessed": "summary/loops_assessed", "areas": "summary/areas"}
 #: loop tabs a recording carries at most; a recording of more loops that knows its plant areas opens on the overview
 MAX_LOOP_TABS = 50
+#: loops whose ξ the plant summary draws over time (the first of the recording's loops)
+TREND_LOOPS = 20
 #: bar colour of a loop in the ranked bars, by its verdict (``cpa_stream.assess.verdict``)
 VERDICT_COLOURS: dict[str, tuple[int, int, int]] = {
     "poor": PALETTE["alarm"], "marginal": (255, 127, 14), "slow": PALETTE["settling"], "ok": PALETTE["eta"]}
@@ -206,7 +209,7 @@ def loop_tabs(loops: Sequence[str], *, alarm_xi: float | None = None, band_metho
 
 
 # --------------------------------------------------------------------------- plant summary
-def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = 20,
+def summary_tab(loops: Sequence[str], *, alarm_xi: float | None = None, max_series: int = TREND_LOOPS,
                 areas: bool = False) -> rrb.Horizontal:
     """The plant overview: the ranking table (worst ξ first), ranked bars by loop name, and counts over time;
     with ``areas`` the per-area table (``summary/areas``) under the ranking."""

@@ -41,7 +41,9 @@ from cpa_stream.assess.verdict import BAND_METHOD
 from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
-from recorders.blueprints import LAYOUT, MAX_LOOP_TABS, log_summary, log_xcorr_envelope, opens_on_overview
+from recorders.area_records import area_of_loops, log_area_window
+from recorders.areas import NO_AREA
+from recorders.blueprints import LAYOUT, MAX_LOOP_TABS, TREND_LOOPS, log_summary, log_xcorr_envelope, opens_on_overview
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
 from recorders.timelines import set_times, time_columns
 
@@ -120,16 +122,18 @@ def open_loop_sink(target: RecordingTarget, application_id: str, loops: Sequence
     opens the recording on the worst loop's tab. ``areas`` (``{area: loops}``,
     :func:`recorders.areas.plant_areas`): a recording of more than
     :data:`~recorders.blueprints.MAX_LOOP_TABS` loops then opens on the plant overview with a
-    per-area table, its blueprint sent as the default only (never re-sent active), and
-    ``cpa-stream area`` writes one area's recording. A file of more loops than that is
-    written without a footer (see :func:`open_recording`).
+    per-area table, its blueprint sent as the default only (never re-sent active), its window
+    records go to one entity per area (:mod:`recorders.area_records`), and ``cpa-stream area``
+    writes one area's recording. A file of more loops than that *without* areas keeps an entity
+    set per loop and is written without a footer (see :func:`open_recording`).
     """
     layout = {"loops": list(loops), "alarm_xi": alarm_xi,
               "signals": None if signals is None else {k: sorted(v) for k, v in signals.items()}}
     if areas is not None:
         layout["areas"] = {a: list(lps) for a, lps in areas.items()}
     rec = open_recording(target, application_id, recording_id=recording_id, blueprint=make_blueprint(**layout),
-                         default_save=default_save, write_footer=len(layout["loops"]) <= MAX_LOOP_TABS)
+                         default_save=default_save,
+                         write_footer=len(layout["loops"]) <= MAX_LOOP_TABS or opens_on_overview(layout["loops"], areas))
     rec.log(LAYOUT, rr.TextDocument(json.dumps(layout), media_type="application/json"), static=True)
     return RerunSink(rec, alarm_xi=alarm_xi, layout=layout, destination=describe_target(target, default_save))
 
@@ -263,6 +267,9 @@ class RerunSink:
         self._overview = self.layout is not None and opens_on_overview(
             self.layout.get("loops", ()), self.layout.get("areas"), self.layout.get("max_loop_tabs", MAX_LOOP_TABS))
         self._styled: set[str] = set()
+        # the overview's records go one entity per area (recorders.area_records); ξ per loop only for its trend view
+        self._area_of = area_of_loops(self.layout["areas"]) if self._overview else {}
+        self._trend = set(list(self.layout.get("loops", ()))[:TREND_LOOPS]) if self._overview else set()
 
     # -- styling, once per entity --------------------------------------------------
     def _style(self, path: str, name: str, color, width: float = 2.0) -> None:
@@ -332,6 +339,8 @@ class RerunSink:
         """
         if not windows:
             return
+        if self._overview:
+            return self._log_area_windows(loop, windows, first_index, wall_times_ns, bulk=True)
         self._style_loop(loop)
         seq = np.arange(first_index, first_index + len(windows))
         self.window_now = max(self.window_now if self.window_now is not None else -1, int(seq[-1]))
@@ -366,6 +375,9 @@ class RerunSink:
 
     def log_window(self, loop: str, window: Mapping[str, Any], index: int, *, wall_time_ns: int | None = None) -> None:
         """Log one live window result (``log``), its flags as events at the window's end."""
+        if self._overview:
+            return self._log_area_windows(loop, [window], index, None if wall_time_ns is None else [wall_time_ns],
+                                          bulk=False)
         self._style_loop(loop)
         end_s = _num(window.get("end_s"))
         self._seen(np.array([end_s]))
@@ -381,6 +393,31 @@ class RerunSink:
             rr.TextDocument(json.dumps(window, allow_nan=False), media_type="application/json"),
         )
         self.log_flags(loop, window, index, wall_time_ns=wall_time_ns)
+
+    def _log_area_windows(self, loop: str, windows: Sequence[Mapping[str, Any]], first_index: int,
+                          wall_times_ns: Sequence[int] | None, *, bulk: bool) -> None:
+        """A large plant's windows: each record a row of its area's records, ξ only for the trend loops."""
+        seq = np.arange(first_index, first_index + len(windows))
+        self.window_now = max(self.window_now if self.window_now is not None else -1, int(seq[-1]))
+        stamps = np.array([_num(w.get("end_s")) for w in windows])
+        self._seen(stamps)
+        wall = None if wall_times_ns is None else [int(x) for x in wall_times_ns]
+        area = self._area_of.get(loop, NO_AREA)
+        for k, w in enumerate(windows):
+            log_area_window(self.rec, area, loop, w, int(seq[k]),
+                            plant_time_s=float(stamps[k]) if math.isfinite(stamps[k]) else None,
+                            wall_time_ns=None if wall is None else wall[k])
+        if loop in self._trend:
+            xi = self._window_columns(windows)["harris/xi"]
+            if bulk:
+                self.rec.send_columns(f"loops/{loop}/harris/xi", indexes=time_columns(
+                    window=seq, plant_time_s=stamps, wall_time_ns=wall), columns=rr.Scalars.columns(scalars=xi))
+            else:
+                set_times(self.rec, window=int(seq[0]), plant_time_s=float(stamps[0]),
+                          wall_time_ns=None if wall is None else wall[0])
+                self.rec.log(f"loops/{loop}/harris/xi", rr.Scalars(xi))
+        for k, w in enumerate(windows):
+            self.log_flags(loop, w, int(seq[k]), wall_time_ns=None if wall is None else wall[k])
 
     def log_flags(self, loop: str, window: Mapping[str, Any], index: int, *, wall_time_ns: int | None = None,
                   skip: Sequence[str] = ()) -> int:
@@ -430,6 +467,10 @@ class RerunSink:
         logged, else 0), on the window and wall-clock timelines when given. Its own time columns,
         so it never takes a stale window index from an earlier call."""
         t = plant_time_s if plant_time_s is not None and math.isfinite(plant_time_s) else self.plant_now_s
+        if self._overview:   # a large plant's many flag lines: logged so the batcher packs them into few chunks
+            set_times(self.rec, window=window, plant_time_s=t or 0.0, wall_time_ns=wall_time_ns)
+            self.rec.log("events", rr.TextLog(text, level=LEVELS.get(level.lower(), "INFO")))
+            return
         self.rec.send_columns(
             "events",
             indexes=time_columns(window=None if window is None else [int(window)], plant_time_s=[t or 0.0],

@@ -3,7 +3,9 @@
 A recording of more loops than :data:`~recorders.blueprints.MAX_LOOP_TABS` that knows its plant
 areas opens on the plant overview (the ranking and the per-area table, no view per loop:
 docs/formats.md#large-plants). To look at one area's loops, :func:`write_area` copies that
-area's entities (``loops/<loop>/…`` of its loops, and ``events``) out of the recording store,
+area's entities (``loops/<loop>/…`` of its loops, and ``events``) out of the recording store, turns the
+area's window records (``areas/<area>/assessment``, :mod:`recorders.area_records`) back into each
+loop's own entities,
 ranks them again (``summary/…`` of the area alone) and gives the copy the area's layout as its
 *default* blueprint: the loop tabs worst first, opening on the worst loop's. The copy has its
 own application id (``<application id>-area-<area>``), so a blueprint the viewer kept for the whole
@@ -24,9 +26,11 @@ from pathlib import Path
 
 from cpa_stream.errors import ConfigError, DataFileError
 
+from recorders.area_records import AREAS, area_records_path
 from recorders.areas import area_markdown
 from recorders.blueprints import LAYOUT, log_summary, make_blueprint, rank_loops
-from replay.rrd import read_recording, windows_of
+from recorders.rerun_sink import RerunSink
+from replay.rrd import read_recording, record_rows, windows_of
 from replay.viewer_snapshot import RecordingLayout, recording_layout, tab_file_name
 
 __all__ = ["AREA_TABS", "AreaRecording", "write_area", "area_overview", "area_application_id", "plant_areas_of"]
@@ -96,9 +100,15 @@ def write_area(src: str | Path, area: str, dst: str | Path, *, layout: Recording
     loops = _pick(plant_areas_of(layout, src), area)
     reader = RrdReader(str(src))
     # the same (unescaped) loop names the sink logged under, so the filter parses them as the sink's paths were
-    keep = [f"+ /loops/{lp}/**" for lp in loops] + ["+ /events"]
+    keep = [f"+ /loops/{lp}/**" for lp in loops] + ["+ /events", f"+ /{area_records_path(area)}"]
     chunks = reader.stream(store=reader.recordings()[0]).filter(content=keep).to_chunks()
-    latest, last_w, last_t = _latest(windows_of(chunks))
+    mine = set(loops)
+    records = [r for c in chunks if str(c.entity_path).strip("/").startswith(f"{AREAS}/") for r in record_rows(c)
+               if r[0] in mine]
+    if records:      # a large plant's records (recorders.area_records): the area's loops get their own entities
+        chunks = [c for c in chunks if not str(c.entity_path).strip("/").startswith(f"{AREAS}/")
+                  and not str(c.entity_path).strip("/").endswith("/harris/xi")]
+    latest, last_w, last_t = _latest(windows_of(chunks) if not records else (r[:3] for r in records))
     latest = {lp: latest.get(lp) for lp in loops}
     ranked = rank_loops(latest, alarm_xi=layout.alarm_xi)
     order = [r.loop for r in ranked]
@@ -112,10 +122,29 @@ def write_area(src: str | Path, area: str, dst: str | Path, *, layout: Recording
     rec.save(str(dst), default_blueprint=blueprint)
     rec.log(LAYOUT, rr.TextDocument(json.dumps({**sub, "area": area}), media_type="application/json"), static=True)
     rec.send_chunks(chunks)
+    _log_loop_entities(rec, records, layout.alarm_xi)
     log_summary(rec, latest, alarm_xi=layout.alarm_xi, window=last_w, plant_time_s=last_t)
     rec.flush()
     rec.disconnect()
     return AreaRecording(Path(dst), area, tuple(order), worst, len(chunks), time.perf_counter() - t0)
+
+
+def _log_loop_entities(rec, records, alarm_xi: float | None) -> None:
+    """A large plant's records of the area as a small plant's sink writes them: each loop's ``loops/<loop>/…``
+    (one run of consecutive windows per ``log_windows``); their flags are in the copied ``events`` already."""
+    sink = RerunSink(rec, alarm_xi=alarm_xi, log_window_flags=False)
+    by_loop: dict[str, dict[int, tuple[dict, int | None]]] = {}
+    for loop, w, doc, wall in records:
+        by_loop.setdefault(loop, {})[w] = (doc, wall)      # a window stored twice: the later copy, as the viewer
+    for loop, rows in by_loop.items():
+        idx = sorted(rows)
+        runs = [[idx[0]]]
+        for w in idx[1:]:
+            (runs[-1].append(w) if w == runs[-1][-1] + 1 else runs.append([w]))
+        for run in runs:
+            walls = [rows[w][1] for w in run]
+            sink.log_windows(loop, [rows[w][0] for w in run], first_index=run[0],
+                             wall_times_ns=walls if all(x is not None for x in walls) else None)
 
 
 def area_overview(src: str | Path, *, layout: RecordingLayout | None = None) -> str:

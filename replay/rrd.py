@@ -1,7 +1,8 @@
 """Read cpa-stream recordings back through Rerun's own reader (``rerun.chunk.RrdReader``).
 
 The window records are the JSON documents the sink writes at
-``loops/<loop>/assessment`` (docs/formats.md#rerun-recording), ordered by the ``window`` timeline;
+``loops/<loop>/assessment`` (docs/formats.md#rerun-recording), or, in a large plant's recording, at
+``areas/<area>/assessment`` with a ``loop`` column (docs/formats.md#large-plants), ordered by the ``window`` timeline;
 the plotted scalars (``harris/xi`` …) are read too so a caller can check that
 what the viewer draws agrees with the records.
 """
@@ -19,7 +20,11 @@ import numpy as np
 
 from cpa_stream.errors import DataFileError
 
-__all__ = ["read_recording", "read_scalars", "merge_recordings", "union_recordings", "MergeResult", "windows_of"]
+from recorders.area_records import AREAS, LOOP_COLUMN
+from recorders.timelines import WALL_TIME
+
+__all__ = ["read_recording", "read_scalars", "merge_recordings", "union_recordings", "MergeResult", "windows_of",
+           "record_rows"]
 
 
 def _chunks(path: str):
@@ -46,20 +51,40 @@ def _iter_windows(path: str | Path) -> Iterator[tuple[str, int, dict]]:
     return windows_of(_chunks(str(path)))
 
 
+def _first(value):
+    return value[0] if isinstance(value, list) else value
+
+
+def record_rows(chunk) -> Iterator[tuple[str, int, dict, int | None]]:
+    """``(loop, window index, record, wall_time_ns or None)`` of one chunk of window records: a loop's own
+    ``loops/<loop>/assessment`` or a large plant's ``areas/<area>/assessment`` (its ``loop`` column names the
+    loop, :mod:`recorders.area_records`); nothing for any other chunk."""
+    parts = str(chunk.entity_path).strip("/").split("/")
+    own = len(parts) == 3 and parts[0] == "loops" and parts[2] == "assessment"
+    if not own and not (len(parts) >= 3 and parts[0] == AREAS and parts[-1] == "assessment"):
+        return
+    batch = chunk.to_record_batch()
+    texts, windows = _column(batch, "TextDocument:text"), _column(batch, "window")
+    loops = [parts[1]] * batch.num_rows if own else _named(batch, LOOP_COLUMN)
+    if texts is None or windows is None or loops is None:
+        return
+    walls = (batch.column(WALL_TIME).cast("int64").to_pylist() if WALL_TIME in batch.schema.names
+             else [None] * batch.num_rows)
+    for loop, win, text, wall in zip(loops, windows, texts, walls):
+        if win is not None and text is not None:
+            yield str(_first(loop)), int(win), json.loads(_first(text)), wall
+
+
+def _named(batch, name: str):
+    """The column called exactly ``name`` (a timeline, an ``AnyValues`` component), or None."""
+    return batch.column(name).to_pylist() if name in batch.schema.names else None
+
+
 def windows_of(chunks: Iterable) -> Iterator[tuple[str, int, dict]]:
     """The window records among ``chunks`` (Rerun ``Chunk`` objects), as :func:`_iter_windows` yields them."""
     for chunk in chunks:
-        ent = str(chunk.entity_path).strip("/")
-        parts = ent.split("/")
-        if len(parts) != 3 or parts[0] != "loops" or parts[2] != "assessment":
-            continue
-        batch = chunk.to_record_batch()
-        texts, windows = _column(batch, "TextDocument:text"), _column(batch, "window")
-        if texts is None or windows is None:
-            continue
-        for win, text in zip(windows, texts):
-            doc = text[0] if isinstance(text, list) else text
-            yield parts[1], int(win), json.loads(doc)
+        for loop, win, doc, _ in record_rows(chunk):
+            yield loop, win, doc
 
 
 def read_recording(path: str | Path) -> dict[str, list[dict]]:
