@@ -31,6 +31,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))      # viewer_helpers: the browser tests' pixel statistics
 
 ALARM = 2.0
 
@@ -101,7 +102,7 @@ def file_stats(path: Path) -> dict:
 def overview_drawn(rgb) -> bool:
     """The ranked bars drawn: the worst loops' red (poor) bars, top right of the overview."""
     from recorders.blueprints import PALETTE
-    from replay.viewer_browser import tint_mask
+    from viewer_helpers import tint_mask
 
     h, w = rgb.shape[:2]
     return int(tint_mask(rgb[int(0.08 * h):int(0.3 * h), int(0.6 * w):], PALETTE["alarm"]).sum()) > 5000
@@ -131,6 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("--loops", default="1000,10000", help="plant sizes, comma-separated (default 1000,10000)")
     ap.add_argument("--windows", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds to wait for the overview (default 180)")
+    ap.add_argument("--layouts", default="before,after", help="which files to write (default before,after)")
     ap.add_argument("--no-viewer", action="store_true")
     ap.add_argument("--dir", default=None, help="keep the recordings here (default: a temporary directory)")
     args = ap.parse_args(argv)
@@ -153,7 +155,9 @@ def main(argv=None) -> int:
             print(f"{n} loops in {len(areas)} areas, {args.windows} windows a loop:")
             print(f"  {'layout':8s} {'MB':>7s} {'chunks':>8s} {'entities':>8s} {'write':>7s} {'read':>7s} "
                   f"{'area':>7s} {'overview drawn':>15s}")
-            for name, write in (("before", write_before), ("after", write_after)):
+            writers = {"before": write_before, "after": write_after}
+            for name in args.layouts.split(","):
+                write = writers[name]
                 path = tmp / f"{name}-{n}.rrd"
                 t0 = time.perf_counter()
                 write(path, loops, areas, history)

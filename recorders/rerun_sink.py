@@ -41,7 +41,7 @@ from cpa_stream.assess.verdict import BAND_METHOD
 from cpa_stream.errors import CpaError
 from cpa_stream.stream.shutdown import sigterm_as_interrupt
 
-from recorders.area_records import area_of_loops, log_area_window
+from recorders.area_records import AreaRecords, area_of_loops
 from recorders.areas import NO_AREA
 from recorders.blueprints import LAYOUT, MAX_LOOP_TABS, TREND_LOOPS, log_summary, log_xcorr_envelope, opens_on_overview
 from recorders.blueprints import make_blueprint  # re-exported: the layout lives in recorders/blueprints.py
@@ -270,6 +270,7 @@ class RerunSink:
         # the overview's records go one entity per area (recorders.area_records); ξ per loop only for its trend view
         self._area_of = area_of_loops(self.layout["areas"]) if self._overview else {}
         self._trend = set(list(self.layout.get("loops", ()))[:TREND_LOOPS]) if self._overview else set()
+        self._records = AreaRecords(rec) if self._overview else None
 
     # -- styling, once per entity --------------------------------------------------
     def _style(self, path: str, name: str, color, width: float = 2.0) -> None:
@@ -404,16 +405,16 @@ class RerunSink:
         wall = None if wall_times_ns is None else [int(x) for x in wall_times_ns]
         area = self._area_of.get(loop, NO_AREA)
         for k, w in enumerate(windows):
-            log_area_window(self.rec, area, loop, w, int(seq[k]),
-                            plant_time_s=float(stamps[k]) if math.isfinite(stamps[k]) else None,
-                            wall_time_ns=None if wall is None else wall[k])
+            self._records.add(area, loop, w, int(seq[k]), plant_time_s=float(stamps[k]) if math.isfinite(stamps[k])
+                              else None, wall_time_ns=None if wall is None else wall[k])
         if loop in self._trend:
             xi = self._window_columns(windows)["harris/xi"]
             if bulk:
                 self.rec.send_columns(f"loops/{loop}/harris/xi", indexes=time_columns(
                     window=seq, plant_time_s=stamps, wall_time_ns=wall), columns=rr.Scalars.columns(scalars=xi))
             else:
-                set_times(self.rec, window=int(seq[0]), plant_time_s=float(stamps[0]),
+                set_times(self.rec, window=int(seq[0]), plant_time_s=float(stamps[0]) if math.isfinite(stamps[0])
+                          else None,
                           wall_time_ns=None if wall is None else wall[0])
                 self.rec.log(f"loops/{loop}/harris/xi", rr.Scalars(xi))
         for k, w in enumerate(windows):
@@ -488,6 +489,8 @@ class RerunSink:
         (``layout`` with ``areas``, more loops than tabs) writes the per-area table instead and
         re-sends nothing.
         """
+        if self._records is not None:
+            self._records.flush()        # the records the summary ranks are in the recording before it
         ranked = log_summary(self.rec, latest, alarm_xi=self.alarm_xi,
                              band_method=None if self.band_method == BAND_METHOD else self.band_method,
                              window=self.window_now if window is None else window, plant_time_s=self.plant_now_s if plant_time_s is None else plant_time_s,
@@ -504,5 +507,7 @@ class RerunSink:
         return ranked
 
     def close(self) -> None:
+        if self._records is not None:
+            self._records.flush()
         self.rec.flush()
         self.rec.disconnect()

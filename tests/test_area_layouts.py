@@ -10,13 +10,15 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+from collections import Counter
 
 import pytest
 from rerun.chunk import RrdReader
 
 from cpa_stream.cli.main import main
+from recorders.area_records import AREAS, area_records_path
 from recorders.areas import plant_areas
-from recorders.blueprints import MAX_LOOP_TABS, SUMMARY, make_blueprint
+from recorders.blueprints import MAX_LOOP_TABS, SUMMARY, TREND_LOOPS, make_blueprint
 from recorders.rerun_sink import RecordingTarget, open_loop_sink
 from replay.area_copy import area_application_id, write_area
 from replay.rrd import read_recording
@@ -171,3 +173,43 @@ def test_a_loop_tab_of_a_large_plant_points_to_its_area(plant, capsys):
     assert main(["snapshot", str(path), "--tab", loop]) == 2
     err = capsys.readouterr().err
     assert f"got '{loop}'" in err and "cpa-stream area RECORDING south" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_large_plants_records_are_one_chunk_per_area_and_the_file_has_its_footer(plant):
+    """The web viewer pays per chunk and a chunk holds one entity: a large plant's records are one entity (and,
+    written at once, one chunk) per area, ξ per loop only for the overview's trend view (docs/formats.md#large-plants)."""
+    path, areas = plant
+    reader = RrdReader(str(path))
+    reader.store()                                  # Rerun's lazy store needs the footer (manifest)
+    chunks = Counter(str(c.entity_path).strip("/") for c in reader.stream().to_chunks())
+    assert {e: n for e, n in chunks.items() if e.startswith(f"{AREAS}/")} == {area_records_path(a): 1 for a in areas}
+    loops = [lp for lps in areas.values() for lp in lps]
+    trend = sorted(loops)[:TREND_LOOPS]
+    assert sorted(e for e in chunks if e.startswith("loops/")) == sorted(f"loops/{lp}/harris/xi" for lp in trend)
+    wins = read_recording(path)
+    assert sorted(wins) == sorted(loops) and {len(ws) for ws in wins.values()} == {2}
+    assert wins["L00007"] == [_window(0, 6.0), _window(1, 6.0)]
+
+
+def test_a_large_plants_live_windows_keep_their_times_through_an_area_copy(tmp_path):
+    """``log_window`` (a live ``watch``): records with their wall time, and an unassessed window;
+    ``cpa-stream area`` gives each loop its own entities again on every timeline."""
+    topics = {f"L{k:05d}": f"plant/{'a' if k % 2 else 'b'}/L{k:05d}/y" for k in range(N_LOOPS)}
+    path = tmp_path / "live.rrd"
+    sink = open_loop_sink(RecordingTarget(save=str(path)), "cpa-area-live", list(topics), alarm_xi=ALARM,
+                          areas=plant_areas(topics))
+    wall0 = 1_700_000_000_000_000_000
+    for j in range(2):
+        for k, lp in enumerate(topics):
+            sink.log_window(lp, _window(j, 1.5 + k / 100), j, wall_time_ns=wall0 + j * 10**9 + k)
+        sink.log_summary({lp: _window(j, 1.5) for lp in topics})
+    odd = {"start_s": 600.0, "end_s": 1199.0, "n": 0, "complete": False, "flags": ["not assessed: a gap"]}
+    sink.log_window("L00001", odd, 2)
+    sink.close()
+    wins = read_recording(path)
+    assert wins["L00003"] == [_window(0, 1.53), _window(1, 1.53)] and wins["L00001"][-1] == odd
+    res = write_area(path, "a", tmp_path / "a.rrd", tabs=2)
+    assert read_recording(res.path) == {lp: ws for lp, ws in wins.items() if lp in res.loops}
+    batch = next(c for c in RrdReader(str(res.path)).stream().to_chunks()
+                 if str(c.entity_path).strip("/") == "loops/L00003/harris/xi").to_record_batch()
+    assert batch.column("wall_time").cast("int64").to_pylist() == [wall0 + 3, wall0 + 10**9 + 3]
