@@ -18,7 +18,8 @@ Printed for each: file size, chunks, entities, the seconds to write it, to read 
 (``replay.rrd.read_recording``, what ``cpa-stream inspect`` pays), to write one area
 (``cpa-stream area``), and, unless ``--no-viewer``, to the overview drawn in Rerun's web viewer
 (headless Chromium, software WebGL: the ranked bars red over the alarm shade; a fresh page each,
-``--timeout`` at most). Timings on a shared 2-core machine are noisy: compare within one run.
+``--timeout`` at most), after the same for the smallest overview (51 loops: the viewer's own
+start-up on this machine). Timings on a shared 2-core machine are noisy: compare within one run.
 """
 from __future__ import annotations
 
@@ -149,6 +150,14 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="cpa-plant-rec-") as scratch:
         tmp = Path(args.dir or scratch)
         tmp.mkdir(parents=True, exist_ok=True)
+        if setup is not None:      # what the viewer takes for the smallest overview: its own start-up here
+            from recorders.blueprints import MAX_LOOP_TABS
+
+            loops, areas = plant(MAX_LOOP_TABS + 1, per_area=10)
+            write_after(tmp / "floor.rrd", loops, areas, _history(loops, args.windows))
+            drawn = time_to_overview(setup, tmp / "floor.rrd", tmp, args.timeout)
+            print(f"viewer floor: the overview of {len(loops)} loops drawn in "
+                  + (f"{drawn:.1f} s" if drawn is not None else f"> {args.timeout:g} s"), flush=True)
         for n in (int(x) for x in args.loops.split(",")):
             loops, areas = plant(n)
             history = _history(loops, args.windows)
