@@ -3,10 +3,9 @@
 A recording that opens on the plant overview (more loops than
 :data:`~recorders.blueprints.MAX_LOOP_TABS`, areas known) does not give each loop its ~16
 entities (ξ, its interval edges and band, η, τ_s, order, …): the web viewer pays per chunk it
-ingests, and a chunk holds one entity, so a 10 000-loop file of ~170 000 chunks never drew
-(docs/scaling.md#4-what-breaks-first). Instead every window record goes to its area's
-``areas/<area>/assessment`` (a ``TextDocument`` of the record's JSON plus a ``loop`` column),
-sent one chunk per area (:class:`AreaRecords`); ξ is
+ingests, and a chunk holds one entity (docs/scaling.md#4-what-breaks-first). Instead every
+window record goes to its area's ``areas/<area>/assessment`` (a ``TextDocument`` of the
+record's JSON plus a ``loop`` column), sent one chunk per area (:class:`AreaRecords`); ξ is
 kept per loop only for the loops the overview draws over time
 (:data:`recorders.blueprints.TREND_LOOPS`).
 ``cpa-stream inspect`` reads the records from either layout (:func:`replay.rrd.windows_of`),
@@ -45,9 +44,9 @@ def area_records_path(area: str) -> str:
 class AreaRecords:
     """The window records of a large plant, buffered per area and sent as one chunk per area (``send_columns``).
 
-    Row-by-row ``log`` left Rerun's batcher to cut a chunk per area every flush tick (200 ms): 2 645 chunks for
-    10 000 loops. Here an area's rows go out together, ordered by window, at :meth:`flush` (the sink flushes
-    before each summary and at close) or when ``max_rows`` are waiting.
+    Row by row, Rerun's batcher would cut a chunk per area every flush tick (200 ms). Here an area's rows go out
+    together, ordered by window, at :meth:`flush` (the sink flushes before each summary and at close) or when
+    ``max_rows`` are waiting.
     """
 
     def __init__(self, rec: rr.RecordingStream, *, max_rows: int = 4096):

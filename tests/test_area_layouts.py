@@ -208,6 +208,10 @@ def test_a_large_plants_live_windows_keep_their_times_through_an_area_copy(tmp_p
     sink.close()
     wins = read_recording(path)
     assert wins["L00003"] == [_window(0, 1.53), _window(1, 1.53)] and wins["L00001"][-1] == odd
+    events = [c.to_record_batch() for c in RrdReader(str(path)).stream().to_chunks()
+              if str(c.entity_path).strip("/") == "events"]
+    texts = [t[0] for b in events for t in b.column(next(n for n in b.schema.names if n.endswith(":text"))).to_pylist()]
+    assert texts == ["[L00001] window 2: not assessed: a gap"]
     res = write_area(path, "a", tmp_path / "a.rrd", tabs=2)
     assert read_recording(res.path) == {lp: ws for lp, ws in wins.items() if lp in res.loops}
     batch = next(c for c in RrdReader(str(res.path)).stream().to_chunks()
