@@ -9,8 +9,9 @@
    layout (summary + 50 loop tabs, what a 10 000-loop recording carried before) against the overview
    (summary with the per-area table, no loop tab). ``--all-tabs N`` also times a tab for each of N
    loops (one view set per loop; 10 000 did not finish in 10 minutes on the shared machine).
-2. **Viewer** (``--viewer``): one recording of the loops (``--windows`` windows each, as the sink writes
-   them) is copied twice, once with each layout as its default blueprint, and each is served on
+2. **Viewer** (``--viewer``): one recording of the loops (``--windows`` windows each, an entity set per
+   loop as a small plant's sink writes them: the file layout a large plant had before its records went
+   one entity per area, ``benchmarks/plant_recording.py``) is copied twice, once with each layout as its default blueprint, and each is served on
    127.0.0.1 to Rerun's web viewer in headless Chromium (software WebGL): seconds from opening the
    page to the first still, drawn frame (``replay.viewer_browser``, the same test as ``cpa-stream
    snapshot``); then one area's recording (``cpa-stream area``): the time to write it and its first frame.
