@@ -64,6 +64,8 @@ from cpa_stream.errors import PayloadError
 __all__ = [
     "Samples",
     "decode_samples",
+    "decode_burst",
+    "SampleRows",
     "encode_samples",
     "SCHEMA",
     "SCHEMA_NAME",
@@ -370,6 +372,81 @@ def decode_samples(payload: bytes | str, *, encoding: str | None = None, max_sam
     qa = None if q is None else _quality(q)
     _validate(ta, va, qa)
     return Samples(_readonly(ta), _readonly(va), None if qa is None else _readonly(qa))
+
+
+@dataclass(frozen=True, eq=False)
+class SampleRows:
+    """Messages of one burst with the same sample count and no quality, as rows (see :func:`decode_burst`).
+
+    Row ``i`` of ``t`` / ``v`` (shape ``(m, n)``, read-only) is what :func:`decode_samples`
+    gives for payload ``index[i]``.
+    """
+
+    index: list[int]
+    t: np.ndarray
+    v: np.ndarray
+
+
+_PLAIN_HEAD = BINARY_MAGIC + bytes([_BINARY_VERSION, 0, 0, 0])   # a binary header without q, up to n
+
+
+def decode_burst(payloads: Sequence[bytes | str], *, max_samples: int = MAX_SAMPLES,
+                 max_bytes: int = MAX_PAYLOAD_BYTES) -> tuple[list[SampleRows], dict[int, Samples | PayloadError]]:
+    """Decode a burst of payloads at once: what :func:`decode_samples` gives one by one, fewer numpy calls.
+
+    Binary payloads without ``q`` that share a sample count are joined and read as one
+    ``(m, 2 + 2n)`` array (the 16-byte header is two float64 slots) and validated in one pass;
+    JSON payloads are parsed one by one and their rows stacked. Returns ``(rows, other)``:
+    ``rows`` the payloads without quality, grouped by sample count; ``other`` maps the index
+    of every other payload to its :class:`Samples` (it carries ``q``) or to the
+    :class:`~cpa_stream.errors.PayloadError` that :func:`decode_samples` raises for it.
+
+    Examples
+    --------
+    >>> rows, other = decode_burst([encode_samples([0.0, 1.0], [1.0, 2.0], encoding="binary"),
+    ...                             b'{"t":[2.0,3.0],"v":[3.0,4.0]}', b'{"t":1}'])
+    >>> [(r.index, r.t.tolist()) for r in rows], sorted(other)
+    ([([0], [[0.0, 1.0]]), ([1], [[2.0, 3.0]])], [2])
+    """
+    binary: dict[int, list[int]] = {}
+    decoded: dict[int, list[tuple[int, Samples]]] = {}
+    other: dict[int, Samples | PayloadError] = {}
+    for i, p in enumerate(payloads):
+        if type(p) is bytes and p[:8] == _PLAIN_HEAD and p[12:16] == b"\0\0\0\0" and len(p) <= max_bytes:
+            n = int.from_bytes(p[8:12], "little")
+            if 0 < n <= max_samples and len(p) == _HEADER + 16 * n:
+                binary.setdefault(n, []).append(i)
+                continue
+        try:
+            s = decode_samples(p, max_samples=max_samples, max_bytes=max_bytes)
+        except PayloadError as exc:
+            other[i] = exc
+            continue
+        if s.q is None:
+            decoded.setdefault(len(s), []).append((i, s))
+        else:
+            other[i] = s
+    rows: list[SampleRows] = []
+    for n, index in binary.items():
+        a = np.frombuffer(b"".join([payloads[i] for i in index]), "<f8").reshape(len(index), 2 + 2 * n)
+        if not a.dtype.isnative:
+            a = _readonly(a.astype(np.float64))
+        t, v = a[:, 2:2 + n], a[:, 2 + n:]
+        ok = np.isfinite(t).all(axis=1) & np.isfinite(v).all(axis=1)
+        if not ok.all():                         # decode_samples names what is wrong with each of them
+            for i in (index[j] for j in np.flatnonzero(~ok)):
+                try:
+                    other[i] = decode_samples(payloads[i], max_samples=max_samples, max_bytes=max_bytes)
+                except PayloadError as exc:
+                    other[i] = exc
+            index, t, v = [x for x, good in zip(index, ok.tolist()) if good], t[ok], v[ok]
+            t.flags.writeable = v.flags.writeable = False
+        if index:
+            rows.append(SampleRows(index, t, v))
+    for n, got in decoded.items():
+        rows.append(SampleRows([i for i, _ in got], _readonly(np.stack([s.t for _, s in got])),
+                               _readonly(np.stack([s.v for _, s in got]))))
+    return rows, other
 
 
 def encode_samples(t, v, q=None, *, encoding: Encoding = "json") -> bytes:

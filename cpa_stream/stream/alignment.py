@@ -58,6 +58,7 @@ Examples
 """
 from __future__ import annotations
 
+import functools
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -67,7 +68,7 @@ from cpa_stream.errors import InvalidParameterError, PayloadError
 
 _MAX_INDEX = 2.0**53  # grid indices beyond this are not exact in float64: no meaningful slot
 
-__all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES"]
+__all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES", "grid_slots"]
 
 GOOD, MISSING, BAD_QUALITY, NON_FINITE = 0, 1, 2, 3
 STATUS_NAMES = {GOOD: "good", MISSING: "gap", BAD_QUALITY: "bad_quality", NON_FINITE: "non_finite"}
@@ -137,6 +138,28 @@ def _status(v: np.ndarray, q: np.ndarray | None) -> np.ndarray:
     if q is not None:
         status[q != 0] = BAD_QUALITY
     return status
+
+
+def grid_slots(t: np.ndarray, t0_s, ts_s) -> np.ndarray | None:
+    """Grid slots of the rows of ``t`` (shape ``(m, n)``), row ``i`` on the grid ``(t0_s[i], ts_s[i])``.
+
+    What :meth:`LoopAligner.add_samples` computes per message (the same float operations),
+    for a burst of messages in one pass; None when a slot is ``2**53`` or more from its
+    anchor (then the message takes the per-message path, which names the bad stamp).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        kf = np.rint((t - np.asarray(t0_s, float)[:, None]) / np.asarray(ts_s, float)[:, None])
+    if not (np.abs(kf) < _MAX_INDEX).all():
+        return None
+    return kf.astype(np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _all_good(n: int) -> np.ndarray:
+    """A read-only ``(1, n)`` status row of GOOD (shared by the blocks :meth:`LoopAligner.add_run` builds)."""
+    a = np.zeros((1, n), np.int8)
+    a.flags.writeable = False
+    return a
 
 
 class LoopAligner:
@@ -241,6 +264,40 @@ class LoopAligner:
             self._resync(start)
         out.extend(self._emit(self._final_upto(grace=int(self._seen[r]) - before)))
         return out
+
+    def add_run(self, k0: int, v: np.ndarray) -> list[AlignedBlock]:
+        """Good samples of a one-signal loop at slots ``k0, k0 + 1, …``: :meth:`add_samples`' in-step path.
+
+        For a burst (:meth:`cpa_stream.stream.engine.Pipeline.feed_many`) whose slots are already
+        known. The caller guarantees what :meth:`_in_step` checks (``ref < k0 <= ref + resync_samples``,
+        the slots contiguous), that the grid is anchored and started, and that ``v`` is finite with no
+        quality (all GOOD). The same rows, values and counters as :meth:`add_samples`; when nothing
+        is pending and every new row is final at once (``reorder_samples = 0``) the block is ``v``
+        itself, without a pass through the pending buffer.
+        """
+        n = v.size
+        role = self.roles[0]
+        self.stats.samples[role] += n
+        before = int(self._seen[0])
+        end = k0 + n - 1
+        if k0 == self._next and before == k0 - 1 and self.reorder_samples == 0:
+            self._seen[0] = end
+            block = AlignedBlock(self.loop, self.roles, k0, float(self.t0_s), self.ts_s, v.reshape(1, n),
+                                 _all_good(n), resync=self._resync_pending)
+            self._resync_pending = False
+            self._next = end + 1
+            self.stats.rows += n
+            return [block]
+        off = k0 - self._next
+        self._reserve(off + n)
+        self._stat[0, off:off + n] = GOOD
+        self._vals[0, off:off + n] = v
+        self._seen[0] = end
+        return self._emit(self._final_upto(grace=end - before))
+
+    def pending_good(self) -> bool:
+        """Every pending row of every signal, up to its watermark, holds a good sample (no gap, none bad)."""
+        return all(not self._stat[r, :max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))
 
     def _in_step(self, k: np.ndarray) -> bool:
         """``k`` is ``k0, k0+1, …`` with ``k0`` past every signal's watermark and within ``resync_samples`` of it.

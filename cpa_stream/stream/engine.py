@@ -53,13 +53,14 @@ import numpy as np
 
 from cpa_stream.config import GroupConfig, LoopConfig, PipelineConfig
 from cpa_stream.errors import PayloadError
-from cpa_stream.payload import decode_samples
+from cpa_stream.payload import decode_burst, decode_samples
 from cpa_stream.stream.alignment import (
     BAD_QUALITY,
     MISSING,
     NON_FINITE,
     AlignedBlock,
     LoopAligner,
+    grid_slots,
 )
 from cpa_stream.stream.jobs import (
     Assess,
@@ -92,6 +93,7 @@ class _Unit:
         self.windows = SlidingWindows(cfg.name, roles, window=cfg.window, hop=cfg.hop, max_order=cfg.max_order,
                                       ar_role="y" if cfg.kind == "loop" else None, ar_order=cfg.order)
         self.required = required_roles(cfg)
+        self.single = len(roles) == 1            # one signal: a burst's contiguous messages join (feed_many)
         self.incomplete = 0
         self.last_receive_ns: int | None = None   # wall-clock receive time of the unit's latest message
 
@@ -257,12 +259,137 @@ class Pipeline:
         with self._lock:
             routes = self._routes.get(topic)
             if routes is None:
-                self.unknown_topics[topic] += 1
-                if self.unknown_topics[topic] == 1:
-                    self._emit("unknown_topic", None, f"topic {topic!r} belongs to no configured loop (ignored, counted)",
-                               topic=topic)
+                self._unknown(topic)
                 return
             self._deliver(topic, samples, routes, receive_time_ns)
+
+    def _unknown(self, topic: str) -> None:
+        self.unknown_topics[topic] += 1
+        if self.unknown_topics[topic] == 1:
+            self._emit("unknown_topic", None, f"topic {topic!r} belongs to no configured loop (ignored, counted)",
+                       topic=topic)
+
+    def feed_many(self, messages) -> None:
+        """Ingest a burst of messages ``(topic, samples, receive_time_ns)``: per unit what :meth:`feed` one by one does.
+
+        The same windows, results, counters and events of each loop, in the same order;
+        only the interleaving *between* loops may differ (each loop's messages of the
+        burst are taken together). Cheaper per message: binary payloads without quality
+        that share a sample count are decoded as one array
+        (:func:`~cpa_stream.payload.decode_burst`), their grid slots computed in one pass,
+        and a one-signal loop's in-step messages (the live case: each continues where the
+        last ended, all good) are appended to its aligner and windows as one run, not one
+        by one (:meth:`LoopAligner.add_run`); per-window work runs only where a window fell
+        due. Anything else (gaps, duplicates, out of order, bad samples, several signals,
+        a topic read by several units) takes :meth:`feed`'s path, message by message, in
+        arrival order. A window's receive time is still that of the message that completed it.
+        """
+        with self._lock:
+            seg: list = []
+            for topic, samples, ns in messages:
+                routes = self._routes.get(topic)
+                if routes is not None and len(routes) > 1:     # one message, several units: feed()'s path
+                    if seg:
+                        self._burst(seg)
+                        seg = []
+                    self._deliver(topic, samples, routes, ns)
+                else:
+                    seg.append((topic, samples, ns, routes))
+            if seg:
+                self._burst(seg)
+
+    def _burst(self, seg: list) -> None:
+        """:meth:`feed_many` of messages that each reach one unit (or none): decode all, then each unit's in order."""
+        entries: list = [None] * len(seg)      # per message: (t, v, q, checked) or the PayloadError
+        raw_at, raw = [], []
+        for pos, (topic, samples, _, routes) in enumerate(seg):
+            if routes is None:
+                self._unknown(topic)
+            elif isinstance(samples, _RAW):
+                raw_at.append(pos)
+                raw.append(samples if type(samples) is bytes else
+                           samples.encode() if isinstance(samples, str) else bytes(samples))
+            else:
+                try:
+                    entries[pos] = (*self._unpack(samples), False)
+                except PayloadError as exc:
+                    entries[pos] = exc
+        rows, other = decode_burst(raw)
+        for j, got in other.items():
+            entries[raw_at[j]] = got if isinstance(got, PayloadError) else (got.t, got.v, got.q, True)
+        run_from: dict[int, int] = {}          # message -> its first slot: good, contiguous, one-signal loop anchored
+        for g in rows:
+            at = [raw_at[j] for j in g.index]
+            sel, t0s, tss = [], [], []
+            for i, pos in enumerate(at):
+                entries[pos] = (g.t[i], g.v[i], None, True)
+                unit = seg[pos][3][0][0]
+                al = unit.aligner
+                if unit.single and al.t0_s is not None and not al._start_open:
+                    sel.append(i)
+                    t0s.append(al.t0_s)
+                    tss.append(al.ts_s)
+            if not sel:
+                continue
+            k = grid_slots(g.t if len(sel) == len(at) else g.t[sel], t0s, tss)
+            if k is None:
+                continue
+            firsts = k[:, 0].tolist()
+            ok = (np.diff(k, axis=1) == 1).all(axis=1).tolist() if k.shape[1] > 1 else [True] * len(sel)
+            for i, k0, good in zip(sel, firsts, ok):
+                if good:
+                    run_from[at[i]] = k0
+        per_unit: dict[_Unit, list] = {}
+        for pos, (topic, _, ns, routes) in enumerate(seg):
+            e = entries[pos]
+            if routes is None:
+                continue
+            if isinstance(e, PayloadError):
+                self.bad_messages += 1
+                self._emit("bad_message", None, f"{topic}: {e}", topic=topic)
+                continue
+            unit, role = routes[0]
+            per_unit.setdefault(unit, []).append((pos, role, ns))
+        for unit, msgs in per_unit.items():
+            self._ingest_burst(seg, unit, msgs, entries, run_from)
+
+    def _ingest_burst(self, seg: list, unit: _Unit, msgs: list, entries: list, run_from: dict[int, int]) -> None:
+        """One unit's messages of a burst, in arrival order: in-step runs joined, the rest as :meth:`_deliver`."""
+        al = unit.aligner
+        i, count = 0, len(msgs)
+        while i < count:
+            pos, role, ns = msgs[i]
+            k0 = run_from.get(pos)
+            if k0 is not None:
+                ref = max(int(al._seen[0]), al._next - 1)
+                if ref < k0 <= ref + al.resync_samples:
+                    # in step. Join the next messages while each continues the last one and the rows they finalise
+                    # hold no gap (then the blocks' split, the only difference, shows in no event)
+                    parts, end, j = [entries[pos][1]], k0 + entries[pos][1].size - 1, i + 1
+                    rx = unit.last_receive_ns if ns is None else int(ns)
+                    done = [(end - al.reorder_samples, rx)]       # (last final row after the message, its receive time)
+                    if j < count and k0 == ref + 1 and (al.reorder_samples == 0 or al.pending_good()):
+                        while j < count and run_from.get(msgs[j][0]) == end + 1:
+                            v = entries[msgs[j][0]][1]
+                            parts.append(v)
+                            end += v.size
+                            rx = rx if msgs[j][2] is None else int(msgs[j][2])
+                            done.append((end - al.reorder_samples, rx))
+                            j += 1
+                    unit.last_receive_ns = rx
+                    blocks = al.add_run(k0, parts[0] if len(parts) == 1 else np.concatenate(parts))
+                    self._push(unit, blocks, done if len(done) > 1 else None)
+                    i = j
+                    continue
+            if ns is not None:
+                unit.last_receive_ns = int(ns)
+            try:
+                self._ingest(unit, role, *entries[pos])
+            except PayloadError as exc:
+                topic = seg[pos][0]
+                self.bad_messages += 1
+                self._emit("bad_message", None, f"{topic}: {exc}", topic=topic)
+            i += 1
 
     @staticmethod
     def _unpack(samples) -> tuple[Any, Any, Any]:
@@ -285,7 +412,9 @@ class Pipeline:
             note = dict(note)
             self._emit(note.pop("kind"), unit.cfg.name, note.pop("message"), **note)
 
-    def _push(self, unit: _Unit, blocks: list[AlignedBlock]) -> None:
+    def _push(self, unit: _Unit, blocks: list[AlignedBlock], done: list[tuple[int, int | None]] | None = None) -> None:
+        """Cut windows from ``blocks`` and submit them. ``done``: for a joined run of messages, each one's last
+        final row and receive time (a window's receive time is that of the message that completed it)."""
         for block in blocks:
             self._report_block(unit, block)
             dropped = unit.windows.dropped
@@ -296,10 +425,14 @@ class Pipeline:
                                f"window {snap.index} has invalid rows: {snap.invalid}; marked, not assessed",
                                window=snap.index, invalid=snap.invalid)
                 seed = window_seed(unit.cfg.seed, unit.cfg.name, snap.start_index)
-                if unit.last_receive_ns is not None:
+                received = unit.last_receive_ns
+                if done is not None:
+                    last = snap.start_index + snap.n - 1
+                    received = next(rx for row, rx in done if row >= last)
+                if received is not None:
                     if len(self._received) >= _MAX_RECEIVED:    # results the scheduler dropped never come back
                         self._received.pop(next(iter(self._received)))
-                    self._received[(unit.cfg.name, snap.index)] = unit.last_receive_ns
+                    self._received[(unit.cfg.name, snap.index)] = received
                 self._scheduler.submit(unit.cfg.name, WindowJob(unit.cfg, snap, seed))
             if unit.windows.dropped > dropped:
                 self._emit("window_dropped", unit.cfg.name, "grid restarted: the window being filled was dropped",
