@@ -6,6 +6,14 @@
   message for 5-sample and 1-sample messages spread over ``--loops`` loops, against
   decoding the same payloads alone (the floor of any consumer), for JSON and for the
   binary payload (docs/formats.md#binary-payload).
+* **Feeding the pipeline a burst** (``Pipeline.feed_many``, what a ``ZenohSource`` pump
+  hands over: whatever waits in its FIFO, up to ``BURST_MAX`` messages) against the same
+  messages fed one by one (``Pipeline.feed``), on two pipelines with the same state, the
+  two timed alternately on the same messages: µs of CPU per 5-sample message over
+  3 000 and 10 000 loops, JSON and binary, with the plant's stagger (loops' window ends
+  spread over a hop, so windows fall due at the live rate and the ingest side of their
+  per-window work, the snapshot and the incremental AR, is in both figures; the windows
+  are counted, not assessed: a ``watch`` assesses them in other processes).
 * **Styling a loop's entities in a recording**: a static ``SeriesLines`` log with a
   fresh archetype object per entity (what ``RerunSink`` did) against one cached
   object per style (what it does now, :func:`recorders.rerun_sink._series_style`).
@@ -62,6 +70,51 @@ def feed(loops: int, per_message: int, encoding: str = "json") -> tuple[float, f
     decoded = median_time(lambda: [decode_samples(m) for _, m in msgs[:5000]], 3) / min(5000, len(msgs))
     pipe.close()
     return fed * 1e6, decoded * 1e6
+
+
+def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0) -> tuple[float, float, int]:
+    """(µs CPU per message fed one by one, µs CPU per message fed in bursts of ``size``, windows cut)."""
+    from cpa_stream.bus.zenoh_source import BURST_MAX
+    from cpa_stream.config import load_config
+    from cpa_stream.payload import encode_samples
+    from cpa_stream.stream import Pipeline
+
+    size = size or BURST_MAX
+    rounds = rounds or max(4, 60_000 // loops)
+    window, hop = 1000, 500
+    body = "".join(f'[[loop]]\nname = "L{k:05d}"\nts_s = 1.0\ndelay_samples = 3\ny = "plant/s/L{k:05d}/y"\n'
+                   for k in range(loops))
+    cfg = load_config(f'[defaults]\nwindow = {window}\nhop = {hop}\nreps = 100\norder = "aic"\nmax_order = 20\n'
+                      'stationarity = "off"\nreorder_samples = 0\n' + body)
+    cut: list[list] = [[], []]
+    pipes = [Pipeline(cfg, assess=lambda y, **kw: None, on_result=lambda r: None, mode="inline") for _ in range(2)]
+    for p, jobs in zip(pipes, cut):     # the ingest side only: a watch assesses in other processes
+        p._scheduler.submit = lambda loop, job, jobs=jobs: jobs.append((loop, job.window, job.seed))
+    rng = np.random.default_rng(0)
+    keys = [f"plant/s/L{k:05d}/y" for k in range(loops)]
+    off = (np.arange(loops) * hop) // loops        # the plant's stagger (benchmarks/plant_scale.py)
+    for k, key in enumerate(keys):                 # history up to a window end minus the stagger
+        m = encode_samples(np.arange(window - hop + off[k], dtype=float), rng.standard_normal(window - hop + off[k]),
+                           encoding=encoding)
+        for p in pipes:
+            p.feed(key, m)
+    one = many = 0.0
+    for j in range(rounds):
+        msgs = [(key, encode_samples(window - hop + off[k] + 5.0 * j + np.arange(5.0), rng.standard_normal(5),
+                                     encoding=encoding), 10**9 * j) for k, key in enumerate(keys)]
+        start = time.process_time()
+        for m in msgs:
+            pipes[0].feed(*m)
+        one += time.process_time() - start
+        start = time.process_time()
+        for lo in range(0, len(msgs), size):
+            pipes[1].feed_many(msgs[lo:lo + size])
+        many += time.process_time() - start
+    for p in pipes:
+        p.close()
+    assert cut[0] == cut[1], "a burst feed must cut the windows a message-by-message feed cuts"
+    n = rounds * loops
+    return one / n * 1e6, many / n * 1e6, len(cut[0])
 
 
 def styles(entities: int = 2000) -> tuple[float, float]:
@@ -128,8 +181,16 @@ def barrier(count: int = 200) -> tuple[float, float]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--loops", type=int, default=10_000)
+    p.add_argument("--burst-only", action="store_true", help="only the burst feed against message by message")
     args = p.parse_args()
     print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: compare ratios of one run)")
+    for loops in (3000, 10_000):
+        for enc in ("binary", "json"):
+            one, many, cut = burst(loops, enc)
+            print(f"pipeline feed, 5-sample {enc} messages over {loops} loops ({cut} windows due): one by one "
+                  f"{one:.1f} µs CPU per message, in bursts {many:.1f} µs ({one / many:.1f}x less)", flush=True)
+    if args.burst_only:
+        return 0
     for n in (5, 1):
         for enc in ("json", "binary"):
             fed, dec = feed(args.loops, n, enc)

@@ -51,6 +51,7 @@ Topic(prefix='plant', area='area1', loop='FIC101', signal='y')
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections.abc import Sequence
@@ -104,6 +105,7 @@ MAX_SAMPLES = 1_000_000
 #: the decoder build a huge object graph (1e6 samples of ~25 bytes each fit).
 MAX_PAYLOAD_BYTES = 64 << 20
 _KEYS = frozenset({"t", "v", "q"})
+_NUMBERS = frozenset({float, int})
 _NUMBER = {"type": "number"}
 _NUMBER_OR_NULL = {"type": ["number", "null"]}
 
@@ -398,7 +400,8 @@ def decode_burst(payloads: Sequence[bytes | str], *, max_samples: int = MAX_SAMP
     ``(m, 2 + 2n)`` array (the 16-byte header is two float64 slots) and validated in one pass;
     JSON payloads are parsed one by one and their rows stacked. Returns ``(rows, other)``:
     ``rows`` the payloads without quality, grouped by sample count; ``other`` maps the index
-    of every other payload to its :class:`Samples` (it carries ``q``) or to the
+    of every other payload to its :class:`Samples` (it carries ``q``, or a payload beside it
+    was malformed: then its group is decoded one by one) or to the
     :class:`~cpa_stream.errors.PayloadError` that :func:`decode_samples` raises for it.
 
     Examples
@@ -409,23 +412,33 @@ def decode_burst(payloads: Sequence[bytes | str], *, max_samples: int = MAX_SAMP
     ([([0], [[0.0, 1.0]]), ([1], [[2.0, 3.0]])], [2])
     """
     binary: dict[int, list[int]] = {}
-    decoded: dict[int, list[tuple[int, Samples]]] = {}
+    parsed: dict[int, list[tuple[int, list, list]]] = {}   # JSON without q, by sample count: (index, t, v)
     other: dict[int, Samples | PayloadError] = {}
+
+    def one(i: int) -> None:
+        try:
+            other[i] = decode_samples(payloads[i], max_samples=max_samples, max_bytes=max_bytes)
+        except PayloadError as exc:
+            other[i] = exc
+
     for i, p in enumerate(payloads):
         if type(p) is bytes and p[:8] == _PLAIN_HEAD and p[12:16] == b"\0\0\0\0" and len(p) <= max_bytes:
             n = int.from_bytes(p[8:12], "little")
             if 0 < n <= max_samples and len(p) == _HEADER + 16 * n:
                 binary.setdefault(n, []).append(i)
                 continue
+        if payload_encoding(None, p) == "binary":
+            one(i)
+            continue
         try:
-            s = decode_samples(p, max_samples=max_samples, max_bytes=max_bytes)
+            t, v, q = _as_lists(_parse(p, max_bytes), max_samples)
         except PayloadError as exc:
             other[i] = exc
             continue
-        if s.q is None:
-            decoded.setdefault(len(s), []).append((i, s))
+        if q is None:
+            parsed.setdefault(len(t), []).append((i, t, v))
         else:
-            other[i] = s
+            one(i)
     rows: list[SampleRows] = []
     for n, index in binary.items():
         a = np.frombuffer(b"".join([payloads[i] for i in index]), "<f8").reshape(len(index), 2 + 2 * n)
@@ -443,9 +456,28 @@ def decode_burst(payloads: Sequence[bytes | str], *, max_samples: int = MAX_SAMP
             t.flags.writeable = v.flags.writeable = False
         if index:
             rows.append(SampleRows(index, t, v))
-    for n, got in decoded.items():
-        rows.append(SampleRows([i for i, _ in got], _readonly(np.stack([s.t for _, s in got])),
-                               _readonly(np.stack([s.v for _, s in got]))))
+    for n, got in parsed.items():
+        # decode_samples' checks, on the whole group: numbers only (no null: without q a value must be finite)
+        ts, vs = [t for _, t, _ in got], [v for _, _, v in got]
+        ok = (set(map(type, itertools.chain.from_iterable(ts))) <= _NUMBERS
+              and set(map(type, itertools.chain.from_iterable(vs))) <= _NUMBERS)
+        if ok:
+            try:
+                t, v = np.array(ts, dtype=np.float64), np.array(vs, dtype=np.float64)
+            except OverflowError:
+                ok = False
+        if not ok:                               # decode_samples names what is wrong, message by message
+            for i, _, _ in got:
+                one(i)
+            continue
+        good = np.isfinite(t).all(axis=1) & np.isfinite(v).all(axis=1)
+        index = [i for i, _, _ in got]
+        if not good.all():
+            for j in np.flatnonzero(~good):
+                one(index[j])
+            index, t, v = [x for x, g in zip(index, good.tolist()) if g], t[good], v[good]
+        if index:
+            rows.append(SampleRows(index, _readonly(t), _readonly(v)))
     return rows, other
 
 

@@ -186,7 +186,11 @@ def test_decode_burst_equals_decode_samples_one_by_one():
     payloads = [encode_samples(np.arange(n, dtype=float), rng.standard_normal(n), encoding=enc)
                 for n in (1, 5, 5, 3, 5) for enc in ("binary", "json")]
     payloads += [encode_samples([0.0, 1.0], [np.nan, 1.0], [2, 0], encoding="binary"), b"CPAS\x01", b"{}",
-                 b"CPAS\x01\x00\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00" + np.array([0.0, np.inf]).tobytes()]
+                 b"CPAS\x01\x00\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00" + np.array([0.0, np.inf]).tobytes(),
+                 b'{"t": 3, "v": 1.5}', b'{"t": [1, 2], "v": [null, 1.0]}', b'{"t": [1, 2], "v": [true, 1.0]}',
+                 b'{"t": [1, 2], "v": [1e999, 1.0]}', b'{"t": [1, 2], "v": [1, 2], "v": [3, 4]}',
+                 b'{"t": [1, 2], "v": [1, 2]', b'{"t": [1, ' + b"9" * 400 + b'], "v": [1, 2]}',
+                 b'{"t": [1, 2], "v": [NaN, 1.0], "q": [1, 0]}', "{\"t\": [1, 2], \"v\": [3, 4]}"]
     rows, other = decode_burst(payloads)
     got = {i: (r.t[j], r.v[j]) for r in rows for j, i in enumerate(r.index)}
     assert sorted([*got, *other]) == list(range(len(payloads)))
@@ -196,8 +200,9 @@ def test_decode_burst_equals_decode_samples_one_by_one():
         except Exception as exc:
             assert str(other[i]) == str(exc)
             continue
-        if want.q is not None:
-            assert other[i].q.tolist() == want.q.tolist()
+        if want.q is not None or i in other:       # with q, or in a group one of whose rows failed
+            assert other[i].t.tobytes() == want.t.tobytes() and other[i].v.tobytes() == want.v.tobytes()
+            assert (other[i].q is None) == (want.q is None)
             continue
         t, v = got[i]
         assert t.tobytes() == want.t.tobytes() and v.tobytes() == want.v.tobytes()

@@ -64,6 +64,7 @@ from cpa_stream.errors import PayloadError
 from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream.sharding import Shard
 from cpa_stream.bus.matching import wait_for_peers
+from cpa_stream.bus.zenoh_source import feed_burst
 from cpa_stream.bus.resume_check import check_claims, latest_times, unreachable_windows
 
 __all__ = ["WORKERS_CHUNK", "workers_key", "pipeline_counts", "ResumeLog", "last_published", "delivery_barrier", "resume_starts",
@@ -213,24 +214,35 @@ class TrimmingSink:
         self.sink, self.cut, self.trimmed = sink, dict(cut), 0
 
     def __call__(self, topic: str, data, receive_time_ns: int | None = None) -> None:
+        kept = self._trim(topic, data)
+        if kept is not None:
+            self.sink(topic, kept, receive_time_ns)
+
+    def feed_many(self, messages: list) -> None:
+        """:meth:`__call__` for a burst, handed on as one (``feed_burst``)."""
+        if self.cut:
+            messages = [(topic, kept, ns) for topic, data, ns in messages
+                        if (kept := self._trim(topic, data)) is not None]
+        feed_burst(self.sink, messages)
+
+    def _trim(self, topic: str, data):
+        """What of ``data`` to hand on (None: nothing)."""
         edge = self.cut.get(topic)
         if edge is None:
-            self.sink(topic, data, receive_time_ns)
-            return
+            return data
         try:
             s = decode_samples(bytes(data)) if isinstance(data, bytes | bytearray) else data
         except PayloadError:
-            self.sink(topic, data, receive_time_ns)     # the pipeline counts and reports it
-            return
+            return data                                 # the pipeline counts and reports it
         keep = s.t > edge
         if keep.all():
             del self.cut[topic]                         # past the history: no more checks on this topic
-            self.sink(topic, data, receive_time_ns)
-        elif keep.any():
+            return data
+        if keep.any():
             self.trimmed += int((~keep).sum())
-            self.sink(topic, Samples(s.t[keep], s.v[keep], None if s.q is None else s.q[keep]), receive_time_ns)
-        else:
-            self.trimmed += len(s)
+            return Samples(s.t[keep], s.v[keep], None if s.q is None else s.q[keep])
+        self.trimmed += len(s)
+        return None
 
 
 def covering_keys(topics: Iterable[str], max_keys: int = 256) -> tuple[list[str], frozenset[str] | None]:
@@ -265,6 +277,15 @@ class TopicFilter:
         else:
             self.foreign += 1
 
+    def feed_many(self, messages: list) -> None:
+        """:meth:`__call__` for a burst, handed on as one (``feed_burst``)."""
+        if self.accept is not None:
+            kept = [m for m in messages if m[0] in self.accept]
+            self.foreign += len(messages) - len(kept)
+            messages = kept
+        if messages:
+            feed_burst(self.sink, messages)
+
 
 class FirstSampleProbe:
     """Forward to ``sink``; call ``on_first(loop, t)`` with the first sample time of each watched loop."""
@@ -273,6 +294,17 @@ class FirstSampleProbe:
         self.sink, self.watch, self.on_first = sink, dict(watch), on_first
 
     def __call__(self, topic: str, data, receive_time_ns: int | None = None) -> None:
+        self._probe(topic, data)
+        self.sink(topic, data, receive_time_ns)
+
+    def feed_many(self, messages: list) -> None:
+        """:meth:`__call__` for a burst, handed on as one (``feed_burst``)."""
+        if self.watch:
+            for topic, data, _ in messages:
+                self._probe(topic, data)
+        feed_burst(self.sink, messages)
+
+    def _probe(self, topic: str, data) -> None:
         loop = self.watch.get(topic)
         if loop is not None:
             try:
@@ -283,7 +315,6 @@ class FirstSampleProbe:
             if t is not None:
                 self.watch = {k: v for k, v in self.watch.items() if v != loop}
                 self.on_first(loop, t)
-        self.sink(topic, data, receive_time_ns)
 
 
 class ResumeGuard:

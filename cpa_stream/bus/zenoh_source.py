@@ -24,7 +24,14 @@ Decisions:
 * **Exactly once.** Keys may overlap (``plant/**`` next to the configured
   ``plant/a/L1/y``): each sample is taken only by the first subscriber, in
   ``keys`` order, whose key expression includes its key.
-* **Receive time** is ``time.time_ns()`` when the sample is handed to the sink.
+* **Bursts.** Each pump thread takes whatever is waiting in its FIFO (up to
+  ``burst`` samples, :data:`BURST_MAX` by default, ``try_recv`` after a blocking
+  ``recv``) and hands it over as one burst: ``sink.feed_many(messages)`` where the
+  sink has it (:meth:`cpa_stream.stream.Pipeline.feed_many`, which decodes and
+  aligns a burst at a fraction of the per-message cost), else the sink once per
+  message (:func:`feed_burst`). A lone sample is handed over at once: a burst
+  never waits to fill. A sink error counts once per burst.
+* **Receive time** is ``time.time_ns()`` when the sample (or its burst) is handed to the sink.
 * **Only samples are acted on.** ``DELETE`` samples carry no data: counted, not fed.
 * **Shutdown** (:meth:`stop`): subscribers are undeclared, FIFOs drained (what
   was received is fed), and later callbacks are refused and counted
@@ -57,11 +64,15 @@ import zenoh
 
 from cpa_stream.errors import InvalidParameterError
 
-__all__ = ["ZenohSource", "SourceStats", "Sink", "FIFO_CAPACITY", "keys_for_config"]
+__all__ = ["ZenohSource", "SourceStats", "Sink", "FIFO_CAPACITY", "BURST_MAX", "keys_for_config", "feed_burst"]
 
 #: ``sink(topic, payload_bytes, receive_time_ns)``
 Sink = Callable[[str, bytes, int], None]
 FIFO_CAPACITY = 100_000
+#: Most samples a pump thread takes from its FIFO for one burst (what waits there, never waited for). 1024
+#: 5-sample messages are ~0.2 s of a 25 000-loop plant's traffic: one message per loop, the alignment and
+#: the windows of each loop still one step, but the decode and the grid slots one pass for all of them.
+BURST_MAX = 1024
 Handler = Literal["callback", "fifo"]
 
 
@@ -95,6 +106,17 @@ class SourceStats:
                 "after_stop": self.after_stop, "sink_errors": self.sink_errors, "per_topic": dict(self.per_topic)}
 
 
+def feed_burst(sink, messages: list) -> None:
+    """Hand ``messages`` ``[(topic, data, receive_time_ns), …]`` to ``sink``: in one call where it takes
+    bursts (``sink.feed_many``), else one call per message."""
+    many = getattr(sink, "feed_many", None)
+    if many is not None:
+        many(messages)
+    else:
+        for m in messages:
+            sink(*m)
+
+
 def keys_for_config(config) -> list[str]:
     """Every topic a :class:`~cpa_stream.config.PipelineConfig` reads (sorted, unique)."""
     return sorted({topic for unit in config.units for topic in unit.signals.values()})
@@ -114,10 +136,12 @@ class ZenohSource:
         See the module docstring.
     capacity : int
         FIFO capacity per subscriber (``handler="fifo"``).
+    burst : int
+        Most samples handed over as one burst (``handler="fifo"``; 1: one by one).
     """
 
     def __init__(self, session: zenoh.Session, sink: Sink, keys: Sequence[str] | str, *,
-                 handler: Handler = "fifo", capacity: int = FIFO_CAPACITY):
+                 handler: Handler = "fifo", capacity: int = FIFO_CAPACITY, burst: int = BURST_MAX):
         keys = [keys] if isinstance(keys, str) else list(keys)
         if not keys:
             raise InvalidParameterError("keys: expected at least one key expression to subscribe, got none")
@@ -125,7 +149,10 @@ class ZenohSource:
             raise InvalidParameterError(f"handler: expected 'callback' or 'fifo', got {handler!r}")
         if capacity < 1:
             raise InvalidParameterError(f"capacity: expected a positive FIFO size, got {capacity!r}")
+        if burst < 1:
+            raise InvalidParameterError(f"burst: expected a positive number of samples, got {burst!r}")
         self.session, self.keys, self.handler, self.capacity = session, keys, handler, int(capacity)
+        self.burst = int(burst)
         self._sink = sink
         self._lock = threading.Lock()
         self._arrived = threading.Condition(self._lock)
@@ -161,8 +188,9 @@ class ZenohSource:
                 else:
                     sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.capacity))
                     self._subs.append(sub)
-                    pump = threading.Thread(target=self._pump, args=(sub.handler, take), daemon=True,
-                                            name=f"cpa-zenoh-{key}")
+                    pump = threading.Thread(target=self._pump,
+                                            args=(sub.handler, take, functools.partial(self._take_many, index)),
+                                            daemon=True, name=f"cpa-zenoh-{key}")
                     pump.start()
                     self._pumps.append(pump)
             except zenoh.ZError as exc:
@@ -228,13 +256,58 @@ class ZenohSource:
                 logging.getLogger(__name__).exception("sink raised on %s", topic)
             self._arrived.notify_all()
 
-    def _pump(self, handler, take) -> None:
+    def _take_many(self, index: int, samples: list) -> None:
+        """:meth:`_take` for a burst: the same filtering and counting, one sink call (:func:`feed_burst`)."""
+        items, deletes = [], 0
+        several = len(self._exprs) > 1
+        for sample in samples:
+            topic = str(sample.key_expr)
+            if several and self._owner(topic) not in (index, -1):
+                continue
+            if sample.kind == zenoh.SampleKind.DELETE:
+                deletes += 1
+                continue
+            items.append((topic, sample.payload.to_bytes()))
+        with self._arrived:
+            self._deletes += deletes
+            if self._closed:
+                self._after += len(items)
+                return
+            if not items:
+                return
+            self._n += len(items)
+            for topic, data in items:
+                self._bytes += len(data)
+                self._per_topic[topic] += 1
+            ns = time.time_ns()
+            try:
+                feed_burst(self._sink, [(topic, data, ns) for topic, data in items])
+            except Exception:  # a sink failure must not kill the pump
+                self._errors += 1
+                import logging
+
+                logging.getLogger(__name__).exception("sink raised on a burst of %d samples", len(items))
+            self._arrived.notify_all()
+
+    def _pump(self, handler, take, take_many) -> None:
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel closed and empty: the subscriber was undeclared
                 return
-            take(sample)
+            burst = [sample]
+            while len(burst) < self.burst:          # what is waiting already: never wait for more
+                try:
+                    more = handler.try_recv()
+                except zenoh.ZError:
+                    break
+                if more is None:
+                    break
+                burst.append(more)
+            if len(burst) == 1:
+                take(sample)
+            else:
+                take_many(burst)
 
     # ------------------------------------------------------------ counts
     @property

@@ -228,7 +228,23 @@ class StreamRunner:
         wall-clock receive time where the source has one (never invented: ``None`` otherwise)."""
         if receive_time_ns is not None:
             self._last_receive_ns = int(receive_time_ns)
-        if self._tap is not None and topic in self._tap_roles and isinstance(data, bytes | bytearray):
+        if self._tap is not None:
+            data = self._tapped(topic, data, receive_time_ns)
+        self.pipeline.feed(topic, data, receive_time_ns)
+
+    def feed_many(self, messages: list) -> None:
+        """:meth:`feed` for a burst ``[(topic, data, receive_time_ns), …]`` (:meth:`Pipeline.feed_many`)."""
+        for _, _, ns in reversed(messages):
+            if ns is not None:
+                self._last_receive_ns = int(ns)
+                break
+        if self._tap is not None:
+            messages = [(topic, self._tapped(topic, data, ns), ns) for topic, data, ns in messages]
+        self.pipeline.feed_many(messages)
+
+    def _tapped(self, topic: str, data, receive_time_ns: int | None):
+        """Keep a tapped signal's samples for the recording; returns what the pipeline is fed (decoded once)."""
+        if topic in self._tap_roles and isinstance(data, bytes | bytearray):
             try:
                 data = decode_samples(bytes(data))
             except PayloadError:
@@ -237,7 +253,7 @@ class StreamRunner:
                 with self._lock:
                     self._tap.setdefault(topic, []).append(data)
                     self._tap_rx.setdefault(topic, []).append(receive_time_ns)
-        self.pipeline.feed(topic, data, receive_time_ns)
+        return data
 
     def add_loops(self, names: Iterable[str], *, routed: bool = True) -> None:
         """Start assessing configured loops/groups ``names`` (a fleet worker's takeover; see Pipeline.add_units)."""
