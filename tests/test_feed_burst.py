@@ -207,3 +207,32 @@ def test_decode_burst_equals_decode_samples_one_by_one():
         t, v = got[i]
         assert t.tobytes() == want.t.tobytes() and v.tobytes() == want.v.tobytes()
         assert not t.flags.writeable and not v.flags.writeable
+
+
+def test_the_sinks_between_source_and_runner_pass_a_burst_on_as_the_messages_one_by_one():
+    from cpa_stream.bus.worker import FirstSampleProbe, TopicFilter, TrimmingSink
+
+    msgs = [("p/a/A/y", encode_samples([float(i), i + 1.0], [1.0, 2.0], encoding="binary"), i) for i in range(6)]
+    msgs += [("p/a/B/y", b"{}", 7), ("p/a/X/y", encode_samples([3.0], [1.0]), 8)]
+
+    def chain(record, firsts):
+        trim = TrimmingSink(record, {"p/a/A/y": 2.5, "p/a/B/y": 0.0})
+        return TopicFilter(FirstSampleProbe(trim, {"p/a/A/y": "A"}, lambda *a: firsts.append(a)),
+                           frozenset({"p/a/A/y", "p/a/B/y"})), trim
+
+    class Record(list):
+        def __call__(self, *m):
+            self.append(m)
+
+        def feed_many(self, messages):
+            self.extend(messages)
+
+    one, many, f1, f2 = [], Record(), [], []
+    sink1, trim1 = chain(lambda *m: one.append(m), f1)
+    sink2, trim2 = chain(many, f2)
+    for m in msgs:
+        sink1(*m)
+    sink2.feed_many(msgs)
+    norm = [(t, d if isinstance(d, bytes) else (d.t.tolist(), d.v.tolist()), ns) for t, d, ns in one]
+    assert norm == [(t, d if isinstance(d, bytes) else (d.t.tolist(), d.v.tolist()), ns) for t, d, ns in many]
+    assert f1 == f2 and trim1.trimmed == trim2.trimmed == 5 and sink1.foreign == sink2.foreign == 1

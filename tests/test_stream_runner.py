@@ -118,9 +118,18 @@ def test_result_documents_split_the_record_by_index():
 @pytest.mark.parametrize("handler", ["fifo", "callback"])
 def test_source_over_overlapping_keys_takes_each_sample_once(handler):
     port = free_port()
-    got = []
+    got, bursts = [], []
+
+    class BurstSink:              # a sink that takes bursts (as StreamRunner does): the FIFO pumps hand them over
+        def __call__(self, *m):
+            got.append(m)
+
+        def feed_many(self, messages):
+            bursts.append(len(messages))
+            got.extend(messages)
+
     with zenoh.open(loopback_config(port)) as session:
-        src = ZenohSource(session, lambda *m: got.append(m), ["plant/a/L1/y", "plant/**"], handler=handler).start()
+        src = ZenohSource(session, BurstSink(), ["plant/a/L1/y", "plant/**"], handler=handler).start()
         proc = spawn_program("overlap_sender", "--connect", port)
         try:
             proc.wait_for("sent", timeout=START_S)
@@ -136,6 +145,7 @@ def test_source_over_overlapping_keys_takes_each_sample_once(handler):
     assert stats.messages == 201 and stats.deletes == 1 and stats.per_topic == {"plant/a/L1/y": 200, "plant/b/OTHER/u": 1}
     assert [json.loads(d)["t"] for topic, d, _ in got if topic == "plant/a/L1/y"] == list(range(200))
     assert all(isinstance(ns, int) and ns > 0 for *_, ns in got)
+    assert all(1 < b <= src.burst for b in bursts) and (handler == "fifo" or not bursts)
 
 
 def test_keys_for_config_lists_every_configured_topic():
@@ -146,6 +156,7 @@ def test_keys_for_config_lists_every_configured_topic():
     (dict(keys=[]), r"keys: expected at least one key expression to subscribe, got none"),
     (dict(keys=["a"], handler="ring"), r"handler: expected 'callback' or 'fifo', got 'ring'"),
     (dict(keys=["a"], capacity=0), r"capacity: expected a positive FIFO size, got 0"),
+    (dict(keys=["a"], burst=0), r"burst: expected a positive number of samples, got 0"),
 ])
 def test_source_errors_are_named(kwargs, match):
     with pytest.raises(InvalidParameterError, match=match):

@@ -93,6 +93,8 @@ class AlignedBlock:
         :data:`GOOD`, :data:`MISSING`, :data:`BAD_QUALITY` or :data:`NON_FINITE`.
     resync : bool
         The grid restarted at this block (rows before it were skipped).
+    all_good : bool
+        Every row of every signal is GOOD, known when the block was built (False: look at ``status``).
     """
 
     loop: str
@@ -103,6 +105,7 @@ class AlignedBlock:
     values: np.ndarray
     status: np.ndarray
     resync: bool = False
+    all_good: bool = False
 
     def __len__(self) -> int:
         return int(self.values.shape[1])
@@ -283,7 +286,7 @@ class LoopAligner:
         if k0 == self._next and before == k0 - 1 and self.reorder_samples == 0:
             self._seen[0] = end
             block = AlignedBlock(self.loop, self.roles, k0, float(self.t0_s), self.ts_s, v.reshape(1, n),
-                                 _all_good(n), resync=self._resync_pending)
+                                 _all_good(n), resync=self._resync_pending, all_good=True)
             self._resync_pending = False
             self._next = end + 1
             self.stats.rows += n
@@ -436,7 +439,8 @@ class LoopAligner:
             return []
         self._reserve(count)
         vals, stat = self._vals[:, :count].copy(), self._stat[:, :count].copy()
-        if stat.any():                                   # one pass when every row is good (the usual case)
+        bad = bool(stat.any())
+        if bad:                                          # one pass when every row is good (the usual case)
             for r, role in enumerate(self.roles):
                 counts = np.bincount(stat[r], minlength=NON_FINITE + 1)
                 for code, ctr in ((MISSING, self.stats.gaps), (BAD_QUALITY, self.stats.bad_quality),
@@ -445,7 +449,7 @@ class LoopAligner:
                         ctr[role] += int(counts[code])
         self._start_open = False
         block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
-                             resync=self._resync_pending)
+                             resync=self._resync_pending, all_good=not bad)
         self._resync_pending = False
         self._drop(count)
         self._next += count

@@ -439,7 +439,7 @@ class Pipeline:
                            start_index=block.start_index)
 
     def _report_block(self, unit: _Unit, block: AlignedBlock) -> None:
-        if not block.status.any():            # all good: the usual block costs one pass
+        if block.all_good or not block.status.any():      # all good: the usual block costs no pass, or one
             return
         gaps = {r: int(n) for r, n in zip(block.roles, (block.status == MISSING).sum(axis=1)) if n}
         bad = {r: int(n) for r, n in zip(block.roles, np.isin(block.status, (BAD_QUALITY, NON_FINITE)).sum(axis=1)) if n}

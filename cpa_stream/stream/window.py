@@ -134,15 +134,20 @@ class SlidingWindows:
         """Append a block; return the windows it completed, in order."""
         if block.roles != self.roles:
             raise InvalidParameterError(f"block roles {block.roles} differ from the windows' roles {self.roles}")
-        if self._expected is None or block.resync or block.start_index != self._expected:
-            if self._expected is not None and self._hi > self._lo:
+        expected = self._expected
+        if expected is None or block.resync or block.start_index != expected:
+            if expected is not None and self._hi > self._lo:
                 self.dropped += 1
             self._reset(block.start_index)
+        n = block.values.shape[1]
+        if block.start_index + n < self._next_window * self.hop + self.window:
+            self._append(block, 0, n)        # the usual message: no window ends in it
+            return []
         out: list[WindowSnapshot] = []
         pos = 0
-        while pos < len(block):
+        while pos < n:
             w_end = self._next_window * self.hop + self.window       # grid index one past the window
-            take = min(len(block) - pos, w_end - (block.start_index + pos))
+            take = min(n - pos, w_end - (block.start_index + pos))
             self._append(block, pos, take)
             pos += take
             if self._expected == w_end:
@@ -158,8 +163,12 @@ class SlidingWindows:
             bv, bs = np.empty((len(self.roles), cap)), np.empty((len(self.roles), cap), np.int8)
             bv[:, :n], bs[:, :n] = self._bv[:, self._lo:self._hi], self._bs[:, self._lo:self._hi]
             self._bv, self._bs, self._lo, self._hi = bv, bs, 0, n
-        self._bv[:, self._hi:self._hi + take] = block.values[:, pos : pos + take]
-        self._bs[:, self._hi:self._hi + take] = block.status[:, pos : pos + take]
+        whole = pos == 0 and take == block.values.shape[1]
+        self._bv[:, self._hi:self._hi + take] = block.values if whole else block.values[:, pos : pos + take]
+        if block.all_good:
+            self._bs[:, self._hi:self._hi + take] = GOOD
+        else:
+            self._bs[:, self._hi:self._hi + take] = block.status if whole else block.status[:, pos : pos + take]
         self._hi += take
 
     def _feed_ar(self, upto: int) -> None:
