@@ -166,3 +166,18 @@ def _alternating():
     e = IncrementalAR(2)
     e.update(np.tile([1.0, -1.0], 20))
     return e
+
+
+def test_aic_from_one_factor_selects_what_comparing_every_solved_order_selects():
+    """``get("aic")`` ranks the orders by one Cholesky factor; the fit is the chosen order's own solve, so the
+    result is what the one-solve-per-order comparison gave whenever both choose the same order (always here)."""
+    rng = np.random.default_rng(5)
+    for case in range(60):
+        pole = [0.0, 0.5, 0.95, -0.7][case % 4]
+        y = lfilter([1.0, 0.4 * (case % 3)], [1.0, -pole], rng.standard_normal(400)) + 1e3 * (case % 5 == 0)
+        est = IncrementalAR(max_order=12, window=300)
+        est.update(y)
+        mom, m = est._moments_checked(12, 12)
+        old = min((est._solve(mom, m, p, 12) for p in range(1, 13)), key=lambda f: f.aic)
+        new = est.get("aic", hold_back=12)
+        assert new.order == old.order and new.ar.tobytes() == old.ar.tobytes() and new.aic == old.aic

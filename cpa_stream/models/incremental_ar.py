@@ -49,6 +49,7 @@ from cpa_stream.errors import (
     InvalidParameterError,
     NonFiniteDataError,
 )
+from cpa_stream.models.ar_kernels import nested_ls
 
 __all__ = ["IncrementalAR", "IncrementalARFit"]
 
@@ -277,7 +278,7 @@ class IncrementalAR:
                 raise InvalidParameterError(f"hold_back: order='aic' compares orders on hold_back = max_order "
                                             f"({self.max_order}), got {hold_back!r}")
             mom, m = self._moments_checked(self.max_order, h)
-            best = min((self._solve(mom, m, p, h) for p in range(1, self.max_order + 1)), key=lambda f: f.aic)
+            best = self._solve(mom, m, self._aic_order(mom, h), h)
             return best if hold_back is not None else self.get(best.order)
         p = self.max_order if order is None else order
         if isinstance(p, bool) or not isinstance(p, int | np.integer) or not 1 <= p <= self.max_order:
@@ -298,6 +299,28 @@ class IncrementalAR:
         if mom[0, 0] <= 0.0:
             raise ConstantDataError("window: constant (zero variance); no model can be fitted")
         return mom, m
+
+    def _aic_order(self, mom: np.ndarray, h: int) -> int:
+        """The order in ``1..max_order`` of least AIC on hold-back ``h``: what comparing :meth:`_solve`'s fits gives.
+
+        Every order's residual from one Cholesky factor of the moments
+        (:func:`~cpa_stream.models.ar_kernels.nested_ls`) instead of one solve per order, then
+        each order's AIC computed as :meth:`_solve` computes it, from that residual. Where the
+        factor finds the lags near-singular, the fits are compared one by one as before.
+        """
+        P, nobs = self.max_order, self.n - h
+        try:
+            _, rss = nested_ls(mom[None])
+        except ConstantDataError:
+            return min((self._solve(mom, 0.0, p, h) for p in range(1, P + 1)), key=lambda f: f.aic).order
+        best, best_aic = 0, math.inf
+        for p, r in enumerate(rss[0, 1:].tolist(), start=1):
+            sigma2 = max(r, 0.0) / nobs
+            llf = -0.5 * nobs * (math.log(2 * math.pi) + math.log(sigma2) + 1.0) if sigma2 > 0 else math.inf
+            aic = -2.0 * llf + 2.0 * (p + 1)
+            if best == 0 or aic < best_aic:
+                best, best_aic = p, aic
+        return best
 
     def _solve(self, mom: np.ndarray, m: float, p: int, h: int) -> IncrementalARFit:
         """Fit of order ``p`` from the leading ``(p+1)²`` block of the moments (hold-back ``h``)."""
