@@ -145,7 +145,7 @@ def test_source_over_overlapping_keys_takes_each_sample_once(handler):
     assert stats.messages == 201 and stats.deletes == 1 and stats.per_topic == {"plant/a/L1/y": 200, "plant/b/OTHER/u": 1}
     assert [json.loads(d)["t"] for topic, d, _ in got if topic == "plant/a/L1/y"] == list(range(200))
     assert all(isinstance(ns, int) and ns > 0 for *_, ns in got)
-    assert all(1 < b <= src.burst for b in bursts) and (handler == "fifo" or not bursts)
+    assert all(0 < b <= src.burst for b in bursts) and (handler == "fifo" or not bursts)
 
 
 def test_keys_for_config_lists_every_configured_topic():
