@@ -148,22 +148,24 @@ def test_the_fence_publishes_only_held_loops_after_their_resume_point_stamped_wi
     assert fleet.put == [("A", 6, 3, 0)]                                   # handed to the confirmer
 
 
-def test_the_router_buffers_a_loop_being_taken_and_hands_it_over_trimmed_with_nothing_in_between():
+@pytest.mark.parametrize("burst", [False, True])
+def test_the_router_buffers_a_loop_being_taken_and_hands_it_over_trimmed_with_nothing_in_between(burst):
     fed, handed = [], []
     router = FleetRouter(lambda topic, data, ns=None: fed.append(topic))
-    router("plant/x", b"1")
-    assert router.foreign == 1 and fed == []
+    send = (lambda t, d: router.feed_many([(t, d, None), ("plant/other", b"0", None)])) if burst else router
+    send("plant/x", b"1")
+    assert router.foreign == 1 + burst and fed == []
     router.start_buffering("A", ["plant/x"])
-    router("plant/x", encode_samples(np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0])))
+    send("plant/x", encode_samples(np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0])))
     assert fed == []
     router.go_live({"A": ["plant/x"]},
                    lambda loop, topic, buf: handed.extend(_after(d, 2.0) for d, _ in buf), lambda names: None)
     assert [s.t.tolist() for s in handed] == [[3.0]]                        # history gave up to t = 2
-    router("plant/x", b"2")
+    send("plant/x", b"2")
     assert fed == ["plant/x"]
     router.drop("A", ["plant/x"], held=True)
-    router("plant/x", b"3")
-    assert fed == ["plant/x"] and router.foreign == 2
+    send("plant/x", b"3")
+    assert fed == ["plant/x"] and router.foreign == 2 + 4 * burst
 
 
 def test_claims_order_by_window_then_epoch_and_junk_is_not_a_claim():

@@ -92,6 +92,7 @@ from cpa_stream.payload import Samples, decode_samples
 from cpa_stream.stream.sharding import owner_of
 from cpa_stream.bus.matching import wait_for_peers
 from cpa_stream.bus.resume_check import unreachable_windows
+from cpa_stream.bus.zenoh_source import feed_burst
 from cpa_stream.bus.worker import (WORKERS_CHUNK, ResumeLog, WorkerPresence, delivery_barrier, pipeline_counts,
                                    resume_starts, workers_key)
 
@@ -200,6 +201,22 @@ class FleetRouter:
                 self._feed(topic, data, receive_time_ns)
             elif not catching:
                 self.foreign += 1
+
+    def feed_many(self, messages: list) -> None:
+        """:meth:`__call__` for a burst: the live messages handed on as one (``feed_burst``)."""
+        live = []
+        with self._lock:
+            for topic, data, ns in messages:
+                catching = self._buffers.get(topic)
+                if catching:
+                    for buf in catching.values():
+                        buf.append((data, ns))
+                if self._live[topic] > 0:
+                    live.append((topic, data, ns))
+                elif not catching:
+                    self.foreign += 1
+            if live:
+                feed_burst(self._feed, live)
 
     def start_buffering(self, loop: str, topics: Iterable[str]) -> None:
         with self._lock:
@@ -356,7 +373,7 @@ class FleetWorker:
     def attach(self, runner) -> FleetRouter:
         """The runner to hold loops in; returns the source's sink."""
         self.runner = runner
-        self.router = FleetRouter(self._probed(runner.feed))
+        self.router = FleetRouter(self._probed(runner.feed, getattr(runner, "feed_many", None)))
         return self.router
 
     def guard(self, bus):
@@ -365,11 +382,23 @@ class FleetWorker:
         self._guard = _Guard(bus, self)
         return self._guard
 
-    def _probed(self, feed):
+    def _probed(self, feed, feed_many=None):
         def sink(topic: str, data, receive_time_ns: int | None = None) -> None:
             if self._probe and topic in self._probe:
                 self._first_live(topic, data)
             feed(topic, data, receive_time_ns)
+
+        def many(messages: list) -> None:
+            if self._probe:
+                for topic, data, _ in messages:
+                    if topic in self._probe:
+                        self._first_live(topic, data)
+            if feed_many is not None:
+                feed_many(messages)
+            else:
+                for m in messages:
+                    feed(*m)
+        sink.feed_many = many          # a burst from the source stays one (feed_burst)
         return sink
 
     def start(self) -> None:
