@@ -1,6 +1,6 @@
 """Three small hot paths of a 10 000-loop worker, each against a baseline timed in the same run.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/hot_paths.py [--loops 10000]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/hot_paths.py [--loops 10000] [--burst-only] [--reorder-samples 16]
 
 * **Feeding the pipeline** (decode, align, window buffers; no assessment): µs per
   message for 5-sample and 1-sample messages spread over ``--loops`` loops, against
@@ -72,7 +72,7 @@ def feed(loops: int, per_message: int, encoding: str = "json") -> tuple[float, f
     return fed * 1e6, decoded * 1e6
 
 
-def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0) -> tuple[float, float, int]:
+def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0, reorder: int = 0) -> tuple[float, float, int]:
     """(µs CPU per message fed one by one, µs CPU per message fed in bursts of ``size``, windows cut)."""
     from cpa_stream.bus.zenoh_source import BURST_MAX
     from cpa_stream.config import load_config
@@ -85,7 +85,7 @@ def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0) -> tuple[fl
     body = "".join(f'[[loop]]\nname = "L{k:05d}"\nts_s = 1.0\ndelay_samples = 3\ny = "plant/s/L{k:05d}/y"\n'
                    for k in range(loops))
     cfg = load_config(f'[defaults]\nwindow = {window}\nhop = {hop}\nreps = 100\norder = "aic"\nmax_order = 20\n'
-                      'stationarity = "off"\nreorder_samples = 0\n' + body)
+                      f'stationarity = "off"\nreorder_samples = {reorder}\n' + body)
     cut: list[list] = [[], []]
     pipes = [Pipeline(cfg, assess=lambda y, **kw: None, on_result=lambda r: None, mode="inline") for _ in range(2)]
     for p, jobs in zip(pipes, cut):     # the ingest side only: a watch assesses in other processes
@@ -182,12 +182,15 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--loops", type=int, default=10_000)
     p.add_argument("--burst-only", action="store_true", help="only the burst feed against message by message")
+    p.add_argument("--reorder-samples", type=int, default=0,
+                   help="the burst section's reorder_samples (0 as in plant_scale.py; the configuration default is 16)")
     args = p.parse_args()
     print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: compare ratios of one run)")
     for loops in (3000, 10_000):
         for enc in ("binary", "json"):
-            one, many, cut = burst(loops, enc)
-            print(f"pipeline feed, 5-sample {enc} messages over {loops} loops ({cut} windows due): one by one "
+            one, many, cut = burst(loops, enc, reorder=args.reorder_samples)
+            print(f"pipeline feed, 5-sample {enc} messages over {loops} loops ({cut} windows due, reorder_samples "
+                  f"{args.reorder_samples}): one by one "
                   f"{one:.1f} µs CPU per message, in bursts {many:.1f} µs ({one / many:.1f}x less)", flush=True)
     if args.burst_only:
         return 0
