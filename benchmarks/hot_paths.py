@@ -28,7 +28,8 @@ from __future__ import annotations
 import sys as _sys
 from pathlib import Path as _Path
 
-_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+# run from a checkout without installing; CPA_BENCH_TREE: another checkout's library (--compare-with)
+_sys.path.insert(0, __import__("os").environ.get("CPA_BENCH_TREE") or str(_Path(__file__).resolve().parents[1]))
 _sys.path.insert(0, str(_Path(__file__).resolve().parent))
 _sys.path.insert(0, str(_Path(__file__).resolve().parents[1] / "tests"))
 
@@ -72,14 +73,19 @@ def feed(loops: int, per_message: int, encoding: str = "json") -> tuple[float, f
     return fed * 1e6, decoded * 1e6
 
 
-def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0, reorder: int = 0) -> tuple[float, float, int]:
-    """(µs CPU per message fed one by one, µs CPU per message fed in bursts of ``size``, windows cut)."""
-    from cpa_stream.bus.zenoh_source import BURST_MAX
+def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0, reorder: int = 0,
+          one_only: bool = False) -> tuple[float, float, int]:
+    """(µs CPU per message fed one by one, µs CPU per message fed in bursts of ``size``, windows cut).
+
+    ``one_only``: time the message-by-message feed alone (a checkout without ``feed_many``).
+    """
     from cpa_stream.config import load_config
     from cpa_stream.payload import encode_samples
     from cpa_stream.stream import Pipeline
 
-    size = size or BURST_MAX
+    if not one_only:
+        from cpa_stream.bus.zenoh_source import BURST_MAX
+        size = size or BURST_MAX
     rounds = rounds or max(4, 60_000 // loops)
     window, hop = 1000, 500
     body = "".join(f'[[loop]]\nname = "L{k:05d}"\nts_s = 1.0\ndelay_samples = 3\ny = "plant/s/L{k:05d}/y"\n'
@@ -106,13 +112,15 @@ def burst(loops: int, encoding: str, rounds: int = 0, size: int = 0, reorder: in
         for m in msgs:
             pipes[0].feed(*m)
         one += time.process_time() - start
+        if one_only:
+            continue
         start = time.process_time()
         for lo in range(0, len(msgs), size):
             pipes[1].feed_many(msgs[lo:lo + size])
         many += time.process_time() - start
     for p in pipes:
         p.close()
-    assert cut[0] == cut[1], "a burst feed must cut the windows a message-by-message feed cuts"
+    assert one_only or cut[0] == cut[1], "a burst feed must cut the windows a message-by-message feed cuts"
     n = rounds * loops
     return one / n * 1e6, many / n * 1e6, len(cut[0])
 
@@ -182,12 +190,25 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--loops", type=int, default=10_000)
     p.add_argument("--burst-only", action="store_true", help="only the burst feed against message by message")
+    p.add_argument("--compare-with", metavar="CHECKOUT",
+                   help="also time CHECKOUT's message-by-message feed on the same messages (its library, this "
+                        "script; run just before this checkout's, per level)")
+    p.add_argument("--one-by-one", nargs=2, metavar=("LOOPS", "ENCODING"), help=argparse.SUPPRESS)
     p.add_argument("--reorder-samples", type=int, default=0,
                    help="the burst section's reorder_samples (0 as in plant_scale.py; the configuration default is 16)")
     args = p.parse_args()
+    if args.one_by_one:
+        print(burst(int(args.one_by_one[0]), args.one_by_one[1], reorder=args.reorder_samples, one_only=True)[0])
+        return 0
     print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())} (a shared machine: compare ratios of one run)")
     for loops in (3000, 10_000):
         for enc in ("binary", "json"):
+            if args.compare_with:
+                out = subprocess.run([_sys.executable, __file__, "--one-by-one", str(loops), enc, "--reorder-samples",
+                                      str(args.reorder_samples)], capture_output=True, text=True, check=True,
+                                     env={**os.environ, "CPA_BENCH_TREE": str(_Path(args.compare_with).resolve())})
+                print(f"pipeline feed, 5-sample {enc} messages over {loops} loops, {args.compare_with}: one by one "
+                      f"{float(out.stdout.split()[-1]):.1f} µs CPU per message", flush=True)
             one, many, cut = burst(loops, enc, reorder=args.reorder_samples)
             print(f"pipeline feed, 5-sample {enc} messages over {loops} loops ({cut} windows due, reorder_samples "
                   f"{args.reorder_samples}): one by one "
