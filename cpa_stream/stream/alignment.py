@@ -298,6 +298,23 @@ class LoopAligner:
         self._seen[0] = end
         return self._emit(self._final_upto(grace=end - before))
 
+    @property
+    def anchored(self) -> bool:
+        """The grid is anchored (``t0_s`` known) and started: a batch's slots no longer move it."""
+        return self.t0_s is not None and not self._start_open
+
+    def run_step(self, k0: int) -> int:
+        """How a contiguous good run starting at slot ``k0`` fits a one-signal loop now.
+
+        0: not in step (late, a duplicate, a clock jump: :meth:`add_samples` decides);
+        1: in step past a hole (:meth:`add_run` takes it on its own);
+        2: in step, continuing the watermark exactly (the next contiguous runs may join it).
+        """
+        ref = max(int(self._seen[0]), self._next - 1)
+        if not ref < k0 <= ref + self.resync_samples:
+            return 0
+        return 2 if k0 == ref + 1 else 1
+
     def pending_good(self) -> bool:
         """Every pending row of every signal, up to its watermark, holds a good sample (no gap, none bad)."""
         return all(not self._stat[r, :max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))

@@ -325,7 +325,7 @@ class Pipeline:
                 entries[pos] = (g.t[i], g.v[i], None, True)
                 unit = seg[pos][3][0][0]
                 al = unit.aligner
-                if unit.single and al.t0_s is not None and not al._start_open:
+                if unit.single and al.anchored:
                     sel.append(i)
                     t0s.append(al.t0_s)
                     tss.append(al.ts_s)
@@ -360,27 +360,26 @@ class Pipeline:
         while i < count:
             pos, role, ns = msgs[i]
             k0 = run_from.get(pos)
-            if k0 is not None:
-                ref = max(int(al._seen[0]), al._next - 1)
-                if ref < k0 <= ref + al.resync_samples:
-                    # in step. Join the next messages while each continues the last one and the rows they finalise
-                    # hold no gap (then the blocks' split, the only difference, shows in no event)
-                    parts, end, j = [entries[pos][1]], k0 + entries[pos][1].size - 1, i + 1
-                    rx = unit.last_receive_ns if ns is None else int(ns)
-                    done = [(end - al.reorder_samples, rx)]       # (last final row after the message, its receive time)
-                    if j < count and k0 == ref + 1 and (al.reorder_samples == 0 or al.pending_good()):
-                        while j < count and run_from.get(msgs[j][0]) == end + 1:
-                            v = entries[msgs[j][0]][1]
-                            parts.append(v)
-                            end += v.size
-                            rx = rx if msgs[j][2] is None else int(msgs[j][2])
-                            done.append((end - al.reorder_samples, rx))
-                            j += 1
-                    unit.last_receive_ns = rx
-                    blocks = al.add_run(k0, parts[0] if len(parts) == 1 else np.concatenate(parts))
-                    self._push(unit, blocks, done if len(done) > 1 else None)
-                    i = j
-                    continue
+            step = 0 if k0 is None else al.run_step(k0)
+            if step:
+                # in step. Join the next messages while each continues the last one and the rows they finalise
+                # hold no gap (then the blocks' split, the only difference, shows in no event)
+                parts, end, j = [entries[pos][1]], k0 + entries[pos][1].size - 1, i + 1
+                rx = unit.last_receive_ns if ns is None else int(ns)
+                done = [(end - al.reorder_samples, rx)]       # (last final row after the message, its receive time)
+                if j < count and step == 2 and (al.reorder_samples == 0 or al.pending_good()):
+                    while j < count and run_from.get(msgs[j][0]) == end + 1:
+                        v = entries[msgs[j][0]][1]
+                        parts.append(v)
+                        end += v.size
+                        rx = rx if msgs[j][2] is None else int(msgs[j][2])
+                        done.append((end - al.reorder_samples, rx))
+                        j += 1
+                unit.last_receive_ns = rx
+                blocks = al.add_run(k0, parts[0] if len(parts) == 1 else np.concatenate(parts))
+                self._push(unit, blocks, done if len(done) > 1 else None)
+                i = j
+                continue
             if ns is not None:
                 unit.last_receive_ns = int(ns)
             try:
