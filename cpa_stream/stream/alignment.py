@@ -58,6 +58,7 @@ Examples
 """
 from __future__ import annotations
 
+import functools
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -67,7 +68,7 @@ from cpa_stream.errors import InvalidParameterError, PayloadError
 
 _MAX_INDEX = 2.0**53  # grid indices beyond this are not exact in float64: no meaningful slot
 
-__all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES"]
+__all__ = ["LoopAligner", "AlignedBlock", "GOOD", "MISSING", "BAD_QUALITY", "NON_FINITE", "STATUS_NAMES", "grid_slots"]
 
 GOOD, MISSING, BAD_QUALITY, NON_FINITE = 0, 1, 2, 3
 STATUS_NAMES = {GOOD: "good", MISSING: "gap", BAD_QUALITY: "bad_quality", NON_FINITE: "non_finite"}
@@ -92,6 +93,8 @@ class AlignedBlock:
         :data:`GOOD`, :data:`MISSING`, :data:`BAD_QUALITY` or :data:`NON_FINITE`.
     resync : bool
         The grid restarted at this block (rows before it were skipped).
+    all_good : bool
+        Every row of every signal is GOOD, known when the block was built (False: look at ``status``).
     """
 
     loop: str
@@ -102,6 +105,7 @@ class AlignedBlock:
     values: np.ndarray
     status: np.ndarray
     resync: bool = False
+    all_good: bool = False
 
     def __len__(self) -> int:
         return int(self.values.shape[1])
@@ -137,6 +141,28 @@ def _status(v: np.ndarray, q: np.ndarray | None) -> np.ndarray:
     if q is not None:
         status[q != 0] = BAD_QUALITY
     return status
+
+
+def grid_slots(t: np.ndarray, t0_s, ts_s) -> np.ndarray | None:
+    """Grid slots of the rows of ``t`` (shape ``(m, n)``), row ``i`` on the grid ``(t0_s[i], ts_s[i])``.
+
+    What :meth:`LoopAligner.add_samples` computes per message (the same float operations),
+    for a burst of messages in one pass; None when a slot is ``2**53`` or more from its
+    anchor (then the message takes the per-message path, which names the bad stamp).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        kf = np.rint((t - np.asarray(t0_s, float)[:, None]) / np.asarray(ts_s, float)[:, None])
+    if not (np.abs(kf) < _MAX_INDEX).all():
+        return None
+    return kf.astype(np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _all_good(n: int) -> np.ndarray:
+    """A read-only ``(1, n)`` status row of GOOD (shared by the blocks :meth:`LoopAligner.add_run` builds)."""
+    a = np.zeros((1, n), np.int8)
+    a.flags.writeable = False
+    return a
 
 
 class LoopAligner:
@@ -241,6 +267,57 @@ class LoopAligner:
             self._resync(start)
         out.extend(self._emit(self._final_upto(grace=int(self._seen[r]) - before)))
         return out
+
+    def add_run(self, k0: int, v: np.ndarray) -> list[AlignedBlock]:
+        """Good samples of a one-signal loop at slots ``k0, k0 + 1, …``: :meth:`add_samples`' in-step path.
+
+        For a burst (:meth:`cpa_stream.stream.engine.Pipeline.feed_many`) whose slots are already
+        known. The caller guarantees what :meth:`_in_step` checks (``ref < k0 <= ref + resync_samples``,
+        the slots contiguous), that the grid is anchored and started, and that ``v`` is finite with no
+        quality (all GOOD). The same rows, values and counters as :meth:`add_samples`; when nothing
+        is pending and every new row is final at once (``reorder_samples = 0``) the block is ``v``
+        itself, without a pass through the pending buffer.
+        """
+        n = v.size
+        role = self.roles[0]
+        self.stats.samples[role] += n
+        before = int(self._seen[0])
+        end = k0 + n - 1
+        if k0 == self._next and before == k0 - 1 and self.reorder_samples == 0:
+            self._seen[0] = end
+            block = AlignedBlock(self.loop, self.roles, k0, float(self.t0_s), self.ts_s, v.reshape(1, n),
+                                 _all_good(n), resync=self._resync_pending, all_good=True)
+            self._resync_pending = False
+            self._next = end + 1
+            self.stats.rows += n
+            return [block]
+        off = k0 - self._next
+        self._reserve(off + n)
+        self._stat[0, off:off + n] = GOOD
+        self._vals[0, off:off + n] = v
+        self._seen[0] = end
+        return self._emit(self._final_upto(grace=end - before))
+
+    @property
+    def anchored(self) -> bool:
+        """The grid is anchored (``t0_s`` known) and started: a batch's slots no longer move it."""
+        return self.t0_s is not None and not self._start_open
+
+    def run_step(self, k0: int) -> int:
+        """How a contiguous good run starting at slot ``k0`` fits a one-signal loop now.
+
+        0: not in step (late, a duplicate, a clock jump: :meth:`add_samples` decides);
+        1: in step past a hole (:meth:`add_run` takes it on its own);
+        2: in step, continuing the watermark exactly (the next contiguous runs may join it).
+        """
+        ref = max(int(self._seen[0]), self._next - 1)
+        if not ref < k0 <= ref + self.resync_samples:
+            return 0
+        return 2 if k0 == ref + 1 else 1
+
+    def pending_good(self) -> bool:
+        """Every pending row of every signal, up to its watermark, holds a good sample (no gap, none bad)."""
+        return all(not self._stat[r, :max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))
 
     def _in_step(self, k: np.ndarray) -> bool:
         """``k`` is ``k0, k0+1, …`` with ``k0`` past every signal's watermark and within ``resync_samples`` of it.
@@ -379,7 +456,8 @@ class LoopAligner:
             return []
         self._reserve(count)
         vals, stat = self._vals[:, :count].copy(), self._stat[:, :count].copy()
-        if stat.any():                                   # one pass when every row is good (the usual case)
+        bad = bool(stat.any())
+        if bad:                                          # one pass when every row is good (the usual case)
             for r, role in enumerate(self.roles):
                 counts = np.bincount(stat[r], minlength=NON_FINITE + 1)
                 for code, ctr in ((MISSING, self.stats.gaps), (BAD_QUALITY, self.stats.bad_quality),
@@ -388,7 +466,7 @@ class LoopAligner:
                         ctr[role] += int(counts[code])
         self._start_open = False
         block = AlignedBlock(self.loop, self.roles, self._next, float(self.t0_s), self.ts_s, vals, stat,
-                             resync=self._resync_pending)
+                             resync=self._resync_pending, all_good=not bad)
         self._resync_pending = False
         self._drop(count)
         self._next += count
