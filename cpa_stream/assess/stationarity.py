@@ -129,6 +129,14 @@ def prewhitened_kpss(y, max_order: int = 20) -> tuple[float, float, int]:
     return stat, _kpss_pvalue(stat), p
 
 
+def _bartlett_kpss(x: np.ndarray) -> tuple[float, float, int]:
+    """statsmodels' KPSS level test (Bartlett kernel, automatic bandwidth); ``(stat, pvalue, lags)``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision
+        stat, p, lags, _ = kpss(x, regression="c", nlags="auto", result_object=False)
+    return float(stat), float(p), int(lags)
+
+
 def adf_aic_lag(x: np.ndarray, maxlag: int | None = None) -> int | None:
     """The ADF lag statsmodels' ``adfuller(x, maxlag, regression="c", autolag="AIC")`` chooses, from one QR.
 
@@ -209,12 +217,13 @@ def check_stationarity(y, *, alpha: float = 0.05, maxlag: int | None = None) -> 
     else:
         adf_stat, adf_p, adf_lags, *_ = adfuller(x, maxlag=lag, regression="c", autolag=None, result_object=False)
     if adf_p < alpha:
-        kpss_stat, kpss_p, kpss_lags = prewhitened_kpss(x)
+        try:
+            kpss_stat, kpss_p, kpss_lags = prewhitened_kpss(x)
+        except ConstantDataError:    # an exact recursion: no AR prewhitening; the Bartlett-kernel KPSS instead
+            kpss_stat, kpss_p, kpss_lags = _bartlett_kpss(x)
         verdict: Verdict = "conflict" if kpss_stat > _kpss_critical(max(alpha / 2, 0.01)) else "stationary"
     else:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", InterpolationWarning)  # p outside the table: clipped, fine for a decision
-            kpss_stat, kpss_p, kpss_lags, _ = kpss(x, regression="c", nlags="auto", result_object=False)
+        kpss_stat, kpss_p, kpss_lags = _bartlett_kpss(x)
         verdict = "unit_root" if kpss_p < alpha else "inconclusive"
     return StationarityResult(
         verdict=verdict, stationary=verdict == "stationary", difference=verdict == "unit_root",
