@@ -10,7 +10,12 @@ intervals included, ``assess_window`` end to end):
 * ``same-replicates``: the baseline plus basic, basic_log and bca (acceleration included);
 * ``kilian``: ``bias_correction="kilian"`` (two fixed-order bootstraps of B);
 * ``fdb``: the default methods plus ``fdb_basic_log``, ``fdb_percentile``, ``fdb_grid_log``
-  (one second-level replicate per replicate, docs/validation.md#fast-double-bootstrap).
+  (one second-level replicate per replicate, docs/validation.md#fast-double-bootstrap);
+* ``default``: ``AssessmentConfig(reps=B)`` as it is now (the baseline plus basic_log);
+* ``grid``: the default methods plus ``grid`` (G = 12 grid points of B_g = 199 constrained
+  draws, docs/validation.md#grid-bootstrap).
+
+``--routes default,grid`` times a subset.
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ import time
 
 from cpa_stream.assess.assessment import assess_window
 from cpa_stream.assess.bootstrap import AssessmentConfig
+from cpa_stream.assess.intervals import DEFAULT_METHODS
 from cpa_stream.assess.replicates import warm_up
 from cpa_stream.validation.panel import get_loop, panel_windows
 
@@ -30,6 +36,8 @@ ROUTES = {
     "kilian": dict(methods=("percentile", "bc_percentile", "basic_log"), bias_correction="kilian"),
     "fdb": dict(methods=("normal", "bc_normal", "percentile", "bc_percentile", "basic_log", "fdb_basic_log",
                          "fdb_percentile", "fdb_grid_log")),
+    "default": dict(),
+    "grid": dict(methods=DEFAULT_METHODS + ("grid",)),
 }
 
 
@@ -39,13 +47,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--loops", default="pi-integrated,sluggish,oscillating")
+    ap.add_argument("--routes", default=",".join(ROUTES), help=f"comma-separated subset of {', '.join(ROUTES)}")
     args = ap.parse_args()
+    routes = {r: ROUTES[r] for r in args.routes.split(",")}
     warm_up()
     for name in args.loops.split(","):
         loop = get_loop(name)
         y = panel_windows(loop, args.n, 1, seed=11)[0]
         line = [f"{name:16s}"]
-        for route, kw in ROUTES.items():
+        for route, kw in routes.items():
             cfg = AssessmentConfig(reps=args.reps, **kw)
             assess_window(y, delay_samples=loop.delay_samples, config=cfg, seed=0)  # warm
             ts = []

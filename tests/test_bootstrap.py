@@ -151,7 +151,7 @@ def test_input_errors(window):
         ({"reselect_order": 1}, r"reselect_order: expected True or False, got 1"),
         ({"burn_in": -1}, r"burn_in: expected an integer >= 0, got -1"),
         ({"level": 1.0}, r"level: expected a confidence level strictly between 0 and 1, got 1.0"),
-        ({"methods": ("normal", "abc")}, r"methods: unknown interval method\(s\) \['abc'\]; valid: \['normal', 'bc_normal', 'percentile', 'bc_percentile', 'bootstrap_t', 'basic', 'basic_log', 'studentized_log', 'bca', 'fdb_basic_log', 'fdb_percentile', 'fdb_grid_log'\]"),
+        ({"methods": ("normal", "abc")}, r"methods: unknown interval method\(s\) \['abc'\]; valid: \['normal', 'bc_normal', 'percentile', 'bc_percentile', 'bootstrap_t', 'basic', 'basic_log', 'studentized_log', 'bca', 'fdb_basic_log', 'fdb_percentile', 'fdb_grid_log', 'grid'\]"),
         ({"nested_reps": 1}, r"nested_reps: expected an integer >= 2, got 1"),
         ({"threshold": 0}, r"threshold \(ε_s\): expected a number > 0, got 0"),
         ({"difference": -1}, r"difference: expected an integer >= 0, got -1"),

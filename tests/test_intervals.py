@@ -35,6 +35,14 @@ REPS_SORTED = sorted(REPS)
 EST = 1.47  # Φ̂: 14 replicates are strictly below it (1.29 … 1.46), two tie with it
 
 
+def _location_grid():
+    """Grid-bootstrap draws of a pure location family on log(ξ − 1) around EST."""
+    from cpa_stream.assess.grid_bootstrap import GridDraws
+
+    u = np.linspace(-2.5, 0.5, 9)
+    return GridDraws(u, u[:, None] + np.linspace(-0.4, 0.4, 39)[None, :], np.ones(9, bool))
+
+
 def test_fixture_facts():
     assert len(REPS) == 39
     assert sum(r < EST for r in REPS) == 14
@@ -122,7 +130,8 @@ def test_bootstrap_t_skips_zero_inner_se():
 def test_summarise_bias_se_and_truncation():
     mean, se = statistics.fmean(REPS), statistics.stdev(REPS)
     est = summarise(EST, REPS, methods=ALL_METHODS, se_inner=[0.1] * 39, lower_bound=1.45,
-                   inner=REPS[::-1])  # the fdb_* methods take a second level: any one per replicate will do
+                   inner=REPS[::-1],  # the fdb_* methods take a second level: any one per replicate will do
+                   grid=_location_grid())  # and grid its constrained draws
     assert est.bias == pytest.approx(mean - EST, abs=1e-12)  # T2.13
     assert est.bias_corrected == pytest.approx(2 * EST - mean, abs=1e-12)  # T2.14
     assert est.se == pytest.approx(se, abs=1e-12)  # T2.15

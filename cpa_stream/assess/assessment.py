@@ -43,10 +43,11 @@ def _estimate(res: BootstrapResult, name: str, config: AssessmentConfig, acceler
         return IndexEstimate(value, nan, nan, False, nan, {m: (nan, nan) for m in methods}, config.level)
     se_inner = None if res.se_inner is None else res.se_inner[name]
     inner = None if res.inner is None else res.inner[name]
+    grid = res.grid if name in ("xi", "eta") else None
     lo, hi = _BOUNDS[name]
     try:
         return summarise(value, reps, level=config.level, methods=methods, se_inner=se_inner, lower_bound=lo,
-                         upper_bound=hi, statistic=name, acceleration=acceleration, inner=inner)
+                         upper_bound=hi, statistic=name, acceleration=acceleration, inner=inner, grid=grid)
     except ValueError:
         # a nested method without enough positive inner se (a discrete τ_s can have se* = 0 everywhere),
         # or an fdb_* method without enough finite second-level replicates

@@ -35,7 +35,9 @@ import numpy as np
 from scipy.signal import lfilter  # noqa: F401  (the doctests filter with it)
 
 from cpa_stream.assess.indices import SETTLING_REJECTED, closed_loop_indices
-from cpa_stream.assess.intervals import DEFAULT_METHODS, INNER_METHODS, NESTED_METHODS, check_level, check_methods
+from cpa_stream.assess.grid_bootstrap import GRID_POINTS, GRID_REPS, GridDraws, grid_draws
+from cpa_stream.assess.intervals import (DEFAULT_METHODS, GRID_METHODS, INNER_METHODS, NESTED_METHODS, basic_log_interval,
+                                         check_level, check_methods)
 from cpa_stream.assess.replicates import shared_model_products
 from cpa_stream.assess.resample_indices import resample_indices
 from cpa_stream.assess.row_replicates import row_model_products
@@ -56,6 +58,7 @@ __all__ = [
     "result_diagnostics",
     "needs_nested",
     "needs_inner",
+    "needs_grid",
     "STATISTICS",
 ]
 
@@ -121,6 +124,10 @@ class AssessmentConfig:
         ``"kilian"``: replicates from Kilian's bias-corrected
         bootstrap-after-bootstrap (:mod:`cpa_stream.assess.bias_corrected`; AR route,
         order held at the window's), through :func:`cpa_stream.assess.bias_corrected.bootstrap_replicates`.
+    grid_points, grid_reps : int
+        The ``"grid"`` method's grid points ``G`` and replicates per point ``B_g``
+        (:mod:`cpa_stream.assess.grid_bootstrap`; AR route only). Its draws come after
+        all others from the same generator, so asking for it changes no other interval.
 
     Examples
     --------
@@ -143,6 +150,8 @@ class AssessmentConfig:
     difference: int = 0
     bias_correction: Literal["none", "kilian"] = "none"
     arma_refit_iter: int | None = None
+    grid_points: int = GRID_POINTS
+    grid_reps: int = GRID_REPS
 
     def __post_init__(self) -> None:
         reps = check_int(self.reps, "reps", 2)
@@ -175,9 +184,14 @@ class AssessmentConfig:
         check_choice(self.bias_correction, "bias_correction", ("none", "kilian"))
         if self.arma_refit_iter is not None:
             check_int(self.arma_refit_iter, "arma_refit_iter", 1)
-        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self) or needs_inner(self)):
+        check_int(self.grid_points, "grid_points", 3)
+        check_int(self.grid_reps, "grid_reps", 2)
+        if needs_grid(self) and self.model == "arma":
+            raise InvalidParameterError("methods: 'grid' needs the AR route (model 'ar' or 'auto'), got model='arma'")
+        if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self) or needs_inner(self)
+                                                 or needs_grid(self)):
             raise InvalidParameterError(
-                f"bias_correction: 'kilian' needs the AR route without nested or fdb_* methods, got "
+                f"bias_correction: 'kilian' needs the AR route without nested, fdb_* or grid methods, got "
                 f"model={self.model!r}, methods={list(self.methods)}")
 
 
@@ -218,6 +232,9 @@ class BootstrapResult:
         Fast double bootstrap: one second-level replicate per first-level
         replicate, drawn from that replicate's own fitted model, per statistic
         (only when an ``fdb_*`` method was asked; NaN where it failed).
+    grid : GridDraws or None
+        The grid bootstrap's draws on ``log(ξ − 1)`` (only when ``"grid"`` was asked and the
+        window took the AR route).
     """
 
     estimate: dict[str, float]
@@ -235,6 +252,7 @@ class BootstrapResult:
     flags: tuple[str, ...] = field(default=())
     model_choice: ModelClassChoice | None = None
     inner: dict[str, np.ndarray] | None = None
+    grid: GridDraws | None = None
 
 
 @dataclass(frozen=True)
@@ -388,6 +406,28 @@ def needs_nested(config: AssessmentConfig) -> bool:
 def needs_inner(config: AssessmentConfig) -> bool:
     """Whether an interval method of ``config`` needs the fast double bootstrap's second level."""
     return any(m in INNER_METHODS for m in config.methods)
+
+
+def needs_grid(config: AssessmentConfig) -> bool:
+    """Whether an interval method of ``config`` needs the grid bootstrap's constrained draws."""
+    return any(m in GRID_METHODS for m in config.methods)
+
+
+def _grid(arr: np.ndarray, point: _Fit, config: AssessmentConfig, fixed_order: int | None, rng, xi_hat: float,
+          replicates: np.ndarray, delay_samples: int) -> GridDraws | None:
+    """The grid bootstrap of ξ (:mod:`cpa_stream.assess.grid_bootstrap`), its grid around ``basic_log``.
+
+    ``None`` on the ARMA route, or without a finite estimate or enough finite replicates for the pilot.
+    """
+    reps = replicates[np.isfinite(replicates)]
+    if config.model != "ar" or not (np.isfinite(xi_hat) and xi_hat > 1.0) or reps.size < 2:
+        return None
+    pilot = basic_log_interval(xi_hat, np.sort(reps), config.level)
+    order = int(point.order[0])
+    hold_back = int(config.order) if config.order != "aic" else config.max_order
+    return grid_draws(arr - arr.mean(), order=order, hold_back=hold_back, delay_samples=delay_samples, pilot=pilot,
+                      rng=rng, reps=config.grid_reps, points=config.grid_points, max_order=config.max_order,
+                      fixed_order=fixed_order, estimate=xi_hat, level=config.level)
 
 
 def _max_radius(ar: np.ndarray) -> float:
@@ -565,6 +605,8 @@ def residual_bootstrap(
     if needs_nested(config):
         se_inner = _nested_se(reps_fit, config, rng, n, burn, delay_samples, fixed_order)
     inner = _fast_double_inner(reps_fit, point, config, fixed_order, rng, n, delay_samples) if needs_inner(config) else None
+    grid = (_grid(arr, point, config, fixed_order, rng, est["xi"], replicates["xi"], delay_samples)
+            if needs_grid(config) else None)
     n_invalid = {k: int(np.count_nonzero(~np.isfinite(v))) for k, v in replicates.items()}
     flags = _flags(est, n_invalid, config.reps)
     order = int(point.order[0])
@@ -572,7 +614,7 @@ def residual_bootstrap(
         estimate=est, replicates=replicates, se_inner=se_inner, order=order, model=_model_name(config, order),
         replicate_orders=reps_fit.order.copy(), ar=point.ar[0].copy(), ma=point.ma[0].copy(),
         sigma2=float(point.sigma2[0]), n=n, burn_in=burn, n_invalid=n_invalid, flags=flags, model_choice=choice,
-        inner=inner,
+        inner=inner, grid=grid,
     )
 
 

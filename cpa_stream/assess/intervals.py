@@ -82,6 +82,7 @@ from typing import Callable, Literal, get_args
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from cpa_stream.assess.grid_bootstrap import grid_invert
 from cpa_stream.assess.recommended import RECOMMENDED, recommended_method
 from cpa_stream.assess.results import IndexEstimate
 from cpa_stream.errors import InsufficientDataError, InvalidParameterError
@@ -103,7 +104,9 @@ __all__ = [
     "fdb_basic_log_interval",
     "fdb_percentile_interval",
     "fdb_grid_log_interval",
+    "grid_interval",
     "INNER_METHODS",
+    "GRID_METHODS",
     "TRANSFORMS",
     "RECOMMENDED",
     "recommended_method",
@@ -115,7 +118,7 @@ __all__ = [
 ]
 
 IntervalMethod = Literal["normal", "bc_normal", "percentile", "bc_percentile", "bootstrap_t",
-                         "basic", "basic_log", "studentized_log", "bca", "fdb_basic_log", "fdb_percentile", "fdb_grid_log"]
+                         "basic", "basic_log", "studentized_log", "bca", "fdb_basic_log", "fdb_percentile", "fdb_grid_log", "grid"]
 ALL_METHODS: tuple[str, ...] = get_args(IntervalMethod)
 #: The methods every window reports unless configured otherwise: the four of the thesis and the
 #: recommended ``basic_log`` (docs/validation.md#the-default-and-why).
@@ -445,6 +448,21 @@ def fdb_grid_log_interval(estimate: float, replicates, level: float, *, inner=No
     return _back(ginv, u_hat - q_hi / (1.0 + slope), u_hat - q_lo / (1.0 + slope))
 
 
+def grid_interval(estimate: float, replicates, level: float, *, grid=None, transform=None,
+                  **_) -> tuple[float, float]:
+    """Hansen's (1999) grid bootstrap by test inversion (:mod:`cpa_stream.assess.grid_bootstrap`).
+
+    ``grid`` is the window's :class:`~cpa_stream.assess.grid_bootstrap.GridDraws` (on ``log(ξ − 1)``);
+    ``replicates`` are not used. ξ and η (the same scale) only: without a grid (τ_s, the ARMA
+    route) the limits are NaN.
+    """
+    if grid is None:
+        return (float("nan"), float("nan"))
+    g, ginv = TRANSFORMS["xi"] if transform is None else transform
+    lo, hi = grid_invert(grid.u, grid.reps, float(g(estimate)), level)
+    return _back(ginv, lo, hi)
+
+
 INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
     "normal": normal_interval,
     "bc_normal": bc_normal_interval,
@@ -458,12 +476,15 @@ INTERVAL_METHODS: dict[str, Callable[..., tuple[float, float]]] = {
     "fdb_basic_log": fdb_basic_log_interval,
     "fdb_percentile": fdb_percentile_interval,
     "fdb_grid_log": fdb_grid_log_interval,
+    "grid": grid_interval,
 }
 
 #: methods that need the nested-bootstrap ``se_inner``
 NESTED_METHODS: tuple[str, ...] = ("bootstrap_t", "studentized_log")
 #: methods that need one second-level replicate per first-level replicate (the fast double bootstrap)
 INNER_METHODS: tuple[str, ...] = ("fdb_basic_log", "fdb_percentile", "fdb_grid_log")
+#: methods that need the grid bootstrap's constrained draws (:mod:`cpa_stream.assess.grid_bootstrap`)
+GRID_METHODS: tuple[str, ...] = ("grid",)
 
 def _truncate(ci: tuple[float, float], lower_bound: float | None, upper_bound: float | None) -> tuple[float, float]:
     lo, hi = ci
@@ -486,6 +507,7 @@ def summarise(
     statistic: str | None = None,
     acceleration: float | None = None,
     inner=None,
+    grid=None,
 ):
     """Bias (T2.13), bias-corrected value (T2.14), se (T2.15) and the requested intervals.
 
@@ -494,7 +516,8 @@ def summarise(
     (ξ ≥ 1, η ≤ 1; docs/methods.md#truncation). ``statistic`` (``"xi"``, ``"eta"``, ``"settling_time"``) picks the
     scale of the ``*_log`` methods (:data:`TRANSFORMS`; default ``"xi"``);
     ``acceleration`` is BCa's ``a``; ``inner`` the second-level replicates of the
-    ``fdb_*`` methods (aligned with ``replicates``).
+    ``fdb_*`` methods (aligned with ``replicates``); ``grid`` the window's grid-bootstrap draws
+    (``"grid"``; ξ and η only).
 
     Returns
     -------
@@ -518,7 +541,7 @@ def summarise(
     for name in methods:
         aligned = name in NESTED_METHODS or name in INNER_METHODS
         raw = INTERVAL_METHODS[name](float(estimate), replicates if aligned else reps, level, se_inner=se_inner,
-                                     transform=transform, acceleration=acceleration, inner=inner)
+                                     transform=transform, acceleration=acceleration, inner=inner, grid=grid)
         ci[name] = _truncate(raw, lower_bound, upper_bound)
     return IndexEstimate(
         value=float(estimate),
