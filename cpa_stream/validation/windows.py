@@ -151,7 +151,7 @@ def _by_b(res, config: AssessmentConfig, b_grid: tuple[int, ...]) -> dict[int, d
         try:
             est = summarise(res.estimate["xi"], reps[:b], level=config.level, methods=config.methods,
                             se_inner=None if se_in is None else se_in[:b], lower_bound=1.0,
-                            inner=None if inner is None else inner[:b])
+                            inner=None if inner is None else inner[:b], grid=getattr(res, "grid", None))
             out[b] = {m: (float(v[0]), float(v[1])) for m, v in est.ci.items()}
         except (CpaError, ValueError):
             out[b] = {m: _NAN2 for m in config.methods}
