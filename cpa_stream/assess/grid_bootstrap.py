@@ -31,8 +31,9 @@ points, and the interval is the set of
 ``u`` with ``q_{α/2}(u) ≤ log(ξ̂ − 1) ≤ q_{1−α/2}(u)``, found by linear
 interpolation on a fine grid. The statistic is ξ̂ itself: a quantile inversion
 is the same on any increasing scale, so the interval respects transformations;
-the log scale only makes the grid and the smoothing near-linear. Where the set
-reaches an end of the grid, the grid is extended (at most twice), then the
+the log scale only makes the grid and the smoothing near-linear. Where a limit
+lies within two grid spacings of an end, or beyond it, the grid is extended
+(at most twice, by a third of its points), then the
 smoothed line extrapolated, at most one grid span beyond the end.
 
 Cost: ``G · B_g`` replicate refits (12 × 199 by default, about 2.4 times the
@@ -322,8 +323,8 @@ def grid_draws(x, *, order: int, hold_back: int, delay_samples: int, pilot: tupl
     fixed_order : int or None
         Refit the replicates at this order; ``None``: AIC over ``1..max_order``.
     estimate, level :
-        With ``estimate`` (ξ̂), the grid is extended while the accepted set at ``level``
-        reaches one of its ends (at most twice, by a third of the points each time).
+        With ``estimate`` (ξ̂), the grid is extended while a limit at ``level`` lies within
+        two grid spacings of an end or beyond it (at most twice, by a third of the points each time).
     """
     x = np.asarray(x, float)
     reps = check_int(reps, "reps", 2)
@@ -403,10 +404,20 @@ def _smooth(u: np.ndarray, q: np.ndarray, at: np.ndarray, bandwidth: float) -> n
         return np.where(det > 1e-300 * s0 * s0, (s2 * t0 - s1 * t1) / det, t0 / s0)
 
 
+#: the grid is extended while a limit lies within this many grid spacings of its end
+_END_MARGIN = 2.0
+
+
 def _open_ends(u: np.ndarray, mat: np.ndarray, u_hat: float, level: float) -> tuple[bool, bool]:
-    """Whether the accepted set reaches the lower / upper end of the grid."""
-    q_lo, q_hi = _quantiles(mat, level)
-    return bool(q_hi[0] >= u_hat), bool(q_lo[-1] <= u_hat)
+    """Whether a limit of the accepted set lies beyond, or within two spacings of, the lower / upper end of the grid.
+
+    Decided on the smoothed quantile lines, not the raw quantiles at the end points: a
+    single end point's 2.5 % quantile of ``B_g`` draws is noisy, and where the quantile
+    line is flat (slow loops) that noise alone would close the set too early.
+    """
+    lo, hi = grid_invert(u, mat, u_hat, level)
+    margin = _END_MARGIN * float(np.median(np.diff(u)))
+    return bool(not np.isfinite(lo) or lo < u[0] + margin), bool(not np.isfinite(hi) or hi > u[-1] - margin)
 
 
 def grid_invert(u: np.ndarray, reps: np.ndarray, u_hat: float, level: float = 0.95,
