@@ -42,9 +42,10 @@ def _key(loop: str) -> int:
     return zlib.crc32(loop.encode("utf-8"))
 
 
-def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int, grid_reps: int, keep: dict) -> dict:
+def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int, grid_reps: int, keep: dict,
+                  path: str = "rss") -> dict:
     lp = get_loop(loop)
-    cfg = AssessmentConfig(reps=reps, methods=METHODS, grid_reps=grid_reps)
+    cfg = AssessmentConfig(reps=reps, methods=METHODS, grid_reps=grid_reps, grid_path=path)
     rec = {"index": k, "order": -1, "xi_hat": None, "ci": {m: [None, None] for m in METHODS}}
     t0 = time.perf_counter()
     try:
@@ -73,11 +74,13 @@ def run(args) -> None:
         y = panel_windows(get_loop(loop), n, args.mc, np.random.SeedSequence([args.seed, _key(loop), n, 0]))
         for lo in range(0, args.mc, args.chunk):
             hi = min(args.mc, lo + args.chunk)
-            path = root / f"{loop}_n{n}_s{args.seed}_b{args.reps}_g{args.grid_reps}_{lo:06d}-{hi:06d}.json"
+            tag = "" if args.grid_path == "rss" else f"_{args.grid_path}"
+            path = root / f"{loop}_n{n}_s{args.seed}_b{args.reps}_g{args.grid_reps}{tag}_{lo:06d}-{hi:06d}.json"
             if path.exists():
                 continue
             keep: dict = {}
-            recs = [window_record(y[k], k, loop, n, args.reps, args.seed, args.grid_reps, keep) for k in range(lo, hi)]
+            recs = [window_record(y[k], k, loop, n, args.reps, args.seed, args.grid_reps, keep, args.grid_path)
+                    for k in range(lo, hi)]
             u = np.full((hi - lo, _MAX_G), np.nan)
             draws = np.full((hi - lo, _MAX_G, args.grid_reps), np.nan, dtype=np.float32)
             for i, k in enumerate(range(lo, hi)):
@@ -96,6 +99,8 @@ def _load(chunk_dir: str) -> dict[tuple[str, int], list]:
     for path in sorted(Path(chunk_dir).glob("*_n*_s*_b*_g*_*.json")):
         loop, rest = path.name.split("_n", 1)
         n = int(rest.split("_", 1)[0])
+        if "_radial_" in path.name:
+            loop = f"{loop} (radial)"
         recs = json.loads(path.read_text(encoding="utf-8"))
         arr = np.load(path.with_suffix(".npz"))
         for r, i, u, d in zip(recs, arr["index"], arr["u"], arr["draws"]):
@@ -133,8 +138,8 @@ def report(args) -> str:
             + "".join(f" grid, bandwidth {b:g} | widths / beyond |" for b in BANDWIDTHS[1:]) + " ms / window (median) |",
             "| --- | --- | --- | --- | --- | --- | --- |" + " --- | --- |" * (len(BANDWIDTHS) - 1) + " --- |"]
     lines = []
-    for (loop, n), recs in sorted(groups.items(), key=lambda kv: (order.index(kv[0][0]), kv[0][1])):
-        truth = panel_truth(get_loop(loop)).xi
+    for (loop, n), recs in sorted(groups.items(), key=lambda kv: (order.index(kv[0][0].split(" ")[0]), kv[0][1], kv[0][0])):
+        truth = panel_truth(get_loop(loop.split(" ")[0])).xi
         good = [r for r in recs if r["xi_hat"] is not None and r["u"].size >= 3]
         cells = []
         bl = np.array([[np.nan if v is None else v for v in r["ci"]["basic_log"]] for r in good], float)
@@ -164,6 +169,7 @@ def main() -> None:
     r.add_argument("--seed", type=int, default=1)
     r.add_argument("--chunk-dir", required=True)
     r.add_argument("--chunk", type=int, default=50, help="windows per chunk file")
+    r.add_argument("--grid-path", default="rss", choices=("rss", "radial"), help="the model at each grid point")
     p = sub.add_parser("report")
     p.add_argument("--chunk-dir", required=True)
     args = ap.parse_args()

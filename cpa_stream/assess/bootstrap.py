@@ -128,6 +128,9 @@ class AssessmentConfig:
         The ``"grid"`` method's grid points ``G`` and replicates per point ``B_g``
         (:mod:`cpa_stream.assess.grid_bootstrap`; AR route only). Its draws come after
         all others from the same generator, so asking for it changes no other interval.
+    grid_path : "rss" or "radial"
+        The model at each grid point: the least-squares fit under the constraint, or the
+        window's model with its roots scaled by one factor (docs/validation.md#grid-bootstrap).
 
     Examples
     --------
@@ -152,6 +155,7 @@ class AssessmentConfig:
     arma_refit_iter: int | None = None
     grid_points: int = GRID_POINTS
     grid_reps: int = GRID_REPS
+    grid_path: Literal["rss", "radial"] = "rss"
 
     def __post_init__(self) -> None:
         reps = check_int(self.reps, "reps", 2)
@@ -186,6 +190,7 @@ class AssessmentConfig:
             check_int(self.arma_refit_iter, "arma_refit_iter", 1)
         check_int(self.grid_points, "grid_points", 3)
         check_int(self.grid_reps, "grid_reps", 2)
+        check_choice(self.grid_path, "grid_path", ("rss", "radial"))
         if needs_grid(self) and self.model == "arma":
             raise InvalidParameterError("methods: 'grid' needs the AR route (model 'ar' or 'auto'), got model='arma'")
         if self.bias_correction == "kilian" and (self.model != "ar" or needs_nested(self) or needs_inner(self)
@@ -427,7 +432,7 @@ def _grid(arr: np.ndarray, point: _Fit, config: AssessmentConfig, fixed_order: i
     hold_back = int(config.order) if config.order != "aic" else config.max_order
     return grid_draws(arr - arr.mean(), order=order, hold_back=hold_back, delay_samples=delay_samples, pilot=pilot,
                       rng=rng, reps=config.grid_reps, points=config.grid_points, max_order=config.max_order,
-                      fixed_order=fixed_order, estimate=xi_hat, level=config.level)
+                      fixed_order=fixed_order, estimate=xi_hat, level=config.level, path=config.grid_path)
 
 
 def _max_radius(ar: np.ndarray) -> float:

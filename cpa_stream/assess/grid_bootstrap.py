@@ -207,6 +207,34 @@ class _Problem:
         return ConstrainedFit(np.concatenate([[1.0], a]), resid, float(diff @ self.gram @ diff), it,
                               bool(abs(u_a - target_u) < 1e-8))
 
+    def fit_radial(self, target_u: float) -> ConstrainedFit:
+        """The window's model with every root scaled by one factor ``c``: ``a_k c^k``, ``u(c) = target_u``.
+
+        A one-parameter path through ``â`` (``c = 1``) that moves the persistence of the
+        loop, the parameter the estimator's bias and spread follow, rather than the
+        least-determined direction of the regression (which is what the RSS-nearest
+        point moves on a slow loop). ``c`` from a scan of 64 values, then Brent's method.
+        """
+        k = np.arange(1, self.p + 1)
+        roots = np.roots(np.concatenate([[1.0], self.a_hat]))
+        c_max = 1.0 / max(float(np.abs(roots).max()), 1e-12) * (1.0 - 1e-9)
+        cs = np.linspace(c_max / 64.0, c_max, 64)
+        vals = self.u_of(self.a_hat[None, :] * cs[:, None] ** k[None, :]) - target_u
+        ok = np.isfinite(vals)
+        sign = np.flatnonzero(ok[:-1] & ok[1:] & (np.sign(vals[:-1]) != np.sign(vals[1:])))
+        if sign.size == 0:
+            j = int(np.nanargmin(np.abs(vals))) if ok.any() else 63
+            c, converged = float(cs[j]), False
+        else:
+            j = int(sign[np.argmin(np.abs(cs[sign] - 1.0))])   # the crossing nearest the estimate
+            fun = lambda c: float(self.u_of(self.a_hat * c**k)[0]) - target_u  # noqa: E731
+            c, converged = brentq(fun, float(cs[j]), float(cs[j + 1]), xtol=1e-14, rtol=1e-12), True
+        a = self.a_hat * c**k
+        converged = converged and abs(float(self.u_of(a)[0]) - target_u) < 1e-8
+        resid = self.y + self.x @ a
+        diff = a - self.a_hat
+        return ConstrainedFit(np.concatenate([[1.0], a]), resid, float(diff @ self.gram @ diff), 1, converged)
+
     def _restore(self, a: np.ndarray, u_a: float, target_u: float, tol: float) -> tuple[np.ndarray, float]:
         """``a + s d`` with ``u = target_u`` along ``d = (XᵀX)⁻¹ ∇u(a)``; ``a`` unchanged if no bracket is found."""
         grad = self.grad(a)
@@ -306,7 +334,8 @@ def _draw_at(prob: _Problem, fit: ConstrainedFit, rng, n: int, reps: int, max_or
 
 def grid_draws(x, *, order: int, hold_back: int, delay_samples: int, pilot: tuple[float, float], rng,
                reps: int = GRID_REPS, points: int = GRID_POINTS, max_order: int = 20,
-               fixed_order: int | None = None, estimate: float | None = None, level: float = 0.95) -> GridDraws:
+               fixed_order: int | None = None, estimate: float | None = None, level: float = 0.95,
+               path: str = "rss") -> GridDraws:
     """Constrained fits and ``B_g`` replicates at each of ``G`` grid points (module docstring, steps 1–3).
 
     Parameters
@@ -322,6 +351,10 @@ def grid_draws(x, *, order: int, hold_back: int, delay_samples: int, pilot: tupl
         All draws, grid point by grid point in increasing order.
     fixed_order : int or None
         Refit the replicates at this order; ``None``: AIC over ``1..max_order``.
+    path : "rss" or "radial"
+        The model at each grid point: the least-squares fit under the constraint
+        (``"rss"``), or the window's model with its roots scaled by one factor
+        (``"radial"``, :meth:`_Problem.fit_radial`).
     estimate, level :
         With ``estimate`` (ξ̂), the grid is extended while a limit at ``level`` lies within
         two grid spacings of an end or beyond it (at most twice, by a third of the points each time).
@@ -347,7 +380,8 @@ def grid_draws(x, *, order: int, hold_back: int, delay_samples: int, pilot: tupl
     def run(targets, start):
         out, first = [], None
         for t in targets:
-            f = prob.fit(float(t), start)   # warm-started from the neighbouring grid point
+            # warm-started from the neighbouring grid point
+            f = prob.fit(float(t), start) if path == "rss" else prob.fit_radial(float(t))
             start = f.ar[1:]
             first = start if first is None else first
             # a fit that stalled short of its target is a model all the same: its draws sit at the ξ it reached
