@@ -13,7 +13,7 @@ intervals included, ``assess_window`` end to end):
   (one second-level replicate per replicate, docs/validation.md#fast-double-bootstrap);
 * ``default``: ``AssessmentConfig(reps=B)`` as it is now (the baseline plus basic_log);
 * ``grid``: the default methods plus ``grid`` (G = 12 grid points of B_g = 199 constrained
-  draws, docs/validation.md#grid-bootstrap).
+  draws, docs/validation.md#grid-bootstrap); ``grid-radial`` the same on the radial path.
 
 ``--routes default,grid`` times a subset.
 """
@@ -38,6 +38,7 @@ ROUTES = {
                          "fdb_percentile", "fdb_grid_log")),
     "default": dict(),
     "grid": dict(methods=DEFAULT_METHODS + ("grid",)),
+    "grid-radial": dict(methods=DEFAULT_METHODS + ("grid",), grid_path="radial"),
 }
 
 

@@ -97,3 +97,17 @@ def test_grid_needs_the_ar_route():
         AssessmentConfig(model="arma", methods=("grid",))
     with pytest.raises(InvalidParameterError, match="grid"):
         AssessmentConfig(bias_correction="kilian", methods=("grid",))
+
+
+@pytest.mark.parametrize("target", [1.8, 6.0, 25.0])
+def test_radial_path_meets_the_constraint(target):
+    from cpa_stream.assess.grid_bootstrap import _Problem
+
+    y = _window()
+    prob = _Problem(y - y.mean(), 3, 20, 2)
+    fit = prob.fit_radial(float(np.log(target - 1.0)))
+    assert fit.converged
+    assert float(harris_index(fit.ar, delay_samples=2)) == pytest.approx(target, rel=1e-8)
+    # the roots of the window's model, all scaled by one factor
+    ratio = np.sort(np.abs(np.roots(fit.ar))) / np.sort(np.abs(np.roots(np.r_[1.0, prob.a_hat])))
+    assert np.allclose(ratio, ratio[0])
