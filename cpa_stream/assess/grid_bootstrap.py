@@ -37,7 +37,9 @@ lies within two grid spacings of an end, or beyond it, the grid is extended
 smoothed line extrapolated, at most one grid span beyond the end.
 
 Cost: ``G · B_g`` replicate refits (12 × 199 by default, about 2.4 times the
-default route's B = 1000) plus ``G`` small constrained fits.
+default route's B = 1000, more where the grid is extended) plus ``G`` small
+constrained fits; 5–9× the default route end to end at N = 1000
+(docs/validation.md#grid-bootstrap).
 
 Examples
 --------
