@@ -409,6 +409,7 @@ def grid_draws(x, *, order: int, hold_back: int, delay_samples: int, pilot: tupl
             if need_hi:
                 new, _, start_hi = run([u_grid[-1] + step * (k + 1) for k in range(extra)], start_hi)
                 rows = sorted(rows + new, key=lambda r: r[0])
+    rows = [r for r in rows if math.isfinite(r[0])]
     rows = [r for i, r in enumerate(rows) if i == 0 or r[0] - rows[i - 1][0] > 1e-9]   # stalled fits can coincide
     us = [r[0] for r in rows]
     draws = [r[1] for r in rows]
