@@ -25,6 +25,29 @@ def test_valve_state_broadcasts_over_candidates():
     assert steps == [[0.0, 0.0], [1.5, 0.0], [2.0, 0.0]]
 
 
+@pytest.mark.parametrize("quantum", [0.0, 0.1])
+def test_compiled_replay_equals_the_valve_state_from_either_start(quantum):
+    """The compiled replay is :class:`ValveState` stepped per sample, for any start direction (ties included)."""
+    rng = np.random.default_rng(1)
+    op = signal.lfilter([1], [1, -0.95], rng.standard_normal(1500))
+    op = np.round(op / quantum) * quantum if quantum else op
+    s = rng.uniform(0.0, 3.0, 20)
+    j, d = s * rng.uniform(0.0, 1.0, 20), rng.choice([-1.0, 1.0], 20)
+    ref = [ValveState(s, j, direction=x) for x in (1.0, -1.0)]
+    ref = np.stack([np.where(d == 1.0, *(v(x) for v in ref)) for x in op], axis=1)
+    np.testing.assert_array_equal(replay_valve(op, s, j, d), ref)
+
+
+def test_closed_loop_j_recovered_where_the_grid_and_arx_10_15_pinned_it_near_zero():
+    """Known truth S = 2, J = 1 (one fixed-seed closed-loop window): the refined high-order fit finds J;
+    the estimator before (ARX(10, 15) noise model, grid minimum, first-move start) gave J ≈ 0."""
+    d = simulate_valve_loop(2.0, 1.0, 3000, seed=4, walk_std=0.005)
+    fit = fit_stiction_size(d["op"][0], d["pv"][0], segments=0)
+    assert fit.estimable and fit.s == pytest.approx(2.0, rel=0.005) and fit.j == pytest.approx(1.0, abs=0.3)
+    old = fit_stiction_size(d["op"][0], d["pv"][0], segments=0, na=10, nb=15, ridge=0, starts="first")
+    assert old.j < 0.3 and abs(old.s - 2.0) > abs(fit.s - 2.0)
+
+
 def _open_loop(s, j, seed=0):
     rng = np.random.default_rng(seed)
     t = np.arange(3000)

@@ -48,7 +48,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
+import numba
 import numpy as np
 
 from cpa_stream.errors import InvalidParameterError
@@ -109,22 +111,52 @@ class StictionSizeFit:
         return f"S ≈ {self.s:.2g} [{sl:.2g}, {sh:.2g}], J ≈ {self.j:.2g} [{jl:.2g}, {jh:.2g}] (OP units)"
 
 
-def replay_valve(op, s, j) -> np.ndarray:
+def replay_valve(op, s, j, direction=None) -> np.ndarray:
     """Valve positions ``(G, N)`` of the recorded OP ``(N,)`` through ``G`` candidate (S, J) valves.
 
-    Each starts moving in the direction of the first OP change (see module docstring).
+    Each starts moving in ``direction`` (±1, one per candidate or one for all; default: the direction of
+    the first OP change, see module docstring). The compiled twin of
+    :class:`cpa_stream.sim.stiction.ValveState` (equal to it, tested).
 
     >>> replay_valve([0.0, 1.0, 2.0, 1.5, 1.0, 0.0], [1.0], [0.0])[0].tolist()
     [-0.5, 0.5, 1.5, 1.5, 1.5, 0.5]
     """
-    op = np.asarray(op, dtype=float)
-    s, j = np.atleast_1d(np.asarray(s, dtype=float)), np.atleast_1d(np.asarray(j, dtype=float))
+    op = np.ascontiguousarray(op, dtype=float)
+    direction = _first_direction(op) if direction is None else direction
+    s, j, d = (np.ascontiguousarray(a) for a in np.broadcast_arrays(
+        *(np.atleast_1d(np.asarray(a, dtype=float)) for a in (s, j, direction))))
+    return _replay(op, s, j, d)
+
+
+def _first_direction(op: np.ndarray) -> float:
     moves = np.flatnonzero(np.diff(op))
-    first = float(np.sign(op[moves[0] + 1] - op[0])) if moves.size else 0.0
-    valve = ValveState(s, j, direction=first)
+    return float(np.sign(op[moves[0] + 1] - op[0])) if moves.size else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _replay(op, s, j, start):  # pragma: no cover (compiled; tested through replay_valve against ValveState)
     out = np.empty((s.size, op.size))
-    for t, x in enumerate(op):
-        out[:, t] = valve(x)
+    for g in range(s.size):
+        half, first = (s[g] - j[g]) / 2.0, start[g]
+        x_prev = op[0]
+        pos = x_prev - first * half
+        stuck, x_ss, d_stop, d_move = first == 0.0, x_prev, 0.0, first
+        out[g, 0] = pos
+        for t in range(1, op.size):
+            x = op[t]
+            d = np.sign(x - x_prev)
+            if not stuck and (d == 0.0 or d != d_move):
+                x_ss, d_stop, stuck = x_prev, d_move, True
+            delta = x - x_ss
+            ddir = np.sign(delta)
+            slip = stuck and abs(delta) > (j[g] if (ddir == d_stop and d_stop != 0.0) else s[g])
+            if not stuck or slip:
+                direction = ddir if slip else d
+                pos = x - direction * half
+                d_move = direction
+                stuck = False
+            x_prev = x
+            out[g, t] = pos
     return out
 
 
@@ -146,14 +178,69 @@ def _rss(dy: np.ndarray, dm: np.ndarray, na: int, nb: int, start: int) -> tuple[
     return np.maximum(yr @ yr - np.einsum("gk,gk->g", b, beta), 1e-300), y.size
 
 
+def _rss_chunked(dy, u, s, j, d, na, nb, start, chunk: int = 64):
+    """:func:`_rss` of the replayed candidates ``(s, j)`` started in ``d``, ``chunk`` at a time (G × N × nb lags)."""
+    dm = np.diff(replay_valve(u, s, j, d), axis=1)
+    parts = [_rss(dy, dm[a:a + chunk], na, nb, start) for a in range(0, dm.shape[0], chunk)]
+    return np.concatenate([r for r, _ in parts]), parts[0][1]
+
+
+def _refine(rss_of, s0: float, j0: float, ds: float, points: int, dirs: np.ndarray, seeds=()):
+    """Coordinate search of the (S, J) minimum on the S ridge, ``points`` S values over ``s0 ± 1.5 ds``.
+
+    The slip times after a reversal change when S crosses one of the OP's increments, so ``RSS`` has a
+    ridge in S a fraction of a per cent wide, narrower than any affordable 2-D grid; off it a smaller J
+    fits better. An S scan (at ``j0`` and ``S/2``, from each start in ``dirs``), then :func:`_polish`; the
+    ``seeds`` (the segment estimates) are polished too, each from its better start, and the lowest
+    ``RSS`` of the whole window wins (the grid can lead to a neighbouring ridge). Returns
+    ``(s, j, s_profile_set, j_profile_set)``.
+    """
+    s_grid = np.linspace(max(s0 - 1.5 * ds, ds / 8), s0 + 1.5 * ds, points)
+    fr = np.r_[min(j0 / s0, 1.0), 0.5]
+    sg, jg = np.tile(np.repeat(s_grid, 2), dirs.size), np.tile((s_grid[:, None] * fr).ravel(), dirs.size)
+    dg = np.repeat(dirs, 2 * points)
+    r, n = rss_of(sg, jg, dg)
+    res = s_grid[1] - s_grid[0]
+    best = _polish(rss_of, float(sg[np.argmin(r)]), None, res, float(dg[np.argmin(r)]), n)
+    seeds = [(a, b) for a, b in seeds if math.isfinite(a) and math.isfinite(b) and a > 0]
+    if seeds:
+        sa, ja = np.repeat([a for a, _ in seeds], dirs.size), np.repeat([b for _, b in seeds], dirs.size)
+        rs, _ = rss_of(sa, ja, np.tile(dirs, len(seeds)))
+        for i in range(len(seeds)):
+            k = i * dirs.size + int(np.argmin(rs[i * dirs.size:(i + 1) * dirs.size]))
+            best = min(best, _polish(rss_of, float(sa[k]), float(ja[k]), res, float(np.tile(dirs, len(seeds))[k]), n))
+    return best[1:]
+
+
+def _polish(rss_of, s_hat: float, j_hat: float | None, res: float, d: float, n: int):
+    """J scan ``0..S`` (skipped when ``j_hat`` is given), S scan ``±10 res`` at that J, J scan again.
+
+    Returns ``(RSS, s, j, s_profile_set, j_profile_set)``.
+    """
+    def j_scan(s_at):
+        j_grid = np.linspace(0.0, s_at, 41)
+        rj, _ = rss_of(np.full(j_grid.size, s_at), j_grid, d)
+        return float(j_grid[np.argmin(rj)]), j_grid, rj
+
+    if j_hat is None:
+        j_hat = j_scan(s_hat)[0]
+    s_near = s_hat + res * np.arange(-10, 11)
+    s_near = s_near[s_near >= max(j_hat, res)]
+    rs, _ = rss_of(s_near, np.full(s_near.size, j_hat), d)
+    s_hat = float(s_near[np.argmin(rs)])
+    j_hat, j_grid, rj = j_scan(s_hat)
+    return float(rj.min()), s_hat, j_hat, _profile(s_near, rs, n), _profile(j_grid, rj, n)
+
+
 def _profile(values: np.ndarray, rss: np.ndarray, n: int) -> tuple[float, float]:
     keep = n * np.log(rss / rss.min()) <= _CHI2_1_95
     return float(values[keep].min()), float(values[keep].max())
 
 
-def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None = None,
-                      coarse: tuple[int, int] = (16, 6), fine: tuple[int, int] = (9, 21),
-                      min_lr: float = 100.0, segments: int = 3) -> StictionSizeFit:
+def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, int] = (10, 15),
+                      warmup: int | None = None, coarse: tuple[int, int] = (16, 6), fine: tuple[int, int] = (9, 21),
+                      ridge: int = 121, starts: Literal["both", "first"] = "both", min_lr: float = 100.0,
+                      segments: int = 3) -> StictionSizeFit:
     """Hammerstein (S, J) fit of one self-regulating loop window (see module docstring).
 
     Parameters
@@ -161,7 +248,18 @@ def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None 
     op, pv : array_like, shape (N,)
         Controller output and process variable, N >= 200 and finite.
     na, nb : int
-        ARX orders: PV lags and valve-position lags (nb covers the dead time and the process lag).
+        ARX orders of the estimate (PV lags, valve-position lags). High enough that ``1/A`` can stand in
+        for the noise model: the direct closed-loop fit is consistent only then (nb ≥ na + the dead time).
+    screen : (int, int)
+        ARX orders of the grid search and of the likelihood ratio against linear (cheap; the ratio's
+        ``min_lr`` was calibrated with them).
+    ridge : int
+        S values of the ridge scan that refines the grid minimum with the ``na, nb`` criterion
+        (0: report the grid minimum, the estimator before the refinement).
+    starts : {"both", "first"}
+        Start states of the replayed valves: moving up and moving down, the better kept per candidate
+        (the real valve's state at the window start is unknown, and from the wrong one a replay can stay
+        out of step for the whole window), or only the direction of the first OP move.
     warmup : int, optional
         Samples left out while the replayed valves fall in step (default ``min(N // 10, 300)``).
     coarse, fine : (int, int)
@@ -189,33 +287,40 @@ def fit_stiction_size(op, pv, *, na: int = 10, nb: int = 15, warmup: int | None 
         return StictionSizeFit(False, float("nan"), float("nan"), nan2, nan2, 0.0, 0, "the OP does not move")
     dy = np.diff(y)
 
-    def rss_of(s, j):
-        return _rss(dy, np.diff(replay_valve(u, s, j), axis=1), na, nb, warmup)
+    def rss_of(s, j, d, orders=screen):
+        return _rss_chunked(dy, u, s, j, d, *orders, warmup)
 
+    dirs = np.array([1.0, -1.0]) if starts == "both" else np.array([_first_direction(u)])
     s1, f1 = np.meshgrid(np.linspace(1.5 * span / coarse[0], 1.5 * span, coarse[0]),
                          np.linspace(0.0, 1.0, coarse[1]), indexing="ij")
     s_c, j_c = np.r_[0.0, s1.ravel()], np.r_[0.0, (s1 * f1).ravel()]        # candidate 0: linear
-    rss_c, n = rss_of(s_c, j_c)
-    best = int(np.argmin(rss_c[1:])) + 1
+    rss_c, n = rss_of(np.tile(s_c, dirs.size), np.tile(j_c, dirs.size), np.repeat(dirs, s_c.size))
+    best = int(np.argmin(np.where(np.tile(s_c, dirs.size) > 0, rss_c, np.inf)))
     step = 1.5 * span / coarse[0]
-    s_f = np.linspace(max(s_c[best] - step, step / 4), s_c[best] + step, fine[0])
+    s0 = s_c[best % s_c.size]
+    s_f = np.linspace(max(s0 - step, step / 4), s0 + step, fine[0])
     j_f = np.linspace(0.0, s_f[-1], fine[1])
     sg, jg = (a.ravel() for a in np.meshgrid(s_f, j_f, indexing="ij"))
     ok = jg <= sg
-    sg, jg = sg[ok], jg[ok]
-    rss_f, _ = rss_of(sg, jg)
+    sg, jg = np.tile(sg[ok], dirs.size), np.tile(jg[ok], dirs.size)
+    dg = np.repeat(dirs, sg.size // dirs.size)
+    rss_f, _ = rss_of(sg, jg, dg)
     k = int(np.argmin(rss_f))
     lr = float(n * np.log(rss_c[0] / rss_f[k]))
     if lr < min_lr:
         return StictionSizeFit(False, float("nan"), float("nan"), nan2, nan2, lr, n,
                                f"no valve nonlinearity: likelihood ratio {lr:.3g} against linear < {min_lr:g}")
-    prof_j = np.array([rss_f[jg == v].min() for v in j_f if np.any(jg == v)])
-    prof_s = np.array([rss_f[sg == v].min() for v in s_f])
-    j_int = _profile(np.array([v for v in j_f if np.any(jg == v)]), prof_j, n)
-    s_int = _profile(s_f, prof_s, n)
-    s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, coarse=coarse, fine=fine,
-                                 min_lr=min_lr / max(segments, 1))      # the ratio grows with N
-    s_hat, j_hat = float(sg[k]), float(jg[k])
+    s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, screen=screen, coarse=coarse, fine=fine,
+                                 ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1))      # the ratio grows with N
+    if ridge:
+        s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), float(sg[k]), float(jg[k]),
+                                             float(s_f[1] - s_f[0]), ridge, dirs, zip(s_seg, j_seg))
+    else:
+        prof_j = np.array([rss_f[(jg == v) & (dg == dg[k])].min() for v in j_f if np.any(jg == v)])
+        prof_s = np.array([rss_f[(sg == v) & (dg == dg[k])].min() for v in s_f])
+        j_int = _profile(np.array([v for v in j_f if np.any(jg == v)]), prof_j, n)
+        s_int = _profile(s_f, prof_s, n)
+        s_hat, j_hat = float(sg[k]), float(jg[k])
     s_bm, j_bm = _batch_means(s_hat, s_seg), _batch_means(j_hat, j_seg)
     if s_bm is not None and j_bm is not None:
         s_int, j_int, how = s_bm, j_bm, "batch_means"
