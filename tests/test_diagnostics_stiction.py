@@ -78,7 +78,8 @@ def loops():
 
 
 def _run(d, k):
-    return detect_stiction(d["op"][k], d["pv"][k], d["sp"][k])
+    """The verdicts and the OP cycle span; the (S, J) fit has its own tests (test_diagnostics_stiction_size.py)."""
+    return detect_stiction(d["op"][k], d["pv"][k], d["sp"][k], estimate_size=False)
 
 
 def test_sticky_valve_found_by_two_methods(loops):
