@@ -185,12 +185,13 @@ def _rss_chunked(dy, u, s, j, d, na, nb, start, chunk: int = 64):
     return np.concatenate([r for r, _ in parts]), parts[0][1]
 
 
-def _refine(rss_of, s0: float, j0: float, ds: float, points: int, dirs: np.ndarray, seeds=()):
+def _refine(rss_of, rss_screen, s0: float, j0: float, ds: float, points: int, dirs: np.ndarray, seeds=()):
     """Coordinate search of the (S, J) minimum on the S ridge, ``points`` S values over ``s0 ± 1.5 ds``.
 
     The slip times after a reversal change when S crosses one of the OP's increments, so ``RSS`` has a
     ridge in S a fraction of a per cent wide, narrower than any affordable 2-D grid; off it a smaller J
-    fits better. An S scan (at ``j0`` and ``S/2``, from each start in ``dirs``), then :func:`_polish`; the
+    fits better. An S scan (at ``j0`` and ``S/2``, from each start in ``dirs``, with the cheap ``rss_screen``:
+    where the ridge lies is set by the slip times, not by the ARX orders), then :func:`_polish`; the
     ``seeds`` (the segment estimates) are polished too, each from its better start, and the lowest
     ``RSS`` of the whole window wins (the grid can lead to a neighbouring ridge). Returns
     ``(s, j, s_profile_set, j_profile_set)``.
@@ -199,7 +200,8 @@ def _refine(rss_of, s0: float, j0: float, ds: float, points: int, dirs: np.ndarr
     fr = np.r_[min(j0 / s0, 1.0), 0.5]
     sg, jg = np.tile(np.repeat(s_grid, 2), dirs.size), np.tile((s_grid[:, None] * fr).ravel(), dirs.size)
     dg = np.repeat(dirs, 2 * points)
-    r, n = rss_of(sg, jg, dg)
+    r, _ = rss_screen(sg, jg, dg)
+    n = rss_of(sg[:1], jg[:1], dg[:1])[1]
     res = s_grid[1] - s_grid[0]
     best = _polish(rss_of, float(sg[np.argmin(r)]), None, res, float(dg[np.argmin(r)]), n)
     seeds = [(a, b) for a, b in seeds if math.isfinite(a) and math.isfinite(b) and a > 0]
@@ -313,7 +315,7 @@ def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, 
     s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, screen=screen, coarse=coarse, fine=fine,
                                  ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1))      # the ratio grows with N
     if ridge:
-        s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), float(sg[k]), float(jg[k]),
+        s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), rss_of, float(sg[k]), float(jg[k]),
                                              float(s_f[1] - s_f[0]), ridge, dirs, zip(s_seg, j_seg))
     else:
         prof_j = np.array([rss_f[(jg == v) & (dg == dg[k])].min() for v in j_f if np.any(jg == v)])
