@@ -13,8 +13,13 @@ the recorded OP, and the linear part is a least-squares ARX fit in differences
 
 The linear parameters are eliminated in closed form (the ``Δy`` lags are
 projected out once, the ``Δm`` block per candidate), leaving the residual sum
-of squares ``RSS(S, J)``; a coarse grid over ``0 < S ≤ 1.5 × OP range`` and
-``0 ≤ J ≤ S`` is searched, then a fine grid around the best point. The 95 %
+of squares ``RSS(S, J)``. A coarse grid over ``0 < S ≤ 1.5 × OP range`` and
+``0 ≤ J ≤ S`` is searched, then a fine grid around the best point, with cheap
+``screen`` orders (they also give the likelihood ratio against linear); the
+estimate then follows the narrow ridge of ``RSS`` in S and scans J with orders
+``na, nb`` high enough that ``1/A`` can stand in for the noise model, without
+which the direct closed-loop fit biases J low (``docs/methods.md#stiction-size``
+has the tests behind both). The 95 %
 intervals are profile-likelihood sets: with Gaussian residuals
 ``N log(RSS(S, J)/RSS_min) ~ χ²`` and the set of ``J`` whose profile
 ``min_S RSS`` stays within ``χ²₁(0.95) = 3.84`` is the set for ``J``
@@ -30,17 +35,17 @@ dependent data; Schmeiser, Operations Research 30 (1982) 556), clipped to
 back to the profile set widened to them, which is too narrow; ``interval``
 says which was used.
 
-The replayed valve starts moving in the direction of the first OP move, so it is
-in step with the real valve after the first reversal; the first ``warmup``
-samples are left out of the fit. What the simulated panel shows
-(``docs/diagnostics.md#stiction-size``): S is found within a few per cent; J is
-weakly identified from closed-loop data and biased low, its interval wide.
+The real valve's state at the window start is unknown: each candidate is
+replayed started moving up and moving down and the better kept, and the first
+``warmup`` samples are left out of the fit. What the simulated panel shows
+(``docs/diagnostics.md#stiction-size``): S is found to a fraction of a per cent
+on most windows; J slightly low (median Ĵ/J 0.8–0.95), its interval wide.
 
 Examples
 --------
 >>> from cpa_stream.sim.stiction import simulate_valve_loop
 >>> d = simulate_valve_loop(3.0, 1.5, 3000, seed=0, walk_std=0.005)
->>> fit = fit_stiction_size(d["op"][0], d["pv"][0])
+>>> fit = fit_stiction_size(d["op"][0], d["pv"][0], segments=0)
 >>> fit.estimable, round(fit.s / 3.0, 1)
 (True, 1.0)
 """
