@@ -104,7 +104,8 @@ def test_estimate_reaches_the_diagnosis_item_and_its_json():
     d = simulate_valve_loop(3.0, 1.5, 3000, seed=0, walk_std=0.005)
     diag = diagnose_window(d["pv"][0], op=d["op"][0], sp=d["sp"][0], delay_samples=3)
     item = next(i for i in diag.items if i.code in ("stiction", "stiction_possible"))
-    assert item.estimate is not None and item.estimate.estimable and "J ≈" in item.message
+    assert item.estimate is not None and item.estimate.estimable
+    assert "J ≈" in item.message and "J may read low" in item.message      # J = S/2 reads 4–12 % of S low
     js = next(i for i in diag.to_dict()["items"] if i["code"] == item.code)
     assert js["estimate"]["s"] == pytest.approx(3.0, rel=0.08)
     assert set(js["estimate"]) >= {"s", "j", "s_interval", "j_interval", "lr_linear", "method"}

@@ -109,11 +109,15 @@ class StictionSizeFit:
                 for k, v in self.__dict__.items()}
 
     def describe(self) -> str:
-        """``S ≈ 3.0 [2.9, 3.1], J ≈ 0.6 [0.3, 1.2] (OP units)``."""
+        """``S ≈ 3.0 [2.9, 3.1], J ≈ 0.6 [0.3, 1.2] (OP units; J may read low)``.
+
+        J may read low: by 4–12 % of S where J = S/2 on the simulated panel (``docs/diagnostics.md#stiction-size``).
+        """
         if not self.estimable:
             return ""
         (sl, sh), (jl, jh) = self.s_interval, self.j_interval
-        return f"S ≈ {self.s:.2g} [{sl:.2g}, {sh:.2g}], J ≈ {self.j:.2g} [{jl:.2g}, {jh:.2g}] (OP units)"
+        return (f"S ≈ {self.s:.2g} [{sl:.2g}, {sh:.2g}], J ≈ {self.j:.2g} [{jl:.2g}, {jh:.2g}] "
+                "(OP units; J may read low)")
 
 
 def replay_valve(op, s, j, direction=None) -> np.ndarray:
