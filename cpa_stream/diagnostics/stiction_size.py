@@ -38,8 +38,8 @@ says which was used.
 The real valve's state at the window start is unknown: each candidate is
 replayed started moving up and moving down and the better kept, and the first
 ``warmup`` samples are left out of the fit. What the simulated panel shows
-(``docs/diagnostics.md#stiction-size``): S is found to a fraction of a per cent
-on most windows; J slightly low (median Ĵ/J 0.8–0.95), its interval wide.
+(``docs/diagnostics.md#stiction-size``): S is found within about 1 %; J without
+bias where J = S/5 but 4–12 % of S low where J = S/2, its interval wide.
 
 Examples
 --------
@@ -59,7 +59,6 @@ import numba
 import numpy as np
 
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.sim.stiction import ValveState
 
 __all__ = ["StictionSizeFit", "fit_stiction_size", "replay_valve"]
 
@@ -322,10 +321,10 @@ def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, 
         return StictionSizeFit(False, float("nan"), float("nan"), nan2, nan2, lr, n,
                                f"no valve nonlinearity: likelihood ratio {lr:.3g} against linear < {min_lr:g}")
     s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, screen=screen, coarse=coarse, fine=fine,
-                                 ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1))      # the ratio grows with N
+                                 ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1))  # the ratio grows with N
     if ridge:
-        s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), rss_of, float(sg[k]), float(jg[k]),
-                                             float(s_f[1] - s_f[0]), ridge, dirs, zip(s_seg, j_seg))
+        s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), rss_of, float(sg[k]),
+                                             float(jg[k]), float(s_f[1] - s_f[0]), ridge, dirs, zip(s_seg, j_seg))
     else:
         prof_j = np.array([rss_f[(jg == v) & (dg == dg[k])].min() for v in j_f if np.any(jg == v)])
         prof_s = np.array([rss_f[(sg == v) & (dg == dg[k])].min() for v in s_f])
