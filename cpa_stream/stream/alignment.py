@@ -158,11 +158,14 @@ def grid_slots(t: np.ndarray, t0_s, ts_s) -> np.ndarray | None:
 
 
 @functools.lru_cache(maxsize=64)
-def _all_good(n: int) -> np.ndarray:
-    """A read-only ``(1, n)`` status row of GOOD (shared by the blocks :meth:`LoopAligner.add_run` builds)."""
-    a = np.zeros((1, n), np.int8)
+def _all_good(n: int, rows: int = 1) -> np.ndarray:
+    """A read-only ``(rows, n)`` status of GOOD (shared by the all-good blocks the aligner builds)."""
+    a = np.zeros((rows, n), np.int8)
     a.flags.writeable = False
     return a
+
+
+_MIN_CAPACITY = 256   # pending buffer columns: rows advance its start, a compaction every ~capacity rows
 
 
 class LoopAligner:
@@ -206,6 +209,7 @@ class LoopAligner:
         self._seen = np.full(len(self.roles), -1, dtype=np.int64)  # per-role watermark
         self._vals = np.full((len(self.roles), 0), np.nan)
         self._stat = np.full((len(self.roles), 0), MISSING, dtype=np.int8)
+        self._base = 0                                   # buffer column of row ``_next`` (see _reserve)
         self._resync_pending = False
         self._start_open = True                          # the grid start may still move (see _open_grid)
 
@@ -248,6 +252,7 @@ class LoopAligner:
             before = int(self._seen[r])
             off = int(k[0]) - self._next
             self._reserve(off + k.size)
+            off += self._base
             self._stat[r, off:off + k.size] = status
             self._vals[r, off:off + k.size] = v if not status.any() else np.where(status == GOOD, v, np.nan)
             self._seen[r] = int(k[-1])
@@ -293,6 +298,7 @@ class LoopAligner:
             return [block]
         off = k0 - self._next
         self._reserve(off + n)
+        off += self._base
         self._stat[0, off:off + n] = GOOD
         self._vals[0, off:off + n] = v
         self._seen[0] = end
@@ -317,7 +323,8 @@ class LoopAligner:
 
     def pending_good(self) -> bool:
         """Every pending row of every signal, up to its watermark, holds a good sample (no gap, none bad)."""
-        return all(not self._stat[r, :max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))
+        b = self._base
+        return all(not self._stat[r, b:b + max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))
 
     def _in_step(self, k: np.ndarray) -> bool:
         """``k`` is ``k0, k0+1, …`` with ``k0`` past every signal's watermark and within ``resync_samples`` of it.
@@ -391,9 +398,10 @@ class LoopAligner:
         if fresh:
             self._next, self._seen[:] = start, start - 1
         elif start < self._next:                 # another signal's earlier samples: extend the rows back
-            grow, R = self._next - start, len(self.roles)
-            self._vals = np.concatenate([np.full((R, grow), np.nan), self._vals], axis=1)
-            self._stat = np.concatenate([np.full((R, grow), MISSING, np.int8), self._stat], axis=1)
+            grow, R, b = self._next - start, len(self.roles), self._base
+            self._vals = np.concatenate([np.full((R, grow), np.nan), self._vals[:, b:]], axis=1)
+            self._stat = np.concatenate([np.full((R, grow), MISSING, np.int8), self._stat[:, b:]], axis=1)
+            self._base = 0
             self._seen[self._seen == self._next - 1] = start - 1      # signals not seen yet
             self._next = start
 
@@ -409,6 +417,7 @@ class LoopAligner:
             return
         off = k - self._next
         self._reserve(int(off.max()) + 1)
+        off = off + self._base
         if k[0] > self._seen[r] and (k.size == 1 or bool((k[1:] > k[:-1]).all())):
             # the common case, in order and past everything seen of this signal: no duplicate is
             # possible (slots past the watermark were never filled), so skip the unique/lookup
@@ -429,10 +438,28 @@ class LoopAligner:
         self._seen[r] = max(int(self._seen[r]), int(k.max()))
 
     def _reserve(self, length: int) -> None:
-        have = self._vals.shape[1]
-        if length <= have:
+        """Make buffer columns ``_base … _base + length - 1`` exist (rows ``_next …``).
+
+        Emitted rows only advance ``_base`` (nothing moves per batch); the columns before it
+        are dead. When the end is reached the pending columns move to the front once and the
+        dead ones are cleared (every ~capacity rows), or the buffer grows. Invariant: every
+        column from ``_base + used`` on (``used``: the rows up to the highest watermark) is
+        NaN / MISSING.
+        """
+        b, have = self._base, self._vals.shape[1]
+        if b + length <= have:
             return
-        cap = max(length, 2 * have, 64)
+        used = max(0, int(self._seen.max()) - self._next + 1)
+        if b:
+            if used:
+                self._vals[:, :used] = self._vals[:, b:b + used]
+                self._stat[:, :used] = self._stat[:, b:b + used]
+            self._vals[:, used:b + used] = np.nan
+            self._stat[:, used:b + used] = MISSING
+            self._base = 0
+            if length <= have:
+                return
+        cap = max(length, 2 * have, _MIN_CAPACITY)
         R = len(self.roles)
         self._vals = np.concatenate([self._vals, np.full((R, cap - have), np.nan)], axis=1)
         self._stat = np.concatenate([self._stat, np.full((R, cap - have), MISSING, np.int8)], axis=1)
@@ -455,8 +482,11 @@ class LoopAligner:
         if count <= 0:
             return []
         self._reserve(count)
-        vals, stat = self._vals[:, :count].copy(), self._stat[:, :count].copy()
+        b = self._base
+        stat = self._stat[:, b:b + count]
         bad = bool(stat.any())
+        vals = self._vals[:, b:b + count].copy()
+        stat = stat.copy() if bad else _all_good(count, len(self.roles))
         if bad:                                          # one pass when every row is good (the usual case)
             for r, role in enumerate(self.roles):
                 counts = np.bincount(stat[r], minlength=NON_FINITE + 1)
@@ -474,30 +504,22 @@ class LoopAligner:
         return [block]
 
     def _drop(self, count: int) -> None:
-        """Drop the first ``count`` (emitted) rows of the pending buffer.
+        """Drop the first ``count`` (emitted) rows of the pending buffer: its start moves, no row does.
 
-        In place, keeping the buffer's capacity, so the next batch needs no new
-        allocation; a buffer a big batch grew is given back instead. Only the
-        columns that can hold a sample move: no signal has been placed past its
-        watermark, so the columns after ``max(seen)`` are empty already (a
-        5-sample batch then moves a few columns, not the whole capacity that a
-        history catch-up once grew).
+        The dead columns are cleared when :meth:`_reserve` next compacts. A buffer a big
+        batch grew is given back instead (the pending rows copied into a small one).
         """
         have = self._vals.shape[1]
-        used = min(have, max(count, int(self._seen.max()) - self._next + 1))   # columns that may hold samples
-        rest = used - count
-        if have > 4 * max(rest, 256):
-            cap = max(2 * rest, 256)
+        b = self._base + count
+        rest = max(0, int(self._seen.max()) - self._next - count + 1)     # columns after these that may hold samples
+        if have > 4 * max(rest, _MIN_CAPACITY):
+            cap = max(2 * rest, _MIN_CAPACITY)
             R = len(self.roles)
             vals, stat = np.full((R, cap), np.nan), np.full((R, cap), MISSING, np.int8)
-            vals[:, :rest], stat[:, :rest] = self._vals[:, count:used], self._stat[:, count:used]
-            self._vals, self._stat = vals, stat
+            vals[:, :rest], stat[:, :rest] = self._vals[:, b:b + rest], self._stat[:, b:b + rest]
+            self._vals, self._stat, self._base = vals, stat, 0
             return
-        if rest:
-            self._vals[:, :rest] = self._vals[:, count:used]
-            self._stat[:, :rest] = self._stat[:, count:used]
-        self._vals[:, rest:used] = np.nan
-        self._stat[:, rest:used] = MISSING
+        self._base = b
 
     def _resync(self, start: int) -> None:
         skipped = start - self._next
