@@ -165,6 +165,7 @@ def _all_good(n: int, rows: int = 1) -> np.ndarray:
     return a
 
 
+_UNKNOWN = -(2**62)    # LoopAligner._good_upto below every row: nothing known
 _MIN_CAPACITY = 256   # pending buffer columns: rows advance its start, a compaction every ~capacity rows
 
 
@@ -212,6 +213,7 @@ class LoopAligner:
         self._base = 0                                   # buffer column of row ``_next`` (see _reserve)
         self._resync_pending = False
         self._start_open = True                          # the grid start may still move (see _open_grid)
+        self._good_upto = _UNKNOWN                       # rows _next … this hold a good sample of every signal
 
     # ------------------------------------------------------------ ingest
     def add(self, role: str, t, v, q=None) -> list[AlignedBlock]:
@@ -240,6 +242,7 @@ class LoopAligner:
             return []
         if role not in self._row:
             raise InvalidParameterError(f"role: expected one of {self.roles}, got {role!r}")
+        self._good_upto = _UNKNOWN             # gaps, bad samples, resyncs: add_run looks again when it needs to
         k = self._grid_index(t)
         status = _status(v, q)
         self.stats.samples[role] += t.size
@@ -281,14 +284,18 @@ class LoopAligner:
         the slots contiguous), that the grid is anchored and started, and that ``v`` is finite with no
         quality (all GOOD). The same rows, values and counters as :meth:`add_samples`; when nothing
         is pending and every new row is final at once (``reorder_samples = 0``) the block is ``v``
-        itself, without a pass through the pending buffer.
+        itself, without a pass through the pending buffer. Otherwise the rows go into the buffer
+        and the final ones leave as one block; while the pending rows are known good
+        (``_good_upto``, kept by this method, forgotten by :meth:`add_samples`) without a pass
+        over their status.
         """
         n = v.size
         role = self.roles[0]
         self.stats.samples[role] += n
         before = int(self._seen[0])
         end = k0 + n - 1
-        if k0 == self._next and before == k0 - 1 and self.reorder_samples == 0:
+        nxt = self._next
+        if k0 == nxt and before == k0 - 1 and self.reorder_samples == 0:
             self._seen[0] = end
             block = AlignedBlock(self.loop, self.roles, k0, float(self.t0_s), self.ts_s, v.reshape(1, n),
                                  _all_good(n), resync=self._resync_pending, all_good=True)
@@ -296,13 +303,31 @@ class LoopAligner:
             self._next = end + 1
             self.stats.rows += n
             return [block]
-        off = k0 - self._next
+        off = k0 - nxt
         self._reserve(off + n)
-        off += self._base
-        self._stat[0, off:off + n] = GOOD
-        self._vals[0, off:off + n] = v
+        b = self._base
+        self._stat[0, b + off:b + off + n] = GOOD
+        self._vals[0, b + off:b + off + n] = v
         self._seen[0] = end
-        return self._emit(self._final_upto(grace=end - before))
+        if self._good_upto < before and not self._stat[0, b:b + before - nxt + 1].any():
+            self._good_upto = before                     # every pending row good (also when none is pending)
+        if self._good_upto == k0 - 1:
+            self._good_upto = end
+        # _final_upto with one signal: max_skew_samples >= reorder_samples, so the skew rule never finalises more
+        upto = end - self.reorder_samples
+        count = upto - nxt + 1
+        if count <= 0:
+            return []
+        if self._good_upto < upto:                        # a gap among the rows: _emit counts it
+            return self._emit(upto)
+        block = AlignedBlock(self.loop, self.roles, nxt, float(self.t0_s), self.ts_s,
+                             self._vals[:, b:b + count].copy(), _all_good(count),
+                             resync=self._resync_pending, all_good=True)
+        self._resync_pending = False
+        self._drop(count, rest=end - upto)
+        self._next = upto + 1
+        self.stats.rows += count
+        return [block]
 
     @property
     def anchored(self) -> bool:
@@ -323,8 +348,11 @@ class LoopAligner:
 
     def pending_good(self) -> bool:
         """Every pending row of every signal, up to its watermark, holds a good sample (no gap, none bad)."""
+        seen = self._seen.tolist()
+        if self._good_upto >= max(seen):
+            return True
         b = self._base
-        return all(not self._stat[r, b:b + max(0, s - self._next + 1)].any() for r, s in enumerate(self._seen.tolist()))
+        return all(not self._stat[r, b:b + max(0, s - self._next + 1)].any() for r, s in enumerate(seen))
 
     def _in_step(self, k: np.ndarray) -> bool:
         """``k`` is ``k0, k0+1, …`` with ``k0`` past every signal's watermark and within ``resync_samples`` of it.
@@ -503,7 +531,7 @@ class LoopAligner:
         self.stats.rows += count
         return [block]
 
-    def _drop(self, count: int) -> None:
+    def _drop(self, count: int, rest: int | None = None) -> None:
         """Drop the first ``count`` (emitted) rows of the pending buffer: its start moves, no row does.
 
         The dead columns are cleared when :meth:`_reserve` next compacts. A buffer a big
@@ -511,7 +539,8 @@ class LoopAligner:
         """
         have = self._vals.shape[1]
         b = self._base + count
-        rest = max(0, int(self._seen.max()) - self._next - count + 1)     # columns after these that may hold samples
+        if rest is None:                             # columns after these that may hold samples
+            rest = max(0, int(self._seen.max()) - self._next - count + 1)
         if have > 4 * max(rest, _MIN_CAPACITY):
             cap = max(2 * rest, _MIN_CAPACITY)
             R = len(self.roles)
