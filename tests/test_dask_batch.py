@@ -115,6 +115,20 @@ def test_coverage_on_the_cluster_equals_the_serial_run(client):
     assert _untimed(spread) == _untimed(serial)
 
 
+def _busy_workers(client, timeout_s: float = 30.0) -> list[str]:
+    """Workers processing a task, waited for: just after a result returns, the next chunk may not have reached
+    a worker yet (the scheduler's view lags the submission), so one look can see none busy."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        busy = [addr for addr, keys in client.processing().items() if keys]
+        if busy:
+            return busy
+        time.sleep(0.01)
+    return []
+
+
 @pytest.mark.slow
 def test_a_killed_worker_loses_and_doubles_nothing(client, tmp_path):
     """SIGKILL the worker process running a chunk after the first chunk came back; its chunks are run again
@@ -129,10 +143,11 @@ def test_a_killed_worker_loses_and_doubles_nothing(client, tmp_path):
     def kill_one_busy_worker(items, total, label):
         for i, item in enumerate(items):
             if not killed:
-                busy = [addr for addr, keys in client.processing().items() if keys]
-                pids = client.run(os.getpid, workers=busy[:1])
-                killed.extend(pids.values())
-                os.kill(killed[0], signal.SIGKILL)
+                busy = _busy_workers(client)
+                if busy:                  # else the work ran out between two polls: the assert below says so
+                    pids = client.run(os.getpid, workers=busy[:1])
+                    killed.extend(pids.values())
+                    os.kill(killed[0], signal.SIGKILL)
             yield item
 
     store = PanelDirectoryStore(tmp_path, cfg.identity())
