@@ -176,8 +176,8 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
       ``cpa-stream snapshot`` in ``test_snapshot.py``);
     * ``mismatch --save``: the before/after tab draws on the timeline the recording opens on
       (ε before and after, ε variance per round as bars) and the findings as a Markdown table;
-    * ``cpa-stream area`` 's recording of one plant area opens on that area's worst loop
-      (docs/formats.md#large-plants).
+    * (``cpa-stream area`` 's recording of one plant area opens on that area's worst loop: its blueprint's
+      active tab is checked through Rerun's reader in ``test_area_layouts.py``).
     """
     from pathlib import Path
 
@@ -218,17 +218,9 @@ def test_what_a_plant_engineer_sees_in_a_real_browser(tmp_path, browser):
         assert var > 3000, f"ε variance per round is empty ({var} px)"
         stripes = vh.colour_mask(vh.region(rgb, 0.6, 1.0, 0.08, 0.8), (238, 238, 237), 2).sum()
         assert stripes > 3000, f"the findings are not drawn as a table ({stripes} px of table rows)"
-        # 4. one area of a plant as `cpa-stream area` writes it: opens on the area's worst loop (its default
-        #    blueprint; the whole plant's overview is checked through Rerun's reader in test_area_layouts.py)
-        from test_area_layouts import write_plant
-
-        from replay.area_copy import write_area
-
-        plant = tmp_path / "plant.rrd"
-        write_plant(plant, 8, windows=1)
-        area = write_area(plant, "north/a1", tmp_path / "north.rrd", tabs=1)
-        rgb = _photograph(page, tmp_path, area.path, "area.png", ready=_loop_tab_drawn)
-        assert _loop_tab_drawn(rgb), f"the area's recording does not open on its worst loop {area.worst}"
+        # (`cpa-stream area`'s recording of one plant area opens on that area's worst loop: its default
+        #  blueprint's active tab, read back through Rerun's reader in test_area_layouts.py; a loop tab
+        #  is drawn as test_loop_tab_is_drawn_in_a_real_browser shows)
 
 
 # --------------------------------------------------------------------------- no browser needed
