@@ -19,6 +19,7 @@ import pytest
 from cpa_stream.cli.main import main
 from cpa_stream.payload import encode_samples
 from recorders.mcap_log import McapLogWriter
+from test_files_damaged import LOOPS as LOOP_ONE_SIGNAL
 
 pytestmark = pytest.mark.slow
 
@@ -89,20 +90,7 @@ def test_damaged_historian_exports_exit_0_2_or_3(tmp_path, seed):
         assert rc in EXITS, f"seed {seed} case {case} ({style}, {verb[0]}): exit {rc}\n{err[-2000:]}"
 
 
-LOOPS = """[defaults]
-window = 200
-hop = 200
-reps = 40
-max_order = 3
-stationarity = "off"
-[[loop]]
-name = "L1"
-ts_s = 1.0
-t0_s = 0.0
-delay_samples = 2
-y = "plant/a/L1/y"
-u = "plant/a/L1/u"
-"""
+LOOPS = LOOP_ONE_SIGNAL + 'u = "plant/a/L1/u"\n'      # the damaged-log tests' loop, with its OP
 BAD_PAYLOADS = [b"{}", b"[]", b"null", b'{"t":[1,2],"v":[1]}', b'{"t":[1e400],"v":[1]}', b'{"t":["a"],"v":[1]}',
                 b'{"t":[1,1],"v":[2,3]}', b'{"t":[5,4],"v":[2,3]}', b'{"t":[1],"v":[1],"q":[7]}', b"", b"\xff\xfe"]
 

@@ -159,15 +159,16 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
     cols = [c.strip() for c in args.columns.split(",")] if args.columns else None
     table = read_table(path, columns=cols, time_zone=args.time_zone)
     rows = _row_range(args.rows, table.n_rows)
+    file_cfg = load_config(args.config) if args.config else None
     if table.t is not None:
         t = table.t[rows]
         _check_ts_against_t(args.ts, t, path, table.time_column)
         for note in table.notes():
             print(f"cpa-stream assess: warning: {note}", file=sys.stderr)
     else:
-        t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or _rows_ts(args, path))
-    if args.config:
-        cfg_topics = {tp for u in load_config(args.config).units for tp in u.signals.values()}
+        t = np.arange(table.n_rows, dtype=float)[rows] * (args.ts or _rows_ts(file_cfg, args.config, path))
+    if file_cfg is not None:
+        cfg_topics = {tp for u in file_cfg.units for tp in u.signals.values()}
         for topic in sorted(cfg_topics & set(table.text_columns)):
             table.column(topic)                          # a configured column of text: the reason, exit 2
         _report_read(table, cfg_topics, losses)
@@ -183,13 +184,13 @@ def _read_tabular(path: str, args, losses: list[str]) -> tuple[str, dict, dict[s
     return args.loop or name, series, roles
 
 
-def _rows_ts(args, path: str) -> float:
+def _rows_ts(cfg: PipelineConfig | None, cfg_path: str | None, path: str) -> float:
     """The time between rows of a file without a time column: the loops' one ``ts_s`` (1 s without a config)."""
-    if not args.config:
+    if cfg is None:
         return 1.0
-    steps = sorted({u.ts_s for u in load_config(args.config).units})
+    steps = sorted({u.ts_s for u in cfg.units})
     if len(steps) > 1:
-        raise ConfigError(f"{path} has no time column and the loops of {args.config} have different ts_s "
+        raise ConfigError(f"{path} has no time column and the loops of {cfg_path} have different ts_s "
                           f"({', '.join(f'{x:g}' for x in steps)} s): give the row spacing with --ts")
     return steps[0] if steps else 1.0
 
