@@ -357,7 +357,7 @@ def make_blueprint(
         timeline = "n" if validation_methods and not loops and not mismatch_pairs else PLANT_TIME
     return rrb.Blueprint(
         main, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=timeline), auto_views=False,
+        rrb.TimePanel(state="collapsed", timeline=timeline, play_state="following"), auto_views=False,
     )
 
 

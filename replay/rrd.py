@@ -24,7 +24,7 @@ from recorders.area_records import AREAS, LOOP_COLUMN
 from recorders.timelines import WALL_TIME
 
 __all__ = ["read_recording", "read_scalars", "merge_recordings", "union_recordings", "MergeResult", "windows_of",
-           "record_rows"]
+           "record_rows", "active_tabs"]
 
 
 def _chunks(path: str):
@@ -36,6 +36,23 @@ def _chunks(path: str):
         return RrdReader(path).stream().to_chunks()
     except Exception as exc:  # rerun raises its own (non-exported) error types
         raise DataFileError(f"{path}: not a readable .rrd recording ({exc})") from None
+
+
+def active_tabs(path: str | Path) -> list[str | None]:
+    """Display names of the tabs the recording's blueprints make active, in the order sent: the last
+    is the tab the viewer opens on (``None`` for a tab without a name)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    names, active = {}, []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            batch, entity = chunk.to_record_batch(), str(chunk.entity_path).strip("/")
+            if "ContainerBlueprint:display_name" in batch.schema.names:
+                names[entity] = batch.column("ContainerBlueprint:display_name").to_pylist()[0]
+            if "ContainerBlueprint:active_tab" in batch.schema.names:
+                active += batch.column("ContainerBlueprint:active_tab").to_pylist()[0]
+    return [(names.get(a.strip("/")) or [None])[0] for a in active]
 
 
 def _column(batch, suffix: str):

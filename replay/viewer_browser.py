@@ -4,9 +4,10 @@
   ``playwright-core`` (in :data:`CACHE`); with ``install=True`` it installs what is
   missing (apt-get as root, npm), bounded by timeouts. Without them it returns
   ``None`` and the reason, so a caller can say what to install or skip visibly.
-* :class:`ServedRecording` runs the real ``rerun_cli/rerun`` binary (not the
-  Python wrapper, whose child keeps the ports when the wrapper is killed) with
-  ``--serve-web`` bound to 127.0.0.1 on free ports, analytics off.
+* :class:`ServedRecording` serves the files on a loopback HTTP port and runs the real
+  ``rerun_cli/rerun`` binary (not the Python wrapper, whose child keeps the ports when
+  the wrapper is killed) with ``--serve-web`` bound to 127.0.0.1 on a free port,
+  analytics off, hosting the web viewer that opens them.
 * :class:`ViewerPage` drives one browser page over a line protocol on stdin/stdout
   (a small Node script): ``shot NAME`` waits until two consecutive screenshots are
   identical and saves ``NAME.png``. Software WebGL (SwiftShader); WebGPU crashes
@@ -18,15 +19,17 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import http.server
 import json
 import os
 import shutil
 import socket
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 import numpy as np
 
@@ -123,33 +126,63 @@ def _wait_port(port: int, deadline: float, proc: subprocess.Popen) -> None:
     raise TimeoutError(f"rerun did not listen on 127.0.0.1:{port}")
 
 
+class _Files(http.server.SimpleHTTPRequestHandler):
+    """Serves exactly the files of one :class:`ServedRecording` (``/k/name``), readable by the viewer's origin."""
+
+    files: dict[str, Path] = {}
+
+    def translate_path(self, path: str) -> str:
+        found = self.files.get(urlsplit(path).path)
+        return str(found) if found is not None else "/nonexistent"
+
+    def list_directory(self, path):
+        self.send_error(404)
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")   # the viewer is served from the other loopback port
+        super().end_headers()
+
+    def log_message(self, *args) -> None:
+        pass
+
+
 class ServedRecording(contextlib.AbstractContextManager):
-    """``rerun --serve-web --bind 127.0.0.1`` on free ports, serving ``paths`` (.rrd / .rbl)."""
+    """Rerun's web viewer on 127.0.0.1 opening ``paths`` (.rrd / .rbl), which a loopback HTTP server serves.
+
+    ``rerun --serve-web FILE`` would load the files into its own gRPC proxy, and in 0.41 that
+    server then spins a core at 100 % for as long as it runs (two threads polling a finished
+    source), which starved the browser on a 2-core machine: a picture took 35-40 s instead
+    of 18-25. Given HTTP URLs, ``rerun`` hosts only the viewer and the page fetches the files.
+    A file opened that way plays its timeline from the start unless its blueprint says
+    ``following`` (:func:`recorders.blueprints.make_blueprint` does).
+    """
 
     def __init__(self, *paths: str | Path, log_path: Path | None = None):
-        self.paths = [str(p) for p in paths]
-        self.grpc_port, self.web_port = free_port(), free_port()
+        self.paths = [Path(p).resolve() for p in paths]
+        self.web_port = free_port()
         self.log_path = log_path
         self.proc: subprocess.Popen | None = None
-
-    @property
-    def proxy_url(self) -> str:
-        return f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
+        self._httpd: http.server.ThreadingHTTPServer | None = None
+        self.urls: list[str] = []
 
     @property
     def viewer_url(self) -> str:
-        return f"http://127.0.0.1:{self.web_port}/?url={quote(self.proxy_url, safe='')}&renderer=webgl"
+        query = "&".join(f"url={quote(u, safe='')}" for u in self.urls)
+        return f"http://127.0.0.1:{self.web_port}/?{query}&renderer=webgl"
 
     def __enter__(self) -> ServedRecording:
+        files = {f"/{k}/{quote(p.name)}": p for k, p in enumerate(self.paths)}
+        handler = type("Files", (_Files,), {"files": files})
+        self._httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        threading.Thread(target=self._httpd.serve_forever, name="rrd-files", daemon=True).start()
+        self.urls = [f"http://127.0.0.1:{self._httpd.server_address[1]}{name}" for name in files]
         out = open(self.log_path, "wb") if self.log_path else subprocess.DEVNULL
         self.proc = subprocess.Popen(
-            [str(rerun_binary()), "--serve-web", "--bind", "127.0.0.1", "--port", str(self.grpc_port),
-             "--web-viewer-port", str(self.web_port), *self.paths],
+            [str(rerun_binary()), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(self.web_port),
+             *self.urls],
             stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env={**os.environ, "RERUN_ANALYTICS": "false"})
-        deadline = time.monotonic() + 30
-        _wait_port(self.grpc_port, deadline, self.proc)
-        _wait_port(self.web_port, deadline, self.proc)
+        _wait_port(self.web_port, time.monotonic() + 30, self.proc)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -160,6 +193,9 @@ class ServedRecording(contextlib.AbstractContextManager):
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(10)
+        if self._httpd is not None:
+            self._httpd.shutdown()
+            self._httpd.server_close()
 
 
 _DRIVER = r"""

@@ -34,6 +34,7 @@ from pathlib import Path
 from cpa_stream.errors import ConfigError, DataFileError
 
 from recorders.blueprints import LAYOUT, make_blueprint
+from replay.rrd import active_tabs
 from replay.viewer_browser import BrowserSetup, ServedRecording, ShotResult, ViewerPage, distinct_colours, load_rgb
 
 __all__ = ["RecordingLayout", "recording_layout", "tab_file_name", "snapshot", "DRAWN_COLOURS"]
@@ -152,24 +153,37 @@ def snapshot(path: str | Path, shots: Sequence[tuple[str | None, str | Path]], s
              width: int = 1400, height: int = 900, timeout_s: float = 180.0,
              layout: RecordingLayout | None = None, timeline: str | None = None) -> list[ShotResult]:
     """Photograph ``path`` in the web viewer: one PNG per ``(tab, png)``; tab ``None`` is the tab the
-    recording opens on (on its own timeline; a ``timeline`` needs a named tab). Returns one :class:`ShotResult` per picture (``stable`` False: never drawn and still)."""
+    recording opens on (the last its blueprints make active, laid out again; a ``timeline`` needs a named tab). Returns one :class:`ShotResult` per picture (``stable`` False: never drawn and still)."""
     path = Path(path)
     layout = recording_layout(path) if layout is None else layout
-    blueprints = {tab: None if tab is None else layout.blueprint(tab, timeline) for tab, _ in shots}  # bad names fail first
+    blueprints = {tab: layout.blueprint(tab, timeline) for tab, _ in shots if tab is not None}  # bad names fail first
+    if any(tab is None for tab, _ in shots):
+        # the tab the recording opens on, laid out again: a blueprint written before the viewer was told to
+        # follow the latest time would play the timeline from its start and never give a still frame
+        blueprints[None] = layout.blueprint(_opening_tab(path, layout))
     results = []
     with tempfile.TemporaryDirectory(prefix="cpa-snapshot-") as tmp, \
             ViewerPage(setup, width=width, height=height) as page:
         for k, (tab, png) in enumerate(shots):
-            served = path
-            if blueprints[tab] is not None:
-                served = Path(tmp) / f"tab{k}.rrd"
-                _copy_with_blueprint(path, served, f"{layout.application_id}-snapshot-{k}", blueprints[tab])
+            served = Path(tmp) / f"tab{k}.rrd"
+            _copy_with_blueprint(path, served, f"{layout.application_id}-snapshot-{k}", blueprints[tab])
             with ServedRecording(served, log_path=Path(tmp) / f"rerun{k}.log") as srv:
                 page.goto(srv.viewer_url)
                 shot = page.shot_until(png, lambda rgb: distinct_colours(rgb) > DRAWN_COLOURS, timeout_s=timeout_s)
             drawn = shot.stable and distinct_colours(load_rgb(shot.png)) > DRAWN_COLOURS
             results.append(ShotResult(shot.png, drawn, shot.seconds, shot.page_errors))
     return results
+
+
+def _opening_tab(path: Path, layout: RecordingLayout) -> str | None:
+    """The last tab the recording's blueprints make active, when the layout has it (else the default)."""
+    for tab in reversed(active_tabs(path)):
+        try:
+            layout.blueprint(tab)
+        except ConfigError:
+            continue
+        return tab
+    return None
 
 
 def _copy_with_blueprint(src: Path, dst: Path, application_id: str, blueprint) -> None:

@@ -21,7 +21,7 @@ from recorders.areas import plant_areas
 from recorders.blueprints import MAX_LOOP_TABS, SUMMARY, TREND_LOOPS, make_blueprint
 from recorders.rerun_sink import RecordingTarget, open_loop_sink
 from replay.area_copy import area_application_id, write_area
-from replay.rrd import read_recording
+from replay.rrd import active_tabs, read_recording
 from replay.viewer_browser import rerun_binary
 from replay.viewer_snapshot import recording_layout
 
@@ -74,20 +74,6 @@ def _view_names(path) -> list[str]:
                 if col.endswith("ViewBlueprint:display_name"):
                     names += [v[0] if isinstance(v, list) else v for v in batch.column(col).to_pylist()]
     return names
-
-
-def _active_tabs(path) -> list[str]:
-    """Display names of the containers the recording's blueprints make active (the tab the viewer opens on)."""
-    reader = RrdReader(str(path))
-    names, active = {}, []
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store).to_chunks():
-            batch, entity = chunk.to_record_batch(), str(chunk.entity_path).strip("/")
-            if "ContainerBlueprint:display_name" in batch.schema.names:
-                names[entity] = batch.column("ContainerBlueprint:display_name").to_pylist()[0]
-            if "ContainerBlueprint:active_tab" in batch.schema.names:
-                active += batch.column("ContainerBlueprint:active_tab").to_pylist()[0]
-    return [(names.get(a.strip("/")) or [None])[0] for a in active]
 
 
 def _text(path, entity: str) -> str:
@@ -152,7 +138,7 @@ def test_an_area_is_written_as_a_recording_of_its_own(plant, tmp_path):
     assert read_recording(out) == {lp: ws for lp, ws in read_recording(path).items() if lp in loops_in}
     names = _view_names(out)
     assert sum(n.startswith("Harris index") for n in names) == 4         # the 4 worst loops' tabs
-    assert _active_tabs(out) == ["L00007"]                               # it opens on the area's worst loop
+    assert active_tabs(out) == ["L00007"]                               # it opens on the area's worst loop
     ranking = _text(out, SUMMARY["ranking"])
     assert "**30 loops**" in ranking and "| 1 | L00007 |" in ranking and "L00010" not in ranking
 

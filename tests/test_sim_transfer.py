@@ -90,3 +90,30 @@ def test_underdamped_second_order_step_by_hand():
     wd = np.sqrt(1 - zeta**2) / tau
     ref = k * (1 - np.exp(-zeta * t / tau) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t)))
     np.testing.assert_allclose(g.step_response(40), np.where(t > 0, ref, 0.0), atol=1e-12)
+
+
+@pytest.mark.parametrize("theta, delay", [(0.0, 0), (3.0, 3), (2.5, 3)])
+def test_static_gain_has_no_states(theta, delay):
+    # scipy's tf2ss realises a constant with one state (A = B = C = 0); kept, its ZOH
+    # pole at z = 1 made every pure-gain IMC loop "unstable" (spectral radius 1)
+    g = discretise(lags(2.0, (), (), theta), 1.0)
+    assert g.den.tolist() == [1.0] and g.delay_samples == delay and g.gain == pytest.approx(2.0)
+    assert TFMatrix.siso(g, 1.0).to_ss().n_states == delay
+
+
+def test_pure_gain_dead_time_imc_loop_follows_its_filter():
+    from cpa_stream.sim.controllers import imc_invert
+    from cpa_stream.sim.loop import ClosedLoop, closed_loop_radius, run_signals
+    from cpa_stream.sim.plant import DisturbanceModel
+
+    model = lags(2.0, (), (), 3.0)
+    g = TFMatrix.siso(discretise(model, 1.0), 1.0)
+    white = DisturbanceModel.diagonal([DiscreteTF(np.ones(1), np.ones(1), 1.0)], 1.0, 1.0)
+    loop = ClosedLoop(g, g, imc_invert(model, lambda_s=5.0, ts_s=1.0), white)
+    assert closed_loop_radius(loop) < 1
+    n = 40
+    r, zeros = np.ones((1, 1, n)), np.zeros((1, 1, n))
+    y = run_signals(loop, zeros, r, zeros)["y"][0, 0]
+    # perfect model: y = e^{-3s}/(5s + 1) r, the filter λ = 5 s (not Q = 1/K, which ignored λ)
+    t = np.arange(n) - 3.0
+    np.testing.assert_allclose(y, np.where(t > 0, 1 - np.exp(-t / 5.0), 0.0), atol=1e-12)

@@ -271,10 +271,14 @@ def discretise(g: ContinuousTF, ts_s: float) -> DiscreteTF:
     frac = ratio - whole
     if frac < 1e-9:
         frac = 0.0
-    ssys = signal.tf2ss(np.asarray(g.num, float), np.asarray(g.den, float))
-    a, b, c, d = ssys
-    if a.shape[0] == 0:  # static gain
-        return DiscreteTF(np.r_[np.zeros(whole + (frac > 0)), float(d[0, 0])], np.array([1.0]), ts_s)
+    num, den = np.trim_zeros(np.asarray(g.num, float), "f"), np.trim_zeros(np.asarray(g.den, float), "f")
+    if den.size == 1 and num.size <= 1:
+        # a static gain: scipy's tf2ss realises it with one state (A = B = C = 0), whose
+        # ZOH pole at z = 1 would stay in the discrete transfer function, cancelled
+        # but counted by every closed-loop stability check
+        gain = float(num[0] / den[0]) if num.size else 0.0
+        return DiscreteTF(np.r_[np.zeros(whole + (frac > 0)), gain], np.array([1.0]), ts_s)
+    a, b, c, d = signal.tf2ss(num, den)
     if frac == 0.0:
         ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), ts_s, method="zoh")
         return _ss_to_dtf(ad, bd, cd, dd, ts_s).delayed(whole)

@@ -8,7 +8,8 @@ result relies on):
 * :func:`imc_invert` — invert the minimum-phase part of any rational model
   (dead time dropped, right-half-plane zeros mirrored) and add a filter
   ``1/(λs + 1)ⁿ`` with ``n`` the relative degree, so ``Q`` is biproper
-  (thesis Eq 3.28–3.31).
+  (thesis Eq 3.28–3.31); at least ``n = 1``, so ``λ`` sets the speed of the
+  loop for a biproper model (a pure gain with dead time) too.
 
 Examples
 --------
@@ -45,7 +46,9 @@ def imc_q(model: ContinuousTF, lambda_s: float, filter_order: int | None = None)
     num_mp = np.real(np.poly(mirrored)) * num[0] if zeros.size else num
     num_mp = num_mp * (num[-1] / num_mp[-1])  # keep the gain when zeros were mirrored
     rel = len(model.den) - len(num_mp)
-    n = rel if filter_order is None else int(filter_order)
+    # at least a first-order filter: a biproper model (a pure gain, a lead-lag) would
+    # otherwise get Q = Ĝ⁻¹ with λ ignored, a loop as fast as the model allows
+    n = max(rel, 1) if filter_order is None else int(filter_order)
     if n < rel:
         raise InvalidParameterError(f"filter_order: Q must be proper, so it needs >= {rel} (the model's relative degree), got {n}")
     filt = np.array([1.0])
