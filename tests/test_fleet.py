@@ -147,11 +147,15 @@ def run(tmp_path_factory):
     port = free_port()
     procs = []
 
-    def worker(wid: str, run_no: int):
+    def start_worker(wid: str, run_no: int):
         p = spawn(["cpa_stream.cli.main", "watch", "--config", str(tmp / "loops.toml"), "-m", "client", "-e",
                    f"tcp/127.0.0.1:{port}", "--fleet", "--worker-id", wid, "--fleet-settle", "1",
                    "--save", str(tmp / f"{wid}-{run_no}.rrd"), "--json", str(tmp / f"{wid}-{run_no}.json")])
         procs.append(p)
+        return p
+
+    def worker(wid: str, run_no: int):
+        p = start_worker(wid, run_no)
         p.wait_for("cpa-stream watch: watching", timeout=START_S)
         return p
 
@@ -184,7 +188,9 @@ def run(tmp_path_factory):
                                 "--gate", f"{GATE_JOIN}:{tmp / 'join'}", "--gate", f"{GATE_RESTART}:{tmp / 'restart'}",
                                 "--gate", f"{GATE_OUT}:{tmp / 'out'}", "--gate", f"{GATE_BACK}:{tmp / 'back'}")
             procs.append(pub)
-            w = {k: worker(k, 1) for k in ("w1", "w2", "w3")}
+            w = {k: start_worker(k, 1) for k in ("w1", "w2", "w3")}   # their imports overlap
+            for p in w.values():
+                p.wait_for("cpa-stream watch: watching", timeout=START_S)
             wait_until(lambda: settled(obs, ["w1", "w2", "w3"]), 120, "three members agreeing on the split",
                        poll_s=0.2)
             (tmp / "go").touch()
