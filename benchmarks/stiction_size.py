@@ -1,11 +1,15 @@
 """Stiction size panel: the Hammerstein (S, J) fit against the known valve of the simulator.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/stiction_size.py [--reps 8] [--json out.json]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python benchmarks/stiction_size.py --integrating [--reps 8]
 
 Fixed seeds; the same loops as ``benchmarks/diagnostics_panel.py`` (PI loops on
 ``e^{−2s}/(10s+1)``, three tunings, AR(1) noise and a random-walk load, windows of
 3000 samples) with a Choudhury valve, S ∈ {0.5, 1, 2, 3, 5} and J ∈ {0, 0.2 S, 0.5 S},
-and linear loops (same tunings; sinusoidal loads of period 40 and 200).
+and linear loops (same tunings; sinusoidal loads of period 40 and 200). With
+``--integrating`` the loops are levels instead: PI loops on ``0.1 e^{−2s}/s`` with
+SIMC tunings for ``τ_c`` = 4, 8 and 16 s (:func:`cpa_stream.sim.stiction.pi_level_loop`),
+fitted with ``integrating=True``.
 
 Reported per cell: the share of windows where the fit is estimable, the bias
 ``mean(Ŝ − S)`` and spread ``std(Ŝ)`` of the estimates (relative to S), likewise
@@ -31,16 +35,21 @@ import time
 import numpy as np
 
 from cpa_stream.diagnostics.stiction_size import fit_stiction_size
-from cpa_stream.sim.stiction import pi_fopdt_loop, simulate_valve_loop
+from cpa_stream.sim.stiction import pi_fopdt_loop, pi_level_loop, simulate_valve_loop
 from diagnostics_panel import N, TUNINGS, auc, detection_at_fa, rate
+
+#: SIMC tunings of the level loop 0.1 e^{-2s}/s for τ_c = 4, 8, 16 s: K_c = 1/(K(τ_c + θ)), T_i = 4(τ_c + θ)
+LEVEL_TUNINGS = tuple((1.0 / (0.1 * (tc + 2.0)), 4.0 * (tc + 2.0)) for tc in (4.0, 8.0, 16.0))
+INTEGRATING = False    # set by --integrating
 
 
 def _windows(s, j, reps, seed, **kw):
     out = []
-    for i, (kc, ti) in enumerate(TUNINGS):
-        n_here = reps // len(TUNINGS) + (1 if i < reps % len(TUNINGS) else 0)
+    tunings, make = (LEVEL_TUNINGS, pi_level_loop) if INTEGRATING else (TUNINGS, pi_fopdt_loop)
+    for i, (kc, ti) in enumerate(tunings):
+        n_here = reps // len(tunings) + (1 if i < reps % len(tunings) else 0)
         if n_here:
-            d = simulate_valve_loop(s, j, N, reps=n_here, seed=seed + i, loop=pi_fopdt_loop(kc=kc, ti_s=ti),
+            d = simulate_valve_loop(s, j, N, reps=n_here, seed=seed + i, loop=make(kc=kc, ti_s=ti),
                                     walk_std=0.005, **kw)
             out += [(d["op"][k], d["pv"][k]) for k in range(n_here)]
     return out
@@ -58,7 +67,7 @@ def _moments(x) -> dict:
 
 
 def _cell(s, j, reps, seed) -> dict:
-    fits = [fit_stiction_size(op, pv) for op, pv in _windows(s, j, reps, seed)]
+    fits = [fit_stiction_size(op, pv, integrating=INTEGRATING) for op, pv in _windows(s, j, reps, seed)]
     ok = [f for f in fits if f.estimable]
     out = {"s": s, "j": j, "n": len(fits), "estimable": rate([f.estimable for f in fits]),
            "lr": [f.lr_linear for f in fits]}
@@ -83,9 +92,10 @@ def run(reps: int) -> dict:
         for frac in (0.0, 0.2, 0.5):
             cells[f"S={s:g} J={frac * s:g}"] = _cell(s, frac * s, reps, seed)
             seed += 10
-    neg = [fit_stiction_size(op, pv, segments=0).lr_linear for op, pv in _windows(0.0, 0.0, 2 * reps, seed)]
+    neg = [fit_stiction_size(op, pv, segments=0, integrating=INTEGRATING).lr_linear
+           for op, pv in _windows(0.0, 0.0, 2 * reps, seed)]
     for period in (40, 200):
-        neg += [fit_stiction_size(op, pv, segments=0).lr_linear
+        neg += [fit_stiction_size(op, pv, segments=0, integrating=INTEGRATING).lr_linear
                 for op, pv in _windows(0.0, 0.0, reps, seed + period, sine_amplitude=1.0, sine_period_samples=period)]
     neg_est = rate([x >= 100.0 for x in neg])     # the default min_lr of fit_stiction_size
     det = {}
@@ -112,7 +122,8 @@ def _fmt(m, scale=100.0) -> str:
 
 
 def _print(res: dict) -> None:
-    print(f"STICTION SIZE (Hammerstein fit, Jelali 2008) on windows of {N} samples; % of S, ± Monte Carlo SE")
+    kind = "level loops (integrating)" if INTEGRATING else "self-regulating loops"
+    print(f"STICTION SIZE (Hammerstein fit, Jelali 2008), {kind}, windows of {N} samples; % of S, ± Monte Carlo SE")
     print(f"{'cell':16s} {'n':>3s} {'estimable':>10s}  {'S bias':>14s} {'S spread':>13s} {'S in int':>9s}"
           f"  {'J bias':>14s} {'J spread':>13s} {'J in int':>9s} {'med Ĵ/J':>8s} {'S width':>8s} {'J width':>8s}")
     for k, c in res["cells"].items():
@@ -140,7 +151,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=8, help="windows per cell")
     ap.add_argument("--json", type=_Path, help="also write the numbers here")
+    ap.add_argument("--integrating", action="store_true", help="level loops (K e^{-θs}/s), fitted as integrating")
     args = ap.parse_args()
+    global INTEGRATING
+    INTEGRATING = args.integrating
     t0 = time.perf_counter()
     res = run(args.reps)
     _print(res)

@@ -9,7 +9,7 @@ from cpa_stream.diagnostics.diagnosis import diagnose_window
 from cpa_stream.diagnostics.stiction import detect_stiction
 from cpa_stream.diagnostics.stiction_size import fit_stiction_size, replay_valve
 from cpa_stream.errors import InvalidParameterError
-from cpa_stream.sim.stiction import ValveState, apply_stiction, simulate_valve_loop
+from cpa_stream.sim.stiction import ValveState, apply_stiction, pi_level_loop, simulate_valve_loop
 
 
 def test_replay_matches_the_simulator_valve_once_in_step():
@@ -110,6 +110,32 @@ def test_estimate_reaches_the_diagnosis_item_and_its_json():
     assert js["estimate"]["s"] == pytest.approx(3.0, rel=0.08)
     assert set(js["estimate"]) >= {"s", "j", "s_interval", "j_interval", "lr_linear", "method"}
     assert all("estimate" not in i for i in diag.to_dict()["items"] if i["code"] != item.code)
+
+
+@pytest.mark.parametrize("s, j, seed", [(2.0, 1.0, 1), pytest.param(3.0, 1.5, 1, marks=pytest.mark.slow),
+                                        pytest.param(0.5, 0.25, 1, marks=pytest.mark.slow)])
+def test_a_level_loop_is_fitted_on_the_valve_position(s, j, seed):
+    """Integrating plant 0.1 e^{−2s}/s under PI: Δy is regressed on the position m, not Δm (known truth)."""
+    d = simulate_valve_loop(s, j, 3000, seed=seed, loop=pi_level_loop(), walk_std=0.005)
+    fit = fit_stiction_size(d["op"][0], d["pv"][0], integrating=True, segments=0)
+    assert fit.estimable and fit.s == pytest.approx(s, rel=0.02) and fit.j == pytest.approx(j, abs=0.1 * s)
+
+
+@pytest.mark.slow
+def test_a_level_loop_dead_band_has_no_slip_jump_and_a_linear_level_no_estimate():
+    d = simulate_valve_loop(2.0, 0.0, 3000, seed=1, loop=pi_level_loop(), walk_std=0.005)
+    fit = fit_stiction_size(d["op"][0], d["pv"][0], integrating=True, segments=0)
+    assert fit.estimable and fit.s == pytest.approx(2.0, rel=0.05) and fit.j < 0.1
+    lin = simulate_valve_loop(0.0, 0.0, 3000, seed=1, loop=pi_level_loop(), walk_std=0.005)
+    assert not fit_stiction_size(lin["op"][0], lin["pv"][0], integrating=True, segments=0).estimable
+
+
+def test_a_barely_moving_candidate_valve_is_no_perfect_fit():
+    """A candidate whose replayed position barely moves makes a Gram matrix of rounding noise; its RSS is
+    that of the residual (no better than no input), never the difference form's near-zero."""
+    d = simulate_valve_loop(2.0, 0.4, 3000, seed=1, reps=2, loop=pi_level_loop(), walk_std=0.005)
+    fit = fit_stiction_size(d["op"][1], d["pv"][1], integrating=True, segments=0)
+    assert fit.lr_linear < 1e4 and fit.j == pytest.approx(0.4, abs=0.2)      # was 1.9e6 with Ĵ = 1.9
 
 
 def test_bad_input_is_named():

@@ -113,8 +113,9 @@ class StictionResult:
     period_samples : float
         The regular oscillation period of the control error (NaN: none regular).
     size : StictionSizeFit or None
-        The Hammerstein (S, J) fit with its intervals, when stiction is likely on a
-        self-regulating loop and ``estimate_size`` was asked (None otherwise).
+        The Hammerstein (S, J) fit with its intervals, when stiction is likely and
+        ``estimate_size`` was asked (None otherwise); an integrating loop's fit
+        regresses on the valve position, not its change.
     """
 
     methods: tuple[MethodResult, ...]
@@ -298,8 +299,8 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
         work with any ACF period). Default the paper's 0.6; 0.62–0.65 trades
         detection for fewer false alarms on noisy linear loops (docs/diagnostics.md).
     estimate_size : bool
-        Fit (S, J) where stiction is likely on a self-regulating loop of >= 200
-        samples (about 1–2 s a window; see :mod:`.stiction_size`).
+        Fit (S, J) where stiction is likely on a loop of >= 200 samples (about
+        1–2 s a window; see :mod:`.stiction_size`).
     oscillation : OscillationResult, optional
         :func:`detect_oscillation` of the control error when the caller already has it
         (its sign does not matter: the ACF is the same).
@@ -333,6 +334,6 @@ def detect_stiction(op, pv, sp=None, *, delay_samples: int = 0, integrating: boo
         band = (0.5 / work, min(2.0 / work, 0.5))
         width, _ = apparent_stiction(band_filter(u, band), band_filter(y, band))
     dead_band = methods[1].apparent_stiction if likely else float("nan")
-    size = (fit_stiction_size(op, pv) if likely and estimate_size and not integrating and u.size >= 200
+    size = (fit_stiction_size(op, pv, integrating=integrating) if likely and estimate_size and u.size >= 200
             else None)
     return StictionResult(tuple(methods), likely, int(n_s), int(n_n), width, period, dead_band, size)

@@ -182,13 +182,25 @@ def _rss(dy: np.ndarray, dm: np.ndarray, na: int, nb: int, start: int) -> tuple[
     gram = np.matmul(x.transpose(0, 2, 1), x) - np.matmul(qx.transpose(0, 2, 1), qx)
     gram += 1e-10 * np.trace(gram, axis1=1, axis2=2)[:, None, None] * np.eye(nb) + 1e-300 * np.eye(nb)
     b = np.matmul(yr, x)                                                                 # = x_rᵀ y_r (y_r ⟂ q)
-    beta = np.linalg.solve(gram, b[..., None])[..., 0]
-    return np.maximum(yr @ yr - np.einsum("gk,gk->g", b, beta), 1e-300), y.size
+    try:
+        beta = np.linalg.solve(gram, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:   # a candidate valve that (nearly) never moves: its block is rounding noise
+        beta = np.matmul(np.linalg.pinv(gram, hermitian=True), b[..., None])[..., 0]
+    # the RSS of the residual itself, not yᵀy − bᵀβ: where the Gram matrix is rounding noise (a valve
+    # that barely moves) β is garbage, and the difference form could then read as a perfect fit
+    resid = yr - np.einsum("gtk,gk->gt", x, beta) + (q @ np.einsum("gjk,gk->gj", qx, beta).T).T
+    return np.maximum(np.einsum("gt,gt->g", resid, resid), 1e-300), y.size
 
 
-def _rss_chunked(dy, u, s, j, d, na, nb, start, chunk: int = 64):
-    """:func:`_rss` of the replayed candidates ``(s, j)`` started in ``d``, ``chunk`` at a time (G × N × nb lags)."""
-    dm = np.diff(replay_valve(u, s, j, d), axis=1)
+def _rss_chunked(dy, u, s, j, d, na, nb, start, chunk: int = 64, integrating: bool = False):
+    """:func:`_rss` of the replayed candidates ``(s, j)`` started in ``d``, ``chunk`` at a time (G × N × nb lags).
+
+    The input is the valve position's change ``Δm``; for an ``integrating`` process the position ``m``
+    itself (``Δy = K m`` delayed), its row dropped to keep the ``Δy`` alignment.
+    """
+    m = replay_valve(u, s, j, d)
+    # the position centred: the constant is fitted anyway, and a level far from 0 would cancel in the Gram matrix
+    dm = m[:, 1:] - m[:, 1:].mean(axis=1, keepdims=True) if integrating else np.diff(m, axis=1)
     parts = [_rss(dy, dm[a:a + chunk], na, nb, start) for a in range(0, dm.shape[0], chunk)]
     return np.concatenate([r for r, _ in parts]), parts[0][1]
 
@@ -250,8 +262,8 @@ def _profile(values: np.ndarray, rss: np.ndarray, n: int) -> tuple[float, float]
 def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, int] = (10, 15),
                       warmup: int | None = None, coarse: tuple[int, int] = (16, 6), fine: tuple[int, int] = (9, 21),
                       ridge: int = 121, starts: Literal["both", "first"] = "both", min_lr: float = 100.0,
-                      segments: int = 3) -> StictionSizeFit:
-    """Hammerstein (S, J) fit of one self-regulating loop window (see module docstring).
+                      segments: int = 3, integrating: bool = False) -> StictionSizeFit:
+    """Hammerstein (S, J) fit of one loop window (see module docstring).
 
     Parameters
     ----------
@@ -281,6 +293,9 @@ def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, 
     segments : int
         Contiguous segments refitted for the interval (0: profile set only; segments shorter than 600 samples
         are not fitted).
+    integrating : bool
+        An integrating process (a level): ``Δy`` is regressed on lags of the valve position ``m``, not of
+        ``Δm`` (differenced, an integrating process is a self-regulating one driven by ``m``).
 
     Returns
     -------
@@ -298,7 +313,7 @@ def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, 
     dy = np.diff(y)
 
     def rss_of(s, j, d, orders=screen):
-        return _rss_chunked(dy, u, s, j, d, *orders, warmup)
+        return _rss_chunked(dy, u, s, j, d, *orders, warmup, integrating=integrating)
 
     dirs = np.array([1.0, -1.0]) if starts == "both" else np.array([_first_direction(u)])
     s1, f1 = np.meshgrid(np.linspace(1.5 * span / coarse[0], 1.5 * span, coarse[0]),
@@ -321,7 +336,8 @@ def fit_stiction_size(op, pv, *, na: int = 30, nb: int = 40, screen: tuple[int, 
         return StictionSizeFit(False, float("nan"), float("nan"), nan2, nan2, lr, n,
                                f"no valve nonlinearity: likelihood ratio {lr:.3g} against linear < {min_lr:g}")
     s_seg, j_seg = _segment_fits(u, y, segments, na=na, nb=nb, screen=screen, coarse=coarse, fine=fine,
-                                 ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1))  # the ratio grows with N
+                                 ridge=ridge, starts=starts, min_lr=min_lr / max(segments, 1),  # the ratio grows with N
+                                 integrating=integrating)
     if ridge:
         s_hat, j_hat, s_int, j_int = _refine(lambda a, b, d: rss_of(a, b, d, (na, nb)), rss_of, float(sg[k]),
                                              float(jg[k]), float(s_f[1] - s_f[0]), ridge, dirs, zip(s_seg, j_seg))

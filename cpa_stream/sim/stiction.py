@@ -32,9 +32,9 @@ from cpa_stream.errors import InvalidParameterError
 from cpa_stream.sim.controllers import pi_controller
 from cpa_stream.sim.loop import ClosedLoop, run_signals
 from cpa_stream.sim.plant import DisturbanceModel, TFMatrix
-from cpa_stream.sim.transfer import fopdt
+from cpa_stream.sim.transfer import ContinuousTF, fopdt
 
-__all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "simulate_valve_loop"]
+__all__ = ["ChoudhuryValve", "ValveState", "apply_stiction", "pi_fopdt_loop", "pi_level_loop", "simulate_valve_loop"]
 
 
 class ValveState:
@@ -159,6 +159,26 @@ def pi_fopdt_loop(gain: float = 1.0, tau_s: float = 10.0, dead_time_s: float = 2
     plant = TFMatrix.from_continuous([[fopdt(gain, tau_s, dead_time_s)]], ts_s, ("y",), ("u",))
     dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
     return ClosedLoop(plant, plant, pi_controller(kc, ti_s, ts_s), dist)
+
+
+def pi_level_loop(gain: float = 0.1, dead_time_s: float = 2.0, *, kc: float = 1.0, ti_s: float = 40.0,
+                  ts_s: float = 1.0, noise_variance: float = 0.01, disturbance_tau_s: float = 5.0):
+    """A SISO PI loop on an integrating plant ``K e^{−θs}/s`` (a level): the integrating twin of
+    :func:`pi_fopdt_loop`. The default tuning is SIMC's for ``τ_c = 8 s``: ``K_c = 1/(K(τ_c + θ))``,
+    ``T_i = 4(τ_c + θ)``.
+
+    Examples
+    --------
+    >>> from cpa_stream.sim.loop import closed_loop_radius
+    >>> closed_loop_radius(pi_level_loop()) < 1
+    True
+    """
+    plant = TFMatrix.from_continuous([[ContinuousTF((gain,), (1.0, 0.0), dead_time_s)]], ts_s, ("y",), ("u",))
+    # PI feeds back y, not a model's prediction: the model is zero, since an integrating Ĝ run open loop
+    # (ŷ = Ĝu) would put a mode on the unit circle into a loop that is itself stable
+    none = TFMatrix.from_continuous([[ContinuousTF((0.0,), (1.0,))]], ts_s, ("y",), ("u",))
+    dist = DisturbanceModel.diagonal([fopdt(1.0, disturbance_tau_s)], noise_variance, ts_s, ("y",))
+    return ClosedLoop(plant, none, pi_controller(kc, ti_s, ts_s), dist)
 
 
 def simulate_valve_loop(s: float = 0.0, j: float = 0.0, n_samples: int = 2000, *, reps: int = 1, seed=None,
