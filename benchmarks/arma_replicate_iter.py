@@ -4,7 +4,7 @@ The ARMA route's cost is the replicate refits: 85–90 % of a window in
 ``cpa_stream.models.arma_css._refine_rows`` (cProfile, thesis loop, N = 1000, B = 1000).
 Replicates start from the window's own fit (a √N-consistent start), so a few
 iterations may be enough. This study caps the warm-started refits at ``--cap``
-iterations (``AssessmentConfig.arma_refit_iter``; the point fit keeps the default 50) and compares, on the same panel
+iterations (``AssessmentConfig.arma_refit_iter``, default ``ARMA_REFIT_ITER``; the point fit keeps 50) and compares, on the same panel
 windows and the same replicates' innovations, the coverage of the true ξ and the
 CPU time per window against the uncapped route.
 
@@ -40,11 +40,11 @@ def main() -> None:
     truth = panel_truth(lp).xi
     key = zlib.crc32(args.loop.encode("utf-8"))
     y = panel_windows(lp, args.n, args.mc, np.random.SeedSequence([args.seed, key, args.n, 0]))
-    base = bs.AssessmentConfig(reps=args.reps, model="arma", methods=METHODS)
+    base = bs.AssessmentConfig(reps=args.reps, model="arma", methods=METHODS, arma_refit_iter=None)
     out = {}
     for label, cfg in (("uncapped (50)", base), (f"capped ({args.cap})", replace(base, arma_refit_iter=args.cap))):
         cover = {m: [] for m in METHODS}
-        cpu = []
+        cpu, limits = [], []
         for k in range(args.mc):
             t0 = time.process_time()
             res = bs.residual_bootstrap(y[k], delay_samples=lp.delay_samples, config=cfg,
@@ -54,9 +54,10 @@ def main() -> None:
             for m in METHODS:
                 lo, hi = est.ci[m]
                 cover[m].append(lo <= truth <= hi)
-        out[label] = (cover, cpu)
+            limits.append(est.ci["basic_log"])
+        out[label] = (cover, cpu, np.asarray(limits, float))
     print(f"{args.loop}, N = {args.n}, M = {args.mc}, B = {args.reps}, model arma(5,5); coverage ± MC error, %")
-    for label, (cover, cpu) in out.items():
+    for label, (cover, cpu, _) in out.items():
         cells = []
         for m in METHODS:
             c = float(np.mean(cover[m]))
@@ -64,6 +65,10 @@ def main() -> None:
         print(f"  {label:<14} {', '.join(cells)}; CPU {1e3 * np.median(cpu):.0f} ms / window (median)")
     a, b = out["uncapped (50)"][0]["basic_log"], out[f"capped ({args.cap})"][0]["basic_log"]
     print(f"  basic_log windows that change verdict: {sum(x != z for x, z in zip(a, b))} of {args.mc}")
+    la, lb = out["uncapped (50)"][2], out[f"capped ({args.cap})"][2]
+    rel = np.abs(lb - la) / np.abs(la)       # the same window and draws: what the cap moves each limit by
+    print(f"  basic_log limits moved by the cap: median {100 * np.median(rel):.2f} %, 95th percentile "
+          f"{100 * np.quantile(rel, 0.95):.2f} %, largest {100 * rel.max():.2f} % (lower, upper pooled)")
 
 
 if __name__ == "__main__":
