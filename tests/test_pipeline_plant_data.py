@@ -8,7 +8,8 @@ import pytest
 from scipy.signal import lfilter
 
 from cpa_stream.config import load_config
-from cpa_stream.sim.stiction import pi_fopdt_loop, simulate_valve_loop
+from cpa_stream.errors import ConfigError
+from cpa_stream.sim.stiction import pi_fopdt_loop, pi_level_loop, simulate_valve_loop
 from cpa_stream.stream import Pipeline
 from cpa_stream.stream.records import window_record
 
@@ -110,6 +111,24 @@ def test_a_sticky_valve_is_named_in_the_pipeline_diagnosis():
     recs = _run({"y": sim["pv"][0], "u": sim["op"][0], "r": sim["sp"][0]}, window=1000)
     codes = [it["code"] for w in recs for it in w["diagnosis"]["items"]]
     assert "stiction" in codes, [w["diagnosis"] for w in recs]
+
+
+@pytest.mark.slow
+def test_a_level_loop_configured_as_integrating_gets_its_valve_named_and_sized():
+    """``process = "integrating"``: Horch's OP–PV test does not apply to a level, so without the key the
+    sticky valve of this level loop is only an oscillation; with it, stiction with (S, J) near the truth."""
+    sim = simulate_valve_loop(3.0, 1.0, 1000, seed=1, walk_std=0.005, loop=pi_level_loop())
+    signals = {"y": sim["pv"][0], "u": sim["op"][0], "r": sim["sp"][0]}
+    (plain,) = _run(signals, window=1000)
+    (level,) = _run(signals, window=1000, extra='process = "integrating"')
+    assert "stiction" not in [it["code"] for it in plain["diagnosis"]["items"]]
+    item = next(it for it in level["diagnosis"]["items"] if it["code"] == "stiction")
+    assert item["estimate"]["s"] == pytest.approx(3.0, rel=0.03) and item["estimate"]["j"] == pytest.approx(1.0, abs=0.2)
+
+
+def test_a_process_that_is_neither_is_a_config_error():
+    with pytest.raises(ConfigError, match="process.*'self_regulating', 'integrating'"):
+        load_config(BASE.format(extra='process = "level"', horizon="delay_samples = 2", signals="", window=400))
 
 
 def test_loops_oscillating_with_one_period_are_grouped_in_the_summary():

@@ -70,6 +70,7 @@ Difference = Literal["never", "auto", "always"]
 Stationarity = Literal["adf_kpss", "off"]
 Backlog = Literal["coalesce", "keep_all"]
 AssessOn = Literal["auto", "pv", "error"]
+Process = Literal["self_regulating", "integrating"]
 #: mode codes of a ``mode`` signal (docs/formats.md#signals-and-topics): 0 manual, 1 automatic, 2 cascade
 MODE_MANUAL, MODE_AUTO, MODE_CASCADE = 0, 1, 2
 
@@ -122,6 +123,10 @@ class Defaults:
         Compute the per-window diagnosis (data validity is always checked).
     op_limits : (float, float) or None
         OP limits for the saturation check; None: the OP's own extremes when it rests there.
+    process : {"self_regulating", "integrating"}
+        ``integrating`` for a level (or any process whose PV integrates the valve): the
+        stiction diagnosis then judges the PV's shape instead of Horch's OP–PV test and fits
+        the valve size on the position, not its change (docs/methods.md#stiction-size).
     """
 
     window: int = 1000
@@ -145,6 +150,7 @@ class Defaults:
     auto_modes: tuple[int, ...] = (MODE_AUTO, MODE_CASCADE)
     diagnostics: bool = True
     op_limits: tuple[float, float] | None = None
+    process: Process = "self_regulating"
 
 
 _DEFAULT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Defaults))
@@ -257,7 +263,7 @@ def _check_value(key: str, v: Any, where: str) -> Any:
         v = (float(v[0]), float(v[1]))
     else:
         choices = {"model": ("ar", "arma", "auto"), "difference": ("never", "auto", "always"),
-                   "assess_on": ("auto", "pv", "error"),
+                   "assess_on": ("auto", "pv", "error"), "process": ("self_regulating", "integrating"),
                    "stationarity": ("adf_kpss", "off"), "backlog": ("coalesce", "keep_all")}[key]
         if v not in choices:
             raise bad("one of " + ", ".join(map(repr, choices)))

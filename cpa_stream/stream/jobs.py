@@ -173,7 +173,8 @@ def _diagnosis(unit: LoopConfig, snap: WindowSnapshot, validity, assessment) -> 
         return diagnose_window(snap.values["y"], op=snap.values.get("u"), sp=sp, name=unit.name,
                                ts_s=unit.ts_s, delay_samples=unit.delay_samples, xi=xi, settling_time_s=tau_s,
                                settling_limit_s=SETTLING_REJECT_SAMPLES * unit.ts_s, op_limits=unit.op_limits,
-                               validity=validity, judge_stiction=not {"ud", "rd"} & set(unit.signals)).to_dict()
+                               validity=validity, judge_stiction=not {"ud", "rd"} & set(unit.signals),
+                               integrating=unit.process == "integrating").to_dict()
     except CpaError as exc:
         return {"items": [], "primary": None, "error": f"{type(exc).__name__}: {exc}"}
 
