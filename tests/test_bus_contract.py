@@ -28,7 +28,7 @@ import zenoh
 from helpers_zenoh import free_port, peer_code, spawn
 
 from cpa_stream.bus.worker_document import WorkerDocumentError, parse_worker_document
-from cpa_stream.bus.zenoh_session import DEFAULT_ROUTER_ENDPOINT, make_config
+from cpa_stream.bus.zenoh_session import DEFAULT_ROUTER_ENDPOINT, STATION_RETRY, make_config
 from cpa_stream.cli.main import main
 from cpa_stream.errors import InvalidParameterError
 
@@ -47,6 +47,17 @@ def test_stations_listen_where_dialers_connect_by_default():
     # told where to connect, a station does not also take the port
     told = make_config(None, connect=["tcp/127.0.0.1:17001"], role="station")
     assert _get(told, "listen/endpoints") == ["tcp/127.0.0.1:0"]
+
+
+def test_stations_reconnect_quickly_unless_the_file_says_otherwise(tmp_path):
+    # a recorder must be back before the workers publish again after a router returns (no replay in pub/sub)
+    for conf in (make_config("client", role="station"), make_config("client", connect=["tcp/127.0.0.1:17003"],
+                                                                    role="station")):
+        assert _get(conf, "connect/retry") == {**STATION_RETRY, "period_increase_factor": 2.0}
+    assert _get(make_config("client"), "connect/retry") is None                  # a dialer keeps Zenoh's
+    f = tmp_path / "z.json5"
+    f.write_text('{ connect: { retry: { period_init_ms: 2000, period_max_ms: 8000 } } }')
+    assert _get(make_config("client", config_file=f, role="station"), "connect/retry")["period_max_ms"] == 8000
 
 
 def test_words_in_a_config_files_comments_do_not_turn_the_safe_defaults_off(tmp_path):

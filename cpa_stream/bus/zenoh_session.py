@@ -31,8 +31,10 @@ told). A peer whose connect endpoint is absent keeps retrying in the background.
 A ``--config FILE`` is parsed by Zenoh (:meth:`zenoh.Config.from_file`, JSON5) and
 is the user's word: what it sets stays. The safe defaults above are applied to
 the keys the parsed file leaves unset (``mode``, ``scouting/multicast/enabled``,
-``listen/endpoints``, ``connect/endpoints``); words in comments or strings do not
-count. Zenoh's parser reports an absent ``connect/endpoints`` as ``[]``, the same
+``listen/endpoints``, ``connect/endpoints``, and for a station ``connect/retry``:
+:data:`STATION_RETRY`, a reconnect every 0.1 s doubling to 0.5 s, so that a recorder
+is back before the workers publish again after a router returns); words in comments
+or strings do not count. Zenoh's parser reports an absent ``connect/endpoints`` as ``[]``, the same
 as an explicit empty list: both get the connect default (loopback only).
 ``--mode`` / ``--connect`` / ``--listen`` given on the command line override the
 file, as in Zenoh's own tools.
@@ -56,7 +58,8 @@ import zenoh
 from cpa_stream.bus.endpoints import DEFAULT_ROUTER_ENDPOINT, MODES, Mode, Role
 from cpa_stream.errors import ConfigError, InvalidParameterError
 
-__all__ = ["Mode", "MODES", "Role", "DEFAULT_ROUTER_ENDPOINT", "make_config", "open_session", "open_station"]
+__all__ = ["Mode", "MODES", "Role", "DEFAULT_ROUTER_ENDPOINT", "STATION_RETRY", "make_config", "open_session",
+           "open_station"]
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +70,9 @@ _DEFAULT_LISTEN: dict[tuple[str, str], list[str]] = {
     ("router", "station"): [DEFAULT_ROUTER_ENDPOINT], ("router", "dialer"): [DEFAULT_ROUTER_ENDPOINT]}
 _DEFAULT_CONNECT: dict[str, list[str]] = {"peer": [DEFAULT_ROUTER_ENDPOINT], "client": [DEFAULT_ROUTER_ENDPOINT],
                                           "router": []}
+#: the reconnect back-off of a receiving command (``record``, ``watch``): Zenoh's own (1 s doubling to 4 s)
+#: can leave a recorder out for seconds after a router comes back, and pub/sub has no replay
+STATION_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 _ENDPOINT = re.compile(r"^[a-z0-9]+/\S+$")
 # What Zenoh's parser reports for a listen/endpoints the file does not set (its per-mode default).
 _UNSET_LISTEN = json.loads(zenoh.Config().get_json("listen/endpoints"))
@@ -113,7 +119,9 @@ def _build(mode: Mode | None, connect: Sequence[str], listen: Sequence[str], con
     listen = _check_endpoints("listen", listen)
     conf = _load_file(config_file) if config_file is not None else zenoh.Config()
     sets = {k: config_file is not None and _file_sets(conf, k)
-            for k in ("mode", "scouting/multicast/enabled", "listen/endpoints", "connect/endpoints")}
+            for k in ("mode", "scouting/multicast/enabled", "listen/endpoints", "connect/endpoints", "connect/retry")}
+    if role == "station" and not sets["connect/retry"]:
+        conf.insert_json5("connect/retry", json.dumps(STATION_RETRY))
     if mode is None and sets["mode"]:
         mode = json.loads(conf.get_json("mode"))
     else:
