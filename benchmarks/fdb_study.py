@@ -27,7 +27,6 @@ import argparse
 import json
 import math
 import time
-import zlib
 from collections import defaultdict
 from pathlib import Path
 
@@ -37,14 +36,11 @@ from cpa_stream.assess.assessment import summarise_bootstrap
 from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
 from cpa_stream.assess.intervals import summarise
 from cpa_stream.errors import CpaError
-from cpa_stream.validation.panel import PANEL, get_loop, panel_truth, panel_windows
+from cpa_stream.validation.panel import PANEL, get_loop, panel_truth
 from cpa_stream.validation.panel_study import cell_tolerance
+from panel_chunks import loop_key, pending_chunks, write_chunk
 
 METHODS = ("percentile", "basic_log", "fdb_basic_log", "fdb_percentile")
-
-
-def _key(loop: str) -> int:
-    return zlib.crc32(loop.encode("utf-8"))
 
 
 def _g(x):
@@ -59,7 +55,7 @@ def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int
     rec = {"index": k, "order": -1, "xi_hat": None, "ci": {m: [None, None] for m in METHODS}, "root": {}}
     try:
         res = residual_bootstrap(y, delay_samples=lp.delay_samples, config=cfg,
-                                 seed=np.random.SeedSequence([seed, _key(loop), n, 1, k]))
+                                 seed=np.random.SeedSequence([seed, loop_key(loop), n, 1, k]))
         est = summarise_bootstrap(res, cfg)["xi"]
     except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
         rec["error"] = f"{type(exc).__name__}: {exc}"
@@ -79,28 +75,16 @@ def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int
 
 
 def run(args) -> None:
-    root = Path(args.chunk_dir)
-    root.mkdir(parents=True, exist_ok=True)
-    for cell in args.cells.split(","):
-        loop, n = cell.split(":")
-        n = int(n)
-        y = panel_windows(get_loop(loop), n, args.mc, np.random.SeedSequence([args.seed, _key(loop), n, 0]))
-        for lo in range(0, args.mc, 50):
-            hi = min(args.mc, lo + 50)
-            tag = "" if args.max_order == 20 else f"_p{args.max_order}"
-            path = root / f"{loop}_n{n}_s{args.seed}_b{args.reps}{tag}_{lo:06d}-{hi:06d}.json"
-            if path.exists():
-                continue
-            arrays: dict = {}
-            recs = [window_record(y[k], k, loop, n, args.reps, args.seed, arrays, args.max_order) for k in range(lo, hi)]
-            nan = np.full(args.reps, np.nan)
-            np.savez(path.with_suffix(".npz"), index=np.arange(lo, hi),
-                     xi_reps=np.stack([arrays.get(k, (nan, nan))[0] for k in range(lo, hi)]),
-                     xi_inner=np.stack([arrays.get(k, (nan, nan))[1] for k in range(lo, hi)]))
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(recs), encoding="utf-8")
-            tmp.replace(path)
-            print(f"{path.name} done", flush=True)
+    tag = "" if args.max_order == 20 else f"_p{args.max_order}"
+    name = lambda loop, n, lo, hi: f"{loop}_n{n}_s{args.seed}_b{args.reps}{tag}_{lo:06d}-{hi:06d}.json"  # noqa: E731
+    for loop, n, y, lo, hi, path in pending_chunks(args.chunk_dir, args.cells, args.mc, args.seed, 50, name):
+        arrays: dict = {}
+        recs = [window_record(y[k], k, loop, n, args.reps, args.seed, arrays, args.max_order) for k in range(lo, hi)]
+        nan = np.full(args.reps, np.nan)
+        np.savez(path.with_suffix(".npz"), index=np.arange(lo, hi),
+                 xi_reps=np.stack([arrays.get(k, (nan, nan))[0] for k in range(lo, hi)]),
+                 xi_inner=np.stack([arrays.get(k, (nan, nan))[1] for k in range(lo, hi)]))
+        write_chunk(path, recs)
 
 
 def _pct(x: float) -> str:

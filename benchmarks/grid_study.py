@@ -20,7 +20,6 @@ import argparse
 import json
 import math
 import time
-import zlib
 from collections import defaultdict
 from pathlib import Path
 
@@ -30,16 +29,13 @@ from cpa_stream.assess.assessment import summarise_bootstrap
 from cpa_stream.assess.bootstrap import AssessmentConfig, residual_bootstrap
 from cpa_stream.assess.grid_bootstrap import GRID_POINTS, GRID_REPS, grid_invert
 from cpa_stream.errors import CpaError
-from cpa_stream.validation.panel import PANEL, get_loop, panel_truth, panel_windows
+from cpa_stream.validation.panel import PANEL, get_loop, panel_truth
 from cpa_stream.validation.panel_study import cell_tolerance
+from panel_chunks import loop_key, pending_chunks, write_chunk
 
 METHODS = ("percentile", "basic_log", "grid")
 #: grid points kept per window in the .npz (the default 12, extended at most twice by 4 on each side)
 _MAX_G = GRID_POINTS + 4 * (GRID_POINTS // 3)
-
-
-def _key(loop: str) -> int:
-    return zlib.crc32(loop.encode("utf-8"))
 
 
 def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int, grid_reps: int, keep: dict,
@@ -50,7 +46,7 @@ def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int
     t0 = time.perf_counter()
     try:
         res = residual_bootstrap(y, delay_samples=lp.delay_samples, config=cfg,
-                                 seed=np.random.SeedSequence([seed, _key(loop), n, 1, k]))
+                                 seed=np.random.SeedSequence([seed, loop_key(loop), n, 1, k]))
         est = summarise_bootstrap(res, cfg)["xi"]
     except (CpaError, ArithmeticError, np.linalg.LinAlgError) as exc:
         rec["error"] = f"{type(exc).__name__}: {exc}"
@@ -66,32 +62,21 @@ def window_record(y: np.ndarray, k: int, loop: str, n: int, reps: int, seed: int
 
 
 def run(args) -> None:
-    root = Path(args.chunk_dir)
-    root.mkdir(parents=True, exist_ok=True)
-    for cell in args.cells.split(","):
-        loop, n = cell.split(":")
-        n = int(n)
-        y = panel_windows(get_loop(loop), n, args.mc, np.random.SeedSequence([args.seed, _key(loop), n, 0]))
-        for lo in range(0, args.mc, args.chunk):
-            hi = min(args.mc, lo + args.chunk)
-            tag = "" if args.grid_path == "rss" else f"_{args.grid_path}"
-            path = root / f"{loop}_n{n}_s{args.seed}_b{args.reps}_g{args.grid_reps}{tag}_{lo:06d}-{hi:06d}.json"
-            if path.exists():
-                continue
-            keep: dict = {}
-            recs = [window_record(y[k], k, loop, n, args.reps, args.seed, args.grid_reps, keep, args.grid_path)
-                    for k in range(lo, hi)]
-            u = np.full((hi - lo, _MAX_G), np.nan)
-            draws = np.full((hi - lo, _MAX_G, args.grid_reps), np.nan, dtype=np.float32)
-            for i, k in enumerate(range(lo, hi)):
-                if k in keep:
-                    g = keep[k]
-                    u[i, : g.u.size], draws[i, : g.u.size] = g.u, g.reps
-            np.savez_compressed(path.with_suffix(".npz"), index=np.arange(lo, hi), u=u, draws=draws)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(recs), encoding="utf-8")
-            tmp.replace(path)
-            print(f"{path.name} done", flush=True)
+    tag = "" if args.grid_path == "rss" else f"_{args.grid_path}"
+    name = lambda loop, n, lo, hi: (f"{loop}_n{n}_s{args.seed}_b{args.reps}_g{args.grid_reps}{tag}"  # noqa: E731
+                                    f"_{lo:06d}-{hi:06d}.json")
+    for loop, n, y, lo, hi, path in pending_chunks(args.chunk_dir, args.cells, args.mc, args.seed, args.chunk, name):
+        keep: dict = {}
+        recs = [window_record(y[k], k, loop, n, args.reps, args.seed, args.grid_reps, keep, args.grid_path)
+                for k in range(lo, hi)]
+        u = np.full((hi - lo, _MAX_G), np.nan)
+        draws = np.full((hi - lo, _MAX_G, args.grid_reps), np.nan, dtype=np.float32)
+        for i, k in enumerate(range(lo, hi)):
+            if k in keep:
+                g = keep[k]
+                u[i, : g.u.size], draws[i, : g.u.size] = g.u, g.reps
+        np.savez_compressed(path.with_suffix(".npz"), index=np.arange(lo, hi), u=u, draws=draws)
+        write_chunk(path, recs)
 
 
 def _load(chunk_dir: str) -> dict[tuple[str, int], list]:
